@@ -1,0 +1,232 @@
+//! Zero-velocity constraint of the obstacle beads (SPEC §4).
+//!
+//! The obstacle beads never move, so Lagrange multipliers `λ` on them are fixed by
+//! `0 = M_OF F_F + M_OO (F_O + λ)`. Eliminating `λ` leaves the effective fiber mobility
+//! (a Schur complement, symmetric positive definite)
+//!
+//! `U_F = (M_FF − M_FO M_OO⁻¹ M_OF) F_F ≡ M_eff F_F`,  `U_O = 0`,
+//!
+//! whatever forces act on the obstacle beads. `M_OO = L Lᵀ` is factorized once (faer Cholesky);
+//! per call the product is applied matrix-free (`M_FF F − M_FO (M_OO⁻¹ (M_OF F))`), and the dense
+//! `M_eff = M_FF − YᵀY` with `Y = L⁻¹ M_OF` is formed only for the Jacobian.
+
+use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltError};
+use faer::linalg::triangular_solve::{
+    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
+use faer::{dyn_stack::MemBuffer, dyn_stack::MemStack, Accum, Mat, Par};
+
+use crate::error::{check_memory, check_positive_scalar, FiberError, Result};
+use crate::rpy::{check_beads, fill_block, fill_self_block, rect_matvec_soa, BeadSoa};
+
+/// Parallelism of the one-time factorization: a fixed number of tasks (the hardware thread
+/// count, not the rayon pool size), so that the factor is bit-identical for any
+/// `RAYON_NUM_THREADS`.
+fn factorization_par() -> Par {
+    let n = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    if n > 1 {
+        Par::rayon(n)
+    } else {
+        Par::Seq
+    }
+}
+
+/// The fixed obstacle: bead positions and radii, and the Cholesky factor of `M_OO`.
+#[derive(Clone, Debug)]
+pub struct ObstacleConstraint {
+    positions: Vec<f64>,
+    radii: Vec<f64>,
+    viscosity: f64,
+    soa: BeadSoa,
+    /// Lower Cholesky factor `L` of `M_OO` (3N_O × 3N_O).
+    factor: Mat<f64>,
+}
+
+/// Bytes needed to factorize the obstacle mobility of `n_obstacle` beads.
+pub fn factorization_bytes(n_obstacle: usize) -> u64 {
+    let dim = 3 * n_obstacle as u64;
+    // The matrix, factorized in place, plus faer's scratch (one column).
+    dim * dim * 8 + dim * 64
+}
+
+impl ObstacleConstraint {
+    /// Assembles `M_OO` and factorizes it. Refuses (with the size needed) a matrix that would
+    /// not fit in memory, and a matrix that is not positive definite.
+    pub fn new(positions: &[f64], radii: &[f64], viscosity: f64) -> Result<Self> {
+        check_beads("obstacle_positions", positions, "obstacle_radii", radii)?;
+        check_positive_scalar("viscosity", viscosity)?;
+        let n = radii.len();
+        let dim = 3 * n;
+        check_memory(
+            &format!("factorizing the obstacle mobility of {n} beads ({dim}×{dim} doubles)"),
+            factorization_bytes(n),
+        )?;
+        let mut m = Mat::<f64>::zeros(dim, dim);
+        if n > 0 {
+            let mut buf = vec![0.0; dim * dim];
+            fill_self_block(positions, radii, 3, viscosity, &mut buf);
+            copy_col_major(&buf, &mut m);
+            drop(buf);
+            let par = factorization_par();
+            let mut mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(
+                dim,
+                par,
+                Default::default(),
+            ));
+            let stack = MemStack::new(&mut mem);
+            match cholesky_in_place(
+                m.as_mut(),
+                Default::default(),
+                par,
+                stack,
+                Default::default(),
+            ) {
+                Ok(_) => {}
+                Err(LltError::NonPositivePivot { index }) => {
+                    return Err(FiberError::NotPositiveDefinite {
+                        pivot: index,
+                        size: dim,
+                    })
+                }
+            }
+            for j in 0..dim {
+                for i in 0..j {
+                    m[(i, j)] = 0.0;
+                }
+            }
+        }
+        let mut soa = BeadSoa::default();
+        soa.set_positions(positions, radii);
+        Ok(ObstacleConstraint {
+            positions: positions.to_vec(),
+            radii: radii.to_vec(),
+            viscosity,
+            soa,
+            factor: m,
+        })
+    }
+
+    /// Number of obstacle beads.
+    pub fn n(&self) -> usize {
+        self.radii.len()
+    }
+
+    /// Obstacle bead positions (flat).
+    pub fn positions(&self) -> &[f64] {
+        &self.positions
+    }
+
+    /// Obstacle bead radii.
+    pub fn radii(&self) -> &[f64] {
+        &self.radii
+    }
+
+    /// The obstacle beads in structure-of-arrays form (forces zero).
+    pub fn soa(&self) -> &BeadSoa {
+        &self.soa
+    }
+
+    /// Solves `M_OO x = b` in place (`b` of length 3N_O).
+    pub fn solve_in_place(&self, b: &mut [f64]) {
+        let dim = b.len();
+        if dim == 0 {
+            return;
+        }
+        let mut rhs = faer::MatMut::from_column_major_slice_mut(b, dim, 1);
+        solve_lower_triangular_in_place(self.factor.as_ref(), rhs.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(self.factor.as_ref().transpose(), rhs.as_mut(), Par::Seq);
+    }
+
+    /// Subtracts the obstacle correction from fiber velocities:
+    /// `u_F −= M_FO M_OO⁻¹ M_OF F_F`. `fiber` holds fiber positions and forces; `work` is
+    /// scratch of length 3N_O (reused), `obstacle_work` a second SoA (reused) for the multipliers.
+    pub fn subtract_correction(
+        &self,
+        fiber: &BeadSoa,
+        u_fiber: &mut [f64],
+        work: &mut Vec<f64>,
+        obstacle_work: &mut BeadSoa,
+        fiber_work: &mut Vec<f64>,
+    ) {
+        let no = self.n();
+        if no == 0 || fiber.n == 0 {
+            return;
+        }
+        work.resize(3 * no, 0.0);
+        // v_O = M_OF F_F
+        rect_matvec_soa(&self.soa, fiber, self.viscosity, false, work);
+        // w = M_OO⁻¹ v_O: the (negated) obstacle force that keeps U_O = 0.
+        self.solve_in_place(work);
+        if obstacle_work.n != no {
+            *obstacle_work = self.soa.clone();
+        }
+        obstacle_work.set_forces(work);
+        fiber_work.resize(3 * fiber.n, 0.0);
+        // u_F −= M_FO w (the fiber set is only read for its positions and radii here).
+        rect_matvec_soa(fiber, obstacle_work, self.viscosity, false, fiber_work);
+        for (u, c) in u_fiber.iter_mut().zip(fiber_work.iter()) {
+            *u -= c;
+        }
+    }
+
+    /// Dense effective mobility `M_eff = M_FF − YᵀY`, `Y = L⁻¹ M_OF`, over `d` ∈ {2, 3}
+    /// components per fiber bead; column-major `(d·N_F)²`.
+    pub fn effective_mobility(
+        &self,
+        fiber_positions: &[f64],
+        fiber_radii: &[f64],
+        d: usize,
+    ) -> Result<Mat<f64>> {
+        let nf = fiber_radii.len();
+        let m = d * nf;
+        let no = self.n();
+        check_memory(
+            "the dense effective mobility for the Jacobian",
+            ((m * m + 3 * no * m) * 8) as u64,
+        )?;
+        let mut meff = Mat::<f64>::zeros(m, m);
+        {
+            let mut buf = vec![0.0; m * m];
+            fill_self_block(fiber_positions, fiber_radii, d, self.viscosity, &mut buf);
+            copy_col_major(&buf, &mut meff);
+        }
+        if no > 0 && nf > 0 {
+            let rows = 3 * no;
+            let mut buf = vec![0.0; rows * m];
+            fill_block(
+                &self.positions,
+                &self.radii,
+                3,
+                fiber_positions,
+                fiber_radii,
+                d,
+                self.viscosity,
+                &mut buf,
+                rows,
+            );
+            let mut y = Mat::<f64>::zeros(rows, m);
+            copy_col_major(&buf, &mut y);
+            solve_lower_triangular_in_place(self.factor.as_ref(), y.as_mut(), Par::Seq);
+            faer::linalg::matmul::matmul(
+                meff.as_mut(),
+                Accum::Add,
+                y.transpose(),
+                y.as_ref(),
+                -1.0,
+                Par::Seq,
+            );
+        }
+        Ok(meff)
+    }
+}
+
+fn copy_col_major(buf: &[f64], m: &mut Mat<f64>) {
+    let rows = m.nrows();
+    for j in 0..m.ncols() {
+        for i in 0..rows {
+            m[(i, j)] = buf[j * rows + i];
+        }
+    }
+}

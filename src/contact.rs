@@ -1,0 +1,181 @@
+//! Short-range steric repulsion between beads (SPEC §3), and the neighbour grid that finds the
+//! pairs within the cutoff.
+//!
+//! With `σ = a_i + a_j`, `R_c = c σ` (c = 1.1 in the paper), `d = r_i − r_j`, `q = R_c² − r²`
+//! and `Q = R_c² − σ²`, the force on bead i is `F = (F_R/σ)(q/Q)⁴ d` for `r < R_c`, zero beyond.
+//! It derives from the pair potential `φ = F_R q⁵/(10 σ Q⁴)` and has the Jacobian
+//! `∂F_i/∂r_i = F_R/(σQ⁴) [q⁴ I − 8 q³ d dᵀ]` (SPEC §3.1). Its magnitude is exactly `F_R` at
+//! contact `r = σ`, peaks at about 252 F_R for `r ≈ 0.367σ` and falls to zero at `r = 0`.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// Parameters of the repulsion law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Repulsion {
+    /// `F_R`, the force at geometric contact (force units).
+    pub strength: f64,
+    /// `R_c/σ`, the cutoff as a multiple of the contact distance (> 1).
+    pub cutoff_factor: f64,
+}
+
+/// Distance ratio `r/σ` at which the force magnitude is largest: `(q/Q)⁴ r` peaks where
+/// `R_c² − r² = 8 r²`, i.e. `r = R_c/3`.
+pub fn peak_distance_ratio(cutoff_factor: f64) -> f64 {
+    cutoff_factor / 3.0
+}
+
+impl Repulsion {
+    /// Cutoff distance `R_c` for a pair of radii.
+    #[inline]
+    pub fn cutoff(&self, ai: f64, aj: f64) -> f64 {
+        self.cutoff_factor * (ai + aj)
+    }
+
+    /// Force on bead i from bead j, `d = r_i − r_j`; zero beyond the cutoff.
+    #[inline]
+    pub fn force(&self, d: &Vector3<f64>, ai: f64, aj: f64) -> Vector3<f64> {
+        let sigma = ai + aj;
+        let rc2 = (self.cutoff_factor * sigma).powi(2);
+        let r2 = d.norm_squared();
+        if r2 >= rc2 {
+            return Vector3::zeros();
+        }
+        let qq = rc2 - sigma * sigma;
+        let x = (rc2 - r2) / qq;
+        d * (self.strength / sigma * x * x * x * x)
+    }
+
+    /// Pair potential `φ(r)`.
+    #[inline]
+    pub fn potential(&self, d: &Vector3<f64>, ai: f64, aj: f64) -> f64 {
+        let sigma = ai + aj;
+        let rc2 = (self.cutoff_factor * sigma).powi(2);
+        let r2 = d.norm_squared();
+        if r2 >= rc2 {
+            return 0.0;
+        }
+        let qq = rc2 - sigma * sigma;
+        let q = rc2 - r2;
+        self.strength * q.powi(5) / (10.0 * sigma * qq.powi(4))
+    }
+
+    /// `∂F_i/∂r_i` (the `(i, j)` block is its negative); zero beyond the cutoff.
+    #[inline]
+    pub fn jacobian(&self, d: &Vector3<f64>, ai: f64, aj: f64) -> Matrix3<f64> {
+        let sigma = ai + aj;
+        let rc2 = (self.cutoff_factor * sigma).powi(2);
+        let r2 = d.norm_squared();
+        if r2 >= rc2 {
+            return Matrix3::zeros();
+        }
+        let qq = rc2 - sigma * sigma;
+        let q = rc2 - r2;
+        let pref = self.strength / (sigma * qq.powi(4));
+        (Matrix3::identity() * q.powi(4) - d * d.transpose() * (8.0 * q.powi(3))) * pref
+    }
+
+    /// Penetration depth ratio `r/σ` below which the force law is past its maximum (the
+    /// barrier has been overcome and the law no longer pushes harder as beads approach).
+    pub fn breach_ratio(&self) -> f64 {
+        peak_distance_ratio(self.cutoff_factor)
+    }
+}
+
+/// A uniform grid of cells over a fixed point set (the obstacle beads), in compressed
+/// sparse-row form: the points of cell `c` are `index[start[c]..start[c + 1]]`, in increasing
+/// order. Built once; a query visits the 27 cells around a point.
+#[derive(Clone, Debug)]
+pub struct CellGrid {
+    origin: [f64; 3],
+    cell: f64,
+    dims: [usize; 3],
+    start: Vec<usize>,
+    index: Vec<usize>,
+}
+
+/// Cap on the number of cells; beyond it the cells are made larger.
+const MAX_CELLS: usize = 1 << 22;
+
+impl CellGrid {
+    /// Grid over `points` (flat, 3 per point) with cells of at least `cell` (> 0).
+    pub fn new(points: &[f64], cell: f64) -> Self {
+        let n = points.len() / 3;
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for i in 0..n {
+            for c in 0..3 {
+                lo[c] = lo[c].min(points[3 * i + c]);
+                hi[c] = hi[c].max(points[3 * i + c]);
+            }
+        }
+        if n == 0 {
+            lo = [0.0; 3];
+            hi = [0.0; 3];
+        }
+        let mut cell = cell;
+        let dims = loop {
+            let d = [0, 1, 2].map(|c| (((hi[c] - lo[c]) / cell).floor() as usize) + 1);
+            if d[0].saturating_mul(d[1]).saturating_mul(d[2]) <= MAX_CELLS {
+                break d;
+            }
+            cell *= 2.0;
+        };
+        let n_cells = dims[0] * dims[1] * dims[2];
+        let mut grid = CellGrid {
+            origin: lo,
+            cell,
+            dims,
+            start: vec![0; n_cells + 1],
+            index: vec![0; n],
+        };
+        let cell_of: Vec<usize> = (0..n)
+            .map(|i| grid.cell_index(&points[3 * i..3 * i + 3]))
+            .collect();
+        for &c in &cell_of {
+            grid.start[c + 1] += 1;
+        }
+        for c in 0..n_cells {
+            grid.start[c + 1] += grid.start[c];
+        }
+        let mut fill = grid.start.clone();
+        for (i, &c) in cell_of.iter().enumerate() {
+            grid.index[fill[c]] = i;
+            fill[c] += 1;
+        }
+        grid
+    }
+
+    fn coord(&self, x: f64, c: usize) -> isize {
+        ((x - self.origin[c]) / self.cell).floor() as isize
+    }
+
+    fn cell_index(&self, p: &[f64]) -> usize {
+        let i = [0, 1, 2].map(|c| (self.coord(p[c], c).max(0) as usize).min(self.dims[c] - 1));
+        (i[2] * self.dims[1] + i[1]) * self.dims[0] + i[0]
+    }
+
+    /// Calls `visit(j)` for every point within one cell (≥ the construction cell size) of `p`,
+    /// possibly a few more; in a fixed order.
+    #[inline]
+    pub fn for_each_near(&self, p: &[f64], mut visit: impl FnMut(usize)) {
+        let mut lo = [0usize; 3];
+        let mut hi = [0usize; 3];
+        for c in 0..3 {
+            let k = self.coord(p[c], c);
+            let (a, b) = (k - 1, k + 1);
+            if b < 0 || a >= self.dims[c] as isize {
+                return;
+            }
+            lo[c] = a.max(0) as usize;
+            hi[c] = (b as usize).min(self.dims[c] - 1);
+        }
+        for z in lo[2]..=hi[2] {
+            for y in lo[1]..=hi[1] {
+                let row = (z * self.dims[1] + y) * self.dims[0];
+                for &j in &self.index[self.start[row + lo[0]]..self.start[row + hi[0] + 1]] {
+                    visit(j);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,23 @@
+//! fiberrs core: flexible bead-spring fibers settling past fixed obstacles in Stokes flow
+//! (Makanga, Sepahi, Duprat & Delmotte). Each module holds one part of the method:
+//!
+//! * [`rpy`] — RPY mobility for unequal radii (SPEC §1): blocks, dense matrix, matrix-free products;
+//! * [`elastic`] — stretching and bending forces and their Jacobians (SPEC §2);
+//! * [`contact`] — steric repulsion and the neighbour grid (SPEC §3);
+//! * [`constraint`] — obstacle factorization and effective fiber mobility (SPEC §4);
+//! * [`system`] — a scene: right-hand side, Jacobian, force breakdown.
+//!
+//! The numerical core uses plain slices, nalgebra and faer; the Python bindings live in
+//! `python.rs` behind the `python` feature.
+
+pub mod constraint;
+pub mod contact;
+pub mod elastic;
+pub mod error;
+pub mod rpy;
+pub mod system;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use error::{FiberError, Result};

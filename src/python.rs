@@ -1,0 +1,495 @@
+//! Python bindings (`fiberrs._core`): conversion and validation of arrays, error mapping, and
+//! GIL release around the numerical work. No numerics here.
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use pyo3::exceptions::{PyMemoryError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::contact::Repulsion;
+use crate::elastic::FiberElasticity;
+use crate::error::FiberError;
+use crate::system::{ContactOptions, FiberSpec, System, SystemConfig};
+use crate::{rpy, system};
+
+fn to_py_err(e: FiberError) -> PyErr {
+    match e {
+        FiberError::TooLarge { .. } => PyMemoryError::new_err(e.to_string()),
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
+/// Reads any array-like as float64 with the given trailing shape (`None` = any length), copying
+/// into a flat vector. Wrong dtypes and shapes become `ValueError`s that name the argument.
+fn read_array(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    shape: &[Option<usize>],
+) -> PyResult<(Vec<f64>, Vec<usize>)> {
+    let py = obj.py();
+    let np = py.import("numpy")?;
+    let arr = np
+        .call_method1("asarray", (obj,))
+        .map_err(|e| PyValueError::new_err(format!("{name}: cannot be read as an array ({e})")))?;
+    let kind: String = arr.getattr("dtype")?.getattr("kind")?.extract()?;
+    if !matches!(kind.as_str(), "f" | "i" | "u") {
+        return Err(PyValueError::new_err(format!(
+            "{name}: must be a real numeric array (float64), got dtype {}",
+            arr.getattr("dtype")?.str()?
+        )));
+    }
+    let arr = np.call_method1("ascontiguousarray", (arr, "float64"))?;
+    let dims: Vec<usize> = arr.getattr("shape")?.extract()?;
+    let ok = dims.len() == shape.len()
+        && dims
+            .iter()
+            .zip(shape)
+            .all(|(d, s)| s.is_none_or(|s| s == *d));
+    if !ok {
+        let want: Vec<String> = shape
+            .iter()
+            .map(|s| s.map_or("N".to_string(), |v| v.to_string()))
+            .collect();
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected shape ({}), got {:?}",
+            want.join(", "),
+            dims
+        )));
+    }
+    let flat: PyReadonlyArray1<f64> = arr.call_method1("reshape", (-1,))?.extract()?;
+    let data = flat
+        .as_slice()
+        .map_err(|e| PyValueError::new_err(format!("{name}: {e}")))?
+        .to_vec();
+    Ok((data, dims))
+}
+
+fn to_n3<'py>(py: Python<'py>, v: Vec<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let n = v.len() / 3;
+    PyArray1::from_vec(py, v).reshape([n, 3])
+}
+
+fn to_square<'py>(py: Python<'py>, v: Vec<f64>, m: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    PyArray1::from_vec(py, v).reshape([m, m])
+}
+
+fn read_beads(
+    positions: &Bound<'_, PyAny>,
+    radii: &Bound<'_, PyAny>,
+    pname: &str,
+    rname: &str,
+) -> PyResult<(Vec<f64>, Vec<f64>)> {
+    let (p, _) = read_array(positions, pname, &[None, Some(3)])?;
+    let (r, _) = read_array(radii, rname, &[None])?;
+    rpy::check_beads(pname, &p, rname, &r).map_err(to_py_err)?;
+    Ok((p, r))
+}
+
+/// Dense RPY mobility matrix `(3N, 3N)` for beads at `positions (N, 3)` with `radii (N,)`.
+#[pyfunction]
+#[pyo3(signature = (positions, radii, viscosity = 1.0))]
+fn rpy_matrix<'py>(
+    py: Python<'py>,
+    positions: &Bound<'py, PyAny>,
+    radii: &Bound<'py, PyAny>,
+    viscosity: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (p, r) = read_beads(positions, radii, "positions", "radii")?;
+    let n = r.len();
+    let m = py
+        .detach(|| rpy::rpy_matrix(&p, &r, viscosity))
+        .map_err(to_py_err)?;
+    to_square(py, m, 3 * n)
+}
+
+/// Matrix-free product `U = M F`, `(N, 3)`.
+#[pyfunction]
+#[pyo3(signature = (positions, radii, forces, viscosity = 1.0))]
+fn rpy_matvec<'py>(
+    py: Python<'py>,
+    positions: &Bound<'py, PyAny>,
+    radii: &Bound<'py, PyAny>,
+    forces: &Bound<'py, PyAny>,
+    viscosity: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (p, r) = read_beads(positions, radii, "positions", "radii")?;
+    let (f, _) = read_array(forces, "forces", &[Some(r.len()), Some(3)])?;
+    let u = py
+        .detach(|| rpy::rpy_matvec(&p, &r, &f, viscosity))
+        .map_err(to_py_err)?;
+    to_n3(py, u)
+}
+
+/// Rectangular product `U_T = M_TS F_S`: velocities of `targets` due to `forces` on `sources`.
+#[pyfunction]
+#[pyo3(signature = (targets, target_radii, sources, source_radii, forces, viscosity = 1.0))]
+fn rpy_matvec_rect<'py>(
+    py: Python<'py>,
+    targets: &Bound<'py, PyAny>,
+    target_radii: &Bound<'py, PyAny>,
+    sources: &Bound<'py, PyAny>,
+    source_radii: &Bound<'py, PyAny>,
+    forces: &Bound<'py, PyAny>,
+    viscosity: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (t, tr) = read_beads(targets, target_radii, "targets", "target_radii")?;
+    let (s, sr) = read_beads(sources, source_radii, "sources", "source_radii")?;
+    let (f, _) = read_array(forces, "forces", &[Some(sr.len()), Some(3)])?;
+    let u = py
+        .detach(|| rpy::rpy_matvec_rect(&t, &tr, &s, &sr, &f, viscosity))
+        .map_err(to_py_err)?;
+    to_n3(py, u)
+}
+
+/// Scalar RPY coefficients `(f, g)` of the block `f I + g r̂r̂` for two distinct beads.
+#[pyfunction]
+#[pyo3(signature = (r, ai, aj, viscosity = 1.0))]
+fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> PyResult<(f64, f64)> {
+    for (name, v) in [("ai", ai), ("aj", aj), ("viscosity", viscosity)] {
+        crate::error::check_positive_scalar(name, v).map_err(to_py_err)?;
+    }
+    if !(r.is_finite() && r >= 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "r: must be finite and >= 0, got {r}"
+        )));
+    }
+    Ok(rpy::rpy_coefficients(r, ai, aj, viscosity))
+}
+
+/// A scene for the integrator (see `fiberrs/_core.pyi` for the documentation).
+#[pyclass(name = "System", module = "fiberrs._core", frozen)]
+struct PySystem {
+    inner: System,
+}
+
+fn float_list(obj: &Bound<'_, PyAny>, name: &str, n: usize) -> PyResult<Vec<f64>> {
+    let (v, _) = read_array(obj, name, &[Some(n)])?;
+    Ok(v)
+}
+
+impl PySystem {
+    fn read_positions(&self, positions: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let (p, _) = read_array(
+            positions,
+            "positions",
+            &[Some(self.inner.n_fiber_beads()), Some(3)],
+        )?;
+        Ok(p)
+    }
+}
+
+#[pymethods]
+impl PySystem {
+    #[new]
+    #[pyo3(signature = (
+        fiber_n_beads, fiber_radius, bending_modulus, stretching_modulus, bead_force,
+        obstacle_positions = None, obstacle_radii = None, *, viscosity = 1.0,
+        repulsion_strength, cutoff_factor = 1.1, fiber_obstacle = true, fiber_fiber = true,
+        min_index_gap = 2, planar = false
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        fiber_n_beads: Vec<i64>,
+        fiber_radius: &Bound<'_, PyAny>,
+        bending_modulus: &Bound<'_, PyAny>,
+        stretching_modulus: &Bound<'_, PyAny>,
+        bead_force: &Bound<'_, PyAny>,
+        obstacle_positions: Option<&Bound<'_, PyAny>>,
+        obstacle_radii: Option<&Bound<'_, PyAny>>,
+        viscosity: f64,
+        repulsion_strength: f64,
+        cutoff_factor: f64,
+        fiber_obstacle: bool,
+        fiber_fiber: bool,
+        min_index_gap: i64,
+        planar: bool,
+    ) -> PyResult<Self> {
+        let nf = fiber_n_beads.len();
+        let radius = float_list(fiber_radius, "fiber_radius", nf)?;
+        let bend = float_list(bending_modulus, "bending_modulus", nf)?;
+        let stretch = float_list(stretching_modulus, "stretching_modulus", nf)?;
+        let (force, _) = read_array(bead_force, "bead_force", &[Some(nf), Some(3)])?;
+        let mut fibers = Vec::with_capacity(nf);
+        for k in 0..nf {
+            if fiber_n_beads[k] < 3 {
+                return Err(PyValueError::new_err(format!(
+                    "fiber_n_beads[{k}]: must be >= 3, got {}",
+                    fiber_n_beads[k]
+                )));
+            }
+            fibers.push(FiberSpec {
+                n_beads: fiber_n_beads[k] as usize,
+                elasticity: FiberElasticity {
+                    radius: radius[k],
+                    bending_modulus: bend[k],
+                    stretching_modulus: stretch[k],
+                },
+                bead_force: [force[3 * k], force[3 * k + 1], force[3 * k + 2]],
+            });
+        }
+        let (op, or) = match (obstacle_positions, obstacle_radii) {
+            (Some(p), Some(r)) => read_beads(p, r, "obstacle_positions", "obstacle_radii")?,
+            (None, None) => (Vec::new(), Vec::new()),
+            _ => {
+                return Err(PyValueError::new_err(
+                    "obstacle_positions/obstacle_radii: give both or neither",
+                ))
+            }
+        };
+        if min_index_gap < 1 {
+            return Err(PyValueError::new_err(format!(
+                "min_index_gap: must be >= 1, got {min_index_gap}"
+            )));
+        }
+        let cfg = SystemConfig {
+            fibers,
+            obstacle_positions: op,
+            obstacle_radii: or,
+            viscosity,
+            contact: ContactOptions {
+                repulsion: Repulsion {
+                    strength: repulsion_strength,
+                    cutoff_factor,
+                },
+                fiber_obstacle,
+                fiber_fiber,
+                min_index_gap: min_index_gap as usize,
+            },
+            planar,
+        };
+        let inner = py.detach(|| System::new(cfg)).map_err(to_py_err)?;
+        Ok(PySystem { inner })
+    }
+
+    /// `dy/dt` at state `y` (the signature scipy's `solve_ivp` calls).
+    fn rhs<'py>(
+        &self,
+        py: Python<'py>,
+        t: f64,
+        y: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let _ = t;
+        let n = self.inner.n_dof();
+        let mut out = vec![0.0; n];
+        if let Ok(arr) = y.cast::<PyArray1<f64>>() {
+            let ro = arr.readonly();
+            if let Ok(s) = ro.as_slice() {
+                self.inner.rhs(s, &mut out).map_err(to_py_err)?;
+                return Ok(PyArray1::from_vec(py, out));
+            }
+        }
+        let (v, _) = read_array(y, "y", &[Some(n)])?;
+        self.inner.rhs(&v, &mut out).map_err(to_py_err)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// Jacobian `≈ M_eff K` at state `y`, `(n_dof, n_dof)`.
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        t: f64,
+        y: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let _ = t;
+        let n = self.inner.n_dof();
+        let (v, _) = read_array(y, "y", &[Some(n)])?;
+        let inner = &self.inner;
+        let j = py.detach(|| inner.jacobian(&v)).map_err(to_py_err)?;
+        to_square(py, j, n)
+    }
+
+    /// Constrained fiber velocities `(N_F, 3)` at fiber positions `(N_F, 3)`.
+    fn velocities<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.read_positions(positions)?;
+        let inner = &self.inner;
+        let u = py.detach(|| inner.velocities(&p)).map_err(to_py_err)?;
+        to_n3(py, u)
+    }
+
+    /// `M_eff F` for arbitrary forces on the fiber beads.
+    fn mobility_product<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+        forces: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.read_positions(positions)?;
+        let (f, _) = read_array(
+            forces,
+            "forces",
+            &[Some(self.inner.n_fiber_beads()), Some(3)],
+        )?;
+        let inner = &self.inner;
+        let u = py
+            .detach(|| inner.mobility_product(&p, &f))
+            .map_err(to_py_err)?;
+        to_n3(py, u)
+    }
+
+    /// Dense effective mobility over the state components, `(n_dof, n_dof)`.
+    fn effective_mobility<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.read_positions(positions)?;
+        let inner = &self.inner;
+        let m = py
+            .detach(|| inner.effective_mobility(&p))
+            .map_err(to_py_err)?;
+        let n = m.nrows();
+        let mut out = vec![0.0; n * n];
+        for r in 0..n {
+            for c in 0..n {
+                out[r * n + c] = m[(r, c)];
+            }
+        }
+        to_square(py, out, n)
+    }
+
+    /// Force Jacobian `K = ∂F'/∂R`, dense `(3N_F, 3N_F)`.
+    fn force_jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let p = self.read_positions(positions)?;
+        let k = self.inner.force_jacobian(&p).map_err(to_py_err)?;
+        to_square(py, k.to_dense(), 3 * self.inner.n_fiber_beads())
+    }
+
+    /// Force breakdown: dict of `(N_F, 3)` arrays `stretching`, `bending`, `elastic`, `gravity`,
+    /// `repulsion`, `total`, and `(N_F,)` `repulsion_tangential`.
+    fn forces<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let p = self.read_positions(positions)?;
+        let b: system::ForceBreakdown = self.inner.force_breakdown(&p).map_err(to_py_err)?;
+        let elastic: Vec<f64> = b
+            .stretching
+            .iter()
+            .zip(&b.bending)
+            .map(|(a, c)| a + c)
+            .collect();
+        let total: Vec<f64> = (0..elastic.len())
+            .map(|i| elastic[i] + b.gravity[i] + b.repulsion[i])
+            .collect();
+        let d = PyDict::new(py);
+        d.set_item("stretching", to_n3(py, b.stretching)?)?;
+        d.set_item("bending", to_n3(py, b.bending)?)?;
+        d.set_item("elastic", to_n3(py, elastic)?)?;
+        d.set_item("gravity", to_n3(py, b.gravity)?)?;
+        d.set_item("repulsion", to_n3(py, b.repulsion)?)?;
+        d.set_item("total", to_n3(py, total)?)?;
+        d.set_item(
+            "repulsion_tangential",
+            PyArray1::from_vec(py, b.repulsion_tangential),
+        )?;
+        Ok(d)
+    }
+
+    /// Total potential `Φ` (elastic + repulsion + gravity).
+    fn energy(&self, positions: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let p = self.read_positions(positions)?;
+        self.inner.energy(&p).map_err(to_py_err)
+    }
+
+    /// `(n_pairs, min r/σ)` over the repelling pairs.
+    fn contact_report(&self, positions: &Bound<'_, PyAny>) -> PyResult<(usize, f64)> {
+        let p = self.read_positions(positions)?;
+        let r = self.inner.contact_report(&p).map_err(to_py_err)?;
+        Ok((r.n_pairs, r.min_distance_ratio))
+    }
+
+    /// State vector `(n_dof,)` from fiber positions `(N_F, 3)`.
+    fn state_from_positions<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let p = self.read_positions(positions)?;
+        Ok(PyArray1::from_vec(
+            py,
+            self.inner.state_from_positions(&p).map_err(to_py_err)?,
+        ))
+    }
+
+    /// Fiber positions `(N_F, 3)` from a state vector.
+    fn positions_from_state<'py>(
+        &self,
+        py: Python<'py>,
+        y: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (v, _) = read_array(y, "y", &[Some(self.inner.n_dof())])?;
+        let mut out = Vec::new();
+        self.inner
+            .positions_from_state(&v, &mut out)
+            .map_err(to_py_err)?;
+        to_n3(py, out)
+    }
+
+    #[getter]
+    fn n_dof(&self) -> usize {
+        self.inner.n_dof()
+    }
+    #[getter]
+    fn n_fiber_beads(&self) -> usize {
+        self.inner.n_fiber_beads()
+    }
+    #[getter]
+    fn n_obstacle_beads(&self) -> usize {
+        self.inner.n_obstacle_beads()
+    }
+    #[getter]
+    fn planar(&self) -> bool {
+        self.inner.planar()
+    }
+    #[getter]
+    fn fiber_offsets(&self) -> Vec<usize> {
+        self.inner.fiber_offsets().to_vec()
+    }
+    #[getter]
+    fn fiber_radii<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.fiber_radii())
+    }
+    #[getter]
+    fn obstacle_positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        to_n3(py, self.inner.obstacle().positions().to_vec())
+    }
+    #[getter]
+    fn obstacle_radii<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.obstacle().radii())
+    }
+    /// `(n_rhs, n_jacobian)` evaluations so far.
+    #[getter]
+    fn counters(&self) -> (u64, u64) {
+        self.inner.counters()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "System(n_fiber_beads={}, n_obstacle_beads={}, planar={})",
+            self.inner.n_fiber_beads(),
+            self.inner.n_obstacle_beads(),
+            self.inner.planar()
+        )
+    }
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(rpy_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(rpy_matvec, m)?)?;
+    m.add_function(wrap_pyfunction!(rpy_matvec_rect, m)?)?;
+    m.add_function(wrap_pyfunction!(rpy_coefficients, m)?)?;
+    m.add_class::<PySystem>()?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,671 @@
+//! Rotne–Prager–Yamakawa mobility for spheres of unequal radii (SPEC §1).
+//!
+//! Each 3×3 block is `M_ij = f(r) I + g(r) r̂ r̂` with `r = r_i − r_j`, following Zuk et al. 2014 and
+//! Wajnryb et al. 2013, in three regimes:
+//!
+//! * (I) `r > a_i + a_j`: `f = (1 + (a_i²+a_j²)/(3r²)) / (8πηr)`, `g = (1 − (a_i²+a_j²)/r²) / (8πηr)`;
+//! * (II) `|a_i − a_j| < r ≤ a_i + a_j`:
+//!   `f = [16r³(a_i+a_j) − ((a_i−a_j)² + 3r²)²] / (32 r³ · 6πη a_i a_j)`,
+//!   `g = 3((a_i−a_j)² − r²)² / (32 r³ · 6πη a_i a_j)`;
+//! * (III) `r ≤ |a_i − a_j|`: `f = 1/(6πη a_>)`, `g = 0`;
+//!
+//! and the self term `f = 1/(6πη a_i)`, `g = 0`. The mobility matrix is symmetric positive
+//! (semi-)definite for every configuration (definite unless two equal spheres coincide exactly).
+//!
+//! Positions, forces and velocities are flat row-major `[x0, y0, z0, x1, …]` slices.
+//!
+//! The matrix-free products never form the matrix. The symmetric product [`rpy_matvec`] evaluates
+//! each unordered pair once and applies it to both beads; work is split into row tiles whose size
+//! depends only on `N`, and the partial results are summed in tile order, so the result is
+//! bit-identical whatever the number of rayon threads.
+
+use std::f64::consts::PI;
+
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+
+use crate::error::{check_finite, check_positive, check_positive_scalar, FiberError, Result};
+
+/// Lanes of the far-field kernel (one AVX-512 register of f64).
+const LANES: usize = 8;
+/// Below this many pair interactions a product runs on the calling thread.
+const PARALLEL_PAIRS: usize = 200_000;
+/// Columns processed per cache block of the symmetric product.
+const COL_BLOCK: usize = 2048;
+
+/// Scalar coefficients `(f, g)` of the RPY block for two distinct beads at distance `r`
+/// (all three regimes, SPEC §1.1). Units: 1/(viscosity × length).
+#[inline]
+pub fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> (f64, f64) {
+    let sum = ai + aj;
+    let diff = ai - aj;
+    if r > sum {
+        let c = 1.0 / (8.0 * PI * viscosity * r);
+        let s = (ai * ai + aj * aj) / (r * r);
+        (c * (1.0 + s / 3.0), c * (1.0 - s))
+    } else if r > diff.abs() {
+        let c = 1.0 / (6.0 * PI * viscosity * ai * aj * 32.0 * r * r * r);
+        let q = diff * diff + 3.0 * r * r;
+        let p = diff * diff - r * r;
+        (c * (16.0 * r * r * r * sum - q * q), c * 3.0 * p * p)
+    } else {
+        (1.0 / (6.0 * PI * viscosity * ai.max(aj)), 0.0)
+    }
+}
+
+/// The 3×3 block `M_ij` for two distinct beads (`r_i`, `r_j` positions).
+pub fn rpy_block(ri: &[f64; 3], rj: &[f64; 3], ai: f64, aj: f64, viscosity: f64) -> Matrix3<f64> {
+    let d = Vector3::new(ri[0] - rj[0], ri[1] - rj[1], ri[2] - rj[2]);
+    let r = d.norm();
+    let (f, g) = rpy_coefficients(r, ai, aj, viscosity);
+    let mut m = Matrix3::identity() * f;
+    if g != 0.0 {
+        let e = d / r;
+        m += e * e.transpose() * g;
+    }
+    m
+}
+
+/// Self mobility `1/(6πηa)` of a bead of radius `a`.
+#[inline]
+pub fn self_mobility(a: f64, viscosity: f64) -> f64 {
+    1.0 / (6.0 * PI * viscosity * a)
+}
+
+/// Validates a bead set: `positions` of length 3N, `radii` of length N, finite, radii > 0.
+pub fn check_beads(
+    positions_name: &str,
+    positions: &[f64],
+    radii_name: &str,
+    radii: &[f64],
+) -> Result<()> {
+    if positions.len() != 3 * radii.len() {
+        return Err(FiberError::invalid(
+            positions_name,
+            format!(
+                "has {} coordinates but {radii_name} has {} entries; expected shape ({}, 3)",
+                positions.len(),
+                radii.len(),
+                radii.len()
+            ),
+        ));
+    }
+    check_finite(positions_name, positions)?;
+    check_positive(radii_name, radii)
+}
+
+/// Dense mobility matrix, row-major `(3N)×(3N)`, rows in parallel.
+pub fn rpy_matrix(positions: &[f64], radii: &[f64], viscosity: f64) -> Result<Vec<f64>> {
+    check_beads("positions", positions, "radii", radii)?;
+    check_positive_scalar("viscosity", viscosity)?;
+    let n = radii.len();
+    let dim = 3 * n;
+    crate::error::check_memory("dense RPY matrix", (dim * dim * 8) as u64)?;
+    let mut out = vec![0.0; dim * dim];
+    out.par_chunks_mut(3 * dim)
+        .enumerate()
+        .for_each(|(i, rows)| {
+            let ri = bead(positions, i);
+            for j in 0..n {
+                let m = if i == j {
+                    Matrix3::identity() * self_mobility(radii[i], viscosity)
+                } else {
+                    rpy_block(&ri, &bead(positions, j), radii[i], radii[j], viscosity)
+                };
+                for a in 0..3 {
+                    for b in 0..3 {
+                        rows[a * dim + 3 * j + b] = m[(a, b)];
+                    }
+                }
+            }
+        });
+    Ok(out)
+}
+
+#[inline]
+pub(crate) fn bead(flat: &[f64], i: usize) -> [f64; 3] {
+    [flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]]
+}
+
+/// Structure-of-arrays copy of a bead set and the forces on it, padded to a multiple of
+/// [`LANES`] with far-away, force-free dummy beads.
+#[derive(Clone, Debug, Default)]
+pub struct BeadSoa {
+    pub n: usize,
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub z: Vec<f64>,
+    pub a: Vec<f64>,
+    pub a2: Vec<f64>,
+    pub fx: Vec<f64>,
+    pub fy: Vec<f64>,
+    pub fz: Vec<f64>,
+}
+
+impl BeadSoa {
+    /// Fills from flat positions and radii (forces zero). Reuses the allocations.
+    pub fn set_positions(&mut self, positions: &[f64], radii: &[f64]) {
+        let n = radii.len();
+        let padded = n.div_ceil(LANES) * LANES;
+        self.n = n;
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.z,
+            &mut self.a,
+            &mut self.a2,
+        ] {
+            v.clear();
+            v.resize(padded, 0.0);
+        }
+        for v in [&mut self.fx, &mut self.fy, &mut self.fz] {
+            v.clear();
+            v.resize(padded, 0.0);
+        }
+        for i in 0..n {
+            self.x[i] = positions[3 * i];
+            self.y[i] = positions[3 * i + 1];
+            self.z[i] = positions[3 * i + 2];
+            self.a[i] = radii[i];
+            self.a2[i] = radii[i] * radii[i];
+        }
+        // Dummy beads: tiny, force-free, and far from everything (r² stays finite).
+        for i in n..padded {
+            self.x[i] = 1e100 * (1.0 + i as f64);
+            self.a[i] = 1e-300;
+        }
+    }
+
+    /// Sets the forces from a flat slice of length 3n.
+    pub fn set_forces(&mut self, forces: &[f64]) {
+        for i in 0..self.n {
+            self.fx[i] = forces[3 * i];
+            self.fy[i] = forces[3 * i + 1];
+            self.fz[i] = forces[3 * i + 2];
+        }
+    }
+
+    /// Bead set with positions, radii and forces.
+    pub fn new(positions: &[f64], radii: &[f64], forces: &[f64]) -> Self {
+        let mut s = BeadSoa::default();
+        s.set_positions(positions, radii);
+        s.set_forces(forces);
+        s
+    }
+}
+
+/// One target bead against a run of source beads `[j0, j1)` (a multiple of LANES long, except
+/// possibly at the end of the padded array). Returns the velocity of the target. When `sym` is
+/// set, also accumulates the reciprocal velocities of the sources (forces `fi` on the target) into
+/// `ux, uy, uz` (indexed from `j0`). `skip` is a source index to ignore (the target itself).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn row_kernel(
+    xi: [f64; 3],
+    fi: [f64; 3],
+    ai: f64,
+    src: &BeadSoa,
+    j0: usize,
+    j1: usize,
+    skip: usize,
+    viscosity: f64,
+    mut recip: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+) -> [f64; 3] {
+    let pref = 1.0 / (8.0 * PI * viscosity);
+    let ai2 = ai * ai;
+    let mut acc = [[0.0f64; LANES]; 3];
+    let mut tail = [0.0f64; 3];
+    let mut j = j0;
+    while j < j1 {
+        let len = (j1 - j).min(LANES);
+        if len < LANES {
+            // Remainder (only in unpadded subranges): scalar exact path.
+            for jj in j..j1 {
+                let u = pair_exact(
+                    xi,
+                    fi,
+                    ai,
+                    src,
+                    jj,
+                    skip,
+                    viscosity,
+                    recip.as_mut().map(|r| (jj - j0, r)),
+                );
+                tail[0] += u[0];
+                tail[1] += u[1];
+                tail[2] += u[2];
+            }
+            break;
+        }
+        let xs = &src.x[j..j + LANES];
+        let ys = &src.y[j..j + LANES];
+        let zs = &src.z[j..j + LANES];
+        let asr = &src.a[j..j + LANES];
+        let a2s = &src.a2[j..j + LANES];
+        let fxs = &src.fx[j..j + LANES];
+        let fys = &src.fy[j..j + LANES];
+        let fzs = &src.fz[j..j + LANES];
+        let mut near = [false; LANES];
+        let mut any_near = false;
+        let mut rx = [0.0; LANES];
+        let mut ry = [0.0; LANES];
+        let mut rz = [0.0; LANES];
+        for l in 0..LANES {
+            let dx = xi[0] - xs[l];
+            let dy = xi[1] - ys[l];
+            let dz = xi[2] - zs[l];
+            let r2 = dx * dx + dy * dy + dz * dz;
+            let s = ai + asr[l];
+            let is_near = r2 <= s * s;
+            near[l] = is_near;
+            any_near |= is_near;
+            // Far field (regime I), masked to zero for near pairs.
+            let inv_r = 1.0 / r2.sqrt();
+            let inv_r2 = inv_r * inv_r;
+            let q = (ai2 + a2s[l]) * inv_r2;
+            let c = pref * inv_r;
+            let f = if is_near {
+                0.0
+            } else {
+                c * (1.0 + q * (1.0 / 3.0))
+            };
+            let gg = if is_near { 0.0 } else { c * (1.0 - q) * inv_r2 };
+            let dfj = dx * fxs[l] + dy * fys[l] + dz * fzs[l];
+            acc[0][l] += f * fxs[l] + gg * dfj * dx;
+            acc[1][l] += f * fys[l] + gg * dfj * dy;
+            acc[2][l] += f * fzs[l] + gg * dfj * dz;
+            let dfi = dx * fi[0] + dy * fi[1] + dz * fi[2];
+            rx[l] = f * fi[0] + gg * dfi * dx;
+            ry[l] = f * fi[1] + gg * dfi * dy;
+            rz[l] = f * fi[2] + gg * dfi * dz;
+        }
+        if let Some((ux, uy, uz)) = recip.as_mut() {
+            let o = j - j0;
+            for l in 0..LANES {
+                ux[o + l] += rx[l];
+                uy[o + l] += ry[l];
+                uz[o + l] += rz[l];
+            }
+        }
+        if any_near {
+            for (l, &is_near) in near.iter().enumerate() {
+                if is_near {
+                    let jj = j + l;
+                    let u = pair_exact(
+                        xi,
+                        fi,
+                        ai,
+                        src,
+                        jj,
+                        skip,
+                        viscosity,
+                        recip.as_mut().map(|r| (jj - j0, r)),
+                    );
+                    tail[0] += u[0];
+                    tail[1] += u[1];
+                    tail[2] += u[2];
+                }
+            }
+        }
+        j += LANES;
+    }
+    let mut out = tail;
+    for c in 0..3 {
+        out[c] += acc[c].iter().sum::<f64>();
+    }
+    out
+}
+
+/// Exact contribution of source `j` to target `i` (any regime); reciprocal part into `recip`.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn pair_exact(
+    xi: [f64; 3],
+    fi: [f64; 3],
+    ai: f64,
+    src: &BeadSoa,
+    j: usize,
+    skip: usize,
+    viscosity: f64,
+    recip: Option<(usize, &mut (&mut [f64], &mut [f64], &mut [f64]))>,
+) -> [f64; 3] {
+    if j == skip || j >= src.n {
+        return [0.0; 3];
+    }
+    let d = [xi[0] - src.x[j], xi[1] - src.y[j], xi[2] - src.z[j]];
+    let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let (f, g) = rpy_coefficients(r, ai, src.a[j], viscosity);
+    let gg = if g != 0.0 { g / (r * r) } else { 0.0 };
+    let fj = [src.fx[j], src.fy[j], src.fz[j]];
+    let dfj = d[0] * fj[0] + d[1] * fj[1] + d[2] * fj[2];
+    if let Some((o, (ux, uy, uz))) = recip {
+        let dfi = d[0] * fi[0] + d[1] * fi[1] + d[2] * fi[2];
+        ux[o] += f * fi[0] + gg * dfi * d[0];
+        uy[o] += f * fi[1] + gg * dfi * d[1];
+        uz[o] += f * fi[2] + gg * dfi * d[2];
+    }
+    [
+        f * fj[0] + gg * dfj * d[0],
+        f * fj[1] + gg * dfj * d[1],
+        f * fj[2] + gg * dfj * d[2],
+    ]
+}
+
+macro_rules! multiversion {
+    ($(#[$m:meta])* fn $name:ident / $avx:ident ( $($arg:ident : $ty:ty),* ) -> $ret:ty $body:block) => {
+        $(#[$m])*
+        #[inline(always)]
+        fn $name($($arg: $ty),*) -> $ret $body
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
+        fn $avx($($arg: $ty),*) -> $ret {
+            $name($($arg),*)
+        }
+    };
+}
+
+#[inline]
+fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512dq")
+            && std::is_x86_feature_detected!("avx512vl")
+            && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Rows per tile of the symmetric product: a function of `n` only (determinism).
+fn sym_tile_rows(n: usize) -> usize {
+    (n / 32).clamp(32, 1024).div_ceil(LANES) * LANES
+}
+
+multiversion! {
+    /// One row tile `[i0, i1)` of the symmetric product: pairs (i, j) with i in the tile and j > i.
+    /// `buf` receives velocities of beads `i0..n` (length 3·(n − i0), SoA blocks of n − i0).
+    #[allow(clippy::too_many_arguments)]
+    fn sym_tile / sym_tile_avx512(src: &BeadSoa, i0: usize, i1: usize, viscosity: f64, buf: &mut [f64]) -> () {
+        let padded = src.x.len();
+        let m = padded - i0;
+        let (bx, rest) = buf.split_at_mut(m);
+        let (by, bz) = rest.split_at_mut(m);
+        // Diagonal band: for each i, columns i+1 .. aligned start of the column blocks.
+        let band_end = (i1.div_ceil(LANES) * LANES).min(padded);
+        for i in i0..i1 {
+            let xi = [src.x[i], src.y[i], src.z[i]];
+            let fi = [src.fx[i], src.fy[i], src.fz[i]];
+            let ai = src.a[i];
+            let lo = i + 1;
+            if lo < band_end {
+                let o = lo - i0;
+                let u = row_kernel(xi, fi, ai, src, lo, band_end, i, viscosity,
+                    Some((&mut bx[o..], &mut by[o..], &mut bz[o..])));
+                bx[i - i0] += u[0];
+                by[i - i0] += u[1];
+                bz[i - i0] += u[2];
+            }
+        }
+        // Off-diagonal columns [band_end, padded) in cache blocks.
+        let mut c0 = band_end;
+        while c0 < padded {
+            let c1 = (c0 + COL_BLOCK).min(padded);
+            let o = c0 - i0;
+            for i in i0..i1 {
+                let xi = [src.x[i], src.y[i], src.z[i]];
+                let fi = [src.fx[i], src.fy[i], src.fz[i]];
+                let u = row_kernel(xi, fi, src.a[i], src, c0, c1, usize::MAX, viscosity,
+                    Some((&mut bx[o..], &mut by[o..], &mut bz[o..])));
+                bx[i - i0] += u[0];
+                by[i - i0] += u[1];
+                bz[i - i0] += u[2];
+            }
+            c0 = c1;
+        }
+    }
+}
+
+multiversion! {
+    /// Targets `[t0, t1)` of `tgt` against every source of `src` (no symmetry).
+    #[allow(clippy::too_many_arguments)]
+    fn rect_tile / rect_tile_avx512(tgt: &BeadSoa, src: &BeadSoa, t0: usize, t1: usize, viscosity: f64, skip_same: bool, out: &mut [f64]) -> () {
+        let padded = src.x.len();
+        for i in t0..t1 {
+            let xi = [tgt.x[i], tgt.y[i], tgt.z[i]];
+            let u = row_kernel(xi, [0.0; 3], tgt.a[i], src, 0, padded,
+                if skip_same { i } else { usize::MAX }, viscosity, None);
+            let o = 3 * (i - t0);
+            out[o] = u[0];
+            out[o + 1] = u[1];
+            out[o + 2] = u[2];
+        }
+    }
+}
+
+fn run_sym_tile(src: &BeadSoa, i0: usize, i1: usize, viscosity: f64, buf: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        unsafe { sym_tile_avx512(src, i0, i1, viscosity, buf) };
+        return;
+    }
+    sym_tile(src, i0, i1, viscosity, buf)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_rect_tile(
+    tgt: &BeadSoa,
+    src: &BeadSoa,
+    t0: usize,
+    t1: usize,
+    viscosity: f64,
+    skip_same: bool,
+    out: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        unsafe { rect_tile_avx512(tgt, src, t0, t1, viscosity, skip_same, out) };
+        return;
+    }
+    rect_tile(tgt, src, t0, t1, viscosity, skip_same, out)
+}
+
+/// Symmetric matrix-free product `U = M F` on a prepared bead set (self terms included).
+/// `out` has length 3n. Validation is the caller's job.
+pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
+    let n = src.n;
+    if n == 0 {
+        return;
+    }
+    let padded = src.x.len();
+    let tb = sym_tile_rows(n);
+    let starts: Vec<usize> = (0..n).step_by(tb).collect();
+    let work = |&i0: &usize| -> Vec<f64> {
+        let i1 = (i0 + tb).min(n);
+        let mut buf = vec![0.0; 3 * (padded - i0)];
+        run_sym_tile(src, i0, i1, viscosity, &mut buf);
+        buf
+    };
+    let bufs: Vec<Vec<f64>> = if n * n / 2 < PARALLEL_PAIRS {
+        starts.iter().map(work).collect()
+    } else {
+        starts.par_iter().map(work).collect()
+    };
+    // Fixed-order reduction: self term first, then tiles in order.
+    for i in 0..n {
+        let mu = self_mobility(src.a[i], viscosity);
+        out[3 * i] = mu * src.fx[i];
+        out[3 * i + 1] = mu * src.fy[i];
+        out[3 * i + 2] = mu * src.fz[i];
+    }
+    for (&i0, buf) in starts.iter().zip(&bufs) {
+        let m = padded - i0;
+        for j in i0..n {
+            let o = j - i0;
+            out[3 * j] += buf[o];
+            out[3 * j + 1] += buf[m + o];
+            out[3 * j + 2] += buf[2 * m + o];
+        }
+    }
+}
+
+/// Rectangular product `U_T = M_TS F_S` (velocities of targets from forces on sources), on
+/// prepared bead sets. With `same_set`, the targets are the sources and the self term is added.
+pub fn rect_matvec_soa(
+    tgt: &BeadSoa,
+    src: &BeadSoa,
+    viscosity: f64,
+    same_set: bool,
+    out: &mut [f64],
+) {
+    let nt = tgt.n;
+    if nt == 0 {
+        return;
+    }
+    const TGT_TILE: usize = 64;
+    let pairs = nt * src.n;
+    if pairs < PARALLEL_PAIRS {
+        run_rect_tile(tgt, src, 0, nt, viscosity, same_set, &mut out[..3 * nt]);
+    } else {
+        out[..3 * nt]
+            .par_chunks_mut(3 * TGT_TILE)
+            .enumerate()
+            .for_each(|(k, chunk)| {
+                let t0 = k * TGT_TILE;
+                let t1 = (t0 + TGT_TILE).min(nt);
+                run_rect_tile(tgt, src, t0, t1, viscosity, same_set, chunk);
+            });
+    }
+    if same_set {
+        for i in 0..nt {
+            let mu = self_mobility(src.a[i], viscosity);
+            out[3 * i] += mu * src.fx[i];
+            out[3 * i + 1] += mu * src.fy[i];
+            out[3 * i + 2] += mu * src.fz[i];
+        }
+    }
+}
+
+/// Matrix-free `U = M F` for one bead set (validated).
+pub fn rpy_matvec(
+    positions: &[f64],
+    radii: &[f64],
+    forces: &[f64],
+    viscosity: f64,
+) -> Result<Vec<f64>> {
+    check_beads("positions", positions, "radii", radii)?;
+    check_positive_scalar("viscosity", viscosity)?;
+    if forces.len() != positions.len() {
+        return Err(FiberError::invalid(
+            "forces",
+            format!(
+                "has {} entries; expected shape ({}, 3) like positions",
+                forces.len(),
+                radii.len()
+            ),
+        ));
+    }
+    check_finite("forces", forces)?;
+    let src = BeadSoa::new(positions, radii, forces);
+    let mut out = vec![0.0; positions.len()];
+    sym_matvec_soa(&src, viscosity, &mut out);
+    Ok(out)
+}
+
+/// Matrix-free rectangular product: velocities of `targets` due to `forces` on `sources`
+/// (`M_TS F_S`), without forming the block. Targets and sources are distinct bead sets.
+pub fn rpy_matvec_rect(
+    targets: &[f64],
+    target_radii: &[f64],
+    sources: &[f64],
+    source_radii: &[f64],
+    forces: &[f64],
+    viscosity: f64,
+) -> Result<Vec<f64>> {
+    check_beads("targets", targets, "target_radii", target_radii)?;
+    check_beads("sources", sources, "source_radii", source_radii)?;
+    check_positive_scalar("viscosity", viscosity)?;
+    if forces.len() != sources.len() {
+        return Err(FiberError::invalid(
+            "forces",
+            "must have the shape of sources",
+        ));
+    }
+    check_finite("forces", forces)?;
+    let tgt = BeadSoa::new(targets, target_radii, &vec![0.0; targets.len()]);
+    let src = BeadSoa::new(sources, source_radii, forces);
+    let mut out = vec![0.0; targets.len()];
+    rect_matvec_soa(&tgt, &src, viscosity, false, &mut out);
+    Ok(out)
+}
+
+/// Dense block `M_TS` (rows: `dt` components of each target, columns: `ds` components of each
+/// source; `dt`, `ds` ∈ {2, 3} select (x, y) or (x, y, z)), column-major into `out`
+/// (`ld` = leading dimension ≥ dt·n_t). Targets and sources are distinct bead sets.
+#[allow(clippy::too_many_arguments)]
+pub fn fill_block(
+    targets: &[f64],
+    target_radii: &[f64],
+    dt: usize,
+    sources: &[f64],
+    source_radii: &[f64],
+    ds: usize,
+    viscosity: f64,
+    out: &mut [f64],
+    ld: usize,
+) {
+    let nt = target_radii.len();
+    let ns = source_radii.len();
+    for j in 0..ns {
+        let rj = bead(sources, j);
+        for i in 0..nt {
+            let m = rpy_block(
+                &bead(targets, i),
+                &rj,
+                target_radii[i],
+                source_radii[j],
+                viscosity,
+            );
+            for b in 0..ds {
+                let col = (ds * j + b) * ld;
+                for a in 0..dt {
+                    out[col + dt * i + a] = m[(a, b)];
+                }
+            }
+        }
+    }
+}
+
+/// Dense symmetric self block of one bead set with `d` ∈ {2, 3} components per bead,
+/// column-major `(d·n)×(d·n)`.
+pub fn fill_self_block(
+    positions: &[f64],
+    radii: &[f64],
+    d: usize,
+    viscosity: f64,
+    out: &mut [f64],
+) {
+    let n = radii.len();
+    let ld = d * n;
+    for j in 0..n {
+        let rj = bead(positions, j);
+        for i in 0..n {
+            let m = if i == j {
+                Matrix3::identity() * self_mobility(radii[i], viscosity)
+            } else {
+                rpy_block(&bead(positions, i), &rj, radii[i], radii[j], viscosity)
+            };
+            for b in 0..d {
+                for a in 0..d {
+                    out[(d * j + b) * ld + d * i + a] = m[(a, b)];
+                }
+            }
+        }
+    }
+}

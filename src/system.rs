@@ -1,0 +1,666 @@
+//! A scene for the integrator: fibers, a fixed obstacle, contact law; the right-hand side
+//! `dR/dt = M_eff(R) F'(R)`, its Jacobian `≈ M_eff K` (SPEC §4.4) and force breakdowns.
+//!
+//! Fiber beads of all fibers are numbered consecutively. With `planar`, the state holds only
+//! `(x, y)` of each fiber bead (`z = 0`): exact when the obstacle is mirror-symmetric about the
+//! fiber plane (SPEC §4.2); the constructor checks that symmetry.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+
+use nalgebra::Vector3;
+
+use crate::constraint::ObstacleConstraint;
+use crate::contact::{CellGrid, Repulsion};
+use crate::elastic::{
+    add_bending_force, add_elastic_jacobian, add_stretching_force, bead_tangents, bending_energy,
+    stretching_energy, BlockJacobian, FiberElasticity,
+};
+use crate::error::{check_finite, check_positive_scalar, FiberError, Result};
+use crate::rpy::{bead, sym_matvec_soa, BeadSoa};
+
+/// One fiber of a scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FiberSpec {
+    /// Number of beads `N_F` (≥ 3).
+    pub n_beads: usize,
+    /// Radius and moduli.
+    pub elasticity: FiberElasticity,
+    /// External (gravity) force on each bead, e.g. `(0, −F^G/N_F, 0)`.
+    pub bead_force: [f64; 3],
+}
+
+/// Which bead pairs feel the repulsion (SPEC §3.2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactOptions {
+    pub repulsion: Repulsion,
+    /// Fiber–obstacle pairs.
+    pub fiber_obstacle: bool,
+    /// Fiber–fiber pairs (same fiber only when `|i − j| ≥ min_index_gap`).
+    pub fiber_fiber: bool,
+    /// Smallest index distance of same-fiber pairs that repel (≥ 1; the paper's code uses 2).
+    pub min_index_gap: usize,
+}
+
+/// Everything a [`System`] is built from.
+#[derive(Clone, Debug)]
+pub struct SystemConfig {
+    pub fibers: Vec<FiberSpec>,
+    pub obstacle_positions: Vec<f64>,
+    pub obstacle_radii: Vec<f64>,
+    pub viscosity: f64,
+    pub contact: ContactOptions,
+    pub planar: bool,
+}
+
+/// Per-bead force contributions (flat, 3 per fiber bead).
+#[derive(Clone, Debug, Default)]
+pub struct ForceBreakdown {
+    pub stretching: Vec<f64>,
+    pub bending: Vec<f64>,
+    pub gravity: Vec<f64>,
+    pub repulsion: Vec<f64>,
+    /// `F^R_i · τ̂_i`, the tangential (friction) part of the repulsion on each bead.
+    pub repulsion_tangential: Vec<f64>,
+}
+
+/// Closest approach among the repelling pairs of a configuration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactReport {
+    /// Number of pairs within the cutoff.
+    pub n_pairs: usize,
+    /// Smallest `r/σ` over all repelling pairs (infinity when none).
+    pub min_distance_ratio: f64,
+}
+
+#[derive(Default)]
+struct Workspace {
+    positions: Vec<f64>,
+    forces: Vec<f64>,
+    velocities: Vec<f64>,
+    fiber: BeadSoa,
+    obstacle: BeadSoa,
+    work: Vec<f64>,
+    fiber_work: Vec<f64>,
+}
+
+/// The fixed state of a simulation.
+pub struct System {
+    fibers: Vec<FiberSpec>,
+    offsets: Vec<usize>,
+    n_fiber: usize,
+    fiber_radii: Vec<f64>,
+    bead_forces: Vec<f64>,
+    obstacle: ObstacleConstraint,
+    grid: CellGrid,
+    contact: ContactOptions,
+    viscosity: f64,
+    planar: bool,
+    workspace: Mutex<Workspace>,
+    n_rhs: AtomicU64,
+    n_jac: AtomicU64,
+}
+
+impl std::fmt::Debug for System {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("System")
+            .field("n_fiber_beads", &self.n_fiber)
+            .field("n_obstacle_beads", &self.obstacle.n())
+            .field("planar", &self.planar)
+            .finish()
+    }
+}
+
+impl System {
+    /// Validates the configuration, factorizes the obstacle mobility and builds the grid.
+    pub fn new(cfg: SystemConfig) -> Result<Self> {
+        if cfg.fibers.is_empty() {
+            return Err(FiberError::invalid(
+                "fibers",
+                "at least one fiber is required",
+            ));
+        }
+        check_positive_scalar("viscosity", cfg.viscosity)?;
+        let rep = cfg.contact.repulsion;
+        if !(rep.strength.is_finite() && rep.strength >= 0.0) {
+            return Err(FiberError::invalid(
+                "repulsion_strength",
+                format!("must be finite and >= 0, got {}", rep.strength),
+            ));
+        }
+        if !(rep.cutoff_factor.is_finite() && rep.cutoff_factor > 1.0 && rep.cutoff_factor <= 3.0) {
+            return Err(FiberError::invalid(
+                "cutoff_factor",
+                format!("must be in (1, 3], got {}", rep.cutoff_factor),
+            ));
+        }
+        if cfg.contact.min_index_gap < 1 {
+            return Err(FiberError::invalid("min_index_gap", "must be >= 1, got 0"));
+        }
+        let mut offsets = Vec::with_capacity(cfg.fibers.len() + 1);
+        offsets.push(0);
+        let mut fiber_radii = Vec::new();
+        let mut bead_forces = Vec::new();
+        for (k, f) in cfg.fibers.iter().enumerate() {
+            if f.n_beads < 3 {
+                return Err(FiberError::invalid(
+                    format!("fibers[{k}].n_beads"),
+                    format!("must be >= 3, got {}", f.n_beads),
+                ));
+            }
+            let e = &f.elasticity;
+            check_positive_scalar(&format!("fibers[{k}].radius"), e.radius)?;
+            check_positive_scalar(&format!("fibers[{k}].bending_modulus"), e.bending_modulus)?;
+            check_positive_scalar(
+                &format!("fibers[{k}].stretching_modulus"),
+                e.stretching_modulus,
+            )?;
+            check_finite(&format!("fibers[{k}].bead_force"), &f.bead_force)?;
+            if cfg.planar && f.bead_force[2] != 0.0 {
+                return Err(FiberError::invalid(
+                    format!("fibers[{k}].bead_force"),
+                    "must have a zero z component in a planar system",
+                ));
+            }
+            fiber_radii.extend(std::iter::repeat_n(e.radius, f.n_beads));
+            for _ in 0..f.n_beads {
+                bead_forces.extend_from_slice(&f.bead_force);
+            }
+            offsets.push(offsets[k] + f.n_beads);
+        }
+        let n_fiber = fiber_radii.len();
+        let obstacle =
+            ObstacleConstraint::new(&cfg.obstacle_positions, &cfg.obstacle_radii, cfg.viscosity)?;
+        let max_fiber_radius = fiber_radii.iter().cloned().fold(0.0, f64::max);
+        let max_obstacle_radius = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
+        let grid = CellGrid::new(
+            &cfg.obstacle_positions,
+            rep.cutoff_factor * (max_fiber_radius + max_obstacle_radius),
+        );
+        if cfg.planar {
+            check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, &grid)?;
+        }
+        Ok(System {
+            fibers: cfg.fibers,
+            offsets,
+            n_fiber,
+            fiber_radii,
+            bead_forces,
+            obstacle,
+            grid,
+            contact: cfg.contact,
+            viscosity: cfg.viscosity,
+            planar: cfg.planar,
+            workspace: Mutex::new(Workspace::default()),
+            n_rhs: AtomicU64::new(0),
+            n_jac: AtomicU64::new(0),
+        })
+    }
+
+    /// Number of fiber beads over all fibers.
+    pub fn n_fiber_beads(&self) -> usize {
+        self.n_fiber
+    }
+
+    /// Number of obstacle beads.
+    pub fn n_obstacle_beads(&self) -> usize {
+        self.obstacle.n()
+    }
+
+    /// Components per fiber bead in the state (2 when planar, else 3).
+    pub fn dof_per_bead(&self) -> usize {
+        if self.planar {
+            2
+        } else {
+            3
+        }
+    }
+
+    /// Length of the state vector.
+    pub fn n_dof(&self) -> usize {
+        self.dof_per_bead() * self.n_fiber
+    }
+
+    /// Whether the state is planar.
+    pub fn planar(&self) -> bool {
+        self.planar
+    }
+
+    /// Radius of every fiber bead.
+    pub fn fiber_radii(&self) -> &[f64] {
+        &self.fiber_radii
+    }
+
+    /// Index of the first bead of each fiber, and the total at the end.
+    pub fn fiber_offsets(&self) -> &[usize] {
+        &self.offsets
+    }
+
+    /// The obstacle constraint.
+    pub fn obstacle(&self) -> &ObstacleConstraint {
+        &self.obstacle
+    }
+
+    /// Counts of `rhs` and `jacobian` evaluations so far.
+    pub fn counters(&self) -> (u64, u64) {
+        (
+            self.n_rhs.load(Ordering::Relaxed),
+            self.n_jac.load(Ordering::Relaxed),
+        )
+    }
+
+    /// Flat 3D positions from a state vector.
+    pub fn positions_from_state(&self, y: &[f64], out: &mut Vec<f64>) -> Result<()> {
+        if y.len() != self.n_dof() {
+            return Err(FiberError::invalid(
+                "y",
+                format!(
+                    "has length {}; expected {} (= {} fiber beads × {})",
+                    y.len(),
+                    self.n_dof(),
+                    self.n_fiber,
+                    self.dof_per_bead()
+                ),
+            ));
+        }
+        if let Some(k) = y.iter().position(|v| !v.is_finite()) {
+            return Err(FiberError::NonFinite {
+                what: "state y".into(),
+                detail: format!(
+                    " (entry {k} = {}, fiber bead {})",
+                    y[k],
+                    k / self.dof_per_bead()
+                ),
+            });
+        }
+        out.clear();
+        if self.planar {
+            for c in y.chunks_exact(2) {
+                out.extend_from_slice(&[c[0], c[1], 0.0]);
+            }
+        } else {
+            out.extend_from_slice(y);
+        }
+        Ok(())
+    }
+
+    /// State vector from flat 3D positions (drops z when planar; z must then be 0).
+    pub fn state_from_positions(&self, positions: &[f64]) -> Result<Vec<f64>> {
+        self.check_positions(positions)?;
+        if self.planar {
+            if let Some(i) = (0..self.n_fiber).find(|&i| positions[3 * i + 2] != 0.0) {
+                return Err(FiberError::invalid(
+                    "positions",
+                    format!(
+                        "fiber bead {i} has z = {}; a planar system needs z = 0",
+                        positions[3 * i + 2]
+                    ),
+                ));
+            }
+            Ok(positions
+                .chunks_exact(3)
+                .flat_map(|c| [c[0], c[1]])
+                .collect())
+        } else {
+            Ok(positions.to_vec())
+        }
+    }
+
+    fn check_positions(&self, positions: &[f64]) -> Result<()> {
+        if positions.len() != 3 * self.n_fiber {
+            return Err(FiberError::invalid(
+                "positions",
+                format!(
+                    "has {} coordinates; expected shape ({}, 3)",
+                    positions.len(),
+                    self.n_fiber
+                ),
+            ));
+        }
+        check_finite("positions", positions)
+    }
+
+    fn fiber_slice<'a>(&self, positions: &'a [f64], k: usize) -> &'a [f64] {
+        &positions[3 * self.offsets[k]..3 * self.offsets[k + 1]]
+    }
+
+    /// Calls `visit(i, j_or_obstacle, d, a_i, a_j)` for every repelling pair, in a fixed order:
+    /// fiber–obstacle pairs (`Pair::Obstacle`) then fiber–fiber pairs (`Pair::Fiber(j)`, j > i).
+    fn for_each_contact(
+        &self,
+        positions: &[f64],
+        mut visit: impl FnMut(usize, Pair, &Vector3<f64>, f64, f64),
+    ) {
+        let rep = &self.contact.repulsion;
+        if self.contact.fiber_obstacle && self.obstacle.n() > 0 {
+            let opos = self.obstacle.positions();
+            let orad = self.obstacle.radii();
+            for i in 0..self.n_fiber {
+                let p = &positions[3 * i..3 * i + 3];
+                let ai = self.fiber_radii[i];
+                self.grid.for_each_near(p, |j| {
+                    let d = Vector3::new(
+                        p[0] - opos[3 * j],
+                        p[1] - opos[3 * j + 1],
+                        p[2] - opos[3 * j + 2],
+                    );
+                    let rc = rep.cutoff(ai, orad[j]);
+                    if d.norm_squared() < rc * rc {
+                        visit(i, Pair::Obstacle, &d, ai, orad[j]);
+                    }
+                });
+            }
+        }
+        if self.contact.fiber_fiber {
+            let gap = self.contact.min_index_gap;
+            for w in self.offsets.windows(2) {
+                for i in w[0]..w[1] {
+                    let pi = bead(positions, i);
+                    let ai = self.fiber_radii[i];
+                    for j in (i + gap).min(w[1])..self.n_fiber {
+                        let d = Vector3::new(
+                            pi[0] - positions[3 * j],
+                            pi[1] - positions[3 * j + 1],
+                            pi[2] - positions[3 * j + 2],
+                        );
+                        let rc = rep.cutoff(ai, self.fiber_radii[j]);
+                        if d.norm_squared() < rc * rc {
+                            visit(i, Pair::Fiber(j), &d, ai, self.fiber_radii[j]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds the repulsion on every fiber bead to `out`.
+    pub fn add_repulsion_force(&self, positions: &[f64], out: &mut [f64]) {
+        let rep = self.contact.repulsion;
+        self.for_each_contact(positions, |i, pair, d, ai, aj| {
+            let f = rep.force(d, ai, aj);
+            for c in 0..3 {
+                out[3 * i + c] += f[c];
+            }
+            if let Pair::Fiber(j) = pair {
+                for c in 0..3 {
+                    out[3 * j + c] -= f[c];
+                }
+            }
+        });
+    }
+
+    /// Number of repelling pairs and the closest approach `min r/σ`.
+    pub fn contact_report(&self, positions: &[f64]) -> Result<ContactReport> {
+        self.check_positions(positions)?;
+        let mut rep = ContactReport {
+            n_pairs: 0,
+            min_distance_ratio: f64::INFINITY,
+        };
+        self.for_each_contact(positions, |_, _, d, ai, aj| {
+            rep.n_pairs += 1;
+            rep.min_distance_ratio = rep.min_distance_ratio.min(d.norm() / (ai + aj));
+        });
+        Ok(rep)
+    }
+
+    /// Total force `F' = F^G + F^E + F^R` on the fiber beads, into `out` (length 3N_F).
+    fn total_force(&self, positions: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.extend_from_slice(&self.bead_forces);
+        for (k, f) in self.fibers.iter().enumerate() {
+            let p = self.fiber_slice(positions, k);
+            let o = &mut out[3 * self.offsets[k]..3 * self.offsets[k + 1]];
+            add_stretching_force(p, &f.elasticity, o);
+            add_bending_force(p, &f.elasticity, o);
+        }
+        self.add_repulsion_force(positions, out);
+        if self.planar {
+            for i in 0..self.n_fiber {
+                out[3 * i + 2] = 0.0;
+            }
+        }
+    }
+
+    /// Every force contribution separately.
+    pub fn force_breakdown(&self, positions: &[f64]) -> Result<ForceBreakdown> {
+        self.check_positions(positions)?;
+        let n3 = 3 * self.n_fiber;
+        let mut b = ForceBreakdown {
+            stretching: vec![0.0; n3],
+            bending: vec![0.0; n3],
+            gravity: self.bead_forces.clone(),
+            repulsion: vec![0.0; n3],
+            repulsion_tangential: vec![0.0; self.n_fiber],
+        };
+        let mut tangents = vec![0.0; n3];
+        for (k, f) in self.fibers.iter().enumerate() {
+            let p = self.fiber_slice(positions, k);
+            let r = 3 * self.offsets[k]..3 * self.offsets[k + 1];
+            add_stretching_force(p, &f.elasticity, &mut b.stretching[r.clone()]);
+            add_bending_force(p, &f.elasticity, &mut b.bending[r.clone()]);
+            bead_tangents(p, &mut tangents[r]);
+        }
+        self.add_repulsion_force(positions, &mut b.repulsion);
+        for i in 0..self.n_fiber {
+            b.repulsion_tangential[i] = (0..3)
+                .map(|c| b.repulsion[3 * i + c] * tangents[3 * i + c])
+                .sum();
+        }
+        Ok(b)
+    }
+
+    /// Total potential `Φ = E^S + E^B + Σφ − Σ F^G·r` (SPEC §4.3); it never increases in time.
+    pub fn energy(&self, positions: &[f64]) -> Result<f64> {
+        self.check_positions(positions)?;
+        let mut e = 0.0;
+        for (k, f) in self.fibers.iter().enumerate() {
+            let p = self.fiber_slice(positions, k);
+            e += stretching_energy(p, &f.elasticity) + bending_energy(p, &f.elasticity);
+        }
+        let rep = self.contact.repulsion;
+        self.for_each_contact(positions, |_, _, d, ai, aj| e += rep.potential(d, ai, aj));
+        e -= positions
+            .iter()
+            .zip(&self.bead_forces)
+            .map(|(r, f)| r * f)
+            .sum::<f64>();
+        Ok(e)
+    }
+
+    /// `U_F = M_eff F_F` for given fiber forces (flat 3N_F) at given positions, into `ws`.
+    fn apply_mobility(&self, positions: &[f64], forces: &[f64], ws: &mut Workspace) {
+        let n3 = 3 * self.n_fiber;
+        ws.fiber.set_positions(positions, &self.fiber_radii);
+        ws.fiber.set_forces(forces);
+        ws.velocities.clear();
+        ws.velocities.resize(n3, 0.0);
+        sym_matvec_soa(&ws.fiber, self.viscosity, &mut ws.velocities);
+        self.obstacle.subtract_correction(
+            &ws.fiber,
+            &mut ws.velocities,
+            &mut ws.work,
+            &mut ws.obstacle,
+            &mut ws.fiber_work,
+        );
+    }
+
+    fn with_workspace<T>(&self, f: impl FnOnce(&mut Workspace) -> T) -> T {
+        match self.workspace.try_lock() {
+            Ok(mut ws) => f(&mut ws),
+            Err(_) => f(&mut Workspace::default()),
+        }
+    }
+
+    /// Constrained fiber velocities `U_F = M_eff F'` (flat 3N_F) at a configuration.
+    pub fn velocities(&self, positions: &[f64]) -> Result<Vec<f64>> {
+        self.check_positions(positions)?;
+        self.with_workspace(|ws| {
+            let mut forces = std::mem::take(&mut ws.forces);
+            self.total_force(positions, &mut forces);
+            self.apply_mobility(positions, &forces, ws);
+            ws.forces = forces;
+            Ok(ws.velocities.clone())
+        })
+    }
+
+    /// `U_F = M_eff F` for arbitrary fiber forces `F` (flat 3N_F).
+    pub fn mobility_product(&self, positions: &[f64], forces: &[f64]) -> Result<Vec<f64>> {
+        self.check_positions(positions)?;
+        if forces.len() != positions.len() {
+            return Err(FiberError::invalid(
+                "forces",
+                format!("expected shape ({}, 3)", self.n_fiber),
+            ));
+        }
+        check_finite("forces", forces)?;
+        self.with_workspace(|ws| {
+            self.apply_mobility(positions, forces, ws);
+            Ok(ws.velocities.clone())
+        })
+    }
+
+    /// Right-hand side `dy/dt` for the state `y`, into `out` (length n_dof).
+    pub fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()> {
+        self.n_rhs.fetch_add(1, Ordering::Relaxed);
+        self.with_workspace(|ws| {
+            let mut pos = std::mem::take(&mut ws.positions);
+            let mut forces = std::mem::take(&mut ws.forces);
+            let r = self.positions_from_state(y, &mut pos);
+            if r.is_ok() {
+                self.total_force(&pos, &mut forces);
+                self.apply_mobility(&pos, &forces, ws);
+            }
+            ws.positions = pos;
+            ws.forces = forces;
+            r?;
+            let d = self.dof_per_bead();
+            for i in 0..self.n_fiber {
+                for c in 0..d {
+                    out[d * i + c] = ws.velocities[3 * i + c];
+                }
+            }
+            if let Some(k) = out.iter().position(|v| !v.is_finite()) {
+                return Err(FiberError::NonFinite {
+                    what: "fiber velocity".into(),
+                    detail: format!(" (state entry {k}, fiber bead {})", k / d),
+                });
+            }
+            Ok(())
+        })
+    }
+
+    /// Force Jacobian `K = ∂F'/∂R` in block form (3×3 blocks over fiber beads).
+    pub fn force_jacobian(&self, positions: &[f64]) -> Result<BlockJacobian> {
+        self.check_positions(positions)?;
+        let mut jac = BlockJacobian::new(self.n_fiber);
+        for (k, f) in self.fibers.iter().enumerate() {
+            add_elastic_jacobian(
+                self.fiber_slice(positions, k),
+                &f.elasticity,
+                self.offsets[k],
+                &mut jac,
+            );
+        }
+        let rep = self.contact.repulsion;
+        self.for_each_contact(positions, |i, pair, d, ai, aj| {
+            let m = rep.jacobian(d, ai, aj);
+            jac.add(i, i, &m);
+            if let Pair::Fiber(j) = pair {
+                jac.add(j, j, &m);
+                jac.add(i, j, &(-m));
+                jac.add(j, i, &(-m));
+            }
+        });
+        Ok(jac)
+    }
+
+    /// Dense effective mobility over the state components (column-major n_dof²).
+    pub fn effective_mobility(&self, positions: &[f64]) -> Result<faer::Mat<f64>> {
+        self.check_positions(positions)?;
+        self.obstacle
+            .effective_mobility(positions, &self.fiber_radii, self.dof_per_bead())
+    }
+
+    /// Jacobian `∂(dy/dt)/∂y ≈ M_eff K` (the ∂M/∂R term is neglected, SPEC §4.4); row-major
+    /// `n_dof × n_dof`.
+    pub fn jacobian(&self, y: &[f64]) -> Result<Vec<f64>> {
+        self.n_jac.fetch_add(1, Ordering::Relaxed);
+        let mut pos = Vec::new();
+        self.positions_from_state(y, &mut pos)?;
+        let meff = self.effective_mobility(&pos)?;
+        let k = self.force_jacobian(&pos)?;
+        let d = self.dof_per_bead();
+        let m = self.n_dof();
+        // J (column-major in `jt`, i.e. jt[c*m + r] = J[r][c]).
+        let mut jt = vec![0.0; m * m];
+        for (i, j, blk) in k.blocks() {
+            for b in 0..d {
+                let dst = &mut jt[(d * j + b) * m..(d * j + b + 1) * m];
+                for a in 0..d {
+                    let kab = blk[(a, b)];
+                    if kab == 0.0 {
+                        continue;
+                    }
+                    let src = meff.col(d * i + a);
+                    for (r, v) in dst.iter_mut().enumerate() {
+                        *v += src[r] * kab;
+                    }
+                }
+            }
+        }
+        let mut out = vec![0.0; m * m];
+        for c in 0..m {
+            for r in 0..m {
+                out[r * m + c] = jt[c * m + r];
+            }
+        }
+        if out.iter().any(|v| !v.is_finite()) {
+            return Err(FiberError::NonFinite {
+                what: "Jacobian".into(),
+                detail: String::new(),
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// The partner of a fiber bead in a repelling pair.
+#[derive(Clone, Copy, Debug)]
+enum Pair {
+    Obstacle,
+    Fiber(usize),
+}
+
+/// Checks that the obstacle bead set is mirror-symmetric about `z = 0` (needed for the exact
+/// planar reduction).
+fn check_mirror_symmetric(positions: &[f64], radii: &[f64], grid: &CellGrid) -> Result<()> {
+    let n = radii.len();
+    for i in 0..n {
+        let p = [
+            positions[3 * i],
+            positions[3 * i + 1],
+            -positions[3 * i + 2],
+        ];
+        let tol = 1e-9 * radii[i];
+        let mut found = false;
+        grid.for_each_near(&p, |j| {
+            let d2 = (0..3)
+                .map(|c| (positions[3 * j + c] - p[c]).powi(2))
+                .sum::<f64>();
+            if d2 <= tol * tol && (radii[j] - radii[i]).abs() <= tol {
+                found = true;
+            }
+        });
+        if !found {
+            return Err(FiberError::invalid(
+                "planar",
+                format!(
+                    "the obstacle is not mirror-symmetric about z = 0 (bead {i} at z = {} has no mirror image); \
+                     use planar = false or a symmetric obstacle (odd n_rings centred on the fiber plane)",
+                    positions[3 * i + 2]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
