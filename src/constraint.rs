@@ -40,7 +40,10 @@ pub struct ObstacleConstraint {
     radii: Vec<f64>,
     viscosity: f64,
     soa: BeadSoa,
-    /// Lower Cholesky factor `L` of `M_OO` (3N_O × 3N_O).
+    /// Components per obstacle bead in the constraint: 3, or 2 for a single slice in the fiber
+    /// plane with in-plane forces only (the z rows then decouple exactly).
+    dof: usize,
+    /// Lower Cholesky factor `L` of `M_OO` (dof·N_O square).
     factor: Mat<f64>,
 }
 
@@ -55,10 +58,24 @@ impl ObstacleConstraint {
     /// Assembles `M_OO` and factorizes it. Refuses (with the size needed) a matrix that would
     /// not fit in memory, and a matrix that is not positive definite.
     pub fn new(positions: &[f64], radii: &[f64], viscosity: f64) -> Result<Self> {
+        Self::with_planar_forces(positions, radii, viscosity, false)
+    }
+
+    /// As [`ObstacleConstraint::new`]; with `planar_forces` (all fiber forces in the plane
+    /// `z = 0`) and every obstacle bead in that plane, only the in-plane components are kept:
+    /// the out-of-plane rows of `M_OO` and `M_OF` then vanish exactly.
+    pub fn with_planar_forces(
+        positions: &[f64],
+        radii: &[f64],
+        viscosity: f64,
+        planar_forces: bool,
+    ) -> Result<Self> {
         check_beads("obstacle_positions", positions, "obstacle_radii", radii)?;
         check_positive_scalar("viscosity", viscosity)?;
         let n = radii.len();
-        let dim = 3 * n;
+        let in_plane = positions.chunks_exact(3).all(|p| p[2] == 0.0);
+        let d = if planar_forces && in_plane { 2 } else { 3 };
+        let dim = d * n;
         check_memory(
             &format!("factorizing the obstacle mobility of {n} beads ({dim}×{dim} doubles)"),
             factorization_bytes(n),
@@ -66,7 +83,7 @@ impl ObstacleConstraint {
         let mut m = Mat::<f64>::zeros(dim, dim);
         if n > 0 {
             let mut buf = vec![0.0; dim * dim];
-            fill_self_block(positions, radii, 3, viscosity, &mut buf);
+            fill_self_block(positions, radii, d, viscosity, &mut buf);
             copy_col_major(&buf, &mut m);
             drop(buf);
             let par = factorization_par();
@@ -104,6 +121,7 @@ impl ObstacleConstraint {
             radii: radii.to_vec(),
             viscosity,
             soa,
+            dof: d,
             factor: m,
         })
     }
@@ -128,7 +146,12 @@ impl ObstacleConstraint {
         &self.soa
     }
 
-    /// Solves `M_OO x = b` in place (`b` of length 3N_O).
+    /// Components per obstacle bead kept in the constraint (2 or 3).
+    pub fn dof(&self) -> usize {
+        self.dof
+    }
+
+    /// Solves `M_OO x = b` in place (`b` of length dof·N_O).
     pub fn solve_in_place(&self, b: &mut [f64]) {
         let dim = b.len();
         if dim == 0 {
@@ -158,7 +181,21 @@ impl ObstacleConstraint {
         // v_O = M_OF F_F
         rect_matvec_soa(&self.soa, fiber, self.viscosity, false, work);
         // w = M_OO⁻¹ v_O: the (negated) obstacle force that keeps U_O = 0.
-        self.solve_in_place(work);
+        if self.dof == 2 {
+            // Compress to (x, y) in place, solve, expand back (z multipliers vanish).
+            for i in 0..no {
+                work[2 * i] = work[3 * i];
+                work[2 * i + 1] = work[3 * i + 1];
+            }
+            self.solve_in_place(&mut work[..2 * no]);
+            for i in (0..no).rev() {
+                work[3 * i + 2] = 0.0;
+                work[3 * i + 1] = work[2 * i + 1];
+                work[3 * i] = work[2 * i];
+            }
+        } else {
+            self.solve_in_place(work);
+        }
         if obstacle_work.n != no {
             *obstacle_work = self.soa.clone();
         }
@@ -182,9 +219,15 @@ impl ObstacleConstraint {
         let nf = fiber_radii.len();
         let m = d * nf;
         let no = self.n();
+        if d == 3 && self.dof == 2 {
+            return Err(FiberError::invalid(
+                "d",
+                "this obstacle constraint keeps in-plane components only; use d = 2",
+            ));
+        }
         check_memory(
             "the dense effective mobility for the Jacobian",
-            ((m * m + 3 * no * m) * 8) as u64,
+            ((m * m + self.dof * no * m) * 8) as u64,
         )?;
         let mut meff = Mat::<f64>::zeros(m, m);
         {

@@ -185,7 +185,7 @@ impl PySystem {
         fiber_n_beads, fiber_radius, bending_modulus, stretching_modulus, bead_force,
         obstacle_positions = None, obstacle_radii = None, *, viscosity = 1.0,
         repulsion_strength, cutoff_factor = 1.1, fiber_obstacle = true, fiber_fiber = true,
-        min_index_gap = 2, planar = false
+        min_index_gap = 2, planar = false, mobility_reuse_distance = 0.0
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -204,6 +204,7 @@ impl PySystem {
         fiber_fiber: bool,
         min_index_gap: i64,
         planar: bool,
+        mobility_reuse_distance: f64,
     ) -> PyResult<Self> {
         let nf = fiber_n_beads.len();
         let radius = float_list(fiber_radius, "fiber_radius", nf)?;
@@ -257,6 +258,7 @@ impl PySystem {
                 min_index_gap: min_index_gap as usize,
             },
             planar,
+            mobility_reuse_distance,
         };
         let inner = py.detach(|| System::new(cfg)).map_err(to_py_err)?;
         Ok(PySystem { inner })

@@ -358,7 +358,7 @@ macro_rules! multiversion {
         fn $name($($arg: $ty),*) -> $ret $body
 
         #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+        #[target_feature(enable = "avx2,fma")]
         #[allow(clippy::too_many_arguments)]
         fn $avx($($arg: $ty),*) -> $ret {
             $name($($arg),*)
@@ -366,35 +366,46 @@ macro_rules! multiversion {
     };
 }
 
-#[inline]
-fn has_avx512() -> bool {
+/// Which kernel the products use on this CPU (detected once; the branch is cheap).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    Portable,
     #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx512f")
-            && std::is_x86_feature_detected!("avx512dq")
-            && std::is_x86_feature_detected!("avx512vl")
-            && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
-/// Rows per tile of the symmetric product: a function of `n` only (determinism).
+#[inline]
+fn isa() -> Isa {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx2")
+            && std::is_x86_feature_detected!("fma")
+        {
+            return Isa::Avx512;
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return Isa::Avx2;
+        }
+    }
+    Isa::Portable
+}
+
+/// Rows per tile of the symmetric product: a function of `n` only (determinism). A multiple of
+/// 32, so tiles start on a lane boundary and split evenly into register blocks.
 fn sym_tile_rows(n: usize) -> usize {
-    (n / 32).clamp(32, 1024).div_ceil(LANES) * LANES
+    (n / 32).clamp(64, 1024).div_ceil(32) * 32
 }
 
 multiversion! {
-    /// One row tile `[i0, i1)` of the symmetric product: pairs (i, j) with i in the tile and j > i.
-    /// `buf` receives velocities of beads `i0..n` (length 3·(n − i0), SoA blocks of n − i0).
+    /// Portable version of one row tile `[i0, i1)` of the symmetric product: pairs (i, j) with i
+    /// in the tile and j > i. `bx, by, bz` receive velocities of beads `base..padded`
+    /// (index `j − base`), `base ≤ i0`.
     #[allow(clippy::too_many_arguments)]
-    fn sym_tile / sym_tile_avx512(src: &BeadSoa, i0: usize, i1: usize, viscosity: f64, buf: &mut [f64]) -> () {
+    fn sym_tile / sym_tile_avx2(src: &BeadSoa, i0: usize, i1: usize, viscosity: f64, base: usize, bx: &mut [f64], by: &mut [f64], bz: &mut [f64]) -> () {
         let padded = src.x.len();
-        let m = padded - i0;
-        let (bx, rest) = buf.split_at_mut(m);
-        let (by, bz) = rest.split_at_mut(m);
         // Diagonal band: for each i, columns i+1 .. aligned start of the column blocks.
         let band_end = (i1.div_ceil(LANES) * LANES).min(padded);
         for i in i0..i1 {
@@ -403,27 +414,27 @@ multiversion! {
             let ai = src.a[i];
             let lo = i + 1;
             if lo < band_end {
-                let o = lo - i0;
+                let o = lo - base;
                 let u = row_kernel(xi, fi, ai, src, lo, band_end, i, viscosity,
                     Some((&mut bx[o..], &mut by[o..], &mut bz[o..])));
-                bx[i - i0] += u[0];
-                by[i - i0] += u[1];
-                bz[i - i0] += u[2];
+                bx[i - base] += u[0];
+                by[i - base] += u[1];
+                bz[i - base] += u[2];
             }
         }
         // Off-diagonal columns [band_end, padded) in cache blocks.
         let mut c0 = band_end;
         while c0 < padded {
             let c1 = (c0 + COL_BLOCK).min(padded);
-            let o = c0 - i0;
+            let o = c0 - base;
             for i in i0..i1 {
                 let xi = [src.x[i], src.y[i], src.z[i]];
                 let fi = [src.fx[i], src.fy[i], src.fz[i]];
                 let u = row_kernel(xi, fi, src.a[i], src, c0, c1, usize::MAX, viscosity,
                     Some((&mut bx[o..], &mut by[o..], &mut bz[o..])));
-                bx[i - i0] += u[0];
-                by[i - i0] += u[1];
-                bz[i - i0] += u[2];
+                bx[i - base] += u[0];
+                by[i - base] += u[1];
+                bz[i - base] += u[2];
             }
             c0 = c1;
         }
@@ -431,9 +442,9 @@ multiversion! {
 }
 
 multiversion! {
-    /// Targets `[t0, t1)` of `tgt` against every source of `src` (no symmetry).
+    /// Portable version: targets `[t0, t1)` of `tgt` against every source of `src` (no symmetry).
     #[allow(clippy::too_many_arguments)]
-    fn rect_tile / rect_tile_avx512(tgt: &BeadSoa, src: &BeadSoa, t0: usize, t1: usize, viscosity: f64, skip_same: bool, out: &mut [f64]) -> () {
+    fn rect_tile / rect_tile_avx2(tgt: &BeadSoa, src: &BeadSoa, t0: usize, t1: usize, viscosity: f64, skip_same: bool, out: &mut [f64]) -> () {
         let padded = src.x.len();
         for i in t0..t1 {
             let xi = [tgt.x[i], tgt.y[i], tgt.z[i]];
@@ -447,14 +458,441 @@ multiversion! {
     }
 }
 
-fn run_sym_tile(src: &BeadSoa, i0: usize, i1: usize, viscosity: f64, buf: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx512() {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
-        unsafe { sym_tile_avx512(src, i0, i1, viscosity, buf) };
-        return;
+/// Explicit AVX-512 kernels (x86_64, selected at run time).
+///
+/// Same arithmetic plan as the portable kernel, but: `1/r` from `vrsqrt14pd` (relative error
+/// < 2⁻¹⁴) refined by two Newton steps (error ~1e-16, far below the 1e-12 tolerance of the
+/// products); near pairs (`r ≤ a_i + a_j`, regimes II/III, and the self pair) are masked out of
+/// the vector path and evaluated by the scalar [`pair_exact`]; `R` target rows share each
+/// chunk of 8 sources (and, in the symmetric product, one load/store of the sources'
+/// reciprocal velocities); columns are blocked so that a block's sources and reciprocal
+/// velocities stay in L1.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::{pair_exact, BeadSoa, LANES, PI};
+
+    /// Target rows per register block.
+    const R: usize = 4;
+    /// Columns per cache block of the off-diagonal part of the symmetric product: 8 source
+    /// arrays and 3 reciprocal-velocity arrays of 256 doubles (22 KiB).
+    const COL_BLOCK: usize = 256;
+
+    /// One target bead (scalars; broadcast at use).
+    #[derive(Clone, Copy)]
+    struct Row {
+        x: f64,
+        y: f64,
+        z: f64,
+        fx: f64,
+        fy: f64,
+        fz: f64,
+        a: f64,
+        a2: f64,
+        skip: usize,
     }
-    sym_tile(src, i0, i1, viscosity, buf)
+
+    #[inline(always)]
+    fn row(s: &BeadSoa, i: usize, with_force: bool, skip: usize) -> Row {
+        let (fx, fy, fz) = if with_force {
+            (s.fx[i], s.fy[i], s.fz[i])
+        } else {
+            (0.0, 0.0, 0.0)
+        };
+        Row {
+            x: s.x[i],
+            y: s.y[i],
+            z: s.z[i],
+            fx,
+            fy,
+            fz,
+            a: s.a[i],
+            a2: s.a2[i],
+            skip,
+        }
+    }
+
+    /// Eight consecutive sources.
+    struct Chunk {
+        x: __m512d,
+        y: __m512d,
+        z: __m512d,
+        a: __m512d,
+        a2: __m512d,
+        fx: __m512d,
+        fy: __m512d,
+        fz: __m512d,
+    }
+
+    /// Loads sources `j .. j+8`.
+    ///
+    /// # Safety
+    /// `j + 8 ≤ s.x.len()` (the padded length) and AVX-512F is available.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn load_chunk(s: &BeadSoa, j: usize) -> Chunk {
+        debug_assert!(j + LANES <= s.x.len());
+        unsafe {
+            Chunk {
+                x: _mm512_loadu_pd(s.x.as_ptr().add(j)),
+                y: _mm512_loadu_pd(s.y.as_ptr().add(j)),
+                z: _mm512_loadu_pd(s.z.as_ptr().add(j)),
+                a: _mm512_loadu_pd(s.a.as_ptr().add(j)),
+                a2: _mm512_loadu_pd(s.a2.as_ptr().add(j)),
+                fx: _mm512_loadu_pd(s.fx.as_ptr().add(j)),
+                fy: _mm512_loadu_pd(s.fy.as_ptr().add(j)),
+                fz: _mm512_loadu_pd(s.fz.as_ptr().add(j)),
+            }
+        }
+    }
+
+    /// Far-field (regime I) coefficients `f` and `g/r²` of one target against 8 sources,
+    /// zero outside `valid` and for near pairs; also returns the near mask (within `valid`).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn far_field(
+        dx: __m512d,
+        dy: __m512d,
+        dz: __m512d,
+        sum_a: __m512d,
+        sum_a2: __m512d,
+        pref: __m512d,
+        valid: __mmask8,
+    ) -> (__m512d, __m512d, __mmask8) {
+        let r2 = _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
+        let near = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(valid, r2, _mm512_mul_pd(sum_a, sum_a));
+        let far = valid & !near;
+        let three_halves = _mm512_set1_pd(1.5);
+        // 1/r: 14-bit estimate, two Newton steps y ← y (3/2 − r²/2 · y²).
+        let h = _mm512_mul_pd(r2, _mm512_set1_pd(0.5));
+        let y = _mm512_rsqrt14_pd(r2);
+        let y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(h, y), y, three_halves));
+        let y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(h, y), y, three_halves));
+        let inv_r2 = _mm512_mul_pd(y, y);
+        let c = _mm512_mul_pd(pref, y);
+        let cq = _mm512_mul_pd(c, _mm512_mul_pd(sum_a2, inv_r2));
+        let f = _mm512_maskz_fmadd_pd(far, cq, _mm512_set1_pd(1.0 / 3.0), c);
+        let gg = _mm512_maskz_mul_pd(far, _mm512_sub_pd(c, cq), inv_r2);
+        (f, gg, near)
+    }
+
+    /// Rows `rows` against columns `[c0, c1)` (multiples of 8, within the padded length) of the
+    /// symmetric product. Lanes outside `first_valid[k]` of the first chunk are skipped for row k.
+    /// Returns each row's velocity; adds the reciprocal velocities of the columns into
+    /// `bx, by, bz` (index `j − base`).
+    ///
+    /// # Safety
+    /// AVX-512F available; `c1 ≤ src.x.len()`; `base ≤ c0`; `b*.len() ≥ c1 − base`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sym_rows<const K: usize>(
+        src: &BeadSoa,
+        rows: &[Row; K],
+        c0: usize,
+        c1: usize,
+        first_valid: [u8; K],
+        viscosity: f64,
+        base: usize,
+        bx: &mut [f64],
+        by: &mut [f64],
+        bz: &mut [f64],
+    ) -> [[f64; 3]; K] {
+        debug_assert!(c1 <= src.x.len() && base <= c0 && bx.len() >= c1 - base);
+        debug_assert!(by.len() >= c1 - base && bz.len() >= c1 - base);
+        let pref = _mm512_set1_pd(1.0 / (8.0 * PI * viscosity));
+        let zero = _mm512_setzero_pd();
+        let mut acc = [[zero; 3]; K];
+        let mut tail = [[0.0f64; 3]; K];
+        let mut valid = first_valid;
+        let mut j = c0;
+        while j < c1 {
+            let s = unsafe { load_chunk(src, j) };
+            let o = j - base;
+            let (px, py, pz) = (
+                bx.as_mut_ptr().wrapping_add(o),
+                by.as_mut_ptr().wrapping_add(o),
+                bz.as_mut_ptr().wrapping_add(o),
+            );
+            let (mut ux, mut uy, mut uz) = unsafe {
+                (
+                    _mm512_loadu_pd(px),
+                    _mm512_loadu_pd(py),
+                    _mm512_loadu_pd(pz),
+                )
+            };
+            let mut near = [0u8; K];
+            for k in 0..K {
+                let r = &rows[k];
+                let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
+                let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
+                let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
+                let (f, gg, nm) = far_field(
+                    dx,
+                    dy,
+                    dz,
+                    _mm512_add_pd(_mm512_set1_pd(r.a), s.a),
+                    _mm512_add_pd(_mm512_set1_pd(r.a2), s.a2),
+                    pref,
+                    valid[k],
+                );
+                near[k] = nm;
+                let w = _mm512_mul_pd(
+                    gg,
+                    _mm512_fmadd_pd(dz, s.fz, _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx))),
+                );
+                acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
+                acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
+                acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
+                let (fxi, fyi, fzi) = (
+                    _mm512_set1_pd(r.fx),
+                    _mm512_set1_pd(r.fy),
+                    _mm512_set1_pd(r.fz),
+                );
+                let wi = _mm512_mul_pd(
+                    gg,
+                    _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
+                );
+                ux = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, ux));
+                uy = _mm512_fmadd_pd(wi, dy, _mm512_fmadd_pd(f, fyi, uy));
+                uz = _mm512_fmadd_pd(wi, dz, _mm512_fmadd_pd(f, fzi, uz));
+            }
+            unsafe {
+                _mm512_storeu_pd(px, ux);
+                _mm512_storeu_pd(py, uy);
+                _mm512_storeu_pd(pz, uz);
+            }
+            if near.iter().any(|&m| m != 0) {
+                let mut recip = (&mut *bx, &mut *by, &mut *bz);
+                for k in 0..K {
+                    let r = &rows[k];
+                    let mut m = near[k];
+                    while m != 0 {
+                        let jj = j + m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        let u = pair_exact(
+                            [r.x, r.y, r.z],
+                            [r.fx, r.fy, r.fz],
+                            r.a,
+                            src,
+                            jj,
+                            r.skip,
+                            viscosity,
+                            Some((jj - base, &mut recip)),
+                        );
+                        tail[k][0] += u[0];
+                        tail[k][1] += u[1];
+                        tail[k][2] += u[2];
+                    }
+                }
+            }
+            valid = [0xff; K];
+            j += LANES;
+        }
+        let mut out = tail;
+        for k in 0..K {
+            for c in 0..3 {
+                out[k][c] += _mm512_reduce_add_pd(acc[k][c]);
+            }
+        }
+        out
+    }
+
+    /// Rows `rows` against all sources of `src` (no reciprocal part).
+    ///
+    /// # Safety
+    /// AVX-512F available.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn rect_rows<const K: usize>(
+        src: &BeadSoa,
+        rows: &[Row; K],
+        viscosity: f64,
+    ) -> [[f64; 3]; K] {
+        let padded = src.x.len();
+        let pref = _mm512_set1_pd(1.0 / (8.0 * PI * viscosity));
+        let zero = _mm512_setzero_pd();
+        let mut acc = [[zero; 3]; K];
+        let mut tail = [[0.0f64; 3]; K];
+        let mut j = 0;
+        while j < padded {
+            let s = unsafe { load_chunk(src, j) };
+            let mut near = [0u8; K];
+            for k in 0..K {
+                let r = &rows[k];
+                let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
+                let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
+                let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
+                let (f, gg, nm) = far_field(
+                    dx,
+                    dy,
+                    dz,
+                    _mm512_add_pd(_mm512_set1_pd(r.a), s.a),
+                    _mm512_add_pd(_mm512_set1_pd(r.a2), s.a2),
+                    pref,
+                    0xff,
+                );
+                near[k] = nm;
+                let w = _mm512_mul_pd(
+                    gg,
+                    _mm512_fmadd_pd(dz, s.fz, _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx))),
+                );
+                acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
+                acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
+                acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
+            }
+            if near.iter().any(|&m| m != 0) {
+                for k in 0..K {
+                    let r = &rows[k];
+                    let mut m = near[k];
+                    while m != 0 {
+                        let jj = j + m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        let u = pair_exact(
+                            [r.x, r.y, r.z],
+                            [0.0; 3],
+                            r.a,
+                            src,
+                            jj,
+                            r.skip,
+                            viscosity,
+                            None,
+                        );
+                        tail[k][0] += u[0];
+                        tail[k][1] += u[1];
+                        tail[k][2] += u[2];
+                    }
+                }
+            }
+            j += LANES;
+        }
+        let mut out = tail;
+        for k in 0..K {
+            for c in 0..3 {
+                out[k][c] += _mm512_reduce_add_pd(acc[k][c]);
+            }
+        }
+        out
+    }
+
+    /// AVX-512 version of [`super::sym_tile`] (same contract).
+    ///
+    /// # Safety
+    /// AVX-512F, AVX2 and FMA available.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn sym_tile(
+        src: &BeadSoa,
+        i0: usize,
+        i1: usize,
+        viscosity: f64,
+        base: usize,
+        bx: &mut [f64],
+        by: &mut [f64],
+        bz: &mut [f64],
+    ) {
+        let padded = src.x.len();
+        assert!(base <= i0 && i0 <= i1 && i1 <= src.n && padded % LANES == 0);
+        assert!(bx.len() >= padded - base && by.len() >= padded - base);
+        assert!(bz.len() >= padded - base);
+        // Diagonal band: row i against columns i+1 .. band_end, from the chunk holding i+1
+        // with the lanes j ≤ i masked off.
+        let band_end = (i1.div_ceil(LANES) * LANES).min(padded);
+        for i in i0..i1 {
+            let lo = i + 1;
+            if lo >= band_end {
+                continue;
+            }
+            let cs = (lo / LANES * LANES).max(base);
+            let first = (0xffu32 << (lo - cs).min(LANES)) as u8;
+            let rw = [row(src, i, true, i)];
+            let u = unsafe {
+                sym_rows::<1>(src, &rw, cs, band_end, [first], viscosity, base, bx, by, bz)
+            };
+            bx[i - base] += u[0][0];
+            by[i - base] += u[0][1];
+            bz[i - base] += u[0][2];
+        }
+        // Off-diagonal columns [band_end, padded) in cache blocks, R rows at a time.
+        let mut c0 = band_end;
+        while c0 < padded {
+            let c1 = (c0 + COL_BLOCK).min(padded);
+            let mut i = i0;
+            while i + R <= i1 {
+                let rw: [Row; R] = std::array::from_fn(|k| row(src, i + k, true, i + k));
+                let u = unsafe {
+                    sym_rows::<R>(src, &rw, c0, c1, [0xff; R], viscosity, base, bx, by, bz)
+                };
+                for (k, uk) in u.iter().enumerate() {
+                    bx[i + k - base] += uk[0];
+                    by[i + k - base] += uk[1];
+                    bz[i + k - base] += uk[2];
+                }
+                i += R;
+            }
+            while i < i1 {
+                let rw = [row(src, i, true, i)];
+                let u =
+                    unsafe { sym_rows::<1>(src, &rw, c0, c1, [0xff], viscosity, base, bx, by, bz) };
+                bx[i - base] += u[0][0];
+                by[i - base] += u[0][1];
+                bz[i - base] += u[0][2];
+                i += 1;
+            }
+            c0 = c1;
+        }
+    }
+
+    /// AVX-512 version of [`super::rect_tile`] (same contract).
+    ///
+    /// # Safety
+    /// AVX-512F, AVX2 and FMA available.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn rect_tile(
+        tgt: &BeadSoa,
+        src: &BeadSoa,
+        t0: usize,
+        t1: usize,
+        viscosity: f64,
+        skip_same: bool,
+        out: &mut [f64],
+    ) {
+        assert!(src.x.len() % LANES == 0 && t1 <= tgt.n && out.len() >= 3 * (t1 - t0));
+        let skip = |i: usize| if skip_same { i } else { usize::MAX };
+        let mut i = t0;
+        while i + R <= t1 {
+            let rw: [Row; R] = std::array::from_fn(|k| row(tgt, i + k, false, skip(i + k)));
+            let u = unsafe { rect_rows::<R>(src, &rw, viscosity) };
+            for (k, uk) in u.iter().enumerate() {
+                out[3 * (i + k - t0)..3 * (i + k - t0) + 3].copy_from_slice(uk);
+            }
+            i += R;
+        }
+        while i < t1 {
+            let rw = [row(tgt, i, false, skip(i))];
+            let u = unsafe { rect_rows::<1>(src, &rw, viscosity) };
+            out[3 * (i - t0)..3 * (i - t0) + 3].copy_from_slice(&u[0]);
+            i += 1;
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_sym_tile(src: &BeadSoa, i0: usize, i1: usize, viscosity: f64, base: usize, buf: &mut [f64]) {
+    let m = src.x.len() - base;
+    let (bx, rest) = buf.split_at_mut(m);
+    let (by, bz) = rest.split_at_mut(m);
+    match isa() {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { avx512::sym_tile(src, i0, i1, viscosity, base, bx, by, bz) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { sym_tile_avx2(src, i0, i1, viscosity, base, bx, by, bz) },
+        Isa::Portable => sym_tile(src, i0, i1, viscosity, base, bx, by, bz),
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -467,17 +905,24 @@ fn run_rect_tile(
     skip_same: bool,
     out: &mut [f64],
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx512() {
+    match isa() {
         // SAFETY: the CPU supports the enabled features (checked at run time).
-        unsafe { rect_tile_avx512(tgt, src, t0, t1, viscosity, skip_same, out) };
-        return;
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { avx512::rect_tile(tgt, src, t0, t1, viscosity, skip_same, out) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { rect_tile_avx2(tgt, src, t0, t1, viscosity, skip_same, out) },
+        Isa::Portable => rect_tile(tgt, src, t0, t1, viscosity, skip_same, out),
     }
-    rect_tile(tgt, src, t0, t1, viscosity, skip_same, out)
 }
 
 /// Symmetric matrix-free product `U = M F` on a prepared bead set (self terms included).
 /// `out` has length 3n. Validation is the caller's job.
+///
+/// Rows are split into tiles whose size depends only on `n`. Below [`PARALLEL_PAIRS`] pairs the
+/// tiles run in order on the calling thread into one buffer; above, each tile writes its own
+/// buffer (in parallel) and the buffers are summed in tile order. Either way the result does
+/// not depend on the number of threads.
 pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
     let n = src.n;
     if n == 0 {
@@ -485,25 +930,35 @@ pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
     }
     let padded = src.x.len();
     let tb = sym_tile_rows(n);
-    let starts: Vec<usize> = (0..n).step_by(tb).collect();
-    let work = |&i0: &usize| -> Vec<f64> {
-        let i1 = (i0 + tb).min(n);
-        let mut buf = vec![0.0; 3 * (padded - i0)];
-        run_sym_tile(src, i0, i1, viscosity, &mut buf);
-        buf
-    };
-    let bufs: Vec<Vec<f64>> = if n * n / 2 < PARALLEL_PAIRS {
-        starts.iter().map(work).collect()
-    } else {
-        starts.par_iter().map(work).collect()
-    };
-    // Fixed-order reduction: self term first, then tiles in order.
+    // Self term first, then the pair contributions.
     for i in 0..n {
         let mu = self_mobility(src.a[i], viscosity);
         out[3 * i] = mu * src.fx[i];
         out[3 * i + 1] = mu * src.fy[i];
         out[3 * i + 2] = mu * src.fz[i];
     }
+    if n * n / 2 < PARALLEL_PAIRS {
+        let mut buf = vec![0.0; 3 * padded];
+        for i0 in (0..n).step_by(tb) {
+            run_sym_tile(src, i0, (i0 + tb).min(n), viscosity, 0, &mut buf);
+        }
+        for j in 0..n {
+            out[3 * j] += buf[j];
+            out[3 * j + 1] += buf[padded + j];
+            out[3 * j + 2] += buf[2 * padded + j];
+        }
+        return;
+    }
+    let starts: Vec<usize> = (0..n).step_by(tb).collect();
+    let bufs: Vec<Vec<f64>> = starts
+        .par_iter()
+        .map(|&i0| {
+            let mut buf = vec![0.0; 3 * (padded - i0)];
+            run_sym_tile(src, i0, (i0 + tb).min(n), viscosity, i0, &mut buf);
+            buf
+        })
+        .collect();
+    // Fixed-order reduction: tiles in order.
     for (&i0, buf) in starts.iter().zip(&bufs) {
         let m = padded - i0;
         for j in i0..n {
@@ -517,6 +972,7 @@ pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
 
 /// Rectangular product `U_T = M_TS F_S` (velocities of targets from forces on sources), on
 /// prepared bead sets. With `same_set`, the targets are the sources and the self term is added.
+/// Allocation-free; runs on the calling thread below [`PARALLEL_PAIRS`] pairs.
 pub fn rect_matvec_soa(
     tgt: &BeadSoa,
     src: &BeadSoa,

@@ -51,6 +51,11 @@ pub struct SystemConfig {
     pub viscosity: f64,
     pub contact: ContactOptions,
     pub planar: bool,
+    /// The Jacobian reuses the dense `M_eff` of an earlier call while no fiber bead has moved
+    /// farther than this since (length units; 0 recomputes every time). `M_eff` varies on the
+    /// scale of a bead radius, and the Jacobian only steers Newton's iteration, so this never
+    /// changes the accuracy of the solution (SPEC §4.4).
+    pub mobility_reuse_distance: f64,
 }
 
 /// Per-bead force contributions (flat, 3 per fiber bead).
@@ -97,6 +102,8 @@ pub struct System {
     viscosity: f64,
     planar: bool,
     workspace: Mutex<Workspace>,
+    mobility_reuse_distance: f64,
+    mobility_cache: Mutex<Option<(Vec<f64>, faer::Mat<f64>)>>,
     n_rhs: AtomicU64,
     n_jac: AtomicU64,
 }
@@ -132,6 +139,13 @@ impl System {
             return Err(FiberError::invalid(
                 "cutoff_factor",
                 format!("must be in (1, 3], got {}", rep.cutoff_factor),
+            ));
+        }
+        let reuse = cfg.mobility_reuse_distance;
+        if !(reuse.is_finite() && reuse >= 0.0) {
+            return Err(FiberError::invalid(
+                "mobility_reuse_distance",
+                format!("must be finite and >= 0, got {reuse}"),
             ));
         }
         if cfg.contact.min_index_gap < 1 {
@@ -192,6 +206,8 @@ impl System {
             viscosity: cfg.viscosity,
             planar: cfg.planar,
             workspace: Mutex::new(Workspace::default()),
+            mobility_reuse_distance: cfg.mobility_reuse_distance,
+            mobility_cache: Mutex::new(None),
             n_rhs: AtomicU64::new(0),
             n_jac: AtomicU64::new(0),
         })
@@ -587,7 +603,30 @@ impl System {
         self.n_jac.fetch_add(1, Ordering::Relaxed);
         let mut pos = Vec::new();
         self.positions_from_state(y, &mut pos)?;
-        let meff = self.effective_mobility(&pos)?;
+        let mut cache = self
+            .mobility_cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        let fresh = match cache.as_ref() {
+            Some((p0, _)) if self.mobility_reuse_distance > 0.0 => {
+                let moved = p0
+                    .iter()
+                    .zip(&pos)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                moved > self.mobility_reuse_distance
+            }
+            _ => true,
+        };
+        if fresh {
+            *cache = Some((pos.clone(), self.effective_mobility(&pos)?));
+        }
+        let Some((_, meff)) = cache.as_ref() else {
+            return Err(FiberError::invalid(
+                "jacobian",
+                "internal: mobility cache is empty",
+            ));
+        };
         let k = self.force_jacobian(&pos)?;
         let d = self.dof_per_bead();
         let m = self.n_dof();

@@ -314,6 +314,7 @@ fn test_system(planar: bool, with_obstacle: bool) -> (System, Vec<f64>) {
             min_index_gap: 2,
         },
         planar,
+        mobility_reuse_distance: 0.0,
     };
     let sys = System::new(cfg).unwrap();
     // A bent fiber resting on the top of the obstacle: several contacts within the cutoff.
@@ -464,6 +465,7 @@ fn bad_configurations_are_errors() {
             min_index_gap: 2,
         },
         planar: true,
+        mobility_reuse_distance: 0.0,
     };
     let e = System::new(cfg).unwrap_err();
     assert!(e.to_string().contains("planar"), "{e}");

@@ -1,0 +1,56 @@
+"""fiberrs: flexible elastic fibers settling under gravity in a viscous fluid past fixed
+obstacles (Makanga, Sepahi, Duprat & Delmotte), with a Rust core.
+
+Public units for :class:`Case` runs: lengths in ``L`` (fiber length; origin at the obstacle
+centre, gravity along ``-y``), times in ``T = L eta / W``, forces in ``F^G = W L``.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+from . import analysis, geometry, theory
+from ._core import System, rpy_coefficients, rpy_matrix, rpy_matvec, rpy_matvec_rect
+from .case import Case, Fiber, Scene
+from .geometry import Obstacle, conformal_obstacle, contour_obstacle, sorting_lattice
+from .rigid import rigid_rod_velocity, rigid_settling_speed
+from .simulation import (
+    Result,
+    Simulation,
+    SimulationError,
+    SolverStats,
+    build_system,
+    equilibrium_shape,
+)
+
+try:
+    __version__ = version("fiberrs")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree
+    from ._core import __version__
+
+__all__ = [
+    "Case",
+    "Fiber",
+    "Obstacle",
+    "Result",
+    "Scene",
+    "Simulation",
+    "SimulationError",
+    "SolverStats",
+    "System",
+    "__version__",
+    "analysis",
+    "build_system",
+    "conformal_obstacle",
+    "contour_obstacle",
+    "equilibrium_shape",
+    "geometry",
+    "rigid_rod_velocity",
+    "rigid_settling_speed",
+    "rpy_coefficients",
+    "rpy_matrix",
+    "rpy_matvec",
+    "rpy_matvec_rect",
+    "sorting_lattice",
+    "theory",
+]

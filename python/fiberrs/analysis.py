@@ -1,0 +1,543 @@
+"""Post-processing of simulation results: observables of SPEC §3.3 and §6.6.
+
+Every public function takes a result object ``res`` (see :class:`ResultLike`) with
+
+- ``res.times`` ``(n,)`` in units of ``T = L eta / W``;
+- ``res.positions`` ``(n, N_F, 3)`` fiber bead centres in units of ``L``;
+- ``res.obstacle_positions`` ``(N_O, 3)`` and ``res.obstacle_radii`` ``(N_O,)`` in ``L``;
+- ``res.fiber_radius`` (``a = 1/(2 N_F)`` in ``L``), ``res.v_perp`` (rigid broadside speed in
+  ``L/T``), ``res.cutoff_factor`` (``R_c / sigma = 1.1``);
+- ``res.repulsion_forces(k)`` ``(N_F, 3)``: total repulsion on each fiber bead at frame ``k``, in
+  units of the fiber weight ``F^G = W L``.
+
+Velocities are in ``L/T``, angles in radians, forces in ``F^G``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "FrictionTotals",
+    "LateralShift",
+    "ResultLike",
+    "SagWidth",
+    "center_of_mass",
+    "center_of_mass_velocity",
+    "classify",
+    "contact_intervals",
+    "contact_mask",
+    "first_contact_time",
+    "friction_totals",
+    "leave_frame",
+    "leave_time",
+    "lateral_shift",
+    "residence_time",
+    "sag_and_width",
+    "speed",
+    "summary",
+    "tangential_repulsion",
+    "tilt_angle",
+    "tilt_from_positions",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class ResultLike(Protocol):
+    """The attributes of a simulation result used here (units in the module docstring)."""
+
+    times: FloatArray
+    positions: FloatArray
+    obstacle_positions: FloatArray
+    obstacle_radii: FloatArray
+    fiber_radius: float
+    v_perp: float
+    cutoff_factor: float
+
+    def repulsion_forces(self, k: int) -> FloatArray: ...
+
+
+# ----------------------------------------------------------------------------------------------
+# Input access
+# ----------------------------------------------------------------------------------------------
+
+
+def _times(res: ResultLike) -> FloatArray:
+    t = np.asarray(res.times, dtype=float)
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError("res.times must be a non-empty 1-D array")
+    if t.size > 1 and np.any(np.diff(t) <= 0.0):
+        raise ValueError("res.times must be strictly increasing")
+    return t
+
+
+def _positions(res: ResultLike) -> FloatArray:
+    r = np.asarray(res.positions, dtype=float)
+    if r.ndim != 3 or r.shape[2] != 3:
+        raise ValueError(f"res.positions must have shape (n, N_F, 3), got {r.shape}")
+    if r.shape[0] != np.asarray(res.times).shape[0]:
+        raise ValueError("res.positions and res.times have different numbers of frames")
+    return r
+
+
+def _frame(res: ResultLike, k: int) -> int:
+    n = np.asarray(res.times).shape[0]
+    kk = int(k)
+    if kk < 0:
+        kk += n
+    if not 0 <= kk < n:
+        raise IndexError(f"frame {k} out of range for {n} frames")
+    return kk
+
+
+def _obstacles(res: ResultLike) -> tuple[FloatArray, FloatArray]:
+    p = np.asarray(res.obstacle_positions, dtype=float).reshape(-1, 3)
+    r = np.asarray(res.obstacle_radii, dtype=float).reshape(-1)
+    if r.shape[0] != p.shape[0]:
+        raise ValueError("res.obstacle_positions and res.obstacle_radii disagree in length")
+    return p, r
+
+
+# ----------------------------------------------------------------------------------------------
+# Kinematics
+# ----------------------------------------------------------------------------------------------
+
+
+def center_of_mass(res: ResultLike) -> FloatArray:
+    """Centre of mass ``x_cm``: mean of the fiber bead positions, ``(n, 3)`` in L (SPEC §6.6)."""
+    return _positions(res).mean(axis=1)
+
+
+def center_of_mass_velocity(res: ResultLike) -> FloatArray:
+    """``U_cm = d x_cm / dt`` by second-order finite differences, ``(n, 3)`` in ``L/T``.
+
+    Central differences inside, second-order one-sided at both ends (``numpy.gradient`` with
+    ``edge_order=2``, valid on non-uniform time grids). Two frames give a first-order slope.
+    """
+    t = _times(res)
+    x = center_of_mass(res)
+    if t.size < 2:
+        raise ValueError("at least two frames are needed to differentiate in time")
+    return np.gradient(x, t, axis=0, edge_order=2 if t.size >= 3 else 1)
+
+
+def speed(res: ResultLike) -> FloatArray:
+    """``V = |U_cm|`` (SPEC §6.6, A21), ``(n,)`` in ``L/T``; divide by ``res.v_perp`` for Fig. 2."""
+    return np.linalg.norm(center_of_mass_velocity(res), axis=1)
+
+
+def tilt_from_positions(positions: FloatArray) -> FloatArray:
+    """Midpoint tilt ``theta = arccos |t . y|`` in ``[0, pi/2]`` for shapes ``(..., N_F, 3)``.
+
+    SPEC §6.6, A18: for odd ``N_F`` the tangent is ``r_{m+1} - r_{m-1}`` around the middle bead
+    ``m = (N_F - 1)/2`` (0-based); for even ``N_F`` it is the middle bond ``r_{N/2} - r_{N/2-1}``.
+    ``theta = 0`` is vertical, ``pi/2`` horizontal.
+    """
+    r = np.asarray(positions, dtype=float)
+    n = r.shape[-2]
+    if n < 2:
+        raise ValueError("the tilt needs at least two fiber beads")
+    if n % 2:
+        m = (n - 1) // 2
+        tvec = r[..., m + 1, :] - r[..., m - 1, :]
+    else:
+        tvec = r[..., n // 2, :] - r[..., n // 2 - 1, :]
+    norm = np.linalg.norm(tvec, axis=-1)
+    cos = np.clip(np.abs(tvec[..., 1]) / norm, 0.0, 1.0)
+    return np.arccos(cos)
+
+
+def tilt_angle(res: ResultLike) -> FloatArray:
+    """Midpoint tilt ``theta(t)`` from ``-y`` (SPEC §6.6), ``(n,)`` in radians, in ``[0, pi/2]``."""
+    return tilt_from_positions(_positions(res))
+
+
+# ----------------------------------------------------------------------------------------------
+# Contacts
+# ----------------------------------------------------------------------------------------------
+
+
+def contact_mask(res: ResultLike) -> BoolArray:
+    """Per-frame contact flag ``(n,)``: any fiber-obstacle pair closer than ``R_c``.
+
+    ``R_c = cutoff_factor (a + a_O)`` (SPEC §3.1), i.e. exactly the frames where the repulsion on
+    the fiber is non-zero. Uses a k-d tree on the obstacle beads.
+    """
+    r = _positions(res)
+    obs, rad = _obstacles(res)
+    n, nf, _ = r.shape
+    if obs.shape[0] == 0:
+        return np.zeros(n, dtype=bool)
+    cf = float(res.cutoff_factor)
+    a = float(res.fiber_radius)
+    tree = cKDTree(obs)
+    flat = r.reshape(-1, 3)
+    if np.ptp(rad) == 0.0:
+        rc = cf * (a + float(rad[0]))
+        d, _ = tree.query(flat, k=1, distance_upper_bound=rc)
+        return (d < rc).reshape(n, nf).any(axis=1)
+    reach = cf * (a + float(np.max(rad)))
+    hit = np.zeros(flat.shape[0], dtype=bool)
+    for i, near in enumerate(tree.query_ball_point(flat, reach)):
+        if near:
+            idx = np.asarray(near)
+            dist = np.linalg.norm(obs[idx] - flat[i], axis=1)
+            hit[i] = bool(np.any(dist < cf * (a + rad[idx])))
+    return hit.reshape(n, nf).any(axis=1)
+
+
+def _runs(mask: BoolArray) -> list[tuple[int, int]]:
+    """Inclusive ``(first, last)`` frame indices of the runs of ``True`` in ``mask``."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return [(int(s), int(e) - 1) for s, e in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def contact_intervals(res: ResultLike) -> list[tuple[float, float]]:
+    """``(t_start, t_end)`` (units of ``T``) of each run of consecutive contact frames.
+
+    Both ends are frame times of contact frames, so a single-frame contact gives
+    ``t_start == t_end``.
+    """
+    t = _times(res)
+    return [(float(t[s]), float(t[e])) for s, e in _runs(contact_mask(res))]
+
+
+def first_contact_time(res: ResultLike) -> float | None:
+    """Time of the first contact frame (units of ``T``), or ``None`` if never in contact."""
+    idx = np.flatnonzero(contact_mask(res))
+    return float(_times(res)[idx[0]]) if idx.size else None
+
+
+def leave_frame(res: ResultLike) -> int | None:
+    """Index of the last contact frame, after which the repulsion vanishes for good (SPEC §6.6).
+
+    ``None`` if the fiber never touched an obstacle **or** is still in contact at the last frame
+    (it has not left; use :func:`contact_mask` to tell the two apart).
+    """
+    mask = contact_mask(res)
+    idx = np.flatnonzero(mask)
+    if idx.size == 0 or idx[-1] == mask.size - 1:
+        return None
+    return int(idx[-1])
+
+
+def leave_time(res: ResultLike) -> float | None:
+    """Time (units of ``T``) of :func:`leave_frame` — the paper's ``t = 0`` of §3.A (A19)."""
+    k = leave_frame(res)
+    return None if k is None else float(_times(res)[k])
+
+
+def residence_time(res: ResultLike) -> float | None:
+    """Time between the first and the last obstacle contact frames (SPEC §6.6, A25), in ``T``.
+
+    ``None`` if never in contact. For a fiber still in contact at the end this is a lower bound.
+    """
+    idx = np.flatnonzero(contact_mask(res))
+    if idx.size == 0:
+        return None
+    t = _times(res)
+    return float(t[idx[-1]] - t[idx[0]])
+
+
+# ----------------------------------------------------------------------------------------------
+# Lateral shift (SPEC §6.6, A19-A20)
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LateralShift:
+    """Lateral drift after leaving the obstacle; lengths in ``L``, times in ``T``, angles in rad.
+
+    ``delta_x = x_cm(stop) - x_cm(leave) + tail`` (signed), ``abs = |delta_x|``;
+    ``delta_x_raw`` excludes the tail. ``theta0`` is the tilt at the leave frame and
+    ``beta0 = pi/2 - theta0``. ``converged`` is ``False`` when the tilt never exceeded
+    ``pi/2 - theta_tol`` (then ``stop_frame`` is the last frame and no tail is added).
+    """
+
+    delta_x: float
+    abs: float
+    delta_x_raw: float
+    tail: float
+    theta0: float
+    beta0: float
+    leave_frame: int
+    leave_time: float
+    stop_frame: int
+    stop_time: float
+    theta_stop: float
+    theta_tol: float
+    converged: bool
+
+
+def _backward_derivative(t: FloatArray, f: FloatArray, k: int) -> float:
+    """Second-order backward difference ``f'(t_k)`` on a non-uniform grid (first order if k=1)."""
+    if k >= 2:
+        h1 = t[k] - t[k - 1]
+        h2 = t[k - 1] - t[k - 2]
+        return float(
+            f[k] * (2.0 * h1 + h2) / (h1 * (h1 + h2))
+            - f[k - 1] * (h1 + h2) / (h1 * h2)
+            + f[k - 2] * h1 / (h2 * (h1 + h2))
+        )
+    return float((f[k] - f[k - 1]) / (t[k] - t[k - 1]))
+
+
+def lateral_shift(res: ResultLike, theta_tol: float = 2e-3, tail: bool = True) -> LateralShift:
+    """Lateral shift ``delta x`` between leaving the obstacle and reaching horizontal (SPEC §6.6).
+
+    The shift runs from the leave frame (last contact) to the first later frame with
+    ``theta > pi/2 - theta_tol``. With ``tail=True`` the remaining drift is added as
+    ``(dx_cm/dtheta)|_stop * (pi/2 - theta_stop)`` with both rates from second-order backward
+    differences; near ``theta = pi/2`` both rates are linear in ``pi/2 - theta`` so their ratio is
+    constant (for the Li theory it is exactly ``c0/(2 C Be)``). SPEC writes the remaining angle as
+    ``theta_tol``; the actual remaining angle ``pi/2 - theta_stop <= theta_tol`` is used here.
+
+    Raises ``ValueError`` if the fiber never touched an obstacle or never left it.
+    """
+    tol = float(theta_tol)
+    if not math.isfinite(tol) or not 0.0 < tol < math.pi / 2:
+        raise ValueError(f"theta_tol={theta_tol!r} must lie in (0, pi/2)")
+    kl = leave_frame(res)
+    if kl is None:
+        mask = contact_mask(res)
+        what = "never touched an obstacle" if not mask.any() else "is still in contact at the end"
+        raise ValueError(f"no lateral shift: the fiber {what} (see classify())")
+    t = _times(res)
+    x = center_of_mass(res)[:, 0]
+    th = tilt_angle(res)
+    above = np.flatnonzero(th[kl:] > math.pi / 2 - tol)
+    converged = bool(above.size)
+    ks = kl + int(above[0]) if converged else t.size - 1
+    raw = float(x[ks] - x[kl])
+    tail_val = 0.0
+    if tail and converged and ks > kl:
+        dth = _backward_derivative(t, th, ks)
+        if dth > 0.0:
+            tail_val = _backward_derivative(t, x, ks) / dth * (math.pi / 2 - float(th[ks]))
+    dx = raw + tail_val
+    return LateralShift(
+        delta_x=dx,
+        abs=abs(dx),
+        delta_x_raw=raw,
+        tail=tail_val,
+        theta0=float(th[kl]),
+        beta0=math.pi / 2 - float(th[kl]),
+        leave_frame=kl,
+        leave_time=float(t[kl]),
+        stop_frame=ks,
+        stop_time=float(t[ks]),
+        theta_stop=float(th[ks]),
+        theta_tol=tol,
+        converged=converged,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Classification (SPEC §6.6, A23)
+# ----------------------------------------------------------------------------------------------
+
+
+def classify(
+    res: ResultLike,
+    *,
+    speed_tol: float = 1e-3,
+    window: float = 5.0,
+    min_free_time: float = 1.0,
+) -> str:
+    """Outcome of a run: ``"glided"``, ``"trapped"``, ``"no_contact"`` or ``"undecided"``.
+
+    - ``"trapped"``: every frame of the last ``window`` (units of ``T``, default 5) is in contact
+      and ``|U_cm| < speed_tol * v_perp`` (default ``1e-3``) there (SPEC §6.6).
+    - ``"glided"``: the fiber touched an obstacle, left it, and stayed free for at least
+      ``min_free_time`` (units of ``T``) until the end of the run.
+    - ``"no_contact"``: it never touched an obstacle and at the last frame all its beads are below
+      the lowest obstacle bead surface (it has passed the obstacles), or there are no obstacles.
+    - ``"undecided"``: the run is too short to tell — still in contact but moving or in contact
+      for less than ``window``; left less than ``min_free_time`` ago; or not yet reached the
+      obstacles without contact. Rerun longer instead of guessing.
+    """
+    for name, v in (("speed_tol", speed_tol), ("window", window)):
+        if not math.isfinite(float(v)) or float(v) <= 0.0:
+            raise ValueError(f"{name}={v!r} must be a finite positive number")
+    if not math.isfinite(float(min_free_time)) or float(min_free_time) < 0.0:
+        raise ValueError(f"min_free_time={min_free_time!r} must be finite and >= 0")
+    t = _times(res)
+    mask = contact_mask(res)
+    obs, rad = _obstacles(res)
+    if not mask.any():
+        if obs.shape[0] == 0:
+            return "no_contact"
+        fiber_top = float(np.max(_positions(res)[-1, :, 1]))
+        obstacle_bottom = float(np.min(obs[:, 1] - rad))
+        return "no_contact" if fiber_top < obstacle_bottom else "undecided"
+    if mask[-1]:
+        if t[-1] - t[0] < window or t.size < 3:
+            return "undecided"
+        sel = t >= t[-1] - window
+        v = speed(res)
+        if mask[sel].all() and float(np.max(v[sel])) < speed_tol * float(res.v_perp):
+            return "trapped"
+        return "undecided"
+    kl = int(np.flatnonzero(mask)[-1])
+    return "glided" if t[-1] - t[kl] >= min_free_time else "undecided"
+
+
+# ----------------------------------------------------------------------------------------------
+# Friction (SPEC §3.3, A22)
+# ----------------------------------------------------------------------------------------------
+
+
+def _unit_tangents(r: FloatArray) -> FloatArray:
+    """``tau_i = (r_{i+1} - r_{i-1}) / |.|``, one-sided at the ends (SPEC §3.3)."""
+    tau = np.empty_like(r)
+    tau[1:-1] = r[2:] - r[:-2]
+    tau[0] = r[1] - r[0]
+    tau[-1] = r[-1] - r[-2]
+    return tau / np.linalg.norm(tau, axis=1, keepdims=True)
+
+
+def tangential_repulsion(res: ResultLike, k: int) -> FloatArray:
+    """Profile ``F^R_i . tau_i / F^G`` along the fiber at frame ``k`` (SPEC §3.3), ``(N_F,)``.
+
+    ``F^R_i`` is the total repulsion on bead ``i`` (``res.repulsion_forces``, units of ``F^G``);
+    ``tau_i`` is the central-difference unit tangent, one-sided at the ends. The sign follows the
+    bead numbering (positive = towards higher bead index).
+    """
+    kk = _frame(res, k)
+    r = _positions(res)[kk]
+    if r.shape[0] < 2:
+        raise ValueError("the tangent needs at least two fiber beads")
+    f = np.asarray(res.repulsion_forces(kk), dtype=float)
+    if f.shape != r.shape:
+        raise ValueError(f"res.repulsion_forces({kk}) must have shape {r.shape}, got {f.shape}")
+    return np.sum(f * _unit_tangents(r), axis=1)
+
+
+class FrictionTotals(NamedTuple):
+    """Signed ``sum_i F^R_{tau,i}`` and absolute ``sum_i |F^R_{tau,i}|``, in units of ``F^G``."""
+
+    signed: float
+    absolute: float
+
+
+def friction_totals(res: ResultLike, k: int) -> FrictionTotals:
+    """Totals of the tangential repulsion at frame ``k`` (SPEC §3.3, A22), units of ``F^G``."""
+    prof = tangential_repulsion(res, k)
+    return FrictionTotals(signed=float(np.sum(prof)), absolute=float(np.sum(np.abs(prof))))
+
+
+# ----------------------------------------------------------------------------------------------
+# Shape (SPEC §8.4)
+# ----------------------------------------------------------------------------------------------
+
+
+class SagWidth(NamedTuple):
+    """Sag ``(y_1 + y_N)/2 - y_mid`` and width ``|x_N - x_1|`` in units of ``L``."""
+
+    sag: float
+    width: float
+
+
+def sag_and_width(res: ResultLike, k: int = -1) -> SagWidth:
+    """Sag and width of the fiber at frame ``k`` (SPEC §8.4), units of ``L``.
+
+    ``sag = (y_1 + y_{N_F})/2 - y_mid`` (positive for a U with the ends up), with ``y_mid`` the
+    middle bead (odd ``N_F``) or the mean of the two middle beads (even ``N_F``);
+    ``width = |x_{N_F} - x_1|`` between bead centres (rigid value ``(N_F - 1)/N_F``). The absolute
+    value makes the width independent of the bead numbering direction.
+    """
+    r = _positions(res)[_frame(res, k)]
+    n = r.shape[0]
+    y = r[:, 1]
+    y_mid = y[(n - 1) // 2] if n % 2 else 0.5 * (y[n // 2 - 1] + y[n // 2])
+    return SagWidth(sag=float(0.5 * (y[0] + y[-1]) - y_mid), width=float(abs(r[-1, 0] - r[0, 0])))
+
+
+# ----------------------------------------------------------------------------------------------
+# Summary
+# ----------------------------------------------------------------------------------------------
+
+
+def _clean(v: Any) -> Any:
+    if v is None or isinstance(v, (str, bool)):
+        return v
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    f = float(v)
+    return f if math.isfinite(f) else None
+
+
+def summary(
+    res: ResultLike,
+    *,
+    theta_tol: float = 2e-3,
+    speed_tol: float = 1e-3,
+    window: float = 5.0,
+    min_free_time: float = 1.0,
+    friction: bool = True,
+) -> dict[str, Any]:
+    """JSON-serialisable scalars of a run (floats, ints, bools, str or ``None``).
+
+    Keys: ``outcome`` (:func:`classify`), frame count and final time, first contact, leave and
+    residence times, the :class:`LateralShift` fields prefixed ``shift_`` (``None`` when no
+    shift is defined; ``shift_delta_x = 0`` for a trapped fiber, SPEC §6.6), speed ratios
+    ``V/V_perp`` (initial, final, min, max), final centre of mass and tilt, final sag and width,
+    and with ``friction=True`` the contact frame with the largest ``sum |F^R_tau|/F^G``.
+    """
+    t = _times(res)
+    outcome = classify(res, speed_tol=speed_tol, window=window, min_free_time=min_free_time)
+    out: dict[str, Any] = {
+        "outcome": outcome,
+        "n_frames": int(t.size),
+        "t_end": float(t[-1]),
+        "first_contact_time": first_contact_time(res),
+        "leave_time": leave_time(res),
+        "residence_time": residence_time(res),
+    }
+    shift_keys = [f"shift_{k}" for k in LateralShift.__dataclass_fields__]
+    try:
+        shift = lateral_shift(res, theta_tol=theta_tol)
+        out.update({f"shift_{k}": _clean(v) for k, v in asdict(shift).items()})
+    except ValueError:
+        out.update(dict.fromkeys(shift_keys))
+        if outcome == "trapped":
+            out["shift_delta_x"] = 0.0
+            out["shift_abs"] = 0.0
+    if t.size >= 2:
+        ratio = speed(res) / float(res.v_perp)
+        out.update(
+            speed_ratio_initial=float(ratio[0]),
+            speed_ratio_final=float(ratio[-1]),
+            speed_ratio_min=float(np.min(ratio)),
+            speed_ratio_max=float(np.max(ratio)),
+        )
+    xcm = center_of_mass(res)[-1]
+    sw = sag_and_width(res, -1)
+    out.update(
+        x_cm_final=float(xcm[0]),
+        y_cm_final=float(xcm[1]),
+        tilt_final=float(tilt_angle(res)[-1]),
+        sag_final=sw.sag,
+        width_final=sw.width,
+    )
+    if friction:
+        best: tuple[float, float, float] | None = None
+        for k in np.flatnonzero(contact_mask(res)):
+            tot = friction_totals(res, int(k))
+            if best is None or tot.absolute > best[1]:
+                best = (tot.signed, tot.absolute, float(t[k]))
+        out.update(
+            friction_signed_at_max=None if best is None else best[0],
+            friction_abs_max=None if best is None else best[1],
+            friction_max_time=None if best is None else best[2],
+        )
+    return {k: _clean(v) for k, v in out.items()}

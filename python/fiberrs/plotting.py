@@ -1,0 +1,248 @@
+"""Matplotlib figures of obstacles, trajectories, shapes, speed and tilt.
+
+Every function takes ``ax=None``; when ``ax`` is ``None`` a new figure is created with the Agg
+canvas (no pyplot, no GUI, safe on headless machines) and its axes used. Functions return the list
+of artists they added (the figure is ``artists[0].axes.figure`` or ``ax.figure``); nothing calls
+``show()``. Matplotlib is imported lazily, so importing this module does not require it.
+
+Axes units: lengths in ``L``, time in ``T = L eta / W``, speed in ``V_perp`` (``res.v_perp``),
+angles in radians. Text uses plain strings (no LaTeX).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .analysis import ResultLike, center_of_mass, contact_intervals, speed, tilt_angle
+from .geometry import Obstacle
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+
+__all__ = [
+    "plot_chronophotography",
+    "plot_obstacles",
+    "plot_tilt",
+    "plot_trajectory",
+    "plot_velocity",
+]
+
+
+def _axes(ax: Axes | None, figsize: tuple[float, float] = (6.0, 5.0)) -> Axes:
+    if ax is not None:
+        return ax
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig.add_subplot(1, 1, 1)
+
+
+def _obstacle_data(
+    source: Any,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], list[NDArray[np.float64]]]:
+    """Bead positions, radii and contours from an Obstacle, a list of them, or a result."""
+    if isinstance(source, Obstacle):
+        return np.asarray(source.positions), np.asarray(source.radii), [source.contour]
+    if hasattr(source, "obstacle_positions"):
+        pos = np.asarray(source.obstacle_positions, dtype=float).reshape(-1, 3)
+        rad = np.asarray(source.obstacle_radii, dtype=float).reshape(-1)
+        return pos, rad, []
+    if isinstance(source, Iterable):
+        items = list(source)
+        if not all(isinstance(o, Obstacle) for o in items):
+            raise TypeError("expected an Obstacle, a sequence of Obstacles, or a result")
+        if not items:
+            return np.zeros((0, 3)), np.zeros(0), []
+        return (
+            np.vstack([o.positions for o in items]),
+            np.concatenate([o.radii for o in items]),
+            [o.contour for o in items],
+        )
+    raise TypeError("expected an Obstacle, a sequence of Obstacles, or a result")
+
+
+def plot_obstacles(
+    obstacles_or_res: Any,
+    ax: Axes | None = None,
+    *,
+    plane_only: bool = True,
+    color: str = "tab:red",
+    show_contour: bool = True,
+) -> list[Artist]:
+    """Draw obstacle beads to scale as circles (and contours when known), equal aspect, in ``L``.
+
+    With ``plane_only=True`` each bead is drawn as its cross-section with the fiber plane
+    ``z = 0`` (radius ``sqrt(a_O^2 - z^2)``; beads not cutting the plane are skipped), so HCP rings
+    do not clutter the picture; otherwise all beads are projected with their full radius.
+    """
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle
+
+    ax = _axes(ax)
+    pos, rad, contours = _obstacle_data(obstacles_or_res)
+    artists: list[Artist] = []
+    if pos.shape[0]:
+        if plane_only:
+            z = pos[:, 2]
+            keep = np.abs(z) < rad
+            r_eff = np.sqrt(np.maximum(rad[keep] ** 2 - z[keep] ** 2, 0.0))
+            centres = pos[keep, :2]
+        else:
+            r_eff = rad
+            centres = pos[:, :2]
+        patches = [
+            Circle((float(c[0]), float(c[1])), float(r))
+            for c, r in zip(centres, r_eff, strict=True)
+        ]
+        coll = PatchCollection(
+            patches, facecolor=color, edgecolor="black", linewidth=0.3, alpha=0.8
+        )
+        ax.add_collection(coll)
+        artists.append(coll)
+        pad = float(np.max(rad))
+        lo = pos[:, :2].min(axis=0) - pad
+        hi = pos[:, :2].max(axis=0) + pad
+        ax.update_datalim(np.array([lo, hi]))
+    if show_contour:
+        for c in contours:
+            c = np.asarray(c)
+            (line,) = ax.plot(c[:, 0], c[:, 1], color="black", linewidth=0.6, linestyle=":")
+            artists.append(line)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    return artists
+
+
+def plot_trajectory(
+    res: ResultLike,
+    ax: Axes | None = None,
+    *,
+    obstacles: Any = None,
+    color: str = "tab:blue",
+    label: str | None = None,
+) -> list[Artist]:
+    """Centre-of-mass trajectory ``(x_cm, y_cm)`` in ``L`` with the obstacle(s), equal aspect.
+
+    ``obstacles`` (an Obstacle or a list) overrides the beads stored in ``res``.
+    """
+    ax = _axes(ax)
+    artists = plot_obstacles(res if obstacles is None else obstacles, ax)
+    xcm = center_of_mass(res)
+    (line,) = ax.plot(xcm[:, 0], xcm[:, 1], color=color, linewidth=1.2, label=label)
+    start = ax.scatter(xcm[:1, 0], xcm[:1, 1], color=color, marker="o", s=18, zorder=3)
+    end = ax.scatter(xcm[-1:, 0], xcm[-1:, 1], color=color, marker="s", s=18, zorder=3)
+    artists += [line, start, end]
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    return artists
+
+
+def _frames(n: int, n_shapes: int, every: int | None) -> NDArray[np.int64]:
+    if every is not None:
+        if int(every) < 1:
+            raise ValueError(f"every={every!r} must be a positive integer")
+        return np.arange(0, n, int(every))
+    if int(n_shapes) < 1:
+        raise ValueError(f"n_shapes={n_shapes!r} must be a positive integer")
+    times_idx = np.linspace(0, n - 1, min(int(n_shapes), n))
+    return np.unique(np.round(times_idx).astype(np.int64))
+
+
+def plot_chronophotography(
+    res: ResultLike,
+    n_shapes: int = 12,
+    every: int | None = None,
+    ax: Axes | None = None,
+    *,
+    obstacles: Any = None,
+    cmap: str = "viridis",
+    colorbar: bool = True,
+) -> list[Artist]:
+    """Fiber shapes at regular times coloured by ``t / T``, over the obstacle, equal aspect.
+
+    ``n_shapes`` frames equally spaced in frame index (or every ``every``-th frame) are drawn as
+    centre lines; a colour bar labelled ``t / T`` is added when ``colorbar`` is true.
+    """
+    from matplotlib.collections import LineCollection
+
+    ax = _axes(ax)
+    artists = plot_obstacles(res if obstacles is None else obstacles, ax)
+    t = np.asarray(res.times, dtype=float)
+    r = np.asarray(res.positions, dtype=float)
+    idx = _frames(t.size, n_shapes, every)
+    segs = [r[k, :, :2] for k in idx]
+    lc = LineCollection(segs, cmap=cmap, linewidths=1.5)
+    lc.set_array(t[idx])
+    lc.set_clim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
+    ax.add_collection(lc)
+    artists.append(lc)
+    pts = r[idx, :, :2].reshape(-1, 2)
+    ax.update_datalim(pts)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    if colorbar:
+        cb = ax.figure.colorbar(lc, ax=ax)
+        cb.set_label("t / T")
+        artists.append(cb.ax)
+    return artists
+
+
+def _shade_contacts(res: ResultLike, ax: Axes) -> list[Artist]:
+    out: list[Artist] = []
+    for t0, t1 in contact_intervals(res):
+        out.append(ax.axvspan(t0, t1, color="tab:red", alpha=0.12, linewidth=0))
+    return out
+
+
+def plot_velocity(
+    res: ResultLike,
+    ax: Axes | None = None,
+    *,
+    shade_contact: bool = True,
+    label: str | None = None,
+) -> list[Artist]:
+    """Centre-of-mass speed ``V / V_perp`` against ``t / T`` (SPEC §6.6, Fig. 2c-d).
+
+    Frames in contact with an obstacle are shaded when ``shade_contact`` is true.
+    """
+    ax = _axes(ax, (6.0, 4.0))
+    t = np.asarray(res.times, dtype=float)
+    artists = _shade_contacts(res, ax) if shade_contact else []
+    (line,) = ax.plot(t, speed(res) / float(res.v_perp), label=label)
+    ref = ax.axhline(1.0, color="gray", linewidth=0.6, linestyle="--")
+    artists += [line, ref]
+    ax.set_xlabel("t / T")
+    ax.set_ylabel("V / V⊥")
+    return artists
+
+
+def plot_tilt(
+    res: ResultLike,
+    ax: Axes | None = None,
+    *,
+    shade_contact: bool = True,
+    label: str | None = None,
+) -> list[Artist]:
+    """Midpoint tilt ``theta`` (rad, from ``-y``; ``pi/2`` = horizontal) against ``t / T``."""
+    ax = _axes(ax, (6.0, 4.0))
+    t = np.asarray(res.times, dtype=float)
+    artists = _shade_contacts(res, ax) if shade_contact else []
+    (line,) = ax.plot(t, tilt_angle(res), label=label)
+    ref = ax.axhline(np.pi / 2, color="gray", linewidth=0.6, linestyle="--")
+    artists += [line, ref]
+    ax.set_xlabel("t / T")
+    ax.set_ylabel("θ (rad)")
+    return artists

@@ -1,0 +1,141 @@
+"""Smoke and structure tests of fiberrs.plotting with a synthetic result (Agg only)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fiberrs.geometry import conformal_obstacle, sorting_lattice
+from fiberrs.plotting import (
+    plot_chronophotography,
+    plot_obstacles,
+    plot_tilt,
+    plot_trajectory,
+    plot_velocity,
+)
+from fiberrs.theory import li2013_tilt, li2013_trajectory
+
+N = 31
+A = 1 / (2 * N)
+
+
+@dataclass
+class FakeResult:
+    """Minimal stand-in for fiberrs' Result (no repulsion needed for plotting)."""
+
+    times: np.ndarray
+    positions: np.ndarray
+    obstacle_positions: np.ndarray
+    obstacle_radii: np.ndarray
+    fiber_radius: float
+    v_perp: float = 0.36
+    cutoff_factor: float = 1.1
+
+    def repulsion_forces(self, k: int) -> np.ndarray:
+        return np.zeros_like(self.positions[k])
+
+
+@pytest.fixture(scope="module")
+def result() -> FakeResult:
+    """Rigid rod resting on a K = 0.6 obstacle for 1 T, then following Li's trajectory."""
+    obs = conformal_obstacle(0.6, 0.5, 2 * A, ds_over_C=0.02, n_rings=3)
+    t = np.linspace(0.0, 20.0, 201)
+    traj = li2013_trajectory(N, 100.0, 0.38, t, x0=0.35, y0=0.0)
+    s = (np.arange(N) - (N - 1) / 2) / N
+    frames = []
+    for x, y, th in zip(*traj, strict=True):
+        tan = np.array([math.sin(th), -math.cos(th), 0.0])
+        frames.append(np.array([x, y, 0.0]) + s[:, None] * tan)
+    rest = [frames[0]] * 10
+    times = np.concatenate([np.linspace(-1.0, -0.1, 10), t])
+    return FakeResult(times, np.stack(rest + frames), obs.positions, obs.radii, A)
+
+
+def _save(artists: list, path: Path) -> None:
+    assert artists, "no artists returned"
+    fig = artists[0].axes.figure if hasattr(artists[0], "axes") else artists[0].figure
+    fig.savefig(path, dpi=60)
+    assert path.stat().st_size > 1024
+
+
+def test_plot_obstacles(tmp_path: Path) -> None:
+    obs = conformal_obstacle(-0.6, 1.0, 0.02, touching=True, n_rings=3)
+    arts = plot_obstacles(obs)
+    coll = arts[0]
+    # plane cross-section: only the central ring (|z| < a_O) is drawn, at full radius
+    assert len(coll.get_paths()) == obs.n_per_slice
+    assert arts[0].axes.get_aspect() == 1.0
+    _save(arts, tmp_path / "obstacle.png")
+    all_beads = plot_obstacles(obs, plane_only=False)
+    assert len(all_beads[0].get_paths()) == obs.n_beads
+    lattice = plot_obstacles(sorting_lattice(1.0, 0.01))
+    assert len(lattice[0].get_paths()) == 5 * 50
+    _save(lattice, tmp_path / "lattice.png")
+
+
+def test_plot_trajectory(result: FakeResult, tmp_path: Path) -> None:
+    arts = plot_trajectory(result)
+    ax = arts[0].axes
+    line = next(a for a in arts if hasattr(a, "get_xdata") and len(a.get_xdata()) > 2)
+    np.testing.assert_allclose(line.get_xdata(), result.positions.mean(axis=1)[:, 0])
+    assert ax.get_xlabel() == "x / L"
+    _save(arts, tmp_path / "trajectory.png")
+
+
+def test_plot_chronophotography(result: FakeResult, tmp_path: Path) -> None:
+    arts = plot_chronophotography(result, n_shapes=9)
+    fig = arts[0].axes.figure
+    assert len(fig.axes) == 2  # main axes + colour bar
+    lc = arts[-2]
+    assert len(lc.get_segments()) == 9
+    assert lc.get_array()[0] == pytest.approx(result.times[0])
+    assert lc.get_array()[-1] == pytest.approx(result.times[-1])
+    _save(arts, tmp_path / "chrono.png")
+    every = plot_chronophotography(result, every=50, colorbar=False)
+    assert len(every[-1].get_segments()) == len(range(0, result.times.size, 50))
+    with pytest.raises(ValueError, match="every"):
+        plot_chronophotography(result, every=0)
+
+
+def test_plot_velocity_and_tilt_into_given_axes(result: FakeResult, tmp_path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 3))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2)
+    v = plot_velocity(result, ax=ax1)
+    th = plot_tilt(result, ax=ax2)
+    assert all(a.axes is ax1 for a in v) and all(a.axes is ax2 for a in th)
+    line = next(a for a in th if hasattr(a, "get_ydata") and len(a.get_ydata()) > 2)
+    assert float(line.get_ydata()[-1]) == pytest.approx(float(li2013_tilt(N, 100.0, 0.38, 20.0)))
+    assert float(np.max(line.get_ydata())) <= math.pi / 2
+    vline = next(a for a in v if hasattr(a, "get_ydata") and len(a.get_ydata()) > 2)
+    assert float(vline.get_ydata()[0]) == pytest.approx(0.0, abs=1e-9)  # at rest before t = 0
+    assert ax1.get_xlabel() == "t / T"
+    fig.savefig(tmp_path / "vt.png", dpi=60)
+    assert (tmp_path / "vt.png").stat().st_size > 1024
+    _save(plot_velocity(result), tmp_path / "v.png")
+    _save(plot_tilt(result), tmp_path / "t.png")
+
+
+def test_import_is_lazy_and_pyplot_free() -> None:
+    code = (
+        "import sys; import fiberrs.plotting, fiberrs.analysis, fiberrs.geometry, fiberrs.theory;"
+        "assert 'matplotlib' not in sys.modules, 'matplotlib imported eagerly'"
+    )
+    src = str(Path(__file__).resolve().parents[2] / "python")
+    subprocess.run([sys.executable, "-c", code], check=True, env={"PYTHONPATH": src})
+
+
+def test_no_pyplot_figure_created(result: FakeResult) -> None:
+    plot_trajectory(result)
+    assert (
+        "matplotlib.pyplot" not in sys.modules
+        or not __import__("matplotlib.pyplot").pyplot.get_fignums()
+    )
