@@ -11,6 +11,7 @@
 //! `M_eff = M_FF − YᵀY` with `Y = L⁻¹ M_OF` is formed only for the Jacobian.
 
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltError};
+use faer::linalg::matmul::triangular::BlockStructure;
 use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
@@ -32,6 +33,9 @@ fn factorization_par() -> Par {
         Par::Seq
     }
 }
+
+/// Smallest accepted ratio of a squared Cholesky pivot to its diagonal entry.
+const SINGULAR_PIVOT: f64 = 1e-10;
 
 /// The fixed obstacle: bead positions and radii, and the Cholesky factor of `M_OO`.
 #[derive(Clone, Debug)]
@@ -86,6 +90,7 @@ impl ObstacleConstraint {
             fill_self_block(positions, radii, d, viscosity, &mut buf);
             copy_col_major(&buf, &mut m);
             drop(buf);
+            let diag: Vec<f64> = (0..dim).map(|i| m[(i, i)]).collect();
             let par = factorization_par();
             let mut mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(
                 dim,
@@ -107,6 +112,14 @@ impl ObstacleConstraint {
                         size: dim,
                     })
                 }
+            }
+            // A pivot that lost almost all of its diagonal means a numerically singular M_OO
+            // (coincident equal beads): refuse it rather than amplify round-off.
+            if let Some(i) = (0..dim).find(|&i| m[(i, i)] * m[(i, i)] < SINGULAR_PIVOT * diag[i]) {
+                return Err(FiberError::NotPositiveDefinite {
+                    pivot: i,
+                    size: dim,
+                });
             }
             for j in 0..dim {
                 for i in 0..j {
@@ -252,14 +265,23 @@ impl ObstacleConstraint {
             let mut y = Mat::<f64>::zeros(rows, m);
             copy_col_major(&buf, &mut y);
             solve_lower_triangular_in_place(self.factor.as_ref(), y.as_mut(), Par::Seq);
-            faer::linalg::matmul::matmul(
+            // M_eff −= YᵀY on the lower triangle only (a symmetric rank-k update), then mirror.
+            faer::linalg::matmul::triangular::matmul(
                 meff.as_mut(),
+                BlockStructure::TriangularLower,
                 Accum::Add,
                 y.transpose(),
+                BlockStructure::Rectangular,
                 y.as_ref(),
+                BlockStructure::Rectangular,
                 -1.0,
                 Par::Seq,
             );
+            for j in 0..m {
+                for i in 0..j {
+                    meff[(i, j)] = meff[(j, i)];
+                }
+            }
         }
         Ok(meff)
     }

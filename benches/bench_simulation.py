@@ -1,0 +1,192 @@
+"""Benchmark of a whole simulation: the "paper-like" run of the simulation issue.
+
+N_F = 64, xi = 1, one slice of 100 beads (ds/C = 0.01), alpha = 2, K = 0, Be = 100,
+D_x/L = 0.05, D_y/L = 5, from the equilibrium shape to t = 60 T, rtol 1e-6.
+
+The baseline, measured in the same run, is a plain vectorised numpy/scipy implementation of the
+same method (dense RPY blocks per call, the obstacle mobility Cholesky-factored once with
+scipy, forces and the Jacobian M_eff K in numpy) driven by the same scipy BDF. By default the
+baseline's per-call costs are measured and multiplied by the call counts of the fiberrs run
+(plus the measured scipy overhead); ``--full-baseline`` integrates the baseline for real
+(about a minute or more).
+
+    python benches/bench_simulation.py [--full-baseline] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy.integrate import BDF
+from scipy.linalg import cho_factor, cho_solve, solve_triangular
+
+import fiberrs
+from fiberrs import Case, Simulation
+
+PAPER_LIKE = Case(
+    n_beads=64, Be=100.0, xi=1.0, K=0.0, alpha=2.0, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5.0
+)
+
+
+def rpy_blocks(ra: np.ndarray, aa: np.ndarray, rb: np.ndarray, ab: np.ndarray) -> np.ndarray:
+    """Dense RPY blocks (len(ra)*3, len(rb)*3), vectorised over pairs (eta = 1)."""
+    d = ra[:, None, :] - rb[None, :, :]
+    r = np.linalg.norm(d, axis=2)
+    ai, aj = aa[:, None], ab[None, :]
+    s2 = ai**2 + aj**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = d / r[..., None]
+        f1 = (1 + s2 / (3 * r**2)) / (8 * np.pi * r)
+        g1 = (1 - s2 / r**2) / (8 * np.pi * r)
+        c = 1 / (6 * np.pi * ai * aj * 32 * r**3)
+        f2 = c * (16 * r**3 * (ai + aj) - ((ai - aj) ** 2 + 3 * r**2) ** 2)
+        g2 = c * 3 * ((ai - aj) ** 2 - r**2) ** 2
+    far = r > ai + aj
+    mid = (~far) & (r > np.abs(ai - aj))
+    f = np.where(far, f1, np.where(mid, f2, 1 / (6 * np.pi * np.maximum(ai, aj))))
+    g = np.where(far, g1, np.where(mid, g2, 0.0))
+    e = np.nan_to_num(e)
+    blk = f[..., None, None] * np.eye(3) + g[..., None, None] * e[..., :, None] * e[..., None, :]
+    return blk.transpose(0, 2, 1, 3).reshape(3 * len(ra), 3 * len(rb))
+
+
+class NumpyReference:
+    """The method in plain numpy (planar state, 3D hydrodynamics)."""
+
+    def __init__(self, sim: Simulation) -> None:
+        case = PAPER_LIKE
+        self.n = case.n_beads
+        self.a = case.fiber_radius
+        self.kb = case.bending_modulus / (2 * self.a)
+        self.ks = case.stretching_modulus / (2 * self.a)
+        self.ro = sim.obstacle_positions
+        self.ao = sim.obstacle_radii
+        self.af = np.full(self.n, self.a)
+        # Self blocks come out of regime III at r = 0: 1/(6 pi a) I.
+        moo = rpy_blocks(self.ro, self.ao, self.ro, self.ao)
+        self.cho = cho_factor(moo, lower=True)
+        self.lower = np.tril(self.cho[0])
+        self.fr = case.repulsion_ratio
+
+    def positions(self, y: np.ndarray) -> np.ndarray:
+        return np.column_stack([y.reshape(-1, 2), np.zeros(self.n)])
+
+    def mobility_ff(self, r: np.ndarray) -> np.ndarray:
+        return rpy_blocks(r, self.af, r, self.af)
+
+    def forces(self, r: np.ndarray) -> np.ndarray:
+        f = np.zeros_like(r)
+        f[:, 1] = -1.0 / self.n
+        t = np.diff(r, axis=0)
+        ell = np.linalg.norm(t, axis=1)
+        th = t / ell[:, None]
+        tau = self.ks * (ell - 2 * self.a)[:, None] * th
+        f[:-1] += tau
+        f[1:] -= tau
+        u, v, lu, lv = th[:-1], th[1:], ell[:-1], ell[1:]
+        c = np.sum(u * v, axis=1)[:, None]
+        p = (v - c * u) / lu[:, None]
+        q = (u - c * v) / lv[:, None]
+        f[:-2] -= self.kb * p
+        f[1:-1] += self.kb * (p - q)
+        f[2:] += self.kb * q
+        d = r[:, None, :] - self.ro[None, :, :]
+        dist2 = np.sum(d**2, axis=2)
+        sigma = self.a + self.ao[None, :]
+        rc2 = (1.1 * sigma) ** 2
+        qq = rc2 - sigma**2
+        w = np.where(dist2 < rc2, self.fr / sigma * ((rc2 - dist2) / qq) ** 4, 0.0)
+        f += np.sum(w[..., None] * d, axis=1)
+        return f
+
+    def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+        r = self.positions(y)
+        f = self.forces(r).ravel()
+        mof = rpy_blocks(self.ro, self.ao, r, self.af)
+        u = self.mobility_ff(r) @ f - mof.T @ cho_solve(self.cho, mof @ f)
+        return u.reshape(-1, 3)[:, :2].ravel()
+
+    def jacobian(self, t: float, y: np.ndarray) -> np.ndarray:
+        r = self.positions(y)
+        mof = rpy_blocks(self.ro, self.ao, r, self.af)
+        yy = solve_triangular(self.lower, mof, lower=True)
+        meff = self.mobility_ff(r) - yy.T @ yy
+        k = np.zeros((3 * self.n, 3 * self.n))
+        h = 1e-7
+        base = self.forces(r).ravel()
+        for j in range(3 * self.n):  # finite-difference force Jacobian, as research scripts do
+            rp = r.copy().ravel()
+            rp[j] += h
+            k[:, j] = (self.forces(rp.reshape(-1, 3)).ravel() - base) / h
+        keep = np.array([3 * i + c for i in range(self.n) for c in (0, 1)])
+        return (meff @ k)[np.ix_(keep, keep)]
+
+
+def per_call(fun, *args, repeat: int = 50) -> float:
+    fun(*args)
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        fun(*args)
+    return (time.perf_counter() - t0) / repeat
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--full-baseline", action="store_true", help="integrate the numpy baseline")
+    ap.add_argument("--repeat", type=int, default=3, help="fiberrs runs (best is reported)")
+    args = ap.parse_args()
+
+    fiberrs.equilibrium_shape(PAPER_LIKE.n_beads, PAPER_LIKE.Be)  # cached, not timed
+    sim = Simulation(PAPER_LIKE, rtol=1e-6)
+    best = None
+    for _ in range(args.repeat):
+        res = sim.run(60.0, n_frames=121)
+        if best is None or res.stats.wall_time < best.stats.wall_time:
+            best = res
+    assert best is not None
+    st = best.stats
+    print(f"fiberrs {fiberrs.__version__}: paper-like run, N_F=64, N_O=100, 0 -> 60 T, rtol 1e-6")
+    print(
+        f"  wall {st.wall_time:.3f} s (best of {args.repeat}); steps {st.n_steps}, rhs {st.n_rhs}, "
+        f"jacobian {st.n_jacobian}, LU {st.n_lu}; outcome {fiberrs.analysis.classify(best)}"
+    )
+    y = np.asarray(sim.system.state_from_positions(best.positions[60]))
+    t_rhs = per_call(sim.system.rhs, 0.0, y, repeat=2000)
+    t_jac = per_call(sim.system.jacobian, 0.0, y, repeat=200)
+    ref = NumpyReference(sim)
+    np.testing.assert_allclose(ref.rhs(0.0, y), sim.system.rhs(0.0, y), rtol=1e-9, atol=1e-12)
+    r_rhs = per_call(ref.rhs, 0.0, y, repeat=200)
+    r_jac = per_call(ref.jacobian, 0.0, y, repeat=5)
+    overhead = st.wall_time - st.n_rhs * t_rhs - st.n_jacobian * t_jac
+    estimate = overhead + st.n_rhs * r_rhs + st.n_jacobian * r_jac
+    print(
+        f"  per call: rhs {t_rhs * 1e6:.1f} us (numpy {r_rhs * 1e6:.0f} us, x{r_rhs / t_rhs:.0f});"
+        f" jacobian {t_jac * 1e3:.3f} ms (numpy {r_jac * 1e3:.1f} ms, x{r_jac / t_jac:.0f})"
+    )
+    print(
+        f"  scipy BDF overhead (wall - rhs - jacobian): {overhead:.3f} s "
+        f"({overhead / st.n_steps * 1e6:.0f} us/step)"
+    )
+    print(
+        f"  numpy baseline, estimated from its per-call costs x fiberrs's call counts: "
+        f"{estimate:.1f} s -> fiberrs is x{estimate / st.wall_time:.0f} faster"
+    )
+    if args.full_baseline:
+        y0 = np.asarray(sim.system.state_from_positions(sim.initial_positions))
+        solver = BDF(ref.rhs, 0.0, y0, 60.0, rtol=1e-6, atol=1e-8, jac=ref.jacobian)
+        t0 = time.perf_counter()
+        steps = 0
+        while solver.status == "running":
+            solver.step()
+            steps += 1
+        wall = time.perf_counter() - t0
+        print(
+            f"  numpy baseline, integrated: {wall:.1f} s, {steps} steps, {solver.nfev} rhs, "
+            f"{solver.njev} jacobian -> fiberrs is x{wall / st.wall_time:.0f} faster"
+        )
+
+
+if __name__ == "__main__":
+    main()

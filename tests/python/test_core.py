@@ -1,0 +1,211 @@
+"""The Rust kernels through the Python API, against a small numpy reference written here
+(SPEC §1, §4, §8.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fiberrs
+from fiberrs import _core
+
+
+def rpy_reference(pos: np.ndarray, radii: np.ndarray, eta: float = 1.0) -> np.ndarray:
+    """Dense RPY matrix for unequal radii, straight from SPEC §1.1 (independent of the Rust)."""
+    n = len(radii)
+    m = np.zeros((3 * n, 3 * n))
+    for i in range(n):
+        for j in range(n):
+            ai, aj = radii[i], radii[j]
+            if i == j:
+                f, g, e = 1 / (6 * np.pi * eta * ai), 0.0, np.zeros(3)
+            else:
+                d = pos[i] - pos[j]
+                r = np.linalg.norm(d)
+                e = d / r if r > 0 else np.zeros(3)
+                if r > ai + aj:
+                    c = 1 / (8 * np.pi * eta * r)
+                    f = c * (1 + (ai**2 + aj**2) / (3 * r**2))
+                    g = c * (1 - (ai**2 + aj**2) / r**2)
+                elif r > abs(ai - aj):
+                    c = 1 / (6 * np.pi * eta * ai * aj * 32 * r**3)
+                    f = c * (16 * r**3 * (ai + aj) - ((ai - aj) ** 2 + 3 * r**2) ** 2)
+                    g = c * 3 * ((ai - aj) ** 2 - r**2) ** 2
+                else:
+                    f, g = 1 / (6 * np.pi * eta * max(ai, aj)), 0.0
+            m[3 * i : 3 * i + 3, 3 * j : 3 * j + 3] = f * np.eye(3) + g * np.outer(e, e)
+    return m
+
+
+@pytest.fixture
+def dense_config() -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(3)
+    n = 23
+    return rng.uniform(0, 2.0, (n, 3)), rng.uniform(0.1, 0.9, n)
+
+
+def test_rpy_matrix_matches_numpy_reference(dense_config: tuple[np.ndarray, np.ndarray]) -> None:
+    pos, radii = dense_config
+    m = fiberrs.rpy_matrix(pos, radii, viscosity=1.7)
+    np.testing.assert_allclose(m, rpy_reference(pos, radii, 1.7), rtol=1e-12, atol=1e-14)
+    assert np.linalg.eigvalsh(m).min() > 0
+
+
+def test_rpy_matvec_matches_dense_product(dense_config: tuple[np.ndarray, np.ndarray]) -> None:
+    pos, radii = dense_config
+    f = np.random.default_rng(1).normal(size=pos.shape)
+    u = fiberrs.rpy_matvec(pos, radii, f)
+    np.testing.assert_allclose(u.ravel(), rpy_reference(pos, radii) @ f.ravel(), rtol=1e-11)
+    targets, sources = pos[:9], pos[9:]
+    ut = fiberrs.rpy_matvec_rect(targets, radii[:9], sources, radii[9:], f[9:])
+    full = rpy_reference(pos, radii)
+    np.testing.assert_allclose(ut.ravel(), full[:27, 27:] @ f[9:].ravel(), rtol=1e-11)
+
+
+def test_two_spheres_closed_forms() -> None:
+    a = 1.0
+    for r, side, inline in [(2.0, 1.4375, 1.625), (4.0, 1.1953125, 1.359375)]:
+        pos = np.array([[0.0, 0.0, 0.0], [r, 0.0, 0.0]])
+        u_side = fiberrs.rpy_matvec(pos, [a, a], [[0, 1, 0], [0, 1, 0]])
+        u_line = fiberrs.rpy_matvec(pos, [a, a], [[1, 0, 0], [1, 0, 0]])
+        assert u_side[0, 1] * 6 * np.pi == pytest.approx(side, rel=1e-12)
+        assert u_line[0, 0] * 6 * np.pi == pytest.approx(inline, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"positions": np.zeros((3, 2)), "radii": np.ones(3)}, "positions"),
+        ({"positions": np.zeros((3, 3)), "radii": np.ones(2)}, "positions"),
+        ({"positions": np.zeros((2, 3)), "radii": [1.0, -1.0]}, "radii"),
+        ({"positions": np.zeros((2, 3)), "radii": [1.0, 0.0]}, "radii"),
+        ({"positions": [[0, 0, np.nan]], "radii": [1.0]}, "positions"),
+        ({"positions": [[0, 0, np.inf]], "radii": [1.0]}, "positions"),
+        ({"positions": [["a", "b", "c"]], "radii": [1.0]}, "positions"),
+        ({"positions": np.zeros((1, 3)), "radii": [1.0], "viscosity": 0.0}, "viscosity"),
+        ({"positions": np.zeros((1, 3)), "radii": [1.0], "viscosity": -1.0}, "viscosity"),
+    ],
+)
+def test_bad_kernel_input_is_value_error_naming_argument(kwargs: dict, name: str) -> None:
+    with pytest.raises(ValueError, match=name):
+        fiberrs.rpy_matrix(**kwargs)
+    f = np.zeros((np.asarray(kwargs["radii"]).size, 3))
+    with pytest.raises(ValueError, match=name):
+        fiberrs.rpy_matvec(forces=f, **kwargs)
+
+
+def test_matvec_force_shape_checked() -> None:
+    with pytest.raises(ValueError, match="forces"):
+        fiberrs.rpy_matvec(np.zeros((2, 3)), [1.0, 1.0], np.zeros((3, 3)))
+
+
+def _ring(n: int, radius: float, z: float = 0.0) -> np.ndarray:
+    t = 2 * np.pi * np.arange(n) / n
+    return np.column_stack([radius * np.sin(t), radius * np.cos(t), np.full(n, z)])
+
+
+def _system(fiber: np.ndarray, a: float, obstacle: np.ndarray, a_o: float, planar: bool):
+    n = len(fiber)
+    b = 0.01
+    return _core.System(
+        fiber_n_beads=[n],
+        fiber_radius=[a],
+        bending_modulus=[b],
+        stretching_modulus=[4 * b / a**2],
+        bead_force=[[0.0, -1.0 / n, 0.0]],
+        obstacle_positions=obstacle,
+        obstacle_radii=np.full(len(obstacle), a_o),
+        repulsion_strength=4.0,
+        planar=planar,
+    )
+
+
+def test_schur_complement_equals_saddle_point_solve_and_obstacle_does_not_move() -> None:
+    """SPEC §4.1 and §8.1.5: U_F = M_eff F_F; U_O = 0; forces on obstacle beads are irrelevant."""
+    a, a_o = 0.05, 0.03
+    obstacle = np.vstack([_ring(40, 0.4, z) for z in (-np.sqrt(3) * a_o, 0, np.sqrt(3) * a_o)])
+    fiber = np.column_stack([np.linspace(-0.4, 0.4, 9), np.full(9, 0.5), np.zeros(9)])
+    sys3 = _system(fiber, a, obstacle, a_o, planar=False)
+    rng = np.random.default_rng(0)
+    forces = rng.normal(size=fiber.shape)
+    u = sys3.mobility_product(fiber, forces)
+    pos = np.vstack([fiber, obstacle])
+    radii = np.concatenate([np.full(9, a), np.full(len(obstacle), a_o)])
+    m = rpy_reference(pos, radii)
+    nf = 27
+    for f_obstacle in (np.zeros(3 * len(obstacle)), rng.normal(size=3 * len(obstacle))):
+        # Saddle point: [M  J^T; J  0] [F_total; -] with U_O = 0 -> solve for lambda.
+        moo, mof = m[nf:, nf:], m[nf:, :nf]
+        lam = np.linalg.solve(moo, -mof @ forces.ravel() - moo @ f_obstacle)
+        total = np.concatenate([forces.ravel(), f_obstacle + lam])
+        u_all = m @ total
+        assert np.abs(u_all[nf:]).max() < 1e-12 * np.abs(u_all[:nf]).max()
+        np.testing.assert_allclose(u.ravel(), u_all[:nf], rtol=1e-10, atol=1e-14)
+    meff = sys3.effective_mobility(fiber)
+    np.testing.assert_allclose(meff, meff.T, atol=1e-14)
+    assert np.linalg.eigvalsh(meff).min() > 0
+
+
+def test_planar_system_matches_3d_system() -> None:
+    a, a_o = 0.05, 0.03
+    obstacle = _ring(60, 0.45)
+    fiber = np.column_stack([np.linspace(-0.4, 0.4, 9), np.full(9, 0.5 + a), np.zeros(9)])
+    s3 = _system(fiber, a, obstacle, a_o, planar=False)
+    s2 = _system(fiber, a, obstacle, a_o, planar=True)
+    y2 = s2.state_from_positions(fiber)
+    u3 = s3.velocities(fiber)
+    np.testing.assert_allclose(s2.rhs(0.0, y2).reshape(-1, 2), u3[:, :2], rtol=1e-12, atol=1e-15)
+    j3 = s3.jacobian(0.0, fiber.ravel())
+    keep = np.array([3 * i + c for i in range(9) for c in (0, 1)])
+    np.testing.assert_allclose(s2.jacobian(0.0, y2), j3[np.ix_(keep, keep)], atol=1e-10)
+
+
+def test_jacobian_is_meff_times_force_jacobian() -> None:
+    a, a_o = 0.05, 0.03
+    obstacle = _ring(60, 0.45)
+    fiber = np.column_stack(
+        [np.linspace(-0.4, 0.4, 9), np.full(9, 0.45 + a_o + 1.05 * a), np.zeros(9)]
+    )
+    s3 = _system(fiber, a, obstacle, a_o, planar=False)
+    assert s3.contact_report(fiber)[0] > 0
+    j = s3.jacobian(0.0, fiber.ravel())
+    np.testing.assert_allclose(
+        j, s3.effective_mobility(fiber) @ s3.force_jacobian(fiber), rtol=1e-10, atol=1e-12
+    )
+    # Finite differences of the force breakdown agree with the analytic K.
+    k = s3.force_jacobian(fiber)
+    h = 1e-7
+    for c in range(0, 27, 4):
+        dp = fiber.copy().ravel()
+        dm = fiber.copy().ravel()
+        dp[c] += h
+        dm[c] -= h
+        fp = s3.forces(dp.reshape(-1, 3))
+        fm = s3.forces(dm.reshape(-1, 3))
+        fd = ((fp["total"] - fm["total"]) / (2 * h)).ravel()
+        np.testing.assert_allclose(fd, k[:, c], atol=1e-5 * np.abs(k).max())
+
+
+def test_system_rejects_bad_input_with_named_parameter() -> None:
+    a = 0.05
+    fiber = np.column_stack([np.linspace(-0.2, 0.2, 5), np.zeros(5), np.zeros(5)])
+    s = _system(fiber, a, _ring(40, 0.3, 0.0) - [0, 2, 0], 0.03, planar=True)
+    with pytest.raises(ValueError, match="y"):
+        s.rhs(0.0, np.zeros(3))
+    with pytest.raises(ValueError, match="state y"):
+        s.rhs(0.0, np.full(10, np.nan))
+    with pytest.raises(ValueError, match="positions"):
+        s.velocities(np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="planar"):
+        _system(fiber, a, _ring(40, 0.3, 0.05), 0.03, planar=True)
+    with pytest.raises(ValueError, match="not positive definite"):
+        _system(fiber, a, np.zeros((2, 3)), 0.03, planar=False)
+    with pytest.raises(ValueError, match="fiber_n_beads"):
+        _core.System(
+            fiber_n_beads=[2],
+            fiber_radius=[a],
+            bending_modulus=[1.0],
+            stretching_modulus=[1.0],
+            bead_force=[[0, -1, 0]],
+            repulsion_strength=4.0,
+        )
