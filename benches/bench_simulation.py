@@ -18,12 +18,11 @@ from __future__ import annotations
 import argparse
 import time
 
+import fiberrs
 import numpy as np
+from fiberrs import Case, Simulation
 from scipy.integrate import BDF
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
-
-import fiberrs
-from fiberrs import Case, Simulation
 
 PAPER_LIKE = Case(
     n_beads=64, Be=100.0, xi=1.0, K=0.0, alpha=2.0, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5.0

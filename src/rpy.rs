@@ -478,6 +478,9 @@ mod avx512 {
     /// Columns per cache block of the off-diagonal part of the symmetric product: 8 source
     /// arrays and 3 reciprocal-velocity arrays of 256 doubles (22 KiB).
     const COL_BLOCK: usize = 256;
+    /// Chunks of 8 columns per pass of a row block: the near-pair masks of a pass are kept and
+    /// the near pairs evaluated (scalar, exact) after it, outside the hot loop.
+    const PASS_CHUNKS: usize = 64;
 
     /// One target bead (scalars; broadcast at use).
     #[derive(Clone, Copy)]
@@ -606,89 +609,105 @@ mod avx512 {
         let mut acc = [[zero; 3]; K];
         let mut tail = [[0.0f64; 3]; K];
         let mut valid = first_valid;
-        let mut j = c0;
-        while j < c1 {
-            let s = unsafe { load_chunk(src, j) };
-            let o = j - base;
-            let (px, py, pz) = (
-                bx.as_mut_ptr().wrapping_add(o),
-                by.as_mut_ptr().wrapping_add(o),
-                bz.as_mut_ptr().wrapping_add(o),
-            );
-            let (mut ux, mut uy, mut uz) = unsafe {
-                (
-                    _mm512_loadu_pd(px),
-                    _mm512_loadu_pd(py),
-                    _mm512_loadu_pd(pz),
-                )
-            };
-            let mut near = [0u8; K];
-            for k in 0..K {
-                let r = &rows[k];
-                let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
-                let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
-                let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
-                let (f, gg, nm) = far_field(
-                    dx,
-                    dy,
-                    dz,
-                    _mm512_add_pd(_mm512_set1_pd(r.a), s.a),
-                    _mm512_add_pd(_mm512_set1_pd(r.a2), s.a2),
-                    pref,
-                    valid[k],
+        let mut near = [[0u8; K]; PASS_CHUNKS];
+        let mut p0 = c0;
+        while p0 < c1 {
+            let p1 = (p0 + PASS_CHUNKS * LANES).min(c1);
+            let mut any_near = 0u8;
+            let mut j = p0;
+            // Hot loop: no calls, so everything stays in registers.
+            while j < p1 {
+                let s = unsafe { load_chunk(src, j) };
+                let o = j - base;
+                let (px, py, pz) = (
+                    bx.as_mut_ptr().wrapping_add(o),
+                    by.as_mut_ptr().wrapping_add(o),
+                    bz.as_mut_ptr().wrapping_add(o),
                 );
-                near[k] = nm;
-                let w = _mm512_mul_pd(
-                    gg,
-                    _mm512_fmadd_pd(dz, s.fz, _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx))),
-                );
-                acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
-                acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
-                acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
-                let (fxi, fyi, fzi) = (
-                    _mm512_set1_pd(r.fx),
-                    _mm512_set1_pd(r.fy),
-                    _mm512_set1_pd(r.fz),
-                );
-                let wi = _mm512_mul_pd(
-                    gg,
-                    _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
-                );
-                ux = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, ux));
-                uy = _mm512_fmadd_pd(wi, dy, _mm512_fmadd_pd(f, fyi, uy));
-                uz = _mm512_fmadd_pd(wi, dz, _mm512_fmadd_pd(f, fzi, uz));
-            }
-            unsafe {
-                _mm512_storeu_pd(px, ux);
-                _mm512_storeu_pd(py, uy);
-                _mm512_storeu_pd(pz, uz);
-            }
-            if near.iter().any(|&m| m != 0) {
-                let mut recip = (&mut *bx, &mut *by, &mut *bz);
+                let (mut ux, mut uy, mut uz) = unsafe {
+                    (
+                        _mm512_loadu_pd(px),
+                        _mm512_loadu_pd(py),
+                        _mm512_loadu_pd(pz),
+                    )
+                };
+                let ci = (j - p0) / LANES;
                 for k in 0..K {
                     let r = &rows[k];
-                    let mut m = near[k];
-                    while m != 0 {
-                        let jj = j + m.trailing_zeros() as usize;
-                        m &= m - 1;
-                        let u = pair_exact(
-                            [r.x, r.y, r.z],
-                            [r.fx, r.fy, r.fz],
-                            r.a,
-                            src,
-                            jj,
-                            r.skip,
-                            viscosity,
-                            Some((jj - base, &mut recip)),
-                        );
-                        tail[k][0] += u[0];
-                        tail[k][1] += u[1];
-                        tail[k][2] += u[2];
+                    let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
+                    let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
+                    let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
+                    let (f, gg, nm) = far_field(
+                        dx,
+                        dy,
+                        dz,
+                        _mm512_add_pd(_mm512_set1_pd(r.a), s.a),
+                        _mm512_add_pd(_mm512_set1_pd(r.a2), s.a2),
+                        pref,
+                        valid[k],
+                    );
+                    near[ci][k] = nm;
+                    any_near |= nm;
+                    let w = _mm512_mul_pd(
+                        gg,
+                        _mm512_fmadd_pd(
+                            dz,
+                            s.fz,
+                            _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx)),
+                        ),
+                    );
+                    acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
+                    acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
+                    acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
+                    let (fxi, fyi, fzi) = (
+                        _mm512_set1_pd(r.fx),
+                        _mm512_set1_pd(r.fy),
+                        _mm512_set1_pd(r.fz),
+                    );
+                    let wi = _mm512_mul_pd(
+                        gg,
+                        _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
+                    );
+                    ux = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, ux));
+                    uy = _mm512_fmadd_pd(wi, dy, _mm512_fmadd_pd(f, fyi, uy));
+                    uz = _mm512_fmadd_pd(wi, dz, _mm512_fmadd_pd(f, fzi, uz));
+                }
+                unsafe {
+                    _mm512_storeu_pd(px, ux);
+                    _mm512_storeu_pd(py, uy);
+                    _mm512_storeu_pd(pz, uz);
+                }
+                valid = [0xff; K];
+                j += LANES;
+            }
+            // Near pairs of this pass, exactly, in a fixed order (chunk, row, lane).
+            if any_near != 0 {
+                let mut recip = (&mut *bx, &mut *by, &mut *bz);
+                for (ci, masks) in near.iter().enumerate().take((p1 - p0) / LANES) {
+                    for k in 0..K {
+                        let r = &rows[k];
+                        let mut m = masks[k];
+                        while m != 0 {
+                            let jj = p0 + ci * LANES + m.trailing_zeros() as usize;
+                            m &= m - 1;
+                            let u = pair_exact(
+                                [r.x, r.y, r.z],
+                                [r.fx, r.fy, r.fz],
+                                r.a,
+                                src,
+                                jj,
+                                r.skip,
+                                viscosity,
+                                Some((jj - base, &mut recip)),
+                            );
+                            tail[k][0] += u[0];
+                            tail[k][1] += u[1];
+                            tail[k][2] += u[2];
+                        }
                     }
                 }
             }
-            valid = [0xff; K];
-            j += LANES;
+            p0 = p1;
         }
         let mut out = tail;
         for k in 0..K {
@@ -715,57 +734,72 @@ mod avx512 {
         let zero = _mm512_setzero_pd();
         let mut acc = [[zero; 3]; K];
         let mut tail = [[0.0f64; 3]; K];
-        let mut j = 0;
-        while j < padded {
-            let s = unsafe { load_chunk(src, j) };
-            let mut near = [0u8; K];
-            for k in 0..K {
-                let r = &rows[k];
-                let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
-                let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
-                let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
-                let (f, gg, nm) = far_field(
-                    dx,
-                    dy,
-                    dz,
-                    _mm512_add_pd(_mm512_set1_pd(r.a), s.a),
-                    _mm512_add_pd(_mm512_set1_pd(r.a2), s.a2),
-                    pref,
-                    0xff,
-                );
-                near[k] = nm;
-                let w = _mm512_mul_pd(
-                    gg,
-                    _mm512_fmadd_pd(dz, s.fz, _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx))),
-                );
-                acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
-                acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
-                acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
-            }
-            if near.iter().any(|&m| m != 0) {
+        let mut near = [[0u8; K]; PASS_CHUNKS];
+        let mut p0 = 0;
+        while p0 < padded {
+            let p1 = (p0 + PASS_CHUNKS * LANES).min(padded);
+            let mut any_near = 0u8;
+            let mut j = p0;
+            // Hot loop: no calls, so everything stays in registers.
+            while j < p1 {
+                let s = unsafe { load_chunk(src, j) };
+                let ci = (j - p0) / LANES;
                 for k in 0..K {
                     let r = &rows[k];
-                    let mut m = near[k];
-                    while m != 0 {
-                        let jj = j + m.trailing_zeros() as usize;
-                        m &= m - 1;
-                        let u = pair_exact(
-                            [r.x, r.y, r.z],
-                            [0.0; 3],
-                            r.a,
-                            src,
-                            jj,
-                            r.skip,
-                            viscosity,
-                            None,
-                        );
-                        tail[k][0] += u[0];
-                        tail[k][1] += u[1];
-                        tail[k][2] += u[2];
+                    let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
+                    let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
+                    let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
+                    let (f, gg, nm) = far_field(
+                        dx,
+                        dy,
+                        dz,
+                        _mm512_add_pd(_mm512_set1_pd(r.a), s.a),
+                        _mm512_add_pd(_mm512_set1_pd(r.a2), s.a2),
+                        pref,
+                        0xff,
+                    );
+                    near[ci][k] = nm;
+                    any_near |= nm;
+                    let w = _mm512_mul_pd(
+                        gg,
+                        _mm512_fmadd_pd(
+                            dz,
+                            s.fz,
+                            _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx)),
+                        ),
+                    );
+                    acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
+                    acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
+                    acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
+                }
+                j += LANES;
+            }
+            if any_near != 0 {
+                for (ci, masks) in near.iter().enumerate().take((p1 - p0) / LANES) {
+                    for k in 0..K {
+                        let r = &rows[k];
+                        let mut m = masks[k];
+                        while m != 0 {
+                            let jj = p0 + ci * LANES + m.trailing_zeros() as usize;
+                            m &= m - 1;
+                            let u = pair_exact(
+                                [r.x, r.y, r.z],
+                                [0.0; 3],
+                                r.a,
+                                src,
+                                jj,
+                                r.skip,
+                                viscosity,
+                                None,
+                            );
+                            tail[k][0] += u[0];
+                            tail[k][1] += u[1];
+                            tail[k][2] += u[2];
+                        }
                     }
                 }
             }
-            j += LANES;
+            p0 = p1;
         }
         let mut out = tail;
         for k in 0..K {

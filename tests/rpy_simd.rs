@@ -217,22 +217,37 @@ fn products_are_deterministic_across_calls_and_thread_counts() {
     }
 }
 
+/// Best (smallest) mean time per call over `batches` batches of `reps` calls.
+fn best_of(batches: usize, reps: usize, mut f: impl FnMut()) -> f64 {
+    (0..batches)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                f();
+            }
+            t.elapsed().as_secs_f64() / reps as f64
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 #[test]
 #[ignore = "timing; run with --ignored --nocapture"]
 fn throughput() {
     let mut rng = SmallRng::seed_from_u64(1);
-    for &n in &[1000usize, 4000, 10_000, 20_000] {
+    let only = std::env::var("FIBERRS_BENCH_ONLY").unwrap_or_default();
+    let sizes: &[usize] = if only == "rect" {
+        &[]
+    } else {
+        &[1000, 4000, 10_000, 20_000]
+    };
+    for &n in sizes {
         let (p, r) = config(&mut rng, n, (n as f64).cbrt() * 2.0, 0.2, 1.5);
         let f = forces(&mut rng, n);
         let s = BeadSoa::new(&p, &r, &f);
         let mut u = vec![0.0; 3 * n];
         sym_matvec_soa(&s, 1.0, &mut u);
-        let reps = (4e9 / (n * n) as f64).ceil() as usize;
-        let t = std::time::Instant::now();
-        for _ in 0..reps {
-            sym_matvec_soa(&s, 1.0, &mut u);
-        }
-        let dt = t.elapsed().as_secs_f64() / reps as f64;
+        let reps = (3e8 / (n * n) as f64).ceil() as usize;
+        let dt = best_of(15, reps, || sym_matvec_soa(&s, 1.0, &mut u));
         eprintln!(
             "sym  N={n:6}: {:9.3} ms  {:.3e} ordered pairs/s",
             dt * 1e3,
@@ -246,12 +261,8 @@ fn throughput() {
         let tgt = BeadSoa::new(&tp, &tr, &vec![0.0; 3 * nt]);
         let src = BeadSoa::new(&sp, &sr, &f);
         let mut u = vec![0.0; 3 * nt];
-        let reps = (2e8 / (nt * ns) as f64).ceil() as usize;
-        let t = std::time::Instant::now();
-        for _ in 0..reps {
-            rect_matvec_soa(&tgt, &src, 1.0, false, &mut u);
-        }
-        let dt = t.elapsed().as_secs_f64() / reps as f64;
+        let reps = (1e7 / (nt * ns) as f64).ceil() as usize;
+        let dt = best_of(15, reps, || rect_matvec_soa(&tgt, &src, 1.0, false, &mut u));
         eprintln!(
             "rect {nt:5}x{ns:5}: {:9.2} us  {:.3e} pairs/s",
             dt * 1e6,

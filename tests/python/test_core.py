@@ -3,10 +3,9 @@
 
 from __future__ import annotations
 
+import fiberrs
 import numpy as np
 import pytest
-
-import fiberrs
 from fiberrs import _core
 
 

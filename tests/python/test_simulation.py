@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+import fiberrs
 import numpy as np
 import pytest
-
-import fiberrs
 from fiberrs import Case, Simulation, analysis, rigid_settling_speed
 from fiberrs.case import straight_fiber
 
