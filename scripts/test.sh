@@ -13,7 +13,7 @@ PY=${PYTHON:-python3}
 rm -rf dist
 .venv/bin/maturin build --release --quiet --out dist
 .venv/bin/python -m pip install --quiet --force-reinstall --no-deps dist/fiberrs-*.whl
-.venv/bin/python -m pip install --quiet "$(ls dist/fiberrs-*.whl)[dev,plot,io]"
+.venv/bin/python -m pip install --quiet "$(ls dist/fiberrs-*.whl)[dev,movie]"
 echo "== cargo test =="
 cargo test --release
 echo "== pytest (fiberrs imported from $(cd / && "$REPO/.venv/bin/python" -c 'import fiberrs; print(fiberrs.__file__)')) =="

@@ -90,9 +90,15 @@ pub fn available_memory_bytes() -> Option<u64> {
     Some(kib * 1024)
 }
 
+/// Allocations below this size are not checked (no system call on hot paths).
+const UNCHECKED_BYTES: u64 = 64 << 20;
+
 /// Refuses an allocation of `needed_bytes` for `what` when it exceeds 80% of available memory.
 pub fn check_memory(what: &str, needed_bytes: u64) -> Result<()> {
     const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
+    if needed_bytes < UNCHECKED_BYTES {
+        return Ok(());
+    }
     if let Some(avail) = available_memory_bytes() {
         if (needed_bytes as f64) > 0.8 * avail as f64 {
             return Err(FiberError::TooLarge {

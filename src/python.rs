@@ -274,15 +274,16 @@ impl PySystem {
         let _ = t;
         let n = self.inner.n_dof();
         let mut out = vec![0.0; n];
-        if let Ok(arr) = y.cast::<PyArray1<f64>>() {
-            let ro = arr.readonly();
-            if let Ok(s) = ro.as_slice() {
-                self.inner.rhs(s, &mut out).map_err(to_py_err)?;
-                return Ok(PyArray1::from_vec(py, out));
-            }
-        }
-        let (v, _) = read_array(y, "y", &[Some(n)])?;
-        self.inner.rhs(&v, &mut out).map_err(to_py_err)?;
+        let fast = y
+            .cast::<PyArray1<f64>>()
+            .ok()
+            .and_then(|arr| arr.readonly().as_slice().ok().map(<[f64]>::to_vec));
+        let v = match fast {
+            Some(v) => v,
+            None => read_array(y, "y", &[Some(n)])?.0,
+        };
+        let inner = &self.inner;
+        py.detach(|| inner.rhs(&v, &mut out)).map_err(to_py_err)?;
         Ok(PyArray1::from_vec(py, out))
     }
 

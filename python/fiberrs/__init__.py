@@ -54,3 +54,8 @@ __all__ = [
     "sorting_lattice",
     "theory",
 ]
+
+# User-facing layer: run files (h5py is imported on first use, not here).
+from .io import load  # noqa: E402
+
+__all__ += ["load"]

@@ -186,6 +186,9 @@ class Simulation:
             raise ValueError(f"case: must be a fiberrs.Case or fiberrs.Scene, got {type(case)}")
         _check_tolerances(rtol, atol)
         self.case = case
+        #: Run settings (``t_end``, ``n_frames``, ``max_step``) of the TOML file this simulation
+        #: was read from (:meth:`from_toml`); empty otherwise.
+        self.run_settings: dict[str, Any] = {}
         self.rtol = float(rtol)
         self.atol = float(atol)
         if isinstance(case, Case):
@@ -200,6 +203,26 @@ class Simulation:
             viscosity=self.scene.viscosity,
             weight=first.weight,
         )
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike[str]) -> Simulation:
+        """The validated simulation of a TOML case file (see :mod:`fiberrs.config`); its run
+        settings are in :attr:`run_settings`, so ``sim.run(**sim.run_settings)`` runs it."""
+        from .config import load_case_toml
+
+        cfg = load_case_toml(path)
+        sim = cfg.simulation()
+        sim.run_settings = cfg.run_kwargs()
+        return sim
+
+    def to_toml(
+        self, path: str | os.PathLike[str], *, t_end: float, n_frames: int | None = None, **run: Any
+    ) -> Path:
+        """Write this simulation (case or scene, tolerances, run length ``t_end`` and output
+        cadence) as a TOML case file that :meth:`from_toml` reads back."""
+        from .config import save_case_toml
+
+        return save_case_toml(path, self, t_end=t_end, n_frames=n_frames, **run)
 
     @property
     def initial_positions(self) -> FloatArray:

@@ -1,0 +1,430 @@
+"""The ``fiberrs`` command line: a thin layer over :mod:`fiberrs.config`, :mod:`fiberrs.runner`,
+:mod:`fiberrs.io` and :mod:`fiberrs.movie`.
+
+Commands: ``demo``, ``init``, ``validate``, ``run``, ``info``, ``plot``, ``movie``, ``export``
+(``fiberrs COMMAND --help`` for each). User mistakes (bad case files, existing outputs, missing
+files) print ``error: ...`` without a traceback and exit with status 2; a failed run exits 3, an
+interrupted one 130. Log messages go to standard error under the ``fiberrs`` logger
+(``-v`` for more, ``-q`` for less).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+log = logging.getLogger("fiberrs")
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+#: Exit statuses.
+EXIT_USER_ERROR = 2
+EXIT_FAILED = 3
+EXIT_INTERRUPTED = 130
+
+
+class UserError(click.ClickException):
+    """A mistake of the user: printed as ``error: ...``, exit status 2, no traceback."""
+
+    exit_code = EXIT_USER_ERROR
+
+    def show(self, file: Any = None) -> None:
+        click.echo(f"error: {self.format_message()}", err=True)
+
+
+def _user_errors(func: F) -> F:
+    """Turn the exceptions a user can cause into :class:`UserError`."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from .config import ConfigError
+        from .runner import RunFileError
+
+        try:
+            return func(*args, **kwargs)
+        except (ConfigError, RunFileError, FileExistsError, FileNotFoundError) as exc:
+            raise UserError(str(exc)) from None
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise UserError(str(exc)) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _setup_logging(verbose: int, quiet: bool) -> None:
+    level = (
+        logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    )
+    logger = logging.getLogger("fiberrs")
+    logger.setLevel(level)
+    if not any(getattr(h, "_fiberrs_cli", False) for h in logger.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("fiberrs: %(levelname)s: %(message)s"))
+        handler._fiberrs_cli = True  # type: ignore[attr-defined]
+        logger.addHandler(handler)
+        logger.propagate = False
+
+
+def _version() -> str:
+    from . import __version__
+
+    return str(__version__)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(_version(), "-V", "--version", prog_name="fiberrs")
+@click.option("-v", "--verbose", count=True, help="More log messages (-vv for debug).")
+@click.option("-q", "--quiet", is_flag=True, help="Only errors.")
+def cli(verbose: int, quiet: bool) -> None:
+    """fiberrs: flexible fibers settling past obstacles in Stokes flow.
+
+    Start with `fiberrs demo`, or `fiberrs init > case.toml`, edit it, then
+    `fiberrs run case.toml`.
+    """
+    _setup_logging(verbose, quiet)
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------
+
+
+def _describe(cf: Any) -> str:
+    run = cf.run
+    unit = "" if cf.is_scene else " T"
+    cadence = f"t_end = {run.t_end:g}{unit}, {run.frame_count} frames"
+    if cf.is_scene:
+        n_obs = len(cf.obstacles or [])
+        return f"scene with {len(cf.fibers or [])} fiber(s), {n_obs} obstacle entr(ies); {cadence}"
+    p = cf.case_parameters()
+    return (
+        f"Case N_F = {p['n_beads']}, Be = {p['Be']:g}, xi = {p['xi']:g}, K = {p['K']:g}, "
+        f"alpha = {p['alpha']:g}, D = ({p['Dx_over_L']:g}, {p['Dy_over_L']:g}) L; {cadence}"
+    )
+
+
+def _finish_run(res: Any, out: Path) -> None:
+    """Print a run's outcome and exit with the status's code."""
+    span = f"t = {res.times[0]:g} .. {res.times[-1]:g}" if res.n_frames else "no frames"
+    click.echo(f"wrote {out}: {res.status}, {res.n_frames} frames ({span})")
+    if res.status == "failed":
+        click.echo(f"error: the run failed: {res.message}", err=True)
+        sys.exit(EXIT_FAILED)
+    if res.status == "interrupted":
+        click.echo(f"{res.message}; continue with --resume", err=True)
+        sys.exit(EXIT_INTERRUPTED)
+
+
+def _progress_option(func: F) -> F:
+    return click.option(
+        "--progress/--no-progress",
+        default=None,
+        help="Progress bar (default: only on a terminal).",
+    )(func)
+
+
+# ----------------------------------------------------------------------------------------------
+# commands
+# ----------------------------------------------------------------------------------------------
+
+
+@cli.command()
+@click.option(
+    "-o",
+    "--output-dir",
+    "output_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("fiberrs-demo"),
+    show_default=True,
+    help="Directory for the case file, trajectory and figure.",
+)
+@_progress_option
+@_user_errors
+def demo(output_dir: Path, progress: bool | None) -> None:
+    """Run the built-in case (paper Set I, a gliding event) and plot it.
+
+    Writes DIR/set1-gliding.toml (the case), DIR/set1-gliding.h5 (the trajectory) and
+    DIR/set1-gliding.png (a figure); existing demo files are replaced.
+    """
+    from .config import DEFAULT_TEMPLATE, parse_case_toml, template
+    from .movie import plot_figure
+    from .runner import run_to_file
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    name = DEFAULT_TEMPLATE
+    text = template(name)
+    cf = parse_case_toml(text, name)
+    case_path = output_dir / f"{name}.toml"
+    h5_path = output_dir / f"{name}.h5"
+    fig_path = output_dir / f"{name}.png"
+    replaced = [p for p in (case_path, h5_path, fig_path) if p.exists()]
+    case_path.write_text(text, encoding="utf-8")
+    click.echo(f"running {name}: {_describe(cf)}")
+    res = run_to_file(cf, h5_path, overwrite=True, progress=progress)
+    if res.status != "completed":
+        _finish_run(res, h5_path)
+    fig = plot_figure(res, ["chrono", "trajectory", "velocity", "tilt"], title=cf.meta.description)
+    fig.savefig(fig_path, dpi=120)
+    from .analysis import summary
+
+    outcome = summary(res, friction=False)["outcome"]
+    click.echo(f"outcome: {outcome} (wall time {res.stats.wall_time:.1f} s)")
+    for p, what in ((case_path, "case file"), (h5_path, "trajectory (HDF5)"), (fig_path, "figure")):
+        note = " (replaced)" if p in replaced else ""
+        click.echo(f"wrote {p.resolve()}  [{what}]{note}")
+    click.echo(
+        f"next: fiberrs info {h5_path}; fiberrs movie {h5_path} -o {output_dir / 'movie.mp4'}"
+    )
+
+
+@cli.command()
+@click.option(
+    "--case",
+    "name",
+    default="set1-gliding",
+    show_default=True,
+    help="Template name (see --list).",
+)
+@click.option("--list", "list_", is_flag=True, help="List the template names and exit.")
+@_user_errors
+def init(name: str, list_: bool) -> None:
+    """Print a commented case-file template to standard output.
+
+    fiberrs init --case set2-trapping > case.toml
+    """
+    from .config import TEMPLATES, template
+
+    if list_:
+        for key, (desc, _make) in TEMPLATES.items():
+            click.echo(f"{key:16s} {desc}")
+        return
+    click.echo(template(name), nl=False)
+
+
+@cli.command()
+@click.argument("cases", nargs=-1, required=True, type=click.Path(path_type=Path))
+@_user_errors
+def validate(cases: tuple[Path, ...]) -> None:
+    """Check case files (schema, ranges and geometry) without running them.
+
+    Prints one line per file; each problem is printed as FILE: key.path: message. Exits 2 if
+    any file is invalid.
+    """
+    from .config import ConfigError, load_case_toml
+
+    bad = 0
+    for path in cases:
+        try:
+            cf = load_case_toml(path, check=True)
+        except ConfigError as exc:
+            bad += 1
+            for line in exc.errors:
+                click.echo(f"{path}: error: {line}", err=True)
+            continue
+        click.echo(f"{path}: ok ({_describe(cf)})")
+    if bad:
+        sys.exit(EXIT_USER_ERROR)
+
+
+@cli.command()
+@click.argument("case", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Run file (default: CASE with the suffix .h5).",
+)
+@click.option("--resume", is_flag=True, help="Continue OUT from its last complete frame.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing OUT.")
+@_progress_option
+@_user_errors
+def run(
+    case: Path, output: Path | None, resume: bool, overwrite: bool, progress: bool | None
+) -> None:
+    """Run a case file and write its trajectory to an HDF5 run file.
+
+    The file is written frame by frame, so a killed run keeps every frame so far; Ctrl-C or
+    SIGTERM stop cleanly (status "interrupted"); --resume continues either.
+    """
+    from .config import load_case_toml
+    from .runner import run_to_file
+
+    if resume and overwrite:
+        raise click.UsageError("--resume and --overwrite are mutually exclusive")
+    out = output if output is not None else case.with_suffix(".h5")
+    cf = load_case_toml(case)
+    log.info("case %s: %s", case, _describe(cf))
+    res = run_to_file(cf, out, resume=resume, overwrite=overwrite, progress=progress)
+    _finish_run(res, out)
+
+
+@cli.command()
+@click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+@_user_errors
+def info(runfile: Path, as_json: bool) -> None:
+    """Show a run file: case, status, provenance, solver statistics and analysis summary."""
+    from .io import read_run
+
+    rf = read_run(runfile)
+    summary = rf.summary
+    if summary is None and rf.n_frames >= 2:
+        from .analysis import summary as make_summary
+        from .io import load
+
+        try:
+            summary = make_summary(load(runfile))
+        except Exception as exc:  # noqa: BLE001 - informative only
+            log.warning("no analysis summary: %s", exc)
+    span = [float(rf.times[0]), float(rf.times[-1])] if rf.n_frames else None
+    data = {
+        "file": str(runfile),
+        "status": rf.status,
+        "message": rf.message,
+        "n_frames": rf.n_frames,
+        "n_frames_planned": int(rf.frame_times.size),
+        "time_span": span,
+        "n_fiber_beads": int(rf.positions.shape[1]),
+        "n_obstacle_beads": int(rf.obstacle_radii.size),
+        "provenance": rf.provenance,
+        "solver_stats": rf.stats,
+        "summary": summary,
+        "case_toml": rf.case_toml,
+    }
+    if as_json:
+        click.echo(json.dumps(data, indent=2, default=str))
+        return
+    click.echo(f"file      {runfile}")
+    status = rf.status + (f" ({rf.message})" if rf.message else "")
+    if rf.status == "running":
+        status += " -- not closed: killed, or still running; `fiberrs run CASE --resume`"
+    click.echo(f"status    {status}")
+    click.echo(
+        f"frames    {rf.n_frames} of {rf.frame_times.size}"
+        + (f", t = {span[0]:g} .. {span[1]:g}" if span else "")
+    )
+    click.echo(f"beads     {data['n_fiber_beads']} fiber, {data['n_obstacle_beads']} obstacle")
+    click.echo("\n[provenance]")
+    for k, v in rf.provenance.items():
+        click.echo(f"  {k:16s} {v}")
+    click.echo("\n[solver statistics]")
+    for k, v in rf.stats.items():
+        click.echo(f"  {k:16s} {v:.4g}" if isinstance(v, float) else f"  {k:16s} {v}")
+    if summary:
+        click.echo("\n[analysis summary]")
+        for k, v in summary.items():
+            if v is not None:
+                click.echo(f"  {k:24s} {v:.6g}" if isinstance(v, float) else f"  {k:24s} {v}")
+    click.echo("\n[case]")
+    for line in rf.case_toml.strip().splitlines():
+        click.echo(f"  {line}")
+
+
+@cli.command()
+@click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--kind",
+    type=click.Choice(["trajectory", "chrono", "velocity", "tilt", "all"]),
+    default="chrono",
+    show_default=True,
+    help="What to draw (all: a 2x2 figure).",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Figure file, any matplotlib format (default: RUNFILE_KIND.png).",
+)
+@click.option("--dpi", type=click.IntRange(20, 1200), default=150, show_default=True)
+@_user_errors
+def plot(runfile: Path, kind: str, output: Path | None, dpi: int) -> None:
+    """Plot a run file (trajectory, chronophotography, velocity or tilt)."""
+    from .io import load
+    from .movie import plot_figure
+
+    res = load(runfile)
+    if res.n_frames < 1:
+        raise UserError(f"{runfile} holds no frames yet")
+    kinds = ["chrono", "trajectory", "velocity", "tilt"] if kind == "all" else [kind]
+    out = output if output is not None else runfile.with_name(f"{runfile.stem}_{kind}.png")
+    fig = plot_figure(res, kinds)
+    try:
+        fig.savefig(out, dpi=dpi)
+    except ValueError as exc:  # unknown format
+        raise UserError(f"cannot write {out}: {exc}") from None
+    click.echo(f"wrote {out}")
+
+
+@cli.command()
+@click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="MOVIE.mp4 (ffmpeg) or MOVIE.gif (Pillow).",
+)
+@click.option("--fps", type=click.IntRange(1, 240), default=20, show_default=True)
+@click.option("--dpi", type=click.IntRange(20, 600), default=100, show_default=True)
+@click.option(
+    "--max-frames",
+    type=click.IntRange(1, 100000),
+    default=300,
+    show_default=True,
+    help="Subsample to at most this many frames.",
+)
+@_user_errors
+def movie(runfile: Path, output: Path, fps: int, dpi: int, max_frames: int) -> None:
+    """Make a movie of a run file."""
+    from .io import load
+    from .movie import make_movie
+
+    res = load(runfile)
+    if res.n_frames < 1:
+        raise UserError(f"{runfile} holds no frames yet")
+    out = make_movie(res, output, fps=fps, dpi=dpi, max_frames=max_frames)
+    click.echo(f"wrote {out}")
+
+
+@cli.command()
+@click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--xdmf", is_flag=True, help="Write an XDMF sidecar for ParaView / VisIt.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Sidecar file (default: RUNFILE with the suffix .xdmf).",
+)
+@_user_errors
+def export(runfile: Path, xdmf: bool, output: Path | None) -> None:
+    """Export a run file for other tools (--xdmf: ParaView opens FILE.xdmf directly)."""
+    from .io import write_xdmf
+
+    if not xdmf:
+        raise click.UsageError("choose an export format: --xdmf")
+    out = write_xdmf(runfile, output)
+    click.echo(f"wrote {out} (open it in ParaView; it reads {runfile})")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point (``fiberrs``)."""
+    try:
+        cli.main(args=argv, prog_name="fiberrs")
+    except BrokenPipeError:  # e.g. `fiberrs info RUN | head`
+        sys.stderr.close()
+        sys.exit(0)
+
+
+if __name__ == "__main__":
+    main()

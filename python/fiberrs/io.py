@@ -1,0 +1,553 @@
+"""Run files: one crash-safe HDF5 file per run, laid out after H5MD 1.1, and XDMF sidecars.
+
+Layout (lengths in ``L`` and times in ``T`` for a Case; the scene's own units otherwise)::
+
+    /h5md                       attrs version = [1, 1]; author (name), creator (name, version)
+    /particles/fiber/box        attrs dimension = 3, boundary = ["none", "none", "none"]
+    /particles/fiber/position/value   (n_frames, N_F, 3) float64, chunked along time, gzip
+    /particles/fiber/position/time    (n_frames,) float64
+    /particles/fiber/position/step    (n_frames,) int64 (frame index)
+    /particles/fiber/radius     (N_F,) bead radii
+    /particles/fiber/species    (N_F,) index of the fiber each bead belongs to
+    /particles/obstacle/box
+    /particles/obstacle/position (N_O, 3), /particles/obstacle/radius (N_O,)
+    /parameters                 attrs fiber_offsets, fiber_radius, v_perp, cutoff_factor, units
+    /parameters/case_toml       the full case file (TOML text; enough to rebuild the run)
+    /parameters/frame_times     (n_planned,) every frame time the run will produce
+    /parameters/provenance      attrs fiberrs/numpy/scipy/h5py/HDF5/Python versions, git hash,
+                                start time, command line, resume times
+    /parameters/run             attrs status ("running", "completed", "interrupted", "failed"),
+                                message, summary_json (analysis summary, JSON), finished_at
+    /parameters/solver_stats    attrs n_steps, n_rhs, n_jacobian, n_lu, wall_time (all segments)
+
+Crash safety: frames are written in HDF5 SWMR mode (single writer, multiple readers) and flushed
+one by one, so the file is consistent at every instant; a reader of a file whose writer was
+killed (``SIGKILL``) opens it with ``swmr=True`` (done automatically by :func:`read_run` and
+:func:`load`); for other tools run ``h5clear -s FILE`` once. A clean end (completed, interrupted
+or failed) closes the file normally, readable everywhere.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import logging
+import os
+import platform
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+from xml.sax.saxutils import escape
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    import h5py
+
+    from .config import CaseFile
+    from .simulation import Result, Simulation
+
+log = logging.getLogger("fiberrs")
+
+__all__ = [
+    "RunFile",
+    "RunWriter",
+    "compact",
+    "load",
+    "open_run",
+    "provenance",
+    "read_run",
+    "write_xdmf",
+]
+
+FloatArray = NDArray[np.float64]
+POSITION = "particles/fiber/position"
+#: Frames per HDF5 chunk along time in a finished file. While a run is being written each frame
+#: is its own chunk (SWMR rewrites of a partial chunk would leave the old copies as dead space);
+#: a cleanly closed file is compacted into chunks of this many frames.
+CHUNK_FRAMES = 64
+_COMPRESSION: dict[str, Any] = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _git_hash() -> str:
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+        if out.returncode != 0:
+            return ""
+        dirty = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+        return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def provenance() -> dict[str, str]:
+    """Versions, git hash (empty outside a git checkout), start time and command line."""
+    import h5py
+    import scipy
+
+    from . import __version__
+
+    return {
+        "fiberrs_version": str(__version__),
+        "git_hash": _git_hash(),
+        "python_version": platform.python_version(),
+        "numpy_version": np.__version__,
+        "scipy_version": scipy.__version__,
+        "h5py_version": h5py.__version__,
+        "hdf5_version": h5py.version.hdf5_version,
+        "platform": platform.platform(),
+        "start_time": _now(),
+        "command": " ".join(sys.argv),
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# Reading
+# ----------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def open_run(path: str | Path) -> Iterator[h5py.File]:
+    """Open a run file for reading, also when its writer was killed (SWMR read fallback)."""
+    import h5py
+
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file")
+    try:
+        fh = h5py.File(p, "r")
+    except OSError:
+        try:
+            fh = h5py.File(p, "r", libver="latest", swmr=True)
+        except OSError as exc:
+            raise OSError(f"{p}: not a readable fiberrs run file ({exc})") from None
+    try:
+        yield fh
+    finally:
+        fh.close()
+
+
+@dataclass
+class RunFile:
+    """Everything stored in a run file (arrays in memory). ``n_frames`` complete frames."""
+
+    path: Path
+    case_toml: str
+    times: FloatArray
+    positions: FloatArray
+    frame_times: FloatArray
+    obstacle_positions: FloatArray
+    obstacle_radii: FloatArray
+    fiber_radii: FloatArray
+    fiber_offsets: list[int]
+    fiber_radius: float
+    v_perp: float
+    cutoff_factor: float
+    status: str
+    message: str
+    stats: dict[str, float] = field(default_factory=dict)
+    summary: dict[str, Any] | None = None
+    provenance: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        """Number of complete frames."""
+        return int(self.times.shape[0])
+
+    @property
+    def config(self) -> CaseFile:
+        """The case file the run was made from."""
+        from .config import parse_case_toml
+
+        return parse_case_toml(self.case_toml, f"{self.path}:/parameters/case_toml")
+
+
+def _attrs(obj: Any) -> dict[str, Any]:
+    out = {}
+    for k, v in obj.attrs.items():
+        if isinstance(v, bytes):
+            v = v.decode()
+        elif isinstance(v, np.ndarray):
+            v = [x.decode() if isinstance(x, bytes) else x for x in v.tolist()]
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[k] = v
+    return out
+
+
+def read_run(path: str | Path) -> RunFile:
+    """Read a run file, including a partial one (killed, interrupted or failed)."""
+    p = Path(path)
+    with open_run(p) as f:
+        if "parameters/case_toml" not in f or POSITION not in f:
+            raise OSError(f"{p}: not a fiberrs run file (no /parameters/case_toml)")
+        pos = f[POSITION]
+        if f.swmr_mode:
+            for name in ("value", "time", "step"):
+                pos[name].refresh()
+        n = min(pos["time"].shape[0], pos["value"].shape[0], pos["step"].shape[0])
+        times = np.asarray(pos["time"][:n], dtype=float)
+        positions = np.asarray(pos["value"][:n], dtype=float)
+        params = f["parameters"]
+        pa = _attrs(params)
+        run = _attrs(params["run"])
+        summary = run.get("summary_json")
+        case_toml = params["case_toml"][()]
+        return RunFile(
+            path=p,
+            case_toml=case_toml.decode() if isinstance(case_toml, bytes) else str(case_toml),
+            times=times,
+            positions=positions,
+            frame_times=np.asarray(params["frame_times"][:], dtype=float),
+            obstacle_positions=np.asarray(f["particles/obstacle/position"][:], dtype=float),
+            obstacle_radii=np.asarray(f["particles/obstacle/radius"][:], dtype=float),
+            fiber_radii=np.asarray(f["particles/fiber/radius"][:], dtype=float),
+            fiber_offsets=[int(x) for x in pa["fiber_offsets"]],
+            fiber_radius=float(pa["fiber_radius"]),
+            v_perp=float(pa["v_perp"]),
+            cutoff_factor=float(pa["cutoff_factor"]),
+            status=str(run.get("status", "running")),
+            message=str(run.get("message", "")),
+            stats=_attrs(params["solver_stats"]),
+            summary=json.loads(summary) if summary else None,
+            provenance={k: str(v) for k, v in _attrs(params["provenance"]).items()},
+        )
+
+
+def load(path: str | Path) -> Result:
+    """Read a run file back as a :class:`~fiberrs.Result` (the one ``Simulation.run`` returns),
+    for a partial or killed run too. A run killed before it could close has ``status="running"``
+    and a message saying so. Lengths in ``L``, times in ``T`` for a Case."""
+    from .simulation import Result, SolverStats
+
+    rf = read_run(path)
+    cfg = rf.config
+    case = cfg.to_scene(check_geometry=False) if cfg.is_scene else cfg.to_case()
+    message = rf.message
+    if rf.status == "running" and not message:
+        message = (
+            "the run did not close its file (killed, or still running); continue it with "
+            "`fiberrs run CASE.toml -o FILE --resume`"
+        )
+    keys = SolverStats.__dataclass_fields__
+    stats = SolverStats(**{k: v for k, v in rf.stats.items() if k in keys})
+    return Result(
+        times=rf.times,
+        positions=rf.positions,
+        obstacle_positions=rf.obstacle_positions,
+        obstacle_radii=rf.obstacle_radii,
+        fiber_radius=rf.fiber_radius,
+        fiber_radii=rf.fiber_radii,
+        fiber_offsets=rf.fiber_offsets,
+        v_perp=rf.v_perp,
+        cutoff_factor=rf.cutoff_factor,
+        case=case,
+        stats=stats,
+        status=rf.status,
+        message=message,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing
+# ----------------------------------------------------------------------------------------------
+
+
+class RunWriter:
+    """Appends frames to a new run file as they are produced (SWMR, flushed per frame).
+
+    ``path`` must not exist unless ``replace=True`` (the header is written to a temporary file
+    and moved into place). ``previous`` holds frames of an earlier segment (resume) that are
+    copied first. Use :meth:`append` as ``Simulation.run``'s ``on_frame`` and :meth:`close` at
+    the end.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        config: CaseFile,
+        sim: Simulation,
+        *,
+        previous: RunFile | None = None,
+        replace: bool = False,
+    ) -> None:
+        import h5py
+
+        self.path = Path(path)
+        if self.path.exists() and not replace:
+            raise FileExistsError(f"{self.path} exists")
+        self.n_frames = 0
+        n_f = int(sim.system.n_fiber_beads)
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        prov = dict(previous.provenance) if previous is not None else provenance()
+        if previous is not None:
+            stamps = [s for s in prov.get("resumed_at", "").split(",") if s]
+            prov["resumed_at"] = ",".join([*stamps, _now()])
+        self._stats0 = dict(previous.stats) if previous is not None else {}
+        try:
+            with h5py.File(tmp, "w", libver="latest") as f:
+                self._header(f, config, sim, n_f, prov)
+                if previous is not None and previous.n_frames:
+                    pos = f[POSITION]
+                    k = previous.n_frames
+                    for name in ("value", "time", "step"):
+                        pos[name].resize(k, axis=0)
+                    pos["value"][:] = previous.positions
+                    pos["time"][:] = previous.times
+                    pos["step"][:] = np.arange(k)
+                    self.n_frames = k
+            os.replace(tmp, self.path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        self._file: h5py.File | None = h5py.File(self.path, "a", libver="latest")
+        pos = self._file[POSITION]
+        self._value, self._time, self._step = pos["value"], pos["time"], pos["step"]
+        self._file.swmr_mode = True
+
+    @staticmethod
+    def _header(f: Any, config: CaseFile, sim: Simulation, n_f: int, prov: dict) -> None:
+        import h5py
+
+        from . import __version__
+
+        str_dt = h5py.string_dtype()
+        h5md = f.create_group("h5md")
+        h5md.attrs["version"] = np.array([1, 1], dtype=np.int32)
+        h5md.create_group("author").attrs["name"] = os.environ.get("USER", "unknown")
+        creator = h5md.create_group("creator")
+        creator.attrs["name"] = "fiberrs"
+        creator.attrs["version"] = str(__version__)
+        for group in ("particles/fiber", "particles/obstacle"):
+            box = f.create_group(f"{group}/box")
+            box.attrs["dimension"] = np.int32(3)
+            box.attrs["boundary"] = np.array([b"none"] * 3, dtype="S4")
+        pos = f.create_group(POSITION)
+        pos.create_dataset(
+            "value",
+            shape=(0, n_f, 3),
+            maxshape=(None, n_f, 3),
+            dtype="f8",
+            chunks=(1, n_f, 3),
+            **_COMPRESSION,
+        )
+        pos["value"].attrs["unit"] = "L" if not config.is_scene else "length"
+        pos.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(256,))
+        pos["time"].attrs["unit"] = "T" if not config.is_scene else "time"
+        pos.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(256,))
+        radii = np.asarray(sim.system.fiber_radii, dtype=float)
+        f["particles/fiber/radius"] = radii
+        offsets = [int(x) for x in sim.system.fiber_offsets]
+        species = np.zeros(n_f, dtype=np.int32)
+        for i, (lo, hi) in enumerate(zip(offsets[:-1], offsets[1:], strict=True)):
+            species[lo:hi] = i
+        f["particles/fiber/species"] = species
+        f["particles/obstacle/position"] = np.asarray(sim.obstacle_positions, dtype=float).reshape(
+            -1, 3
+        )
+        f["particles/obstacle/radius"] = np.asarray(sim.obstacle_radii, dtype=float).reshape(-1)
+        params = f.create_group("parameters")
+        params.attrs["fiber_offsets"] = np.asarray(offsets, dtype=np.int64)
+        params.attrs["fiber_radius"] = float(sim.scene.fibers[0].radius)
+        params.attrs["v_perp"] = float(sim.v_perp)
+        params.attrs["cutoff_factor"] = float(sim.scene.cutoff_factor)
+        params.attrs["units"] = "scene units" if config.is_scene else "L, T = L eta / W, F^G"
+        params.create_dataset("case_toml", data=config.to_toml(comments=False), dtype=str_dt)
+        params["frame_times"] = config.run.frame_times()
+        pv = params.create_group("provenance")
+        for k, v in prov.items():
+            pv.attrs[k] = str(v)
+        run = params.create_group("run")
+        run.attrs["status"] = "running"
+        run.attrs["message"] = ""
+        run.attrs["summary_json"] = ""
+        run.attrs["finished_at"] = ""
+        st = params.create_group("solver_stats")
+        for k in ("n_steps", "n_rhs", "n_jacobian", "n_lu", "wall_time"):
+            st.attrs[k] = 0
+
+    def append(self, k: int, t: float, positions: FloatArray) -> None:
+        """Append one frame (``on_frame`` signature; ``k`` is ignored) and flush it."""
+        if self._file is None:
+            raise RuntimeError("the run file is closed")
+        n = self.n_frames
+        self._value.resize(n + 1, axis=0)
+        self._value[n] = positions
+        self._value.flush()
+        self._step.resize(n + 1, axis=0)
+        self._step[n] = n
+        self._step.flush()
+        self._time.resize(n + 1, axis=0)  # the time is written last: it marks the frame complete
+        self._time[n] = t
+        self._time.flush()
+        self.n_frames = n + 1
+
+    def close(
+        self,
+        status: str,
+        message: str = "",
+        stats: dict[str, float] | None = None,
+        summary: dict[str, Any] | None = None,
+    ) -> None:
+        """Leave SWMR mode and record the final status, statistics (added to those of earlier
+        segments) and analysis summary."""
+        import h5py
+
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        with h5py.File(self.path, "a", libver="latest") as f:
+            run = f["parameters/run"]
+            run.attrs["status"] = status
+            run.attrs["message"] = message
+            run.attrs["finished_at"] = _now()
+            run.attrs["summary_json"] = json.dumps(summary) if summary is not None else ""
+            st = f["parameters/solver_stats"]
+            for k, v in (stats or {}).items():
+                st.attrs[k] = type(v)(self._stats0.get(k, 0)) + v
+        try:
+            compact(self.path)
+        except (OSError, KeyError) as exc:  # the file is complete either way
+            log.warning("could not compact %s: %s", self.path, exc)
+
+    def abandon(self) -> None:
+        """Close the file without a final status (it stays ``"running"``)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def compact(path: str | Path) -> None:
+    """Rewrite a closed run file with the positions in chunks of :data:`CHUNK_FRAMES` frames
+    (written to a temporary file, then moved into place)."""
+    import h5py
+
+    p = Path(path)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.compact")
+    try:
+        with h5py.File(p, "r") as src, h5py.File(tmp, "w", libver="latest") as dst:
+
+            def copy(name: str, obj: Any) -> None:
+                if name == f"{POSITION}/value":
+                    data = obj[...]
+                    n, n_f = data.shape[0], data.shape[1]
+                    d = dst.create_dataset(
+                        name,
+                        data=data,
+                        maxshape=(None, n_f, 3),
+                        chunks=(max(1, min(CHUNK_FRAMES, n)), n_f, 3),
+                        **_COMPRESSION,
+                    )
+                    d.attrs.update(obj.attrs)
+                elif isinstance(obj, h5py.Group):
+                    dst.require_group(name).attrs.update(obj.attrs)
+                else:
+                    src.copy(obj, dst, name=name)
+
+            src.visititems(copy)
+        os.replace(tmp, p)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+# ----------------------------------------------------------------------------------------------
+# XDMF sidecar for ParaView / VisIt
+# ----------------------------------------------------------------------------------------------
+
+
+def write_xdmf(path: str | Path, output: str | Path | None = None) -> Path:
+    """Write an XDMF 3 sidecar (``FILE.xdmf`` next to ``FILE.h5`` by default) that points into
+    the run file: a temporal collection of the fiber beads (polylines when all fibers have the
+    same number of beads, with ``radius`` and ``fiber`` point data) and the static obstacle
+    beads (``radius``). Open the ``.xdmf`` in ParaView ("Xdmf3 Reader"), e.g. with a Glyph
+    filter (sphere, scale by ``radius``, factor 2) for beads to scale."""
+    src = Path(path)
+    out = Path(output) if output is not None else src.with_suffix(".xdmf")
+    rf = read_run(src)
+    try:
+        rel = os.path.relpath(src.resolve(), out.resolve().parent)
+    except ValueError:  # different drives on Windows
+        rel = str(src.resolve())
+    h5 = escape(rel)
+    n, n_f = rf.n_frames, int(rf.positions.shape[1])
+    n_o = rf.obstacle_radii.shape[0]
+    offs = rf.fiber_offsets
+    sizes = [hi - lo for lo, hi in zip(offs[:-1], offs[1:], strict=True)]
+
+    def item(dims: str, dataset: str, kind: str = "Float", precision: int = 8) -> str:
+        return (
+            f'<DataItem Dimensions="{dims}" NumberType="{kind}" Precision="{precision}" '
+            f'Format="HDF">{h5}:{dataset}</DataItem>'
+        )
+
+    if len(set(sizes)) == 1:
+        conn = " ".join(str(i) for i in range(n_f))
+        topo = (
+            f'<Topology TopologyType="Polyline" NumberOfElements="{len(sizes)}" '
+            f'NodesPerElement="{sizes[0]}"><DataItem Dimensions="{len(sizes)} {sizes[0]}" '
+            f'NumberType="Int" Format="XML">{conn}</DataItem></Topology>'
+        )
+    else:
+        topo = f'<Topology TopologyType="Polyvertex" NumberOfElements="{n_f}"/>'
+    fiber_attrs = (
+        f'<Attribute Name="radius" AttributeType="Scalar" Center="Node">'
+        f"{item(str(n_f), '/particles/fiber/radius')}</Attribute>"
+        f'<Attribute Name="fiber" AttributeType="Scalar" Center="Node">'
+        f"{item(str(n_f), '/particles/fiber/species', 'Int', 4)}</Attribute>"
+    )
+    lines = [
+        '<?xml version="1.0" ?>',
+        '<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>',
+        '<Xdmf Version="3.0" xmlns:xi="http://www.w3.org/2001/XInclude">',
+        "<Domain>",
+    ]
+    if n_o:
+        lines += [
+            '<Grid Name="obstacle" GridType="Uniform">',
+            f'<Topology TopologyType="Polyvertex" NumberOfElements="{n_o}"/>',
+            f'<Geometry GeometryType="XYZ">{item(f"{n_o} 3", "/particles/obstacle/position")}'
+            "</Geometry>",
+            '<Attribute Name="radius" AttributeType="Scalar" Center="Node">'
+            f"{item(str(n_o), '/particles/obstacle/radius')}</Attribute>",
+            "</Grid>",
+        ]
+    lines.append('<Grid Name="fiber" GridType="Collection" CollectionType="Temporal">')
+    for k in range(n):
+        lines += [
+            f'<Grid Name="frame {k}" GridType="Uniform">',
+            f'<Time Value="{float(rf.times[k])!r}"/>',
+            topo,
+            '<Geometry GeometryType="XYZ">'
+            f'<DataItem ItemType="HyperSlab" Dimensions="1 {n_f} 3" Type="HyperSlab">'
+            f'<DataItem Dimensions="3 3" Format="XML">{k} 0 0 1 1 1 1 {n_f} 3</DataItem>'
+            f"{item(f'{n} {n_f} 3', f'/{POSITION}/value')}"
+            "</DataItem></Geometry>",
+            fiber_attrs,
+            "</Grid>",
+        ]
+    lines += ["</Grid>", "</Domain>", "</Xdmf>", ""]
+    out.write_text("\n".join(lines), encoding="utf-8")
+    return out

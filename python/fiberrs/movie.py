@@ -1,0 +1,194 @@
+"""Movies of a run (MP4 through ffmpeg, GIF through Pillow) and multi-panel figures.
+
+Frames are drawn with matplotlib on an Agg canvas (no pyplot, no GUI, no LaTeX) and encoded with
+matplotlib's animation writers: ``FFMpegWriter`` with the ``ffmpeg`` binary of
+``imageio-ffmpeg`` (or one on ``PATH``) for ``.mp4``, ``PillowWriter`` for ``.gif``; when no
+ffmpeg exists an ``.mp4`` request falls back to a GIF next to it (with a warning). Lengths in
+``L`` and times in ``T`` for a Case.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from .simulation import Result
+
+log = logging.getLogger("fiberrs")
+
+__all__ = ["PLOT_KINDS", "ffmpeg_path", "make_movie", "plot_figure"]
+
+#: ``fiberrs plot --kind`` names and the fiberrs.plotting function each uses.
+PLOT_KINDS = {
+    "trajectory": "plot_trajectory",
+    "chrono": "plot_chronophotography",
+    "velocity": "plot_velocity",
+    "tilt": "plot_tilt",
+}
+
+
+def ffmpeg_path() -> str | None:
+    """The ffmpeg executable: imageio-ffmpeg's, else one on ``PATH``, else ``None``."""
+    try:
+        import imageio_ffmpeg
+
+        return str(imageio_ffmpeg.get_ffmpeg_exe())
+    except (ImportError, RuntimeError, OSError):
+        return shutil.which("ffmpeg")
+
+
+def _new_figure(figsize: tuple[float, float]) -> Figure:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _title(res: Result) -> str:
+    case = res.case
+    name = type(case).__name__
+    if name == "Case":
+        c: Any = case
+        return (
+            f"N_F={c.n_beads}, Be={c.Be:g}, xi={c.xi:g}, K={c.K:g}, "
+            f"D=({c.Dx_over_L:g}, {c.Dy_over_L:g}) L"
+        )
+    n_fib = max(1, len(res.fiber_offsets) - 1)
+    return f"scene: {n_fib} fiber(s), {res.obstacle_radii.size} obstacle beads"
+
+
+def plot_figure(res: Result, kinds: str | list[str] = "chrono", title: str | None = None) -> Figure:
+    """A figure with one panel per plot kind (:data:`PLOT_KINDS`), side by side (2x2 for four).
+    Returns the matplotlib ``Figure`` (Agg canvas); save it with ``fig.savefig(path)``."""
+    from . import plotting
+
+    ks = [kinds] if isinstance(kinds, str) else list(kinds)
+    for k in ks:
+        if k not in PLOT_KINDS:
+            raise ValueError(f"kind: must be one of {', '.join(PLOT_KINDS)}, got {k!r}")
+    if res.n_frames < 1:
+        raise ValueError("the run has no frames to plot")
+    n = len(ks)
+    rows, cols = (2, 2) if n == 4 else (1, n)
+    fig = _new_figure((5.5 * cols, 4.6 * rows))
+    for i, k in enumerate(ks):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        getattr(plotting, PLOT_KINDS[k])(res, ax=ax)
+        ax.set_title(k)
+    status = "" if res.status == "completed" else f" [{res.status}]"
+    fig.suptitle((title or _title(res)) + status, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def make_movie(
+    res: Result | str | Path,
+    output: str | Path,
+    *,
+    fps: int = 20,
+    dpi: int = 100,
+    max_frames: int = 300,
+    trail: bool = True,
+    figsize: tuple[float, float] | None = None,
+) -> Path:
+    """Write a movie of the fiber(s) settling past the obstacle(s) and return its path.
+
+    ``res`` is a :class:`~fiberrs.Result` or a run file. ``output`` ending in ``.gif`` uses
+    Pillow; anything else (``.mp4``) uses ffmpeg, or falls back to ``output.with_suffix('.gif')``
+    when ffmpeg is missing. At most ``max_frames`` frames (evenly subsampled) at ``fps``; beads
+    are drawn to scale; ``trail`` draws the centre-of-mass path so far; ``figsize`` (inches)
+    defaults to the aspect ratio of the region the fibers visit.
+    """
+    from matplotlib import animation
+    from matplotlib.collections import EllipseCollection
+
+    from .analysis import center_of_mass
+    from .plotting import plot_obstacles
+
+    if not isinstance(res, (str, Path)):
+        result = res
+    else:
+        from .io import load
+
+        result = load(res)
+    out = Path(output)
+    if result.n_frames < 1:
+        raise ValueError("the run has no frames to animate")
+    if int(fps) < 1 or int(max_frames) < 1:
+        raise ValueError("fps and max_frames must be >= 1")
+    if out.suffix.lower() == ".gif":
+        writer: Any = animation.PillowWriter(fps=int(fps))
+    else:
+        exe = ffmpeg_path()
+        if exe is None:
+            out = out.with_suffix(".gif")
+            log.warning("ffmpeg not found (pip install imageio-ffmpeg); writing %s instead", out)
+            writer = animation.PillowWriter(fps=int(fps))
+        else:
+            import matplotlib
+
+            matplotlib.rcParams["animation.ffmpeg_path"] = exe
+            writer = animation.FFMpegWriter(
+                fps=int(fps), codec="libx264", extra_args=["-pix_fmt", "yuv420p"]
+            )
+
+    t = np.asarray(result.times, dtype=float)
+    r = np.asarray(result.positions, dtype=float)
+    idx = np.unique(np.round(np.linspace(0, t.size - 1, min(int(max_frames), t.size))).astype(int))
+    com = center_of_mass(result)
+    radii = np.asarray(result.fiber_radii, dtype=float).reshape(-1)
+    if radii.size != r.shape[1]:
+        radii = np.full(r.shape[1], float(result.fiber_radius))
+
+    unit = " T" if type(result.case).__name__ == "Case" else ""
+    opos = np.asarray(result.obstacle_positions, dtype=float).reshape(-1, 3)
+    pts = np.vstack([r[:, :, :2].reshape(-1, 2), opos[:, :2]])
+    pad = 0.1
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    if figsize is None:  # fit the frame to the region the fibers visit
+        aspect = float((hi[0] - lo[0]) / max(hi[1] - lo[1], 1e-12))
+        figsize = (float(np.clip(5.5 * aspect, 3.0, 11.0)) + 1.2, 6.0)
+    # libx264 needs even pixel sizes
+    figsize = tuple(max(2, round(x * dpi / 2)) * 2 / dpi for x in figsize)  # type: ignore[assignment]
+    fig = _new_figure(figsize)
+    ax = fig.add_subplot(1, 1, 1)
+    plot_obstacles(result, ax)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    beads = EllipseCollection(
+        2 * radii,
+        2 * radii,
+        np.zeros_like(radii),
+        units="xy",
+        offsets=r[0, :, :2],
+        offset_transform=ax.transData,
+        facecolor="tab:blue",
+        edgecolor="navy",
+        linewidth=0.3,
+    )
+    ax.add_collection(beads)
+    (path_line,) = ax.plot([], [], color="tab:gray", linewidth=0.8, linestyle="--")
+    label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", ha="left")
+    ax.set_title(_title(result), fontsize=9)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with writer.saving(fig, str(out), dpi):
+        for k in idx:
+            beads.set_offsets(r[k, :, :2])
+            if trail:
+                path_line.set_data(com[: k + 1, 0], com[: k + 1, 1])
+            label.set_text(f"t = {t[k]:.2f}{unit}")
+            writer.grab_frame()
+    return out

@@ -1,0 +1,232 @@
+"""Runs to a file: a case file in, a crash-safe HDF5 run file out (the engine of ``fiberrs run``).
+
+:func:`run_to_file` builds the :class:`~fiberrs.Simulation` of a :class:`~fiberrs.config.CaseFile`,
+streams every frame into a :class:`~fiberrs.io.RunWriter` as soon as it is computed, shows a
+progress bar, turns ``SIGINT``/``SIGTERM`` into a clean stop (status ``"interrupted"``, every
+frame flushed), records failures (status ``"failed"`` with the reason, frames kept), and
+continues a killed or interrupted file with ``resume=True``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import signal
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from .config import CaseFile, ConfigError, load_case_toml
+from .io import RunFile, RunWriter, load, read_run
+from .progress import RunProgress
+from .simulation import Result, SolverStats
+
+log = logging.getLogger("fiberrs")
+
+__all__ = ["RunFileError", "run_to_file"]
+
+
+class RunFileError(ValueError):
+    """The output file cannot be used as asked (exists, belongs to another case, ...)."""
+
+
+class _Signals:
+    """SIGINT/SIGTERM -> ``KeyboardInterrupt``, deferred while a frame is being written."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._critical = False
+        self._pending = False
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        self.received = signal.Signals(signum).name
+        if self._critical:
+            self._pending = True
+            return
+        raise KeyboardInterrupt
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    @contextlib.contextmanager
+    def critical(self) -> Iterator[None]:
+        """Defer signals until the block is done (a frame is never half written)."""
+        self._critical = True
+        try:
+            yield
+        finally:
+            self._critical = False
+        if self._pending:
+            self._pending = False
+            raise KeyboardInterrupt
+
+    def hold(self) -> None:
+        """Defer every further signal (the file is being finished)."""
+        self._critical = True
+
+
+def _add_stats(a: dict[str, float], b: dict[str, float]) -> SolverStats:
+    keys = SolverStats.__dataclass_fields__
+    return SolverStats(**{k: type(b.get(k, 0))(a.get(k, 0)) + b.get(k, 0) for k in keys})
+
+
+def run_to_file(
+    config: CaseFile | str | Path,
+    output: str | Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool | None = None,
+    summary: bool = True,
+) -> Result:
+    """Run a case file (or :class:`CaseFile`) and write ``output`` (HDF5, see :mod:`fiberrs.io`).
+
+    An existing ``output`` is never replaced silently: pass ``overwrite=True`` to replace it, or
+    ``resume=True`` to continue it from its last complete frame (it must hold the same case;
+    a missing file starts a new run). The returned :class:`~fiberrs.Result` holds every frame
+    of the file (earlier segments included) and ``status`` ``"completed"``, ``"interrupted"``
+    (Ctrl-C or SIGTERM) or ``"failed"`` (``message`` says why); a failure is not raised.
+    ``progress=None`` shows a bar on a terminal only. Times in ``T`` for a Case.
+    """
+    if resume and overwrite:
+        raise RunFileError("resume and overwrite are mutually exclusive")
+    cfg = config if isinstance(config, CaseFile) else load_case_toml(config)
+    out = Path(output)
+    previous: RunFile | None = None
+    if out.exists():
+        if resume:
+            try:
+                previous = read_run(out)
+                old_cfg = previous.config
+            except (OSError, ConfigError, KeyError) as exc:
+                raise RunFileError(f"{out}: cannot resume this file: {exc}") from None
+            if old_cfg.canonical() != cfg.canonical():
+                raise RunFileError(
+                    f"{out} was written for a different case (its /parameters/case_toml differs "
+                    "from this case file); use another output or overwrite it"
+                )
+            if previous.status == "completed":
+                log.info("%s is already complete (%d frames)", out, previous.n_frames)
+                return load(out)
+        elif not overwrite:
+            raise RunFileError(
+                f"{out} exists; pass --resume to continue it or --overwrite to replace it"
+            )
+    elif resume:
+        log.info("%s does not exist yet: starting a new run", out)
+    if out.parent and not out.parent.exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
+
+    sim = cfg.simulation()
+    frames = cfg.run.frame_times()
+    t_end = float(frames[-1])
+    k0 = previous.n_frames if previous is not None else 0
+    if (
+        previous is not None
+        and k0
+        and not np.allclose(previous.times, frames[:k0], rtol=0.0, atol=1e-12 * max(1.0, t_end))
+    ):
+        raise RunFileError(f"{out}: its frame times do not match the case's [run] table")
+    t_start = float(previous.times[-1]) if previous is not None and k0 else 0.0
+    x0 = previous.positions[-1] if previous is not None and k0 else None
+    remaining = frames[k0:]
+    if k0:
+        log.info("resuming %s from frame %d at t = %.6g", out, k0 - 1, t_start)
+
+    writer = RunWriter(out, cfg, sim, previous=previous if k0 else None, replace=out.exists())
+    log.info("writing %s (%d frames to t = %g)", out, len(frames), t_end)
+    res: Result | None = None
+    full: Result | None = None
+    status, message = "completed", ""
+    unit = "time" if cfg.is_scene else "T"
+    with _Signals() as sig:
+        try:
+            if len(remaining):
+                with RunProgress(t_start, t_end, enabled=progress, unit=unit) as bar:
+
+                    def on_frame(k: int, t: float, pos: np.ndarray) -> None:
+                        with sig.critical():
+                            writer.append(k, t, pos)
+
+                    res = sim.run(
+                        t_end,
+                        frame_times=remaining,
+                        t_start=t_start,
+                        start_positions=x0,
+                        max_step=cfg.solver.max_step,
+                        on_frame=on_frame,
+                        on_step=bar.on_step,
+                        raise_on_failure=False,
+                    )
+                status, message = res.status, res.message
+        except KeyboardInterrupt:
+            status, message = "interrupted", ""
+        finally:
+            sig.hold()
+            if status == "interrupted":
+                how = sig.received or "SIGINT"
+                message = f"interrupted by {how}" if how != "SIGINT" else "interrupted (Ctrl-C)"
+            try:
+                full = _merged(previous if k0 else None, res, writer.n_frames) if res else None
+                summ = _summary(full) if summary and full is not None else None
+                writer.close(
+                    status,
+                    message,
+                    stats=res.stats.as_dict() if res is not None else {},
+                    summary=summ,
+                )
+            except BaseException:
+                writer.abandon()
+                raise
+    if full is None:
+        loaded = load(out)
+        loaded.status, loaded.message = status, message
+        return loaded
+    full.status, full.message = status, message
+    return full
+
+
+def _merged(previous: RunFile | None, base: Result, n_written: int) -> Result:
+    """All frames written (earlier segment + this one) as one Result."""
+    k0 = previous.n_frames if previous is not None else 0
+    n_new = max(0, n_written - k0)
+    times = base.times[:n_new]
+    positions = base.positions[:n_new]
+    prev_stats: dict[str, float] = {}
+    if previous is not None:
+        times = np.concatenate([previous.times, times])
+        shape = previous.positions.shape[1:]
+        positions = np.concatenate([previous.positions, positions.reshape(-1, *shape)])
+        prev_stats = previous.stats
+    return dataclasses.replace(
+        base,
+        times=times,
+        positions=positions,
+        stats=_add_stats(prev_stats, base.stats.as_dict()),
+    )
+
+
+def _summary(res: Result) -> dict[str, Any] | None:
+    if res.n_frames < 2:
+        return None
+    from .analysis import summary
+
+    try:
+        return summary(res)
+    except Exception as exc:  # the run matters more than its summary
+        log.warning("analysis summary failed: %s", exc)
+        return None

@@ -1,0 +1,176 @@
+"""Run files: H5MD layout, streaming writes, load, failure status, resume and XDMF export."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import fiberrs
+import h5py
+import numpy as np
+import pytest
+from fiberrs.config import config_from_objects
+from fiberrs.io import RunWriter, load, read_run, write_xdmf
+from fiberrs.runner import RunFileError, run_to_file
+
+FAST = {
+    "n_beads": 16,
+    "Be": 50.0,
+    "xi": 2.0,
+    "alpha": 2.0,
+    "ds_over_C": 0.05,
+    "Dy_over_L": 1.2,
+    "initial_shape": "straight",
+}
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FIBERRS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+def fast_config(**changes: object):
+    return config_from_objects(fiberrs.Case(**{**FAST, **changes}), t_end=6.0, n_frames=31)
+
+
+def test_run_file_matches_direct_run(tmp_path: Path) -> None:
+    cf = fast_config()
+    out = tmp_path / "run.h5"
+    res = run_to_file(cf, out, progress=False)
+    assert res.status == "completed" and res.n_frames == 31
+    direct = cf.simulation().run(6.0, 31)
+    np.testing.assert_array_equal(res.positions, direct.positions)
+    back = load(out)
+    assert isinstance(back, fiberrs.Result) and back.status == "completed"
+    np.testing.assert_array_equal(back.positions, res.positions)
+    np.testing.assert_array_equal(back.times, res.times)
+    np.testing.assert_array_equal(back.obstacle_positions, res.obstacle_positions)
+    assert back.case.parameters() == cf.to_case().parameters()
+    assert back.stats.n_steps == res.stats.n_steps > 0
+    # the loaded result rebuilds forces and the analysis like a fresh one
+    assert back.forces(5)["total"].shape == (16, 3)
+    assert fiberrs.analysis.summary(back)["outcome"] == fiberrs.analysis.summary(res)["outcome"]
+
+
+def test_h5md_layout(tmp_path: Path) -> None:
+    out = tmp_path / "run.h5"
+    run_to_file(fast_config(), out, progress=False)
+    with h5py.File(out, "r") as f:
+        assert list(f["h5md"].attrs["version"]) == [1, 1]
+        assert f["h5md/creator"].attrs["name"] == "fiberrs"
+        value = f["particles/fiber/position/value"]
+        assert value.shape == (31, 16, 3) and value.maxshape[0] is None
+        assert value.chunks[1:] == (16, 3) and value.compression == "gzip"
+        assert f["particles/fiber/position/time"].shape == (31,)
+        assert f["particles/fiber/box"].attrs["dimension"] == 3
+        assert f["particles/obstacle/position"].shape[1] == 3
+        case_toml = f["parameters/case_toml"][()].decode()
+        assert "[fiber]" in case_toml and "Be = 50.0" in case_toml
+        prov = f["parameters/provenance"].attrs
+        for key in ("fiberrs_version", "git_hash", "numpy_version", "scipy_version", "start_time"):
+            assert key in prov
+        run = f["parameters/run"].attrs
+        assert run["status"] == "completed"
+        summary = json.loads(run["summary_json"])
+        assert summary["n_frames"] == 31
+        assert f["parameters/solver_stats"].attrs["n_steps"] > 0
+
+
+def test_frames_readable_while_writing(tmp_path: Path) -> None:
+    cf = fast_config()
+    sim = cf.simulation()
+    out = tmp_path / "live.h5"
+    writer = RunWriter(out, cf, sim)
+    seen: list[int] = []
+
+    def on_frame(k: int, t: float, pos: np.ndarray) -> None:
+        writer.append(k, t, pos)
+        if k in (3, 10):
+            seen.append(read_run(out).n_frames)  # a second reader, SWMR
+
+    res = sim.run(6.0, 31, on_frame=on_frame)
+    writer.abandon()  # as if killed: no final status
+    assert seen == [4, 11]
+    part = load(out)
+    assert part.status == "running" and "resume" in part.message
+    np.testing.assert_array_equal(part.positions, res.positions)
+
+
+def test_failed_run_keeps_frames(tmp_path: Path) -> None:
+    out = tmp_path / "fail.h5"
+    res = run_to_file(fast_config(repulsion_ratio=0.0), out, progress=False)
+    assert res.status == "failed" and "penetrated" in res.message
+    back = load(out)
+    assert back.status == "failed" and back.message == res.message
+    assert 1 < back.n_frames < 31
+    np.testing.assert_array_equal(back.positions, res.positions)
+
+
+def test_resume_after_kill_matches_uninterrupted(tmp_path: Path) -> None:
+    cf = fast_config()
+    full = run_to_file(cf, tmp_path / "full.h5", progress=False)
+    # a file left by a killed run: the first 12 frames, never closed with a status
+    out = tmp_path / "part.h5"
+    writer = RunWriter(out, cf, cf.simulation())
+    for k in range(12):
+        writer.append(k, full.times[k], full.positions[k])
+    writer.abandon()
+    assert load(out).status == "running"
+    res = run_to_file(cf, out, resume=True, progress=False)
+    assert res.status == "completed" and res.n_frames == 31
+    back = load(out)
+    np.testing.assert_array_equal(back.times, full.times)
+    np.testing.assert_array_equal(back.positions[:12], full.positions[:12])
+    np.testing.assert_allclose(back.positions, full.positions, atol=2e-5)
+    assert read_run(out).provenance["resumed_at"]
+    # resuming a complete file does nothing
+    again = run_to_file(cf, out, resume=True, progress=False)
+    np.testing.assert_array_equal(again.positions, back.positions)
+
+
+def test_output_never_overwritten_silently(tmp_path: Path) -> None:
+    cf = fast_config()
+    out = tmp_path / "run.h5"
+    run_to_file(cf, out, progress=False)
+    with pytest.raises(RunFileError, match="--resume"):
+        run_to_file(cf, out, progress=False)
+    with pytest.raises(RunFileError, match="mutually exclusive"):
+        run_to_file(cf, out, resume=True, overwrite=True)
+    with pytest.raises(RunFileError, match="different case"):
+        run_to_file(fast_config(Be=60.0), out, resume=True)
+    res = run_to_file(fast_config(Be=60.0), out, overwrite=True, progress=False)
+    assert load(out).case.Be == 60.0 and res.status == "completed"
+
+
+def test_scene_run_file(tmp_path: Path) -> None:
+    from fiberrs.config import parse_case_toml, template
+
+    cf = parse_case_toml(template("custom-contour"))
+    data = cf.model_dump(exclude_none=True)
+    data["run"] = {"t_end": 1.0, "n_frames": 5}
+    from fiberrs.config import case_file_from_dict
+
+    cf = case_file_from_dict(data)
+    out = tmp_path / "scene.h5"
+    res = run_to_file(cf, out, progress=False)
+    back = load(out)
+    assert isinstance(back.case, fiberrs.Scene) and back.n_frames == res.n_frames == 5
+
+
+def test_xdmf_sidecar(tmp_path: Path) -> None:
+    out = tmp_path / "run.h5"
+    run_to_file(fast_config(), out, progress=False)
+    x = write_xdmf(out)
+    assert x == tmp_path / "run.xdmf"
+    root = ET.parse(x).getroot()
+    temporal = root.find("./Domain/Grid[@CollectionType='Temporal']")
+    assert temporal is not None
+    frames = temporal.findall("Grid")
+    assert len(frames) == 31
+    assert float(frames[-1].find("Time").get("Value")) == pytest.approx(6.0)
+    refs = [d.text for d in root.iter("DataItem") if d.get("Format") == "HDF"]
+    assert all(r.startswith("run.h5:/") for r in refs)
+    with h5py.File(out, "r") as f:
+        for r in set(refs):
+            assert r.split(":", 1)[1] in f
