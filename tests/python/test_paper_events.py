@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from fiberrs import Case, Simulation, analysis
 
 pytestmark = pytest.mark.slow
@@ -45,9 +44,7 @@ def test_set1_gliding_event_features() -> None:
 
 
 def test_paper_like_run_glides_with_a_positive_shift() -> None:
-    case = Case(
-        n_beads=64, Be=100, xi=1, K=0, alpha=2, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5
-    )
+    case = Case(n_beads=64, Be=100, xi=1, K=0, alpha=2, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5)
     res = Simulation(case).run(60.0, n_frames=241)
     assert res.status == "completed"
     assert analysis.classify(res) == "glided"
