@@ -5,7 +5,8 @@
 //! * [`elastic`] — stretching and bending forces and their Jacobians (SPEC §2);
 //! * [`contact`] — steric repulsion and the neighbour grid (SPEC §3);
 //! * [`constraint`] — obstacle factorization and effective fiber mobility (SPEC §4);
-//! * [`system`] — a scene: right-hand side, Jacobian, force breakdown.
+//! * [`system`] — a scene: right-hand side, Jacobian, force breakdown;
+//! * [`linalg`] — the dense LU of the integrator's Newton iterations.
 //!
 //! The numerical core uses plain slices, nalgebra and faer; the Python bindings live in
 //! `python.rs` behind the `python` feature.
@@ -14,6 +15,7 @@ pub mod constraint;
 pub mod contact;
 pub mod elastic;
 pub mod error;
+pub mod linalg;
 pub mod rpy;
 pub mod system;
 

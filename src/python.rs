@@ -1,7 +1,7 @@
 //! Python bindings (`fiberrs._core`): conversion and validation of arrays, error mapping, and
 //! GIL release around the numerical work. No numerics here.
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyMemoryError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -9,6 +9,7 @@ use pyo3::types::PyDict;
 use crate::contact::Repulsion;
 use crate::elastic::FiberElasticity;
 use crate::error::FiberError;
+use crate::linalg::DenseLu;
 use crate::system::{ContactOptions, FiberSpec, System, SystemConfig};
 use crate::{rpy, system};
 
@@ -486,6 +487,58 @@ impl PySystem {
     }
 }
 
+/// LU factor of `I − c J` for scipy's BDF (see `linalg.rs`).
+#[pyclass(name = "LuFactor", module = "fiberrs._core", frozen)]
+struct PyLuFactor {
+    inner: DenseLu,
+}
+
+#[pymethods]
+impl PyLuFactor {
+    /// Solves `A x = b` for the factorized `A`.
+    fn solve<'py>(
+        &self,
+        py: Python<'py>,
+        b: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let n = self.inner.n();
+        let fast = b
+            .cast::<PyArray1<f64>>()
+            .ok()
+            .and_then(|arr| arr.readonly().as_slice().ok().map(<[f64]>::to_vec));
+        let v = match fast {
+            Some(v) => v,
+            None => read_array(b, "b", &[Some(n)])?.0,
+        };
+        Ok(PyArray1::from_vec(
+            py,
+            self.inner.solve(&v).map_err(to_py_err)?,
+        ))
+    }
+}
+
+/// Partial-pivoting LU of a square matrix `a`.
+#[pyfunction]
+fn lu_factor(a: &Bound<'_, PyAny>) -> PyResult<PyLuFactor> {
+    let fast = a.cast::<PyArray2<f64>>().ok().and_then(|arr| {
+        let ro = arr.readonly();
+        let dims = ro.shape().to_vec();
+        ro.as_slice().ok().map(|s| (s.to_vec(), dims))
+    });
+    let (v, dims) = match fast {
+        Some(x) => x,
+        None => read_array(a, "a", &[None, None])?,
+    };
+    if dims[0] != dims[1] {
+        return Err(PyValueError::new_err(format!(
+            "a: must be square, got shape {dims:?}"
+        )));
+    }
+    Ok(PyLuFactor {
+        inner: DenseLu::factor(&v, dims[0]).map_err(to_py_err)?,
+    })
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rpy_matrix, m)?)?;
@@ -493,6 +546,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rpy_matvec_rect, m)?)?;
     m.add_function(wrap_pyfunction!(rpy_coefficients, m)?)?;
     m.add_class::<PySystem>()?;
+    m.add_class::<PyLuFactor>()?;
+    m.add_function(wrap_pyfunction!(lu_factor, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

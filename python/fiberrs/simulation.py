@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import BDF
-from scipy.linalg import lapack
 
 from . import _core
 from .case import Case, Scene, midpoint, straight_fiber
@@ -351,7 +350,7 @@ class Simulation:
                     jac=sysm.jacobian,
                     max_step=max_step,
                 )
-                _use_direct_lapack(solver)
+                _use_rust_lu(solver)
                 while k < len(frames):
                     message = solver.step()
                     if solver.status == "failed":
@@ -398,19 +397,17 @@ class _Breach(Exception):
     pass
 
 
-def _use_direct_lapack(solver: BDF) -> None:
-    """Give scipy's BDF the LAPACK LU routines directly: the same ``getrf``/``getrs`` that
-    ``scipy.linalg.lu_factor``/``lu_solve`` call, without their per-call Python wrapping (about
-    10 us of a 128-unknown solve, paid on every Newton iteration)."""
-    getrf, getrs = lapack.get_lapack_funcs(("getrf", "getrs"), (np.empty(1),))
+def _use_rust_lu(solver: BDF) -> None:
+    """Give scipy's BDF the Rust partial-pivoting LU (faer, sequential) for its Newton
+    iteration matrix ``I - c J``: the same factorization ``scipy.linalg.lu_factor`` computes,
+    without its per-call Python wrapping, paid on every Newton iteration."""
 
-    def lu(a: FloatArray) -> tuple[FloatArray, NDArray[np.int32]]:
+    def lu(a: FloatArray) -> Any:
         solver.nlu += 1
-        factor, piv, _info = getrf(a, overwrite_a=True)
-        return factor, piv
+        return _core.lu_factor(a)
 
-    def solve_lu(factor: tuple[FloatArray, NDArray[np.int32]], b: FloatArray) -> FloatArray:
-        return getrs(factor[0], factor[1], b, overwrite_b=True)[0]
+    def solve_lu(factor: Any, b: FloatArray) -> FloatArray:
+        return factor.solve(b)
 
     solver.lu = lu
     solver.solve_lu = solve_lu

@@ -1,0 +1,77 @@
+//! Dense LU factorization for the implicit integrator's Newton iterations.
+//!
+//! scipy's BDF factorizes `I − c J` whenever the step size or the Jacobian changes and solves
+//! with the factor on every Newton iteration. This is the same partial-pivoting LU (faer,
+//! sequential, so the result does not depend on the thread count), without Python-side
+//! wrapping.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::lu::partial_pivoting::factor::{lu_in_place, lu_in_place_scratch};
+use faer::linalg::triangular_solve::{
+    solve_unit_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
+use faer::{Mat, MatMut, Par};
+
+use crate::error::{check_finite, FiberError, Result};
+
+/// `P A = L U` of a square matrix.
+#[derive(Clone, Debug)]
+pub struct DenseLu {
+    lu: Mat<f64>,
+    perm: Vec<usize>,
+}
+
+impl DenseLu {
+    /// Factorizes the row-major `n × n` matrix `a`.
+    pub fn factor(a: &[f64], n: usize) -> Result<Self> {
+        if a.len() != n * n {
+            return Err(FiberError::invalid(
+                "a",
+                format!(
+                    "has {} entries; expected a square ({n}, {n}) matrix",
+                    a.len()
+                ),
+            ));
+        }
+        check_finite("a", a)?;
+        let mut lu = Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
+        let mut perm = vec![0usize; n];
+        let mut perm_inv = vec![0usize; n];
+        let mut mem = MemBuffer::new(lu_in_place_scratch::<usize, f64>(
+            n,
+            n,
+            Par::Seq,
+            Default::default(),
+        ));
+        lu_in_place(
+            lu.as_mut(),
+            &mut perm,
+            &mut perm_inv,
+            Par::Seq,
+            MemStack::new(&mut mem),
+            Default::default(),
+        );
+        Ok(DenseLu { lu, perm })
+    }
+
+    /// Order of the matrix.
+    pub fn n(&self) -> usize {
+        self.perm.len()
+    }
+
+    /// Solves `A x = b`, returning `x`.
+    pub fn solve(&self, b: &[f64]) -> Result<Vec<f64>> {
+        let n = self.n();
+        if b.len() != n {
+            return Err(FiberError::invalid(
+                "b",
+                format!("has length {}; expected {n}", b.len()),
+            ));
+        }
+        let mut x: Vec<f64> = self.perm.iter().map(|&p| b[p]).collect();
+        let mut rhs = MatMut::from_column_major_slice_mut(&mut x, n, 1);
+        solve_unit_lower_triangular_in_place(self.lu.as_ref(), rhs.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(self.lu.as_ref(), rhs.as_mut(), Par::Seq);
+        Ok(x)
+    }
+}

@@ -1,0 +1,37 @@
+//! The integrator's dense LU (`linalg.rs`).
+
+use fiberrs::linalg::DenseLu;
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+
+#[test]
+fn lu_solves_random_systems_including_ones_that_need_pivoting() {
+    let mut rng = SmallRng::seed_from_u64(9);
+    for &n in &[1usize, 2, 5, 64, 130] {
+        let mut a: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        if n > 1 {
+            a[0] = 0.0; // a zero leading pivot forces a row exchange
+        }
+        let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let b: Vec<f64> = (0..n)
+            .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
+            .collect();
+        let lu = DenseLu::factor(&a, n).unwrap();
+        let got = lu.solve(&b).unwrap();
+        let err = got
+            .iter()
+            .zip(&x)
+            .map(|(g, e)| (g - e).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-9, "n = {n}: error {err}");
+    }
+}
+
+#[test]
+fn lu_rejects_bad_input() {
+    assert!(DenseLu::factor(&[1.0, 2.0, 3.0], 2).is_err());
+    assert!(DenseLu::factor(&[1.0, f64::NAN, 0.0, 1.0], 2).is_err());
+    let lu = DenseLu::factor(&[2.0, 0.0, 0.0, 4.0], 2).unwrap();
+    assert!(lu.solve(&[1.0]).is_err());
+    assert_eq!(lu.solve(&[2.0, 4.0]).unwrap(), vec![1.0, 1.0]);
+}
