@@ -1,0 +1,111 @@
+"""Type stubs of the Rust extension ``fiberrs._core`` (src/python.rs).
+
+Arrays are float64. Positions ``(N, 3)``, radii ``(N,)``, forces ``(N, 3)``; any consistent units
+(``Case`` runs use ``L``, ``T``, ``F^G``). Every function raises ``ValueError`` naming the argument
+for a wrong shape, a non-finite entry or an out-of-range value, and ``MemoryError`` when a dense
+matrix would not fit in memory.
+"""
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__version__: str
+
+FloatArray = NDArray[np.float64]
+
+def rpy_coefficients(r: float, ai: float, aj: float, viscosity: float = 1.0) -> tuple[float, float]:
+    """``(f, g)`` of the RPY block ``f I + g r̂r̂`` of two distinct beads at distance ``r``
+    (SPEC §1.1, all three regimes)."""
+
+def rpy_matrix(positions: ArrayLike, radii: ArrayLike, viscosity: float = 1.0) -> FloatArray:
+    """Dense RPY mobility ``(3N, 3N)`` for unequal radii (symmetric positive definite)."""
+
+def rpy_matvec(
+    positions: ArrayLike, radii: ArrayLike, forces: ArrayLike, viscosity: float = 1.0
+) -> FloatArray:
+    """Matrix-free ``U = M F`` ``(N, 3)``, rayon-parallel, bit-identical for any thread count."""
+
+def rpy_matvec_rect(
+    targets: ArrayLike,
+    target_radii: ArrayLike,
+    sources: ArrayLike,
+    source_radii: ArrayLike,
+    forces: ArrayLike,
+    viscosity: float = 1.0,
+) -> FloatArray:
+    """Velocities ``(N_T, 3)`` of ``targets`` due to ``forces`` on distinct ``sources``."""
+
+class LuFactor:
+    """Partial-pivoting LU factor of a square matrix (the BDF Newton matrix)."""
+
+    def solve(self, b: ArrayLike) -> FloatArray: ...
+
+def lu_factor(a: ArrayLike) -> LuFactor:
+    """``P A = L U`` of a square matrix ``a`` (faer, sequential)."""
+
+class System:
+    """A scene for the integrator: fibers, a fixed obstacle (``M_OO`` Cholesky-factorized once),
+    the repulsion law. State ``y``: fiber bead coordinates, ``(x, y)`` per bead when ``planar``
+    (exact for obstacles mirror-symmetric about ``z = 0``), else ``(x, y, z)``."""
+
+    def __init__(
+        self,
+        fiber_n_beads: Sequence[int],
+        fiber_radius: ArrayLike,
+        bending_modulus: ArrayLike,
+        stretching_modulus: ArrayLike,
+        bead_force: ArrayLike,
+        obstacle_positions: ArrayLike | None = None,
+        obstacle_radii: ArrayLike | None = None,
+        *,
+        viscosity: float = 1.0,
+        repulsion_strength: float,
+        cutoff_factor: float = 1.1,
+        fiber_obstacle: bool = True,
+        fiber_fiber: bool = True,
+        min_index_gap: int = 2,
+        planar: bool = False,
+        mobility_reuse_distance: float = 0.0,
+    ) -> None: ...
+    def rhs(self, t: float, y: ArrayLike) -> FloatArray:
+        """``dy/dt = M_eff F'`` (the signature of scipy's ``solve_ivp``)."""
+    def jacobian(self, t: float, y: ArrayLike) -> FloatArray:
+        """``≈ M_eff K`` ``(n_dof, n_dof)`` with the analytic force Jacobian ``K`` (SPEC §4.4)."""
+    def velocities(self, positions: ArrayLike) -> FloatArray:
+        """Constrained fiber velocities ``(N_F, 3)``."""
+    def mobility_product(self, positions: ArrayLike, forces: ArrayLike) -> FloatArray:
+        """``M_eff F`` ``(N_F, 3)`` for arbitrary fiber forces."""
+    def effective_mobility(self, positions: ArrayLike) -> FloatArray:
+        """Dense ``M_eff = M_FF - M_FO M_OO^-1 M_OF`` over the state components."""
+    def force_jacobian(self, positions: ArrayLike) -> FloatArray:
+        """``K = dF'/dR`` ``(3N_F, 3N_F)``."""
+    def forces(self, positions: ArrayLike) -> dict[str, FloatArray]:
+        """``stretching``, ``bending``, ``elastic``, ``gravity``, ``repulsion``, ``total``
+        ``(N_F, 3)`` and ``repulsion_tangential`` ``(N_F,)``."""
+    def energy(self, positions: ArrayLike) -> float:
+        """Total potential ``Phi`` (elastic + repulsion + gravity, SPEC §4.3)."""
+    def contact_report(self, positions: ArrayLike) -> tuple[int, float]:
+        """``(number of repelling pairs, min r/(a_i + a_j))``."""
+    def state_from_positions(self, positions: ArrayLike) -> FloatArray: ...
+    def positions_from_state(self, y: ArrayLike) -> FloatArray: ...
+    @property
+    def n_dof(self) -> int: ...
+    @property
+    def n_fiber_beads(self) -> int: ...
+    @property
+    def n_obstacle_beads(self) -> int: ...
+    @property
+    def planar(self) -> bool: ...
+    @property
+    def fiber_offsets(self) -> list[int]: ...
+    @property
+    def fiber_radii(self) -> FloatArray: ...
+    @property
+    def obstacle_positions(self) -> FloatArray: ...
+    @property
+    def obstacle_radii(self) -> FloatArray: ...
+    @property
+    def counters(self) -> tuple[int, int]:
+        """``(rhs calls, jacobian calls)`` so far."""
