@@ -31,47 +31,44 @@ impl Repulsion {
         self.cutoff_factor * (ai + aj)
     }
 
-    /// Force on bead i from bead j, `d = r_i − r_j`; zero beyond the cutoff.
+    /// `(σ, q, Q)` of a pair within the cutoff (`None` beyond it): `q = R_c² − r²`,
+    /// `Q = R_c² − σ²`.
     #[inline]
-    pub fn force(&self, d: &Vector3<f64>, ai: f64, aj: f64) -> Vector3<f64> {
+    fn within_cutoff(&self, d: &Vector3<f64>, ai: f64, aj: f64) -> Option<(f64, f64, f64)> {
         let sigma = ai + aj;
         let rc2 = (self.cutoff_factor * sigma).powi(2);
         let r2 = d.norm_squared();
-        if r2 >= rc2 {
-            return Vector3::zeros();
+        (r2 < rc2).then(|| (sigma, rc2 - r2, rc2 - sigma * sigma))
+    }
+
+    /// Force on bead i from bead j, `d = r_i − r_j`; zero beyond the cutoff.
+    #[inline]
+    pub fn force(&self, d: &Vector3<f64>, ai: f64, aj: f64) -> Vector3<f64> {
+        match self.within_cutoff(d, ai, aj) {
+            Some((sigma, q, qq)) => d * (self.strength / sigma * (q / qq).powi(4)),
+            None => Vector3::zeros(),
         }
-        let qq = rc2 - sigma * sigma;
-        let x = (rc2 - r2) / qq;
-        d * (self.strength / sigma * x * x * x * x)
     }
 
     /// Pair potential `φ(r)`.
     #[inline]
     pub fn potential(&self, d: &Vector3<f64>, ai: f64, aj: f64) -> f64 {
-        let sigma = ai + aj;
-        let rc2 = (self.cutoff_factor * sigma).powi(2);
-        let r2 = d.norm_squared();
-        if r2 >= rc2 {
-            return 0.0;
+        match self.within_cutoff(d, ai, aj) {
+            Some((sigma, q, qq)) => self.strength * q.powi(5) / (10.0 * sigma * qq.powi(4)),
+            None => 0.0,
         }
-        let qq = rc2 - sigma * sigma;
-        let q = rc2 - r2;
-        self.strength * q.powi(5) / (10.0 * sigma * qq.powi(4))
     }
 
     /// `∂F_i/∂r_i` (the `(i, j)` block is its negative); zero beyond the cutoff.
     #[inline]
     pub fn jacobian(&self, d: &Vector3<f64>, ai: f64, aj: f64) -> Matrix3<f64> {
-        let sigma = ai + aj;
-        let rc2 = (self.cutoff_factor * sigma).powi(2);
-        let r2 = d.norm_squared();
-        if r2 >= rc2 {
-            return Matrix3::zeros();
+        match self.within_cutoff(d, ai, aj) {
+            Some((sigma, q, qq)) => {
+                let pref = self.strength / (sigma * qq.powi(4));
+                (Matrix3::identity() * q.powi(4) - d * d.transpose() * (8.0 * q.powi(3))) * pref
+            }
+            None => Matrix3::zeros(),
         }
-        let qq = rc2 - sigma * sigma;
-        let q = rc2 - r2;
-        let pref = self.strength / (sigma * qq.powi(4));
-        (Matrix3::identity() * q.powi(4) - d * d.transpose() * (8.0 * q.powi(3))) * pref
     }
 
     /// Penetration depth ratio `r/σ` below which the force law is past its maximum (the

@@ -44,6 +44,33 @@ fn bond(pos: &[f64], k: usize) -> Vector3<f64> {
     vec3(bead(pos, k)) - vec3(bead(pos, k - 1))
 }
 
+/// Geometry of the bending angle at bead `k` (bonds `u = t_k`, `v = t_{k+1}`).
+struct Angle {
+    uh: Vector3<f64>,
+    vh: Vector3<f64>,
+    lu: f64,
+    lv: f64,
+    /// `c = û·v̂`.
+    c: f64,
+}
+
+impl Angle {
+    #[inline]
+    fn at(pos: &[f64], k: usize) -> Self {
+        let u = bond(pos, k);
+        let v = bond(pos, k + 1);
+        let (lu, lv) = (u.norm(), v.norm());
+        let (uh, vh) = (u / lu, v / lv);
+        Angle {
+            uh,
+            vh,
+            lu,
+            lv,
+            c: uh.dot(&vh),
+        }
+    }
+}
+
 /// Stretching energy `E^S`.
 pub fn stretching_energy(pos: &[f64], e: &FiberElasticity) -> f64 {
     let n = pos.len() / 3;
@@ -63,11 +90,7 @@ pub fn bending_energy(pos: &[f64], e: &FiberElasticity) -> f64 {
     let n = pos.len() / 3;
     let kb = e.bending_modulus / (2.0 * e.radius);
     (1..n.saturating_sub(1))
-        .map(|k| {
-            let u = bond(pos, k);
-            let v = bond(pos, k + 1);
-            1.0 - u.dot(&v) / (u.norm() * v.norm())
-        })
+        .map(|k| 1.0 - Angle::at(pos, k).c)
         .sum::<f64>()
         * kb
 }
@@ -91,11 +114,7 @@ pub fn add_bending_force(pos: &[f64], e: &FiberElasticity, out: &mut [f64]) {
     let n = pos.len() / 3;
     let kb = e.bending_modulus / (2.0 * e.radius);
     for k in 1..n.saturating_sub(1) {
-        let u = bond(pos, k);
-        let v = bond(pos, k + 1);
-        let (lu, lv) = (u.norm(), v.norm());
-        let (uh, vh) = (u / lu, v / lv);
-        let c = uh.dot(&vh);
+        let Angle { uh, vh, lu, lv, c } = Angle::at(pos, k);
         let p = (vh - uh * c) / lu;
         let q = (uh - vh * c) / lv;
         add3(out, k - 1, &(-p * kb));
@@ -204,11 +223,7 @@ pub fn add_elastic_jacobian(
     }
     let kb = e.bending_modulus / (2.0 * e.radius);
     for k in 1..n.saturating_sub(1) {
-        let u = bond(pos, k);
-        let v = bond(pos, k + 1);
-        let (lu, lv) = (u.norm(), v.norm());
-        let (uh, vh) = (u / lu, v / lv);
-        let c = uh.dot(&vh);
+        let Angle { uh, vh, lu, lv, c } = Angle::at(pos, k);
         let uu = uh * uh.transpose();
         let vv = vh * vh.transpose();
         let uv = uh * vh.transpose();
