@@ -1,0 +1,52 @@
+"""Shared plumbing of the reproduction examples: ``--quick``, the output folder, tables."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+HERE = Path(__file__).resolve().parent
+
+
+def parse_args(doc: str | None) -> argparse.Namespace:
+    """``--quick`` (coarse, minutes) and ``--out DIR`` (default ``examples/output/NAME``)."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="coarser and fewer runs (minutes)")
+    ap.add_argument("--out", type=Path, default=None, help="output folder")
+    return ap.parse_args()
+
+
+def output_dir(args: argparse.Namespace, name: str) -> Path:
+    out = args.out or HERE / "output" / (name + ("-quick" if args.quick else ""))
+    out.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("FIBERRS_CACHE_DIR", str(HERE / "output" / ".cache"))
+    return out
+
+
+def write_table(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> Path:
+    """A small CSV table (the data behind a figure)."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for row in rows:
+            w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in row])
+    print(f"wrote {path}")
+    return path
+
+
+class Timer:
+    def __enter__(self) -> Timer:
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.seconds = time.perf_counter() - self.t0
