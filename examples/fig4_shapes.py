@@ -1,0 +1,67 @@
+"""Fig. 4 of the paper: the obstacle shape changes the trajectory.
+
+xi = 1 (N_F = 64), D = (0.05, 5) L, ds/C = 0.01, alpha = 2, one slice; K = 0, 0.3, 0.6 at
+Be = 100 and Be = 1000. Paper: at Be = 100 the shift is largest for K = 0 and 0.3 and smallest for
+0.6; at Be = 1000 it is largest for K = 0.6, after a plateau of prolonged adherence; the exit
+angle is typically below pi/6.
+
+    python examples/fig4_shapes.py [--quick]
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+
+import matplotlib.pyplot as plt
+from _common import output_dir, parse_args, write_table
+
+from fiberrs import Case, Simulation, analysis
+
+
+def run_one(params: tuple[float, float, float]) -> dict:
+    Be, K, t_end = params
+    case = Case(n_beads=64, Be=Be, xi=1.0, K=K, alpha=2, ds_over_C=0.01, Dx_over_L=0.05,
+                Dy_over_L=5)
+    res = Simulation(case).run(t_end, n_frames=int(t_end * 4) + 1)
+    out = {"Be": Be, "K": K, "outcome": analysis.classify(res), "wall": res.stats.wall_time,
+           "com": analysis.center_of_mass(res), "t": res.times}
+    try:
+        s = analysis.lateral_shift(res)
+        out.update(dx=s.delta_x, theta0=s.theta0, converged=s.converged,
+                   residence=analysis.residence_time(res))
+    except ValueError as exc:  # still in contact at the end
+        out.update(dx=float("nan"), theta0=float("nan"), converged=False, residence=float("nan"),
+                   note=str(exc))
+    return out
+
+
+def main() -> None:
+    args = parse_args(__doc__)
+    out = output_dir(args, "fig4")
+    t_end = 60.0 if args.quick else 150.0
+    jobs = [(Be, K, t_end) for Be in (100.0, 1000.0) for K in (0.0, 0.3, 0.6)]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(run_one, jobs))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6), sharey=True)
+    rows = []
+    for r in results:
+        ax = axes[0 if r["Be"] == 100.0 else 1]
+        ax.plot(r["com"][:, 0], r["com"][:, 1], label=f"K = {r['K']:g}: dx/L = {r['dx']:.2f}")
+        rows.append([r["Be"], r["K"], r["outcome"], r["theta0"], r["dx"], r["converged"],
+                     r["residence"], r["wall"]])
+        print(rows[-1])
+    for ax, Be in zip(axes, (100, 1000)):
+        ax.set_title(f"Be = {Be}, xi = 1")
+        ax.set_xlabel("x_cm / L")
+        ax.legend()
+        ax.plot([0], [0], "ko")
+    axes[0].set_ylabel("y_cm / L")
+    fig.tight_layout()
+    fig.savefig(out / "fig4.png", dpi=110)
+    print(f"wrote {out / 'fig4.png'}")
+    write_table(out / "fig4.csv", ["Be", "K", "outcome", "theta0", "dx_over_L", "converged",
+                                   "residence_T", "wall_s"], rows)
+
+
+if __name__ == "__main__":
+    main()
