@@ -13,19 +13,34 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Timer, output_dir, parse_args, write_table
-
 from fiberrs import Case, Simulation, analysis, plotting
 
 SETS = {
     "set1": dict(
-        case=Case(n_beads=75, Be=200, xi=7.71, alpha=0.61, ds_over_C=0.02, K=0,
-                  Dx_over_L=0.25, Dy_over_L=1.75),
+        case=Case(
+            n_beads=75,
+            Be=200,
+            xi=7.71,
+            alpha=0.61,
+            ds_over_C=0.02,
+            K=0,
+            Dx_over_L=0.25,
+            Dy_over_L=1.75,
+        ),
         t_end=12.0,
         frame=10.0 / 57.5,  # 10 s of the experiment in T (T = 57.5 s)
     ),
     "set2": dict(
-        case=Case(n_beads=91, Be=210, xi=9.35, alpha=0.61, ds_over_C=0.02, K=0,
-                  Dx_over_L=0.03, Dy_over_L=1.45),
+        case=Case(
+            n_beads=91,
+            Be=210,
+            xi=9.35,
+            alpha=0.61,
+            ds_over_C=0.02,
+            K=0,
+            Dx_over_L=0.03,
+            Dy_over_L=1.45,
+        ),
         t_end=20.0,
         frame=10.0 / 82.4,  # T = 82.4 s
     ),
@@ -48,15 +63,26 @@ def main() -> None:
             v = analysis.speed(res) / res.v_perp
             contact = analysis.contact_mask(res)
             after = v[np.argmax(contact) :] if contact.any() else v
-            rows.append([
-                name, n_rings, res.obstacle_radii.size, analysis.classify(res), v[0],
-                float(v[contact].min()) if contact.any() else float("nan"), float(after.max()),
-                v[-1], tm.seconds,
-            ])
-            print(f"{name} n_rings={n_rings}: {rows[-1][3]}, V/Vperp start {v[0]:.3f} "
-                  f"min {rows[-1][5]:.3f} max after contact {rows[-1][6]:.3f} ({tm.seconds:.1f} s)")
-            plotting.plot_velocity(res, ax=ax_v, label=f"n_rings = {n_rings}",
-                                   shade_contact=n_rings == depths[0])
+            rows.append(
+                [
+                    name,
+                    n_rings,
+                    res.obstacle_radii.size,
+                    analysis.classify(res),
+                    v[0],
+                    float(v[contact].min()) if contact.any() else float("nan"),
+                    float(after.max()),
+                    v[-1],
+                    tm.seconds,
+                ]
+            )
+            print(
+                f"{name} n_rings={n_rings}: {rows[-1][3]}, V/Vperp start {v[0]:.3f} "
+                f"min {rows[-1][5]:.3f} max after contact {rows[-1][6]:.3f} ({tm.seconds:.1f} s)"
+            )
+            plotting.plot_velocity(
+                res, ax=ax_v, label=f"n_rings = {n_rings}", shade_contact=n_rings == depths[0]
+            )
             if n_rings == 1:
                 plotting.plot_chronophotography(res, every=1, ax=axes[0, col])
                 axes[0, col].set_title(f"{name}: frames every 10 s (experiment)")
@@ -67,8 +93,17 @@ def main() -> None:
     print(f"wrote {out / 'fig2.png'}")
     write_table(
         out / "fig2.csv",
-        ["set", "n_rings", "N_O", "outcome", "V0/Vperp", "Vmin/Vperp (contact)",
-         "Vmax/Vperp (after first contact)", "Vend/Vperp", "wall_s"],
+        [
+            "set",
+            "n_rings",
+            "N_O",
+            "outcome",
+            "V0/Vperp",
+            "Vmin/Vperp (contact)",
+            "Vmax/Vperp (after first contact)",
+            "Vend/Vperp",
+            "wall_s",
+        ],
         rows,
     )
 

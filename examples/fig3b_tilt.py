@@ -14,7 +14,6 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Timer, output_dir, parse_args, write_table
-
 from fiberrs import Case, Simulation, analysis, plotting, theory
 
 
@@ -23,20 +22,22 @@ def main() -> None:
     out = output_dir(args, "fig3b")
     n_beads = 64 if args.quick else 127
     xi = 1.0 if args.quick else 2.0
-    case = Case(n_beads=n_beads, Be=10, xi=xi, K=0.6, alpha=2, ds_over_C=0.01,
-                Dx_over_L=0.05, Dy_over_L=5)
+    case = Case(
+        n_beads=n_beads, Be=10, xi=xi, K=0.6, alpha=2, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5
+    )
     t_end = 250.0 if args.quick else 700.0
     with Timer() as tm:
         res = Simulation(case).run(t_end, n_frames=int(t_end * 4) + 1)
     shift = analysis.lateral_shift(res)
     li = theory.li2013_lateral_shift(n_beads, case.Be, shift.theta0)
-    print(f"N_F={n_beads} xi={xi}: theta0 = {shift.theta0:.3f} (paper 0.38), dx/L = "
-          f"{shift.delta_x:.2f} (converged: {shift.converged}); Li: {li:.2f}; wall {tm.seconds:.0f} s")
+    print(
+        f"N_F={n_beads} xi={xi}: theta0 = {shift.theta0:.3f} (paper 0.38), dx/L = "
+        f"{shift.delta_x:.2f} (converged: {shift.converged}); Li: {li:.2f}; wall {tm.seconds:.0f} s"
+    )
     com = analysis.center_of_mass(res)
     k0 = shift.leave_frame
     t = res.times[k0:] - res.times[k0]
-    traj = theory.li2013_trajectory(n_beads, case.Be, shift.theta0, t, x0=com[k0, 0],
-                                    y0=com[k0, 1])
+    traj = theory.li2013_trajectory(n_beads, case.Be, shift.theta0, t, x0=com[k0, 0], y0=com[k0, 1])
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
     plotting.plot_trajectory(res, ax=ax1, label="fiberrs")
     ax1.plot(traj.x, traj.y, "--", color="tab:orange", label="Li et al. 2013 from theta(0)")
@@ -47,17 +48,32 @@ def main() -> None:
     ax2.set_xlabel("t / T after leaving the obstacle")
     ax2.set_ylabel("midpoint tilt theta (rad)")
     ax2.legend()
-    fig.suptitle(f"Be = 10, xi = {xi}, K = 0.6: theta0 = {shift.theta0:.3f}, "
-                 f"dx/L = {shift.delta_x:.2f} (Li: {li:.2f})")
+    fig.suptitle(
+        f"Be = 10, xi = {xi}, K = 0.6: theta0 = {shift.theta0:.3f}, "
+        f"dx/L = {shift.delta_x:.2f} (Li: {li:.2f})"
+    )
     fig.tight_layout()
     fig.savefig(out / "fig3b.png", dpi=110)
     print(f"wrote {out / 'fig3b.png'}")
-    write_table(out / "fig3b.csv",
-                ["N_F", "xi", "theta0", "dx_over_L", "converged", "li_dx_over_L", "ratio", "wall_s"],
-                [[n_beads, xi, shift.theta0, shift.delta_x, shift.converged, li,
-                  shift.delta_x / li, tm.seconds]])
-    np.savez_compressed(out / "fig3b_series.npz", t=res.times, com=com,
-                        theta=analysis.tilt_angle(res))
+    write_table(
+        out / "fig3b.csv",
+        ["N_F", "xi", "theta0", "dx_over_L", "converged", "li_dx_over_L", "ratio", "wall_s"],
+        [
+            [
+                n_beads,
+                xi,
+                shift.theta0,
+                shift.delta_x,
+                shift.converged,
+                li,
+                shift.delta_x / li,
+                tm.seconds,
+            ]
+        ],
+    )
+    np.savez_compressed(
+        out / "fig3b_series.npz", t=res.times, com=com, theta=analysis.tilt_angle(res)
+    )
 
 
 if __name__ == "__main__":

@@ -14,24 +14,39 @@ from concurrent.futures import ProcessPoolExecutor
 
 import matplotlib.pyplot as plt
 from _common import output_dir, parse_args, write_table
-
 from fiberrs import Case, Simulation, analysis
 
 
 def run_one(params: tuple[float, float, float]) -> dict:
     Be, K, t_end = params
-    case = Case(n_beads=64, Be=Be, xi=1.0, K=K, alpha=2, ds_over_C=0.01, Dx_over_L=0.05,
-                Dy_over_L=5)
+    case = Case(
+        n_beads=64, Be=Be, xi=1.0, K=K, alpha=2, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5
+    )
     res = Simulation(case).run(t_end, n_frames=int(t_end * 4) + 1)
-    out = {"Be": Be, "K": K, "outcome": analysis.classify(res), "wall": res.stats.wall_time,
-           "com": analysis.center_of_mass(res), "t": res.times}
+    out = {
+        "Be": Be,
+        "K": K,
+        "outcome": analysis.classify(res),
+        "wall": res.stats.wall_time,
+        "com": analysis.center_of_mass(res),
+        "t": res.times,
+    }
     try:
         s = analysis.lateral_shift(res)
-        out.update(dx=s.delta_x, theta0=s.theta0, converged=s.converged,
-                   residence=analysis.residence_time(res))
+        out.update(
+            dx=s.delta_x,
+            theta0=s.theta0,
+            converged=s.converged,
+            residence=analysis.residence_time(res),
+        )
     except ValueError as exc:  # still in contact at the end
-        out.update(dx=float("nan"), theta0=float("nan"), converged=False, residence=float("nan"),
-                   note=str(exc))
+        out.update(
+            dx=float("nan"),
+            theta0=float("nan"),
+            converged=False,
+            residence=float("nan"),
+            note=str(exc),
+        )
     return out
 
 
@@ -47,10 +62,20 @@ def main() -> None:
     for r in results:
         ax = axes[0 if r["Be"] == 100.0 else 1]
         ax.plot(r["com"][:, 0], r["com"][:, 1], label=f"K = {r['K']:g}: dx/L = {r['dx']:.2f}")
-        rows.append([r["Be"], r["K"], r["outcome"], r["theta0"], r["dx"], r["converged"],
-                     r["residence"], r["wall"]])
+        rows.append(
+            [
+                r["Be"],
+                r["K"],
+                r["outcome"],
+                r["theta0"],
+                r["dx"],
+                r["converged"],
+                r["residence"],
+                r["wall"],
+            ]
+        )
         print(rows[-1])
-    for ax, Be in zip(axes, (100, 1000)):
+    for ax, Be in zip(axes, (100, 1000), strict=False):
         ax.set_title(f"Be = {Be}, xi = 1")
         ax.set_xlabel("x_cm / L")
         ax.legend()
@@ -59,8 +84,11 @@ def main() -> None:
     fig.tight_layout()
     fig.savefig(out / "fig4.png", dpi=110)
     print(f"wrote {out / 'fig4.png'}")
-    write_table(out / "fig4.csv", ["Be", "K", "outcome", "theta0", "dx_over_L", "converged",
-                                   "residence_T", "wall_s"], rows)
+    write_table(
+        out / "fig4.csv",
+        ["Be", "K", "outcome", "theta0", "dx_over_L", "converged", "residence_T", "wall_s"],
+        rows,
+    )
 
 
 if __name__ == "__main__":
