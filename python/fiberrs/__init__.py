@@ -59,3 +59,8 @@ __all__ = [
 from .io import load  # noqa: E402
 
 __all__ += ["load"]
+
+# Parameter sweeps (dask, pandas and xarray are imported on first use, not here).
+from .sweep import SweepResult, sweep  # noqa: E402
+
+__all__ += ["SweepResult", "sweep"]

@@ -417,6 +417,82 @@ def export(runfile: Path, xdmf: bool, output: Path | None) -> None:
     click.echo(f"wrote {out} (open it in ParaView; it reads {runfile})")
 
 
+@cli.command()
+@click.argument("sweepfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--store",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Store directory (one sub-directory per run; re-use it to resume).",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(1),
+    default=None,
+    help="Local worker processes (default: one per core).",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    help="A dask scheduler address (tcp://host:8786) or scheduler file, instead of --workers.",
+)
+@click.option("--rerun-failed", is_flag=True, help="Run the runs recorded as failed again.")
+@click.option(
+    "--table",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the table here (.parquet or .csv).",
+)
+@_progress_option
+@_user_errors
+def sweep(
+    sweepfile: Path,
+    store: Path,
+    workers: int | None,
+    scheduler: str | None,
+    rerun_failed: bool,
+    table: Path | None,
+    progress: bool | None,
+) -> None:
+    """Run a parameter sweep file (a case file plus [grid] or [[points]]) into a store.
+
+    Finished runs in the store are skipped, killed ones resumed, failed ones recorded and
+    left alone (--rerun-failed runs them again). Writes STORE/table.parquet (one row per run).
+    Exits 0 once every run is completed or failed, 3 if some could not be run.
+    """
+    from .sweep import sweep_from_toml
+
+    if workers is not None and scheduler is not None:
+        raise click.UsageError("--workers and --scheduler are mutually exclusive")
+    try:
+        res = sweep_from_toml(
+            sweepfile,
+            store,
+            executor=scheduler,
+            workers=workers,
+            rerun_failed=rerun_failed,
+            progress=progress,
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    counts = res.counts
+    done = ", ".join(f"{counts[k]} {k}" for k in sorted(counts))
+    click.echo(
+        f"{len(res.table)} runs ({res.n_skipped} already in the store): {done}; "
+        f"table {res.store / 'table.parquet'}"
+    )
+    for _, row in res.failed.iterrows():
+        click.echo(f"failed {row['run_id']}: {row['message']}", err=True)
+    if table is not None:
+        if table.suffix == ".csv":
+            res.table.to_csv(table, index=False)
+        else:
+            res.to_parquet(table)
+        click.echo(f"wrote {table}")
+    if counts.get("pending", 0) or counts.get("interrupted", 0):
+        sys.exit(EXIT_FAILED)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point (``fiberrs``)."""
     try:

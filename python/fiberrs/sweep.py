@@ -1,0 +1,1186 @@
+"""Parameter sweeps: many :class:`~fiberrs.Case` runs on a laptop or a cluster, into a resumable
+store, summarised as one table (pandas / Parquet) and, for grids, an ``xarray.Dataset``.
+
+Parameter sweeps
+================
+
+A sweep is a base case, the run settings and a *grid* of :class:`~fiberrs.Case` keyword values::
+
+    import fiberrs
+
+    base = fiberrs.Case(n_beads=127, xi=2, alpha=2, Dy_over_L=5)
+    res = fiberrs.sweep(
+        base,
+        {"K": [-0.6, -0.3, 0, 0.3, 0.6], "Be": [10, 100, 200, 1000],
+         "Dx_over_L": np.linspace(0, 0.5, 51)},
+        store="fig6-store",
+        t_end=40.0,  # T = L eta / W
+        n_frames=161,
+    )
+    res.table                    # pandas DataFrame, one row per run
+    ds = res.to_xarray()         # xarray.Dataset over the axes K, Be, Dx_over_L
+    from fiberrs.sweep import plot_trapping_map
+    plot_trapping_map(ds, x="K", y="Be")   # Fig. 6: trapping events per (K, Be) over D_x/L
+
+A grid is a mapping ``{keyword: [values]}`` (the Cartesian product, in the order given, last
+key fastest) or a list of explicit points ``[{keyword: value, ...}, ...]``. Every point is
+validated (``ValueError`` naming the key and the point) before anything runs.
+
+From the command line, with a sweep file (see ``examples/sweep_small.toml``)::
+
+    fiberrs sweep sweep.toml --store DIR              # local: one worker per core
+    fiberrs sweep sweep.toml --store DIR --workers 4
+    fiberrs sweep sweep.toml --store DIR --scheduler tcp://head-node:8786
+
+Sweep file
+----------
+
+A sweep file is a case file (``[meta]``, ``[fiber]``, ``[obstacle]``, ``[interactions]``,
+``[solver]``, ``[run]``, as written by ``fiberrs init``) that is the base case, plus either a
+``[grid]`` table (Cartesian product) or ``[[points]]`` entries (explicit points), keyed by
+Case keywords (``Be``, ``K``, ``xi``, ``Dx_over_L``, ``n_beads``, ...)::
+
+    [grid]
+    Be = [10.0, 100.0]
+    K = [-0.3, 0.0, 0.3]
+    Dx_over_L = { start = 0.0, stop = 0.5, num = 51 }   # numpy.linspace, 12 digits
+
+    # or, instead of [grid]:
+    [[points]]
+    Be = 10.0
+    K = -0.6
+
+Engines
+-------
+
+``executor`` (``--workers`` / ``--scheduler`` on the command line) picks where runs execute:
+
+* ``None`` (default): a ``dask.distributed`` ``LocalCluster`` on this machine, ``workers``
+  processes (default: one per core), one thread each, with ``RAYON_NUM_THREADS=1`` so each run
+  uses one core (BLAS is single-threaded inside a run already). Without dask installed, a
+  ``concurrent.futures.ProcessPoolExecutor`` with the same settings.
+* ``"tcp://host:8786"`` (any scheduler address) or the path of a dask *scheduler file*: a
+  ``distributed.Client`` to that cluster.
+* a ``distributed.Client``, or any ``concurrent.futures.Executor`` (e.g. a
+  ``ProcessPoolExecutor``): used as is and not closed.
+* ``"processes"``: a process pool even when dask is installed; ``"serial"``: in this process,
+  one run after another (debugging).
+
+The Rust core releases the GIL during right-hand-side and Jacobian evaluations, so a dask
+worker's event loop keeps answering the scheduler while a run computes.
+
+Running on a SLURM cluster (dask-jobqueue)
+------------------------------------------
+
+The store must be a directory on a file system that the driver and every worker see under the
+same path (home, project or scratch space; not a node-local ``/tmp``). Install
+``fiberrs[sweep] dask-jobqueue`` in an environment the compute nodes can load, then from a login
+node (or a small interactive job)::
+
+    from dask_jobqueue import SLURMCluster
+    from distributed import Client
+    import fiberrs
+
+    cluster = SLURMCluster(
+        queue="compute", account="myproject",
+        cores=32, processes=32,          # 32 single-threaded workers per node
+        memory="64GB", walltime="04:00:00",
+        job_script_prologue=["source ~/fiberrs-env/bin/activate",
+                             "export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1"],
+    )
+    cluster.adapt(minimum_jobs=1, maximum_jobs=20)
+    client = Client(cluster)
+    fiberrs.sweep(base, grid, "/scratch/me/fig6-store", t_end=40.0, executor=client)
+
+Or start the scheduler and workers yourself in a batch job and point the command line at them::
+
+    dask scheduler --scheduler-file $SCRATCH/sched.json &
+    srun dask worker --scheduler-file $SCRATCH/sched.json --nthreads 1 --nworkers 32 &
+    fiberrs sweep sweep.toml --store $SCRATCH/fig6-store --scheduler $SCRATCH/sched.json
+
+A job that hits its wall time, a preempted node or a killed driver loses at most the runs in
+progress: submit the same sweep again and it resumes (below). dask reschedules the runs of a
+worker that dies during a sweep by itself.
+
+Store
+-----
+
+::
+
+    STORE/
+      runs/<run_id>/case.toml      the run's full case file (fiberrs run case.toml reproduces it)
+      runs/<run_id>/run.h5         the trajectory (fiberrs.io run file, flushed frame by frame)
+      runs/<run_id>/summary.json   status, message, parameters, analysis summary, timings
+      runs/<run_id>/attempts.log   one line per time a worker started the run
+      sweep.json                   the last sweep's run ids, grid axes and settings
+      table.parquet                the last sweep's table
+
+``run_id`` is the first 16 hex digits of the SHA-256 of the run's canonical, validated case file
+(:meth:`~fiberrs.config.CaseFile.canonical`: physics, solver and run settings; not ``[meta]``),
+so equal runs of different sweeps share a directory. ``summary.json`` is written atomically
+(temporary file + rename) once the run file is closed. Running a sweep again skips runs whose
+summary says ``completed`` (or ``failed``, unless ``rerun_failed=True`` / ``--rerun-failed``),
+resumes killed or interrupted runs from their last frame, and records runs that fail
+(numerically, or with an invalid geometry) with the error, without stopping the others. A run
+is locked (``fcntl.flock``) while a worker runs it, so two sweeps on one store never compute
+the same run at the same time.
+
+Table
+-----
+
+One row per run, in grid order: ``run_id``, every Case parameter (``initial_shape`` as its name,
+or ``"array"``), ``status`` (``completed``, ``failed``, ``interrupted``, ``pending`` for a run
+lost with its worker pool), ``message``, ``outcome`` (``glided``, ``trapped``, ``no_contact``,
+``undecided``), ``shift_delta_x`` (δx/L), ``shift_theta0`` and ``shift_beta0`` (rad),
+``residence_time`` (T), ``friction_signed_at_max`` and ``friction_abs_max`` (F^G), ``wall_time``
+(solver seconds, all segments), ``elapsed`` (seconds of the last attempt's task, I/O included),
+``attempts``, then the other keys of :func:`fiberrs.analysis.summary`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import hashlib
+import itertools
+import json
+import logging
+import math
+import os
+import socket
+import sys
+import tempfile
+import time
+import traceback
+import uuid
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .case import Case
+
+if TYPE_CHECKING:
+    import pandas as pd
+    import xarray as xr
+
+    from .config import CaseFile
+
+log = logging.getLogger("fiberrs")
+
+__all__ = [
+    "RunSpec",
+    "SweepResult",
+    "SweepSpec",
+    "expand_grid",
+    "load_sweep",
+    "load_sweep_toml",
+    "plot_phase_diagram",
+    "plot_trapping_map",
+    "run_id",
+    "sweep",
+    "sweep_from_toml",
+    "trapping_counts",
+]
+
+#: Columns placed first in the table (after ``run_id`` and the Case parameters).
+KEY_COLUMNS = (
+    "status",
+    "message",
+    "outcome",
+    "shift_delta_x",
+    "shift_theta0",
+    "shift_beta0",
+    "residence_time",
+    "friction_signed_at_max",
+    "friction_abs_max",
+    "wall_time",
+    "elapsed",
+    "attempts",
+)
+#: Columns that change from one execution to the next (left out when comparing sweeps).
+TIMING_COLUMNS = ("wall_time", "elapsed", "attempts", "worker", "finished_at")
+_FINAL = ("completed", "failed")
+_SUMMARY = "summary.json"
+_RUNFILE = "run.h5"
+_CASEFILE = "case.toml"
+_ATTEMPTS = "attempts.log"
+_LOCK = ".lock"
+
+
+# ----------------------------------------------------------------------------------------------
+# Grid and run specifications
+# ----------------------------------------------------------------------------------------------
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def _values(key: str, values: Any) -> list[Any]:
+    """A grid axis: a sequence, a 1-D array, a scalar, or ``{start, stop, num}`` (linspace)."""
+    if isinstance(values, Mapping):
+        unknown = set(values) - {"start", "stop", "num"}
+        if unknown or not {"start", "stop", "num"} <= set(values):
+            raise ValueError(f"grid.{key}: a table must hold exactly start, stop and num")
+        num = values["num"]
+        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+            raise ValueError(f"grid.{key}.num: must be an integer >= 1, got {num!r}")
+        # 12 significant digits: 0.3, not 0.30000000000000004 (the run ids hash exact values)
+        return [float(f"{x:.12g}") for x in np.linspace(values["start"], values["stop"], num)]
+    if isinstance(values, (str, bytes)) or not isinstance(values, (Sequence, np.ndarray)):
+        return [_plain(values)]
+    out = [_plain(v) for v in values]
+    if not out:
+        raise ValueError(f"grid.{key}: must hold at least one value")
+    return out
+
+
+def _check_key(key: str, where: str) -> None:
+    from .config import CASE_KEYS
+
+    if key not in CASE_KEYS:
+        allowed = ", ".join(sorted(CASE_KEYS))
+        raise ValueError(f"{where}{key}: not a Case keyword (allowed: {allowed})")
+
+
+def expand_grid(
+    grid: Mapping[str, Any] | Sequence[Mapping[str, Any]],
+) -> tuple[dict[str, list[Any]] | None, list[dict[str, Any]]]:
+    """The points of a grid: ``(axes, points)``.
+
+    A mapping ``{keyword: values}`` is a Cartesian grid: ``axes`` is ``{keyword: values}`` and
+    the points run through the product (last key fastest). A sequence of mappings is a list of
+    explicit points (``axes`` is ``None``). Keys must be :class:`~fiberrs.Case` keywords.
+    """
+    if isinstance(grid, Mapping):
+        axes: dict[str, list[Any]] = {}
+        for key, values in grid.items():
+            _check_key(str(key), "grid.")
+            axes[str(key)] = _values(str(key), values)
+        keys = list(axes)
+        points = [
+            dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes.values())
+        ]
+        return axes, points
+    if isinstance(grid, (str, bytes)) or not isinstance(grid, Sequence):
+        raise TypeError("grid: expected a mapping {keyword: values} or a list of points")
+    points = []
+    for i, point in enumerate(grid):
+        if not isinstance(point, Mapping):
+            raise TypeError(f"points[{i}]: expected a mapping {{keyword: value}}")
+        for key in point:
+            _check_key(str(key), f"points[{i}].")
+        points.append({str(k): _plain(v) for k, v in point.items()})
+    if not points:
+        raise ValueError("points: the sweep has no points")
+    return None, points
+
+
+def run_id(config: CaseFile) -> str:
+    """The store name of a run: 16 hex digits of the SHA-256 of its canonical case file."""
+    text = json.dumps(config.canonical(), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: its ``run_id``, grid ``point``, full ``case`` and case file."""
+
+    run_id: str
+    point: dict[str, Any]
+    case: Case
+    config: CaseFile
+
+    def toml(self) -> str:
+        """The case file's TOML text (what the worker runs)."""
+        return self.config.to_toml(comments=False)
+
+
+@dataclasses.dataclass
+class SweepSpec:
+    """A sweep: the base case file (base Case plus run and solver settings) and the grid."""
+
+    base: CaseFile
+    grid: Mapping[str, Any] | Sequence[Mapping[str, Any]]
+    name: str = ""
+
+    def runs(self) -> tuple[dict[str, list[Any]] | None, list[RunSpec]]:
+        """``(axes, runs)``: every point validated (``ValueError`` naming the point and key)."""
+        from .config import ConfigError, config_from_objects
+
+        axes, points = expand_grid(self.grid)
+        base_case = self.base.to_case()
+        cfg = self.base
+        settings: dict[str, Any] = {
+            "t_end": cfg.run.t_end,
+            "rtol": cfg.solver.rtol,
+            "atol": cfg.solver.atol,
+            "max_step": cfg.solver.max_step,
+            "planar": cfg.solver.planar,
+        }
+        if cfg.run.frame_interval is not None:
+            settings["frame_interval"] = cfg.run.frame_interval
+        else:
+            settings["n_frames"] = cfg.run.frame_count
+        specs: list[RunSpec] = []
+        name = self.name or cfg.meta.name
+        for i, point in enumerate(points):
+            try:
+                case = base_case.replace(**point)
+                config = config_from_objects(
+                    case,
+                    name=name,
+                    description=", ".join(f"{k} = {v}" for k, v in point.items()),
+                    **settings,
+                )
+            except (ValueError, ConfigError) as exc:
+                raise ValueError(f"grid point {i} {point}: {exc}") from None
+            specs.append(RunSpec(run_id(config), point, case, config))
+        if axes is not None:
+            # the axis values as the Case normalised them (50 -> 50.0), for the xarray coords
+            n = len(specs)
+            stride = n
+            for key, values in axes.items():
+                stride //= len(values)
+                axes[key] = [getattr(specs[j * stride].case, key) for j in range(len(values))]
+        return axes, specs
+
+
+def _base_config(
+    base: Case | CaseFile,
+    t_end: float | None,
+    n_frames: int | None,
+    frame_interval: float | None,
+    rtol: float | None,
+    atol: float | None,
+    max_step: float | None,
+    planar: bool | None,
+    name: str,
+) -> CaseFile:
+    from .config import CaseFile, config_from_objects
+
+    if isinstance(base, CaseFile):
+        if base.is_scene:
+            raise ValueError("base: a sweep varies a Case, not a scene")
+        run = base.run
+        solver = base.solver
+        t = run.t_end if t_end is None else t_end
+        if n_frames is None and frame_interval is None:
+            n_frames, frame_interval = run.n_frames, run.frame_interval
+            if n_frames is None and frame_interval is None:
+                n_frames = run.frame_count
+        return config_from_objects(
+            base.to_case(),
+            t_end=t,
+            n_frames=n_frames,
+            frame_interval=frame_interval,
+            rtol=solver.rtol if rtol is None else rtol,
+            atol=solver.atol if atol is None else atol,
+            max_step=solver.max_step if max_step is None else max_step,
+            planar=solver.planar if planar is None else planar,
+            name=name or base.meta.name,
+            description=base.meta.description,
+        )
+    if not isinstance(base, Case):
+        raise TypeError(f"base: expected a Case or a CaseFile, got {type(base).__name__}")
+    if t_end is None:
+        raise ValueError("t_end: required (final time of every run, in T)")
+    return config_from_objects(
+        base,
+        t_end=t_end,
+        n_frames=n_frames,
+        frame_interval=frame_interval,
+        rtol=rtol,
+        atol=atol,
+        max_step=math.inf if max_step is None else max_step,
+        planar=planar,
+        name=name,
+    )
+
+
+def load_sweep_toml(path: str | Path) -> SweepSpec:
+    """Read a sweep file: a case file plus ``[grid]`` or ``[[points]]`` (module docstring).
+
+    Raises :class:`~fiberrs.config.ConfigError` for a bad file (the case tables are checked as
+    for ``fiberrs validate``) and ``ValueError`` naming the key for a bad grid.
+    """
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    from .config import ConfigError, case_file_from_dict
+
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", str(p)) from None
+    grid = data.pop("grid", None)
+    points = data.pop("points", None)
+    if (grid is None) == (points is None):
+        raise ConfigError("give exactly one of a [grid] table or [[points]] entries", str(p))
+
+    base = case_file_from_dict(data, str(p))
+    if base.is_scene:
+        raise ConfigError("fiber: a sweep file describes a Case, not a scene", str(p))
+    spec = SweepSpec(base=base, grid=grid if grid is not None else points, name=base.meta.name)
+    try:
+        spec.runs()
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(str(exc), str(p)) from None
+    return spec
+
+
+# ----------------------------------------------------------------------------------------------
+# The store and the worker side
+# ----------------------------------------------------------------------------------------------
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same directory + rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.chmod(tmp, 0o644)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _read_record(run_dir: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((run_dir / _SUMMARY).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _count_attempts(run_dir: Path) -> int:
+    try:
+        with open(run_dir / _ATTEMPTS, encoding="utf-8") as fh:
+            return sum(1 for line in fh if line.strip())
+    except OSError:
+        return 0
+
+
+@contextlib.contextmanager
+def _run_lock(run_dir: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the run directory (released when the process dies)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    with open(run_dir / _LOCK, "a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _read_h5_summary(path: Path) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+    """The analysis summary and solver statistics stored in a closed run file."""
+    from .io import _attrs, open_run
+
+    try:
+        with open_run(path) as f:
+            run = _attrs(f["parameters/run"])
+            stats = _attrs(f["parameters/solver_stats"])
+        text = run.get("summary_json") or ""
+        return (json.loads(text) if text else None), stats
+    except (OSError, KeyError, ValueError):
+        return None, {}
+
+
+def _execute(
+    store: str, rid: str, case_toml: str, point: dict[str, Any], rerun_failed: bool
+) -> dict[str, Any]:
+    """Run one case into ``store/runs/rid`` (the task a worker executes); returns its record.
+
+    Never raises for a failing run: the failure is recorded (``status = "failed"``).
+    """
+    os.environ.setdefault("RAYON_NUM_THREADS", "1")
+    t0 = time.perf_counter()
+    run_dir = Path(store) / "runs" / rid
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with _run_lock(run_dir):
+        old = _read_record(run_dir)
+        if old is not None and (
+            old.get("status") == "completed" or (old.get("status") == "failed" and not rerun_failed)
+        ):
+            return old
+        case_path = run_dir / _CASEFILE
+        if not case_path.exists() or case_path.read_text(encoding="utf-8") != case_toml:
+            _atomic_write(case_path, case_toml)
+        worker = f"{socket.gethostname()}:{os.getpid()}"
+        with open(run_dir / _ATTEMPTS, "a", encoding="utf-8") as fh:
+            fh.write(f"{_now()} {worker}\n")
+        h5 = run_dir / _RUNFILE
+        retry_failed = old is not None and old.get("status") == "failed"
+        status, message = "failed", ""
+        resumed = False
+        try:
+            from .config import parse_case_toml
+            from .runner import RunFileError, run_to_file
+
+            cfg = parse_case_toml(case_toml, str(case_path))
+            res = None
+            if h5.exists() and not retry_failed:
+                try:
+                    res = run_to_file(cfg, h5, resume=True, progress=False)
+                    resumed = True
+                except RunFileError as exc:
+                    log.warning("%s: cannot resume (%s); starting again", h5, exc)
+            if res is None:
+                res = run_to_file(cfg, h5, overwrite=True, progress=False)
+            status, message = res.status, res.message
+        except Exception as exc:  # noqa: BLE001 - recorded, never stops the sweep
+            status = "failed"
+            message = f"{type(exc).__name__}: {exc}"
+            log.debug("run %s failed:\n%s", rid, traceback.format_exc())
+        summary, stats = _read_h5_summary(h5) if h5.exists() else (None, {})
+        record: dict[str, Any] = {
+            "run_id": rid,
+            "status": status,
+            "message": message,
+            "point": point,
+            "summary": summary,
+            "wall_time": float(stats.get("wall_time", 0.0)),
+            "elapsed": time.perf_counter() - t0,
+            "attempts": _count_attempts(run_dir),
+            "resumed": resumed,
+            "worker": worker,
+            "finished_at": _now(),
+        }
+        _atomic_write(run_dir / _SUMMARY, json.dumps(record, indent=1, allow_nan=False))
+        return record
+
+
+# ----------------------------------------------------------------------------------------------
+# Engines
+# ----------------------------------------------------------------------------------------------
+
+
+def _worker_init() -> None:
+    os.environ["RAYON_NUM_THREADS"] = "1"
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+_WORKER_ENV = {"RAYON_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+class _Engine:
+    """Submit tasks and iterate over them as they finish (one interface for every executor)."""
+
+    def __init__(self, submit: Any, as_completed: Any, close: Any = None, name: str = "") -> None:
+        self.submit = submit
+        self.as_completed = as_completed
+        self._close = close
+        self.name = name
+
+    def close(self) -> None:
+        if self._close is not None:
+            self._close()
+
+
+class _Done:
+    """A finished 'future' of the serial engine."""
+
+    def __init__(self, fn: Any, args: tuple[Any, ...]) -> None:
+        self.fn, self.args = fn, args
+
+    def result(self) -> Any:
+        return self.fn(*self.args)
+
+    def cancel(self) -> bool:
+        return True
+
+
+def _dask_engine(client: Any, owned: list[Any]) -> _Engine:
+    from distributed import as_completed
+
+    def submit(fn: Any, *args: Any) -> Any:
+        key = f"fiberrs-run-{args[1]}-{uuid.uuid4().hex[:8]}"
+        return client.submit(fn, *args, key=key, pure=False)
+
+    def close() -> None:
+        for obj in owned:
+            with contextlib.suppress(Exception):
+                obj.close()
+
+    return _Engine(submit, lambda fs: as_completed(fs), close, name=f"dask {client}")
+
+
+def _futures_engine(executor: Any, owned: bool) -> _Engine:
+    import concurrent.futures as cf
+
+    return _Engine(
+        executor.submit,
+        cf.as_completed,
+        (lambda: executor.shutdown(wait=True, cancel_futures=True)) if owned else None,
+        name=type(executor).__name__,
+    )
+
+
+def _process_pool(workers: int) -> Any:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    return cf.ProcessPoolExecutor(
+        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init
+    )
+
+
+def _local_cluster(workers: int) -> tuple[Any, Any]:
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        env=dict(_WORKER_ENV),
+        dashboard_address=None,
+        worker_dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    return cluster, Client(cluster)
+
+
+def _open_engine(executor: Any, workers: int | None) -> _Engine:
+    n = int(workers) if workers is not None else (os.cpu_count() or 1)
+    if n < 1:
+        raise ValueError(f"workers: must be >= 1, got {workers!r}")
+    if executor is None:
+        try:
+            cluster, client = _local_cluster(n)
+        except ImportError:
+            log.info("dask.distributed is not installed: using a process pool")
+            return _futures_engine(_process_pool(n), owned=True)
+        return _dask_engine(client, [client, cluster])
+    if isinstance(executor, str):
+        if executor == "serial":
+            return _Engine(lambda fn, *a: _Done(fn, a), lambda fs: iter(fs), name="serial")
+        if executor == "processes":
+            return _futures_engine(_process_pool(n), owned=True)
+        from distributed import Client
+
+        if "://" not in executor and Path(executor).is_file():
+            client = Client(scheduler_file=executor)
+        else:
+            client = Client(executor)
+        return _dask_engine(client, [client])
+    dist = sys.modules.get("distributed")
+    if dist is not None and isinstance(executor, dist.Client):
+        return _dask_engine(executor, [])
+    import concurrent.futures as cf
+
+    if isinstance(executor, cf.Executor):
+        return _futures_engine(executor, owned=False)
+    raise TypeError(
+        "executor: expected None, a scheduler address, 'processes', 'serial', a "
+        f"distributed.Client or a concurrent.futures.Executor, got {type(executor).__name__}"
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Results
+# ----------------------------------------------------------------------------------------------
+
+
+def _row(spec_params: dict[str, Any], rid: str, record: dict[str, Any] | None) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_id": rid}
+    for k, v in spec_params.items():
+        row[k] = v if not isinstance(v, (list, np.ndarray)) else "array"
+    record = record or {"status": "pending", "message": ""}
+    summ = record.get("summary") or {}
+    row["status"] = record.get("status", "pending")
+    row["message"] = record.get("message", "")
+    for k in KEY_COLUMNS[2:]:
+        if k in ("wall_time", "elapsed", "attempts"):
+            row[k] = record.get(k)
+        else:
+            row[k] = summ.get(k)
+    for k, v in summ.items():
+        if k not in row:
+            row[k] = v
+    return row
+
+
+def _frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    for col in ("outcome", "status", "message", "run_id"):
+        if col in df:
+            df[col] = df[col].astype(object).where(df[col].notna(), None)
+    for col in ("shift_delta_x", "shift_theta0", "shift_beta0", "residence_time"):
+        if col in df:
+            df[col] = pd.to_numeric(df[col], errors="coerce").astype(float)
+    return df
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """The outcome of :func:`sweep`: ``table`` (one row per run, grid order), the ``store``
+    directory, the grid ``axes`` (``None`` for explicit points) and the counts."""
+
+    table: pd.DataFrame
+    store: Path
+    axes: dict[str, list[Any]] | None = None
+    n_skipped: int = 0
+    wall_time: float = 0.0
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Number of runs per status."""
+        return {str(k): int(v) for k, v in self.table["status"].value_counts().items()}
+
+    @property
+    def failed(self) -> pd.DataFrame:
+        """The rows of failed runs (with their ``message``)."""
+        return self.table[self.table["status"] == "failed"]
+
+    def run_dir(self, run: str | int) -> Path:
+        """The store directory of a run (by ``run_id`` or row number)."""
+        rid = str(self.table["run_id"].iloc[run]) if isinstance(run, int) else run
+        return self.store / "runs" / rid
+
+    def load(self, run: str | int) -> Any:
+        """The :class:`~fiberrs.Result` (trajectory) of a run, by ``run_id`` or row number."""
+        from .io import load
+
+        return load(self.run_dir(run) / _RUNFILE)
+
+    def to_parquet(self, path: str | Path | None = None) -> Path:
+        """Write the table as Parquet (default ``STORE/table.parquet``), atomically."""
+        out = Path(path) if path is not None else self.store / "table.parquet"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+        os.close(fd)
+        try:
+            self.table.to_parquet(tmp, index=False)
+            os.replace(tmp, out)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+        return out
+
+    def to_xarray(self) -> xr.Dataset:
+        """An ``xarray.Dataset`` over the grid axes (one variable per table column).
+
+        For explicit points the dimensions are the keywords the points set (the product of
+        their values, missing combinations filled with NaN / None).
+        """
+        import xarray as xr  # noqa: F401 - pandas needs it for to_xarray
+
+        dims = list(self.axes) if self.axes is not None else self._point_keys()
+        if not dims:
+            raise ValueError("the sweep has no axes")
+        df = self.table.set_index(dims)
+        if not df.index.is_unique:
+            raise ValueError(f"the points are not unique over {dims}")
+        ds = df.to_xarray()
+        if self.axes is not None:
+            ds = ds.reindex({k: v for k, v in self.axes.items()})
+        ds.attrs["store"] = str(self.store)
+        return ds
+
+    def _point_keys(self) -> list[str]:
+        try:
+            meta = json.loads((self.store / "sweep.json").read_text(encoding="utf-8"))
+            keys = meta.get("point_keys") or []
+        except (OSError, ValueError):
+            keys = []
+        return [k for k in keys if k in self.table]
+
+    def __repr__(self) -> str:
+        counts = ", ".join(f"{v} {k}" for k, v in sorted(self.counts.items()))
+        return f"SweepResult({len(self.table)} runs: {counts}; store {self.store})"
+
+
+def load_sweep(store: str | Path) -> SweepResult:
+    """The :class:`SweepResult` of the last sweep written to ``store``, from its run records
+    (nothing is run; runs not finished show as ``pending``)."""
+    st = Path(store)
+    meta = json.loads((st / "sweep.json").read_text(encoding="utf-8"))
+    rows = []
+    for rid, params in zip(meta["run_ids"], meta["parameters"], strict=True):
+        rows.append(_row(params, rid, _read_record(st / "runs" / rid)))
+    return SweepResult(_frame(rows), st, meta.get("axes"))
+
+
+# ----------------------------------------------------------------------------------------------
+# The sweep
+# ----------------------------------------------------------------------------------------------
+
+
+def _progress_bar(total: int, initial: int, enabled: bool | None) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        desc="sweep",
+        unit="run",
+        file=sys.stderr,
+        disable=None if enabled is None else not enabled,
+        dynamic_ncols=True,
+        mininterval=0.5,
+        smoothing=0.05,
+    )
+
+
+def sweep(
+    base: Case | CaseFile,
+    grid: Mapping[str, Any] | Sequence[Mapping[str, Any]],
+    store: str | Path,
+    t_end: float | None = None,
+    n_frames: int | None = None,
+    *,
+    frame_interval: float | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_step: float | None = None,
+    planar: bool | None = None,
+    executor: Any = None,
+    workers: int | None = None,
+    rerun_failed: bool = False,
+    progress: bool | None = None,
+    name: str = "",
+) -> SweepResult:
+    """Run every point of ``grid`` (a Cartesian ``{keyword: values}`` or a list of points) on
+    ``base`` into the resumable ``store`` directory and return the :class:`SweepResult`.
+
+    ``base`` is a :class:`~fiberrs.Case` (then ``t_end``, in ``T = L eta / W``, is required;
+    ``n_frames`` defaults to 201) or a case-mode :class:`~fiberrs.config.CaseFile` whose run and
+    solver settings are used unless given here. ``rtol``/``atol`` (length ``L``)/``max_step``
+    (``T``) are the BDF settings. ``executor``: ``None`` (a local dask cluster with ``workers``
+    single-threaded processes, default one per core), a scheduler address or scheduler-file
+    path, a ``distributed.Client``, any ``concurrent.futures.Executor``, ``"processes"`` or
+    ``"serial"`` (module docstring). Finished runs are skipped, killed ones resumed, failed ones
+    recorded (and re-run with ``rerun_failed=True``). ``progress=None`` shows a bar only on a
+    terminal. The table is also written to ``STORE/table.parquet``.
+    """
+    t_start = time.perf_counter()
+    cfg = _base_config(base, t_end, n_frames, frame_interval, rtol, atol, max_step, planar, name)
+    spec = SweepSpec(cfg, grid, name)
+    axes, runs = spec.runs()
+    st = Path(store).resolve()
+    (st / "runs").mkdir(parents=True, exist_ok=True)
+    params = [r.case.parameters() for r in runs]
+    point_keys = list(dict.fromkeys(k for r in runs for k in r.point))
+    meta = {
+        "name": name or cfg.meta.name,
+        "created": _now(),
+        "base": cfg.canonical(),
+        "axes": axes,
+        "point_keys": point_keys,
+        "run_ids": [r.run_id for r in runs],
+        "parameters": [
+            {k: (v if not isinstance(v, (list, np.ndarray)) else "array") for k, v in p.items()}
+            for p in params
+        ],
+    }
+    _atomic_write(st / "sweep.json", json.dumps(meta, indent=1, default=str))
+
+    records: dict[str, dict[str, Any] | None] = {}
+    todo: list[RunSpec] = []
+    seen: set[str] = set()
+    for r in runs:
+        if r.run_id in seen:
+            continue
+        seen.add(r.run_id)
+        rec = _read_record(st / "runs" / r.run_id)
+        status = rec.get("status") if rec else None
+        if status == "completed" or (status == "failed" and not rerun_failed):
+            records[r.run_id] = rec
+        else:
+            records[r.run_id] = rec if rec and status not in _FINAL else None
+            todo.append(r)
+    n_total = len(seen)
+    n_skipped = n_total - len(todo)
+    log.info("sweep: %d runs, %d already done, %d to run", n_total, n_skipped, len(todo))
+
+    n_failed = sum(1 for rec in records.values() if rec and rec.get("status") == "failed")
+    if todo:
+        engine = _open_engine(executor, workers)
+        bar = _progress_bar(n_total, n_skipped, progress)
+        bar.set_postfix_str(f"failed={n_failed}", refresh=False)
+        futures: dict[Any, RunSpec] = {}
+        try:
+            for r in todo:
+                fut = engine.submit(_execute, str(st), r.run_id, r.toml(), r.point, rerun_failed)
+                futures[fut] = r
+            for fut in engine.as_completed(list(futures)):
+                r = futures[fut]
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # noqa: BLE001 - lost task (worker died too often)
+                    rec = _lost(st, r, exc)
+                records[r.run_id] = rec
+                if rec is not None and rec.get("status") == "failed":
+                    n_failed += 1
+                bar.set_postfix_str(f"failed={n_failed}", refresh=False)
+                bar.update(1)
+        except BaseException:
+            for fut in futures:
+                with contextlib.suppress(Exception):
+                    fut.cancel()
+            raise
+        finally:
+            bar.close()
+            engine.close()
+
+    rows = [_row(p, r.run_id, records.get(r.run_id)) for p, r in zip(params, runs, strict=True)]
+    result = SweepResult(
+        _frame(rows), st, axes, n_skipped=n_skipped, wall_time=time.perf_counter() - t_start
+    )
+    result.to_parquet()
+    return result
+
+
+def _lost(store: Path, r: RunSpec, exc: BaseException) -> dict[str, Any] | None:
+    """Record a task that raised in the engine (not inside the run): worker pool broken -> left
+    pending for the next sweep; anything else (e.g. dask's ``KilledWorker``) -> failed."""
+    import concurrent.futures as cf
+
+    if isinstance(exc, (cf.process.BrokenProcessPool, cf.CancelledError)):
+        log.warning("run %s lost with its worker: %s", r.run_id, exc)
+        return None
+    run_dir = store / "runs" / r.run_id
+    rec = {
+        "run_id": r.run_id,
+        "status": "failed",
+        "message": f"{type(exc).__name__}: {exc}",
+        "point": r.point,
+        "summary": None,
+        "wall_time": 0.0,
+        "elapsed": 0.0,
+        "attempts": _count_attempts(run_dir),
+        "resumed": False,
+        "worker": "",
+        "finished_at": _now(),
+    }
+    with contextlib.suppress(OSError):
+        _atomic_write(run_dir / _SUMMARY, json.dumps(rec, indent=1))
+    return rec
+
+
+def sweep_from_toml(path: str | Path, store: str | Path, **kwargs: Any) -> SweepResult:
+    """:func:`sweep` of a sweep file (:func:`load_sweep_toml`); ``kwargs`` as for :func:`sweep`
+    (``executor``, ``workers``, ``rerun_failed``, ``progress``)."""
+    spec = load_sweep_toml(path)
+    return sweep(spec.base, spec.grid, store, name=spec.name, **kwargs)
+
+
+# ----------------------------------------------------------------------------------------------
+# Plots (matplotlib imported lazily)
+# ----------------------------------------------------------------------------------------------
+
+
+def _as_table(data: Any) -> pd.DataFrame:
+    import pandas as pd
+
+    if isinstance(data, SweepResult):
+        return data.table
+    if isinstance(data, pd.DataFrame):
+        return data
+    if hasattr(data, "to_dataframe"):  # xarray.Dataset
+        return data.to_dataframe().reset_index()
+    raise TypeError(f"expected a SweepResult, DataFrame or xarray.Dataset, got {type(data)}")
+
+
+def _select(df: pd.DataFrame, where: Mapping[str, Any] | None) -> pd.DataFrame:
+    if not where:
+        return df
+    mask = np.ones(len(df), dtype=bool)
+    for key, value in where.items():
+        if key not in df:
+            raise KeyError(f"where: no column {key!r}")
+        col = df[key]
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            mask &= np.isclose(_numeric(col), float(value), rtol=1e-9, atol=1e-12)
+        else:
+            mask &= (col == value).to_numpy()
+    return df[mask]
+
+
+def _numeric(col: Any) -> np.ndarray:
+    """A column as a float array (non-numbers as NaN)."""
+    import pandas as pd
+
+    return pd.to_numeric(col, errors="coerce").to_numpy(dtype=float)
+
+
+def _axes(ax: Any) -> Any:
+    if ax is not None:
+        return ax
+    import matplotlib.pyplot as plt
+
+    return plt.gca()
+
+
+def plot_phase_diagram(
+    data: Any,
+    x: str = "K",
+    y: str = "xi",
+    value: str = "shift_delta_x",
+    *,
+    where: Mapping[str, Any] | None = None,
+    ax: Any = None,
+    cmap: str = "viridis",
+    trapped_color: str = "purple",
+    size: float = 60.0,
+    colorbar: bool = True,
+) -> dict[str, Any]:
+    """The phase diagram of Fig. 5: the lateral shift ``value`` (δx/L) at each ``(x, y)``,
+    trapped runs in ``trapped_color``, other outcomes (failed, undecided, no contact) as grey
+    crosses.
+
+    ``data`` is a :class:`SweepResult`, its table or its Dataset; ``where`` selects a slice
+    (e.g. ``{"Be": 100}``; each ``(x, y)`` must then hold one run). Returns the artists:
+    ``{"gliding", "trapped", "other"}`` (``PathCollection``) and ``"colorbar"`` (or ``None``).
+    """
+    df = _select(_as_table(data), where)
+    if df.duplicated([x, y]).any():
+        raise ValueError(
+            f"several runs share an ({x}, {y}) point: select one slice with where={{...}}"
+        )
+    ax = _axes(ax)
+    xs, ys = _numeric(df[x]), _numeric(df[y])
+    outcome = df["outcome"].to_numpy(dtype=object) if "outcome" in df else np.full(len(df), None)
+    status = df["status"].to_numpy(dtype=object)
+    vals = _numeric(df[value])
+    ok = status == "completed"
+    trapped = ok & (outcome == "trapped")
+    gliding = ok & ~trapped & np.isfinite(vals) & (outcome == "glided")
+    other = ~(trapped | gliding)
+    art: dict[str, Any] = {}
+    art["gliding"] = ax.scatter(
+        xs[gliding], ys[gliding], c=vals[gliding], cmap=cmap, s=size, label="glided"
+    )
+    art["trapped"] = ax.scatter(
+        xs[trapped], ys[trapped], color=trapped_color, s=size, marker="s", label="trapped"
+    )
+    art["other"] = ax.scatter(
+        xs[other], ys[other], color="0.6", s=size * 0.6, marker="x", label="other"
+    )
+    art["colorbar"] = None
+    if colorbar and gliding.any():
+        art["colorbar"] = ax.figure.colorbar(art["gliding"], ax=ax, label=_label(value))
+    ax.set_xlabel(_label(x))
+    ax.set_ylabel(_label(y))
+    if where:
+        ax.set_title(", ".join(f"{_label(k)} = {v:g}" for k, v in where.items()))
+    return art
+
+
+_LABELS = {
+    "K": r"$\mathcal{K}$",
+    "xi": r"$\xi$",
+    "Be": r"$Be$",
+    "Dx_over_L": r"$D_x/L$",
+    "Dy_over_L": r"$D_y/L$",
+    "shift_delta_x": r"$\delta x/L$",
+    "shift_theta0": r"$\theta_0$ (rad)",
+    "trapping_probability": "trapping probability",
+}
+
+
+def _label(key: str) -> str:
+    return _LABELS.get(key, key)
+
+
+def trapping_counts(data: Any, x: str = "K", y: str = "Be", *, where: Any = None) -> pd.DataFrame:
+    """Trapping events per ``(x, y)`` cell over every other parameter (e.g. the offsets
+    ``D_x/L``): columns ``x, y, n_runs`` (completed runs), ``n_trapped`` (TE) and
+    ``trapping_probability`` (``n_trapped / n_runs``)."""
+    df = _select(_as_table(data), where)
+    df = df[df["status"] == "completed"].assign(_trapped=lambda d: d["outcome"] == "trapped")
+    g = df.groupby([x, y], sort=True)["_trapped"]
+    out = g.agg(n_runs="size", n_trapped="sum").reset_index()
+    out["n_trapped"] = out["n_trapped"].astype(int)
+    out["trapping_probability"] = out["n_trapped"] / out["n_runs"]
+    return out
+
+
+def plot_trapping_map(
+    data: Any,
+    x: str = "K",
+    y: str = "Be",
+    *,
+    where: Mapping[str, Any] | None = None,
+    ax: Any = None,
+    cmap: str = "Purples",
+    annotate: bool = True,
+    colorbar: bool = True,
+) -> dict[str, Any]:
+    """The trapping map of Fig. 6: for each ``(x, y)`` cell (default obstacle shape K and Be),
+    the fraction of runs (over the other parameters, e.g. the offsets ``D_x/L``) that end
+    trapped, annotated with the number of trapping events ``TE``. Returns the artists
+    ``{"mesh": QuadMesh, "texts": [Text], "colorbar": Colorbar or None}``.
+
+    The trapped shapes themselves (the paper's centre-line PDFs) are in the trajectories:
+    :meth:`SweepResult.load` a row's run file.
+    """
+    counts = trapping_counts(data, x, y, where=where)
+    xv = sorted(counts[x].unique())
+    yv = sorted(counts[y].unique())
+    grid = np.full((len(yv), len(xv)), np.nan)
+    te = np.zeros((len(yv), len(xv)), dtype=int)
+    for _, row in counts.iterrows():
+        i, j = yv.index(row[y]), xv.index(row[x])
+        grid[i, j] = row["trapping_probability"]
+        te[i, j] = int(row["n_trapped"])
+    ax = _axes(ax)
+    mesh = ax.pcolormesh(
+        np.arange(len(xv) + 1) - 0.5,
+        np.arange(len(yv) + 1) - 0.5,
+        np.ma.masked_invalid(grid),
+        cmap=cmap,
+        vmin=0.0,
+        vmax=1.0,
+    )
+    ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv])
+    ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv])
+    ax.set_xlabel(_label(x))
+    ax.set_ylabel(_label(y))
+    texts = []
+    if annotate:
+        for i in range(len(yv)):
+            for j in range(len(xv)):
+                if np.isfinite(grid[i, j]):
+                    dark = grid[i, j] > 0.5
+                    texts.append(
+                        ax.text(
+                            j,
+                            i,
+                            f"TE = {te[i, j]}",
+                            ha="center",
+                            va="center",
+                            color="white" if dark else "black",
+                            fontsize=8,
+                        )
+                    )
+    cb = None
+    if colorbar:
+        cb = ax.figure.colorbar(mesh, ax=ax, label=_label("trapping_probability"))
+    return {"mesh": mesh, "texts": texts, "colorbar": cb}

@@ -1,0 +1,400 @@
+"""Parameter sweeps (:mod:`fiberrs.sweep`): grids, the store, local dask clusters, kills and
+resumption, failures, tables, xarray and the plot helpers."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import fiberrs
+import numpy as np
+import pytest
+from fiberrs.sweep import (
+    TIMING_COLUMNS,
+    SweepResult,
+    expand_grid,
+    load_sweep,
+    load_sweep_toml,
+    sweep,
+)
+
+pytest.importorskip("distributed")
+pd = pytest.importorskip("pandas")
+pytest.importorskip("pyarrow")
+pytest.importorskip("xarray")
+
+ROOT = Path(__file__).resolve().parents[2]
+#: ~0.1-0.3 s per run.
+QUICK = fiberrs.Case(
+    n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05, Dy_over_L=1.2, initial_shape="straight"
+)
+QUICK_GRID = {"Be": [20.0, 50.0], "Dx_over_L": [0.0, 0.1, 0.3, 0.6]}
+#: ~0.8 s per run: long enough to be killed mid-sweep.
+SLOWER = fiberrs.Case(
+    n_beads=40, Be=100, xi=1, alpha=2, ds_over_C=0.01, Dy_over_L=4.0, initial_shape="straight"
+)
+SLOWER_GRID = {"Be": [50.0, 100.0], "Dx_over_L": [0.1, 0.15, 0.2, 0.3]}
+SLOWER_RUN = {"t_end": 40.0, "n_frames": 161}
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FIBERRS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+@pytest.fixture(scope="module")
+def client() -> Iterator[Any]:
+    """A two-worker local dask cluster shared by the tests of this module."""
+    from fiberrs.sweep import _local_cluster
+
+    cluster, cl = _local_cluster(2)
+    try:
+        yield cl
+    finally:
+        cl.close()
+        cluster.close()
+
+
+def comparable(table: pd.DataFrame) -> pd.DataFrame:
+    """The table without the columns that change from one execution to the next."""
+    return table.drop(columns=[c for c in TIMING_COLUMNS if c in table]).reset_index(drop=True)
+
+
+def assert_tables_equal(a: pd.DataFrame, b: pd.DataFrame, rtol: float = 0.0) -> None:
+    a, b = comparable(a), comparable(b)
+    assert list(a.columns) == list(b.columns)
+    assert len(a) == len(b)
+    for col in a.columns:
+        x, y = a[col].to_numpy(), b[col].to_numpy()
+        if x.dtype.kind == "f" or y.dtype.kind == "f":
+            np.testing.assert_allclose(
+                x.astype(float), y.astype(float), rtol=rtol, atol=rtol * 1e-2, err_msg=col
+            )
+        else:
+            assert list(x) == list(y), col
+
+
+def records(store: Path) -> dict[str, dict[str, Any]]:
+    out = {}
+    for d in (store / "runs").iterdir():
+        f = d / "summary.json"
+        if f.exists():
+            out[d.name] = json.loads(f.read_text())
+    return out
+
+
+def attempts(store: Path, rid: str) -> int:
+    f = store / "runs" / rid / "attempts.log"
+    return len(f.read_text().splitlines()) if f.exists() else 0
+
+
+# ----------------------------------------------------------------------------------------------
+# grids and sweep files (no runs)
+# ----------------------------------------------------------------------------------------------
+
+
+def test_expand_grid_product_and_points() -> None:
+    axes, points = expand_grid({"Be": [10, 100], "K": np.array([-0.3, 0.0, 0.3])})
+    assert axes == {"Be": [10, 100], "K": [-0.3, 0.0, 0.3]}
+    assert len(points) == 6 and points[0] == {"Be": 10, "K": -0.3} and points[1]["K"] == 0.0
+    assert type(points[1]["K"]) is float  # numpy scalars made plain
+    axes, points = expand_grid([{"Be": 10}, {"Be": 20, "K": 0.5}])
+    assert axes is None and points[1] == {"Be": 20, "K": 0.5}
+    axes, _ = expand_grid({"Dx_over_L": {"start": 0.0, "stop": 0.5, "num": 6}})
+    assert axes == {"Dx_over_L": [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]}
+    with pytest.raises(ValueError, match="grid.Bee: not a Case keyword"):
+        expand_grid({"Bee": [1.0]})
+    with pytest.raises(ValueError, match=r"points\[1\].foo"):
+        expand_grid([{"Be": 1.0}, {"foo": 2}])
+
+
+def test_invalid_point_is_rejected_before_running(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"grid point 1 \{'K': 1.5\}: K: must be in \(-1, 1\)"):
+        sweep(QUICK, {"K": [0.0, 1.5]}, tmp_path / "s", t_end=5.0, executor="serial")
+    assert not (tmp_path / "s" / "runs").exists() or not any((tmp_path / "s" / "runs").iterdir())
+    with pytest.raises(ValueError, match="t_end"):
+        sweep(QUICK, {"K": [0.0]}, tmp_path / "s", executor="serial")
+
+
+def test_run_ids_hash_the_canonical_case(tmp_path: Path) -> None:
+    from fiberrs.sweep import SweepSpec, _base_config
+
+    base = _base_config(QUICK, 5.0, 11, None, None, None, None, None, "")
+    _, a = SweepSpec(base, {"Be": [50, 50.0, 60.0]}).runs()
+    assert a[0].run_id == a[1].run_id != a[2].run_id  # 50 and 50.0 are the same case
+    other = _base_config(QUICK, 6.0, 11, None, None, None, None, None, "named")
+    _, b = SweepSpec(other, {"Be": [50.0]}).runs()
+    assert b[0].run_id != a[0].run_id  # the run settings are part of the hash, the name is not
+    _, c = SweepSpec(base.model_copy(), {"Be": [50.0]}, name="x").runs()
+    assert c[0].run_id == a[0].run_id
+
+
+def test_sweep_toml(tmp_path: Path) -> None:
+    spec = load_sweep_toml(ROOT / "examples" / "sweep_small.toml")
+    axes, runs = spec.runs()
+    assert axes == {"Be": [20.0, 50.0], "Dx_over_L": [0.0, 0.1, 0.2, 0.3, 0.4]}
+    assert len(runs) == 10 and runs[0].config.run.t_end == 10.0
+    assert runs[3].case.Dx_over_L == 0.3 and runs[3].case.n_beads == 16
+    from fiberrs.config import ConfigError
+
+    bad = tmp_path / "bad.toml"
+    text = (ROOT / "examples" / "sweep_small.toml").read_text()
+    bad.write_text(text.replace("\n[grid]", "\n[gird]"))
+    with pytest.raises(ConfigError, match=r"\[grid\]"):
+        load_sweep_toml(bad)
+    bad.write_text(text.replace("Be = [20.0, 50.0]", "Be = [20.0, -5.0]"))
+    with pytest.raises(ConfigError, match="Be: must be > 0"):
+        load_sweep_toml(bad)
+    pts = tmp_path / "points.toml"
+    head = text.split("\n[grid]")[0] + "\n"
+    pts.write_text(head + "[[points]]\nBe = 20.0\n\n[[points]]\nBe = 30.0\nK = 0.2\n")
+    axes, runs = load_sweep_toml(pts).runs()
+    assert axes is None and [r.case.K for r in runs] == [0.0, 0.2]
+
+
+def test_import_fiberrs_stays_light() -> None:
+    code = (
+        "import sys, fiberrs; assert callable(fiberrs.sweep), fiberrs.sweep; "
+        "heavy = [m for m in ('dask', 'distributed', 'pandas', 'xarray', 'pyarrow', "
+        "'matplotlib', 'h5py') if m in sys.modules]; assert not heavy, heavy"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# running sweeps
+# ----------------------------------------------------------------------------------------------
+
+
+def test_local_dask_sweep_table(tmp_path: Path) -> None:
+    """The default engine (a local dask cluster, 2 workers) gives the same table as running
+    the cases one by one in this process, and a second call runs nothing."""
+    store = tmp_path / "dask"
+    res = sweep(QUICK, QUICK_GRID, store, t_end=10.0, n_frames=41, workers=2)
+    assert isinstance(res, SweepResult) and len(res.table) == 8
+    t = res.table
+    assert list(t["status"]) == ["completed"] * 8
+    assert list(t["Be"]) == [20.0] * 4 + [50.0] * 4
+    assert list(t["Dx_over_L"]) == [0.0, 0.1, 0.3, 0.6] * 2
+    assert set(t["outcome"]) <= {"glided", "undecided", "trapped", "no_contact"}
+    assert (t.loc[t["Dx_over_L"] == 0.3, "outcome"] == "glided").all()
+    assert (t.loc[t["Dx_over_L"] == 0.3, "shift_delta_x"] > 0.1).all()
+    assert (t["wall_time"] > 0).all() and (t["elapsed"] >= t["wall_time"]).all()
+    assert (t["attempts"] == 1).all()
+    for col in ("shift_theta0", "residence_time", "friction_abs_max", "run_id", "n_beads"):
+        assert col in t
+    # the reference: each run in this process
+    ref = sweep(QUICK, QUICK_GRID, tmp_path / "serial", t_end=10.0, n_frames=41, executor="serial")
+    assert_tables_equal(res.table, ref.table)
+    # one directory per run with its case, trajectory and summary
+    rid = t["run_id"].iloc[2]
+    run_dir = store / "runs" / rid
+    assert {p.name for p in run_dir.iterdir()} >= {"case.toml", "run.h5", "summary.json"}
+    r = res.load(2)
+    assert r.status == "completed" and r.n_frames == 41
+    from fiberrs.config import load_case_toml
+
+    assert load_case_toml(run_dir / "case.toml").case_parameters()["Dx_over_L"] == 0.3
+    # Parquet table and xarray
+    back = pd.read_parquet(store / "table.parquet")
+    assert_tables_equal(back, res.table)
+    ds = res.to_xarray()
+    assert dict(ds.sizes) == {"Be": 2, "Dx_over_L": 4}
+    assert float(ds["shift_delta_x"].sel(Be=50.0, Dx_over_L=0.3)) == pytest.approx(
+        float(t["shift_delta_x"].iloc[6])
+    )
+    assert_tables_equal(load_sweep(store).table, res.table)
+    # again: everything is skipped, nothing recomputed
+    mtimes = {p: p.stat().st_mtime_ns for p in store.glob("runs/*/*")}
+    again = sweep(QUICK, QUICK_GRID, store, t_end=10.0, n_frames=41, workers=2)
+    assert again.n_skipped == 8
+    assert {p: p.stat().st_mtime_ns for p in store.glob("runs/*/*")} == mtimes
+    assert_tables_equal(again.table, res.table)
+
+
+def test_failed_runs_are_recorded_and_rerun_on_request(tmp_path: Path) -> None:
+    """A run that fails numerically (no repulsion: the fiber falls into the obstacle) and one
+    whose geometry is invalid (the fiber starts inside the obstacle) are recorded as failed;
+    the others complete; a second sweep leaves them alone unless rerun_failed=True."""
+    points = [
+        {"Dx_over_L": 0.0, "repulsion_ratio": 0.0},
+        {"Dx_over_L": 0.3},
+        {"Dx_over_L": 0.0, "Dy_over_L": 0.0},
+        {"Dx_over_L": 0.6},
+    ]
+    store = tmp_path / "s"
+    res = sweep(QUICK, points, store, t_end=8.0, n_frames=41, executor="serial")
+    t = res.table
+    assert list(t["status"]) == ["failed", "completed", "failed", "completed"]
+    assert "beads penetrated" in t["message"].iloc[0]
+    assert "ConfigError" in t["message"].iloc[2] and "overlap" in t["message"].iloc[2]
+    assert res.counts == {"failed": 2, "completed": 2}
+    assert len(res.failed) == 2
+    rids = list(t["run_id"])
+    res2 = sweep(QUICK, points, store, t_end=8.0, n_frames=41, executor="serial")
+    assert res2.n_skipped == 4 and [attempts(store, r) for r in rids] == [1, 1, 1, 1]
+    assert_tables_equal(res2.table, t)
+    res3 = sweep(QUICK, points, store, t_end=8.0, n_frames=41, executor="serial", rerun_failed=True)
+    assert [attempts(store, r) for r in rids] == [2, 1, 2, 1]
+    assert list(res3.table["status"]) == list(t["status"])
+    # explicit points: to_xarray spans the keywords the points set
+    ds = res.to_xarray()
+    assert set(ds.sizes) == {"Dx_over_L", "repulsion_ratio", "Dy_over_L"}
+
+
+def test_concurrent_futures_executor(tmp_path: Path) -> None:
+    """Any concurrent.futures.Executor runs a sweep (here threads, for speed)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    grid = {"Dx_over_L": [0.1, 0.3]}
+    with ThreadPoolExecutor(2) as ex:
+        res = sweep(QUICK, grid, tmp_path / "s", t_end=8.0, n_frames=21, executor=ex)
+    assert list(res.table["status"]) == ["completed", "completed"]
+
+
+def _wait_for(pred: Any, timeout: float, what: str) -> Any:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_kill_driver_and_worker_then_resume(tmp_path: Path, client: Any) -> None:
+    """SIGKILL a worker mid-run and then the driver (`fiberrs sweep` on a local dask cluster);
+    the re-run recomputes none of the finished runs, resumes the killed one and gives the
+    table of an uninterrupted sweep."""
+    from fiberrs.config import dump_case_toml
+
+    sweep_file = tmp_path / "sweep.toml"
+    text = dump_case_toml(SLOWER, comments=False, **SLOWER_RUN)
+    grid = "\n".join(f"{k} = {json.dumps(v)}" for k, v in SLOWER_GRID.items())
+    sweep_file.write_text(f"{text}\n[grid]\n{grid}\n")
+    store = tmp_path / "store"
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "python")}
+    driver = subprocess.Popen(
+        [sys.executable, "-m", "fiberrs", "sweep", str(sweep_file), "--store", str(store)]
+        + ["--workers", "2", "--no-progress"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+
+        def state() -> tuple[set[str], list[str]] | None:
+            runs = store / "runs"
+            if not runs.exists():
+                return None
+            done = set(records(store))
+            running = [
+                d.name
+                for d in runs.iterdir()
+                if (d / "attempts.log").exists() and d.name not in done
+            ]
+            return (done, running) if len(done) >= 2 and running else None
+
+        done, running = _wait_for(state, 120.0, "two finished runs and one in progress")
+        victim = running[0]
+        line = (store / "runs" / victim / "attempts.log").read_text().split()
+        worker_pid = int(line[-1].rsplit(":", 1)[1])
+        os.kill(worker_pid, signal.SIGKILL)
+        time.sleep(0.2)
+        os.kill(driver.pid, signal.SIGKILL)
+        driver.wait(timeout=10)
+    finally:
+        # the rest of what the driver started (nannies, scheduler): gone with the "node"
+        try:
+            os.killpg(driver.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        driver.wait(timeout=10)
+    time.sleep(0.2)
+    finished = records(store)
+    victim_finished = victim in finished  # it may have ended just before the kill
+    victim_started = (store / "runs" / victim / "run.h5").exists()
+    assert 2 <= len(finished) < 8, "the sweep was not killed mid-way"
+    assert all(r["status"] == "completed" for r in finished.values())
+    stamps = {
+        (rid, f): (store / "runs" / rid / f).stat().st_mtime_ns
+        for rid in finished
+        for f in ("summary.json", "run.h5")
+    }
+    res = sweep(SLOWER, SLOWER_GRID, store, executor=client, **SLOWER_RUN)
+    assert res.n_skipped == len(finished)
+    assert list(res.table["status"]) == ["completed"] * 8
+    for rid in finished:  # not recomputed, not touched
+        assert attempts(store, rid) == 1
+        for f in ("summary.json", "run.h5"):
+            assert (store / "runs" / rid / f).stat().st_mtime_ns == stamps[rid, f]
+    if not victim_finished:
+        assert attempts(store, victim) >= 2
+        assert records(store)[victim]["status"] == "completed"
+        assert records(store)[victim]["resumed"] == victim_started
+    ref = sweep(SLOWER, SLOWER_GRID, tmp_path / "ref", executor=client, **SLOWER_RUN)
+    # a resumed run restarts the BDF solver from its last frame: equal within the tolerances
+    assert_tables_equal(res.table, ref.table, rtol=1e-3)
+    assert list(res.table["outcome"]) == list(ref.table["outcome"])
+
+
+# ----------------------------------------------------------------------------------------------
+# plots
+# ----------------------------------------------------------------------------------------------
+
+
+def _fake_table() -> pd.DataFrame:
+    rows = []
+    for K in (-0.3, 0.0, 0.3):
+        for Be in (10.0, 100.0):
+            for dx in (0.0, 0.1, 0.2):
+                trapped = (K < 0 and dx < 0.15) or (K > 0 and Be > 50 and dx == 0.0)
+                rows.append(
+                    {
+                        "K": K,
+                        "Be": Be,
+                        "xi": 2.0,
+                        "Dx_over_L": dx,
+                        "status": "completed",
+                        "outcome": "trapped" if trapped else "glided",
+                        "shift_delta_x": 0.0 if trapped else 0.1 + dx,
+                    }
+                )
+    rows[-1]["status"] = "failed"
+    return pd.DataFrame(rows)
+
+
+def test_plot_helpers() -> None:
+    pytest.importorskip("matplotlib")
+    from fiberrs.sweep import plot_phase_diagram, plot_trapping_map, trapping_counts
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    df = _fake_table()
+    counts = trapping_counts(df, "K", "Be")
+    assert len(counts) == 6
+    row = counts[(counts["K"] == -0.3) & (counts["Be"] == 10.0)].iloc[0]
+    assert row["n_trapped"] == 2 and row["n_runs"] == 3
+    assert counts["n_runs"].sum() == 17  # the failed run is left out
+
+    fig = Figure(figsize=(8, 3))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2)
+    art = plot_phase_diagram(df, x="K", y="Dx_over_L", where={"Be": 100.0, "xi": 2.0}, ax=ax1)
+    assert len(art["trapped"].get_offsets()) == 3
+    assert len(art["gliding"].get_offsets()) + len(art["other"].get_offsets()) == 6
+    assert art["colorbar"] is not None
+    with pytest.raises(ValueError, match="where="):
+        plot_phase_diagram(df, x="K", y="Dx_over_L", ax=ax1)
+    art2 = plot_trapping_map(df, x="K", y="Be", ax=ax2)
+    assert len(art2["texts"]) == 6 and art2["texts"][0].get_text().startswith("TE = ")
+    assert art2["mesh"].get_array().shape == (2, 3)
+    fig.savefig(os.devnull, format="png")
