@@ -38,7 +38,7 @@ impl Repulsion {
         let sigma = ai + aj;
         let rc2 = (self.cutoff_factor * sigma).powi(2);
         let r2 = d.norm_squared();
-        (r2 < rc2).then(|| (sigma, rc2 - r2, rc2 - sigma * sigma))
+        (r2 < rc2).then_some((sigma, rc2 - r2, rc2 - sigma * sigma))
     }
 
     /// Force on bead i from bead j, `d = r_i − r_j`; zero beyond the cutoff.

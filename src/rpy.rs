@@ -18,6 +18,13 @@
 //! each unordered pair once and applies it to both beads; work is split into row tiles whose size
 //! depends only on `N`, and the partial results are summed in tile order, so the result is
 //! bit-identical whatever the number of rayon threads.
+//!
+//! On x86_64 CPUs with AVX-512F (detected at run time) the products use explicit AVX-512
+//! kernels (module `avx512`): `1/r` from `vrsqrt14pd` plus a third-order correction, near pairs
+//! (`r ≤ a_i + a_j` and the self pair) masked out of the vector path and evaluated exactly by the
+//! scalar code, 8 target rows per register block and L1-sized column blocks. Elsewhere a portable
+//! kernel (compiled for AVX2+FMA when available) computes the same thing. Both agree with the
+//! dense matrix to ~1e-15 relative.
 
 use std::f64::consts::PI;
 
@@ -30,7 +37,7 @@ use crate::error::{check_finite, check_positive, check_positive_scalar, FiberErr
 const LANES: usize = 8;
 /// Below this many pair interactions a product runs on the calling thread.
 const PARALLEL_PAIRS: usize = 200_000;
-/// Columns processed per cache block of the symmetric product.
+/// Columns processed per cache block of the symmetric product (portable kernel).
 const COL_BLOCK: usize = 2048;
 
 /// Scalar coefficients `(f, g)` of the RPY block for two distinct beads at distance `r`
@@ -128,7 +135,7 @@ pub(crate) fn bead(flat: &[f64], i: usize) -> [f64; 3] {
 }
 
 /// Structure-of-arrays copy of a bead set and the forces on it, padded to a multiple of
-/// [`LANES`] with far-away, force-free dummy beads.
+/// `LANES` (8) with far-away, force-free dummy beads.
 #[derive(Clone, Debug, Default)]
 pub struct BeadSoa {
     pub n: usize,
@@ -169,10 +176,14 @@ impl BeadSoa {
             self.a[i] = radii[i];
             self.a2[i] = radii[i] * radii[i];
         }
-        // Dummy beads: tiny, force-free, and far from everything (r² stays finite).
+        // Dummy beads: tiny, force-free, and far from everything. Their contributions are
+        // exactly zero (zero force; never evaluated by the exact near-pair path). The distance
+        // 1e30 keeps every intermediate of the far-field kernel normal: ~1e100 made `g/r²`
+        // subnormal, and each subnormal result costs a microcode assist (~100 cycles).
         for i in n..padded {
-            self.x[i] = 1e100 * (1.0 + i as f64);
+            self.x[i] = 1e30 * (1.0 + i as f64);
             self.a[i] = 1e-300;
+            self.a2[i] = 0.0;
         }
     }
 
@@ -316,6 +327,9 @@ fn row_kernel(
     out
 }
 
+/// Reciprocal-velocity arrays `(u_x, u_y, u_z)` of the sources of a symmetric product.
+type Recip<'x, 'y, 'z> = (&'x mut [f64], &'y mut [f64], &'z mut [f64]);
+
 /// Exact contribution of source `j` to target `i` (any regime); reciprocal part into `recip`.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
@@ -327,7 +341,7 @@ fn pair_exact(
     j: usize,
     skip: usize,
     viscosity: f64,
-    recip: Option<(usize, &mut (&mut [f64], &mut [f64], &mut [f64]))>,
+    recip: Option<(usize, &mut Recip<'_, '_, '_>)>,
 ) -> [f64; 3] {
     if j == skip || j >= src.n {
         return [0.0; 3];
@@ -474,7 +488,7 @@ mod avx512 {
     use super::{pair_exact, BeadSoa, LANES, PI};
 
     /// Target rows per register block.
-    const R: usize = 4;
+    const R: usize = 8;
     /// Columns per cache block of the off-diagonal part of the symmetric product: 8 source
     /// arrays and 3 reciprocal-velocity arrays of 256 doubles (22 KiB).
     const COL_BLOCK: usize = 256;
@@ -550,34 +564,54 @@ mod avx512 {
         }
     }
 
-    /// Far-field (regime I) coefficients `f` and `g/r²` of one target against 8 sources,
-    /// zero outside `valid` and for near pairs; also returns the near mask (within `valid`).
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    fn far_field(
+    /// Separations `d = r_i − r_j` and far-field (regime I) coefficients of one target against
+    /// 8 sources.
+    struct Pair {
         dx: __m512d,
         dy: __m512d,
         dz: __m512d,
-        sum_a: __m512d,
-        sum_a2: __m512d,
-        pref: __m512d,
-        valid: __mmask8,
-    ) -> (__m512d, __m512d, __mmask8) {
+        /// `f`, zero outside `valid` and for near pairs.
+        f: __m512d,
+        /// `g/r²`, zero outside `valid` and for near pairs.
+        gg: __m512d,
+        /// Near pairs (`r ≤ a_i + a_j`) within `valid`.
+        near: u8,
+    }
+
+    /// The far-field kernel for target `r` and the sources `s`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn pair(r: &Row, s: &Chunk, pref: __m512d, valid: u8) -> Pair {
+        let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
+        let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
+        let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
         let r2 = _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
-        let near = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(valid, r2, _mm512_mul_pd(sum_a, sum_a));
+        let sa = _mm512_add_pd(_mm512_set1_pd(r.a), s.a);
+        let near = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(valid, r2, _mm512_mul_pd(sa, sa));
+        // 1/r: 14-bit estimate y₀ (relative error < 2⁻¹⁴), then with e = 1 − r² y₀²,
+        // y = y₀ (1 + e/2 + 3e²/8 + 5e³/16) (truncation error 35e⁴/128 < 1e-16).
+        let y0 = _mm512_rsqrt14_pd(r2);
+        let e = _mm512_fnmadd_pd(r2, _mm512_mul_pd(y0, y0), _mm512_set1_pd(1.0));
+        let poly = _mm512_fmadd_pd(
+            _mm512_fmadd_pd(e, _mm512_set1_pd(5.0 / 16.0), _mm512_set1_pd(3.0 / 8.0)),
+            e,
+            _mm512_set1_pd(0.5),
+        );
+        let y = _mm512_fmadd_pd(_mm512_mul_pd(y0, e), poly, y0);
+        // f = c (1 + q/3), g/r² = c (1 − q)/r², c = 1/(8πη r), q = (a_i² + a_j²)/r².
         let far = valid & !near;
-        let three_halves = _mm512_set1_pd(1.5);
-        // 1/r: 14-bit estimate, two Newton steps y ← y (3/2 − r²/2 · y²).
-        let h = _mm512_mul_pd(r2, _mm512_set1_pd(0.5));
-        let y = _mm512_rsqrt14_pd(r2);
-        let y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(h, y), y, three_halves));
-        let y = _mm512_mul_pd(y, _mm512_fnmadd_pd(_mm512_mul_pd(h, y), y, three_halves));
         let inv_r2 = _mm512_mul_pd(y, y);
         let c = _mm512_mul_pd(pref, y);
-        let cq = _mm512_mul_pd(c, _mm512_mul_pd(sum_a2, inv_r2));
-        let f = _mm512_maskz_fmadd_pd(far, cq, _mm512_set1_pd(1.0 / 3.0), c);
-        let gg = _mm512_maskz_mul_pd(far, _mm512_sub_pd(c, cq), inv_r2);
-        (f, gg, near)
+        let q = _mm512_mul_pd(_mm512_add_pd(_mm512_set1_pd(r.a2), s.a2), inv_r2);
+        let c3 = _mm512_mul_pd(c, inv_r2);
+        Pair {
+            dx,
+            dy,
+            dz,
+            f: _mm512_maskz_fmadd_pd(far, c, _mm512_mul_pd(q, _mm512_set1_pd(1.0 / 3.0)), c),
+            gg: _mm512_maskz_fnmadd_pd(far, c3, q, c3),
+            near,
+        }
     }
 
     /// Rows `rows` against columns `[c0, c1)` (multiples of 8, within the padded length) of the
@@ -634,22 +668,12 @@ mod avx512 {
                 let ci = (j - p0) / LANES;
                 for k in 0..K {
                     let r = &rows[k];
-                    let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
-                    let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
-                    let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
-                    let (f, gg, nm) = far_field(
-                        dx,
-                        dy,
-                        dz,
-                        _mm512_add_pd(_mm512_set1_pd(r.a), s.a),
-                        _mm512_add_pd(_mm512_set1_pd(r.a2), s.a2),
-                        pref,
-                        valid[k],
-                    );
-                    near[ci][k] = nm;
-                    any_near |= nm;
+                    let pr = pair(r, &s, pref, valid[k]);
+                    near[ci][k] = pr.near;
+                    any_near |= pr.near;
+                    let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
                     let w = _mm512_mul_pd(
-                        gg,
+                        pr.gg,
                         _mm512_fmadd_pd(
                             dz,
                             s.fz,
@@ -665,7 +689,7 @@ mod avx512 {
                         _mm512_set1_pd(r.fz),
                     );
                     let wi = _mm512_mul_pd(
-                        gg,
+                        pr.gg,
                         _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
                     );
                     ux = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, ux));
@@ -745,23 +769,12 @@ mod avx512 {
                 let s = unsafe { load_chunk(src, j) };
                 let ci = (j - p0) / LANES;
                 for k in 0..K {
-                    let r = &rows[k];
-                    let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
-                    let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
-                    let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
-                    let (f, gg, nm) = far_field(
-                        dx,
-                        dy,
-                        dz,
-                        _mm512_add_pd(_mm512_set1_pd(r.a), s.a),
-                        _mm512_add_pd(_mm512_set1_pd(r.a2), s.a2),
-                        pref,
-                        0xff,
-                    );
-                    near[ci][k] = nm;
-                    any_near |= nm;
+                    let pr = pair(&rows[k], &s, pref, 0xff);
+                    near[ci][k] = pr.near;
+                    any_near |= pr.near;
+                    let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
                     let w = _mm512_mul_pd(
-                        gg,
+                        pr.gg,
                         _mm512_fmadd_pd(
                             dz,
                             s.fz,
@@ -827,7 +840,8 @@ mod avx512 {
         bz: &mut [f64],
     ) {
         let padded = src.x.len();
-        assert!(base <= i0 && i0 <= i1 && i1 <= src.n && padded % LANES == 0);
+        assert!(base <= i0 && i0 <= i1 && i1 <= src.n && padded.is_multiple_of(LANES));
+        assert!(base.is_multiple_of(LANES));
         assert!(bx.len() >= padded - base && by.len() >= padded - base);
         assert!(bz.len() >= padded - base);
         // Diagonal band: row i against columns i+1 .. band_end, from the chunk holding i+1
@@ -893,7 +907,7 @@ mod avx512 {
         skip_same: bool,
         out: &mut [f64],
     ) {
-        assert!(src.x.len() % LANES == 0 && t1 <= tgt.n && out.len() >= 3 * (t1 - t0));
+        assert!(src.x.len().is_multiple_of(LANES) && t1 <= tgt.n && out.len() >= 3 * (t1 - t0));
         let skip = |i: usize| if skip_same { i } else { usize::MAX };
         let mut i = t0;
         while i + R <= t1 {
@@ -950,13 +964,18 @@ fn run_rect_tile(
     }
 }
 
+thread_local! {
+    /// Reciprocal-velocity buffer of the serial symmetric product.
+    static SCRATCH: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// Symmetric matrix-free product `U = M F` on a prepared bead set (self terms included).
 /// `out` has length 3n. Validation is the caller's job.
 ///
-/// Rows are split into tiles whose size depends only on `n`. Below [`PARALLEL_PAIRS`] pairs the
-/// tiles run in order on the calling thread into one buffer; above, each tile writes its own
-/// buffer (in parallel) and the buffers are summed in tile order. Either way the result does
-/// not depend on the number of threads.
+/// Rows are split into tiles whose size depends only on `n`. Below `PARALLEL_PAIRS` (200 000)
+/// pairs the tiles run in order on the calling thread into one buffer; above, each tile writes
+/// its own buffer (in parallel) and the buffers are summed in tile order. Either way the result
+/// does not depend on the number of threads.
 pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
     let n = src.n;
     if n == 0 {
@@ -972,15 +991,24 @@ pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
         out[3 * i + 2] = mu * src.fz[i];
     }
     if n * n / 2 < PARALLEL_PAIRS {
-        let mut buf = vec![0.0; 3 * padded];
-        for i0 in (0..n).step_by(tb) {
-            run_sym_tile(src, i0, (i0 + tb).min(n), viscosity, 0, &mut buf);
-        }
-        for j in 0..n {
-            out[3 * j] += buf[j];
-            out[3 * j + 1] += buf[padded + j];
-            out[3 * j + 2] += buf[2 * padded + j];
-        }
+        let mut serial = |buf: &mut Vec<f64>| {
+            buf.clear();
+            buf.resize(3 * padded, 0.0);
+            for i0 in (0..n).step_by(tb) {
+                run_sym_tile(src, i0, (i0 + tb).min(n), viscosity, 0, buf);
+            }
+            for j in 0..n {
+                out[3 * j] += buf[j];
+                out[3 * j + 1] += buf[padded + j];
+                out[3 * j + 2] += buf[2 * padded + j];
+            }
+        };
+        // A per-thread scratch buffer keeps the small products (the simulation's fiber-fiber
+        // product) allocation-free; a fresh one if it is in use (re-entrant call).
+        SCRATCH.with(|cell| match cell.try_borrow_mut() {
+            Ok(mut buf) => serial(&mut buf),
+            Err(_) => serial(&mut Vec::new()),
+        });
         return;
     }
     let starts: Vec<usize> = (0..n).step_by(tb).collect();
@@ -1006,7 +1034,7 @@ pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
 
 /// Rectangular product `U_T = M_TS F_S` (velocities of targets from forces on sources), on
 /// prepared bead sets. With `same_set`, the targets are the sources and the self term is added.
-/// Allocation-free; runs on the calling thread below [`PARALLEL_PAIRS`] pairs.
+/// Allocation-free; runs on the calling thread below `PARALLEL_PAIRS` (200 000) pairs.
 pub fn rect_matvec_soa(
     tgt: &BeadSoa,
     src: &BeadSoa,
@@ -1110,18 +1138,10 @@ pub fn fill_block(
     out: &mut [f64],
     ld: usize,
 ) {
-    let nt = target_radii.len();
-    let ns = source_radii.len();
-    for j in 0..ns {
+    for (j, &aj) in source_radii.iter().enumerate() {
         let rj = bead(sources, j);
-        for i in 0..nt {
-            let m = rpy_block(
-                &bead(targets, i),
-                &rj,
-                target_radii[i],
-                source_radii[j],
-                viscosity,
-            );
+        for (i, &ai) in target_radii.iter().enumerate() {
+            let m = rpy_block(&bead(targets, i), &rj, ai, aj, viscosity);
             for b in 0..ds {
                 let col = (ds * j + b) * ld;
                 for a in 0..dt {
@@ -1154,6 +1174,107 @@ pub fn fill_self_block(
             for b in 0..d {
                 for a in 0..d {
                     out[(d * j + b) * ld + d * i + a] = m[(a, b)];
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-random numbers in [0, 1) (no dev-dependency needed here).
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn sym_with(kind: Isa, src: &BeadSoa, out: &mut [f64]) {
+        let n = src.n;
+        let padded = src.x.len();
+        let mut buf = vec![0.0; 3 * padded];
+        let tb = sym_tile_rows(n);
+        for i0 in (0..n).step_by(tb) {
+            let (bx, rest) = buf.split_at_mut(padded);
+            let (by, bz) = rest.split_at_mut(padded);
+            let i1 = (i0 + tb).min(n);
+            match kind {
+                Isa::Portable => sym_tile(src, i0, i1, 1.0, 0, bx, by, bz),
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => unsafe { sym_tile_avx2(src, i0, i1, 1.0, 0, bx, by, bz) },
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => unsafe { avx512::sym_tile(src, i0, i1, 1.0, 0, bx, by, bz) },
+            }
+        }
+        for i in 0..n {
+            let mu = self_mobility(src.a[i], 1.0);
+            out[3 * i] = mu * src.fx[i] + buf[i];
+            out[3 * i + 1] = mu * src.fy[i] + buf[padded + i];
+            out[3 * i + 2] = mu * src.fz[i] + buf[2 * padded + i];
+        }
+    }
+
+    fn rect_with(kind: Isa, tgt: &BeadSoa, src: &BeadSoa, same: bool, out: &mut [f64]) {
+        let nt = tgt.n;
+        match kind {
+            Isa::Portable => rect_tile(tgt, src, 0, nt, 1.0, same, out),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { rect_tile_avx2(tgt, src, 0, nt, 1.0, same, out) },
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { avx512::rect_tile(tgt, src, 0, nt, 1.0, same, out) },
+        }
+    }
+
+    /// Every kernel this CPU can run agrees with the portable one (which the AVX-512 path
+    /// replaces), on dense polydisperse sets with overlapping, nested and coincident pairs.
+    #[test]
+    fn all_kernels_agree_with_the_portable_one() {
+        let mut kinds = vec![];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                kinds.push(Isa::Avx2);
+            }
+            if isa() == Isa::Avx512 {
+                kinds.push(Isa::Avx512);
+            }
+        }
+        let mut st = 42u64;
+        for &n in &[1usize, 2, 3, 8, 9, 31, 77, 200, 513] {
+            let side = (n as f64).cbrt() * 1.5;
+            let mut pos: Vec<f64> = (0..3 * n).map(|_| side * lcg(&mut st)).collect();
+            let radii: Vec<f64> = (0..n).map(|_| 0.05 + 1.5 * lcg(&mut st)).collect();
+            for i in (2..n).step_by(5) {
+                for c in 0..3 {
+                    pos[3 * i + c] = pos[3 * (i - 2) + c];
+                }
+            }
+            let f: Vec<f64> = (0..3 * n).map(|_| lcg(&mut st) - 0.5).collect();
+            let src = BeadSoa::new(&pos, &radii, &f);
+            let mut reference = vec![0.0; 3 * n];
+            sym_with(Isa::Portable, &src, &mut reference);
+            let mut rect_ref = vec![0.0; 3 * n];
+            rect_with(Isa::Portable, &src, &src, true, &mut rect_ref);
+            let scale = reference.iter().map(|v| v.abs()).fold(1e-300, f64::max);
+            for &kind in &kinds {
+                let mut u = vec![0.0; 3 * n];
+                sym_with(kind, &src, &mut u);
+                let mut v = vec![0.0; 3 * n];
+                rect_with(kind, &src, &src, true, &mut v);
+                for r in 0..3 * n {
+                    assert!(
+                        (u[r] - reference[r]).abs() <= 1e-13 * scale,
+                        "{kind:?} n={n} row {r}: {} vs {}",
+                        u[r],
+                        reference[r]
+                    );
+                    assert!(
+                        (v[r] - rect_ref[r]).abs() <= 1e-13 * scale,
+                        "{kind:?} rect n={n} row {r}"
+                    );
                 }
             }
         }

@@ -41,7 +41,7 @@ fn reference_table_spec_1_3() {
 #[test]
 fn continuity_at_both_regime_boundaries() {
     for (ai, aj) in [(1.0, 1.0), (1.0, 2.0), (0.3, 1.7), (2.5, 0.61)] {
-        let (sum, diff) = (ai + aj, (ai - aj as f64).abs());
+        let (sum, diff): (f64, f64) = (ai + aj, (ai - aj).abs());
         let eps = 1e-9 * sum;
         // I/II: C0 and C1.
         let (fl, gl) = scaled(sum - eps, ai, aj);

@@ -217,9 +217,32 @@ fn products_are_deterministic_across_calls_and_thread_counts() {
     }
 }
 
-/// Best (smallest) mean time per call over `batches` batches of `reps` calls.
+/// CPU time (user + system) of this process in seconds, from /proc (10 ms resolution);
+/// 0 where unavailable.
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let ticks = |k: usize| {
+        fields
+            .get(k)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    (ticks(11) + ticks(12)) / 100.0
+}
+
+/// Best (smallest) mean time per call over `batches` batches of `reps` calls. Also prints the
+/// CPU time used per wall second (< the thread count when other processes share the cores).
 fn best_of(batches: usize, reps: usize, mut f: impl FnMut()) -> f64 {
-    (0..batches)
+    let (w0, c0) = (std::time::Instant::now(), cpu_seconds());
+    let best = (0..batches)
         .map(|_| {
             let t = std::time::Instant::now();
             for _ in 0..reps {
@@ -227,7 +250,10 @@ fn best_of(batches: usize, reps: usize, mut f: impl FnMut()) -> f64 {
             }
             t.elapsed().as_secs_f64() / reps as f64
         })
-        .fold(f64::INFINITY, f64::min)
+        .fold(f64::INFINITY, f64::min);
+    let wall = w0.elapsed().as_secs_f64();
+    eprint!("[cpu/wall {:.2}] ", (cpu_seconds() - c0) / wall);
+    best
 }
 
 #[test]
