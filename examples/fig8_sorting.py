@@ -1,7 +1,8 @@
 """Fig. 8 of the paper: sorting fibers in a lattice of obstacles.
 
 The unit cell of a centred square lattice of circles of width omega (SPEC §5.4, A25): obstacles at
-(0, 0) and (+-1.0607, +-1.0607) omega, one slice each, ds/C = 0.02, alpha = 2; fibers released
+(0, 0) and (+-1.0607, +-1.0607) omega, one slice each, alpha = 2, ds/C = 0.01 (touching beads; the paper's 0.02 leaves gaps, see
+DS_OVER_C); fibers released
 horizontally at D = (0.05, 5) L from the centre obstacle. Scenarios:
 (a) xi = 2, Be = 200 vs 1000 (paper: separation 2.13 L after one cell);
 (b) same EI: xi = 1, Be = 200 vs xi = 2, Be = 1600 (paper: dx/L = 0.7 and 5e-4);
@@ -23,13 +24,17 @@ from _common import output_dir, parse_args, write_table
 from fiberrs import Case, Fiber, Scene, Simulation, analysis, geometry
 
 SQRT_HALF = np.sqrt(0.5)
+# The paper states ds/C = 0.02 with alpha = 2 for Fig. 8 (SPEC §5.4). With N_F = round(200 xi/pi)
+# that spaces the obstacle beads 4 a_O apart, a surface gap of 4a that a fiber bead slips through
+# (fiberrs refuses such an obstacle). ds/C = 0.01 gives touching beads, as in Figs. 3-7.
+DS_OVER_C = 0.01
 
 
 def lattice(K: float, width: float, bead_radius: float) -> list[geometry.Obstacle]:
     d = 1.5 * width * SQRT_HALF
     centres = [(0.0, 0.0), (-d, d), (d, d), (-d, -d), (d, -d)]
     return [
-        geometry.conformal_obstacle(K, width, bead_radius, ds_over_C=0.02, center=c)
+        geometry.conformal_obstacle(K, width, bead_radius, ds_over_C=DS_OVER_C, center=c)
         for c in centres
     ]
 

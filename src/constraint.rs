@@ -49,7 +49,13 @@ pub struct ObstacleConstraint {
     dof: usize,
     /// Lower Cholesky factor `L` of `M_OO` (dof·N_O square).
     factor: Mat<f64>,
+    /// `M_OO⁻¹` itself for small obstacles (≤ [`INVERSE_MAX_DIM`] unknowns): one dense product per
+    /// call is faster than two dependent triangular solves.
+    inverse: Option<Mat<f64>>,
 }
+
+/// Largest obstacle system (unknowns) for which `M_OO⁻¹` is formed explicitly.
+pub const INVERSE_MAX_DIM: usize = 2048;
 
 /// Bytes needed to factorize the obstacle mobility of `n_obstacle` beads.
 pub fn factorization_bytes(n_obstacle: usize) -> u64 {
@@ -135,6 +141,7 @@ impl ObstacleConstraint {
             viscosity,
             soa,
             dof: d,
+            inverse: explicit_inverse(&m),
             factor: m,
         })
     }
@@ -164,7 +171,21 @@ impl ObstacleConstraint {
         self.dof
     }
 
-    /// Solves `M_OO x = b` in place (`b` of length dof·N_O).
+    /// Solves `M_OO x = b` in place (`b` of length dof·N_O); `scratch` is reused.
+    pub fn solve_with(&self, b: &mut [f64], scratch: &mut Vec<f64>) {
+        let dim = b.len();
+        match &self.inverse {
+            Some(inv) if dim > 0 => {
+                scratch.clear();
+                scratch.resize(dim, 0.0);
+                gemv(inv, b, scratch);
+                b.copy_from_slice(scratch);
+            }
+            _ => self.solve_in_place(b),
+        }
+    }
+
+    /// Solves `M_OO x = b` in place with the Cholesky factor (`b` of length dof·N_O).
     pub fn solve_in_place(&self, b: &mut [f64]) {
         let dim = b.len();
         if dim == 0 {
@@ -200,14 +221,14 @@ impl ObstacleConstraint {
                 work[2 * i] = work[3 * i];
                 work[2 * i + 1] = work[3 * i + 1];
             }
-            self.solve_in_place(&mut work[..2 * no]);
+            self.solve_with(&mut work[..2 * no], fiber_work);
             for i in (0..no).rev() {
                 work[3 * i + 2] = 0.0;
                 work[3 * i + 1] = work[2 * i + 1];
                 work[3 * i] = work[2 * i];
             }
         } else {
-            self.solve_in_place(work);
+            self.solve_with(work, fiber_work);
         }
         if obstacle_work.n != no {
             *obstacle_work = self.soa.clone();
@@ -285,6 +306,63 @@ impl ObstacleConstraint {
         }
         Ok(meff)
     }
+}
+
+/// `out = A x` for a column-major square `A` (column axpys: contiguous, vectorizable).
+#[inline(always)]
+fn gemv_body(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
+    for (j, &xj) in x.iter().enumerate() {
+        let col = a.col(j);
+        let col = col.try_as_col_major().map(|c| c.as_slice());
+        match col {
+            Some(c) => {
+                for (o, v) in out.iter_mut().zip(c) {
+                    *o += v * xj;
+                }
+            }
+            None => {
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o += a[(i, j)] * xj;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn gemv_avx2(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
+    gemv_body(a, x, out)
+}
+
+fn gemv(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        unsafe { gemv_avx2(a, x, out) };
+        return;
+    }
+    gemv_body(a, x, out)
+}
+
+/// `M_OO⁻¹ = L⁻ᵀ L⁻¹` from the lower Cholesky factor, for small systems (else `None`).
+fn explicit_inverse(factor: &Mat<f64>) -> Option<Mat<f64>> {
+    let dim = factor.nrows();
+    if dim == 0 || dim > INVERSE_MAX_DIM {
+        return None;
+    }
+    let mut inv = Mat::<f64>::identity(dim, dim);
+    solve_lower_triangular_in_place(factor.as_ref(), inv.as_mut(), Par::Seq);
+    solve_upper_triangular_in_place(factor.as_ref().transpose(), inv.as_mut(), Par::Seq);
+    // Exactly symmetric, so that the product does not depend on which triangle is used.
+    for j in 0..dim {
+        for i in 0..j {
+            let v = 0.5 * (inv[(i, j)] + inv[(j, i)]);
+            inv[(i, j)] = v;
+            inv[(j, i)] = v;
+        }
+    }
+    Some(inv)
 }
 
 fn copy_col_major(buf: &[f64], m: &mut Mat<f64>) {

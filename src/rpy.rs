@@ -48,10 +48,15 @@ pub fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> (f64, f64) 
     let diff = ai - aj;
     if r > sum {
         let c = 1.0 / (8.0 * PI * viscosity * r);
-        let s = (ai * ai + aj * aj) / (r * r);
+        let (xi, xj) = (ai / r, aj / r);
+        let s = xi * xi + xj * xj;
         (c * (1.0 + s / 3.0), c * (1.0 - s))
     } else if r > diff.abs() {
-        let c = 1.0 / (6.0 * PI * viscosity * ai * aj * 32.0 * r * r * r);
+        // In units of a_> so that r³ a_i a_j cannot overflow at extreme scales.
+        let scale = ai.max(aj);
+        let (r, ai, aj) = (r / scale, ai / scale, aj / scale);
+        let (sum, diff) = (ai + aj, ai - aj);
+        let c = 1.0 / (6.0 * PI * viscosity * ai * aj * 32.0 * r * r * r * scale);
         let q = diff * diff + 3.0 * r * r;
         let p = diff * diff - r * r;
         (c * (16.0 * r * r * r * sum - q * q), c * 3.0 * p * p)
@@ -106,8 +111,15 @@ pub fn rpy_matrix(positions: &[f64], radii: &[f64], viscosity: f64) -> Result<Ve
     check_beads("positions", positions, "radii", radii)?;
     check_positive_scalar("viscosity", viscosity)?;
     let n = radii.len();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
     let dim = 3 * n;
-    crate::error::check_memory("dense RPY matrix", (dim * dim * 8) as u64)?;
+    let bytes = dim
+        .checked_mul(dim)
+        .and_then(|v| v.checked_mul(8))
+        .unwrap_or(usize::MAX);
+    crate::error::check_memory("dense RPY matrix", bytes as u64)?;
     let mut out = vec![0.0; dim * dim];
     out.par_chunks_mut(3 * dim)
         .enumerate()

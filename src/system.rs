@@ -16,7 +16,7 @@ use crate::elastic::{
     add_bending_force, add_elastic_jacobian, add_stretching_force, bead_tangents, bending_energy,
     stretching_energy, BlockJacobian, FiberElasticity,
 };
-use crate::error::{check_finite, check_positive_scalar, FiberError, Result};
+use crate::error::{check_finite, check_memory, check_positive_scalar, FiberError, Result};
 use crate::rpy::{bead, sym_matvec_soa, BeadSoa};
 
 /// One fiber of a scene.
@@ -151,6 +151,21 @@ impl System {
         if cfg.contact.min_index_gap < 1 {
             return Err(FiberError::invalid("min_index_gap", "must be >= 1, got 0"));
         }
+        let total = cfg
+            .fibers
+            .iter()
+            .try_fold(0usize, |acc, f| acc.checked_add(f.n_beads));
+        let Some(total) = total.filter(|&t| t.checked_mul(1024).is_some()) else {
+            return Err(FiberError::invalid(
+                "fiber_n_beads",
+                "too many fiber beads: the total overflows the address space",
+            ));
+        };
+        // Per-bead buffers (positions, forces, velocities, SoA copies, Jacobian band): ~400 B.
+        check_memory(
+            &format!("the state of {total} fiber beads"),
+            (total as u64) * 400,
+        )?;
         let mut offsets = Vec::with_capacity(cfg.fibers.len() + 1);
         offsets.push(0);
         let mut fiber_radii = Vec::new();

@@ -3,9 +3,9 @@
 
 Commands: ``demo``, ``init``, ``validate``, ``run``, ``info``, ``plot``, ``movie``, ``export``
 (``fiberrs COMMAND --help`` for each). User mistakes (bad case files, existing outputs, missing
-files) print ``error: ...`` without a traceback and exit with status 2; a failed run exits 3, an
-interrupted one 130. Log messages go to standard error under the ``fiberrs`` logger
-(``-v`` for more, ``-q`` for less).
+files, invalid parameters, problems too big for the machine) print ``error: ...`` without a
+traceback and exit with status 2; a failed run exits 3, an interrupted one 130. Log messages
+go to standard error under the ``fiberrs`` logger (``-v`` for more, ``-q`` for less).
 """
 
 from __future__ import annotations
@@ -54,6 +54,10 @@ def _user_errors(func: F) -> F:
         except BrokenPipeError:
             raise
         except OSError as exc:
+            raise UserError(str(exc)) from None
+        except MemoryError as exc:  # a problem too big for this machine, refused up front
+            raise UserError(f"the problem is too big for this machine: {exc}") from None
+        except ValueError as exc:  # an invalid parameter caught below the case file
             raise UserError(str(exc)) from None
 
     return wrapper  # type: ignore[return-value]

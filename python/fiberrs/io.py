@@ -306,6 +306,7 @@ class RunWriter:
             stamps = [s for s in prov.get("resumed_at", "").split(",") if s]
             prov["resumed_at"] = ",".join([*stamps, _now()])
         self._stats0 = dict(previous.stats) if previous is not None else {}
+        self._file: h5py.File | None = None
         try:
             with h5py.File(tmp, "w", libver="latest") as f:
                 self._header(f, config, sim, n_f, prov)
@@ -318,14 +319,21 @@ class RunWriter:
                     pos["time"][:] = previous.times
                     pos["step"][:] = np.arange(k)
                     self.n_frames = k
-            os.replace(tmp, self.path)
+            # Switch to SWMR mode *before* the file takes its final name: a file opened for
+            # plain writing is unreadable if the process is killed, one in SWMR mode is not.
+            fh = h5py.File(tmp, "a", libver="latest")
+            try:
+                fh.swmr_mode = True
+                os.replace(tmp, self.path)
+            except BaseException:
+                fh.close()
+                raise
+            self._file = fh
         finally:
             if tmp.exists():
                 tmp.unlink()
-        self._file: h5py.File | None = h5py.File(self.path, "a", libver="latest")
         pos = self._file[POSITION]
         self._value, self._time, self._step = pos["value"], pos["time"], pos["step"]
-        self._file.swmr_mode = True
 
     @staticmethod
     def _header(f: Any, config: CaseFile, sim: Simulation, n_f: int, prov: dict) -> None:
@@ -418,19 +426,24 @@ class RunWriter:
         if self._file is not None:
             self._file.close()
             self._file = None
-        with h5py.File(self.path, "a", libver="latest") as f:
-            run = f["parameters/run"]
-            run.attrs["status"] = status
-            run.attrs["message"] = message
-            run.attrs["finished_at"] = _now()
-            run.attrs["summary_json"] = json.dumps(summary) if summary is not None else ""
-            st = f["parameters/solver_stats"]
-            for k, v in (stats or {}).items():
-                st.attrs[k] = type(v)(self._stats0.get(k, 0)) + v
+        run = {
+            "status": status,
+            "message": message,
+            "finished_at": _now(),
+            "summary_json": json.dumps(summary) if summary is not None else "",
+        }
+        totals = {k: type(v)(self._stats0.get(k, 0)) + v for k, v in (stats or {}).items()}
+        overrides = {"parameters/run": run, "parameters/solver_stats": totals}
         try:
-            compact(self.path)
-        except (OSError, KeyError) as exc:  # the file is complete either way
-            log.warning("could not compact %s: %s", self.path, exc)
+            # The final file is written under a temporary name and moved into place, so a
+            # SIGKILL at any moment leaves either the complete file or the SWMR one before it.
+            compact(self.path, attrs=overrides)
+        except (OSError, KeyError) as exc:
+            log.warning("could not compact %s (%s); recording the status in place", self.path, exc)
+            with h5py.File(self.path, "a", libver="latest") as f:
+                for group, values in overrides.items():
+                    for k, v in values.items():
+                        f[group].attrs[k] = v
 
     def abandon(self) -> None:
         """Close the file without a final status (it stays ``"running"``)."""
@@ -439,9 +452,10 @@ class RunWriter:
             self._file = None
 
 
-def compact(path: str | Path) -> None:
+def compact(path: str | Path, attrs: dict[str, dict[str, Any]] | None = None) -> None:
     """Rewrite a closed run file with the positions in chunks of :data:`CHUNK_FRAMES` frames
-    (written to a temporary file, then moved into place)."""
+    (written to a temporary file, then moved into place). ``attrs`` maps group names to
+    attributes set in the new file (how :meth:`RunWriter.close` records the final status)."""
     import h5py
 
     p = Path(path)
@@ -462,11 +476,15 @@ def compact(path: str | Path) -> None:
                     )
                     d.attrs.update(obj.attrs)
                 elif isinstance(obj, h5py.Group):
-                    dst.require_group(name).attrs.update(obj.attrs)
+                    group = dst.require_group(name)
+                    group.attrs.update(obj.attrs)
+                    group.attrs.update((attrs or {}).get(name, {}))
                 else:
                     src.copy(obj, dst, name=name)
 
             src.visititems(copy)
+        with open(tmp, "rb+") as fh:  # on disk before it replaces the original
+            os.fsync(fh.fileno())
         os.replace(tmp, p)
     finally:
         if tmp.exists():

@@ -152,6 +152,7 @@ def run_to_file(
     res: Result | None = None
     full: Result | None = None
     status, message = "completed", ""
+    unexpected: BaseException | None = None
     unit = "time" if cfg.is_scene else "T"
     with _Signals() as sig:
         try:
@@ -175,6 +176,18 @@ def run_to_file(
                 status, message = res.status, res.message
         except KeyboardInterrupt:
             status, message = "interrupted", ""
+        except MemoryError as exc:  # a dense matrix refused (or a failed allocation)
+            status, message = "failed", f"out of memory: {exc or 'allocation failed'}"
+            log.error("%s", message)
+        except Exception as exc:
+            # Not a known failure mode: record it in the file (never "completed"), then raise.
+            status = "failed"
+            if isinstance(exc, OSError):
+                message = f"could not write {out}: {exc}"
+            else:
+                message = f"internal error: {type(exc).__name__}: {exc}"
+            log.error("%s", message)
+            unexpected = exc
         finally:
             sig.hold()
             if status == "interrupted":
@@ -182,6 +195,9 @@ def run_to_file(
                 message = f"interrupted by {how}" if how != "SIGINT" else "interrupted (Ctrl-C)"
             try:
                 full = _merged(previous if k0 else None, res, writer.n_frames) if res else None
+                if full is None and summary and status == "completed":
+                    # every frame was already on disk (a run killed while closing its file)
+                    full = load(out)
                 summ = _summary(full) if summary and full is not None else None
                 writer.close(
                     status,
@@ -192,6 +208,8 @@ def run_to_file(
             except BaseException:
                 writer.abandon()
                 raise
+    if unexpected is not None:
+        raise unexpected
     if full is None:
         loaded = load(out)
         loaded.status, loaded.message = status, message

@@ -372,7 +372,11 @@ class Simulation:
         except _Breach as exc:
             failure = str(exc)
         except ValueError as exc:
-            failure = f"right-hand side failed near t = {last_good[0]:.6g}: {exc}"
+            failure = (
+                f"the solver's rhs/Jacobian evaluation failed near t = {last_good[0]:.6g}: {exc}"
+            )
+        except MemoryError as exc:
+            failure = f"out of memory near t = {last_good[0]:.6g}: {exc}"
         except KeyboardInterrupt:
             result.status = "interrupted"
             result.message = "interrupted by the user"
