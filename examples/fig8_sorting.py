@@ -1,9 +1,9 @@
 """Fig. 8 of the paper: sorting fibers in a lattice of obstacles.
 
 The unit cell of a centred square lattice of circles of width omega (SPEC §5.4, A25): obstacles at
-(0, 0) and (+-1.0607, +-1.0607) omega, one slice each, alpha = 2, ds/C = 0.01 (touching beads; the paper's 0.02 leaves gaps, see
-DS_OVER_C); fibers released
-horizontally at D = (0.05, 5) L from the centre obstacle. Scenarios:
+(0, 0) and (+-1.0607, +-1.0607) omega, one slice each, alpha = 2, ds/C = 0.01 (touching beads;
+the paper's 0.02 leaves gaps, see DS_OVER_C); fibers released horizontally at D = (0.05, 5) L
+from the centre obstacle. Scenarios:
 (a) xi = 2, Be = 200 vs 1000 (paper: separation 2.13 L after one cell);
 (b) same EI: xi = 1, Be = 200 vs xi = 2, Be = 1600 (paper: dx/L = 0.7 and 5e-4);
 (c) same Be = 200: xi = 1 vs 2 (paper: separation 2.84 L);
