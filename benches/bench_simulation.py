@@ -107,11 +107,15 @@ class NumpyReference:
         u = self.mobility_ff(r) @ f - mof.T @ cho_solve(self.cho, mof @ f)
         return u.reshape(-1, 3)[:, :2].ravel()
 
-    def jacobian(self, t: float, y: np.ndarray) -> np.ndarray:
+    def effective_mobility(self, y: np.ndarray) -> np.ndarray:
         r = self.positions(y)
         mof = rpy_blocks(self.ro, self.ao, r, self.af)
         yy = solve_triangular(self.lower, mof, lower=True)
-        meff = self.mobility_ff(r) - yy.T @ yy
+        return self.mobility_ff(r) - yy.T @ yy
+
+    def jacobian(self, t: float, y: np.ndarray) -> np.ndarray:
+        r = self.positions(y)
+        meff = self.effective_mobility(y)
         k = np.zeros((3 * self.n, 3 * self.n))
         h = 1e-7
         base = self.forces(r).ravel()
@@ -153,24 +157,26 @@ def main() -> None:
     )
     y = np.asarray(sim.system.state_from_positions(best.positions[60]))
     t_rhs = per_call(sim.system.rhs, 0.0, y, repeat=2000)
-    t_jac = per_call(sim.system.jacobian, 0.0, y, repeat=200)
+    # Per-call Jacobian cost without the M_eff reuse (every call rebuilds M_eff).
+    fresh = fiberrs.build_system(sim.scene, None, 0.0)
+    t_jac = per_call(fresh.jacobian, 0.0, y, repeat=200)
     ref = NumpyReference(sim)
     np.testing.assert_allclose(ref.rhs(0.0, y), sim.system.rhs(0.0, y), rtol=1e-9, atol=1e-12)
     r_rhs = per_call(ref.rhs, 0.0, y, repeat=200)
     r_jac = per_call(ref.jacobian, 0.0, y, repeat=5)
-    overhead = st.wall_time - st.n_rhs * t_rhs - st.n_jacobian * t_jac
-    estimate = overhead + st.n_rhs * r_rhs + st.n_jacobian * r_jac
+    r_meff = per_call(ref.effective_mobility, y, repeat=20)
     print(
         f"  per call: rhs {t_rhs * 1e6:.1f} us (numpy {r_rhs * 1e6:.0f} us, x{r_rhs / t_rhs:.0f});"
-        f" jacobian {t_jac * 1e3:.3f} ms (numpy {r_jac * 1e3:.1f} ms, x{r_jac / t_jac:.0f})"
+        f" jacobian {t_jac * 1e3:.3f} ms without M_eff reuse (numpy: {r_jac * 1e3:.1f} ms with a"
+        f" finite-difference K as in the research scripts, {r_meff * 1e3:.1f} ms for M_eff alone)"
     )
+    est_fd = st.n_rhs * r_rhs + st.n_jacobian * r_jac + st.n_steps * 100e-6
+    est_an = st.n_rhs * r_rhs + st.n_jacobian * r_meff + st.n_steps * 100e-6
     print(
-        f"  scipy BDF overhead (wall - rhs - jacobian): {overhead:.3f} s "
-        f"({overhead / st.n_steps * 1e6:.0f} us/step)"
-    )
-    print(
-        f"  numpy baseline, estimated from its per-call costs x fiberrs's call counts: "
-        f"{estimate:.1f} s -> fiberrs is x{estimate / st.wall_time:.0f} faster"
+        "  numpy baseline estimated from its per-call costs x fiberrs's call counts + 100 us/step"
+        f" of scipy: {est_an:.0f} s with an analytic K (M_eff cost only), {est_fd:.0f} s with the"
+        f" finite-difference K -> fiberrs is x{est_an / st.wall_time:.0f}"
+        f" (x{est_fd / st.wall_time:.0f}) faster"
     )
     if args.full_baseline:
         y0 = np.asarray(sim.system.state_from_positions(sim.initial_positions))

@@ -14,7 +14,9 @@ rm -rf dist
 .venv/bin/maturin build --release --quiet --out dist
 .venv/bin/python -m pip install --quiet --force-reinstall --no-deps dist/fiberrs-*.whl
 .venv/bin/python -m pip install --quiet "$(ls dist/fiberrs-*.whl)[dev,movie]"
-echo "== cargo test =="
-cargo test --release
+echo "== cargo fmt --check, cargo clippy, cargo test =="
+cargo fmt --check
+cargo clippy --all-targets --features python -- -D warnings
+cargo test
 echo "== pytest (fiberrs imported from $(cd / && "$REPO/.venv/bin/python" -c 'import fiberrs; print(fiberrs.__file__)')) =="
 .venv/bin/python -m pytest -p no:cacheprovider "$@"

@@ -308,38 +308,47 @@ impl ObstacleConstraint {
     }
 }
 
-/// `out = A x` for a column-major square `A` (column axpys: contiguous, vectorizable).
+/// `out = A x` for a column-major square `A` (column axpys: contiguous, vectorizable; four
+/// columns per pass so that `out` is loaded and stored once per four).
 #[inline(always)]
 fn gemv_body(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
-    for (j, &xj) in x.iter().enumerate() {
-        let col = a.col(j);
-        let col = col.try_as_col_major().map(|c| c.as_slice());
-        match col {
-            Some(c) => {
-                for (o, v) in out.iter_mut().zip(c) {
-                    *o += v * xj;
-                }
-            }
-            None => {
-                for (i, o) in out.iter_mut().enumerate() {
-                    *o += a[(i, j)] * xj;
-                }
-            }
+    let n = x.len();
+    let mut j = 0;
+    while j + 4 <= n {
+        let (c0, c1, c2, c3) = (
+            a.col_as_slice(j),
+            a.col_as_slice(j + 1),
+            a.col_as_slice(j + 2),
+            a.col_as_slice(j + 3),
+        );
+        let (x0, x1, x2, x3) = (x[j], x[j + 1], x[j + 2], x[j + 3]);
+        let m = out.len();
+        let (c0, c1, c2, c3) = (&c0[..m], &c1[..m], &c2[..m], &c3[..m]);
+        for i in 0..m {
+            out[i] += c0[i] * x0 + c1[i] * x1 + c2[i] * x2 + c3[i] * x3;
         }
+        j += 4;
+    }
+    while j < n {
+        let c = a.col_as_slice(j);
+        for (o, v) in out.iter_mut().zip(c) {
+            *o += v * x[j];
+        }
+        j += 1;
     }
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn gemv_avx2(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn gemv_avx512(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
     gemv_body(a, x, out)
 }
 
 fn gemv(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+    if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports the enabled features (checked at run time).
-        unsafe { gemv_avx2(a, x, out) };
+        unsafe { gemv_avx512(a, x, out) };
         return;
     }
     gemv_body(a, x, out)

@@ -133,7 +133,7 @@ def _mirror_symmetric(points: FloatArray, radii: FloatArray) -> bool:
 
 #: The Jacobian's dense ``M_eff`` is reused while no bead moved more than this fraction of the
 #: smallest fiber bead radius (it only steers Newton's iteration; accuracy is unaffected).
-MOBILITY_REUSE_FRACTION = 0.25
+MOBILITY_REUSE_FRACTION = 1.0
 
 
 def build_system(
