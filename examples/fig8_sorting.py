@@ -118,7 +118,7 @@ def main() -> None:
     write_table(
         out / "fig8_scenarios.csv", ["scenario", "fiberrs (omega, or T for d)", "paper"], scen
     )
-    fig, axes = plt.subplots(1, 4, figsize=(18, 6))
+    fig, axes = plt.subplots(1, 4, figsize=(16, 6))
     pairs = [
         ("xi2-Be200", "xi2-Be1000"),
         ("xi1-Be200", "xi2-Be1600"),
@@ -132,7 +132,8 @@ def main() -> None:
             ax.plot(r["com"][:, 0] * xi, r["com"][:, 1] * xi, label=lab)
         ob = results[b]["obstacles_omega"]
         ax.plot(ob[:, 0], ob[:, 1], ".", ms=2, color="tab:red")
-        ax.set_aspect("equal")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_ylim(-8.0, 6.0)
         ax.set_title(s[0], fontsize=9)
         ax.set_xlabel("x / omega")
         ax.legend(fontsize=8)

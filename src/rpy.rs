@@ -52,14 +52,15 @@ pub fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> (f64, f64) 
         let s = xi * xi + xj * xj;
         (c * (1.0 + s / 3.0), c * (1.0 - s))
     } else if r > diff.abs() {
-        // In units of a_> so that r³ a_i a_j cannot overflow at extreme scales.
+        // In units of a_>, and with r³ divided out (`q/r`, `p/r` stay O(r) since |a_i − a_j| < r),
+        // so that neither huge nor vanishing lengths overflow or underflow to 0/0.
         let scale = ai.max(aj);
         let (r, ai, aj) = (r / scale, ai / scale, aj / scale);
         let (sum, diff) = (ai + aj, ai - aj);
-        let c = 1.0 / (6.0 * PI * viscosity * ai * aj * 32.0 * r * r * r * scale);
-        let q = diff * diff + 3.0 * r * r;
-        let p = diff * diff - r * r;
-        (c * (16.0 * r * r * r * sum - q * q), c * 3.0 * p * p)
+        let c = 1.0 / (6.0 * PI * viscosity * ai * aj * 32.0 * scale);
+        let q_r = diff * diff / r + 3.0 * r;
+        let p_r = diff * diff / r - r;
+        (c * (16.0 * sum - q_r * q_r / r), c * 3.0 * p_r * p_r / r)
     } else {
         (1.0 / (6.0 * PI * viscosity * ai.max(aj)), 0.0)
     }
@@ -361,7 +362,7 @@ fn pair_exact(
     let d = [xi[0] - src.x[j], xi[1] - src.y[j], xi[2] - src.z[j]];
     let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
     let (f, g) = rpy_coefficients(r, ai, src.a[j], viscosity);
-    let gg = if g != 0.0 { g / (r * r) } else { 0.0 };
+    let gg = if g != 0.0 { g / r / r } else { 0.0 };
     let fj = [src.fx[j], src.fy[j], src.fz[j]];
     let dfj = d[0] * fj[0] + d[1] * fj[1] + d[2] * fj[2];
     if let Some((o, (ux, uy, uz))) = recip {

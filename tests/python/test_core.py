@@ -208,3 +208,18 @@ def test_system_rejects_bad_input_with_named_parameter() -> None:
             bead_force=[[0, -1, 0]],
             repulsion_strength=4.0,
         )
+
+
+def test_nearly_coincident_and_huge_configurations_stay_finite() -> None:
+    """Regime II with r << a (found by hypothesis: r = 6.3e-150) and with lengths ~1e76: the
+    overlap formulas are evaluated with r^3 divided out and in units of a_>."""
+    for r, a in [(6.27694938e-150, 1.0), (1e-300, 0.5), (4.87e76, 4.87e76)]:
+        f, g = fiberrs.rpy_coefficients(r, a, a)
+        assert np.isfinite(f) and np.isfinite(g)
+        m = fiberrs.rpy_matrix([[0, 0, 0], [r, 0, 0]], [a, a])
+        assert np.all(np.isfinite(m))
+        u = fiberrs.rpy_matvec([[0, 0, 0], [r, 0, 0]], [a, a], [[1, 2, 3], [0, 0, 1]])
+        np.testing.assert_allclose(u.ravel(), m @ [1, 2, 3, 0, 0, 1], rtol=1e-12)
+    # The equal-radii limit r -> 0 is the self mobility.
+    f, g = fiberrs.rpy_coefficients(1e-200, 1.0, 1.0)
+    assert f * 6 * np.pi == pytest.approx(1.0) and g == pytest.approx(0.0, abs=1e-12)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -129,8 +131,9 @@ def test_import_is_lazy_and_pyplot_free() -> None:
         "import sys; import fiberrs.plotting, fiberrs.analysis, fiberrs.geometry, fiberrs.theory;"
         "assert 'matplotlib' not in sys.modules, 'matplotlib imported eagerly'"
     )
-    src = str(Path(__file__).resolve().parents[2] / "python")
-    subprocess.run([sys.executable, "-c", code], check=True, env={"PYTHONPATH": src})
+    # The installed fiberrs (the wheel under test), from a neutral directory.
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=tempfile.gettempdir())
 
 
 def test_no_pyplot_figure_created(result: FakeResult) -> None:

@@ -280,7 +280,8 @@ def test_kill_driver_and_worker_then_resume(tmp_path: Path, client: Any) -> None
     grid = "\n".join(f"{k} = {json.dumps(v)}" for k, v in SLOWER_GRID.items())
     sweep_file.write_text(f"{text}\n[grid]\n{grid}\n")
     store = tmp_path / "store"
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "python")}
+    # The installed fiberrs (the wheel under test), not the source tree.
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     driver = subprocess.Popen(
         [sys.executable, "-m", "fiberrs", "sweep", str(sweep_file), "--store", str(store)]
         + ["--workers", "2", "--no-progress"],
