@@ -1,0 +1,59 @@
+"""Fig. 6 of the paper: trapping maps.
+
+xi = 2 (N_F = 127), one slice of 100 beads (ds/C = 0.01), alpha = 2, D_y/L = 5; K in
+{-0.6, -0.3, 0, 0.3, 0.6}, Be in {10, 100, 200, 1000}; the number of trapping events over the
+offsets D_x/L in [0, 0.5] (51 offsets in full mode, 11 with --quick), through `fiberrs.sweep`
+(a resumable store under the output folder: re-running skips finished runs). t_end = 40 T: the
+fiber reaches the obstacle at t ~ 10 T and the trapped/glided decision needs 5 T of stationary
+contact. Paper: at Be = 10 the trapping events fall from K = -0.6 to 0.6; at Be = 1000 trapping is
+mostly on K = +-0.6; at Be = 100 and 200 trapping is reduced on -0.6, increased on -0.3, and more
+likely on 0.6 than on 0.3.
+
+    python examples/fig6_trapping.py [--quick]
+"""
+
+from __future__ import annotations
+
+import fiberrs
+import matplotlib.pyplot as plt
+import numpy as np
+from _common import output_dir, parse_args, write_table
+from fiberrs.sweep import plot_trapping_map, trapping_counts
+
+
+def main() -> None:
+    args = parse_args(__doc__)
+    out = output_dir(args, "fig6")
+    n_dx = 11 if args.quick else 51
+    base = fiberrs.Case(n_beads=127, xi=2.0, alpha=2.0, ds_over_C=0.01, Dy_over_L=5.0)
+    grid = {
+        "K": [-0.6, -0.3, 0.0, 0.3, 0.6],
+        "Be": [10.0, 100.0, 200.0, 1000.0],
+        "Dx_over_L": list(np.round(np.linspace(0.0, 0.5, n_dx), 12)),
+    }
+    res = fiberrs.sweep(base, grid, out / "store", t_end=40.0, n_frames=161)
+    table = res.table
+    table.to_csv(out / "fig6_runs.csv", index=False)
+    counts = trapping_counts(res)
+    write_table(
+        out / "fig6_counts.csv",
+        ["K", "Be", "n_runs", "n_trapped", "trapping_probability"],
+        counts[["K", "Be", "n_runs", "n_trapped", "trapping_probability"]].itertuples(index=False),
+    )
+    print(counts.pivot(index="Be", columns="K", values="n_trapped"))
+    print(
+        "status:",
+        table["status"].value_counts().to_dict(),
+        "outcomes:",
+        table["outcome"].value_counts().to_dict(),
+    )
+    fig, ax = plt.subplots(figsize=(7, 5))
+    plot_trapping_map(res, x="K", y="Be", ax=ax)
+    ax.set_title(f"Trapping events over {n_dx} offsets D_x/L in [0, 0.5] (xi = 2)")
+    fig.tight_layout()
+    fig.savefig(out / "fig6.png", dpi=110)
+    print(f"wrote {out / 'fig6.png'}")
+
+
+if __name__ == "__main__":
+    main()
