@@ -8,6 +8,7 @@ from pathlib import Path
 import fiberrs
 import numpy as np
 import pytest
+from cases import FAST
 from fiberrs.config import (
     TEMPLATES,
     CaseFile,
@@ -21,21 +22,6 @@ from fiberrs.config import (
     tomllib,
 )
 from fiberrs.geometry import conformal_obstacle, contour_obstacle
-
-FAST = {
-    "n_beads": 16,
-    "Be": 50.0,
-    "xi": 2.0,
-    "alpha": 2.0,
-    "ds_over_C": 0.05,
-    "Dy_over_L": 1.2,
-    "initial_shape": "straight",
-}
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("FIBERRS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
 
 
 def fast_toml(**changes: object) -> str:

@@ -10,24 +10,10 @@ import fiberrs
 import h5py
 import numpy as np
 import pytest
+from cases import FAST
 from fiberrs.config import config_from_objects
 from fiberrs.io import RunWriter, load, read_run, write_xdmf
 from fiberrs.runner import RunFileError, run_to_file
-
-FAST = {
-    "n_beads": 16,
-    "Be": 50.0,
-    "xi": 2.0,
-    "alpha": 2.0,
-    "ds_over_C": 0.05,
-    "Dy_over_L": 1.2,
-    "initial_shape": "straight",
-}
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("FIBERRS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
 
 
 def fast_config(**changes: object):

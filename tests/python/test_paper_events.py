@@ -12,11 +12,6 @@ from fiberrs import Case, Simulation, analysis
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("FIBERRS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
-
-
 SET1 = Case(
     n_beads=75, Be=200, xi=7.71, alpha=0.61, ds_over_C=0.02, K=0, Dx_over_L=0.25, Dy_over_L=1.75
 )

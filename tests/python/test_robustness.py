@@ -25,20 +25,12 @@ import fiberrs
 import h5py
 import numpy as np
 import pytest
+from cases import FAST
 from fiberrs import _core
 from fiberrs.config import ConfigError, config_from_objects, parse_case_toml
 from fiberrs.io import load, read_run
 from fiberrs.runner import run_to_file
 
-FAST = {
-    "n_beads": 16,
-    "Be": 50.0,
-    "xi": 2.0,
-    "alpha": 2.0,
-    "ds_over_C": 0.05,
-    "Dy_over_L": 1.2,
-    "initial_shape": "straight",
-}
 FAST_TOML = """
 [fiber]
 n_beads = 16
@@ -58,11 +50,6 @@ n_frames = 31
 def is_panic(err: BaseException) -> bool:
     """PyO3 turns a Rust panic into ``pyo3_runtime.PanicException`` (a ``BaseException``)."""
     return type(err).__name__ == "PanicException"
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("FIBERRS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
 
 
 def _env(tmp: Path) -> dict[str, str]:

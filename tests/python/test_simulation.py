@@ -8,12 +8,6 @@ import pytest
 from fiberrs import Case, Simulation, analysis, rigid_settling_speed
 from fiberrs.case import straight_fiber
 
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("FIBERRS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
-
-
 # SPEC §6.4 [computed]: (N_F, V_perp eta/W, V_par/V_perp)
 RIGID_TABLE = [
     (20, 0.32163, 1.4716),

@@ -44,11 +44,6 @@ SLOWER_GRID = {"Be": [50.0, 100.0], "Dx_over_L": [0.1, 0.15, 0.2, 0.3]}
 SLOWER_RUN = {"t_end": 40.0, "n_frames": 161}
 
 
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("FIBERRS_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "cache"))
-
-
 @pytest.fixture(scope="module")
 def client() -> Iterator[Any]:
     """A two-worker local dask cluster shared by the tests of this module."""
