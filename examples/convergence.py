@@ -1,0 +1,96 @@
+"""Convergence study (not in the paper): how the lateral shift and the outcome change with the
+fiber resolution N_F, the obstacle resolution ds/C and the solver tolerance rtol.
+
+Base: the paper-like case (xi = 1, K = 0, alpha = 2, Be = 100, D = (0.05, 5) L, one slice,
+ds/C = 0.01, N_F = 64, rtol = 1e-6) and a trapping-prone one (K = -0.6, Be = 10, xi = 0.5,
+N_F = 32; Fig. 5 lists (10, 0.5, -0.6) as trapped). In the bead model N_F is also the aspect
+ratio (epsilon = 1/N_F), so changing it changes the fiber, not only its discretisation: the
+paper ties N_F to xi through epsilon (SPEC §6.1). The obstacle bead radius a_O = alpha a is kept
+touching (Delta s = 2 a_O) by adjusting alpha with ds/C and N_F, so the bead roughness changes
+with the resolution too (the model has no resolution knob that leaves it alone).
+
+    python examples/convergence.py [--quick]
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+
+from _common import output_dir, parse_args, write_table
+from fiberrs import Case, Simulation, analysis
+
+BASES = {
+    "paper-like": dict(
+        n_beads=64,
+        Be=100.0,
+        xi=1.0,
+        K=0.0,
+        alpha=2.0,
+        ds_over_C=0.01,
+        Dx_over_L=0.05,
+        Dy_over_L=5.0,
+    ),
+    "trap-prone": dict(
+        n_beads=32,
+        Be=10.0,
+        xi=0.5,
+        K=-0.6,
+        alpha=2.0,
+        ds_over_C=0.01,
+        Dx_over_L=0.05,
+        Dy_over_L=5.0,
+    ),
+}
+
+
+def run_one(job: tuple[str, str, object, dict, float, float]) -> list:
+    base, knob, value, params, rtol, t_end = job
+    res = Simulation(Case(**params), rtol=rtol).run(t_end, n_frames=int(t_end * 4) + 1)
+    outcome = analysis.classify(res)
+    try:
+        s = analysis.lateral_shift(res)
+        dx, theta0 = s.delta_x, s.theta0
+    except ValueError:
+        dx, theta0 = float("nan"), float("nan")
+    return [base, knob, value, outcome, theta0, dx, res.stats.n_steps, res.stats.wall_time]
+
+
+def main() -> None:
+    args = parse_args(__doc__)
+    out = output_dir(args, "convergence")
+    t_end = 60.0 if args.quick else 120.0
+    jobs = []
+    for name, p in BASES.items():
+        n0 = p["n_beads"]
+        for knob, values in [
+            ("rtol", [1e-5, 1e-6, 1e-7, 1e-8]),
+            ("ds_over_C", [0.02, 0.01, 0.005] if not args.quick else [0.02, 0.01]),
+            ("n_beads", [n0 // 2, n0, 2 * n0] if not args.quick else [n0 // 2, n0]),
+        ]:
+            for v in values:
+                params = dict(p)
+                rtol = 1e-6
+                if knob == "rtol":
+                    rtol = float(v)
+                else:
+                    params[knob] = v
+                    # Keep touching obstacle beads (Delta s = 2 a_O): with a = L/(2 N_F),
+                    # a_O = alpha a must follow both the obstacle and the fiber resolution.
+                    if knob == "ds_over_C":
+                        params["alpha"] = p["alpha"] * float(v) / p["ds_over_C"]
+                    else:
+                        params["alpha"] = p["alpha"] * int(v) / n0
+                jobs.append((name, knob, v, params, rtol, t_end))
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        rows = list(pool.map(run_one, jobs))
+    for r in rows:
+        print(r)
+    write_table(
+        out / "convergence.csv",
+        ["base", "knob", "value", "outcome", "theta0", "dx_over_L", "n_steps", "wall_s"],
+        rows,
+    )
+
+
+if __name__ == "__main__":
+    main()
