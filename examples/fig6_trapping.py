@@ -5,19 +5,23 @@ xi = 2 (N_F = 127), one slice of 100 beads (ds/C = 0.01), alpha = 2, D_y/L = 5; 
 offsets D_x/L in [0, 0.5] (51 offsets in full mode, 11 with --quick), through `fiberrs.sweep`
 (a resumable store under the output folder: re-running skips finished runs). t_end = 40 T: the
 fiber reaches the obstacle at t ~ 10 T and the trapped/glided decision needs 5 T of stationary
-contact. Paper: at Be = 10 the trapping events fall from K = -0.6 to 0.6; at Be = 1000 trapping is
-mostly on K = +-0.6; at Be = 100 and 200 trapping is reduced on -0.6, increased on -0.3, and more
-likely on 0.6 than on 0.3.
+contact. Also the final centrelines of the trapped fibers per (Be, K) (fig6_centrelines.png).
+Paper: at Be = 10 the trapping events fall from K = -0.6 to 0.6; at Be = 1000 trapping is mostly
+on K = +-0.6; at Be = 100 and 200 trapping is reduced on -0.6, increased on -0.3, and more likely
+on 0.6 than on 0.3.
 
     python examples/fig6_trapping.py [--quick]
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import fiberrs
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import output_dir, parse_args, write_table
+from fiberrs.plotting import plot_obstacles
 from fiberrs.sweep import plot_trapping_map, trapping_counts
 
 
@@ -53,6 +57,40 @@ def main() -> None:
     fig.tight_layout()
     fig.savefig(out / "fig6.png", dpi=110)
     print(f"wrote {out / 'fig6.png'}")
+    plot_trapped_centrelines(res, out)
+
+
+def plot_trapped_centrelines(res: fiberrs.sweep.SweepResult, out: Path) -> None:
+    """The distribution of trapped fiber centrelines (final frames), one panel per (Be, K)."""
+    table = res.table
+    bes = sorted(table.Be.unique())
+    ks = sorted(table.K.unique())
+    fig, axes = plt.subplots(len(bes), len(ks), figsize=(3.2 * len(ks), 2.2 * len(bes)))
+    for i, Be in enumerate(bes):
+        for j, K in enumerate(ks):
+            ax = axes[i, j]
+            sel = table[np.isclose(table.Be, Be) & np.isclose(table.K, K)]
+            trapped = sel[sel.outcome == "trapped"]
+            first = True
+            for rid in trapped.run_id:
+                run = res.load(str(rid))
+                if first:
+                    plot_obstacles(run, ax)
+                    first = False
+                r = np.asarray(run.positions)[-1]
+                ax.plot(r[:, 0], r[:, 1], color="tab:blue", alpha=0.5, linewidth=1.0)
+            if first:
+                ax.text(0.5, 0.5, "no trapping", transform=ax.transAxes, ha="center")
+            ax.set_xlim(-0.75, 0.75)
+            ax.set_ylim(-0.5, 0.5)
+            ax.set_aspect("equal")
+            ax.set_title(f"Be={Be:g}, K={K:g}: {len(trapped)}/{len(sel)}", fontsize=8)
+            ax.tick_params(labelsize=6)
+            ax.set_xlabel("")
+            ax.set_ylabel("")
+    fig.tight_layout()
+    fig.savefig(out / "fig6_centrelines.png", dpi=100)
+    print(f"wrote {out / 'fig6_centrelines.png'}")
 
 
 if __name__ == "__main__":

@@ -20,8 +20,11 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
         "fig2_validation.py",
         "fig3b_tilt.py",
         "fig4_shapes.py",
+        "fig5_phase.py",
+        "fig6_trapping.py",
         "fig7_friction.py",
         "fig8_sorting.py",
+        "convergence.py",
     ],
 )
 def test_example_quick_mode_writes_its_figure_and_table(script: str, tmp_path: Path) -> None:
