@@ -5,7 +5,9 @@ N_F = round(200 xi / pi); Be = 10 and 1000; xi = 0.5, 1, 2, 5. For each run the 
 tangential repulsion sum_i |F^R_i . tau_i| / F^G is taken at its maximum over the contact
 (the paper's "total tangential component of the resultant steric force" is not defined more
 precisely, SPEC A22), together with the signed total at that moment; the profile along the
-fiber at that moment is plotted for xi = 2. Paper: small for xi <= 1; at Be = 1000 a jump by a
+fiber at that moment is plotted for xi = 2. Other readings are tabulated too: the maximum of the
+signed total, the contact-time means of the absolute and signed totals, and the impulse (the time
+integral of |signed total|). Paper: small for xi <= 1; at Be = 1000 a jump by a
 factor 24 between xi = 1 and 2, at least twice the rigid (Be = 10) value; saturation at xi = 5.
 
     python examples/fig7_friction.py [--quick]
@@ -29,24 +31,30 @@ def run_one(params: tuple[float, float, float]) -> dict:
     )
     res = Simulation(case).run(t_end, n_frames=int(t_end * 5) + 1)
     contact = np.flatnonzero(analysis.contact_mask(res))
-    best, k_best, profile = 0.0, -1, np.zeros(n)
-    signed = 0.0
-    for k in contact:
-        s, a = analysis.friction_totals(res, int(k))
-        if a > best:
-            best, k_best, signed = a, int(k), s
-            profile = analysis.tangential_repulsion(res, int(k))
+    totals = np.array([analysis.friction_totals(res, int(k)) for k in contact]).reshape(-1, 2)
+    signed_k, abs_k = totals[:, 0], totals[:, 1]
+    k_best = int(contact[np.argmax(abs_k)]) if contact.size else -1
+    profile = analysis.tangential_repulsion(res, k_best) if k_best >= 0 else np.zeros(n)
+    dt = float(res.times[1] - res.times[0])
     return {
         "Be": Be,
         "xi": xi,
         "n": n,
         "outcome": analysis.classify(res),
-        "abs": best,
-        "signed": signed,
+        # Candidate readings of the paper's "total tangential component" (SPEC A22), all in F^G:
+        "abs": float(abs_k.max(initial=0.0)),  # max over contact of sum_i |F_tau,i|
+        "signed": float(signed_k[np.argmax(abs_k)]) if contact.size else 0.0,
+        "signed_absmax": float(np.abs(signed_k).max(initial=0.0)),  # max |sum_i F_tau,i|
+        "abs_mean": float(abs_k.mean()) if contact.size else 0.0,  # contact-time mean
+        "signed_mean": float(abs(signed_k.mean())) if contact.size else 0.0,
+        "impulse": float(np.abs(signed_k).sum() * dt),  # integral of |sum F_tau| dt, F^G T
         "t": res.times[k_best] if k_best >= 0 else float("nan"),
         "profile": profile,
         "wall": res.stats.wall_time,
     }
+
+
+MEASURES = ["abs", "signed_absmax", "abs_mean", "signed_mean", "impulse"]
 
 
 def main() -> None:
@@ -61,19 +69,30 @@ def main() -> None:
     rows = []
     for Be in (10.0, 1000.0):
         sel = [r for r in results if r["Be"] == Be]
-        ax1.plot([r["xi"] for r in sel], [r["abs"] for r in sel], "o-", label=f"Be = {Be:g}")
+        (line,) = ax1.plot(
+            [r["xi"] for r in sel], [r["abs"] for r in sel], "o-", label=f"Be = {Be:g}: max sum |.|"
+        )
+        ax1.plot(
+            [r["xi"] for r in sel],
+            [r["signed_absmax"] for r in sel],
+            "s--",
+            color=line.get_color(),
+            label=f"Be = {Be:g}: max |sum|",
+        )
         for r in sel:
             rows.append(
-                [r["Be"], r["xi"], r["n"], r["outcome"], r["abs"], r["signed"], r["t"], r["wall"]]
+                [r["Be"], r["xi"], r["n"], r["outcome"], r["signed"], r["t"]]
+                + [r[m] for m in MEASURES]
+                + [r["wall"]]
             )
-            print(rows[-1][:7])
+            print(rows[-1])
             if r["xi"] == 2.0:
                 s = (np.arange(r["n"]) + 0.5) / r["n"] - 0.5
                 ax2.plot(s, r["profile"], label=f"Be = {Be:g}, t = {r['t']:.1f} T")
     ax1.set_xscale("log")
     ax1.set_yscale("log")
     ax1.set_xlabel("xi = L / omega")
-    ax1.set_ylabel("max over contact of sum |F^R . tau| / F^G")
+    ax1.set_ylabel("tangential repulsion over the contact / F^G")
     ax1.legend()
     ax2.set_xlabel("s / L")
     ax2.set_ylabel("F^R . tau / F^G")
@@ -85,23 +104,19 @@ def main() -> None:
     print(f"wrote {out / 'fig7.png'}")
     write_table(
         out / "fig7.csv",
-        [
-            "Be",
-            "xi",
-            "N_F",
-            "outcome",
-            "friction_abs_max",
-            "friction_signed_at_max",
-            "t_at_max",
-            "wall_s",
-        ],
+        ["Be", "xi", "N_F", "outcome", "friction_signed_at_max", "t_at_max"]
+        + ["friction_" + m for m in MEASURES]
+        + ["wall_s"],
         rows,
     )
-    by = {(r["Be"], r["xi"]): r["abs"] for r in results}
-    if (1000.0, 1.0) in by and (1000.0, 2.0) in by:
-        print(
-            f"Be = 1000: jump xi 1 -> 2: x{by[(1000.0, 2.0)] / by[(1000.0, 1.0)]:.1f} (paper: x24)"
-        )
+    for m in MEASURES:
+        by = {(r["Be"], r["xi"]): r[m] for r in results}
+        if by.get((1000.0, 1.0)) and (1000.0, 2.0) in by:
+            print(
+                f"{m}: Be = 1000 jump xi 1 -> 2: x{by[(1000.0, 2.0)] / by[(1000.0, 1.0)]:.2f}, "
+                f"Be 1000 / Be 10 at xi = 2: x{by[(1000.0, 2.0)] / by[(10.0, 2.0)]:.2f} "
+                "(paper: x24 and >= 2)"
+            )
 
 
 if __name__ == "__main__":
