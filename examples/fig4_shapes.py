@@ -3,7 +3,9 @@
 xi = 1 (N_F = 64), D = (0.05, 5) L, ds/C = 0.01, alpha = 2, one slice; K = 0, 0.3, 0.6 at
 Be = 100 and Be = 1000. Paper: at Be = 100 the shift is largest for K = 0 and 0.3 and smallest for
 0.6; at Be = 1000 it is largest for K = 0.6, after a plateau of prolonged adherence; the exit
-angle is typically below pi/6.
+angle is typically below pi/6. Also fig4_resolution.csv: the Be = 1000 runs again at
+ds/C = 0.02, 0.005, 0.0025 (alpha = 4, 1, 0.5, touching beads), since the exit there is set by the
+bead roughness of the obstacle.
 
     python examples/fig4_shapes.py [--quick]
 """
@@ -17,15 +19,24 @@ from _common import output_dir, parse_args, write_table
 from fiberrs import Case, Simulation, analysis
 
 
-def run_one(params: tuple[float, float, float]) -> dict:
-    Be, K, t_end = params
+def run_one(params: tuple[float, float, float, float, float]) -> dict:
+    Be, K, t_end, ds_over_C, alpha = params
     case = Case(
-        n_beads=64, Be=Be, xi=1.0, K=K, alpha=2, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5
+        n_beads=64,
+        Be=Be,
+        xi=1.0,
+        K=K,
+        alpha=alpha,
+        ds_over_C=ds_over_C,
+        Dx_over_L=0.05,
+        Dy_over_L=5,
     )
     res = Simulation(case).run(t_end, n_frames=int(t_end * 4) + 1)
     out = {
         "Be": Be,
         "K": K,
+        "ds_over_C": ds_over_C,
+        "alpha": alpha,
         "outcome": analysis.classify(res),
         "wall": res.stats.wall_time,
         "com": analysis.center_of_mass(res),
@@ -54,9 +65,26 @@ def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig4")
     t_end = 60.0 if args.quick else 150.0
-    jobs = [(Be, K, t_end) for Be in (100.0, 1000.0) for K in (0.0, 0.3, 0.6)]
+    jobs = [(Be, K, t_end, 0.01, 2.0) for Be in (100.0, 1000.0) for K in (0.0, 0.3, 0.6)]
+    # Obstacle-resolution check of the Be = 1000 panel (touching beads: alpha follows ds/C).
+    res_ks = (0.6,) if args.quick else (0.0, 0.3, 0.6)
+    res_ds = (
+        ((0.02, 4.0), (0.005, 1.0)) if args.quick else ((0.02, 4.0), (0.005, 1.0), (0.0025, 0.5))
+    )
+    res_jobs = [(1000.0, K, t_end, ds, a) for K in res_ks for ds, a in res_ds]
     with ProcessPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(run_one, jobs))
+        results = list(pool.map(run_one, jobs + res_jobs))
+    resolution = results[len(jobs) :]
+    results = results[: len(jobs)]
+    write_table(
+        out / "fig4_resolution.csv",
+        ["Be", "K", "ds_over_C", "alpha", "outcome", "theta0", "dx_over_L", "residence_T"],
+        [
+            [r["Be"], r["K"], r["ds_over_C"], r["alpha"], r["outcome"], r["theta0"], r["dx"]]
+            + [r["residence"]]
+            for r in sorted(resolution + results[3:], key=lambda r: (r["K"], -r["ds_over_C"]))
+        ],
+    )
     fig, axes = plt.subplots(1, 2, figsize=(12, 6), sharey=True)
     rows = []
     for r in results:

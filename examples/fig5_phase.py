@@ -27,6 +27,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from _common import output_dir, parse_args
+from fiberrs import analysis
 from fiberrs.plotting import plot_obstacles
 from fiberrs.sweep import plot_phase_diagram
 from fiberrs.theory import li2013_C, li2013_c0
@@ -85,7 +86,8 @@ def plot_fig5(table: pd.DataFrame, out: Path) -> None:
 
 
 def plot_trapped(table: pd.DataFrame, results: dict[float, object], out: Path) -> None:
-    """Final conformations of the paper's four trapped examples (those in the grid)."""
+    """The paper's four trapped examples (those in the grid): final conformation if trapped here,
+    else the last frame in contact."""
     fig, axes = plt.subplots(1, 4, figsize=(16, 4))
     for ax, (Be, xi, K) in zip(axes, PAPER_TRAPPED, strict=True):
         sel = table[np.isclose(table.Be, Be) & np.isclose(table.xi, xi) & np.isclose(table.K, K)]
@@ -96,10 +98,16 @@ def plot_trapped(table: pd.DataFrame, results: dict[float, object], out: Path) -
         row = sel.iloc[0]
         res = results[Be].load(str(row.run_id))  # type: ignore[attr-defined]
         plot_obstacles(res, ax)
-        r = np.asarray(res.positions)
-        for k, alpha in ((0, 0.25), (-1, 1.0)):
-            ax.plot(r[k, :, 0], r[k, :, 1], color="tab:blue", alpha=alpha, linewidth=1.5)
-        ax.set_title(f"Be={Be:g}, xi={xi:g}, K={K:g}: {row.outcome} (t={res.times[-1]:g} T)")
+        # The final conformation if trapped, else the last frame in contact.
+        contact = np.flatnonzero(analysis.contact_mask(res))
+        k = -1 if row.outcome == "trapped" or not contact.size else int(contact[-1])
+        r = np.asarray(res.positions)[k]
+        ax.plot(r[:, 0], r[:, 1], color="tab:blue", linewidth=1.5)
+        ax.update_datalim(r[:, :2])
+        ax.autoscale_view()
+        ax.set_title(
+            f"Be={Be:g}, xi={xi:g}, K={K:g}: {row.outcome}, t={res.times[k]:g} T", fontsize=9
+        )
     fig.tight_layout()
     fig.savefig(out / "fig5_trapped.png", dpi=110)
     print(f"wrote {out / 'fig5_trapped.png'}")
