@@ -65,7 +65,9 @@ def plot_trapped_centrelines(res: fiberrs.sweep.SweepResult, out: Path) -> None:
     table = res.table
     bes = sorted(table.Be.unique())
     ks = sorted(table.K.unique())
-    fig, axes = plt.subplots(len(bes), len(ks), figsize=(3.2 * len(ks), 2.2 * len(bes)))
+    fig, axes = plt.subplots(
+        len(bes), len(ks), figsize=(3.2 * len(ks), 2.2 * len(bes)), squeeze=False
+    )
     for i, Be in enumerate(bes):
         for j, K in enumerate(ks):
             ax = axes[i, j]
