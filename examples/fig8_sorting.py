@@ -8,7 +8,9 @@ from the centre obstacle. Scenarios:
 (b) same EI: xi = 1, Be = 200 vs xi = 2, Be = 1600 (paper: dx/L = 0.7 and 5e-4);
 (c) same Be = 200: xi = 1 vs 2 (paper: separation 2.84 L);
 (d) Be = 200, xi = 2 on K = -0.3 vs K = 0 cells (paper: residence 15 T vs 10 T).
-Lateral positions are reported in units of omega (shared by all fibers) and of each fiber's L.
+Lateral positions are reported in units of omega (shared by all fibers) and of each fiber's L,
+"after one cell" (where the centre of mass crosses the bottom of the lower obstacles,
+y = -(1.0607 + 0.5) omega; the separations use this) and at t_end.
 
     python examples/fig8_sorting.py [--quick]
 """
@@ -48,6 +50,16 @@ def run_one(params: tuple[str, float, float, float, float]) -> dict:
     scene = Scene(fibers=[fiber], obstacles=lattice(K, 1.0 / xi, 2.0 * case.fiber_radius))
     res = Simulation(scene).run(t_end, n_frames=int(t_end * 5) + 1)
     com = analysis.center_of_mass(res)
+    # "After one cell": where the centre of mass crosses the bottom of the lower obstacles,
+    # y = -(d + omega/2), interpolated between frames (NaN if it never gets there).
+    width = 1.0 / xi
+    y_exit = -(1.5 * width * SQRT_HALF + 0.5 * width)
+    below = np.flatnonzero(com[:, 1] <= y_exit)
+    x_exit = float("nan")
+    if below.size and below[0] > 0:
+        k = int(below[0])
+        w = (com[k - 1, 1] - y_exit) / (com[k - 1, 1] - com[k, 1])
+        x_exit = float(com[k - 1, 0] + w * (com[k, 0] - com[k - 1, 0]) - com[0, 0])
     return {
         "label": label,
         "xi": xi,
@@ -56,6 +68,8 @@ def run_one(params: tuple[str, float, float, float, float]) -> dict:
         "com": com,
         "x_end_L": com[-1, 0] - com[0, 0],
         "x_end_omega": (com[-1, 0] - com[0, 0]) * xi,
+        "x_exit_L": x_exit,
+        "x_exit_omega": x_exit * xi,
         "residence": analysis.residence_time(res),
         "outcome": analysis.classify(res),
         "wall": res.stats.wall_time,
@@ -83,6 +97,8 @@ def main() -> None:
             r["Be"],
             r["K"],
             r["outcome"],
+            r["x_exit_L"],
+            r["x_exit_omega"],
             r["x_end_L"],
             r["x_end_omega"],
             r["residence"],
@@ -94,12 +110,13 @@ def main() -> None:
         print(row)
     write_table(
         out / "fig8_runs.csv",
-        ["run", "xi", "Be", "K", "outcome", "dx_over_L", "dx_over_omega", "residence_T", "wall_s"],
+        ["run", "xi", "Be", "K", "outcome", "dx_exit_over_L", "dx_exit_over_omega"]
+        + ["dx_end_over_L", "dx_end_over_omega", "residence_T", "wall_s"],
         rows,
     )
 
     def sep(a: str, b: str) -> float:
-        return abs(results[a]["x_end_omega"] - results[b]["x_end_omega"])
+        return abs(results[a]["x_exit_omega"] - results[b]["x_exit_omega"])
 
     scen = [
         ["(a) xi=2: Be 200 vs 1000", sep("xi2-Be200", "xi2-Be1000"), "2.13 L"],
