@@ -7,7 +7,8 @@ N_F = 32; Fig. 5 lists (10, 0.5, -0.6) as trapped). In the bead model N_F is als
 ratio (epsilon = 1/N_F), so changing it changes the fiber, not only its discretisation: the
 paper ties N_F to xi through epsilon (SPEC §6.1). The obstacle bead radius a_O = alpha a is kept
 touching (Delta s = 2 a_O) by adjusting alpha with ds/C and N_F, so the bead roughness changes
-with the resolution too (the model has no resolution knob that leaves it alone).
+with the resolution too (the model has no resolution knob that leaves it alone). Writes
+convergence.csv and convergence.png.
 
     python examples/convergence.py [--quick]
 """
@@ -15,7 +16,9 @@ with the resolution too (the model has no resolution knob that leaves it alone).
 from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
+import matplotlib.pyplot as plt
 from _common import output_dir, parse_args, write_table
 from fiberrs import Case, Simulation, analysis
 
@@ -90,6 +93,42 @@ def main() -> None:
         ["base", "knob", "value", "outcome", "theta0", "dx_over_L", "n_steps", "wall_s"],
         rows,
     )
+    plot(rows, out)
+
+
+def plot(rows: list[list], out: Path) -> None:
+    """delta x / L and theta(0) of the paper-like base against each knob; trapped runs marked."""
+    knobs = [("rtol", "rtol"), ("ds_over_C", "ds / C"), ("n_beads", "N_F")]
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for ax, (knob, label) in zip(axes, knobs, strict=True):
+        twin = ax.twinx()
+        for base, marker in (("paper-like", "o"), ("trap-prone", "x")):
+            sel = [r for r in rows if r[0] == base and r[1] == knob]
+            xs = [float(r[2]) for r in sel]
+            if base == "paper-like":
+                ax.plot(xs, [r[5] for r in sel], marker + "-", color="tab:blue", label="dx/L")
+                twin.plot(xs, [r[4] for r in sel], "s--", color="tab:orange", label="theta(0)")
+            else:
+                trapped = [x for x, r in zip(xs, sel, strict=True) if r[3] == "trapped"]
+                ax.scatter(
+                    trapped,
+                    [ax.get_ylim()[0]] * len(trapped),
+                    marker="v",
+                    color="k",
+                    label="trap-prone case trapped",
+                )
+        ax.set_xscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("dx / L (paper-like)")
+        twin.set_ylabel("theta(0)")
+        ax.legend(loc="upper left", fontsize=7)
+        twin.legend(loc="upper right", fontsize=7)
+    fig.suptitle(
+        "Convergence: lateral shift and exit tilt (Be 100, xi 1, K 0); trapping of (10, 0.5, -0.6)"
+    )
+    fig.tight_layout()
+    fig.savefig(out / "convergence.png", dpi=110)
+    print(f"wrote {out / 'convergence.png'}")
 
 
 if __name__ == "__main__":
