@@ -29,8 +29,8 @@ import pandas as pd
 from _common import output_dir, parse_args
 from fiberrs import analysis
 from fiberrs.plotting import plot_obstacles
-from fiberrs.sweep import plot_phase_diagram
-from fiberrs.theory import li2013_C, li2013_c0
+from fiberrs.sweep import SweepResult, plot_phase_diagram
+from fiberrs.theory import li2013_lateral_shift
 
 KS = [-0.6, -0.3, 0.0, 0.3, 0.6]
 BES = [(10.0, 700.0), (100.0, 150.0), (200.0, 150.0), (1000.0, 150.0)]
@@ -56,7 +56,7 @@ def n_beads(xi: float) -> int:
     return int(round(200 * xi / math.pi))
 
 
-def run_grid(quick: bool, out: Path) -> tuple[pd.DataFrame, dict[float, object]]:
+def run_grid(quick: bool, out: Path) -> tuple[pd.DataFrame, dict[float, SweepResult]]:
     xis = [0.5, 1.0, 2.0] if quick else [0.5, 1.0, 2.0, 5.0]
     points = [{"K": K, "xi": xi, "n_beads": n_beads(xi)} for K in KS for xi in xis]
     base = fiberrs.Case(alpha=2.0, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5.0)
@@ -70,7 +70,7 @@ def run_grid(quick: bool, out: Path) -> tuple[pd.DataFrame, dict[float, object]]
             n_frames=int(t_end * 2) + 1,
         )
         results[Be] = res
-        tables.append(res.table.assign(Be=Be))
+        tables.append(res.table)
     return pd.concat(tables, ignore_index=True), results
 
 
@@ -85,7 +85,7 @@ def plot_fig5(table: pd.DataFrame, out: Path) -> None:
     print(f"wrote {out / 'fig5.png'}")
 
 
-def plot_trapped(table: pd.DataFrame, results: dict[float, object], out: Path) -> None:
+def plot_trapped(table: pd.DataFrame, results: dict[float, SweepResult], out: Path) -> None:
     """The paper's four trapped examples (those in the grid): final conformation if trapped here,
     else the last frame in contact."""
     fig, axes = plt.subplots(1, 4, figsize=(16, 4))
@@ -96,7 +96,7 @@ def plot_trapped(table: pd.DataFrame, results: dict[float, object], out: Path) -
             ax.axis("off")
             continue
         row = sel.iloc[0]
-        res = results[Be].load(str(row.run_id))  # type: ignore[attr-defined]
+        res = results[Be].load(str(row.run_id))
         plot_obstacles(res, ax)
         # The final conformation if trapped, else the last frame in contact.
         contact = np.flatnonzero(analysis.contact_mask(res))
@@ -125,8 +125,8 @@ def plot_fig3c(table: pd.DataFrame, out: Path) -> None:
     x = (ok.shift_beta0 / ok.Be).to_numpy()
     x_lo, x_hi = (float(x.min()) / 1.5, float(x.max()) * 1.5) if len(ok) else (1e-3, 0.2)
     for xi, color in colors.items():
-        nf = n_beads(xi)
-        slope = li2013_c0(nf) / (2.0 * li2013_C(li2013_c0(nf)))
+        # Li's shift is linear in beta0 / Be: the slope is its value at beta0 = Be = 1.
+        slope = li2013_lateral_shift(n_beads(xi), 1.0, math.pi / 2 - 1.0)
         xs = np.geomspace(x_lo, x_hi, 2)
         ax.plot(xs, slope * xs, color=color, linewidth=0.8, label=f"Li et al., xi={xi:g}")
         for Be, m in markers.items():
@@ -148,8 +148,10 @@ def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig5")
     table, results = run_grid(args.quick, out)
-    c0 = table.n_beads.map(lambda n: li2013_c0(int(n)))
-    table["li_delta_x"] = c0 * table.shift_beta0 / (2.0 * c0.map(li2013_C) * table.Be)
+    table["li_delta_x"] = [
+        li2013_lateral_shift(n, Be, th) if np.isfinite(th) else np.nan
+        for n, Be, th in zip(table.n_beads, table.Be, table.shift_theta0, strict=True)
+    ]
     table["ratio_to_li"] = table.shift_delta_x.abs() / table.li_delta_x
     cols = [c for c in COLS if c in table]
     table[cols].to_csv(out / "fig5.csv", index=False, float_format="%.6g")

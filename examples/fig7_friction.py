@@ -33,7 +33,8 @@ def run_one(params: tuple[float, float, float]) -> dict:
     contact = np.flatnonzero(analysis.contact_mask(res))
     totals = np.array([analysis.friction_totals(res, int(k)) for k in contact]).reshape(-1, 2)
     signed_k, abs_k = totals[:, 0], totals[:, 1]
-    k_best = int(contact[np.argmax(abs_k)]) if contact.size else -1
+    i_best = int(np.argmax(abs_k)) if contact.size else -1
+    k_best = int(contact[i_best]) if contact.size else -1
     profile = analysis.tangential_repulsion(res, k_best) if k_best >= 0 else np.zeros(n)
     dt = float(res.times[1] - res.times[0])
     return {
@@ -43,7 +44,7 @@ def run_one(params: tuple[float, float, float]) -> dict:
         "outcome": analysis.classify(res),
         # Candidate readings of the paper's "total tangential component" (SPEC A22), all in F^G:
         "abs": float(abs_k.max(initial=0.0)),  # max over contact of sum_i |F_tau,i|
-        "signed": float(signed_k[np.argmax(abs_k)]) if contact.size else 0.0,
+        "signed": float(signed_k[i_best]) if contact.size else 0.0,
         "signed_absmax": float(np.abs(signed_k).max(initial=0.0)),  # max |sum_i F_tau,i|
         "abs_mean": float(abs_k.mean()) if contact.size else 0.0,  # contact-time mean
         "signed_mean": float(abs(signed_k.mean())) if contact.size else 0.0,
