@@ -1,0 +1,136 @@
+"""The exceptions of fiberrs: one base class, :class:`FiberrsError`, and a class per kind of
+failure. Each also derives from the built-in exception it replaced (``ValueError`` for bad
+input, ``RuntimeError`` for a run that could not continue), so ``except ValueError`` clauses
+written before these classes existed keep working.
+
+* :class:`ConfigError` (``ValueError``): a parameter, a case file or a geometry is invalid.
+  ``errors`` holds one structured :class:`ErrorRecord` per problem; ``str(exc)`` shows one
+  ``name: rule, got value`` line per record.
+* :class:`RunFileError` (``ValueError``): a run file cannot be read, resumed or written.
+* :class:`SimulationError` (``RuntimeError``): an integration stopped; ``result`` holds every
+  frame computed before the failure and ``time`` the time reached.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .simulation import Result
+
+__all__ = [
+    "ConfigError",
+    "ErrorRecord",
+    "FiberrsError",
+    "RunFileError",
+    "SimulationError",
+]
+
+
+class FiberrsError(Exception):
+    """Base class of every exception fiberrs raises on purpose."""
+
+
+@dataclass(frozen=True)
+class ErrorRecord:
+    """One problem with one parameter: ``key`` (dotted path, e.g. ``fiber.Be`` or
+    ``fibers[1].radius``; empty when the problem is not one key's), ``rule`` (what is allowed,
+    e.g. ``must be > 0``) and ``value`` (what was given; ``None`` when there is nothing to
+    show)."""
+
+    key: str
+    rule: str
+    value: Any = None
+    has_value: bool = False
+
+    def __str__(self) -> str:
+        head = f"{self.key}: " if self.key else ""
+        tail = f", got {format_value(self.value)}" if self.has_value else ""
+        return f"{head}{self.rule}{tail}"
+
+    def prefixed(self, prefix: str) -> ErrorRecord:
+        """The same record under ``prefix`` (``prefix.key``, or ``prefix[i]`` style keys)."""
+        if not prefix:
+            return self
+        if not self.key:
+            key = prefix
+        elif self.key.startswith("["):
+            key = prefix + self.key
+        else:
+            key = f"{prefix}.{self.key}"
+        return ErrorRecord(key, self.rule, self.value, self.has_value)
+
+
+def record(key: str, rule: str, *value: Any) -> ErrorRecord:
+    """An :class:`ErrorRecord`; pass the offending value as a third argument to show it."""
+    return ErrorRecord(key, rule, value[0] if value else None, bool(value))
+
+
+def format_value(v: Any) -> str:
+    """A short, TOML-like rendering of a value for an error message."""
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, dict):
+        return "a table"
+    shape = getattr(v, "shape", None)
+    if shape is not None and len(shape) > 0:
+        return f"an array of shape {tuple(shape)}"
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+class ConfigError(FiberrsError, ValueError):
+    """Invalid input. ``errors`` holds one :class:`ErrorRecord` per problem (``messages`` the
+    same as text lines); ``source`` names the file, if any."""
+
+    def __init__(
+        self,
+        errors: str | ErrorRecord | Sequence[str | ErrorRecord],
+        source: str | None = None,
+    ) -> None:
+        items = [errors] if isinstance(errors, (str, ErrorRecord)) else list(errors)
+        self.records: list[ErrorRecord] = [
+            e if isinstance(e, ErrorRecord) else ErrorRecord("", e) for e in items
+        ]
+        self.source = source
+        head = f"{source}: " if source else ""
+        super().__init__("\n".join(head + str(r) for r in self.records))
+
+    @property
+    def errors(self) -> list[str]:
+        """One ``key: rule, got value`` line per problem."""
+        return [str(r) for r in self.records]
+
+    def keys(self) -> list[str]:
+        """The keys named by the records, in order."""
+        return [r.key for r in self.records]
+
+    def prefixed(self, prefix: str) -> ConfigError:
+        """The same error with every key under ``prefix``."""
+        return ConfigError([r.prefixed(prefix) for r in self.records], self.source)
+
+    def with_source(self, source: str | None) -> ConfigError:
+        """The same error attributed to ``source`` (a file name)."""
+        return ConfigError(self.records, source)
+
+
+class RunFileError(FiberrsError, ValueError):
+    """A run file that cannot be read, resumed or written."""
+
+
+class SimulationError(FiberrsError, RuntimeError):
+    """A run that could not continue; ``result`` holds every frame computed before the failure
+    and ``time`` the last time reached (units of the scene)."""
+
+    def __init__(self, message: str, result: Result | None = None, time: float | None = None):
+        super().__init__(message)
+        self.result = result
+        if time is None and result is not None and len(result.times):
+            time = float(result.times[-1])
+        self.time = time
