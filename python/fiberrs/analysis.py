@@ -7,8 +7,19 @@ Every public function takes a result object ``res`` (see :class:`ResultLike`) wi
 - ``res.obstacle_positions`` ``(N_O, 3)`` and ``res.obstacle_radii`` ``(N_O,)`` in ``L``;
 - ``res.fiber_radius`` (``a = 1/(2 N_F)`` in ``L``), ``res.v_perp`` (rigid broadside speed in
   ``L/T``), ``res.cutoff_factor`` (``R_c / sigma = 1.1``);
-- ``res.repulsion_forces(k)`` ``(N_F, 3)``: total repulsion on each fiber bead at frame ``k``, in
-  units of the fiber weight ``F^G = W L``.
+- ``res.forces(k)``: the Rust force breakdown at frame ``k`` (``System.forces``): ``repulsion``
+  ``(N_F, 3)`` and ``repulsion_tangential`` ``(N_F,)``, in units of the fiber weight ``F^G = W L``;
+- optionally ``res.fiber_offsets`` (bead ``k`` of fiber ``f`` is row ``fiber_offsets[f] + k``;
+  absent means one fiber), ``res.fiber_radii`` ``(N_F,)`` (bead radii; absent means
+  ``fiber_radius`` for every bead) and ``res.case`` (the :class:`~fiberrs.Case` or
+  :class:`~fiberrs.Scene`, for the rigid speed of fibers after the first).
+
+Several fibers: every per-fiber function takes ``fiber=`` (an index into the result's fibers,
+:func:`fiber_slice`). ``fiber=None`` (the default) means the only fiber of a one-fiber result,
+so one-fiber code is unchanged; for a result with several fibers it raises
+:class:`~fiberrs.errors.ConfigError` naming ``fiber`` and the allowed range (there is no
+meaningful "all fibers" default for a centre of mass, a tilt or a contact time). Only
+:func:`summary` covers every fiber by default: one summary per fiber.
 
 Velocities are in ``L/T``, angles in radians, forces in ``F^G``.
 """
@@ -16,12 +27,15 @@ Velocities are in ``L/T``, angles in radians, forces in ``F^G``.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
+
+from .errors import ConfigError, record
 
 __all__ = [
     "FrictionTotals",
@@ -33,11 +47,13 @@ __all__ = [
     "classify",
     "contact_intervals",
     "contact_mask",
+    "fiber_slice",
     "first_contact_time",
     "friction_totals",
     "leave_frame",
     "leave_time",
     "lateral_shift",
+    "n_fibers",
     "residence_time",
     "sag_and_width",
     "speed",
@@ -62,7 +78,7 @@ class ResultLike(Protocol):
     v_perp: float
     cutoff_factor: float
 
-    def repulsion_forces(self, k: int) -> FloatArray: ...
+    def forces(self, k: int) -> Mapping[str, FloatArray]: ...
 
 
 # ----------------------------------------------------------------------------------------------
@@ -79,13 +95,98 @@ def _times(res: ResultLike) -> FloatArray:
     return t
 
 
-def _positions(res: ResultLike) -> FloatArray:
+def _all_positions(res: ResultLike) -> FloatArray:
     r = np.asarray(res.positions, dtype=float)
     if r.ndim != 3 or r.shape[2] != 3:
         raise ValueError(f"res.positions must have shape (n, N_F, 3), got {r.shape}")
     if r.shape[0] != np.asarray(res.times).shape[0]:
         raise ValueError("res.positions and res.times have different numbers of frames")
     return r
+
+
+def _offsets(res: ResultLike) -> list[int]:
+    """``[0, n_0, n_0 + n_1, ..., N_F]``: where each fiber's beads start in ``res.positions``."""
+    n_beads = int(np.asarray(res.positions).shape[1])
+    raw = getattr(res, "fiber_offsets", None)
+    if raw is None:
+        return [0, n_beads]
+    offsets = [int(x) for x in raw]
+    if (
+        len(offsets) < 2
+        or offsets[0] != 0
+        or offsets[-1] != n_beads
+        or any(b <= a for a, b in zip(offsets[:-1], offsets[1:], strict=True))
+    ):
+        raise ValueError(
+            f"res.fiber_offsets: must increase from 0 to N_F = {n_beads}, got {offsets}"
+        )
+    return offsets
+
+
+def n_fibers(res: ResultLike) -> int:
+    """Number of fibers in ``res`` (1 when it has no ``fiber_offsets``)."""
+    return len(_offsets(res)) - 1
+
+
+def _fiber_index(res: ResultLike, fiber: int | None) -> int:
+    n = n_fibers(res)
+    allowed = f"an integer in [0, {n - 1}]"
+    if fiber is None:
+        if n == 1:
+            return 0
+        raise ConfigError(
+            record("fiber", f"must be given for a result with {n} fibers: {allowed}", fiber)
+        )
+    if isinstance(fiber, bool) or not isinstance(fiber, (int, np.integer)) or not 0 <= fiber < n:
+        raise ConfigError(record("fiber", f"must be {allowed}", fiber))
+    return int(fiber)
+
+
+def fiber_slice(res: ResultLike, fiber: int | None = None) -> slice:
+    """The beads of fiber ``fiber`` along axis 1 of ``res.positions`` (``res.positions[:, s]``).
+
+    ``fiber=None`` is the only fiber of a one-fiber result; with several fibers it must be given
+    (:class:`~fiberrs.errors.ConfigError` otherwise, or for an index outside ``[0, n - 1]``).
+    """
+    k = _fiber_index(res, fiber)
+    offsets = _offsets(res)
+    return slice(offsets[k], offsets[k + 1])
+
+
+def _positions(res: ResultLike, fiber: int | None) -> FloatArray:
+    """``(n, N_k, 3)`` bead positions of one fiber."""
+    return _all_positions(res)[:, fiber_slice(res, fiber)]
+
+
+def _bead_radii(res: ResultLike, fiber: int | None) -> FloatArray:
+    """``(N_k,)`` bead radii of one fiber (``res.fiber_radii``, else ``res.fiber_radius``)."""
+    sl = fiber_slice(res, fiber)
+    radii = getattr(res, "fiber_radii", None)
+    n_beads = int(np.asarray(res.positions).shape[1])
+    if radii is not None and np.asarray(radii).reshape(-1).shape[0] == n_beads:
+        return np.asarray(radii, dtype=float).reshape(-1)[sl]
+    return np.full(sl.stop - sl.start, float(res.fiber_radius))
+
+
+def _v_perp(res: ResultLike, fiber: int | None) -> float:
+    """Rigid broadside settling speed of one fiber (SPEC §6.4): ``res.v_perp`` for the first
+    fiber (that is what it holds), from the scene's fiber otherwise."""
+    k = _fiber_index(res, fiber)
+    if k == 0:
+        return float(res.v_perp)
+    from .rigid import rigid_settling_speed
+
+    scene: Any = getattr(res, "case", None)
+    fibers = getattr(scene, "fibers", None)
+    if fibers is None or len(fibers) != n_fibers(res):
+        raise ValueError(
+            f"res.case: the rigid speed of fiber {k} needs the scene with its fibers, got "
+            f"{type(scene).__name__}"
+        )
+    f = fibers[k]
+    return rigid_settling_speed(
+        f.n_beads, radius=f.radius, viscosity=scene.viscosity, weight=f.weight
+    )
 
 
 def _frame(res: ResultLike, k: int) -> int:
@@ -111,31 +212,34 @@ def _obstacles(res: ResultLike) -> tuple[FloatArray, FloatArray]:
 # ----------------------------------------------------------------------------------------------
 
 
-def center_of_mass(res: ResultLike) -> FloatArray:
-    """Centre of mass ``x_cm``: mean of the fiber bead positions, ``(n, 3)`` in L (SPEC §6.6)."""
-    return _positions(res).mean(axis=1)
+def center_of_mass(res: ResultLike, fiber: int | None = None) -> FloatArray:
+    """Centre of mass ``x_cm``: mean of the fiber's bead positions, ``(n, 3)`` in L (SPEC §6.6)."""
+    return _positions(res, fiber).mean(axis=1)
 
 
-def center_of_mass_velocity(res: ResultLike) -> FloatArray:
-    """``U_cm = d x_cm / dt`` by second-order finite differences, ``(n, 3)`` in ``L/T``.
+def center_of_mass_velocity(res: ResultLike, fiber: int | None = None) -> FloatArray:
+    """``U_cm = d x_cm / dt`` of one fiber by second-order finite differences, ``(n, 3)`` in
+    ``L/T``.
 
     Central differences inside, second-order one-sided at both ends (``numpy.gradient`` with
     ``edge_order=2``, valid on non-uniform time grids). Two frames give a first-order slope.
     """
     t = _times(res)
-    x = center_of_mass(res)
+    x = center_of_mass(res, fiber)
     if t.size < 2:
         raise ValueError("at least two frames are needed to differentiate in time")
     return np.gradient(x, t, axis=0, edge_order=2 if t.size >= 3 else 1)
 
 
-def speed(res: ResultLike) -> FloatArray:
-    """``V = |U_cm|`` (SPEC §6.6, A21), ``(n,)`` in ``L/T``; divide by ``res.v_perp`` for Fig. 2."""
-    return np.linalg.norm(center_of_mass_velocity(res), axis=1)
+def speed(res: ResultLike, fiber: int | None = None) -> FloatArray:
+    """``V = |U_cm|`` of one fiber (SPEC §6.6, A21), ``(n,)`` in ``L/T``; divide by
+    ``res.v_perp`` for Fig. 2."""
+    return np.linalg.norm(center_of_mass_velocity(res, fiber), axis=1)
 
 
 def tilt_from_positions(positions: FloatArray) -> FloatArray:
-    """Midpoint tilt ``theta = arccos |t . y|`` in ``[0, pi/2]`` for shapes ``(..., N_F, 3)``.
+    """Midpoint tilt ``theta = arccos |t . y|`` in ``[0, pi/2]`` for one fiber's beads, shapes
+    ``(..., N_F, 3)``.
 
     SPEC §6.6, A18: for odd ``N_F`` the tangent is ``r_{m+1} - r_{m-1}`` around the middle bead
     ``m = (N_F - 1)/2`` (0-based); for even ``N_F`` it is the middle bond ``r_{N/2} - r_{N/2-1}``.
@@ -155,9 +259,10 @@ def tilt_from_positions(positions: FloatArray) -> FloatArray:
     return np.arccos(cos)
 
 
-def tilt_angle(res: ResultLike) -> FloatArray:
-    """Midpoint tilt ``theta(t)`` from ``-y`` (SPEC §6.6), ``(n,)`` in radians, in ``[0, pi/2]``."""
-    return tilt_from_positions(_positions(res))
+def tilt_angle(res: ResultLike, fiber: int | None = None) -> FloatArray:
+    """Midpoint tilt ``theta(t)`` of one fiber from ``-y`` (SPEC §6.6), ``(n,)`` in radians, in
+    ``[0, pi/2]``, from that fiber's own beads."""
+    return tilt_from_positions(_positions(res, fiber))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -165,32 +270,35 @@ def tilt_angle(res: ResultLike) -> FloatArray:
 # ----------------------------------------------------------------------------------------------
 
 
-def contact_mask(res: ResultLike) -> BoolArray:
-    """Per-frame contact flag ``(n,)``: any fiber-obstacle pair closer than ``R_c``.
+def contact_mask(res: ResultLike, fiber: int | None = None) -> BoolArray:
+    """Per-frame contact flag ``(n,)``: any bead of the fiber closer than ``R_c`` to an obstacle
+    bead.
 
-    ``R_c = cutoff_factor (a + a_O)`` (SPEC §3.1), i.e. exactly the frames where the repulsion on
-    the fiber is non-zero. Uses a k-d tree on the obstacle beads.
+    ``R_c = cutoff_factor (a_i + a_O)`` with the fiber's own bead radius ``a_i`` (SPEC §3.1),
+    i.e. exactly the frames where an obstacle pushes on the fiber. Uses a k-d tree on the
+    obstacle beads, over all frames at once.
     """
-    r = _positions(res)
+    r = _positions(res, fiber)
+    a = _bead_radii(res, fiber)
     obs, rad = _obstacles(res)
     n, nf, _ = r.shape
     if obs.shape[0] == 0:
         return np.zeros(n, dtype=bool)
     cf = float(res.cutoff_factor)
-    a = float(res.fiber_radius)
     tree = cKDTree(obs)
     flat = r.reshape(-1, 3)
-    if np.ptp(rad) == 0.0:
-        rc = cf * (a + float(rad[0]))
+    a_flat = np.tile(a, n)
+    if np.ptp(rad) == 0.0 and np.ptp(a) == 0.0:
+        rc = cf * (float(a[0]) + float(rad[0]))
         d, _ = tree.query(flat, k=1, distance_upper_bound=rc)
         return (d < rc).reshape(n, nf).any(axis=1)
-    reach = cf * (a + float(np.max(rad)))
+    reach = cf * (float(np.max(a)) + float(np.max(rad)))
     hit = np.zeros(flat.shape[0], dtype=bool)
     for i, near in enumerate(tree.query_ball_point(flat, reach)):
         if near:
             idx = np.asarray(near)
             dist = np.linalg.norm(obs[idx] - flat[i], axis=1)
-            hit[i] = bool(np.any(dist < cf * (a + rad[idx])))
+            hit[i] = bool(np.any(dist < cf * (a_flat[i] + rad[idx])))
     return hit.reshape(n, nf).any(axis=1)
 
 
@@ -201,47 +309,51 @@ def _runs(mask: BoolArray) -> list[tuple[int, int]]:
     return [(int(s), int(e) - 1) for s, e in zip(edges[::2], edges[1::2], strict=True)]
 
 
-def contact_intervals(res: ResultLike) -> list[tuple[float, float]]:
-    """``(t_start, t_end)`` (units of ``T``) of each run of consecutive contact frames.
+def contact_intervals(res: ResultLike, fiber: int | None = None) -> list[tuple[float, float]]:
+    """``(t_start, t_end)`` (units of ``T``) of each run of consecutive contact frames of one
+    fiber.
 
     Both ends are frame times of contact frames, so a single-frame contact gives
     ``t_start == t_end``.
     """
     t = _times(res)
-    return [(float(t[s]), float(t[e])) for s, e in _runs(contact_mask(res))]
+    return [(float(t[s]), float(t[e])) for s, e in _runs(contact_mask(res, fiber))]
 
 
-def first_contact_time(res: ResultLike) -> float | None:
-    """Time of the first contact frame (units of ``T``), or ``None`` if never in contact."""
-    idx = np.flatnonzero(contact_mask(res))
+def first_contact_time(res: ResultLike, fiber: int | None = None) -> float | None:
+    """Time of the fiber's first contact frame (units of ``T``), or ``None`` if never in
+    contact."""
+    idx = np.flatnonzero(contact_mask(res, fiber))
     return float(_times(res)[idx[0]]) if idx.size else None
 
 
-def leave_frame(res: ResultLike) -> int | None:
-    """Index of the last contact frame, after which the repulsion vanishes for good (SPEC §6.6).
+def leave_frame(res: ResultLike, fiber: int | None = None) -> int | None:
+    """Index of the fiber's last contact frame, after which the repulsion vanishes for good
+    (SPEC §6.6).
 
     ``None`` if the fiber never touched an obstacle **or** is still in contact at the last frame
     (it has not left; use :func:`contact_mask` to tell the two apart).
     """
-    mask = contact_mask(res)
+    mask = contact_mask(res, fiber)
     idx = np.flatnonzero(mask)
     if idx.size == 0 or idx[-1] == mask.size - 1:
         return None
     return int(idx[-1])
 
 
-def leave_time(res: ResultLike) -> float | None:
+def leave_time(res: ResultLike, fiber: int | None = None) -> float | None:
     """Time (units of ``T``) of :func:`leave_frame` — the paper's ``t = 0`` of §3.A (A19)."""
-    k = leave_frame(res)
+    k = leave_frame(res, fiber)
     return None if k is None else float(_times(res)[k])
 
 
-def residence_time(res: ResultLike) -> float | None:
-    """Time between the first and the last obstacle contact frames (SPEC §6.6, A25), in ``T``.
+def residence_time(res: ResultLike, fiber: int | None = None) -> float | None:
+    """Time between the fiber's first and last obstacle contact frames (SPEC §6.6, A25), in
+    ``T``.
 
     ``None`` if never in contact. For a fiber still in contact at the end this is a lower bound.
     """
-    idx = np.flatnonzero(contact_mask(res))
+    idx = np.flatnonzero(contact_mask(res, fiber))
     if idx.size == 0:
         return None
     t = _times(res)
@@ -291,8 +403,11 @@ def _backward_derivative(t: FloatArray, f: FloatArray, k: int) -> float:
     return float((f[k] - f[k - 1]) / (t[k] - t[k - 1]))
 
 
-def lateral_shift(res: ResultLike, theta_tol: float = 2e-3, tail: bool = True) -> LateralShift:
-    """Lateral shift ``delta x`` between leaving the obstacle and reaching horizontal (SPEC §6.6).
+def lateral_shift(
+    res: ResultLike, theta_tol: float = 2e-3, tail: bool = True, *, fiber: int | None = None
+) -> LateralShift:
+    """Lateral shift ``delta x`` of one fiber between leaving the obstacle and reaching
+    horizontal (SPEC §6.6).
 
     The shift runs from the leave frame (last contact) to the first later frame with
     ``theta > pi/2 - theta_tol``. With ``tail=True`` the remaining drift is added as
@@ -306,14 +421,14 @@ def lateral_shift(res: ResultLike, theta_tol: float = 2e-3, tail: bool = True) -
     tol = float(theta_tol)
     if not math.isfinite(tol) or not 0.0 < tol < math.pi / 2:
         raise ValueError(f"theta_tol={theta_tol!r} must lie in (0, pi/2)")
-    kl = leave_frame(res)
+    kl = leave_frame(res, fiber)
     if kl is None:
-        mask = contact_mask(res)
+        mask = contact_mask(res, fiber)
         what = "never touched an obstacle" if not mask.any() else "is still in contact at the end"
         raise ValueError(f"no lateral shift: the fiber {what} (see classify())")
     t = _times(res)
-    x = center_of_mass(res)[:, 0]
-    th = tilt_angle(res)
+    x = center_of_mass(res, fiber)[:, 0]
+    th = tilt_angle(res, fiber)
     above = np.flatnonzero(th[kl:] > math.pi / 2 - tol)
     converged = bool(above.size)
     ks = kl + int(above[0]) if converged else t.size - 1
@@ -349,14 +464,16 @@ def lateral_shift(res: ResultLike, theta_tol: float = 2e-3, tail: bool = True) -
 def classify(
     res: ResultLike,
     *,
+    fiber: int | None = None,
     speed_tol: float = 1e-3,
     window: float = 5.0,
     min_free_time: float = 1.0,
 ) -> str:
-    """Outcome of a run: ``"glided"``, ``"trapped"``, ``"no_contact"`` or ``"undecided"``.
+    """Outcome of one fiber: ``"glided"``, ``"trapped"``, ``"no_contact"`` or ``"undecided"``.
 
     - ``"trapped"``: every frame of the last ``window`` (units of ``T``, default 5) is in contact
-      and ``|U_cm| < speed_tol * v_perp`` (default ``1e-3``) there (SPEC §6.6).
+      and ``|U_cm| < speed_tol * V_perp`` (default ``1e-3``, ``V_perp`` the fiber's own rigid
+      broadside speed) there (SPEC §6.6).
     - ``"glided"``: the fiber touched an obstacle, left it, and stayed free for at least
       ``min_free_time`` (units of ``T``) until the end of the run.
     - ``"no_contact"``: it never touched an obstacle and at the last frame all its beads are below
@@ -371,20 +488,20 @@ def classify(
     if not math.isfinite(float(min_free_time)) or float(min_free_time) < 0.0:
         raise ValueError(f"min_free_time={min_free_time!r} must be finite and >= 0")
     t = _times(res)
-    mask = contact_mask(res)
+    mask = contact_mask(res, fiber)
     obs, rad = _obstacles(res)
     if not mask.any():
         if obs.shape[0] == 0:
             return "no_contact"
-        fiber_top = float(np.max(_positions(res)[-1, :, 1]))
+        fiber_top = float(np.max(_positions(res, fiber)[-1, :, 1]))
         obstacle_bottom = float(np.min(obs[:, 1] - rad))
         return "no_contact" if fiber_top < obstacle_bottom else "undecided"
     if mask[-1]:
         if t[-1] - t[0] < window or t.size < 3:
             return "undecided"
         sel = t >= t[-1] - window
-        v = speed(res)
-        if mask[sel].all() and float(np.max(v[sel])) < speed_tol * float(res.v_perp):
+        v = speed(res, fiber)
+        if mask[sel].all() and float(np.max(v[sel])) < speed_tol * _v_perp(res, fiber):
             return "trapped"
         return "undecided"
     kl = int(np.flatnonzero(mask)[-1])
@@ -396,30 +513,24 @@ def classify(
 # ----------------------------------------------------------------------------------------------
 
 
-def _unit_tangents(r: FloatArray) -> FloatArray:
-    """``tau_i = (r_{i+1} - r_{i-1}) / |.|``, one-sided at the ends (SPEC §3.3)."""
-    tau = np.empty_like(r)
-    tau[1:-1] = r[2:] - r[:-2]
-    tau[0] = r[1] - r[0]
-    tau[-1] = r[-1] - r[-2]
-    return tau / np.linalg.norm(tau, axis=1, keepdims=True)
+def tangential_repulsion(res: ResultLike, k: int, fiber: int | None = None) -> FloatArray:
+    """Profile ``F^R_i . tau_i / F^G`` along one fiber at frame ``k`` (SPEC §3.3), ``(N_k,)``.
 
-
-def tangential_repulsion(res: ResultLike, k: int) -> FloatArray:
-    """Profile ``F^R_i . tau_i / F^G`` along the fiber at frame ``k`` (SPEC §3.3), ``(N_F,)``.
-
-    ``F^R_i`` is the total repulsion on bead ``i`` (``res.repulsion_forces``, units of ``F^G``);
-    ``tau_i`` is the central-difference unit tangent, one-sided at the ends. The sign follows the
-    bead numbering (positive = towards higher bead index).
+    Read from the Rust force breakdown (``res.forces(k)["repulsion_tangential"]``): ``F^R_i`` is
+    the total repulsion on bead ``i`` (units of ``F^G``) and ``tau_i`` the fiber's own
+    central-difference unit tangent, one-sided at its ends. The sign follows the bead numbering
+    (positive = towards higher bead index).
     """
     kk = _frame(res, k)
-    r = _positions(res)[kk]
-    if r.shape[0] < 2:
-        raise ValueError("the tangent needs at least two fiber beads")
-    f = np.asarray(res.repulsion_forces(kk), dtype=float)
-    if f.shape != r.shape:
-        raise ValueError(f"res.repulsion_forces({kk}) must have shape {r.shape}, got {f.shape}")
-    return np.sum(f * _unit_tangents(r), axis=1)
+    sl = fiber_slice(res, fiber)
+    n_beads = int(np.asarray(res.positions).shape[1])
+    prof = np.asarray(res.forces(kk)["repulsion_tangential"], dtype=float)
+    if prof.shape != (n_beads,):
+        raise ValueError(
+            f"res.forces({kk})['repulsion_tangential'] must have shape ({n_beads},), "
+            f"got {prof.shape}"
+        )
+    return prof[sl]
 
 
 class FrictionTotals(NamedTuple):
@@ -429,9 +540,10 @@ class FrictionTotals(NamedTuple):
     absolute: float
 
 
-def friction_totals(res: ResultLike, k: int) -> FrictionTotals:
-    """Totals of the tangential repulsion at frame ``k`` (SPEC §3.3, A22), units of ``F^G``."""
-    prof = tangential_repulsion(res, k)
+def friction_totals(res: ResultLike, k: int, fiber: int | None = None) -> FrictionTotals:
+    """Totals of one fiber's tangential repulsion at frame ``k`` (SPEC §3.3, A22), units of
+    ``F^G``."""
+    prof = tangential_repulsion(res, k, fiber)
     return FrictionTotals(signed=float(np.sum(prof)), absolute=float(np.sum(np.abs(prof))))
 
 
@@ -447,15 +559,15 @@ class SagWidth(NamedTuple):
     width: float
 
 
-def sag_and_width(res: ResultLike, k: int = -1) -> SagWidth:
-    """Sag and width of the fiber at frame ``k`` (SPEC §8.4), units of ``L``.
+def sag_and_width(res: ResultLike, k: int = -1, fiber: int | None = None) -> SagWidth:
+    """Sag and width of one fiber at frame ``k`` (SPEC §8.4), units of ``L``.
 
     ``sag = (y_1 + y_{N_F})/2 - y_mid`` (positive for a U with the ends up), with ``y_mid`` the
     middle bead (odd ``N_F``) or the mean of the two middle beads (even ``N_F``);
     ``width = |x_{N_F} - x_1|`` between bead centres (rigid value ``(N_F - 1)/N_F``). The absolute
     value makes the width independent of the bead numbering direction.
     """
-    r = _positions(res)[_frame(res, k)]
+    r = _positions(res, fiber)[_frame(res, k)]
     n = r.shape[0]
     y = r[:, 1]
     y_mid = y[(n - 1) // 2] if n % 2 else 0.5 * (y[n // 2 - 1] + y[n // 2])
@@ -479,33 +591,64 @@ def _clean(v: Any) -> Any:
 def summary(
     res: ResultLike,
     *,
+    fiber: int | None = None,
     theta_tol: float = 2e-3,
     speed_tol: float = 1e-3,
     window: float = 5.0,
     min_free_time: float = 1.0,
     friction: bool = True,
-) -> dict[str, Any]:
+) -> dict[str, Any] | list[dict[str, Any]]:
     """JSON-serialisable scalars of a run (floats, ints, bools, str or ``None``).
+
+    One fiber (or ``fiber=k``): one dict. Several fibers and ``fiber=None``: a list with one
+    dict per fiber, in fiber order, each with a ``fiber`` key (its index) first.
 
     Keys: ``outcome`` (:func:`classify`), frame count and final time, first contact, leave and
     residence times, the :class:`LateralShift` fields prefixed ``shift_`` (``None`` when no
     shift is defined; ``shift_delta_x = 0`` for a trapped fiber, SPEC §6.6), speed ratios
-    ``V/V_perp`` (initial, final, min, max), final centre of mass and tilt, final sag and width,
-    and with ``friction=True`` the contact frame with the largest ``sum |F^R_tau|/F^G``.
+    ``V/V_perp`` (initial, final, min, max; the fiber's own ``V_perp``), final centre of mass
+    and tilt, final sag and width, and with ``friction=True`` the contact frame with the
+    largest ``sum |F^R_tau|/F^G``.
     """
+    options = {
+        "theta_tol": theta_tol,
+        "speed_tol": speed_tol,
+        "window": window,
+        "min_free_time": min_free_time,
+        "friction": friction,
+    }
+    n = n_fibers(res)
+    if fiber is not None or n == 1:
+        return _fiber_summary(res, fiber, **options)
+    return [{"fiber": k, **_fiber_summary(res, k, **options)} for k in range(n)]
+
+
+def _fiber_summary(
+    res: ResultLike,
+    fiber: int | None,
+    *,
+    theta_tol: float,
+    speed_tol: float,
+    window: float,
+    min_free_time: float,
+    friction: bool,
+) -> dict[str, Any]:
+    """The :func:`summary` of one fiber."""
     t = _times(res)
-    outcome = classify(res, speed_tol=speed_tol, window=window, min_free_time=min_free_time)
+    outcome = classify(
+        res, fiber=fiber, speed_tol=speed_tol, window=window, min_free_time=min_free_time
+    )
     out: dict[str, Any] = {
         "outcome": outcome,
         "n_frames": int(t.size),
         "t_end": float(t[-1]),
-        "first_contact_time": first_contact_time(res),
-        "leave_time": leave_time(res),
-        "residence_time": residence_time(res),
+        "first_contact_time": first_contact_time(res, fiber),
+        "leave_time": leave_time(res, fiber),
+        "residence_time": residence_time(res, fiber),
     }
     shift_keys = [f"shift_{k}" for k in LateralShift.__dataclass_fields__]
     try:
-        shift = lateral_shift(res, theta_tol=theta_tol)
+        shift = lateral_shift(res, theta_tol=theta_tol, fiber=fiber)
         out.update({f"shift_{k}": _clean(v) for k, v in asdict(shift).items()})
     except ValueError:
         out.update(dict.fromkeys(shift_keys))
@@ -513,26 +656,26 @@ def summary(
             out["shift_delta_x"] = 0.0
             out["shift_abs"] = 0.0
     if t.size >= 2:
-        ratio = speed(res) / float(res.v_perp)
+        ratio = speed(res, fiber) / _v_perp(res, fiber)
         out.update(
             speed_ratio_initial=float(ratio[0]),
             speed_ratio_final=float(ratio[-1]),
             speed_ratio_min=float(np.min(ratio)),
             speed_ratio_max=float(np.max(ratio)),
         )
-    xcm = center_of_mass(res)[-1]
-    sw = sag_and_width(res, -1)
+    xcm = center_of_mass(res, fiber)[-1]
+    sw = sag_and_width(res, -1, fiber)
     out.update(
         x_cm_final=float(xcm[0]),
         y_cm_final=float(xcm[1]),
-        tilt_final=float(tilt_angle(res)[-1]),
+        tilt_final=float(tilt_angle(res, fiber)[-1]),
         sag_final=sw.sag,
         width_final=sw.width,
     )
     if friction:
         best: tuple[float, float, float] | None = None
-        for k in np.flatnonzero(contact_mask(res)):
-            tot = friction_totals(res, int(k))
+        for k in np.flatnonzero(contact_mask(res, fiber)):
+            tot = friction_totals(res, int(k), fiber)
             if best is None or tot.absolute > best[1]:
                 best = (tot.signed, tot.absolute, float(t[k]))
         out.update(

@@ -5,19 +5,25 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
+from fiberrs import _core
 from fiberrs.analysis import (
     center_of_mass,
     center_of_mass_velocity,
     classify,
     contact_intervals,
     contact_mask,
+    fiber_slice,
+    first_contact_time,
     friction_totals,
     lateral_shift,
     leave_frame,
     leave_time,
+    n_fibers,
     residence_time,
     sag_and_width,
     speed,
@@ -26,6 +32,7 @@ from fiberrs.analysis import (
     tilt_angle,
     tilt_from_positions,
 )
+from fiberrs.errors import ConfigError
 from fiberrs.theory import li2013_C, li2013_c0, li2013_lateral_shift, li2013_trajectory
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -64,15 +71,31 @@ class FakeResult:
     fiber_radius: float
     v_perp: float = 0.36
     cutoff_factor: float = 1.1
+    fiber_offsets: list[int] | None = None  # None: one fiber
+    fiber_radii: np.ndarray | None = None  # per bead; None: fiber_radius everywhere
+    case: Any = None  # the scene's fibers, for the rigid speed of fibers after the first
 
-    def repulsion_forces(self, k: int) -> np.ndarray:
-        return reference_repulsion(
-            self.positions[k],
-            self.fiber_radius,
-            self.obstacle_positions,
-            self.obstacle_radii,
-            self.cutoff_factor,
+    def forces(self, k: int) -> dict[str, np.ndarray]:
+        """The Rust force breakdown (fiber-obstacle repulsion only, ``F_R`` in ``F^G``), as
+        ``fiberrs.Result.forces`` gives it."""
+        n = self.positions.shape[1]
+        offsets = self.fiber_offsets or [0, n]
+        sizes = np.diff(offsets).tolist()
+        radii = self.fiber_radii if self.fiber_radii is not None else np.full(n, self.fiber_radius)
+        obs = np.asarray(self.obstacle_positions, dtype=float).reshape(-1, 3)
+        system = _core.System(
+            fiber_n_beads=sizes,
+            fiber_radius=[float(radii[o]) for o in offsets[:-1]],
+            bending_modulus=[1.0] * len(sizes),
+            stretching_modulus=[1.0] * len(sizes),
+            bead_force=[[0.0, -1.0 / m, 0.0] for m in sizes],
+            obstacle_positions=obs if obs.shape[0] else None,
+            obstacle_radii=self.obstacle_radii if obs.shape[0] else None,
+            repulsion_strength=F_R,
+            cutoff_factor=self.cutoff_factor,
+            fiber_fiber=False,
         )
+        return dict(system.forces(self.positions[k]))
 
 
 def rod(center: np.ndarray, theta: float, n: int) -> np.ndarray:
@@ -175,7 +198,13 @@ def test_contact_mask_matches_brute_force(seed: int, equal: bool) -> None:
     d = np.linalg.norm(pos[:, :, None, :] - obs[None, None, :, :], axis=3)
     brute = (d < 1.1 * (a + rad)[None, None, :]).any(axis=(1, 2))
     np.testing.assert_array_equal(contact_mask(res), brute)
-    forces = np.array([np.abs(res.repulsion_forces(k)).sum() > 0 for k in range(n_frames)])
+    rust = [res.forces(k)["repulsion"] for k in range(n_frames)]
+    for k in range(n_frames):  # the Rust repulsion is the SPEC §3.1 law
+        ref = reference_repulsion(pos[k], a, obs, rad)
+        np.testing.assert_allclose(
+            rust[k], ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max(initial=1)
+        )
+    forces = np.array([np.abs(f).sum() > 0 for f in rust])
     np.testing.assert_array_equal(contact_mask(res), forces)
 
 
@@ -383,3 +412,89 @@ def test_summary_json() -> None:
     assert s["speed_ratio_max"] > s["speed_ratio_min"] >= 0.0
     for v in s.values():
         assert v is None or isinstance(v, (str, bool, int, float))
+
+
+# ---------------------------------------------------------------------------------------------
+# Several fibers
+# ---------------------------------------------------------------------------------------------
+
+
+def _two_rods() -> FakeResult:
+    """Fiber 0: 11 horizontal beads (a = 1/22) resting on an obstacle bead; fiber 1: 8 beads
+    (a = 1/16) tilted by 0.3 rad, 3 L to the right and 2 L below, falling at 0.1 L/T."""
+    t = np.linspace(0.0, 1.0, 11)
+    a0, a1 = 1 / 22, 1 / 16
+    r0 = rod(np.zeros(3), math.pi / 2, 11)
+    frames = [np.vstack([r0, rod(np.array([3.0, -2.0 - 0.1 * tk, 0.0]), 0.3, 8)]) for tk in t]
+    ao = 0.05
+    obs = np.array([[0.0, -1.05 * (a0 + ao), 0.0]])
+    radii = np.concatenate([np.full(11, a0), np.full(8, a1)])
+    res = FakeResult(
+        t, np.stack(frames), obs, np.array([ao]), a0, fiber_offsets=[0, 11, 19], fiber_radii=radii
+    )
+    fibers = [
+        SimpleNamespace(n_beads=11, radius=a0, weight=1.0),
+        SimpleNamespace(n_beads=8, radius=a1, weight=1.0),
+    ]
+    res.case = SimpleNamespace(fibers=fibers, viscosity=1.0)
+    return res
+
+
+def test_each_fiber_from_its_own_beads() -> None:
+    res = _two_rods()
+    assert n_fibers(res) == 2
+    assert fiber_slice(res, 0) == slice(0, 11) and fiber_slice(res, 1) == slice(11, 19)
+    np.testing.assert_allclose(center_of_mass(res, 0), 0.0, atol=1e-15)
+    np.testing.assert_allclose(center_of_mass(res, 1)[:, 0], 3.0, atol=1e-15)
+    np.testing.assert_allclose(center_of_mass_velocity(res, 1), [[0.0, -0.1, 0.0]] * 11, atol=1e-12)
+    # the tilt of each fiber uses its own middle beads (not the middle of the concatenation)
+    np.testing.assert_allclose(tilt_angle(res, 0), math.pi / 2, atol=1e-12)
+    np.testing.assert_allclose(tilt_angle(res, 1), 0.3, atol=1e-12)
+    assert sag_and_width(res, 0, fiber=1).width == pytest.approx(7 / 8 * math.sin(0.3), rel=1e-12)
+    assert contact_mask(res, 0).all() and not contact_mask(res, 1).any()
+    assert first_contact_time(res, fiber=1) is None and residence_time(res, fiber=0) == 1.0
+    # the obstacle bead is straight below fiber 0's middle bead: no tangential push on it
+    np.testing.assert_allclose(tangential_repulsion(res, 0, fiber=0), 0.0, atol=1e-12)
+    np.testing.assert_array_equal(tangential_repulsion(res, 0, fiber=1), np.zeros(8))
+    with pytest.raises(ConfigError, match=r"fiber: must be given .* \[0, 1\]"):
+        center_of_mass(res)
+    with pytest.raises(ConfigError, match=r"fiber: must be an integer in \[0, 1\], got 2"):
+        tilt_angle(res, 2)
+    with pytest.raises(ConfigError, match="fiber: must be an integer"):
+        classify(res, fiber=True)  # type: ignore[arg-type]
+
+
+def test_contact_uses_each_fibers_radius() -> None:
+    """A bead at distance d from an obstacle bead of radius a_O touches it exactly when
+    d < 1.1 (a + a_O) with its own fiber's bead radius a."""
+    a_small, a_big, ao = 0.02, 0.05, 0.05
+    d = 1.1 * (0.5 * (a_small + a_big) + ao)  # between the two fibers' cutoffs
+    f0 = rod(np.array([-1.0, d, 0.0]), math.pi / 2, 5)
+    f1 = f0 + [2.0, 0.0, 0.0]
+    obs = np.array([[f0[2, 0], 0.0, 0.0], [f1[2, 0], 0.0, 0.0]])
+    radii = np.concatenate([np.full(5, a_small), np.full(5, a_big)])
+    res = FakeResult(
+        np.array([0.0]), np.vstack([f0, f1])[None], obs, np.full(2, ao), a_small,
+        fiber_offsets=[0, 5, 10], fiber_radii=radii,
+    )  # fmt: skip
+    assert not contact_mask(res, 0)[0] and contact_mask(res, 1)[0]
+    assert contact_mask(res, 1).tolist() == [
+        bool(np.any(np.linalg.norm(f1 - obs[1], axis=1) < 1.1 * (a_big + ao)))
+    ]
+
+
+def test_summary_one_per_fiber() -> None:
+    from fiberrs.rigid import rigid_settling_speed
+
+    res = _two_rods()
+    s = summary(res, window=0.5)
+    assert isinstance(s, list) and [x["fiber"] for x in s] == [0, 1]
+    json.dumps(s)
+    assert s[0] == {"fiber": 0, **summary(res, fiber=0, window=0.5)}
+    assert s[0]["outcome"] == "trapped" and s[1]["outcome"] == "no_contact"
+    assert s[1]["tilt_final"] == pytest.approx(0.3) and s[1]["x_cm_final"] == pytest.approx(3.0)
+    # fiber 1's speed ratio uses its own rigid speed (8 beads of radius 1/16)
+    v1 = rigid_settling_speed(8, radius=1 / 16)
+    assert s[1]["speed_ratio_final"] == pytest.approx(0.1 / v1, rel=1e-9)
+    one = li_result(t_end=1.0)
+    assert isinstance(summary(one), dict) and "fiber" not in summary(one)
