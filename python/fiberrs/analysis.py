@@ -48,6 +48,7 @@ __all__ = [
     "contact_intervals",
     "contact_mask",
     "fiber_slice",
+    "fiber_v_perp",
     "first_contact_time",
     "friction_totals",
     "leave_frame",
@@ -168,9 +169,10 @@ def _bead_radii(res: ResultLike, fiber: int | None) -> FloatArray:
     return np.full(sl.stop - sl.start, float(res.fiber_radius))
 
 
-def _v_perp(res: ResultLike, fiber: int | None) -> float:
-    """Rigid broadside settling speed of one fiber (SPEC §6.4): ``res.v_perp`` for the first
-    fiber (that is what it holds), from the scene's fiber otherwise."""
+def fiber_v_perp(res: ResultLike, fiber: int | None = None) -> float:
+    """``V_perp`` of one fiber: the rigid broadside settling speed of a straight rod of its beads
+    (SPEC §6.4), in ``L/T`` for a Case. ``res.v_perp`` for the first fiber (that is what it
+    holds); for another, computed from the scene's fiber (``res.case.fibers[k]``)."""
     k = _fiber_index(res, fiber)
     if k == 0:
         return float(res.v_perp)
@@ -501,7 +503,7 @@ def classify(
             return "undecided"
         sel = t >= t[-1] - window
         v = speed(res, fiber)
-        if mask[sel].all() and float(np.max(v[sel])) < speed_tol * _v_perp(res, fiber):
+        if mask[sel].all() and float(np.max(v[sel])) < speed_tol * fiber_v_perp(res, fiber):
             return "trapped"
         return "undecided"
     kl = int(np.flatnonzero(mask)[-1])
@@ -656,7 +658,7 @@ def _fiber_summary(
             out["shift_delta_x"] = 0.0
             out["shift_abs"] = 0.0
     if t.size >= 2:
-        ratio = speed(res, fiber) / _v_perp(res, fiber)
+        ratio = speed(res, fiber) / fiber_v_perp(res, fiber)
         out.update(
             speed_ratio_initial=float(ratio[0]),
             speed_ratio_final=float(ratio[-1]),

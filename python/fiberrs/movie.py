@@ -105,14 +105,15 @@ def make_movie(
     ``res`` is a :class:`~fiberrs.Result` or a run file. ``output`` ending in ``.gif`` uses
     Pillow; anything else (``.mp4``) uses ffmpeg, or falls back to ``output.with_suffix('.gif')``
     when ffmpeg is missing. At most ``max_frames`` frames (evenly subsampled) at ``fps``; beads
-    are drawn to scale; ``trail`` draws the centre-of-mass path so far; ``figsize`` (inches)
-    defaults to the aspect ratio of the region the fibers visit.
+    are drawn to scale, each fiber in its own colour (:data:`fiberrs.plotting.FIBER_COLORS`);
+    ``trail`` draws each fiber's centre-of-mass path so far; ``figsize`` (inches) defaults to the
+    aspect ratio of the region the fibers visit.
     """
     from matplotlib import animation
     from matplotlib.collections import EllipseCollection
 
-    from .analysis import center_of_mass
-    from .plotting import plot_obstacles
+    from .analysis import center_of_mass, fiber_slice, n_fibers
+    from .plotting import FIBER_COLORS, plot_obstacles
 
     if not isinstance(res, (str, Path)):
         result = res
@@ -144,7 +145,12 @@ def make_movie(
     t = np.asarray(result.times, dtype=float)
     r = np.asarray(result.positions, dtype=float)
     idx = np.unique(np.round(np.linspace(0, t.size - 1, min(int(max_frames), t.size))).astype(int))
-    com = center_of_mass(result)
+    fibers: list[int | None] = [None] if n_fibers(result) == 1 else list(range(n_fibers(result)))
+    colors = [FIBER_COLORS[i % len(FIBER_COLORS)] for i in range(len(fibers))]
+    coms = [center_of_mass(result, f) for f in fibers]
+    bead_color = np.empty(r.shape[1], dtype=object)
+    for f, c in zip(fibers, colors, strict=True):
+        bead_color[fiber_slice(result, f)] = c
     radii = np.asarray(result.fiber_radii, dtype=float).reshape(-1)
     if radii.size != r.shape[1]:
         radii = np.full(r.shape[1], float(result.fiber_radius))
@@ -174,12 +180,12 @@ def make_movie(
         units="xy",
         offsets=r[0, :, :2],
         offset_transform=ax.transData,
-        facecolor="tab:blue",
-        edgecolor="navy",
+        facecolor=list(bead_color),
+        edgecolor="black",
         linewidth=0.3,
     )
     ax.add_collection(beads)
-    (path_line,) = ax.plot([], [], color="tab:gray", linewidth=0.8, linestyle="--")
+    trails = [ax.plot([], [], color=c, linewidth=0.8, linestyle="--")[0] for c in colors]
     label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", ha="left")
     ax.set_title(_title(result), fontsize=9)
     fig.tight_layout()
@@ -188,7 +194,8 @@ def make_movie(
         for k in idx:
             beads.set_offsets(r[k, :, :2])
             if trail:
-                path_line.set_data(com[: k + 1, 0], com[: k + 1, 1])
+                for line, com in zip(trails, coms, strict=True):
+                    line.set_data(com[: k + 1, 0], com[: k + 1, 1])
             label.set_text(f"t = {t[k]:.2f}{unit}")
             writer.grab_frame()
     return out

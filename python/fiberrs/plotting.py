@@ -5,19 +5,31 @@ canvas (no pyplot, no GUI, safe on headless machines) and its axes used. Functio
 of artists they added (the figure is ``artists[0].axes.figure`` or ``ax.figure``); nothing calls
 ``show()``. Matplotlib is imported lazily, so importing this module does not require it.
 
-Axes units: lengths in ``L``, time in ``T = L eta / W``, speed in ``V_perp`` (``res.v_perp``),
-angles in radians. Text uses plain strings (no LaTeX).
+Axes units: lengths in ``L``, time in ``T = L eta / W``, speed in ``V_perp`` (each fiber's own
+rigid broadside speed), angles in radians. Text uses plain strings (no LaTeX).
+
+A result with several fibers is drawn one fiber at a time: each fiber is its own line (its own
+polyline per frame in a chronophotography), labelled ``fiber k`` in a legend.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .analysis import ResultLike, center_of_mass, contact_intervals, speed, tilt_angle
+from .analysis import (
+    ResultLike,
+    center_of_mass,
+    contact_intervals,
+    fiber_slice,
+    fiber_v_perp,
+    n_fibers,
+    speed,
+    tilt_angle,
+)
 from .geometry import Obstacle
 
 if TYPE_CHECKING:
@@ -42,6 +54,46 @@ def _axes(ax: Axes | None, figsize: tuple[float, float] = (6.0, 5.0)) -> Axes:
     fig = Figure(figsize=figsize)
     FigureCanvasAgg(fig)
     return fig.add_subplot(1, 1, 1)
+
+
+#: Line colours of fibers 0, 1, ... in a result with several fibers (matplotlib's tab10).
+FIBER_COLORS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:gray",
+    "tab:olive",
+    "tab:cyan",
+)
+
+
+def _fibers(
+    res: ResultLike, color: str | Sequence[str] | None, label: str | None
+) -> list[tuple[int | None, str, str | None]]:
+    """``(fiber, colour, label)`` per fiber: ``fiber`` is ``None`` for a one-fiber result (the
+    analysis default); ``color`` is one colour (one fiber) or one per fiber; several fibers are
+    labelled ``fiber k`` (after ``label``, if given)."""
+    n = n_fibers(res)
+    if n == 1:
+        c = color if isinstance(color, str) else (color[0] if color else FIBER_COLORS[0])
+        return [(None, c, label)]
+    if isinstance(color, str) or color is None:
+        colors = [FIBER_COLORS[k % len(FIBER_COLORS)] for k in range(n)]
+    elif len(color) != n:
+        raise ValueError(f"color: must be one colour or {n} (one per fiber), got {len(color)}")
+    else:
+        colors = list(color)
+    prefix = f"{label}, " if label else ""
+    return [(k, colors[k], f"{prefix}fiber {k}") for k in range(n)]
+
+
+def _legend(res: ResultLike, ax: Axes, artists: list[Artist]) -> None:
+    """A legend naming the fibers, when there are several."""
+    if n_fibers(res) > 1:
+        artists.append(ax.legend(fontsize="small"))
 
 
 def _obstacle_data(
@@ -127,20 +179,24 @@ def plot_trajectory(
     ax: Axes | None = None,
     *,
     obstacles: Any = None,
-    color: str = "tab:blue",
+    color: str | Sequence[str] | None = None,
     label: str | None = None,
 ) -> list[Artist]:
-    """Centre-of-mass trajectory ``(x_cm, y_cm)`` in ``L`` with the obstacle(s), equal aspect.
+    """Centre-of-mass trajectory ``(x_cm, y_cm)`` in ``L`` of each fiber with the obstacle(s),
+    equal aspect; a circle marks the start, a square the end.
 
-    ``obstacles`` (an Obstacle or a list) overrides the beads stored in ``res``.
+    ``obstacles`` (an Obstacle or a list) overrides the beads stored in ``res``. ``color``: one
+    colour (default ``tab:blue``), or one per fiber.
     """
     ax = _axes(ax)
     artists = plot_obstacles(res if obstacles is None else obstacles, ax)
-    xcm = center_of_mass(res)
-    (line,) = ax.plot(xcm[:, 0], xcm[:, 1], color=color, linewidth=1.2, label=label)
-    start = ax.scatter(xcm[:1, 0], xcm[:1, 1], color=color, marker="o", s=18, zorder=3)
-    end = ax.scatter(xcm[-1:, 0], xcm[-1:, 1], color=color, marker="s", s=18, zorder=3)
-    artists += [line, start, end]
+    for fiber, c, lab in _fibers(res, color, label):
+        xcm = center_of_mass(res, fiber)
+        (line,) = ax.plot(xcm[:, 0], xcm[:, 1], color=c, linewidth=1.2, label=lab)
+        start = ax.scatter(xcm[:1, 0], xcm[:1, 1], color=c, marker="o", s=18, zorder=3)
+        end = ax.scatter(xcm[-1:, 0], xcm[-1:, 1], color=c, marker="s", s=18, zorder=3)
+        artists += [line, start, end]
+    _legend(res, ax, artists)
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.set_xlabel("x / L")
@@ -172,7 +228,9 @@ def plot_chronophotography(
     """Fiber shapes at regular times coloured by ``t / T``, over the obstacle, equal aspect.
 
     ``n_shapes`` frames equally spaced in frame index (or every ``every``-th frame) are drawn as
-    centre lines; a colour bar labelled ``t / T`` is added when ``colorbar`` is true.
+    centre lines, one polyline per fiber and frame (one ``LineCollection`` per fiber; with
+    several fibers each has its own line style, named in a legend); a colour bar labelled
+    ``t / T`` is added when ``colorbar`` is true.
     """
     from matplotlib.collections import LineCollection
 
@@ -181,12 +239,23 @@ def plot_chronophotography(
     t = np.asarray(res.times, dtype=float)
     r = np.asarray(res.positions, dtype=float)
     idx = _frames(t.size, n_shapes, every)
-    segs = [r[k, :, :2] for k in idx]
-    lc = LineCollection(segs, cmap=cmap, linewidths=1.5)
-    lc.set_array(t[idx])
-    lc.set_clim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
-    ax.add_collection(lc)
-    artists.append(lc)
+    styles = ("solid", "dashed", "dotted", "dashdot")
+    collections = []
+    for i, (fiber, _, lab) in enumerate(_fibers(res, None, None)):
+        sl = fiber_slice(res, fiber)
+        lc = LineCollection(
+            [r[k, sl, :2] for k in idx],
+            cmap=cmap,
+            linewidths=1.5,
+            linestyles=styles[i % len(styles)],
+            label=lab,
+        )
+        lc.set_array(t[idx])
+        lc.set_clim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
+        ax.add_collection(lc)
+        collections.append(lc)
+    artists += collections
+    _legend(res, ax, artists)
     pts = r[idx, :, :2].reshape(-1, 2)
     ax.update_datalim(pts)
     ax.set_aspect("equal", adjustable="datalim")
@@ -194,17 +263,45 @@ def plot_chronophotography(
     ax.set_xlabel("x / L")
     ax.set_ylabel("y / L")
     if colorbar:
-        cb = ax.figure.colorbar(lc, ax=ax)
+        cb = ax.figure.colorbar(collections[0], ax=ax)
         cb.set_label("t / T")
         artists.append(cb.ax)
     return artists
 
 
-def _shade_contacts(res: ResultLike, ax: Axes) -> list[Artist]:
+def _shade_contacts(
+    res: ResultLike, ax: Axes, fiber: int | None = None, color: str = "tab:red"
+) -> list[Artist]:
+    """Shade the time intervals in which the fiber touches an obstacle."""
     out: list[Artist] = []
-    for t0, t1 in contact_intervals(res):
-        out.append(ax.axvspan(t0, t1, color="tab:red", alpha=0.12, linewidth=0))
+    for t0, t1 in contact_intervals(res, fiber):
+        out.append(ax.axvspan(t0, t1, color=color, alpha=0.12, linewidth=0))
     return out
+
+
+def _time_series(
+    res: ResultLike,
+    ax: Axes,
+    values: Any,
+    shade_contact: bool,
+    color: str | Sequence[str] | None,
+    label: str | None,
+) -> list[Artist]:
+    """One line ``values(res, fiber)`` against ``t`` per fiber, with its contact intervals
+    shaded (red for one fiber, the fiber's colour for several) and a legend for several."""
+    t = np.asarray(res.times, dtype=float)
+    several = n_fibers(res) > 1
+    artists: list[Artist] = []
+    lines: list[Artist] = []
+    for fiber, c, lab in _fibers(res, color, label):
+        if shade_contact:
+            artists += _shade_contacts(res, ax, fiber, c if several else "tab:red")
+        kw = {"color": c} if several or color is not None else {}
+        (line,) = ax.plot(t, values(res, fiber), label=lab, **kw)
+        lines.append(line)
+    artists += lines
+    _legend(res, ax, artists)
+    return artists
 
 
 def plot_velocity(
@@ -213,17 +310,21 @@ def plot_velocity(
     *,
     shade_contact: bool = True,
     label: str | None = None,
+    color: str | Sequence[str] | None = None,
 ) -> list[Artist]:
-    """Centre-of-mass speed ``V / V_perp`` against ``t / T`` (SPEC §6.6, Fig. 2c-d).
+    """Centre-of-mass speed ``V / V_perp`` against ``t / T`` (SPEC §6.6, Fig. 2c-d), one line
+    per fiber, each divided by its own rigid broadside speed ``V_perp``.
 
     Frames in contact with an obstacle are shaded when ``shade_contact`` is true.
     """
     ax = _axes(ax, (6.0, 4.0))
-    t = np.asarray(res.times, dtype=float)
-    artists = _shade_contacts(res, ax) if shade_contact else []
-    (line,) = ax.plot(t, speed(res) / float(res.v_perp), label=label)
+
+    def ratio(r: ResultLike, fiber: int | None) -> Any:
+        return speed(r, fiber) / fiber_v_perp(r, fiber)
+
+    artists = _time_series(res, ax, ratio, shade_contact, color, label)
     ref = ax.axhline(1.0, color="gray", linewidth=0.6, linestyle="--")
-    artists += [line, ref]
+    artists.append(ref)
     ax.set_xlabel("t / T")
     ax.set_ylabel("V / V⊥")
     return artists
@@ -235,14 +336,14 @@ def plot_tilt(
     *,
     shade_contact: bool = True,
     label: str | None = None,
+    color: str | Sequence[str] | None = None,
 ) -> list[Artist]:
-    """Midpoint tilt ``theta`` (rad, from ``-y``; ``pi/2`` = horizontal) against ``t / T``."""
+    """Midpoint tilt ``theta`` (rad, from ``-y``; ``pi/2`` = horizontal) against ``t / T``, one
+    line per fiber, each from its own beads."""
     ax = _axes(ax, (6.0, 4.0))
-    t = np.asarray(res.times, dtype=float)
-    artists = _shade_contacts(res, ax) if shade_contact else []
-    (line,) = ax.plot(t, tilt_angle(res), label=label)
+    artists = _time_series(res, ax, tilt_angle, shade_contact, color, label)
     ref = ax.axhline(np.pi / 2, color="gray", linewidth=0.6, linestyle="--")
-    artists += [line, ref]
+    artists.append(ref)
     ax.set_xlabel("t / T")
     ax.set_ylabel("θ (rad)")
     return artists

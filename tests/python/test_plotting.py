@@ -9,6 +9,8 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -37,9 +39,14 @@ class FakeResult:
     fiber_radius: float
     v_perp: float = 0.36
     cutoff_factor: float = 1.1
+    fiber_offsets: list[int] | None = None  # None: one fiber
+    fiber_radii: np.ndarray | None = None
+    case: Any = None
+    status: str = "completed"
 
-    def repulsion_forces(self, k: int) -> np.ndarray:
-        return np.zeros_like(self.positions[k])
+    @property
+    def n_frames(self) -> int:
+        return int(self.times.shape[0])
 
 
 @pytest.fixture(scope="module")
@@ -142,3 +149,84 @@ def test_no_pyplot_figure_created(result: FakeResult) -> None:
         "matplotlib.pyplot" not in sys.modules
         or not __import__("matplotlib.pyplot").pyplot.get_fignums()
     )
+
+
+@pytest.fixture(scope="module")
+def two_fibers(result: FakeResult) -> FakeResult:
+    """The gliding rod of ``result`` and a 12-bead rod (a = 1/24) falling 2 L to its left."""
+    m, a1 = 12, 1 / 24
+    s1 = (np.arange(m) - (m - 1) / 2) / m
+    t = result.times
+    other = np.stack([np.column_stack([s1 - 2.0, -0.3 * (tk - t[0]) + 0 * s1, 0 * s1]) for tk in t])
+    pos = np.concatenate([result.positions, other], axis=1)
+    radii = np.concatenate([np.full(N, A), np.full(m, a1)])
+    fibers = [SimpleNamespace(n_beads=N, radius=A, weight=1.0)]
+    fibers.append(SimpleNamespace(n_beads=m, radius=a1, weight=1.0))
+    return FakeResult(
+        t, pos, result.obstacle_positions, result.obstacle_radii, A,
+        fiber_offsets=[0, N, N + m], fiber_radii=radii,
+        case=SimpleNamespace(fibers=fibers, viscosity=1.0),
+    )  # fmt: skip
+
+
+def _lines(artists: list) -> list:
+    return [a for a in artists if hasattr(a, "get_xdata") and len(a.get_xdata()) > 2]
+
+
+def _legend_texts(ax: Any) -> list[str]:
+    legend = ax.get_legend()
+    assert legend is not None, "several fibers need a legend"
+    return [t.get_text() for t in legend.get_texts()]
+
+
+def test_several_fibers_each_its_own_line(two_fibers: FakeResult, tmp_path: Path) -> None:
+    from fiberrs.rigid import rigid_settling_speed
+
+    res = two_fibers
+    com = [res.positions[:, :N].mean(axis=1), res.positions[:, N:].mean(axis=1)]
+    arts = plot_trajectory(res)
+    lines = _lines(arts)
+    assert len(lines) == 2
+    for line, c in zip(lines, com, strict=True):
+        np.testing.assert_allclose(line.get_xdata(), c[:, 0])
+        np.testing.assert_allclose(line.get_ydata(), c[:, 1])
+    assert _legend_texts(arts[0].axes) == ["fiber 0", "fiber 1"]
+    _save(arts, tmp_path / "trajectory2.png")
+
+    chrono = plot_chronophotography(res, n_shapes=5)
+    collections = [a for a in chrono if hasattr(a, "get_segments")]
+    assert len(collections) == 2  # one per fiber, each with one polyline per frame
+    assert [len(seg) for seg in collections[0].get_segments()] == [N] * 5
+    assert [len(seg) for seg in collections[1].get_segments()] == [12] * 5
+    np.testing.assert_allclose(collections[1].get_segments()[-1], res.positions[-1, N:, :2])
+    assert _legend_texts(chrono[0].axes) == ["fiber 0", "fiber 1"]
+    _save(chrono, tmp_path / "chrono2.png")
+
+    vel = _lines(plot_velocity(res, label="v"))
+    assert len(vel) == 2
+    v1 = rigid_settling_speed(12, radius=1 / 24)  # fiber 1's own V_perp
+    np.testing.assert_allclose(vel[1].get_ydata(), 0.3 / v1, rtol=1e-9)
+    assert _legend_texts(vel[0].axes) == ["v, fiber 0", "v, fiber 1"]
+    tilt = _lines(plot_tilt(res))
+    np.testing.assert_allclose(tilt[1].get_ydata(), math.pi / 2, atol=1e-12)
+    np.testing.assert_allclose(tilt[0].get_ydata()[-1], li2013_tilt(N, 100.0, 0.38, 20.0))
+    with pytest.raises(ValueError, match="color: must be one colour or 2"):
+        plot_tilt(res, color=["red", "green", "blue"])
+
+
+def test_movie_of_several_fibers(two_fibers: FakeResult, tmp_path: Path) -> None:
+    from fiberrs.movie import make_movie
+    from fiberrs.plotting import FIBER_COLORS
+    from matplotlib.colors import to_rgba
+
+    out = make_movie(two_fibers, tmp_path / "two.gif", max_frames=3, dpi=100)
+    assert out.stat().st_size > 1000
+    from PIL import Image
+
+    with Image.open(out) as im:
+        assert im.n_frames == 3
+        im.seek(2)
+        rgb = np.asarray(im.convert("RGB")).reshape(-1, 3)
+    for c in FIBER_COLORS[:2]:  # both fibers' bead colours are in the last frame
+        want = np.round(np.asarray(to_rgba(c)[:3]) * 255)
+        assert np.min(np.abs(rgb - want).sum(axis=1)) <= 24, c
