@@ -170,7 +170,7 @@ FAR_CASES = [
 EQUILIBRIUM_ABS = 2e-4
 
 
-def _far_field(sim: Simulation) -> tuple[float, float, float]:
+def far_field_slowdown(sim: Simulation) -> tuple[float, float, float]:
     """Far-field slowdown of the fiber by the fixed obstacle and its relative error bound.
 
     Returns ``(slowdown, d, rel)``, ``d`` the height of the fiber's centre of mass above the
@@ -221,11 +221,11 @@ def test_far_obstacle_reduces_to_free_settling(
 ) -> None:
     """SPEC §8.6: with the obstacle far below (D_y -> infinity) the fiber settles as in SPEC §8.4.
 
-    The equilibrium shape released at D_y = 5, 10, 20, 40 L above the obstacle: its settling speed
-    differs from the free one by the far-field slowdown of :func:`_far_field` (~1/d^2), to the
-    bound stated there, and so reaches the SPEC §8.4 value (``EQUILIBRIUM_ABS``) as 1/d^2; it does
-    not drift sideways (U-shape, released on the axis). A short run at D_y = 20 L keeps the
-    §8.4 sag and width.
+    The equilibrium shape released at D_y = 5, 10, 20, 40 L above the obstacle: its settling
+    speed differs from the free one by the far-field slowdown of :func:`far_field_slowdown`
+    (~1/d^2), to the bound stated there, and so reaches the SPEC §8.4 value (``EQUILIBRIUM_ABS``)
+    as 1/d^2; it does not drift sideways (U-shape, released on the axis). A short run at
+    D_y = 20 L keeps the §8.4 sag and width.
     """
     n, be, v_ratio, sag, width = row
     shape = fiberrs.equilibrium_shape(n, be)
@@ -236,7 +236,7 @@ def test_far_obstacle_reduces_to_free_settling(
         case = Case(n_beads=n, Be=be, K=0.0, Dx_over_L=0.0, Dy_over_L=dy, initial_shape=shape)
         sim = Simulation(case.replace(**obstacle))
         u = sim.fiber_velocities(sim.initial_positions).mean(axis=0)
-        slowdown, d, rel = _far_field(sim)
+        slowdown, d, rel = far_field_slowdown(sim)
         assert u[1] - u_free[1] == pytest.approx(slowdown, rel=rel), (dy, d)
         assert abs(u[0]) < 1e-10
         v = np.linalg.norm(u) / sim.v_perp
