@@ -18,6 +18,41 @@ pub struct Repulsion {
     pub cutoff_factor: f64,
 }
 
+impl Default for Repulsion {
+    /// The paper's law: `F_R = 4 F^G` (force units of a `Case`, `F^G = W L`) and `R_c = 1.1 σ`.
+    fn default() -> Self {
+        Repulsion {
+            strength: 4.0,
+            cutoff_factor: 1.1,
+        }
+    }
+}
+
+/// Which bead pairs feel the repulsion (SPEC §3.2), and the law they feel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactOptions {
+    /// The force law.
+    pub repulsion: Repulsion,
+    /// Fiber–obstacle pairs.
+    pub fiber_obstacle: bool,
+    /// Fiber–fiber pairs (same fiber only when `|i − j| ≥ min_index_gap`).
+    pub fiber_fiber: bool,
+    /// Smallest index distance of same-fiber pairs that repel (≥ 1; the paper's code uses 2).
+    pub min_index_gap: usize,
+}
+
+impl Default for ContactOptions {
+    /// [`Repulsion::default`], every pair kind on, same-fiber pairs from `|i − j| ≥ 2`.
+    fn default() -> Self {
+        ContactOptions {
+            repulsion: Repulsion::default(),
+            fiber_obstacle: true,
+            fiber_fiber: true,
+            min_index_gap: 2,
+        }
+    }
+}
+
 /// Distance ratio `r/σ` at which the force magnitude is largest: `(q/Q)⁴ r` peaks where
 /// `R_c² − r² = 8 r²`, i.e. `r = R_c/3`.
 pub fn peak_distance_ratio(cutoff_factor: f64) -> f64 {

@@ -88,7 +88,7 @@ fn read_beads(
 
 /// Dense RPY mobility matrix `(3N, 3N)` for beads at `positions (N, 3)` with `radii (N,)`.
 #[pyfunction]
-#[pyo3(signature = (positions, radii, viscosity = 1.0))]
+#[pyo3(signature = (positions, radii, viscosity = rpy::DEFAULT_VISCOSITY))]
 fn rpy_matrix<'py>(
     py: Python<'py>,
     positions: &Bound<'py, PyAny>,
@@ -105,7 +105,7 @@ fn rpy_matrix<'py>(
 
 /// Matrix-free product `U = M F`, `(N, 3)`.
 #[pyfunction]
-#[pyo3(signature = (positions, radii, forces, viscosity = 1.0))]
+#[pyo3(signature = (positions, radii, forces, viscosity = rpy::DEFAULT_VISCOSITY))]
 fn rpy_matvec<'py>(
     py: Python<'py>,
     positions: &Bound<'py, PyAny>,
@@ -123,7 +123,7 @@ fn rpy_matvec<'py>(
 
 /// Rectangular product `U_T = M_TS F_S`: velocities of `targets` due to `forces` on `sources`.
 #[pyfunction]
-#[pyo3(signature = (targets, target_radii, sources, source_radii, forces, viscosity = 1.0))]
+#[pyo3(signature = (targets, target_radii, sources, source_radii, forces, viscosity = rpy::DEFAULT_VISCOSITY))]
 fn rpy_matvec_rect<'py>(
     py: Python<'py>,
     targets: &Bound<'py, PyAny>,
@@ -144,7 +144,7 @@ fn rpy_matvec_rect<'py>(
 
 /// Scalar RPY coefficients `(f, g)` of the block `f I + g r̂r̂` for two distinct beads.
 #[pyfunction]
-#[pyo3(signature = (r, ai, aj, viscosity = 1.0))]
+#[pyo3(signature = (r, ai, aj, viscosity = rpy::DEFAULT_VISCOSITY))]
 fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> PyResult<(f64, f64)> {
     for (name, v) in [("ai", ai), ("aj", aj), ("viscosity", viscosity)] {
         crate::error::check_positive_scalar(name, v).map_err(to_py_err)?;
@@ -184,9 +184,15 @@ impl PySystem {
     #[new]
     #[pyo3(signature = (
         fiber_n_beads, fiber_radius, bending_modulus, stretching_modulus, bead_force,
-        obstacle_positions = None, obstacle_radii = None, *, viscosity = 1.0,
-        repulsion_strength, cutoff_factor = 1.1, fiber_obstacle = true, fiber_fiber = true,
-        min_index_gap = 2, planar = false, mobility_reuse_distance = 0.0
+        obstacle_positions = None, obstacle_radii = None, *,
+        viscosity = SystemConfig::default().viscosity,
+        repulsion_strength = Repulsion::default().strength,
+        cutoff_factor = Repulsion::default().cutoff_factor,
+        fiber_obstacle = ContactOptions::default().fiber_obstacle,
+        fiber_fiber = ContactOptions::default().fiber_fiber,
+        min_index_gap = ContactOptions::default().min_index_gap as i64,
+        planar = SystemConfig::default().planar,
+        mobility_reuse_distance = SystemConfig::default().mobility_reuse_distance
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -539,6 +545,37 @@ fn lu_factor(a: &Bound<'_, PyAny>) -> PyResult<PyLuFactor> {
     })
 }
 
+/// The defaults of the core's parameters, as plain Python values (the one source of the
+/// Python parameter model's defaults): `viscosity`, `repulsion_strength`, `cutoff_factor`,
+/// `fiber_obstacle`, `fiber_fiber_repulsion`, `min_index_gap`, `planar`,
+/// `mobility_reuse_distance` (see [`SystemConfig::default`]).
+#[pyfunction]
+fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let cfg = SystemConfig::default();
+    let c = cfg.contact;
+    let d = PyDict::new(py);
+    d.set_item("viscosity", cfg.viscosity)?;
+    d.set_item("repulsion_strength", c.repulsion.strength)?;
+    d.set_item("cutoff_factor", c.repulsion.cutoff_factor)?;
+    d.set_item("fiber_obstacle", c.fiber_obstacle)?;
+    d.set_item("fiber_fiber_repulsion", c.fiber_fiber)?;
+    d.set_item("min_index_gap", c.min_index_gap)?;
+    d.set_item("planar", cfg.planar)?;
+    d.set_item("mobility_reuse_distance", cfg.mobility_reuse_distance)?;
+    Ok(d)
+}
+
+/// Provenance of this build: `commit` (the git commit the extension was compiled from, or
+/// `"unknown"` when it was built outside a git checkout, e.g. from an sdist) and `dirty`
+/// (tracked files differed from that commit at build time; `False` when unknown).
+#[pyfunction]
+fn build_info(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("commit", env!("FIBERRS_GIT_COMMIT"))?;
+    d.set_item("dirty", env!("FIBERRS_GIT_DIRTY") == "true")?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rpy_matrix, m)?)?;
@@ -548,6 +585,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySystem>()?;
     m.add_class::<PyLuFactor>()?;
     m.add_function(wrap_pyfunction!(lu_factor, m)?)?;
+    m.add_function(wrap_pyfunction!(defaults, m)?)?;
+    m.add_function(wrap_pyfunction!(build_info, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

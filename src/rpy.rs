@@ -33,6 +33,10 @@ use rayon::prelude::*;
 
 use crate::error::{check_finite, check_positive, check_positive_scalar, FiberError, Result};
 
+/// Viscosity `η` of the functions' Python defaults and of [`crate::system::SystemConfig`]: the
+/// unit of a `Case` (`T = L η / W`).
+pub const DEFAULT_VISCOSITY: f64 = 1.0;
+
 /// Lanes of the far-field kernel (one AVX-512 register of f64).
 const LANES: usize = 8;
 /// Below this many pair interactions a product runs on the calling thread.

@@ -11,13 +11,14 @@ use std::sync::Mutex;
 use nalgebra::Vector3;
 
 use crate::constraint::ObstacleConstraint;
-use crate::contact::{CellGrid, Repulsion};
+use crate::contact::CellGrid;
+pub use crate::contact::ContactOptions;
 use crate::elastic::{
     add_bending_force, add_elastic_jacobian, add_stretching_force, bead_tangents, bending_energy,
     stretching_energy, BlockJacobian, FiberElasticity,
 };
 use crate::error::{check_finite, check_memory, check_positive_scalar, FiberError, Result};
-use crate::rpy::{bead, sym_matvec_soa, BeadSoa};
+use crate::rpy::{self, bead, sym_matvec_soa, BeadSoa};
 
 /// One fiber of a scene.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,32 +31,42 @@ pub struct FiberSpec {
     pub bead_force: [f64; 3],
 }
 
-/// Which bead pairs feel the repulsion (SPEC §3.2).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ContactOptions {
-    pub repulsion: Repulsion,
-    /// Fiber–obstacle pairs.
-    pub fiber_obstacle: bool,
-    /// Fiber–fiber pairs (same fiber only when `|i − j| ≥ min_index_gap`).
-    pub fiber_fiber: bool,
-    /// Smallest index distance of same-fiber pairs that repel (≥ 1; the paper's code uses 2).
-    pub min_index_gap: usize,
-}
-
 /// Everything a [`System`] is built from.
 #[derive(Clone, Debug)]
 pub struct SystemConfig {
+    /// The fibers, in bead-numbering order.
     pub fibers: Vec<FiberSpec>,
+    /// Obstacle bead centres, flat `3 N_O` (empty for no obstacle).
     pub obstacle_positions: Vec<f64>,
+    /// Obstacle bead radii, `N_O`.
     pub obstacle_radii: Vec<f64>,
+    /// Fluid viscosity `η` (> 0).
     pub viscosity: f64,
+    /// Contact law and which pairs feel it.
     pub contact: ContactOptions,
+    /// State of `(x, y)` per fiber bead (exact for a mirror-symmetric obstacle, SPEC §4.2).
     pub planar: bool,
     /// The Jacobian reuses the dense `M_eff` of an earlier call while no fiber bead has moved
     /// farther than this since (length units; 0 recomputes every time). `M_eff` varies on the
     /// scale of a bead radius, and the Jacobian only steers Newton's iteration, so this never
     /// changes the accuracy of the solution (SPEC §4.4).
     pub mobility_reuse_distance: f64,
+}
+
+impl Default for SystemConfig {
+    /// No fibers, no obstacle, `η = 1` ([`rpy::DEFAULT_VISCOSITY`]), [`ContactOptions::default`],
+    /// 3D state, the Jacobian's `M_eff` recomputed at every call.
+    fn default() -> Self {
+        SystemConfig {
+            fibers: Vec::new(),
+            obstacle_positions: Vec::new(),
+            obstacle_radii: Vec::new(),
+            viscosity: rpy::DEFAULT_VISCOSITY,
+            contact: ContactOptions::default(),
+            planar: false,
+            mobility_reuse_distance: 0.0,
+        }
+    }
 }
 
 /// Per-bead force contributions (flat, 3 per fiber bead).

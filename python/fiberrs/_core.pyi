@@ -4,27 +4,72 @@ Arrays are float64. Positions ``(N, 3)``, radii ``(N,)``, forces ``(N, 3)``; any
 (``Case`` runs use ``L``, ``T``, ``F^G``). Every function raises ``ValueError`` naming the argument
 for a wrong shape, a non-finite entry or an out-of-range value, and ``MemoryError`` when a dense
 matrix would not fit in memory.
+
+_Defaults written ``= ...`` are those of the Rust core, returned by :func:`defaults`.
 """
 
 from collections.abc import Sequence
+from typing import TypedDict, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+__all__ = [
+    "rpy_matrix",
+    "rpy_matvec",
+    "rpy_matvec_rect",
+    "rpy_coefficients",
+    "System",
+    "LuFactor",
+    "lu_factor",
+    "defaults",
+    "build_info",
+    "__version__",
+]
+
 __version__: str
 
-FloatArray = NDArray[np.float64]
+_FloatArray = NDArray[np.float64]
 
-def rpy_coefficients(r: float, ai: float, aj: float, viscosity: float = 1.0) -> tuple[float, float]:
+class _Defaults(TypedDict):
+    """The core's parameter defaults (``SystemConfig::default()`` in src/system.rs)."""
+
+    viscosity: float
+    repulsion_strength: float
+    cutoff_factor: float
+    fiber_obstacle: bool
+    fiber_fiber_repulsion: bool
+    min_index_gap: int
+    planar: bool
+    mobility_reuse_distance: float
+
+class _BuildInfo(TypedDict):
+    """Provenance recorded when the extension was compiled (build.rs)."""
+
+    commit: str
+    dirty: bool
+
+def defaults() -> _Defaults:
+    """The core's parameter defaults as plain values: ``viscosity`` (1, the unit of a ``Case``),
+    ``repulsion_strength`` ``F_R`` (force at contact), ``cutoff_factor`` ``R_c/(a_i + a_j)``,
+    ``fiber_obstacle`` and ``fiber_fiber_repulsion`` (which pairs repel), ``min_index_gap``
+    (smallest ``|i - j|`` of repelling same-fiber pairs), ``planar`` and
+    ``mobility_reuse_distance`` (length units; 0 recomputes ``M_eff`` at every Jacobian)."""
+
+def build_info() -> _BuildInfo:
+    """``commit``: the git commit the extension was compiled from (``"unknown"`` outside a git
+    checkout, e.g. a wheel built from an sdist); ``dirty``: tracked files differed from it."""
+
+def rpy_coefficients(r: float, ai: float, aj: float, viscosity: float = ...) -> tuple[float, float]:
     """``(f, g)`` of the RPY block ``f I + g r̂r̂`` of two distinct beads at distance ``r``
     (SPEC §1.1, all three regimes)."""
 
-def rpy_matrix(positions: ArrayLike, radii: ArrayLike, viscosity: float = 1.0) -> FloatArray:
+def rpy_matrix(positions: ArrayLike, radii: ArrayLike, viscosity: float = ...) -> _FloatArray:
     """Dense RPY mobility ``(3N, 3N)`` for unequal radii (symmetric positive definite)."""
 
 def rpy_matvec(
-    positions: ArrayLike, radii: ArrayLike, forces: ArrayLike, viscosity: float = 1.0
-) -> FloatArray:
+    positions: ArrayLike, radii: ArrayLike, forces: ArrayLike, viscosity: float = ...
+) -> _FloatArray:
     """Matrix-free ``U = M F`` ``(N, 3)``, rayon-parallel, bit-identical for any thread count."""
 
 def rpy_matvec_rect(
@@ -33,25 +78,27 @@ def rpy_matvec_rect(
     sources: ArrayLike,
     source_radii: ArrayLike,
     forces: ArrayLike,
-    viscosity: float = 1.0,
-) -> FloatArray:
+    viscosity: float = ...,
+) -> _FloatArray:
     """Velocities ``(N_T, 3)`` of ``targets`` due to ``forces`` on distinct ``sources``."""
 
+@final
 class LuFactor:
     """Partial-pivoting LU factor of a square matrix (the BDF Newton matrix)."""
 
-    def solve(self, b: ArrayLike) -> FloatArray: ...
+    def solve(self, b: ArrayLike) -> _FloatArray: ...
 
 def lu_factor(a: ArrayLike) -> LuFactor:
     """``P A = L U`` of a square matrix ``a`` (faer, sequential)."""
 
+@final
 class System:
     """A scene for the integrator: fibers, a fixed obstacle (``M_OO`` Cholesky-factorized once),
     the repulsion law. State ``y``: fiber bead coordinates, ``(x, y)`` per bead when ``planar``
     (exact for obstacles mirror-symmetric about ``z = 0``), else ``(x, y, z)``."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         fiber_n_beads: Sequence[int],
         fiber_radius: ArrayLike,
         bending_modulus: ArrayLike,
@@ -60,36 +107,36 @@ class System:
         obstacle_positions: ArrayLike | None = None,
         obstacle_radii: ArrayLike | None = None,
         *,
-        viscosity: float = 1.0,
-        repulsion_strength: float,
-        cutoff_factor: float = 1.1,
-        fiber_obstacle: bool = True,
-        fiber_fiber: bool = True,
-        min_index_gap: int = 2,
-        planar: bool = False,
-        mobility_reuse_distance: float = 0.0,
-    ) -> None: ...
-    def rhs(self, t: float, y: ArrayLike) -> FloatArray:
+        viscosity: float = ...,
+        repulsion_strength: float = ...,
+        cutoff_factor: float = ...,
+        fiber_obstacle: bool = ...,
+        fiber_fiber: bool = ...,
+        min_index_gap: int = ...,
+        planar: bool = ...,
+        mobility_reuse_distance: float = ...,
+    ) -> System: ...
+    def rhs(self, t: float, y: ArrayLike) -> _FloatArray:
         """``dy/dt = M_eff F'`` (the signature of scipy's ``solve_ivp``)."""
-    def jacobian(self, t: float, y: ArrayLike) -> FloatArray:
+    def jacobian(self, t: float, y: ArrayLike) -> _FloatArray:
         """``≈ M_eff K`` ``(n_dof, n_dof)`` with the analytic force Jacobian ``K`` (SPEC §4.4)."""
-    def velocities(self, positions: ArrayLike) -> FloatArray:
+    def velocities(self, positions: ArrayLike) -> _FloatArray:
         """Constrained fiber velocities ``(N_F, 3)``."""
-    def mobility_product(self, positions: ArrayLike, forces: ArrayLike) -> FloatArray:
+    def mobility_product(self, positions: ArrayLike, forces: ArrayLike) -> _FloatArray:
         """``M_eff F`` ``(N_F, 3)`` for arbitrary fiber forces."""
-    def effective_mobility(self, positions: ArrayLike) -> FloatArray:
+    def effective_mobility(self, positions: ArrayLike) -> _FloatArray:
         """Dense ``M_eff = M_FF - M_FO M_OO^-1 M_OF`` over the state components."""
-    def force_jacobian(self, positions: ArrayLike) -> FloatArray:
+    def force_jacobian(self, positions: ArrayLike) -> _FloatArray:
         """``K = dF'/dR`` ``(3N_F, 3N_F)``."""
-    def forces(self, positions: ArrayLike) -> dict[str, FloatArray]:
+    def forces(self, positions: ArrayLike) -> dict[str, _FloatArray]:
         """``stretching``, ``bending``, ``elastic``, ``gravity``, ``repulsion``, ``total``
         ``(N_F, 3)`` and ``repulsion_tangential`` ``(N_F,)``."""
     def energy(self, positions: ArrayLike) -> float:
         """Total potential ``Phi`` (elastic + repulsion + gravity, SPEC §4.3)."""
     def contact_report(self, positions: ArrayLike) -> tuple[int, float]:
         """``(number of repelling pairs, min r/(a_i + a_j))``."""
-    def state_from_positions(self, positions: ArrayLike) -> FloatArray: ...
-    def positions_from_state(self, y: ArrayLike) -> FloatArray: ...
+    def state_from_positions(self, positions: ArrayLike) -> _FloatArray: ...
+    def positions_from_state(self, y: ArrayLike) -> _FloatArray: ...
     @property
     def n_dof(self) -> int: ...
     @property
@@ -101,11 +148,11 @@ class System:
     @property
     def fiber_offsets(self) -> list[int]: ...
     @property
-    def fiber_radii(self) -> FloatArray: ...
+    def fiber_radii(self) -> _FloatArray: ...
     @property
-    def obstacle_positions(self) -> FloatArray: ...
+    def obstacle_positions(self) -> _FloatArray: ...
     @property
-    def obstacle_radii(self) -> FloatArray: ...
+    def obstacle_radii(self) -> _FloatArray: ...
     @property
     def counters(self) -> tuple[int, int]:
         """``(rhs calls, jacobian calls)`` so far."""

@@ -223,3 +223,55 @@ def test_nearly_coincident_and_huge_configurations_stay_finite() -> None:
     # The equal-radii limit r -> 0 is the self mobility.
     f, g = fiberrs.rpy_coefficients(1e-200, 1.0, 1.0)
     assert f * 6 * np.pi == pytest.approx(1.0) and g == pytest.approx(0.0, abs=1e-12)
+
+
+def test_defaults_are_plain_values_and_are_the_system_defaults() -> None:
+    """``_core.defaults()`` is what ``System`` uses when an argument is left out: a system built
+    without the contact arguments has the same forces as one built with the returned values."""
+    d = _core.defaults()
+    assert set(d) >= {
+        "viscosity",
+        "repulsion_strength",
+        "cutoff_factor",
+        "fiber_fiber_repulsion",
+        "min_index_gap",
+    }
+    assert all(type(v) in (bool, int, float) for v in d.values())
+    a = 0.05
+    # Beads 0.9 sigma apart (inside the cutoff), so the repulsion law enters the forces.
+    fiber = np.column_stack([np.arange(6) * 1.8 * a, np.zeros(6), np.zeros(6)])
+    fiber[5] = fiber[3] + [0.0, 1.9 * a, 0.0]
+    obstacle = np.array([[0.0, -1.9 * a, 0.0]])
+    common = dict(
+        fiber_n_beads=[6],
+        fiber_radius=[a],
+        bending_modulus=[0.01],
+        stretching_modulus=[4.0],
+        bead_force=[[0.0, -1.0 / 6, 0.0]],
+        obstacle_positions=obstacle,
+        obstacle_radii=[a],
+    )
+    implicit = _core.System(**common)
+    explicit = _core.System(
+        **common,
+        viscosity=d["viscosity"],
+        repulsion_strength=d["repulsion_strength"],
+        cutoff_factor=d["cutoff_factor"],
+        fiber_obstacle=d["fiber_obstacle"],
+        fiber_fiber=d["fiber_fiber_repulsion"],
+        min_index_gap=d["min_index_gap"],
+        planar=d["planar"],
+        mobility_reuse_distance=d["mobility_reuse_distance"],
+    )
+    assert implicit.contact_report(fiber)[0] > 0
+    f0, f1 = implicit.forces(fiber), explicit.forces(fiber)
+    for key in f0:
+        np.testing.assert_array_equal(f0[key], f1[key])
+    np.testing.assert_array_equal(implicit.velocities(fiber), explicit.velocities(fiber))
+
+
+def test_build_info_records_a_commit_or_unknown() -> None:
+    info = _core.build_info()
+    assert isinstance(info["dirty"], bool)
+    commit = info["commit"]
+    assert commit == "unknown" or (len(commit) == 40 and int(commit, 16) >= 0)
