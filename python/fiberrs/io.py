@@ -14,10 +14,17 @@ Layout (lengths in ``L`` and times in ``T`` for a Case; the scene's own units ot
     /parameters                 attrs fiber_offsets, fiber_radius, v_perp, cutoff_factor, units
     /parameters/case_toml       the full case file (TOML text; enough to rebuild the run)
     /parameters/frame_times     (n_planned,) every frame time the run will produce
-    /parameters/provenance      attrs fiberrs/numpy/scipy/h5py/HDF5/Python versions, git hash,
-                                start time, command line, resume times
+    /parameters/provenance      attrs fiberrs/numpy/scipy/h5py/HDF5/Python versions, git hash
+                                of the build (:func:`build_commit`), start time, command line,
+                                resume times
     /parameters/run             attrs status ("running", "completed", "interrupted", "failed"),
-                                message, summary_json (analysis summary, JSON), finished_at
+                                message, summary_json, finished_at
+    /parameters/run summary_json  :func:`fiberrs.analysis.summary` as JSON: one object for a
+                                one-fiber run, a list of one object per fiber (each with its
+                                ``fiber`` index) for several; "" when there is none. Files of
+                                fiberrs before per-fiber analysis hold one object also for
+                                several fibers, computed as if they were one fiber: reading
+                                ignores it (:attr:`RunFile.summary` is ``None``).
     /parameters/solver_stats    attrs n_steps, n_rhs, n_jacobian, n_lu, wall_time (all segments)
 
 Crash safety: frames are written in HDF5 SWMR mode (single writer, multiple readers) and flushed
@@ -35,7 +42,6 @@ import json
 import logging
 import os
 import platform
-import subprocess
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -57,6 +63,7 @@ log = logging.getLogger("fiberrs")
 __all__ = [
     "RunFile",
     "RunWriter",
+    "build_commit",
     "compact",
     "load",
     "open_run",
@@ -78,32 +85,29 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def _git_hash() -> str:
-    here = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(here), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-        if out.returncode != 0:
-            return ""
-        dirty = subprocess.run(
-            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-        return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return ""
+#: :func:`build_commit` of an extension that does not record its commit.
+UNRECORDED_COMMIT = "unknown (not recorded at build time)"
+
+
+def build_commit() -> str:
+    """The git commit the compiled extension was built from, as recorded at build time
+    (``fiberrs._core.build_info()``): the hash, with ``-dirty`` when tracked files differed
+    from it. Never read from a git checkout at run time: that would name whatever checkout
+    happens to surround the installed package. ``unknown (...)`` says why it is not known."""
+    from . import _core
+
+    info = getattr(_core, "build_info", None)
+    if info is None:
+        return UNRECORDED_COMMIT
+    data = dict(info())
+    commit = str(data.get("commit") or "unknown")
+    if commit == "unknown":
+        return "unknown (built outside a git checkout)"
+    return commit + ("-dirty" if data.get("dirty") else "")
 
 
 def provenance() -> dict[str, str]:
-    """Versions, git hash (empty outside a git checkout), start time and command line."""
+    """Versions, the build's git commit (:func:`build_commit`), start time and command line."""
     import h5py
     import scipy
 
@@ -111,7 +115,7 @@ def provenance() -> dict[str, str]:
 
     return {
         "fiberrs_version": str(__version__),
-        "git_hash": _git_hash(),
+        "git_hash": build_commit(),
         "python_version": platform.python_version(),
         "numpy_version": np.__version__,
         "scipy_version": scipy.__version__,
@@ -168,13 +172,28 @@ class RunFile:
     status: str
     message: str
     stats: dict[str, float] = field(default_factory=dict)
-    summary: dict[str, Any] | None = None
+    summary: dict[str, Any] | list[dict[str, Any]] | None = None
     provenance: dict[str, str] = field(default_factory=dict)
 
     @property
     def n_frames(self) -> int:
         """Number of complete frames."""
         return int(self.times.shape[0])
+
+    @property
+    def n_fibers(self) -> int:
+        """Number of fibers."""
+        return len(self.fiber_offsets) - 1
+
+    @property
+    def fiber_summaries(self) -> list[dict[str, Any]] | None:
+        """The stored analysis summary as one dict per fiber (each with its ``fiber`` index),
+        for one fiber too; ``None`` when the file holds none."""
+        if self.summary is None:
+            return None
+        if isinstance(self.summary, dict):
+            return [{"fiber": 0, **self.summary}]
+        return list(self.summary)
 
     @property
     def config(self) -> CaseFile:
@@ -213,7 +232,8 @@ def read_run(path: str | Path) -> RunFile:
         params = f["parameters"]
         pa = _attrs(params)
         run = _attrs(params["run"])
-        summary = run.get("summary_json")
+        offsets = [int(x) for x in pa["fiber_offsets"]]
+        summary = _stored_summary(p, run.get("summary_json"), len(offsets) - 1)
         case_toml = params["case_toml"][()]
         return RunFile(
             path=p,
@@ -224,16 +244,35 @@ def read_run(path: str | Path) -> RunFile:
             obstacle_positions=np.asarray(f["particles/obstacle/position"][:], dtype=float),
             obstacle_radii=np.asarray(f["particles/obstacle/radius"][:], dtype=float),
             fiber_radii=np.asarray(f["particles/fiber/radius"][:], dtype=float),
-            fiber_offsets=[int(x) for x in pa["fiber_offsets"]],
+            fiber_offsets=offsets,
             fiber_radius=float(pa["fiber_radius"]),
             v_perp=float(pa["v_perp"]),
             cutoff_factor=float(pa["cutoff_factor"]),
             status=str(run.get("status", "running")),
             message=str(run.get("message", "")),
             stats=_attrs(params["solver_stats"]),
-            summary=json.loads(summary) if summary else None,
+            summary=summary,
             provenance={k: str(v) for k, v in _attrs(params["provenance"]).items()},
         )
+
+
+def _stored_summary(
+    path: Path, text: str | None, n_fibers: int
+) -> dict[str, Any] | list[dict[str, Any]] | None:
+    """The ``summary_json`` of a run file; ``None`` when there is none, or when an older fiberrs
+    stored one summary for a run with several fibers (it treated them as one fiber)."""
+    if not text:
+        return None
+    value = json.loads(text)
+    if n_fibers > 1 and isinstance(value, dict):
+        log.warning(
+            "%s: ignoring its analysis summary, written by a fiberrs that analysed %d fibers "
+            "as one; recompute it with fiberrs.analysis.summary(fiberrs.load(path))",
+            path,
+            n_fibers,
+        )
+        return None
+    return value
 
 
 def load(path: str | Path) -> Result:
@@ -417,10 +456,11 @@ class RunWriter:
         status: str,
         message: str = "",
         stats: dict[str, float] | None = None,
-        summary: dict[str, Any] | None = None,
+        summary: dict[str, Any] | list[dict[str, Any]] | None = None,
     ) -> None:
         """Leave SWMR mode and record the final status, statistics (added to those of earlier
-        segments) and analysis summary."""
+        segments) and analysis summary (:func:`fiberrs.analysis.summary`: a dict, or a list of
+        one per fiber)."""
         import h5py
 
         if self._file is not None:

@@ -2,9 +2,11 @@
 
 :func:`run_to_file` builds the :class:`~fiberrs.Simulation` of a :class:`~fiberrs.config.CaseFile`,
 streams every frame into a :class:`~fiberrs.io.RunWriter` as soon as it is computed, shows a
-progress bar, turns ``SIGINT``/``SIGTERM`` into a clean stop (status ``"interrupted"``, every
-frame flushed), records failures (status ``"failed"`` with the reason, frames kept), and
-continues a killed or interrupted file with ``resume=True``.
+progress bar, turns ``SIGINT``/``SIGTERM`` (and a ``KeyboardInterrupt`` out of
+``Simulation.run``) into a clean stop (status ``"interrupted"``, every frame already computed
+kept), records failures (status ``"failed"`` with the reason, frames kept), stores the analysis
+summary (one per fiber for several fibers, :func:`fiberrs.analysis.summary`), and continues a
+killed or interrupted file with ``resume=True``.
 """
 
 from __future__ import annotations
@@ -22,17 +24,15 @@ from typing import Any
 import numpy as np
 
 from .config import CaseFile, ConfigError, load_case_toml
+from .errors import RunFileError
 from .io import RunFile, RunWriter, load, read_run
 from .progress import RunProgress
 from .simulation import Result, SolverStats
 
 log = logging.getLogger("fiberrs")
 
+# ``RunFileError`` (defined in :mod:`fiberrs.errors`) stays importable from here.
 __all__ = ["RunFileError", "run_to_file"]
-
-
-class RunFileError(ValueError):
-    """The output file cannot be used as asked (exists, belongs to another case, ...)."""
 
 
 class _Signals:
@@ -174,8 +174,13 @@ def run_to_file(
                         raise_on_failure=False,
                     )
                 status, message = res.status, res.message
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
+            # Simulation.run attaches the frames computed so far (``exc.result``); every one of
+            # them that reached on_frame is already in the file.
             status, message = "interrupted", ""
+            partial = getattr(exc, "result", None)
+            if isinstance(partial, Result):
+                res = partial
         except MemoryError as exc:  # a dense matrix refused (or a failed allocation)
             status, message = "failed", f"out of memory: {exc or 'allocation failed'}"
             log.error("%s", message)
@@ -238,7 +243,7 @@ def _merged(previous: RunFile | None, base: Result, n_written: int) -> Result:
     )
 
 
-def _summary(res: Result) -> dict[str, Any] | None:
+def _summary(res: Result) -> dict[str, Any] | list[dict[str, Any]] | None:
     if res.n_frames < 2:
         return None
     from .analysis import summary

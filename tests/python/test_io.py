@@ -160,3 +160,82 @@ def test_xdmf_sidecar(tmp_path: Path) -> None:
     with h5py.File(out, "r") as f:
         for r in set(refs):
             assert r.split(":", 1)[1] in f
+
+
+def test_keyboard_interrupt_keeps_frames_and_resumes(tmp_path: Path, monkeypatch) -> None:
+    """``Simulation.run`` lets a KeyboardInterrupt out with the frames so far in ``exc.result``;
+    the runner records ``interrupted``, keeps every frame written and the solver statistics."""
+    cf = fast_config()
+    out = tmp_path / "stopped.h5"
+    real_run = fiberrs.Simulation.run
+
+    def run_then_interrupt(self, t_end, *args, frame_times=None, **kwargs):
+        partial = real_run(self, t_end, *args, frame_times=frame_times[:7], **kwargs)
+        exc = KeyboardInterrupt()
+        exc.result = partial  # type: ignore[attr-defined]
+        raise exc
+
+    monkeypatch.setattr(fiberrs.Simulation, "run", run_then_interrupt)
+    res = run_to_file(cf, out, progress=False)
+    assert res.status == "interrupted" and res.message == "interrupted (Ctrl-C)"
+    assert res.n_frames == 7
+    rf = read_run(out)
+    assert rf.status == "interrupted" and rf.n_frames == 7
+    assert rf.stats["n_steps"] == res.stats.n_steps > 0  # the partial result's statistics
+    assert rf.summary is not None and rf.summary["n_frames"] == 7
+    monkeypatch.undo()
+    done = run_to_file(cf, out, resume=True, progress=False)
+    assert done.status == "completed" and done.n_frames == 31
+
+
+def test_sigint_during_run_is_a_clean_stop(tmp_path: Path, monkeypatch) -> None:
+    """A real SIGINT in the middle of the integration (sent from the progress callback)."""
+    import os
+    import signal
+
+    import fiberrs.runner
+
+    class SignalAfterSteps:
+        def __init__(self, *args, **kwargs) -> None:
+            self.steps = 0
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc) -> None:
+            return None
+
+        def on_step(self, solver) -> None:
+            self.steps += 1
+            if self.steps == 5:
+                os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(fiberrs.runner, "RunProgress", SignalAfterSteps)
+    out = tmp_path / "sigint.h5"
+    res = run_to_file(fast_config(), out, progress=False)
+    assert res.status == "interrupted"
+    back = load(out)
+    assert back.status == "interrupted" and 1 <= back.n_frames < 31
+    np.testing.assert_array_equal(back.positions, res.positions)
+
+
+def test_provenance_commit_is_recorded_at_build_time(tmp_path: Path, monkeypatch) -> None:
+    import subprocess
+
+    from fiberrs import _core
+    from fiberrs.io import UNRECORDED_COMMIT, build_commit, provenance
+
+    def no_git(*args, **kwargs):
+        raise AssertionError("provenance must not run git at run time")
+
+    monkeypatch.setattr(subprocess, "run", no_git)
+    monkeypatch.setattr(subprocess, "Popen", no_git)
+    assert provenance()["git_hash"] == build_commit()
+    monkeypatch.setattr(_core, "build_info", lambda: {"commit": "abc123", "dirty": True}, False)
+    assert build_commit() == "abc123-dirty"
+    monkeypatch.setattr(_core, "build_info", lambda: {"commit": "abc123", "dirty": False}, False)
+    assert provenance()["git_hash"] == "abc123"
+    monkeypatch.setattr(_core, "build_info", lambda: {"commit": "unknown", "dirty": False}, False)
+    assert build_commit() == "unknown (built outside a git checkout)"
+    monkeypatch.delattr(_core, "build_info", raising=False)
+    assert build_commit() == UNRECORDED_COMMIT
