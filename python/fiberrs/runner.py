@@ -27,7 +27,7 @@ from .config import CaseFile, ConfigError, load_case_toml
 from .errors import RunFileError
 from .io import RunFile, RunWriter, load, read_run
 from .progress import RunProgress
-from .simulation import Result, SolverStats
+from .simulation import Result, Simulation, SolverStats
 
 log = logging.getLogger("fiberrs")
 
@@ -131,7 +131,7 @@ def run_to_file(
     if out.parent and not out.parent.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
 
-    sim = cfg.simulation()
+    sim = Simulation.from_case_file(cfg)
     frames = cfg.run.frame_times()
     t_end = float(frames[-1])
     k0 = previous.n_frames if previous is not None else 0

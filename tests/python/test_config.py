@@ -17,10 +17,9 @@ from fiberrs.config import (
     load_case_toml,
     parse_case_toml,
     save_case_toml,
-    simulation_from_toml,
     template,
-    tomllib,
 )
+from fiberrs.toml_writer import tomllib
 from fiberrs.geometry import conformal_obstacle, contour_obstacle
 
 
@@ -107,7 +106,7 @@ def test_lattice_and_straight_fiber_shortcuts() -> None:
 def test_simulation_from_toml_runs(tmp_path: Path) -> None:
     path = tmp_path / "fast.toml"
     path.write_text(fast_toml(**{"solver.rtol": 1e-5}))
-    sim = simulation_from_toml(path)
+    sim = fiberrs.Simulation.from_toml(path)
     assert isinstance(sim, fiberrs.Simulation) and sim.rtol == 1e-5
     kw = load_case_toml(path).run_kwargs()
     res = sim.run(kw["t_end"], kw["n_frames"], max_step=kw["max_step"])

@@ -25,7 +25,7 @@ def test_run_file_matches_direct_run(tmp_path: Path) -> None:
     out = tmp_path / "run.h5"
     res = run_to_file(cf, out, progress=False)
     assert res.status == "completed" and res.n_frames == 31
-    direct = cf.simulation().run(6.0, 31)
+    direct = fiberrs.Simulation.from_case_file(cf).run(6.0, 31)
     np.testing.assert_array_equal(res.positions, direct.positions)
     back = load(out)
     assert isinstance(back, fiberrs.Result) and back.status == "completed"
@@ -65,7 +65,7 @@ def test_h5md_layout(tmp_path: Path) -> None:
 
 def test_frames_readable_while_writing(tmp_path: Path) -> None:
     cf = fast_config()
-    sim = cf.simulation()
+    sim = fiberrs.Simulation.from_case_file(cf)
     out = tmp_path / "live.h5"
     writer = RunWriter(out, cf, sim)
     seen: list[int] = []
@@ -98,7 +98,7 @@ def test_resume_after_kill_matches_uninterrupted(tmp_path: Path) -> None:
     full = run_to_file(cf, tmp_path / "full.h5", progress=False)
     # a file left by a killed run: the first 12 frames, never closed with a status
     out = tmp_path / "part.h5"
-    writer = RunWriter(out, cf, cf.simulation())
+    writer = RunWriter(out, cf, fiberrs.Simulation.from_case_file(cf))
     for k in range(12):
         writer.append(k, full.times[k], full.positions[k])
     writer.abandon()

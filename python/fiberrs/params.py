@@ -1,0 +1,763 @@
+"""The parameter model: every parameter of fiberrs defined once.
+
+A :class:`Param` holds a parameter's type, allowed range (a :class:`Rule`), default, unit and
+description. The Python objects (:class:`~fiberrs.Case`, :class:`~fiberrs.Scene`,
+:class:`~fiberrs.Fiber`), the TOML case-file tables, their JSON schema, ``fiberrs validate`` and
+every error message are built from these definitions: nothing else writes a range or a default.
+The defaults of the Rust core (contact law, viscosity) are read from ``_core.defaults()``, the
+one ``impl Default`` of each Rust struct.
+
+Errors use one format, ``key: rule, got value``, as structured
+:class:`~fiberrs.errors.ErrorRecord` s keyed by the field (never parsed back from text):
+:func:`records_from` turns a pydantic ``ValidationError`` into records and :func:`key_error`
+raises an error attributed to one key from inside a validator.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import math
+import typing
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import AfterValidator, BeforeValidator, Field, ValidationError
+from pydantic_core import PydanticCustomError
+
+from . import _core
+from .errors import ConfigError, ErrorRecord, record
+
+__all__ = [
+    "ALL_PARAMS",
+    "Param",
+    "Rule",
+    "key_error",
+    "model_params",
+    "records_from",
+]
+
+#: Defaults of the Rust core, from its ``impl Default`` (SystemConfig, contact options).
+RUST_DEFAULTS: dict[str, Any] = dict(_core.defaults())
+
+
+# ----------------------------------------------------------------------------------------------
+# Rules (allowed ranges)
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Rule:
+    """An allowed range: ``check(value)`` is true inside it; ``text`` says it in words (``must be
+    > 0``), used verbatim in error messages and in the schema."""
+
+    check: Callable[[Any], bool]
+    text: str
+
+    def __call__(self, value: Any) -> Any:
+        if not self.check(value):
+            raise PydanticCustomError("rule", self.text)
+        return value
+
+
+def _odd(v: int) -> bool:
+    return v >= 1 and v % 2 == 1
+
+
+GT0 = Rule(lambda v: v > 0, "must be > 0")
+GE0 = Rule(lambda v: v >= 0, "must be >= 0")
+OPEN_UNIT = Rule(lambda v: -1 < v < 1, "must be in (-1, 1)")
+CUTOFF = Rule(lambda v: 1 < v <= 3, "must be in (1, 3]")
+DS_OVER_C = Rule(lambda v: 0 < v <= 1 / 3, "must be in (0, 1/3]")
+RTOL = Rule(lambda v: 1e-13 <= v <= 0.1, "must be in [1e-13, 0.1]")
+MAX_STEP = Rule(lambda v: v > 0 and not math.isnan(v), "must be > 0 (inf for no limit)")
+INT_GE1 = Rule(lambda v: v >= 1, "must be an integer >= 1")
+INT_GE2 = Rule(lambda v: v >= 2, "must be an integer >= 2")
+INT_GE3 = Rule(lambda v: v >= 3, "must be an integer >= 3")
+ODD = Rule(_odd, "must be an odd integer >= 1 (1, 3, 5, ...)")
+
+
+# ----------------------------------------------------------------------------------------------
+# Coercion of Python inputs (numpy scalars accepted; strings and bools are not numbers)
+# ----------------------------------------------------------------------------------------------
+
+
+def _number(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, (bool, str)):
+        raise PydanticCustomError("number", "must be a number")
+    return v
+
+
+def _integer(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, (bool, str)):
+        raise PydanticCustomError("integer", "must be an integer")
+    return v
+
+
+def _boolean(v: Any) -> Any:
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if not isinstance(v, bool):
+        raise PydanticCustomError("boolean", "must be true or false")
+    return v
+
+
+def _rows(width: int) -> Callable[[Any], Any]:
+    """Coerce an ``(N, width)`` array-like of finite numbers to a float array."""
+
+    def convert(v: Any) -> np.ndarray:
+        try:
+            arr = np.array(v, dtype=float)
+        except (TypeError, ValueError):
+            raise PydanticCustomError(
+                "rows", f"must be a numeric (N, {width}) array of [x, y{', z' * (width == 3)}] rows"
+            ) from None
+        if arr.ndim != 2 or arr.shape[1] != width:
+            raise PydanticCustomError(
+                "rows",
+                "expected shape (N, {width}), got {shape}",
+                {"width": width, "shape": arr.shape},
+            )
+        if not np.all(np.isfinite(arr)):
+            raise PydanticCustomError("rows", "all entries must be finite")
+        return arr
+
+    return convert
+
+
+def _vector(width: int) -> Callable[[Any], Any]:
+    def convert(v: Any) -> tuple[float, ...]:
+        try:
+            arr = np.array(v, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise PydanticCustomError("vector", f"must be {width} numbers") from None
+        if arr.size != width:
+            raise PydanticCustomError(
+                "vector",
+                "must have exactly {width} entries, got {n}",
+                {"width": width, "n": arr.size},
+            )
+        if not np.all(np.isfinite(arr)):
+            raise PydanticCustomError("vector", "all entries must be finite")
+        return tuple(float(x) for x in arr)
+
+    return convert
+
+
+# ----------------------------------------------------------------------------------------------
+# Param
+# ----------------------------------------------------------------------------------------------
+
+_TYPES: dict[str, Any] = {"float": float, "int": int, "bool": bool, "str": str}
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: ``name``, ``kind`` (``float``, ``int``, ``bool``, ``str``, ``rows2``,
+    ``rows3``, ``vec2``, ``vec3``, ``any``), ``default`` (``...`` when required), ``unit`` (``1``
+    for dimensionless, ``L``, ``T``, ``F^G``, ...), ``doc`` (one line), ``rule`` (the allowed
+    range), ``choices`` (allowed strings), ``optional`` (``None`` allowed: "not given"),
+    ``allow_inf`` (``inf`` is a value, e.g. ``max_step``)."""
+
+    name: str
+    kind: str
+    default: Any
+    unit: str
+    doc: str
+    rule: Rule | None = None
+    choices: tuple[str, ...] | None = None
+    optional: bool = False
+    allow_inf: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def required(self) -> bool:
+        return self.default is ...
+
+    def range_text(self) -> str:
+        """The allowed range in words (empty when any value of the type is allowed)."""
+        if self.choices:
+            return "one of " + ", ".join(f'"{c}"' for c in self.choices)
+        return self.rule.text.removeprefix("must be ") if self.rule else ""
+
+    def description(self) -> str:
+        """``doc [unit]; range`` as shown in the TOML comments and the schema."""
+        unit = "" if self.unit in ("", "1") else f" [{self.unit}]"
+        rng = self.range_text()
+        return f"{self.doc}{unit}" + (f"; {rng}" if rng else "")
+
+    def annotation(self, strict: bool = False) -> Any:
+        """The pydantic type of the parameter (coercion, then the rule). ``strict`` is for the
+        TOML tables: no numpy inputs there, and arrays stay nested lists."""
+        meta: list[Any] = []
+        if self.kind in ("float", "int", "bool", "str"):
+            base: Any = _TYPES[self.kind]
+            if not strict:
+                coerce = {"float": _number, "int": _integer, "bool": _boolean}.get(self.kind)
+                if coerce is not None:
+                    meta.append(BeforeValidator(coerce))
+            if self.kind == "float" and self.allow_inf:
+                meta.append(Field(allow_inf_nan=True))
+            if self.choices:
+                meta.append(AfterValidator(_choice(self.choices)))
+            if self.rule is not None:
+                meta.append(AfterValidator(self.rule))
+        elif self.kind in ("rows2", "rows3"):
+            width = int(self.kind[-1])
+            if strict:
+                base = list[list[float]]
+                meta.append(AfterValidator(_row_lengths(width)))
+            else:
+                base = Any
+                meta.append(BeforeValidator(_rows(width)))
+        elif self.kind in ("vec2", "vec3"):
+            width = int(self.kind[-1])
+            if strict:
+                base = list[float]
+                meta.append(AfterValidator(_length(width)))
+            else:
+                base = Any
+                meta.append(BeforeValidator(_vector(width)))
+        else:
+            base = Any
+        tp: Any = Annotated[(base, *meta)] if meta else base
+        if self.optional:
+            tp = typing.Optional[tp]  # noqa: UP045 - runtime-built annotation
+        return tp
+
+    def field(self, **overrides: Any) -> Any:
+        """The pydantic ``Field`` (default, description, schema extras: unit and range)."""
+        default = overrides.pop("default", self.default)
+        extra = {"unit": self.unit, **({"range": self.range_text()} if self.range_text() else {})}
+        extra.update(self.extra)
+        return Field(default, description=self.description(), json_schema_extra=extra, **overrides)
+
+    def with_(self, **changes: Any) -> Param:
+        """A copy with some attributes changed (e.g. another default or doc in one table)."""
+        kw = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        kw.update(changes)
+        return Param(**kw)
+
+
+def _length(width: int) -> Callable[[Any], Any]:
+    def check(v: list[float]) -> list[float]:
+        if len(v) != width:
+            raise PydanticCustomError(
+                "vector",
+                "must have exactly {width} entries, got {n}",
+                {"width": width, "n": len(v)},
+            )
+        return v
+
+    return check
+
+
+def _row_lengths(width: int) -> Callable[[Any], Any]:
+    def check(v: list[list[float]]) -> list[list[float]]:
+        for i, row in enumerate(v):
+            if len(row) != width:
+                raise PydanticCustomError(
+                    "vector",
+                    "row {i} must have exactly {width} entries, got {n}",
+                    {"i": i, "width": width, "n": len(row)},
+                )
+        return v
+
+    return check
+
+
+def _choice(choices: tuple[str, ...]) -> Callable[[Any], Any]:
+    def check(v: Any) -> Any:
+        if v not in choices:
+            raise PydanticCustomError(
+                "choice", "must be one of {allowed}", {"allowed": ", ".join(map(repr, choices))}
+            )
+        return v
+
+    return check
+
+
+def model_params(cls: type) -> dict[str, Param]:
+    """The :class:`Param` of each field of a class built on this model (``__params__``)."""
+    return dict(getattr(cls, "__params__", {}))
+
+
+# ----------------------------------------------------------------------------------------------
+# The parameters
+# ----------------------------------------------------------------------------------------------
+
+# Fiber (Case units: L, T, F^G = W L; Scene: the scene's own consistent units)
+N_BEADS = Param(
+    "n_beads", "int", 64, "1", "N_F = 1/epsilon, number of fiber beads (= L / 2a)", INT_GE3
+)
+BE = Param("Be", "float", 100.0, "1", "elasto-gravitational number W L^3 / EI", GT0)
+DX = Param("Dx_over_L", "float", 0.05, "L", "initial midpoint x relative to the obstacle centre")
+DY = Param("Dy_over_L", "float", 5.0, "L", "initial midpoint y relative to the obstacle centre")
+INITIAL_SHAPE = Param(
+    "initial_shape",
+    "any",
+    "equilibrium",
+    "L",
+    '"equilibrium" (free-settling shape at Be), "straight" (horizontal), or N_F rows [x, y, z]',
+)
+INITIAL_SHAPES = ("equilibrium", "straight")
+POSITIONS = Param("positions", "rows3", ..., "length", "bead centres [[x, y, z], ...]")
+RADIUS = Param("radius", "float", ..., "length", "bead radius a (rest bond length 2a)", GT0)
+BENDING = Param("bending_modulus", "float", ..., "force length^2", "bending modulus B = EI", GT0)
+WEIGHT = Param(
+    "weight",
+    "float",
+    1.0,
+    "force",
+    "total buoyant weight F^G, applied as F^G / N_F per bead along -y",
+    GE0,
+)
+STRETCHING = Param(
+    "stretching_modulus",
+    "float",
+    None,
+    "force",
+    "stretching modulus S (not given: 4 B / a^2, i.e. S = pi E a^2)",
+    GT0,
+    optional=True,
+)
+
+# Obstacle of a Case (SPEC §5)
+WITH_OBSTACLE = Param(
+    "with_obstacle",
+    "bool",
+    True,
+    "",
+    "false for a free fiber (no obstacle)",
+    extra={"toml_key": "enabled"},
+)
+XI = Param("xi", "float", 1.0, "1", "relative length L / omega (omega = obstacle width)", GT0)
+K = Param("K", "float", 0.0, "1", "conformal-map shape parameter; K > 0 points up", OPEN_UNIT)
+Y = Param("Y", "float", 0.0, "1", "second conformal-map parameter", OPEN_UNIT)
+ALPHA = Param("alpha", "float", 2.0, "1", "obstacle-to-fiber bead radius ratio a_O / a", GT0)
+DS_OVER_C_P = Param(
+    "ds_over_C",
+    "float",
+    0.01,
+    "1",
+    "obstacle bead spacing over perimeter, N_s = round(1 / ds_over_C)",
+    DS_OVER_C,
+)
+TOUCHING = Param(
+    "touching_beads",
+    "bool",
+    False,
+    "",
+    "touching obstacle beads, N_s = round(C / 2 a_O), instead of ds_over_C",
+)
+N_RINGS = Param("n_rings", "int", 1, "1", "odd number of HCP-stacked obstacle slices in depth", ODD)
+
+# Scene fibers given by a recipe ([[fibers]] of a case file)
+FIBER_N_BEADS = N_BEADS.with_(
+    default=None, optional=True, doc="number of beads of a straight fiber"
+)
+CENTER = Param("center", "vec2", (0.0, 0.0), "length", "midpoint [x, y] of a straight fiber")
+THETA = Param(
+    "theta",
+    "float",
+    None,
+    "rad",
+    "direction of a straight fiber from -y (pi/2: horizontal, the default)",
+    optional=True,
+)
+ANGLE_DEG = Param(
+    "angle",
+    "float",
+    None,
+    "deg",
+    "deprecated: direction from +x in degrees (use theta)",
+    optional=True,
+)
+FIBER_POSITIONS = POSITIONS.with_(default=None, optional=True)
+FIBER_RADIUS = RADIUS.with_(default=None, optional=True)
+FIBER_LENGTH = Param(
+    "length",
+    "float",
+    None,
+    "length",
+    "fiber length 2 a N_F (instead of radius)",
+    GT0,
+    optional=True,
+)
+FIBER_BENDING = BENDING.with_(default=None, optional=True)
+FIBER_BE = BE.with_(
+    default=None,
+    optional=True,
+    doc="W L^3 / B with W = weight / length (instead of bending_modulus)",
+)
+
+# Obstacles of a scene ([[obstacles]]; geometry.conformal_obstacle, contour_obstacle,
+# sorting_lattice)
+OBS_WIDTH = Param(
+    "width", "float", ..., "length", "horizontal extent of the bead-centre contour", GT0
+)
+OBS_BEAD_RADIUS = Param("bead_radius", "float", ..., "length", "obstacle bead radius a_O", GT0)
+OBS_DS = DS_OVER_C_P.with_(default=None, optional=True)
+N_PER_SLICE = Param(
+    "n_per_slice", "int", None, "1", "explicit beads per slice N_s", INT_GE3, optional=True
+)
+OBS_TOUCHING = TOUCHING.with_(doc="touching beads, N_s = round(C / 2 a_O)")
+OBS_CENTER = Param("center", "vec2", (0.0, 0.0), "length", "centre [x, y] of the obstacle")
+OBS_NAME = Param("name", "str", None, "", "label used in messages", optional=True)
+CONTOUR_POINTS = Param(
+    "points", "rows2", ..., "length", "closed contour [[x, y], ...] (bead centres)"
+)
+ARC_SPACING = Param(
+    "spacing",
+    "float",
+    None,
+    "length",
+    "arc spacing of the beads along the contour (instead of n_per_slice)",
+    GT0,
+    optional=True,
+)
+CONTOUR_CENTER = OBS_CENTER.with_(
+    default=None, optional=True, doc="move the contour's area centroid here"
+)
+LATTICE_WIDTH = OBS_WIDTH.with_(doc="circle diameter (bead centres)")
+CENTER_DISTANCE = Param(
+    "center_distance",
+    "float",
+    None,
+    "length",
+    "centre-to-corner distance of the five-circle cell (not given: 1.5 width)",
+    GT0,
+    optional=True,
+)
+LATTICE_DS = DS_OVER_C_P.with_(default=0.02)
+
+# Interactions (SPEC §3); the contact-law defaults are the Rust core's
+VISCOSITY = Param(
+    "viscosity",
+    "float",
+    RUST_DEFAULTS["viscosity"],
+    "force time / length^2",
+    "fluid viscosity eta",
+    GT0,
+)
+REPULSION_RATIO = Param(
+    "repulsion_ratio",
+    "float",
+    RUST_DEFAULTS["repulsion_strength"],
+    "F^G",
+    "F_R / F^G, repulsion force at contact over the fiber weight",
+    GE0,
+)
+REPULSION = Param(
+    "repulsion_strength",
+    "float",
+    RUST_DEFAULTS["repulsion_strength"],
+    "force",
+    "repulsion force at contact F_R",
+    GE0,
+)
+CUTOFF_FACTOR = Param(
+    "cutoff_factor",
+    "float",
+    RUST_DEFAULTS["cutoff_factor"],
+    "1",
+    "repulsion cutoff R_c / (a_i + a_j)",
+    CUTOFF,
+)
+FIBER_FIBER = Param(
+    "fiber_fiber_repulsion",
+    "bool",
+    RUST_DEFAULTS["fiber_fiber_repulsion"],
+    "",
+    "fiber-fiber and self-contact repulsion (SPEC §3.2)",
+)
+MIN_INDEX_GAP = Param(
+    "min_index_gap",
+    "int",
+    RUST_DEFAULTS["min_index_gap"],
+    "1",
+    "beads closer than this along a fiber do not repel",
+    INT_GE1,
+)
+CHECK_GEOMETRY = Param(
+    "check_geometry",
+    "bool",
+    True,
+    "",
+    "refuse gaps a bead slips through and fibers overlapping obstacles",
+)
+
+# Solver and run (SPEC §4.4, A27)
+RTOL_P = Param("rtol", "float", 1e-6, "1", "relative tolerance of the BDF solver", RTOL)
+ATOL_P = Param("atol", "float", 1e-8, "length", "absolute tolerance of the BDF solver", GT0)
+MAX_STEP_P = Param(
+    "max_step",
+    "float",
+    math.inf,
+    "time",
+    "largest time step, inf for no limit",
+    MAX_STEP,
+    allow_inf=True,
+)
+PLANAR = Param(
+    "planar",
+    "bool",
+    None,
+    "",
+    "force (true) or forbid (false) the exact 2D reduction (not given: automatic)",
+    optional=True,
+)
+T_END = Param("t_end", "float", ..., "time", "final time (T for a Case)", GT0)
+N_FRAMES = Param(
+    "n_frames",
+    "int",
+    None,
+    "1",
+    "frames stored, equally spaced in [0, t_end] (not given: 201)",
+    INT_GE2,
+    optional=True,
+)
+FRAME_INTERVAL = Param(
+    "frame_interval",
+    "float",
+    None,
+    "time",
+    "time between frames (instead of n_frames)",
+    GT0,
+    optional=True,
+)
+DEFAULT_N_FRAMES = 201
+
+#: Every parameter defined here, by name (the TOML reference is generated from this).
+ALL_PARAMS: dict[str, Param] = {p.name: p for p in list(globals().values()) if isinstance(p, Param)}
+
+
+# ----------------------------------------------------------------------------------------------
+# Building classes on the parameters
+# ----------------------------------------------------------------------------------------------
+
+
+def declare(*params: Param, strict: bool = False) -> Callable[[type], type]:
+    """Class decorator: add the annotation and field of each ``Param`` (in order, after the
+    class's own annotated fields) to a class body before pydantic builds it, and record them
+    in ``__params__``."""
+
+    def wrap(cls: type) -> type:
+        ann = dict(cls.__dict__.get("__annotations__", {}))
+        for p in params:
+            ann[p.name] = p.annotation(strict)
+            setattr(cls, p.name, p.field())
+        cls.__annotations__ = ann
+        merged = dict(getattr(cls, "__params__", {}))
+        merged.update({p.name: p for p in params})
+        cls.__params__ = merged  # type: ignore[attr-defined]
+        return cls
+
+    return wrap
+
+
+def raising_config_errors(
+    cls: type, aliases: dict[str, str] | None = None, prefix: str = ""
+) -> type:
+    """Make ``cls(...)`` raise :class:`ConfigError` (records keyed by field) instead of
+    pydantic's ``ValidationError``; ``aliases`` maps deprecated keyword names to their
+    replacement (a ``DeprecationWarning`` each)."""
+    init = cls.__init__
+    aliases = aliases or {}
+
+    @functools.wraps(init)
+    def __init__(self: Any, *args: Any, **kwargs: Any) -> None:
+        for old, new in aliases.items():
+            if old in kwargs:
+                warnings.warn(
+                    f"{cls.__name__}({old}=...) is deprecated; use {new}=",
+                    DeprecationWarning,
+                    stacklevel=2,
+                )
+                if new in kwargs:
+                    raise ConfigError(record(new, f"give {new} or its old name {old}, not both"))
+                kwargs[new] = kwargs.pop(old)
+        try:
+            init(self, *args, **kwargs)
+        except ValidationError as exc:
+            raise ConfigError(records_from(exc, prefix, model=cls)) from None
+
+    cls.__init__ = __init__  # type: ignore[method-assign]
+    return cls
+
+
+# ----------------------------------------------------------------------------------------------
+# Errors
+# ----------------------------------------------------------------------------------------------
+
+
+def key_error(key: str, rule: str, *value: Any) -> PydanticCustomError:
+    """An error for :func:`records_from` attributed to ``key`` of the object being validated
+    (raise it from a model validator). Pass the offending value to show it."""
+    ctx: dict[str, Any] = {"key": key, "rule": rule}
+    if value:
+        ctx["value"] = value[0]
+    return PydanticCustomError("key_error", "{rule}", ctx)
+
+
+_TYPE_RULES = {
+    "float_type": "must be a number",
+    "float_parsing": "must be a number",
+    "int_type": "must be an integer",
+    "int_from_float": "must be an integer",
+    "int_parsing": "must be an integer",
+    "bool_type": "must be true or false",
+    "bool_parsing": "must be true or false",
+    "string_type": "must be a string",
+    "list_type": "must be an array",
+    "tuple_type": "must be an array",
+    "dict_type": "must be a table",
+    "model_type": "must be a table",
+    "model_attributes_type": "must be a table",
+    "dataclass_type": "must be a table",
+    "finite_number": "must be a finite number",
+    "missing": "required key missing",
+    "missing_argument": "required key missing",
+}
+
+
+def join_key(parts: Sequence[Any]) -> str:
+    """``("fibers", 1, "radius") -> "fibers[1].radius"``."""
+    out = ""
+    for p in parts:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        else:
+            out += ("." if out else "") + str(p)
+    return out
+
+
+def records_from(
+    exc: ValidationError,
+    prefix: str = "",
+    model: Any = None,
+    drop: Callable[[Sequence[Any]], Sequence[Any]] | None = None,
+) -> list[ErrorRecord]:
+    """One :class:`ErrorRecord` per pydantic error, keyed by its location (``prefix`` first).
+    ``model`` is the class validated (for "allowed keys" hints on unknown keys); ``drop``
+    removes location parts that are not keys (the tags of discriminated unions)."""
+    out: list[ErrorRecord] = []
+    for err in exc.errors():
+        loc = list(err["loc"])
+        if drop is not None:
+            loc = list(drop(loc))
+        if prefix:
+            loc = [prefix, *loc]
+        rec = _record(err, loc, model)
+        if rec not in out:
+            out.append(rec)
+    return out
+
+
+def _record(err: Any, loc: list[Any], model: Any) -> ErrorRecord:
+    etype = err["type"]
+    value = err.get("input")
+    ctx = err.get("ctx") or {}
+    key = join_key(loc)
+    if etype == "key_error":
+        key = join_key([*loc, ctx["key"]])
+        return (
+            record(key, ctx["rule"], ctx["value"]) if "value" in ctx else record(key, ctx["rule"])
+        )
+    if etype in ("rule", "number", "integer", "boolean", "choice", "vector", "rows"):
+        return record(key, err["msg"], value)
+    if etype == "value_error":
+        inner = ctx.get("error")
+        if isinstance(inner, ConfigError):
+            return inner.records[0].prefixed(key)
+        return record(key, str(inner) if inner is not None else err["msg"], value)
+    if etype in ("extra_forbidden", "unexpected_keyword_argument"):
+        rule = "unknown key"
+        allowed = _allowed_keys(model, loc[:-1])
+        if allowed:
+            close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+            if close:
+                rule += f" (did you mean {close[0]!r}?)"
+            rule += f"; allowed keys: {', '.join(allowed)}"
+        return record(key, rule)
+    if etype in ("missing", "missing_argument"):
+        return record(key, "required key missing")
+    if etype == "literal_error":
+        return record(key, f"must be {ctx.get('expected', '')}", value)
+    if etype in ("too_short", "too_long"):
+        lo, hi = ctx.get("min_length"), ctx.get("max_length")
+        want = f"at most {hi}" if etype == "too_long" else f"at least {lo}"
+        return record(key, f"must have {want} entries", ctx.get("actual_length"))
+    if etype in ("union_tag_invalid", "union_tag_not_found"):
+        tags = ctx.get("expected_tags", "")
+        if etype == "union_tag_not_found":
+            return record(join_key([*loc, "type"]), f"required key missing (one of {tags})")
+        return record(join_key([*loc, "type"]), f"must be one of {tags}", ctx.get("tag", value))
+    return record(key, _TYPE_RULES.get(etype, err["msg"]), value)
+
+
+def _allowed_keys(model: Any, loc: Sequence[Any]) -> list[str]:
+    """The field names of the table at ``loc`` below ``model`` (empty when unknown)."""
+    cls = model
+    for p in loc:
+        if isinstance(p, int) or cls is None:
+            continue
+        fields = _fields_of(cls)
+        if p in fields:
+            cls = _unwrap(fields[p])
+        elif hasattr(cls, "__tags__") and p in cls.__tags__:
+            cls = cls.__tags__[p]
+        else:
+            tags = getattr(cls, "__union_tags__", {})
+            cls = tags.get(p)
+    return list(_fields_of(cls)) if cls is not None else []
+
+
+def _fields_of(cls: Any) -> dict[str, Any]:
+    if cls is None:
+        return {}
+    if hasattr(cls, "model_fields"):
+        return {k: v.annotation for k, v in cls.model_fields.items()}
+    if hasattr(cls, "__pydantic_fields__"):
+        return {k: v.annotation for k, v in cls.__pydantic_fields__.items()}
+    return {}
+
+
+def _unwrap(tp: Any) -> Any:
+    for _ in range(8):
+        origin = typing.get_origin(tp)
+        args = typing.get_args(tp)
+        if origin is Annotated:
+            tp = args[0]
+        elif origin is list:
+            tp = args[0]
+        elif args and origin is not None:
+            inner = [a for a in args if a is not type(None)]
+            if len(inner) == 1:
+                tp = inner[0]
+            else:
+                return _union_holder(inner)
+        else:
+            return tp if _fields_of(tp) else None
+    return None
+
+
+class _UnionHolder:
+    def __init__(self, members: list[Any]) -> None:
+        self.__union_tags__ = {
+            getattr(m, "model_fields", {}).get("type").default: m  # type: ignore[union-attr]
+            for m in members
+            if "type" in getattr(m, "model_fields", {})
+        }
+
+
+def _union_holder(members: list[Any]) -> Any:
+    holder = _UnionHolder(members)
+    return holder if holder.__union_tags__ else None

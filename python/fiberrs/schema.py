@@ -1,0 +1,803 @@
+"""The case-file schema: the TOML tables as pydantic models, generated from the parameter model
+(:mod:`fiberrs.params`), and :class:`CaseFile`, a whole validated file.
+
+A case file describes either a paper :class:`~fiberrs.Case` (tables ``[fiber]``, ``[obstacle]``,
+``[interactions]``: exactly the ``Case`` fields, grouped) or a hand-built
+:class:`~fiberrs.Scene` (``[scene]``, ``[[fibers]]``, ``[[obstacles]]``), plus ``[meta]``,
+``[solver]`` and ``[run]``. Units are those of the objects: ``L`` and ``T = L eta / W`` for a
+case, the scene's own consistent units for a scene.
+
+Validation raises :class:`~fiberrs.errors.ConfigError` whose records read
+``table.key: rule, got value``: first the schema (unknown keys, types, ranges, missing keys),
+then, in :meth:`CaseFile.build`, the objects and the geometry checks. Checking a Case's geometry
+uses a straight fiber at the release point (it integrates nothing); the exact initial shape is
+checked again when the :class:`~fiberrs.Simulation` is built.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
+
+from . import params as P
+from .case import INITIAL_SHAPES, Case, Fiber, Scene, midpoint, straight_fiber
+from .errors import ConfigError, record
+from .geometry import (
+    Obstacle,
+    check_fiber_clear,
+    check_gaps,
+    check_obstacles_disjoint,
+    conformal_obstacle,
+    contour_obstacle,
+    sorting_lattice,
+)
+from .params import Param, key_error, records_from
+
+__all__ = [
+    "CASE_KEYS",
+    "CASE_TABLES",
+    "CaseFile",
+    "case_file_from_dict",
+    "check_case_geometry",
+    "config_from_objects",
+    "json_schema",
+]
+
+#: Version of the case-file layout (written as ``format = 1`` under ``[meta]``).
+FORMAT_VERSION = 1
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid", strict=True, allow_inf_nan=False, validate_default=False
+    )
+
+
+def _table(
+    name: str, doc: str, params: Sequence[Param], base: type = _Model, tag: str | None = None
+) -> Any:
+    """A strict pydantic model with one field per parameter (TOML key = ``toml_key`` extra or
+    the parameter name); ``tag`` adds the ``type = "tag"`` key of an obstacle kind."""
+    fields: dict[str, Any] = {}
+    if tag is not None:
+        fields["type"] = (Literal[tag], Field(..., description="obstacle kind"))
+    for p in params:
+        key = p.extra.get("toml_key", p.name)
+        fields[key] = (p.annotation(strict=True), p.field())
+    model = create_model(name, __base__=base, __doc__=doc, **fields)
+    model.__params__ = {p.extra.get("toml_key", p.name): p for p in params}
+    return model
+
+
+# ----------------------------------------------------------------------------------------------
+# Case tables: the Case fields, grouped
+# ----------------------------------------------------------------------------------------------
+
+#: Table -> the Case parameters it holds (the only place the grouping is written).
+CASE_TABLES: dict[str, tuple[Param, ...]] = {
+    "fiber": (P.N_BEADS, P.BE, P.DX, P.DY, P.INITIAL_SHAPE),
+    "obstacle": (P.WITH_OBSTACLE, P.XI, P.K, P.Y, P.ALPHA, P.DS_OVER_C_P, P.TOUCHING, P.N_RINGS),
+    "interactions": (P.REPULSION_RATIO, P.CUTOFF_FACTOR, P.FIBER_FIBER, P.MIN_INDEX_GAP),
+}
+
+#: Case keyword -> (table, key) in a case file.
+CASE_KEYS: dict[str, tuple[str, str]] = {
+    p.name: (table, p.extra.get("toml_key", p.name))
+    for table, ps in CASE_TABLES.items()
+    for p in ps
+}
+_missing = set(P.model_params(Case)) - set(CASE_KEYS)
+if _missing:  # pragma: no cover - a Case field without a table is a programming error
+    raise RuntimeError(f"Case fields without a case-file table: {sorted(_missing)}")
+
+
+class MetaTable(_Model):
+    """Free-form labels of the case (not used by the physics)."""
+
+    name: str = Field("", description="short name of the case")
+    description: str = Field("", description="what the case is")
+    format: int = Field(FORMAT_VERSION, description="case-file format version")
+
+    @model_validator(mode="after")
+    def _format(self) -> MetaTable:
+        if self.format != FORMAT_VERSION:
+            raise key_error(
+                "format", f"must be {FORMAT_VERSION} (the format this fiberrs reads)", self.format
+            )
+        return self
+
+
+class _FiberBase(_Model):
+    @model_validator(mode="before")
+    @classmethod
+    def _shape(cls, data: Any) -> Any:
+        shape = data.get("initial_shape") if isinstance(data, dict) else None
+        if shape is None or isinstance(shape, str):
+            if isinstance(shape, str) and shape not in INITIAL_SHAPES:
+                raise key_error(
+                    "initial_shape",
+                    'must be "equilibrium", "straight" or an array of [x, y, z] rows',
+                    shape,
+                )
+            return data
+        rows = shape if isinstance(shape, list) else None
+        ok = rows is not None and len(rows) > 0
+        ok = ok and all(
+            isinstance(r, list)
+            and len(r) == 3
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in r)
+            and all(math.isfinite(float(x)) for x in r)
+            for r in rows  # type: ignore[union-attr]
+        )
+        if not ok:
+            raise key_error("initial_shape", "must be an array of finite [x, y, z] rows")
+        n = data.get("n_beads", P.N_BEADS.default)
+        if isinstance(n, int) and len(rows) != n:  # type: ignore[arg-type]
+            raise key_error("initial_shape", f"must have n_beads = {n} rows", len(rows))  # type: ignore[arg-type]
+        return data
+
+
+FiberTable = _table(
+    "FiberTable",
+    "``[fiber]`` of a Case: the fiber and where it starts (units of L).",
+    CASE_TABLES["fiber"],
+    _FiberBase,
+)
+ObstacleTable = _table(
+    "ObstacleTable",
+    "``[obstacle]`` of a Case: the conformal-map obstacle (SPEC §5).",
+    CASE_TABLES["obstacle"],
+)
+InteractionsTable = _table(
+    "InteractionsTable",
+    "``[interactions]`` of a Case: steric repulsion (SPEC §3).",
+    CASE_TABLES["interactions"],
+)
+
+# ----------------------------------------------------------------------------------------------
+# Scene tables
+# ----------------------------------------------------------------------------------------------
+
+SceneTable = _table(
+    "SceneTable",
+    "``[scene]``: physical parameters of a hand-built scene (consistent units).",
+    (P.VISCOSITY, P.REPULSION, P.CUTOFF_FACTOR, P.FIBER_FIBER, P.MIN_INDEX_GAP),
+)
+
+
+class _SceneFiberBase(_Model):
+    @model_validator(mode="after")
+    def _choices(self) -> Any:
+        s: Any = self
+        if s.positions is None and s.n_beads is None:
+            raise key_error("n_beads", "give n_beads (straight fiber) or positions")
+        if s.positions is not None:
+            if len(s.positions) < 3:
+                raise key_error("positions", "must hold at least 3 beads", len(s.positions))
+            if s.n_beads is not None and s.n_beads != len(s.positions):
+                raise key_error("n_beads", f"must equal the {len(s.positions)} rows of positions")
+        if (s.radius is None) == (s.length is None):
+            raise key_error("radius", "give exactly one of radius or length")
+        if (s.bending_modulus is None) == (s.Be is None):
+            raise key_error("bending_modulus", "give exactly one of bending_modulus or Be")
+        if s.theta is not None and s.angle is not None:
+            raise key_error("theta", "give theta or the deprecated angle, not both")
+        if s.Be is not None and s.weight == 0:
+            raise key_error("Be", "needs weight > 0 (Be = W L^3 / B); give bending_modulus")
+        return self
+
+    @property
+    def count(self) -> int:
+        """Number of beads."""
+        s: Any = self
+        return len(s.positions) if s.positions is not None else int(s.n_beads or 0)
+
+    def direction(self) -> tuple[float, float]:
+        """Unit vector of a straight fiber: ``(sin theta, -cos theta)`` (theta from ``-y``)."""
+        s: Any = self
+        if s.angle is not None:
+            phi = math.radians(s.angle)
+            return math.cos(phi), math.sin(phi)
+        theta = 0.5 * math.pi if s.theta is None else s.theta
+        return math.sin(theta), -math.cos(theta)
+
+    def build(self) -> Fiber:
+        """The :class:`~fiberrs.Fiber` (``ConfigError`` from its own checks)."""
+        s: Any = self
+        n = self.count
+        a = s.radius if s.radius is not None else float(s.length) / (2 * n)
+        if s.positions is not None:
+            pos = np.array(s.positions, dtype=float)
+        else:
+            line = straight_fiber(n, a)[:, 0]
+            tx, ty = self.direction()
+            pos = np.column_stack([s.center[0] + line * tx, s.center[1] + line * ty, np.zeros(n)])
+        length = 2.0 * a * n
+        # Be = W L^3 / B with W = weight / L  =>  B = weight L^2 / Be
+        bend = s.bending_modulus if s.bending_modulus is not None else s.weight * length**2 / s.Be
+        return Fiber(pos, a, bend, s.weight, s.stretching_modulus)
+
+
+SceneFiber = _table(
+    "SceneFiber",
+    "One ``[[fibers]]`` entry: explicit ``positions`` or a straight fiber (``n_beads``, "
+    "``center``, ``theta``); size from ``radius`` or ``length``; stiffness from "
+    "``bending_modulus`` or ``Be``.",
+    (
+        P.FIBER_N_BEADS,
+        P.CENTER,
+        P.THETA,
+        P.ANGLE_DEG,
+        P.FIBER_POSITIONS,
+        P.FIBER_RADIUS,
+        P.FIBER_LENGTH,
+        P.FIBER_BENDING,
+        P.FIBER_BE,
+        P.WEIGHT,
+        P.STRETCHING,
+    ),
+    _SceneFiberBase,
+)
+
+
+class _ConformalBase(_Model):
+    @model_validator(mode="before")
+    @classmethod
+    def _alias(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "touching" in data:
+            if "touching_beads" in data:
+                raise key_error("touching", "give touching_beads (touching is its old name)")
+            data = {**data, "touching_beads": data["touching"]}
+            del data["touching"]
+        return data
+
+    @model_validator(mode="after")
+    def _one(self) -> Any:
+        s: Any = self
+        chosen = (s.ds_over_C is not None) + (s.n_per_slice is not None) + bool(s.touching_beads)
+        if chosen != 1:
+            raise key_error(
+                "ds_over_C", "give exactly one of ds_over_C, n_per_slice or touching_beads = true"
+            )
+        return self
+
+    def build(self) -> list[Obstacle]:
+        s: Any = self
+        kw: dict[str, Any] = {}
+        if s.ds_over_C is not None:
+            kw["ds_over_C"] = s.ds_over_C
+        elif s.n_per_slice is not None:
+            kw["n_per_slice"] = s.n_per_slice
+        else:
+            kw["touching"] = True
+        if s.name is not None:
+            kw["name"] = s.name
+        return [
+            conformal_obstacle(
+                s.K,
+                s.width,
+                s.bead_radius,
+                n_rings=s.n_rings,
+                center=tuple(s.center),
+                Y=s.Y,
+                **kw,
+            )
+        ]
+
+
+ConformalSpec = _table(
+    "ConformalSpec",
+    '``type = "conformal"``: a conformal-map obstacle (:func:`~fiberrs.conformal_obstacle`).',
+    (
+        P.K,
+        P.Y,
+        P.OBS_WIDTH,
+        P.OBS_BEAD_RADIUS,
+        P.OBS_DS,
+        P.N_PER_SLICE,
+        P.OBS_TOUCHING,
+        P.N_RINGS,
+        P.OBS_CENTER,
+        P.OBS_NAME,
+    ),
+    _ConformalBase,
+    tag="conformal",
+)
+
+
+class _ContourBase(_Model):
+    @model_validator(mode="after")
+    def _one(self) -> Any:
+        s: Any = self
+        if s.n_per_slice is not None and s.spacing is not None:
+            raise key_error("spacing", "give at most one of n_per_slice or spacing")
+        return self
+
+    def build(self) -> list[Obstacle]:
+        s: Any = self
+        return [
+            contour_obstacle(
+                np.array(s.points, dtype=float),
+                s.bead_radius,
+                n_per_slice=s.n_per_slice,
+                spacing=s.spacing,
+                n_rings=s.n_rings,
+                center=None if s.center is None else tuple(s.center),
+                name=s.name or "contour",
+            )
+        ]
+
+
+ContourSpec = _table(
+    "ContourSpec",
+    '``type = "contour"``: an obstacle from a closed polygon (:func:`~fiberrs.contour_obstacle`).',
+    (
+        P.CONTOUR_POINTS,
+        P.OBS_BEAD_RADIUS,
+        P.N_PER_SLICE,
+        P.ARC_SPACING,
+        P.N_RINGS,
+        P.CONTOUR_CENTER,
+        P.OBS_NAME,
+    ),
+    _ContourBase,
+    tag="contour",
+)
+
+
+class _LatticeBase(_Model):
+    @model_validator(mode="before")
+    @classmethod
+    def _alias(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "spacing" in data:
+            if "center_distance" in data:
+                raise key_error("spacing", "give center_distance (spacing is its old name)")
+            data = {**data, "center_distance": data["spacing"]}
+            del data["spacing"]
+        return data
+
+    def build(self) -> list[Obstacle]:
+        s: Any = self
+        return sorting_lattice(
+            s.width,
+            s.bead_radius,
+            spacing=s.center_distance,
+            ds_over_C=s.ds_over_C,
+            center=tuple(s.center),
+        )
+
+
+LatticeSpec = _table(
+    "LatticeSpec",
+    '``type = "lattice"``: the five-circle sorting cell of Fig. 8 '
+    "(:func:`~fiberrs.sorting_lattice`).",
+    (
+        P.LATTICE_WIDTH,
+        P.OBS_BEAD_RADIUS,
+        P.CENTER_DISTANCE,
+        P.LATTICE_DS,
+        P.OBS_CENTER.with_(doc="centre of the middle circle [x, y]"),
+    ),
+    _LatticeBase,
+    tag="lattice",
+)
+
+#: Obstacle kind -> its table model.
+OBSTACLE_KINDS: dict[str, Any] = {
+    "conformal": ConformalSpec,
+    "contour": ContourSpec,
+    "lattice": LatticeSpec,
+}
+
+ObstacleSpec = Annotated[
+    Union[ConformalSpec, ContourSpec, LatticeSpec],  # noqa: UP007 - discriminated union
+    Field(discriminator="type"),
+]
+
+# ----------------------------------------------------------------------------------------------
+# Solver and run
+# ----------------------------------------------------------------------------------------------
+
+SolverTable = _table(
+    "SolverTable",
+    "``[solver]``: BDF tolerances (``atol``, ``max_step`` in length / time units).",
+    (P.RTOL_P, P.ATOL_P, P.MAX_STEP_P, P.PLANAR),
+)
+
+
+class _RunBase(_Model):
+    @model_validator(mode="after")
+    def _cadence(self) -> Any:
+        s: Any = self
+        if s.n_frames is not None and s.frame_interval is not None:
+            raise key_error("frame_interval", "give at most one of n_frames or frame_interval")
+        if s.frame_interval is not None:
+            q = s.t_end / s.frame_interval
+            if abs(q - round(q)) > 1e-9 * max(q, 1.0) or round(q) < 1:
+                raise key_error(
+                    "frame_interval",
+                    f"t_end / frame_interval must be a whole number >= 1 (it is {q:.6g})",
+                    s.frame_interval,
+                )
+        return self
+
+    @property
+    def frame_count(self) -> int:
+        """Number of frames (default :data:`fiberrs.params.DEFAULT_N_FRAMES`)."""
+        s: Any = self
+        if s.frame_interval is not None:
+            return int(round(s.t_end / s.frame_interval)) + 1
+        return P.DEFAULT_N_FRAMES if s.n_frames is None else int(s.n_frames)
+
+    def frame_times(self) -> np.ndarray:
+        """Frame times ``(n_frames,)`` from 0 to ``t_end``."""
+        s: Any = self
+        return np.linspace(0.0, s.t_end, self.frame_count)
+
+
+RunTable = _table(
+    "RunTable",
+    "``[run]``: run length and output cadence (time units).",
+    (P.T_END, P.N_FRAMES, P.FRAME_INTERVAL),
+    _RunBase,
+)
+
+# ----------------------------------------------------------------------------------------------
+# The whole file
+# ----------------------------------------------------------------------------------------------
+
+_SCENE_TABLES = ("scene", "fibers", "obstacles")
+
+
+class CaseFile(_Model):
+    """A whole case file. Exactly one of the Case tables (``fiber``/``obstacle``/
+    ``interactions``) or the Scene tables (``scene``/``fibers``/``obstacles``) is used; ``run``
+    is required."""
+
+    meta: MetaTable = Field(default_factory=MetaTable)
+    fiber: FiberTable | None = None  # type: ignore[valid-type]
+    obstacle: ObstacleTable | None = None  # type: ignore[valid-type]
+    interactions: InteractionsTable | None = None  # type: ignore[valid-type]
+    scene: SceneTable | None = None  # type: ignore[valid-type]
+    fibers: list[SceneFiber] | None = None  # type: ignore[valid-type]
+    obstacles: list[ObstacleSpec] | None = None
+    solver: SolverTable = Field(default_factory=SolverTable)  # type: ignore[valid-type]
+    run: RunTable  # type: ignore[valid-type]
+
+    @model_validator(mode="after")
+    def _mode(self) -> CaseFile:
+        case_t = [t for t in CASE_TABLES if getattr(self, t) is not None]
+        scene_t = [t for t in _SCENE_TABLES if getattr(self, t) is not None]
+        if case_t and scene_t:
+            raise key_error(
+                scene_t[0],
+                "a file describes either a Case ([fiber], [obstacle], [interactions]) or a "
+                f"Scene ([scene], [[fibers]], [[obstacles]]), not both (found [{case_t[0]}])",
+            )
+        if scene_t and not self.fibers:
+            raise key_error("fibers", "a scene needs at least one [[fibers]] entry")
+        return self
+
+    # --- mode and objects ---------------------------------------------------------------------
+    @property
+    def is_scene(self) -> bool:
+        """True for a hand-built scene, False for a paper Case."""
+        return self.fibers is not None
+
+    def table(self, name: str) -> Any:
+        """A Case table, filled with defaults when the file leaves it out."""
+        val = getattr(self, name)
+        if val is None and name in CASE_TABLES:
+            return _CASE_TABLE_MODELS[name]()
+        return val
+
+    def case_parameters(self) -> dict[str, Any]:
+        """The ``Case`` keyword arguments of a case-mode file."""
+        if self.is_scene:
+            raise ConfigError(record("fiber", "this file describes a scene, not a Case"))
+        return {kw: getattr(self.table(t), k) for kw, (t, k) in CASE_KEYS.items()}
+
+    def to_case(self) -> Case:
+        """The :class:`~fiberrs.Case` (no geometry checks; see :meth:`build`)."""
+        params = self.case_parameters()
+        try:
+            return Case(**params)
+        except ConfigError as exc:
+            raise ConfigError([_case_key(r) for r in exc.records]) from None
+
+    def obstacle_list(self) -> list[Obstacle]:
+        """The scene's obstacles, lattices expanded (``ConfigError`` keyed by entry)."""
+        out: list[Obstacle] = []
+        for i, spec in enumerate(self.obstacles or []):
+            try:
+                out += spec.build()
+            except ConfigError as exc:
+                raise exc.prefixed(f"obstacles[{i}]") from None
+            except ValueError as exc:
+                raise ConfigError(record(f"obstacles[{i}]", str(exc))) from None
+        return out
+
+    def to_scene(self, check_geometry: bool = True) -> Scene:
+        """The :class:`~fiberrs.Scene` of a scene-mode file, geometry checked by default."""
+        if not self.is_scene:
+            raise ConfigError(record("fibers", "this file describes a Case, not a scene"))
+        fibers = []
+        for i, spec in enumerate(self.fibers or []):
+            try:
+                fibers.append(spec.build())
+            except ConfigError as exc:
+                raise ConfigError(
+                    [r.prefixed(f"fibers[{i}]") for r in _unprefix(exc.records, "fiber")]
+                ) from None
+        obstacles = self.obstacle_list()
+        if check_geometry and obstacles:
+            self._check_scene_geometry(fibers, obstacles)
+        sc = self.scene or SceneTable()
+        kwargs = {k: getattr(sc, k) for k in type(sc).model_fields}
+        try:
+            return Scene(fibers=fibers, obstacles=obstacles, check_geometry=False, **kwargs)
+        except ConfigError as exc:
+            raise exc.prefixed("scene") from None
+
+    def _check_scene_geometry(self, fibers: list[Fiber], obstacles: list[Obstacle]) -> None:
+        a_min = min(f.radius for f in fibers)
+        for i, obs in _obstacle_owners(self.obstacles or [], obstacles):
+            try:
+                check_gaps(obs, a_min)
+            except ValueError as exc:
+                raise ConfigError(record(f"obstacles[{i}]", str(exc))) from None
+        try:
+            check_obstacles_disjoint(obstacles)
+        except ValueError as exc:
+            raise ConfigError(record("obstacles", str(exc))) from None
+        for i, (spec, f) in enumerate(zip(self.fibers or [], fibers, strict=True)):
+            try:
+                check_fiber_clear(f.positions, f.radius, obstacles)
+            except ValueError as exc:
+                key = "positions" if spec.positions is not None else "center"
+                raise ConfigError(
+                    record(f"fibers[{i}].{key}", f"the fiber overlaps an obstacle: {exc}")
+                ) from None
+
+    def build(self, check_geometry: bool = True) -> Case | Scene:
+        """The Case or Scene, with the checks a run does before computing anything (for a Case
+        the geometry is checked with a straight fiber at the release point:
+        :func:`check_case_geometry`)."""
+        if self.is_scene:
+            return self.to_scene(check_geometry)
+        case = self.to_case()
+        if check_geometry:
+            check_case_geometry(case)
+        return case
+
+    def run_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :meth:`Simulation.run` for this file (``t_end``, ``n_frames``,
+        ``max_step``)."""
+        return {
+            "t_end": self.run.t_end,
+            "n_frames": self.run.frame_count,
+            "max_step": self.solver.max_step,
+        }
+
+    def solver_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :class:`~fiberrs.Simulation` for this file (``rtol``, ``atol``,
+        ``planar``)."""
+        return {"rtol": self.solver.rtol, "atol": self.solver.atol, "planar": self.solver.planar}
+
+    # --- serialisation -------------------------------------------------------------------------
+    def to_toml(self, comments: bool = True, header: str | None = None) -> str:
+        """TOML text of this file (every key written, defaults included; ``comments`` adds the
+        key descriptions). ``parse_case_toml(cf.to_toml())`` gives back an equal object."""
+        from .toml_writer import write_case_file
+
+        return write_case_file(self, comments, header)
+
+    def canonical(self) -> dict[str, Any]:
+        """Plain dict of everything that affects the trajectory (``meta`` left out), used to
+        check that a resumed file belongs to this case and to hash sweep runs."""
+        from .toml_writer import parse_toml
+
+        normal = case_file_from_dict(parse_toml(self.to_toml(comments=False)))
+        d = normal.model_dump(exclude_none=True, exclude={"meta"})
+        return json.loads(json.dumps(d, default=str))
+
+
+_CASE_TABLE_MODELS: dict[str, Any] = {
+    "fiber": FiberTable,
+    "obstacle": ObstacleTable,
+    "interactions": InteractionsTable,
+}
+
+
+def _case_key(r: Any) -> Any:
+    """A Case-keyword record as a case-file record (``Be`` -> ``fiber.Be``)."""
+    head, _, rest = r.key.partition(".")
+    if head in CASE_KEYS:
+        table, key = CASE_KEYS[head]
+        return type(r)(
+            f"{table}.{key}" + (f".{rest}" if rest else ""), r.rule, r.value, r.has_value
+        )
+    return r
+
+
+def _unprefix(records: Sequence[Any], prefix: str) -> list[Any]:
+    out = []
+    for r in records:
+        key = r.key.removeprefix(prefix + ".") if r.key.startswith(prefix + ".") else r.key
+        out.append(type(r)(key, r.rule, r.value, r.has_value))
+    return out
+
+
+def check_case_geometry(case: Case) -> None:
+    """The geometry checks of a Case, keyed to case-file keys (``ConfigError``): the obstacle's
+    gaps, and the initial fiber clear of the obstacle. The fiber is the initial array when the
+    case gives one, else a straight fiber at the release point (no equilibrium shape is
+    computed here; the exact shape is checked again when the simulation is built)."""
+    try:
+        obstacles = case.obstacles()
+    except ValueError as exc:
+        raise ConfigError(record("obstacle", str(exc))) from None
+    if not obstacles:
+        return
+    try:
+        check_gaps(obstacles, case.fiber_radius)
+    except ValueError as exc:
+        key = "touching_beads" if case.touching_beads else "ds_over_C"
+        raise ConfigError(record(f"obstacle.{key}", str(exc))) from None
+    shape = case.initial_shape
+    if isinstance(shape, str):
+        shape = straight_fiber(case.n_beads, case.fiber_radius)
+        what = "a straight fiber at the release point"
+    else:
+        what = "the initial fiber"
+    pos = shape - midpoint(shape) + np.array([case.Dx_over_L, case.Dy_over_L, 0.0])
+    try:
+        check_fiber_clear(pos, case.fiber_radius, obstacles)
+    except ValueError as exc:
+        raise ConfigError(
+            record(
+                "fiber.Dy_over_L",
+                f"the initial fiber overlaps the obstacle (checked with {what}; "
+                f"Dx_over_L = {case.Dx_over_L:g}, Dy_over_L = {case.Dy_over_L:g}): {exc}",
+            )
+        ) from None
+
+
+def _obstacle_owners(
+    specs: Sequence[Any], obstacles: Sequence[Obstacle]
+) -> list[tuple[int, Obstacle]]:
+    out: list[tuple[int, Obstacle]] = []
+    k = 0
+    for i, spec in enumerate(specs):
+        n = 5 if isinstance(spec, LatticeSpec) else 1
+        out += [(i, o) for o in obstacles[k : k + n]]
+        k += n
+    return out
+
+
+def _drop_tags(loc: Sequence[Any]) -> list[Any]:
+    parts: list[Any] = []
+    for p in loc:
+        if isinstance(p, str) and p in OBSTACLE_KINDS and parts:
+            continue  # the discriminated-union tag pydantic inserts
+        parts.append(p)
+    return parts
+
+
+def case_file_from_dict(data: dict[str, Any], source: str | None = None) -> CaseFile:
+    """Validate a parsed TOML document (``ConfigError`` listing every schema problem)."""
+    try:
+        return CaseFile.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(records_from(exc, model=CaseFile, drop=_drop_tags), source) from None
+
+
+def config_from_objects(
+    obj: Any,
+    *,
+    t_end: float,
+    n_frames: int | None = None,
+    frame_interval: float | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_step: float = math.inf,
+    planar: bool | None = None,
+    name: str = "",
+    description: str = "",
+) -> CaseFile:
+    """A :class:`CaseFile` for a Case, a Scene or a Simulation (its tolerances unless given).
+
+    A Scene's fibers are written with explicit positions, radius and moduli; its conformal and
+    contour obstacles with their parameters and ``n_per_slice`` (lattices become five conformal
+    obstacles), so the file rebuilds the same beads.
+    """
+    if not isinstance(obj, (Case, Scene)) and hasattr(obj, "case") and hasattr(obj, "rtol"):
+        # a Simulation (not imported here: the simulation layer sits above this one)
+        rtol = obj.rtol if rtol is None else rtol
+        atol = obj.atol if atol is None else atol
+        obj = obj.case
+    data: dict[str, Any] = {
+        "meta": {"name": name, "description": description},
+        "solver": {
+            "rtol": P.RTOL_P.default if rtol is None else rtol,
+            "atol": P.ATOL_P.default if atol is None else atol,
+            "max_step": max_step,
+        },
+        "run": {"t_end": t_end},
+    }
+    if planar is not None:
+        data["solver"]["planar"] = planar
+    if n_frames is not None:
+        data["run"]["n_frames"] = n_frames
+    if frame_interval is not None:
+        data["run"]["frame_interval"] = frame_interval
+    if isinstance(obj, Case):
+        params = obj.parameters()
+        for kw, (table, key) in CASE_KEYS.items():
+            v = params[kw]
+            if isinstance(v, (np.floating, np.integer, np.bool_)):
+                v = v.item()
+            data.setdefault(table, {})[key] = v
+    elif isinstance(obj, Scene):
+        data["scene"] = {k: getattr(obj, k) for k in SceneTable.model_fields}
+        data["fibers"] = [
+            {
+                "positions": np.asarray(f.positions, dtype=float).tolist(),
+                "radius": f.radius,
+                "bending_modulus": f.bending_modulus,
+                "weight": f.weight,
+                "stretching_modulus": f.stretching_modulus,
+            }
+            for f in obj.fibers
+        ]
+        data["obstacles"] = [_obstacle_spec(o) for o in obj.obstacles]
+        if not data["obstacles"]:
+            del data["obstacles"]
+    else:
+        raise TypeError(f"expected a Case, Scene or Simulation, got {type(obj).__name__}")
+    return case_file_from_dict(_plain(data))
+
+
+def _obstacle_spec(o: Obstacle) -> dict[str, Any]:
+    if o.kind == "conformal":
+        return {
+            "type": "conformal",
+            "K": float(o.K or 0.0),
+            "Y": float(o.Y or 0.0),
+            "width": float(o.width),
+            "bead_radius": float(o.bead_radius),
+            "n_per_slice": int(o.n_per_slice),
+            "n_rings": int(o.n_rings),
+            "center": [float(c) for c in o.center],
+            "name": o.name,
+        }
+    return {
+        "type": "contour",
+        "points": np.asarray(o.contour, dtype=float)[:-1].tolist(),
+        "bead_radius": float(o.bead_radius),
+        "n_per_slice": int(o.n_per_slice),
+        "n_rings": int(o.n_rings),
+        "name": o.name,
+    }
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items() if x is not None}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    return v
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON schema of a case file (every table, key, type, range, default and unit)."""
+    return CaseFile.model_json_schema()
