@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import analysis, geometry, theory
+from . import analysis, catalog, geometry, params, theory
 from ._core import System, rpy_coefficients, rpy_matrix, rpy_matvec, rpy_matvec_rect
 from .case import Case, Fiber, Scene
+from .errors import ConfigError, FiberrsError, RunFileError
 from .geometry import Obstacle, conformal_obstacle, contour_obstacle, sorting_lattice
 from .rigid import rigid_rod_velocity, rigid_settling_speed
 from .simulation import (
@@ -30,9 +31,12 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 
 __all__ = [
     "Case",
+    "ConfigError",
     "Fiber",
+    "FiberrsError",
     "Obstacle",
     "Result",
+    "RunFileError",
     "Scene",
     "Simulation",
     "SimulationError",
@@ -41,10 +45,12 @@ __all__ = [
     "__version__",
     "analysis",
     "build_system",
+    "catalog",
     "conformal_obstacle",
     "contour_obstacle",
     "equilibrium_shape",
     "geometry",
+    "params",
     "rigid_rod_velocity",
     "rigid_settling_speed",
     "rpy_coefficients",

@@ -6,7 +6,7 @@ Every public function takes a result object ``res`` (see :class:`ResultLike`) wi
 - ``res.positions`` ``(n, N_F, 3)`` fiber bead centres in units of ``L``;
 - ``res.obstacle_positions`` ``(N_O, 3)`` and ``res.obstacle_radii`` ``(N_O,)`` in ``L``;
 - ``res.fiber_radius`` (``a = 1/(2 N_F)`` in ``L``), ``res.v_perp`` (rigid broadside speed in
-  ``L/T``), ``res.cutoff_factor`` (``R_c / sigma = 1.1``);
+  ``L/T``), ``res.cutoff_factor`` (``R_c / sigma``, default in :mod:`fiberrs.params`);
 - ``res.forces(k)``: the Rust force breakdown at frame ``k`` (``System.forces``): ``repulsion``
   ``(N_F, 3)`` and ``repulsion_tangential`` ``(N_F,)``, in units of the fiber weight ``F^G = W L``;
 - optionally ``res.fiber_offsets`` (bead ``k`` of fiber ``f`` is row ``fiber_offsets[f] + k``;

@@ -10,7 +10,8 @@ forces are in units of ``F^G``. A :class:`Case` maps its groups to model paramet
 * obstacle bead radius ``a_O = alpha a``; ``N_s = round(1 / (ds/C))`` beads per slice
   (or touching beads, ``N_s = round(C / 2 a_O)``, SPEC A12);
 * bending modulus ``B = W L^3 / Be = 1 / Be``, stretching modulus ``S = 4 B / a^2``;
-* gravity ``-F^G / N_F`` on each bead; repulsion ``F_R = 4 F^G``, cutoff ``R_c = 1.1 (a_i + a_j)``.
+* gravity ``-F^G / N_F`` on each bead; repulsion ``F_R = repulsion_ratio F^G``, cutoff
+  ``R_c = cutoff_factor (a_i + a_j)`` (defaults: :mod:`fiberrs.params`).
 """
 
 from __future__ import annotations
@@ -49,6 +50,12 @@ def midpoint(positions: FloatArray) -> FloatArray:
     if n % 2 == 1:
         return positions[n // 2].copy()
     return 0.5 * (positions[n // 2 - 1] + positions[n // 2])
+
+
+def stretching_from_bending(bending_modulus: float, radius: float) -> float:
+    """The default stretching modulus ``S = 4 B / a^2`` (``S = pi E a^2`` with
+    ``B = pi E a^4 / 4``, SPEC §2.1)."""
+    return 4.0 * bending_modulus / radius**2
 
 
 def straight_fiber(n_beads: int, radius: float) -> FloatArray:
@@ -90,7 +97,7 @@ class Fiber:
         if n < 3:
             raise key_error("n_beads", "must be an integer >= 3", n)
         if self.stretching_modulus is None:
-            s = 4.0 * self.bending_modulus / self.radius**2
+            s = stretching_from_bending(self.bending_modulus, self.radius)
             object.__setattr__(self, "stretching_modulus", s)
 
     @property
@@ -276,18 +283,13 @@ class Case:
     initial_shape : ``"equilibrium"`` (free-settling shape at ``Be``, SPEC §6.6), ``"straight"``
         (straight and horizontal), or an ``(N_F, 3)`` array (translated so its midpoint sits at
         ``(D_x, D_y, 0)``).
-    repulsion_ratio : ``F_R / F^G`` (4 in the paper); ``cutoff_factor`` ``R_c/(a_i+a_j)`` (1.1).
+    repulsion_ratio : ``F_R / F^G`` (4 in the paper); ``cutoff_factor`` ``R_c/(a_i+a_j)``.
     fiber_fiber_repulsion, min_index_gap : self-contact of the fiber (SPEC §3.2).
     with_obstacle : ``True`` for the conformal obstacle, ``False`` for a free fiber (the old
         keyword ``obstacle=`` still works, with a ``DeprecationWarning``).
 
-    The model parameters derived from the groups (SPEC §6.1):
-
-    * ``a = 1 / (2 N_F)`` (``L = 2 a N_F``, SPEC A5), obstacle width ``omega = 1 / xi``;
-    * obstacle bead radius ``a_O = alpha a``; ``N_s = round(1 / (ds/C))`` beads per slice
-      (or touching beads, ``N_s = round(C / 2 a_O)``, SPEC A12);
-    * bending modulus ``B = W L^3 / Be = 1 / Be``, stretching modulus ``S = 4 B / a^2``;
-    * gravity ``-F^G / N_F`` on each bead; repulsion ``F_R = repulsion_ratio F^G``.
+    The model parameters derived from the groups (SPEC §6.1) are listed in
+    :mod:`fiberrs.case` and returned by the properties below.
     """
 
     __aliases__ = {"obstacle": "with_obstacle"}
@@ -344,7 +346,7 @@ class Case:
     @property
     def stretching_modulus(self) -> float:
         """``S = 4 B / a^2`` in units of ``W L``."""
-        return 4.0 * self.bending_modulus / self.fiber_radius**2
+        return stretching_from_bending(self.bending_modulus, self.fiber_radius)
 
     def parameters(self) -> dict[str, Any]:
         """The case's keyword arguments (arrays as nested lists), for serialisation."""

@@ -58,7 +58,7 @@ def _tilted_release(n: int, be: float, theta0: float) -> fiberrs.Result:
     the bead fiber turns ~30% faster, so it gets there well before the end)."""
     s = straight_fiber(n, 0.5 / n)[:, 0]
     shape = np.column_stack([s * math.sin(theta0), -s * math.cos(theta0), np.zeros(n)])
-    case = Case(n_beads=n, Be=be, obstacle=False, initial_shape=shape, Dy_over_L=0.0)
+    case = Case(n_beads=n, Be=be, with_obstacle=False, initial_shape=shape, Dy_over_L=0.0)
     e_folds = math.log(math.tan(math.pi / 2 - THETA_TOL) / math.tan(theta0))
     return Simulation(case).run(e_folds / li2013_reorientation_rate(n, be), n_frames=N_FRAMES)
 
@@ -229,7 +229,7 @@ def test_far_obstacle_reduces_to_free_settling(
     """
     n, be, v_ratio, sag, width = row
     shape = fiberrs.equilibrium_shape(n, be)
-    free = Simulation(Case(n_beads=n, Be=be, obstacle=False, initial_shape=shape, Dy_over_L=0.0))
+    free = Simulation(Case(n_beads=n, Be=be, with_obstacle=False, initial_shape=shape, Dy_over_L=0.0))
     u_free = free.fiber_velocities(free.initial_positions).mean(axis=0)
     assert np.linalg.norm(u_free) / free.v_perp == pytest.approx(v_ratio, abs=EQUILIBRIUM_ABS)
     for dy in (5.0, 10.0, 20.0, 40.0):
