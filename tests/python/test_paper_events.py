@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fiberrs import Case, Simulation, analysis
+from fiberrs import Simulation, analysis, catalog
 from fiberrs.simulation import DEFAULT_RTOL
 from test_spec_tables import far_field_slowdown
 
@@ -29,9 +29,7 @@ pytestmark = pytest.mark.slow
 
 OUTPUT = Path(__file__).resolve().parents[2] / "examples" / "output"
 
-SET1 = Case(
-    n_beads=75, Be=200, xi=7.71, alpha=0.61, ds_over_C=0.02, K=0, Dx_over_L=0.25, Dy_over_L=1.75
-)
+SET1 = catalog.case("set1-gliding")
 #: Fig. 2 run of examples/fig2_validation.py: 12 T, one frame per 10 s of the experiment
 #: (T = 57.5 s, SPEC §7).
 SET1_T_END, SET1_FRAME = 12.0, 10.0 / 57.5
@@ -108,9 +106,7 @@ def test_set1_gliding_event_features() -> None:
 
 
 #: The paper-like base case of examples/convergence.py (Be = 100, xi = 1, K = 0).
-PAPER_LIKE = Case(
-    n_beads=64, Be=100, xi=1, K=0, alpha=2, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5
-)
+PAPER_LIKE = catalog.case("paper-like")
 
 
 @pytest.mark.parametrize(("ds_over_C", "alpha"), [(0.02, 4.0), (0.01, 2.0), (0.005, 1.0)])
