@@ -2,22 +2,115 @@
 //! GIL release around the numerical work. No numerics here.
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyMemoryError, PyValueError};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyException, PyMemoryError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyDict, PyTuple, PyType};
 
-use crate::contact::Repulsion;
+use crate::contact::{ContactOptions, Repulsion};
 use crate::elastic::FiberElasticity;
 use crate::error::FiberError;
 use crate::linalg::DenseLu;
-use crate::system::{ContactOptions, FiberSpec, System, SystemConfig};
+use crate::system::{FiberSpec, System, SystemConfig};
 use crate::{rpy, system};
 
-fn to_py_err(e: FiberError) -> PyErr {
-    match e {
-        FiberError::TooLarge { .. } => PyMemoryError::new_err(e.to_string()),
-        _ => PyValueError::new_err(e.to_string()),
+create_exception!(
+    fiberrs._core,
+    FiberrsError,
+    PyException,
+    "Base class of every exception fiberrs raises on purpose (re-exported as fiberrs.FiberrsError)."
+);
+
+/// An exception class of `fiberrs._core` deriving from [`FiberrsError`] and a built-in
+/// exception (so `except ValueError` / `except MemoryError` written before it keep working).
+/// `create_exception!` takes one base; a class with two is made by calling `type`.
+struct DomainError {
+    name: &'static str,
+    builtin: fn(Python<'_>) -> Bound<'_, PyType>,
+    doc: &'static str,
+    class: PyOnceLock<Py<PyType>>,
+}
+
+impl DomainError {
+    const fn new(
+        name: &'static str,
+        builtin: fn(Python<'_>) -> Bound<'_, PyType>,
+        doc: &'static str,
+    ) -> Self {
+        DomainError {
+            name,
+            builtin,
+            doc,
+            class: PyOnceLock::new(),
+        }
     }
+
+    /// The class, created on first use.
+    fn class<'py>(&self, py: Python<'py>) -> PyResult<&Bound<'py, PyType>> {
+        self.class
+            .get_or_try_init(py, || {
+                let bases = PyTuple::new(py, [py.get_type::<FiberrsError>(), (self.builtin)(py)])?;
+                let ns = PyDict::new(py);
+                ns.set_item("__module__", "fiberrs._core")?;
+                ns.set_item("__doc__", self.doc)?;
+                let ty = py
+                    .import("builtins")?
+                    .getattr("type")?
+                    .call1((self.name, bases, ns))?;
+                Ok::<_, PyErr>(ty.cast_into::<PyType>()?.unbind())
+            })
+            .map(|t| t.bind(py))
+    }
+
+    /// An instance with `message`, or the error of creating the class.
+    fn err(&self, message: String) -> PyErr {
+        Python::attach(|py| match self.class(py) {
+            Ok(ty) => PyErr::from_type(ty.clone(), message),
+            Err(e) => e,
+        })
+    }
+}
+
+static INVALID_ARGUMENT: DomainError = DomainError::new(
+    "InvalidArgumentError",
+    |py| py.get_type::<PyValueError>(),
+    "An argument of the core has the wrong shape, a non-finite entry or a value out of range; \
+     the message names it and the allowed range (a ValueError).",
+);
+static NON_FINITE: DomainError = DomainError::new(
+    "NonFiniteError",
+    |py| py.get_type::<PyValueError>(),
+    "A state vector or a computed velocity/Jacobian is not finite (a ValueError).",
+);
+static SINGULAR_MOBILITY: DomainError = DomainError::new(
+    "SingularMobilityError",
+    |py| py.get_type::<PyValueError>(),
+    "The obstacle mobility M_OO is not symmetric positive definite: obstacle beads are \
+     coincident or nested (a ValueError).",
+);
+static TOO_LARGE: DomainError = DomainError::new(
+    "TooLargeError",
+    |py| py.get_type::<PyMemoryError>(),
+    "A dense matrix or the state would not fit in the available memory (a MemoryError).",
+);
+
+impl From<FiberError> for PyErr {
+    /// The one mapping of core errors to Python exceptions.
+    fn from(e: FiberError) -> PyErr {
+        let class = match e {
+            FiberError::InvalidArgument { .. } => &INVALID_ARGUMENT,
+            FiberError::NonFinite { .. } => &NON_FINITE,
+            FiberError::NotPositiveDefinite { .. } => &SINGULAR_MOBILITY,
+            FiberError::TooLarge { .. } => &TOO_LARGE,
+        };
+        class.err(e.to_string())
+    }
+}
+
+/// [`FiberError::InvalidArgument`] as a Python exception (`name: message`).
+fn invalid(name: impl Into<String>, message: impl Into<String>) -> PyErr {
+    FiberError::invalid(name, message).into()
 }
 
 /// Reads any array-like as float64 with the given trailing shape (`None` = any length), copying
@@ -31,13 +124,16 @@ fn read_array(
     let np = py.import("numpy")?;
     let arr = np
         .call_method1("asarray", (obj,))
-        .map_err(|e| PyValueError::new_err(format!("{name}: cannot be read as an array ({e})")))?;
+        .map_err(|e| invalid(name, format!("cannot be read as an array ({e})")))?;
     let kind: String = arr.getattr("dtype")?.getattr("kind")?.extract()?;
     if !matches!(kind.as_str(), "f" | "i" | "u") {
-        return Err(PyValueError::new_err(format!(
-            "{name}: must be a real numeric array (float64), got dtype {}",
-            arr.getattr("dtype")?.str()?
-        )));
+        return Err(invalid(
+            name,
+            format!(
+                "must be a real numeric array (float64), got dtype {}",
+                arr.getattr("dtype")?.str()?
+            ),
+        ));
     }
     let arr = np.call_method1("ascontiguousarray", (arr, "float64"))?;
     let dims: Vec<usize> = arr.getattr("shape")?.extract()?;
@@ -51,16 +147,15 @@ fn read_array(
             .iter()
             .map(|s| s.map_or("N".to_string(), |v| v.to_string()))
             .collect();
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected shape ({}), got {:?}",
-            want.join(", "),
-            dims
-        )));
+        return Err(invalid(
+            name,
+            format!("expected shape ({}), got {:?}", want.join(", "), dims),
+        ));
     }
     let flat: PyReadonlyArray1<f64> = arr.call_method1("reshape", (-1,))?.extract()?;
     let data = flat
         .as_slice()
-        .map_err(|e| PyValueError::new_err(format!("{name}: {e}")))?
+        .map_err(|e| invalid(name, e.to_string()))?
         .to_vec();
     Ok((data, dims))
 }
@@ -82,7 +177,7 @@ fn read_beads(
 ) -> PyResult<(Vec<f64>, Vec<f64>)> {
     let (p, _) = read_array(positions, pname, &[None, Some(3)])?;
     let (r, _) = read_array(radii, rname, &[None])?;
-    rpy::check_beads(pname, &p, rname, &r).map_err(to_py_err)?;
+    rpy::check_beads(pname, &p, rname, &r)?;
     Ok((p, r))
 }
 
@@ -97,9 +192,7 @@ fn rpy_matrix<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (p, r) = read_beads(positions, radii, "positions", "radii")?;
     let n = r.len();
-    let m = py
-        .detach(|| rpy::rpy_matrix(&p, &r, viscosity))
-        .map_err(to_py_err)?;
+    let m = py.detach(|| rpy::rpy_matrix(&p, &r, viscosity))?;
     to_square(py, m, 3 * n)
 }
 
@@ -115,9 +208,7 @@ fn rpy_matvec<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (p, r) = read_beads(positions, radii, "positions", "radii")?;
     let (f, _) = read_array(forces, "forces", &[Some(r.len()), Some(3)])?;
-    let u = py
-        .detach(|| rpy::rpy_matvec(&p, &r, &f, viscosity))
-        .map_err(to_py_err)?;
+    let u = py.detach(|| rpy::rpy_matvec(&p, &r, &f, viscosity))?;
     to_n3(py, u)
 }
 
@@ -136,9 +227,7 @@ fn rpy_matvec_rect<'py>(
     let (t, tr) = read_beads(targets, target_radii, "targets", "target_radii")?;
     let (s, sr) = read_beads(sources, source_radii, "sources", "source_radii")?;
     let (f, _) = read_array(forces, "forces", &[Some(sr.len()), Some(3)])?;
-    let u = py
-        .detach(|| rpy::rpy_matvec_rect(&t, &tr, &s, &sr, &f, viscosity))
-        .map_err(to_py_err)?;
+    let u = py.detach(|| rpy::rpy_matvec_rect(&t, &tr, &s, &sr, &f, viscosity))?;
     to_n3(py, u)
 }
 
@@ -147,12 +236,10 @@ fn rpy_matvec_rect<'py>(
 #[pyo3(signature = (r, ai, aj, viscosity = rpy::DEFAULT_VISCOSITY))]
 fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> PyResult<(f64, f64)> {
     for (name, v) in [("ai", ai), ("aj", aj), ("viscosity", viscosity)] {
-        crate::error::check_positive_scalar(name, v).map_err(to_py_err)?;
+        crate::error::check_positive_scalar(name, v)?;
     }
     if !(r.is_finite() && r >= 0.0) {
-        return Err(PyValueError::new_err(format!(
-            "r: must be finite and >= 0, got {r}"
-        )));
+        return Err(invalid("r", format!("must be finite and >= 0, got {r}")));
     }
     Ok(rpy::rpy_coefficients(r, ai, aj, viscosity))
 }
@@ -221,10 +308,10 @@ impl PySystem {
         let mut fibers = Vec::with_capacity(nf);
         for k in 0..nf {
             if fiber_n_beads[k] < 3 {
-                return Err(PyValueError::new_err(format!(
-                    "fiber_n_beads[{k}]: must be >= 3, got {}",
-                    fiber_n_beads[k]
-                )));
+                return Err(invalid(
+                    format!("fiber_n_beads[{k}]"),
+                    format!("must be >= 3, got {}", fiber_n_beads[k]),
+                ));
             }
             fibers.push(FiberSpec {
                 n_beads: fiber_n_beads[k] as usize,
@@ -240,15 +327,17 @@ impl PySystem {
             (Some(p), Some(r)) => read_beads(p, r, "obstacle_positions", "obstacle_radii")?,
             (None, None) => (Vec::new(), Vec::new()),
             _ => {
-                return Err(PyValueError::new_err(
-                    "obstacle_positions/obstacle_radii: give both or neither",
+                return Err(invalid(
+                    "obstacle_positions/obstacle_radii",
+                    "give both or neither",
                 ))
             }
         };
         if min_index_gap < 1 {
-            return Err(PyValueError::new_err(format!(
-                "min_index_gap: must be >= 1, got {min_index_gap}"
-            )));
+            return Err(invalid(
+                "min_index_gap",
+                format!("must be >= 1, got {min_index_gap}"),
+            ));
         }
         let cfg = SystemConfig {
             fibers,
@@ -267,7 +356,7 @@ impl PySystem {
             planar,
             mobility_reuse_distance,
         };
-        let inner = py.detach(|| System::new(cfg)).map_err(to_py_err)?;
+        let inner = py.detach(|| System::new(cfg))?;
         Ok(PySystem { inner })
     }
 
@@ -290,7 +379,7 @@ impl PySystem {
             None => read_array(y, "y", &[Some(n)])?.0,
         };
         let inner = &self.inner;
-        py.detach(|| inner.rhs(&v, &mut out)).map_err(to_py_err)?;
+        py.detach(|| inner.rhs(&v, &mut out))?;
         Ok(PyArray1::from_vec(py, out))
     }
 
@@ -305,7 +394,7 @@ impl PySystem {
         let n = self.inner.n_dof();
         let (v, _) = read_array(y, "y", &[Some(n)])?;
         let inner = &self.inner;
-        let j = py.detach(|| inner.jacobian(&v)).map_err(to_py_err)?;
+        let j = py.detach(|| inner.jacobian(&v))?;
         to_square(py, j, n)
     }
 
@@ -317,7 +406,7 @@ impl PySystem {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.read_positions(positions)?;
         let inner = &self.inner;
-        let u = py.detach(|| inner.velocities(&p)).map_err(to_py_err)?;
+        let u = py.detach(|| inner.velocities(&p))?;
         to_n3(py, u)
     }
 
@@ -335,9 +424,7 @@ impl PySystem {
             &[Some(self.inner.n_fiber_beads()), Some(3)],
         )?;
         let inner = &self.inner;
-        let u = py
-            .detach(|| inner.mobility_product(&p, &f))
-            .map_err(to_py_err)?;
+        let u = py.detach(|| inner.mobility_product(&p, &f))?;
         to_n3(py, u)
     }
 
@@ -349,9 +436,7 @@ impl PySystem {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.read_positions(positions)?;
         let inner = &self.inner;
-        let m = py
-            .detach(|| inner.effective_mobility(&p))
-            .map_err(to_py_err)?;
+        let m = py.detach(|| inner.effective_mobility(&p))?;
         let n = m.nrows();
         let mut out = vec![0.0; n * n];
         for r in 0..n {
@@ -369,7 +454,7 @@ impl PySystem {
         positions: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.read_positions(positions)?;
-        let k = self.inner.force_jacobian(&p).map_err(to_py_err)?;
+        let k = self.inner.force_jacobian(&p)?;
         to_square(py, k.to_dense(), 3 * self.inner.n_fiber_beads())
     }
 
@@ -381,7 +466,7 @@ impl PySystem {
         positions: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let p = self.read_positions(positions)?;
-        let b: system::ForceBreakdown = self.inner.force_breakdown(&p).map_err(to_py_err)?;
+        let b: system::ForceBreakdown = self.inner.force_breakdown(&p)?;
         let elastic: Vec<f64> = b
             .stretching
             .iter()
@@ -408,13 +493,13 @@ impl PySystem {
     /// Total potential `Φ` (elastic + repulsion + gravity).
     fn energy(&self, positions: &Bound<'_, PyAny>) -> PyResult<f64> {
         let p = self.read_positions(positions)?;
-        self.inner.energy(&p).map_err(to_py_err)
+        Ok(self.inner.energy(&p)?)
     }
 
     /// `(n_pairs, min r/σ)` over the repelling pairs.
     fn contact_report(&self, positions: &Bound<'_, PyAny>) -> PyResult<(usize, f64)> {
         let p = self.read_positions(positions)?;
-        let r = self.inner.contact_report(&p).map_err(to_py_err)?;
+        let r = self.inner.contact_report(&p)?;
         Ok((r.n_pairs, r.min_distance_ratio))
     }
 
@@ -425,10 +510,7 @@ impl PySystem {
         positions: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let p = self.read_positions(positions)?;
-        Ok(PyArray1::from_vec(
-            py,
-            self.inner.state_from_positions(&p).map_err(to_py_err)?,
-        ))
+        Ok(PyArray1::from_vec(py, self.inner.state_from_positions(&p)?))
     }
 
     /// Fiber positions `(N_F, 3)` from a state vector.
@@ -439,9 +521,7 @@ impl PySystem {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (v, _) = read_array(y, "y", &[Some(self.inner.n_dof())])?;
         let mut out = Vec::new();
-        self.inner
-            .positions_from_state(&v, &mut out)
-            .map_err(to_py_err)?;
+        self.inner.positions_from_state(&v, &mut out)?;
         to_n3(py, out)
     }
 
@@ -476,6 +556,11 @@ impl PySystem {
     #[getter]
     fn obstacle_radii<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_slice(py, self.inner.obstacle().radii())
+    }
+    /// `r/(a_i + a_j)` at the maximum of the contact law, `R_c/(3σ)`: closer pairs have breached it.
+    #[getter]
+    fn breach_ratio(&self) -> f64 {
+        self.inner.breach_ratio()
     }
     /// `(n_rhs, n_jacobian)` evaluations so far.
     #[getter]
@@ -516,11 +601,16 @@ impl PyLuFactor {
             Some(v) => v,
             None => read_array(b, "b", &[Some(n)])?.0,
         };
-        Ok(PyArray1::from_vec(
-            py,
-            self.inner.solve(&v).map_err(to_py_err)?,
-        ))
+        Ok(PyArray1::from_vec(py, self.inner.solve(&v)?))
     }
+}
+
+/// Whether obstacle beads at `positions (N, 3)` with `radii (N,)` are mirror-symmetric about
+/// `z = 0` (the exact planar reduction applies, SPEC §4.2).
+#[pyfunction]
+fn mirror_symmetric(positions: &Bound<'_, PyAny>, radii: &Bound<'_, PyAny>) -> PyResult<bool> {
+    let (p, r) = read_beads(positions, radii, "positions", "radii")?;
+    Ok(system::is_mirror_symmetric(&p, &r))
 }
 
 /// Partial-pivoting LU of a square matrix `a`.
@@ -536,12 +626,10 @@ fn lu_factor(a: &Bound<'_, PyAny>) -> PyResult<PyLuFactor> {
         None => read_array(a, "a", &[None, None])?,
     };
     if dims[0] != dims[1] {
-        return Err(PyValueError::new_err(format!(
-            "a: must be square, got shape {dims:?}"
-        )));
+        return Err(invalid("a", format!("must be square, got shape {dims:?}")));
     }
     Ok(PyLuFactor {
-        inner: DenseLu::factor(&v, dims[0]).map_err(to_py_err)?,
+        inner: DenseLu::factor(&v, dims[0])?,
     })
 }
 
@@ -585,7 +673,17 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySystem>()?;
     m.add_class::<PyLuFactor>()?;
     m.add_function(wrap_pyfunction!(lu_factor, m)?)?;
+    m.add_function(wrap_pyfunction!(mirror_symmetric, m)?)?;
     m.add_function(wrap_pyfunction!(defaults, m)?)?;
+    m.add("FiberrsError", m.py().get_type::<FiberrsError>())?;
+    for e in [
+        &INVALID_ARGUMENT,
+        &NON_FINITE,
+        &SINGULAR_MOBILITY,
+        &TOO_LARGE,
+    ] {
+        m.add(e.name, e.class(m.py())?)?;
+    }
     m.add_function(wrap_pyfunction!(build_info, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

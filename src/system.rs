@@ -278,6 +278,12 @@ impl System {
         &self.offsets
     }
 
+    /// `r/(a_i + a_j)` below which two beads are past the maximum of the contact law
+    /// ([`crate::contact::Repulsion::breach_ratio`]): a run whose beads get closer has failed.
+    pub fn breach_ratio(&self) -> f64 {
+        self.contact.repulsion.breach_ratio()
+    }
+
     /// The obstacle constraint.
     pub fn obstacle(&self) -> &ObstacleConstraint {
         &self.obstacle
@@ -696,11 +702,11 @@ enum Pair {
     Fiber(usize),
 }
 
-/// Checks that the obstacle bead set is mirror-symmetric about `z = 0` (needed for the exact
-/// planar reduction).
-fn check_mirror_symmetric(positions: &[f64], radii: &[f64], grid: &CellGrid) -> Result<()> {
-    let n = radii.len();
-    for i in 0..n {
+/// The first obstacle bead with no mirror image about `z = 0` (a bead of the same radius at
+/// the mirrored centre, both within `1e-9` of its radius), or `None` when the set is
+/// mirror-symmetric (the condition of the exact planar reduction, SPEC §4.2).
+fn mirror_asymmetric_bead(positions: &[f64], radii: &[f64], grid: &CellGrid) -> Option<usize> {
+    (0..radii.len()).find(|&i| {
         let p = [
             positions[3 * i],
             positions[3 * i + 1],
@@ -712,20 +718,32 @@ fn check_mirror_symmetric(positions: &[f64], radii: &[f64], grid: &CellGrid) -> 
             let d2 = (0..3)
                 .map(|c| (positions[3 * j + c] - p[c]).powi(2))
                 .sum::<f64>();
-            if d2 <= tol * tol && (radii[j] - radii[i]).abs() <= tol {
-                found = true;
-            }
+            found |= d2 <= tol * tol && (radii[j] - radii[i]).abs() <= tol;
         });
-        if !found {
-            return Err(FiberError::invalid(
-                "planar",
-                format!(
-                    "the obstacle is not mirror-symmetric about z = 0 (bead {i} at z = {} has no mirror image); \
-                     use planar = false or a symmetric obstacle (odd n_rings centred on the fiber plane)",
-                    positions[3 * i + 2]
-                ),
-            ));
-        }
+        !found
+    })
+}
+
+/// Whether the bead set (flat `3 N` positions, `N` radii > 0) is mirror-symmetric about
+/// `z = 0`, so that a fiber in that plane stays in it and the planar state is exact.
+pub fn is_mirror_symmetric(positions: &[f64], radii: &[f64]) -> bool {
+    let cell = radii.iter().cloned().fold(0.0, f64::max);
+    let grid = CellGrid::new(positions, if cell > 0.0 { cell } else { 1.0 });
+    mirror_asymmetric_bead(positions, radii, &grid).is_none()
+}
+
+/// Checks that the obstacle bead set is mirror-symmetric about `z = 0` (needed for the exact
+/// planar reduction).
+fn check_mirror_symmetric(positions: &[f64], radii: &[f64], grid: &CellGrid) -> Result<()> {
+    match mirror_asymmetric_bead(positions, radii, grid) {
+        None => Ok(()),
+        Some(i) => Err(FiberError::invalid(
+            "planar",
+            format!(
+                "the obstacle is not mirror-symmetric about z = 0 (bead {i} at z = {} has no mirror image); \
+                 use planar = false or a symmetric obstacle (odd n_rings centred on the fiber plane)",
+                positions[3 * i + 2]
+            ),
+        )),
     }
-    Ok(())
 }

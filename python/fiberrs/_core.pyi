@@ -2,10 +2,11 @@
 
 Arrays are float64. Positions ``(N, 3)``, radii ``(N,)``, forces ``(N, 3)``; any consistent units
 (``Case`` runs use ``L``, ``T``, ``F^G``). Every function raises ``ValueError`` naming the argument
-for a wrong shape, a non-finite entry or an out-of-range value, and ``MemoryError`` when a dense
-matrix would not fit in memory.
+for a wrong shape, a non-finite entry or an out-of-range value (:class:`InvalidArgumentError`,
+:class:`NonFiniteError`, :class:`SingularMobilityError`), and ``MemoryError``
+(:class:`TooLargeError`) when a dense matrix would not fit in memory.
 
-_Defaults written ``= ...`` are those of the Rust core, returned by :func:`defaults`.
+Defaults written ``= ...`` are those of the Rust core, returned by :func:`defaults`.
 """
 
 from collections.abc import Sequence
@@ -22,7 +23,13 @@ __all__ = [
     "System",
     "LuFactor",
     "lu_factor",
+    "mirror_symmetric",
     "defaults",
+    "FiberrsError",
+    "InvalidArgumentError",
+    "NonFiniteError",
+    "SingularMobilityError",
+    "TooLargeError",
     "build_info",
     "__version__",
 ]
@@ -30,6 +37,22 @@ __all__ = [
 __version__: str
 
 _FloatArray = NDArray[np.float64]
+
+class FiberrsError(Exception):
+    """Base class of every exception fiberrs raises on purpose (``fiberrs.FiberrsError``)."""
+
+class InvalidArgumentError(FiberrsError, ValueError):
+    """A core argument has the wrong shape, a non-finite entry or a value out of range; the
+    message is ``name: rule, got value``."""
+
+class NonFiniteError(FiberrsError, ValueError):
+    """A state vector or a computed velocity/Jacobian is not finite."""
+
+class SingularMobilityError(FiberrsError, ValueError):
+    """The obstacle mobility ``M_OO`` is not positive definite (coincident or nested beads)."""
+
+class TooLargeError(FiberrsError, MemoryError):
+    """A dense matrix or the state would not fit in the available memory."""
 
 class _Defaults(TypedDict):
     """The core's parameter defaults (``SystemConfig::default()`` in src/system.rs)."""
@@ -42,6 +65,10 @@ class _Defaults(TypedDict):
     min_index_gap: int
     planar: bool
     mobility_reuse_distance: float
+
+def mirror_symmetric(positions: ArrayLike, radii: ArrayLike) -> bool:
+    """Whether the beads are mirror-symmetric about ``z = 0`` (each has an image of the same
+    radius within ``1e-9`` of its radius), so that the planar state is exact (SPEC §4.2)."""
 
 class _BuildInfo(TypedDict):
     """Provenance recorded when the extension was compiled (build.rs)."""
@@ -153,6 +180,9 @@ class System:
     def obstacle_positions(self) -> _FloatArray: ...
     @property
     def obstacle_radii(self) -> _FloatArray: ...
+    @property
+    def breach_ratio(self) -> float:
+        """``r/(a_i + a_j)`` at the maximum of the contact law, ``R_c/(3 sigma)``."""
     @property
     def counters(self) -> tuple[int, int]:
         """``(rhs calls, jacobian calls)`` so far."""

@@ -8,7 +8,23 @@ written before these classes existed keep working.
   ``name: rule, got value`` line per record.
 * :class:`RunFileError` (``ValueError``): a run file cannot be read, resumed or written.
 * :class:`SimulationError` (``RuntimeError``): an integration stopped; ``result`` holds every
-  frame computed before the failure and ``time`` the time reached.
+  frame computed before the failure and ``time`` the time reached. A numerical failure is one
+  of its subclasses: :class:`NonFiniteStateError` (the state or a velocity became NaN/inf),
+  :class:`StepSizeError` (the BDF step size collapsed), :class:`ContactPenetrationError`
+  (beads were pushed past the maximum of the contact law), :class:`SolverMemoryError` (out of
+  memory; also a ``MemoryError``).
+
+The Rust core (``fiberrs._core``) raises, where it detects them, :class:`InvalidArgumentError`
+(``ValueError``; a core argument out of range), :class:`NonFiniteError` (``ValueError``),
+:class:`SingularMobilityError` (``ValueError``; the obstacle mobility is not positive
+definite: coincident or nested obstacle beads) and :class:`TooLargeError` (``MemoryError``).
+:class:`FiberrsError` itself is created by the core, so all of these share it.
+:class:`NonFiniteStateError` and :class:`SolverMemoryError` also derive from the core's
+:class:`NonFiniteError` and :class:`TooLargeError`, so one ``except`` catches both the core's
+error and the run failure it caused.
+
+``KeyboardInterrupt`` is not wrapped: it propagates out of :meth:`Simulation.run` with the
+frames computed so far attached as ``exc.result`` (see :func:`attach_result`).
 """
 
 from __future__ import annotations
@@ -17,20 +33,34 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ._core import (
+    FiberrsError,
+    InvalidArgumentError,
+    NonFiniteError,
+    SingularMobilityError,
+    TooLargeError,
+)
+
 if TYPE_CHECKING:
     from .simulation import Result
 
 __all__ = [
+    "INPUT_ERRORS",
     "ConfigError",
+    "ContactPenetrationError",
     "ErrorRecord",
     "FiberrsError",
+    "InvalidArgumentError",
+    "NonFiniteError",
+    "NonFiniteStateError",
     "RunFileError",
     "SimulationError",
+    "SingularMobilityError",
+    "SolverMemoryError",
+    "StepSizeError",
+    "TooLargeError",
+    "attach_result",
 ]
-
-
-class FiberrsError(Exception):
-    """Base class of every exception fiberrs raises on purpose."""
 
 
 @dataclass(frozen=True)
@@ -134,3 +164,35 @@ class SimulationError(FiberrsError, RuntimeError):
         if time is None and result is not None and len(result.times):
             time = float(result.times[-1])
         self.time = time
+
+
+class NonFiniteStateError(SimulationError, NonFiniteError):
+    """The state or a computed velocity/Jacobian became NaN or infinite during a run."""
+
+
+class StepSizeError(SimulationError):
+    """The BDF step size collapsed below the floating-point spacing of ``t`` (the solver could
+    not meet the tolerances: typically a stiff contact or an unresolved singularity)."""
+
+
+class ContactPenetrationError(SimulationError):
+    """Beads were pushed closer than the maximum of the contact law, ``r/(a_i + a_j) <
+    R_c/(3 sigma)``: past it the repulsion weakens as beads approach and cannot hold them
+    apart."""
+
+
+class SolverMemoryError(SimulationError, TooLargeError):
+    """A run ran out of memory (also a ``MemoryError``)."""
+
+
+#: Exceptions that mean bad input (shown as one line by the command-line interface); any other
+#: exception is a bug and is shown with its traceback.
+INPUT_ERRORS: tuple[type[BaseException], ...] = (ConfigError, RunFileError, InvalidArgumentError)
+
+
+def attach_result(exc: BaseException, result: Result) -> BaseException:
+    """Attach the frames computed so far to ``exc`` (``exc.result``, ``exc.time`` the last frame
+    time or ``None``) and return it; used for ``KeyboardInterrupt`` leaving a run."""
+    exc.result = result  # type: ignore[attr-defined]
+    exc.time = float(result.times[-1]) if len(result.times) else None  # type: ignore[attr-defined]
+    return exc

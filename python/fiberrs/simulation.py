@@ -26,7 +26,18 @@ from scipy.integrate import BDF
 
 from . import _core
 from .case import Case, Scene, midpoint, straight_fiber
+from .config import load_case_toml, save_case_toml
+from .errors import (
+    ContactPenetrationError,
+    NonFiniteError,
+    NonFiniteStateError,
+    SimulationError,
+    SolverMemoryError,
+    StepSizeError,
+    attach_result,
+)
 from .rigid import rigid_settling_speed
+from .schema import CaseFile
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger("fiberrs")
@@ -36,14 +47,6 @@ DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-8
 
 FrameCallback = Callable[[int, float, FloatArray], None]
-
-
-class SimulationError(RuntimeError):
-    """A run that could not continue; ``result`` holds every frame computed before the failure."""
-
-    def __init__(self, message: str, result: Result) -> None:
-        super().__init__(message)
-        self.result = result
 
 
 @dataclass
@@ -119,18 +122,6 @@ def _scene_of(case: Case | Scene, positions: FloatArray) -> Scene:
     return case.scene(positions)
 
 
-def _mirror_symmetric(points: FloatArray, radii: FloatArray) -> bool:
-    if points.shape[0] == 0:
-        return True
-    scale = max(float(np.max(np.abs(points))), 1.0)
-    key = np.round(np.column_stack([points, radii]) / (1e-9 * scale)).astype(np.int64)
-    mirrored = key.copy()
-    mirrored[:, 2] = -mirrored[:, 2]
-    a = key[np.lexsort(key.T[::-1])]
-    b = mirrored[np.lexsort(mirrored.T[::-1])]
-    return bool(np.array_equal(a, b))
-
-
 #: The Jacobian's dense ``M_eff`` is reused while no bead moved more than this fraction of the
 #: smallest fiber bead radius (it only steers Newton's iteration; accuracy is unaffected).
 MOBILITY_REUSE_FRACTION = 1.0
@@ -145,8 +136,8 @@ def build_system(
     fibers = scene.fibers
     opos, orad = scene.obstacle_positions, scene.obstacle_radii
     if planar is None:
-        planar = all(np.all(f.positions[:, 2] == 0.0) for f in fibers) and _mirror_symmetric(
-            opos, orad
+        planar = all(np.all(f.positions[:, 2] == 0.0) for f in fibers) and bool(
+            _core.mirror_symmetric(opos, orad)
         )
     return _core.System(
         fiber_n_beads=[f.n_beads for f in fibers],
@@ -204,23 +195,24 @@ class Simulation:
         )
 
     @classmethod
+    def from_case_file(cls, cf: CaseFile, check_geometry: bool = True) -> Simulation:
+        """The checked simulation of a validated :class:`~fiberrs.schema.CaseFile`, with the
+        file's tolerances; its run settings are in :attr:`run_settings`."""
+        sim = cls(cf.build(check_geometry), **cf.solver_kwargs())
+        sim.run_settings = cf.run_kwargs()
+        return sim
+
+    @classmethod
     def from_toml(cls, path: str | os.PathLike[str]) -> Simulation:
         """The validated simulation of a TOML case file (see :mod:`fiberrs.config`); its run
         settings are in :attr:`run_settings`, so ``sim.run(**sim.run_settings)`` runs it."""
-        from .config import load_case_toml
-
-        cfg = load_case_toml(path)
-        sim = cfg.simulation()
-        sim.run_settings = cfg.run_kwargs()
-        return sim
+        return cls.from_case_file(load_case_toml(path))
 
     def to_toml(
         self, path: str | os.PathLike[str], *, t_end: float, n_frames: int | None = None, **run: Any
     ) -> Path:
         """Write this simulation (case or scene, tolerances, run length ``t_end`` and output
         cadence) as a TOML case file that :meth:`from_toml` reads back."""
-        from .config import save_case_toml
-
         return save_case_toml(path, self, t_end=t_end, n_frames=n_frames, **run)
 
     @property
@@ -283,122 +275,194 @@ class Simulation:
         Frames are at ``n_frames`` equally spaced times in ``[t_start, t_end]`` (or at the given
         ``frame_times``). ``on_frame(k, t, positions)`` is called for each frame as soon as it is
         computed; ``on_step(solver)`` after each BDF step. ``start_positions`` restarts from a
-        given configuration (resume). On a numerical failure the result holds every frame
-        computed so far with ``status="failed"``; it is raised inside a
-        :class:`SimulationError` unless ``raise_on_failure=False``.
+        given configuration (resume).
+
+        On a numerical failure the result holds every frame computed so far with
+        ``status="failed"``; it is raised inside a :class:`~fiberrs.errors.SimulationError`
+        subclass (:class:`~fiberrs.errors.NonFiniteStateError`,
+        :class:`~fiberrs.errors.StepSizeError`, :class:`~fiberrs.errors.ContactPenetrationError`,
+        :class:`~fiberrs.errors.SolverMemoryError`) with ``.time`` and ``.result``, unless
+        ``raise_on_failure=False``. An exception raised by ``on_frame``/``on_step`` propagates
+        unchanged. ``KeyboardInterrupt`` propagates with the frames so far as ``exc.result``
+        (``status="interrupted"``); only the runner and the CLI turn it into a stopped run.
         """
         rtol = self.rtol if rtol is None else rtol
         atol = self.atol if atol is None else atol
         _check_tolerances(rtol, atol)
-        t_end = float(t_end)
-        t_start = float(t_start)
-        if not (math.isfinite(t_end) and t_end > t_start):
-            raise ValueError(f"t_end: must be finite and > t_start = {t_start}, got {t_end}")
-        if frame_times is None:
-            if isinstance(n_frames, bool) or int(n_frames) != n_frames or n_frames < 2:
-                raise ValueError(f"n_frames: must be an integer >= 2, got {n_frames!r}")
-            frames = np.linspace(t_start, t_end, int(n_frames))
-        else:
-            frames = np.asarray(frame_times, dtype=float)
-            if frames.ndim != 1 or frames.size < 1 or np.any(np.diff(frames) <= 0):
-                raise ValueError("frame_times: must be a non-empty increasing 1-D array")
-            if frames[0] < t_start or frames[-1] > t_end:
-                raise ValueError(f"frame_times: must lie in [{t_start}, {t_end}]")
+        t_start, t_end = float(t_start), float(t_end)
+        frames = _frame_times(t_start, t_end, n_frames, frame_times)
         if not (max_step > 0):
             raise ValueError(f"max_step: must be > 0, got {max_step}")
         x0 = self.initial_positions if start_positions is None else start_positions
         y0 = np.asarray(self.system.state_from_positions(x0), dtype=float)
-
-        result = self._empty_result()
-        times: list[float] = []
-        shapes: list[FloatArray] = []
-        stats = result.stats
-        sysm = self.system
-        rhs0, jac0 = sysm.counters
-        breach = self.scene.cutoff_factor / 3.0
-
-        def emit(t: float, y: FloatArray) -> None:
-            pos = np.asarray(sysm.positions_from_state(y))
-            n_pairs, ratio = sysm.contact_report(pos)
-            if n_pairs and ratio < breach:
-                raise _Breach(
-                    f"beads penetrated to r/(a_i+a_j) = {ratio:.3f} at t = {t:.6g}, past the "
-                    f"maximum of the contact law at {breach:.3f}: the repulsion cannot hold them "
-                    "apart (increase repulsion_ratio, or reduce Be or the time step tolerance)"
-                )
-            times.append(t)
-            shapes.append(pos)
-            if on_frame is not None:
-                on_frame(len(times) - 1, t, pos)
-
-        wall0 = time.perf_counter()
-        k = 0
-        failure = ""
-        last_good: tuple[float, FloatArray] = (t_start, y0)
+        rec = _Recorder(self.system, self._empty_result(), on_frame)
         try:
             with _single_threaded_blas():
-                if frames[0] == t_start:
-                    emit(t_start, y0)
-                    k = 1
-                solver = BDF(
-                    sysm.rhs,
-                    t_start,
+                failure = rec.integrate(
+                    frames,
                     y0,
+                    t_start,
                     t_end,
-                    rtol=rtol,
-                    atol=atol,
-                    jac=sysm.jacobian,
-                    max_step=max_step,
+                    on_step,
+                    dict(rtol=rtol, atol=atol, max_step=max_step),
                 )
-                _use_rust_lu(solver)
-                while k < len(frames):
-                    message = solver.step()
-                    if solver.status == "failed":
-                        failure = f"BDF step failed at t = {solver.t:.6g}: {message}"
-                        break
-                    stats.n_steps += 1
-                    last_good = (solver.t, solver.y)
-                    if on_step is not None:
-                        on_step(solver)
-                    if frames[k] <= solver.t:
-                        dense = solver.dense_output()
-                        while k < len(frames) and frames[k] <= solver.t:
-                            emit(float(frames[k]), dense(frames[k]))
-                            k += 1
-                    if solver.status == "finished" and k < len(frames):
-                        emit(float(frames[k]), solver.y)
-                        k += 1
-                stats.n_lu = solver.nlu
-        except _Breach as exc:
-            failure = str(exc)
-        except ValueError as exc:
-            failure = (
-                f"the solver's rhs/Jacobian evaluation failed near t = {last_good[0]:.6g}: {exc}"
-            )
-        except MemoryError as exc:
-            failure = f"out of memory near t = {last_good[0]:.6g}: {exc}"
-        except KeyboardInterrupt:
-            result.status = "interrupted"
-            result.message = "interrupted by the user"
-        stats.wall_time = time.perf_counter() - wall0
-        rhs1, jac1 = sysm.counters
-        stats.n_rhs = rhs1 - rhs0
-        stats.n_jacobian = jac1 - jac0
-        result.times = np.asarray(times, dtype=float)
-        result.positions = np.asarray(shapes) if shapes else np.zeros((0, sysm.n_fiber_beads, 3))
-        if failure:
-            result.status = "failed"
-            result.message = failure
-            log.error("%s", failure)
-            if raise_on_failure:
-                raise SimulationError(failure, result)
-        elif result.status == "running":
-            result.status = "completed"
+        except KeyboardInterrupt as exc:
+            rec.finish("interrupted", "interrupted by the user")
+            attach_result(exc, rec.result)
+            raise
+        if failure is None:
+            return rec.finish("completed", "")
+        result = rec.finish("failed", str(failure))
+        failure.result = result
+        log.error("%s", failure)
+        if raise_on_failure:
+            raise failure
         return result
 
 
-class _Breach(Exception):
-    pass
+def _frame_times(
+    t_start: float, t_end: float, n_frames: int, frame_times: ArrayLike | None
+) -> FloatArray:
+    """The requested frame times, checked: ``n_frames`` equally spaced in ``[t_start, t_end]``
+    or the given increasing ``frame_times`` inside it."""
+    if not (math.isfinite(t_end) and t_end > t_start):
+        raise ValueError(f"t_end: must be finite and > t_start = {t_start}, got {t_end}")
+    if frame_times is None:
+        if isinstance(n_frames, bool) or int(n_frames) != n_frames or n_frames < 2:
+            raise ValueError(f"n_frames: must be an integer >= 2, got {n_frames!r}")
+        return np.linspace(t_start, t_end, int(n_frames))
+    frames = np.asarray(frame_times, dtype=float)
+    if frames.ndim != 1 or frames.size < 1 or np.any(np.diff(frames) <= 0):
+        raise ValueError("frame_times: must be a non-empty increasing 1-D array")
+    if frames[0] < t_start or frames[-1] > t_end:
+        raise ValueError(f"frame_times: must lie in [{t_start}, {t_end}]")
+    return frames
+
+
+def _evaluation_failure(exc: BaseException, t: float) -> SimulationError:
+    """The run failure caused by an exception of the core (or scipy) during a solver call
+    near time ``t``: non-finite state, out of memory, or another evaluation error."""
+    t = float(t)
+    if isinstance(exc, NonFiniteError):
+        failure: SimulationError = NonFiniteStateError(
+            f"the solver's rhs/Jacobian evaluation failed near t = {t:.6g}: {exc}", time=t
+        )
+    elif isinstance(exc, MemoryError):
+        failure = SolverMemoryError(f"out of memory near t = {t:.6g}: {exc}", time=t)
+    else:
+        failure = SimulationError(
+            f"the solver's rhs/Jacobian evaluation failed near t = {t:.6g}: {exc}", time=t
+        )
+    failure.__cause__ = exc
+    return failure
+
+
+#: Exceptions of solver calls that end a run as a failure; anything else is a bug (or comes
+#: from a user callback) and propagates.
+_SOLVER_ERRORS = (ValueError, MemoryError)
+
+
+class _Recorder:
+    """One integration: steps scipy's BDF, records the frames into ``result`` and calls the
+    user's ``on_frame``. Solver and core calls are guarded (their failures become a
+    :class:`SimulationError` returned to :meth:`Simulation.run`); the callbacks are not."""
+
+    def __init__(self, system: Any, result: Result, on_frame: FrameCallback | None) -> None:
+        self.system = system
+        self.result = result
+        self.on_frame = on_frame
+        self.times: list[float] = []
+        self.shapes: list[FloatArray] = []
+        self.breach = float(system.breach_ratio)
+        self.counters0 = system.counters
+        self.wall0 = time.perf_counter()
+        self.solver: BDF | None = None
+
+    def emit(self, t: float, y: FloatArray) -> SimulationError | None:
+        """Record the frame at ``t`` (state ``y``) unless the beads penetrated past the
+        maximum of the contact law; then call ``on_frame``."""
+        try:
+            pos = np.asarray(self.system.positions_from_state(y))
+            n_pairs, ratio = self.system.contact_report(pos)
+        except _SOLVER_ERRORS as exc:
+            return _evaluation_failure(exc, t)
+        if n_pairs and ratio < self.breach:
+            return ContactPenetrationError(
+                f"beads penetrated to r/(a_i+a_j) = {ratio:.3f} at t = {t:.6g}, past the "
+                f"maximum of the contact law at {self.breach:.3f}: the repulsion cannot hold "
+                "them apart (increase repulsion_ratio, or reduce Be or the time step tolerance)",
+                time=t,
+            )
+        self.times.append(t)
+        self.shapes.append(pos)
+        if self.on_frame is not None:
+            self.on_frame(len(self.times) - 1, t, pos)
+        return None
+
+    def integrate(
+        self,
+        frames: FloatArray,
+        y0: FloatArray,
+        t_start: float,
+        t_end: float,
+        on_step: Callable[[Any], None] | None,
+        options: dict[str, float],
+    ) -> SimulationError | None:
+        """Step from ``t_start`` until every frame is recorded; the failure, or ``None``."""
+        k = 0
+        if frames[0] == t_start:
+            if (failure := self.emit(t_start, y0)) is not None:
+                return failure
+            k = 1
+        try:
+            solver = BDF(self.system.rhs, t_start, y0, t_end, jac=self.system.jacobian, **options)
+        except _SOLVER_ERRORS as exc:
+            return _evaluation_failure(exc, t_start)
+        _use_rust_lu(solver)
+        self.solver = solver
+        t_good = t_start
+        while k < len(frames):
+            try:
+                message = solver.step()
+            except _SOLVER_ERRORS as exc:
+                return _evaluation_failure(exc, t_good)
+            if solver.status == "failed":
+                text = f"BDF step failed at t = {solver.t:.6g}: {message}"
+                step_size = "step size" in str(message)
+                kind = StepSizeError if step_size else SimulationError
+                return kind(text, time=float(solver.t))
+            self.result.stats.n_steps += 1
+            t_good = solver.t
+            if on_step is not None:
+                on_step(solver)
+            if frames[k] <= solver.t:
+                dense = solver.dense_output()
+                while k < len(frames) and frames[k] <= solver.t:
+                    if (failure := self.emit(float(frames[k]), dense(frames[k]))) is not None:
+                        return failure
+                    k += 1
+            if solver.status == "finished" and k < len(frames):
+                if (failure := self.emit(float(frames[k]), solver.y)) is not None:
+                    return failure
+                k += 1
+        return None
+
+    def finish(self, status: str, message: str) -> Result:
+        """Store the frames, the solver statistics and ``status`` in the result."""
+        res, stats = self.result, self.result.stats
+        stats.wall_time = time.perf_counter() - self.wall0
+        if self.solver is not None:
+            stats.n_lu = self.solver.nlu
+        rhs1, jac1 = self.system.counters
+        stats.n_rhs = rhs1 - self.counters0[0]
+        stats.n_jacobian = jac1 - self.counters0[1]
+        res.times = np.asarray(self.times, dtype=float)
+        if self.shapes:
+            res.positions = np.asarray(self.shapes)
+        else:
+            res.positions = np.zeros((0, self.system.n_fiber_beads, 3))
+        res.status, res.message = status, message
+        return res
 
 
 def _use_rust_lu(solver: BDF) -> None:

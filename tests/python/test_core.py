@@ -191,13 +191,13 @@ def test_system_rejects_bad_input_with_named_parameter() -> None:
     s = _system(fiber, a, _ring(40, 0.3, 0.0) - [0, 2, 0], 0.03, planar=True)
     with pytest.raises(ValueError, match="y"):
         s.rhs(0.0, np.zeros(3))
-    with pytest.raises(ValueError, match="state y"):
+    with pytest.raises(_core.NonFiniteError, match="state y"):
         s.rhs(0.0, np.full(10, np.nan))
     with pytest.raises(ValueError, match="positions"):
         s.velocities(np.zeros((4, 3)))
     with pytest.raises(ValueError, match="planar"):
         _system(fiber, a, _ring(40, 0.3, 0.05), 0.03, planar=True)
-    with pytest.raises(ValueError, match="not positive definite"):
+    with pytest.raises(_core.SingularMobilityError, match="not positive definite"):
         _system(fiber, a, np.zeros((2, 3)), 0.03, planar=False)
     with pytest.raises(ValueError, match="fiber_n_beads"):
         _core.System(
@@ -275,3 +275,40 @@ def test_build_info_records_a_commit_or_unknown() -> None:
     assert isinstance(info["dirty"], bool)
     commit = info["commit"]
     assert commit == "unknown" or (len(commit) == 40 and int(commit, 16) >= 0)
+
+
+def test_core_errors_are_typed_fiberrs_errors_and_builtin_errors() -> None:
+    """Each core error (one mapping from the Rust ``FiberError``) is a ``FiberrsError`` and the
+    built-in exception it used to be, so older ``except ValueError`` clauses still work."""
+    from fiberrs import errors
+
+    assert errors.FiberrsError is _core.FiberrsError is fiberrs.errors.FiberrsError
+    for cls, builtin in [
+        (_core.InvalidArgumentError, ValueError),
+        (_core.NonFiniteError, ValueError),
+        (_core.SingularMobilityError, ValueError),
+        (_core.TooLargeError, MemoryError),
+    ]:
+        assert issubclass(cls, _core.FiberrsError) and issubclass(cls, builtin)
+        assert cls.__module__ == "fiberrs._core" and getattr(_core, cls.__name__) is cls
+    with pytest.raises(_core.InvalidArgumentError, match=r"^radii: entry 1 is -1"):
+        _core.rpy_matrix(np.zeros((2, 3)), [0.1, -1.0])
+    with pytest.raises(_core.InvalidArgumentError, match=r"^a: must be square"):
+        _core.lu_factor(np.zeros((2, 3)))
+    # Python's input errors derive from the Rust-created base too.
+    assert issubclass(errors.ConfigError, _core.FiberrsError)
+    assert issubclass(errors.ConfigError, ValueError)
+
+
+def test_mirror_symmetry_and_breach_ratio_come_from_the_core() -> None:
+    ring = _ring(12, 0.3)
+    stacked = np.vstack([ring, ring + [0, 0, 0.05], ring - [0, 0, 0.05]])
+    radii = np.full(len(stacked), 0.03)
+    assert _core.mirror_symmetric(stacked, radii)
+    assert not _core.mirror_symmetric(stacked[: 2 * len(ring)], radii[: 2 * len(ring)])
+    # a mirrored bead of another radius is not a mirror image
+    assert not _core.mirror_symmetric([[0, 0, 0.1], [0, 0, -0.1]], [0.03, 0.04])
+    assert _core.mirror_symmetric(np.zeros((0, 3)), np.zeros(0))
+    s = _system(np.zeros((5, 3)), 0.05, ring, 0.03, planar=True)
+    # the force law (q/Q)^4 r peaks at r = R_c / 3 (SPEC §3.1)
+    assert s.breach_ratio == pytest.approx(_core.defaults()["cutoff_factor"] / 3, rel=1e-15)

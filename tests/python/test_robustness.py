@@ -26,7 +26,7 @@ import h5py
 import numpy as np
 import pytest
 from cases import FAST
-from fiberrs import _core
+from fiberrs import _core, errors
 from fiberrs.config import ConfigError, config_from_objects, parse_case_toml
 from fiberrs.io import load, read_run
 from fiberrs.runner import run_to_file
@@ -129,9 +129,24 @@ CATALOGUE: list[tuple[str, Callable[[], Any], type[BaseException], str]] = [
     # --- Python API: Case --------------------------------------------------------------------
     ("case-Be-negative", lambda: fiberrs.Case(Be=-3), ValueError, "Be: must be > 0, got -3"),
     ("case-Be-zero", lambda: fiberrs.Case(Be=0), ValueError, "Be: must be > 0"),
-    ("case-Be-nan", lambda: fiberrs.Case(Be=nan), ValueError, "Be: must be finite"),
-    ("case-Be-string", lambda: fiberrs.Case(Be="big"), ValueError, "Be: must be a real number"),
-    ("case-xi-inf", lambda: fiberrs.Case(xi=inf), ValueError, "xi: must be finite"),
+    (
+        "case-Be-nan",
+        lambda: fiberrs.Case(Be=nan),
+        ValueError,
+        "Be: must be a finite number, got nan",
+    ),
+    (
+        "case-Be-string",
+        lambda: fiberrs.Case(Be="big"),
+        ValueError,
+        'Be: must be a number, got "big"',
+    ),
+    (
+        "case-xi-inf",
+        lambda: fiberrs.Case(xi=inf),
+        ValueError,
+        "xi: must be a finite number, got inf",
+    ),
     ("case-xi-zero", lambda: fiberrs.Case(xi=0.0), ValueError, "xi: must be > 0"),
     ("case-K-one", lambda: fiberrs.Case(K=1.0), ValueError, "K: must be in (-1, 1), got 1.0"),
     ("case-K-below", lambda: fiberrs.Case(K=-1.5), ValueError, "K: must be in (-1, 1)"),
@@ -155,24 +170,29 @@ CATALOGUE: list[tuple[str, Callable[[], Any], type[BaseException], str]] = [
         ValueError,
         "n_beads: must be an integer",
     ),
-    ("case-rings-even", lambda: fiberrs.Case(n_rings=2), ValueError, "n_rings: must be odd"),
+    (
+        "case-rings-even",
+        lambda: fiberrs.Case(n_rings=2),
+        ValueError,
+        "n_rings: must be an odd integer >= 1 (1, 3, 5, ...), got 2",
+    ),
     (
         "case-rings-zero",
         lambda: fiberrs.Case(n_rings=0),
         ValueError,
-        "n_rings: must be an integer >= 1",
+        "n_rings: must be an odd integer >= 1 (1, 3, 5, ...), got 0",
     ),
     (
         "case-ds-too-big",
         lambda: fiberrs.Case(ds_over_C=0.6),
         ValueError,
-        "ds_over_C: must be in (0, 0.5]",
+        "ds_over_C: must be in (0, 1/3]",
     ),
     (
         "case-ds-zero",
         lambda: fiberrs.Case(ds_over_C=0.0),
         ValueError,
-        "ds_over_C: must be in (0, 0.5]",
+        "ds_over_C: must be in (0, 1/3]",
     ),
     (
         "case-cutoff-one",
@@ -186,12 +206,17 @@ CATALOGUE: list[tuple[str, Callable[[], Any], type[BaseException], str]] = [
         ValueError,
         "repulsion_ratio: must be >= 0",
     ),
-    ("case-Dy-nan", lambda: fiberrs.Case(Dy_over_L=nan), ValueError, "Dy_over_L: must be finite"),
+    (
+        "case-Dy-nan",
+        lambda: fiberrs.Case(Dy_over_L=nan),
+        ValueError,
+        "Dy_over_L: must be a finite number, got nan",
+    ),
     (
         "case-shape-unknown",
         lambda: fiberrs.Case(initial_shape="curly"),
         ValueError,
-        "initial_shape: must be one of",
+        'initial_shape: must be "equilibrium", "straight" or an (N_F, 3) array',
     ),
     (
         "case-shape-wrong-rows",
@@ -215,7 +240,7 @@ CATALOGUE: list[tuple[str, Callable[[], Any], type[BaseException], str]] = [
         "case-replace-unknown",
         lambda: fiberrs.Case().replace(Bee=3),
         ValueError,
-        "unknown Case parameter(s): Bee",
+        "Bee: unknown Case parameter; allowed: n_beads, Be",
     ),
     # --- Python API: Fiber, Scene, geometry ----------------------------------------------------
     ("fiber-radius-zero", lambda: _fiber(radius=0.0), ValueError, "fiber.radius: must be > 0"),
@@ -224,14 +249,14 @@ CATALOGUE: list[tuple[str, Callable[[], Any], type[BaseException], str]] = [
         "fiber-bending-nan",
         lambda: _fiber(bending_modulus=nan),
         ValueError,
-        "fiber.bending_modulus: must be finite",
+        "fiber.bending_modulus: must be a finite number, got nan",
     ),
     ("fiber-weight-negative", lambda: _fiber(weight=-1), ValueError, "fiber.weight: must be >= 0"),
     (
         "fiber-two-beads",
         lambda: _fiber(positions=np.zeros((2, 3))),
         ValueError,
-        "fiber.n_beads: must be >= 3, got 2",
+        "fiber.n_beads: must be an integer >= 3, got 2",
     ),
     (
         "fiber-positions-2d",
@@ -263,7 +288,7 @@ CATALOGUE: list[tuple[str, Callable[[], Any], type[BaseException], str]] = [
         "scene-not-a-fiber",
         lambda: fiberrs.Scene([np.zeros((5, 3))]),
         ValueError,
-        "fibers: entries must be fiberrs.Fiber",
+        'fibers[0]: must be a fiberrs.Fiber, got "ndarray"',
     ),
     (
         "scene-fiber-inside-obstacle",
@@ -815,7 +840,8 @@ try:
                  stretching_modulus=[400.0], bead_force=[[0.0, -1.0, 0.0]],
                  repulsion_strength=4.0)
 except (MemoryError, ValueError) as exc:
-    print(type(exc).__name__, exc)
+    oom, typed = isinstance(exc, MemoryError), isinstance(exc, _core.TooLargeError)
+    print(type(exc).__name__, oom, typed, exc)
     sys.exit(0)
 sys.exit(1)
 """
@@ -828,7 +854,7 @@ def test_huge_fiber_refused_not_killed() -> None:
         [sys.executable, "-c", _HUGE_SYSTEM], capture_output=True, text=True, timeout=60
     )
     assert proc.returncode == 0, proc.stderr[-500:]
-    assert "MemoryError" in proc.stdout and "available" in proc.stdout
+    assert proc.stdout.startswith("TooLargeError True True") and "available" in proc.stdout
 
 
 # ----------------------------------------------------------------------------------------------
@@ -874,17 +900,31 @@ def _faulty_sim(mode: str) -> fiberrs.Simulation:
 
 
 @pytest.mark.parametrize(
-    ("mode", "cause"),
+    ("mode", "cause", "kind"),
     [
-        ("nan", "evaluation failed near t = "),
-        ("blowup", "BDF step failed at t = 1.5: Required step size is less than spacing"),
+        ("nan", "evaluation failed near t = ", errors.NonFiniteStateError),
+        (
+            "blowup",
+            "BDF step failed at t = 1.5: Required step size is less than spacing",
+            errors.StepSizeError,
+        ),
     ],
 )
-def test_numerical_failure_raises_with_cause_time_and_frames(mode: str, cause: str) -> None:
+def test_numerical_failure_raises_with_cause_time_and_frames(
+    mode: str, cause: str, kind: type[errors.SimulationError]
+) -> None:
     with pytest.raises(fiberrs.SimulationError) as info:
         _faulty_sim(mode).run(6.0, 31)
     err = info.value
+    assert type(err) is kind and isinstance(err, errors.FiberrsError)
     assert cause in str(err)
+    # the time reached: at or after the last frame, before the blow-up at t = 1.5
+    assert isinstance(err.time, float)
+    assert err.result.times[-1] <= err.time <= 1.5 + 1e-12
+    if mode == "nan":
+        # the run failure is also the core's error, which caused it
+        assert isinstance(err, errors.NonFiniteError)
+        assert isinstance(err.__cause__, errors.NonFiniteError)
     if mode == "nan":
         assert "not finite" in str(err)
     res = err.result
@@ -902,11 +942,18 @@ def test_penetration_fails_with_cause_and_time() -> None:
     assert "beads penetrated to r/(a_i+a_j) = " in res.message
     assert "past the maximum of the contact law" in res.message and "at t = " in res.message
     assert 1 < res.n_frames < 31
+    with pytest.raises(errors.ContactPenetrationError) as info:
+        fiberrs.Simulation(fiberrs.Case(**FAST, repulsion_ratio=0.0)).run(8.0, 31)
+    err = info.value
+    assert str(err) == res.message and err.result.n_frames == res.n_frames
+    # the failing frame is the one after the last recorded one
+    assert res.times[-1] < err.time <= res.times[-1] + 8.0 / 30 + 1e-12
 
 
 def test_memory_refused_mid_run_is_a_failure() -> None:
-    with pytest.raises(fiberrs.SimulationError, match="memory") as info:
+    with pytest.raises(errors.SolverMemoryError, match="memory") as info:
         _faulty_sim("memory").run(6.0, 31)
+    assert isinstance(info.value, MemoryError) and isinstance(info.value, fiberrs.SimulationError)
     assert info.value.result.status == "failed" and info.value.result.n_frames > 1
 
 

@@ -235,3 +235,52 @@ def test_solver_statistics_are_reported() -> None:
     s = res.stats
     assert s.n_steps > 0 and s.n_rhs >= s.n_steps and s.n_lu >= 1 and s.wall_time > 0
     assert s.n_jacobian >= 1
+
+
+class _CallbackBug(Exception):
+    """An exception of the user's code (not a fiberrs error)."""
+
+
+@pytest.mark.parametrize("hook", ["on_frame", "on_step"])
+def test_callback_exception_propagates_unchanged(hook: str) -> None:
+    """An exception raised by ``on_frame``/``on_step`` is the user's, not a solver failure:
+    it leaves ``run`` as itself (also a ``ValueError``, which the solver guard catches for the
+    core's errors), never as a ``SimulationError``."""
+    from cases import FAST
+
+    class UserValueError(_CallbackBug, ValueError):
+        pass
+
+    calls = []
+
+    def callback(*args: object) -> None:
+        calls.append(args)
+        if len(calls) == 3:
+            raise UserValueError("from the callback")
+
+    sim = Simulation(Case(**FAST))
+    with pytest.raises(UserValueError, match="from the callback") as info:
+        sim.run(4.0, 21, **{hook: callback})
+    assert not isinstance(info.value, fiberrs.SimulationError)
+    assert len(calls) == 3
+
+
+def test_keyboard_interrupt_propagates_with_the_partial_result() -> None:
+    """Ctrl-C inside a run (here raised by ``on_frame`` at frame 3) stops a Python loop over
+    runs: ``KeyboardInterrupt`` leaves ``run`` with the frames computed so far attached."""
+    from cases import FAST
+
+    def on_frame(k: int, t: float, positions: np.ndarray) -> None:
+        if k == 3:
+            raise KeyboardInterrupt
+
+    sim = Simulation(Case(**FAST))
+    with pytest.raises(KeyboardInterrupt) as info:
+        sim.run(4.0, 21, on_frame=on_frame)
+    res = info.value.result
+    assert res.status == "interrupted"
+    # frames 0..3 were recorded before on_frame(3) raised
+    assert 3 <= res.n_frames <= 4
+    np.testing.assert_array_equal(res.times, np.linspace(0, 4, 21)[: res.n_frames])
+    assert info.value.time == res.times[-1]
+    assert res.stats.n_steps > 0 and res.stats.n_rhs > 0
