@@ -4,7 +4,8 @@
 Commands: ``demo``, ``init``, ``validate``, ``run``, ``info``, ``plot``, ``movie``, ``export``
 (``fiberrs COMMAND --help`` for each). User mistakes (bad case files, existing outputs, missing
 files, invalid parameters, problems too big for the machine) print ``error: ...`` without a
-traceback and exit with status 2; a failed run exits 3, an interrupted one 130. Log messages
+traceback and exit with status 2; any other exception is a bug and is shown with its traceback.
+A failed run exits 3, an interrupted one 130. Log messages
 go to standard error under the ``fiberrs`` logger (``-v`` for more, ``-q`` for less).
 """
 
@@ -40,25 +41,25 @@ class UserError(click.ClickException):
 
 
 def _user_errors(func: F) -> F:
-    """Turn the exceptions a user can cause into :class:`UserError`."""
+    """Turn the exceptions a user can cause into :class:`UserError` (one line, exit status 2):
+    bad input (:data:`fiberrs.errors.INPUT_ERRORS`), missing or existing files and other
+    operating-system errors, and problems the core refuses as too big for the machine. Any other
+    exception is a bug and propagates with its traceback."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from .config import ConfigError
-        from .runner import RunFileError
+        from .errors import INPUT_ERRORS, TooLargeError
 
         try:
             return func(*args, **kwargs)
-        except (ConfigError, RunFileError, FileExistsError, FileNotFoundError) as exc:
+        except INPUT_ERRORS as exc:
             raise UserError(str(exc)) from None
         except BrokenPipeError:
             raise
-        except OSError as exc:
+        except OSError as exc:  # FileExistsError, FileNotFoundError, permissions, disk full
             raise UserError(str(exc)) from None
-        except MemoryError as exc:  # a problem too big for this machine, refused up front
+        except TooLargeError as exc:  # a problem too big for this machine, refused up front
             raise UserError(f"the problem is too big for this machine: {exc}") from None
-        except ValueError as exc:  # an invalid parameter caught below the case file
-            raise UserError(str(exc)) from None
 
     return wrapper  # type: ignore[return-value]
 

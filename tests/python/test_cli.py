@@ -373,6 +373,45 @@ def test_failed_run_exit_status(tmp_path: Path, env: dict[str, str]) -> None:
     assert res.status == "failed" and res.n_frames > 1
 
 
+_INJECTED_BUG = """
+import sys
+import fiberrs.io
+from fiberrs.cli import main
+
+def broken(*args, **kwargs):
+    raise ValueError("injected bug")
+
+fiberrs.io.read_run = broken
+main(sys.argv[1:])
+"""
+
+
+def test_bad_input_is_one_line_but_a_bug_shows_its_traceback(
+    tmp_path: Path, env: dict[str, str]
+) -> None:
+    """Bad input (a ConfigError) is one ``error:`` line, exit status 2; an exception that is
+    not an input error (here a ValueError raised inside a command) is a bug: Python's
+    traceback, exit status 1, not ``error: ...``."""
+    case = tmp_path / "bad.toml"
+    case.write_text(dumps(with_changes(FAST_CASE, fiber__Be=-1.0)))
+    bad = fiberrs("run", case, env=env)
+    assert bad.returncode == 2, bad.stderr
+    no_traceback(bad)
+    lines = [line for line in bad.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and "Be" in lines[0], bad.stderr
+    bug = subprocess.run(
+        [sys.executable, "-c", _INJECTED_BUG, "info", str(tmp_path / "any.h5")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert bug.returncode == 1, bug.stderr
+    assert "Traceback (most recent call last)" in bug.stderr
+    assert bug.stderr.rstrip().endswith("ValueError: injected bug")
+    assert "error: injected bug" not in bug.stderr
+
+
 # ----------------------------------------------------------------------------------------------
 # info, plot, movie, export
 # ----------------------------------------------------------------------------------------------
