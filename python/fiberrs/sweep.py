@@ -55,10 +55,13 @@ Engines
 
 ``executor`` (``--workers`` / ``--scheduler`` on the command line) picks where runs execute:
 
-* ``None`` (default): a ``dask.distributed`` ``LocalCluster`` on this machine, ``workers``
-  processes (default: one per core), one thread each, with ``RAYON_NUM_THREADS=1`` so each run
-  uses one core (BLAS is single-threaded inside a run already). Without dask installed, a
-  ``concurrent.futures.ProcessPoolExecutor`` with the same settings.
+* ``None`` (default): a ``dask.distributed`` cluster on this machine: the scheduler in this
+  process, ``workers`` single-threaded workers (default: one per core) in a ``dask worker``
+  process started with ``subprocess``, with ``RAYON_NUM_THREADS=1`` so each run uses one core
+  (BLAS is single-threaded inside a run already). The workers never import the calling script,
+  so a script needs no ``if __name__ == "__main__":`` guard. Without dask installed, a
+  ``concurrent.futures.ProcessPoolExecutor`` with the same settings (which, like every
+  multiprocessing pool, does need the guard).
 * ``"tcp://host:8786"`` (any scheduler address) or the path of a dask *scheduler file*: a
   ``distributed.Client`` to that cluster.
 * a ``distributed.Client``, or any ``concurrent.futures.Executor`` (e.g. a
@@ -648,19 +651,166 @@ def _process_pool(workers: int) -> Any:
     )
 
 
-def _local_cluster(workers: int) -> tuple[Any, Any]:
-    from distributed import Client, LocalCluster
+class _LocalWorkers:
+    """A dask cluster on this machine whose workers never import the user's ``__main__``.
 
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        env=dict(_WORKER_ENV),
-        dashboard_address=None,
-        worker_dashboard_address=None,
-        silence_logs=logging.ERROR,
+    The scheduler runs in this process (a ``LocalCluster`` without workers); the workers run in
+    one ``python -m distributed.cli.dask_worker`` process started with :mod:`subprocess`:
+    ``workers`` single-threaded workers, each under a nanny that restarts it if it dies, with
+    ``RAYON_NUM_THREADS = OMP_NUM_THREADS = 1`` and this process's ``fiberrs`` on their path.
+
+    dask's own ``LocalCluster(processes=True)`` starts workers with multiprocessing's "spawn",
+    which re-runs the user's script in each of them: a script that calls :func:`sweep` at its
+    top level (no ``if __name__ == "__main__":``) then fails with ``Nanny failed to start``.
+    Fresh interpreters started as a program have no such requirement.
+    """
+
+    #: Seconds to wait for the workers to register with the scheduler.
+    START_TIMEOUT = 120.0
+
+    def __init__(self, workers: int) -> None:
+        import subprocess
+
+        from distributed import LocalCluster
+
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._logdir = tempfile.mkdtemp(prefix="fiberrs-workers-")
+        self.cluster = LocalCluster(
+            n_workers=0,
+            host="127.0.0.1",
+            scheduler_port=0,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+        self.scheduler_address = str(self.cluster.scheduler_address)
+        cmd = [
+            sys.executable,
+            "-m",
+            "distributed.cli.dask_worker",
+            self.scheduler_address,
+            "--nworkers",
+            str(workers),
+            "--nthreads",
+            "1",
+            "--no-dashboard",
+            "--death-timeout",
+            "60",
+        ]
+        self._log = Path(self._logdir) / "workers.log"
+        try:
+            with open(self._log, "wb") as fh:
+                self._proc = subprocess.Popen(
+                    cmd,
+                    env=_worker_environment(),
+                    stdin=subprocess.DEVNULL,
+                    stdout=fh,
+                    stderr=subprocess.STDOUT,
+                )
+        except BaseException:
+            self.close()
+            raise
+
+    def wait(self, client: Any, workers: int) -> None:
+        """Return once ``workers`` workers are connected (``RuntimeError`` with their log if
+        the worker process exits or they do not come within :attr:`START_TIMEOUT`)."""
+        end = time.monotonic() + self.START_TIMEOUT
+        while len(client.scheduler_info(n_workers=-1)["workers"]) < workers:
+            assert self._proc is not None
+            if self._proc.poll() is not None or time.monotonic() > end:
+                what = (
+                    f"exited with status {self._proc.returncode}"
+                    if self._proc.returncode is not None
+                    else f"did not connect within {self.START_TIMEOUT:g} s"
+                )
+                raise RuntimeError(f"the local dask workers {what}:\n{self.log_tail()}")
+            time.sleep(0.1)
+
+    def log_tail(self, n: int = 20) -> str:
+        """The last ``n`` lines the worker process wrote."""
+        try:
+            lines = self._log.read_text(encoding="utf-8", errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+    def close(self) -> None:
+        """Stop the workers (SIGTERM, then SIGKILL after 20 s) and the scheduler."""
+        import shutil
+        import subprocess
+
+        proc, self._proc = self._proc, None
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        with contextlib.suppress(Exception):
+            self.cluster.close()
+        shutil.rmtree(self._logdir, ignore_errors=True)
+
+
+def _worker_environment() -> dict[str, str]:
+    """The environment of local worker processes: this one's, single-threaded, with the
+    directory this ``fiberrs`` was imported from first on ``PYTHONPATH`` (so that the workers
+    import the same package, whichever way this process found it), and this process's dask
+    configuration less the nannies' ``MALLOC_TRIM_THRESHOLD_``.
+
+    dask sets ``MALLOC_TRIM_THRESHOLD_=65536`` in its workers by default, which turns off
+    glibc's adaptive mmap threshold: every Jacobian-sized array (``(3 N)^2`` doubles, about a MB)
+    is then mapped and unmapped afresh, and a run spends ~40% longer in the kernel
+    (``benches/bench_sweep.py``; docs/sweeps.md).
+    """
+    import dask.config
+
+    env = dict(os.environ)
+    env.update(_WORKER_ENV)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        env["DASK_INTERNAL_INHERIT_CONFIG"] = dask.config.serialize(dask.config.global_config)
+    here = str(Path(__file__).resolve().parents[1])
+    path = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env["PYTHONPATH"] = os.pathsep.join([here, *(p for p in path if p != here)])
+    return env
+
+
+def _local_cluster(workers: int) -> tuple[Any, Any]:
+    """``(cluster, client)``: a :class:`_LocalWorkers` cluster of ``workers`` single-threaded
+    worker processes and a ``distributed.Client`` connected to it (close both)."""
+    from distributed import Client
+
+    cluster = _LocalWorkers(workers)
+    try:
+        client = Client(cluster.cluster)
+        try:
+            cluster.wait(client, workers)
+        except BaseException:
+            client.close()
+            raise
+    except BaseException:
+        cluster.close()
+        raise
+    return cluster, client
+
+
+def _check_not_bootstrapping() -> None:
+    """Refuse to run in a process that multiprocessing is still starting ("spawn" or
+    "forkserver" re-import the parent's ``__main__`` script there): a script that calls
+    :func:`sweep` at its top level and uses a process pool would run its sweep again in each
+    pool worker."""
+    import multiprocessing as mp
+
+    if not getattr(mp.current_process(), "_inheriting", False):  # set while "spawn" prepares
+        return
+    main = sys.modules.get("__mp_main__") or sys.modules.get("__main__")
+    script = getattr(main, "__file__", None) or "the main script"
+    raise RuntimeError(
+        f"fiberrs.sweep: called while a multiprocessing worker re-imports {script}. "
+        "A process pool (executor='processes', or the default engine when dask.distributed is "
+        "not installed) re-runs the script in every worker: put the sweep under "
+        '`if __name__ == "__main__":`, or install dask.distributed (pip install '
+        "'fiberrs[sweep]') for the default engine, which needs no guard"
     )
-    return cluster, Client(cluster)
 
 
 def _open_engine(executor: Any, workers: int | None) -> _Engine:
@@ -879,6 +1029,7 @@ def sweep(
     recorded (and re-run with ``rerun_failed=True``). ``progress=None`` shows a bar only on a
     terminal. The table is also written to ``STORE/table.parquet``.
     """
+    _check_not_bootstrapping()
     t_start = time.perf_counter()
     cfg = _base_config(base, t_end, n_frames, frame_interval, rtol, atol, max_step, planar, name)
     spec = SweepSpec(cfg, grid, name)

@@ -254,6 +254,63 @@ def test_concurrent_futures_executor(tmp_path: Path) -> None:
     assert list(res.table["status"]) == ["completed", "completed"]
 
 
+UNGUARDED_SCRIPT = """\
+import os
+
+import fiberrs
+
+base = fiberrs.Case({case})
+res = fiberrs.sweep(base, {{"Dx_over_L": [0.0, 0.3]}}, store="store", t_end=6.0, n_frames=13,
+                    workers=2, progress=False)
+print("STATUS", ",".join(res.table["status"]), os.getpid())
+"""
+
+
+def test_unguarded_script_runs_on_the_default_engine(tmp_path: Path) -> None:
+    """A script that calls fiberrs.sweep at its top level, without
+    `if __name__ == "__main__":`, run as `python script.py`, completes on the default local
+    engine: its workers are fresh `dask worker` processes, not multiprocessing children that
+    re-run the script (each re-run would print a second "STATUS" line or fail to start)."""
+    from cases import FAST
+
+    case = ", ".join(f"{k}={v!r}" for k, v in FAST.items())
+    script = tmp_path / "script.py"
+    script.write_text(UNGUARDED_SCRIPT.format(case=case))
+    proc = subprocess.run(
+        [sys.executable, str(script)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("STATUS completed,completed "), lines
+    script_pid = int(lines[0].split()[-1])
+    worker_pids = {int(r["worker"].rsplit(":", 1)[1]) for r in records(tmp_path / "store").values()}
+    assert worker_pids and script_pid not in worker_pids  # ran in worker processes
+
+
+def test_process_pool_in_an_unguarded_script_says_what_to_do(tmp_path: Path) -> None:
+    """executor="processes" starts its workers with multiprocessing's "spawn", which re-imports
+    the script: the sweep called again in a worker refuses with the fix (the guard, or the
+    default engine), rather than re-running the script's work."""
+    from cases import FAST
+
+    case = ", ".join(f"{k}={v!r}" for k, v in FAST.items())
+    script = tmp_path / "script.py"
+    text = UNGUARDED_SCRIPT.format(case=case).replace(
+        "workers=2,", 'workers=1, executor="processes",'
+    )
+    script.write_text(text)
+    proc = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert "fiberrs.sweep: called while a multiprocessing worker re-imports" in proc.stderr
+    assert 'if __name__ == "__main__":' in proc.stderr
+    assert proc.stdout.count("STATUS") <= 1  # the worker did not run the sweep
+
+
 def _wait_for(pred: Any, timeout: float, what: str) -> Any:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
