@@ -347,3 +347,152 @@ def plot_tilt(
     ax.set_xlabel("t / T")
     ax.set_ylabel("θ (rad)")
     return artists
+
+
+# ----------------------------------------------------------------------------------------------
+# Sweep plots (Figs. 5 and 6): tables of fiberrs.sweep runs
+# ----------------------------------------------------------------------------------------------
+
+#: Axis labels of sweep parameters and table columns (matplotlib mathtext: no TeX needed).
+SWEEP_LABELS = {
+    "K": r"$\mathcal{K}$",
+    "xi": r"$\xi$",
+    "Be": r"$Be$",
+    "Dx_over_L": r"$D_x/L$",
+    "Dy_over_L": r"$D_y/L$",
+    "shift_delta_x": r"$\delta x/L$",
+    "shift_theta0": r"$\theta_0$ (rad)",
+    "trapping_probability": "trapping probability",
+}
+
+
+def _sweep_label(key: str) -> str:
+    return SWEEP_LABELS.get(key, key)
+
+
+def plot_phase_diagram(
+    data: Any,
+    x: str = "K",
+    y: str = "xi",
+    value: str = "shift_delta_x",
+    *,
+    where: dict[str, Any] | None = None,
+    ax: Axes | None = None,
+    cmap: str = "viridis",
+    trapped_color: str = "purple",
+    size: float = 60.0,
+    colorbar: bool = True,
+) -> dict[str, Any]:
+    """The phase diagram of Fig. 5: the lateral shift ``value`` (δx/L) at each ``(x, y)``,
+    trapped runs in ``trapped_color``, other outcomes (failed, undecided, no contact) as grey
+    crosses.
+
+    ``data`` is a :class:`~fiberrs.sweep.SweepResult`, its table or its Dataset; ``where``
+    selects a slice (e.g. ``{"Be": 100}``; each ``(x, y)`` must then hold one run). Returns the
+    artists: ``{"gliding", "trapped", "other"}`` (``PathCollection``) and ``"colorbar"`` (or
+    ``None``).
+    """
+    from .sweep import as_table, numeric_column, select_rows
+
+    df = select_rows(as_table(data), where)
+    if df.duplicated([x, y]).any():
+        raise ValueError(
+            f"several runs share an ({x}, {y}) point: select one slice with where={{...}}"
+        )
+    ax = _axes(ax, (6.0, 4.5))
+    xs, ys = numeric_column(df[x]), numeric_column(df[y])
+    outcome = df["outcome"].to_numpy(dtype=object) if "outcome" in df else np.full(len(df), None)
+    status = df["status"].to_numpy(dtype=object)
+    vals = numeric_column(df[value])
+    ok = status == "completed"
+    trapped = ok & (outcome == "trapped")
+    gliding = ok & ~trapped & np.isfinite(vals) & (outcome == "glided")
+    other = ~(trapped | gliding)
+    art: dict[str, Any] = {}
+    art["gliding"] = ax.scatter(
+        xs[gliding], ys[gliding], c=vals[gliding], cmap=cmap, s=size, label="glided"
+    )
+    art["trapped"] = ax.scatter(
+        xs[trapped], ys[trapped], color=trapped_color, s=size, marker="s", label="trapped"
+    )
+    art["other"] = ax.scatter(
+        xs[other], ys[other], color="0.6", s=size * 0.6, marker="x", label="other"
+    )
+    art["colorbar"] = None
+    if colorbar and gliding.any():
+        art["colorbar"] = ax.figure.colorbar(art["gliding"], ax=ax, label=_sweep_label(value))
+    ax.set_xlabel(_sweep_label(x))
+    ax.set_ylabel(_sweep_label(y))
+    if where:
+        ax.set_title(", ".join(f"{_sweep_label(k)} = {v:g}" for k, v in where.items()))
+    return art
+
+
+def plot_trapping_map(
+    data: Any,
+    x: str = "K",
+    y: str = "Be",
+    *,
+    where: dict[str, Any] | None = None,
+    ax: Axes | None = None,
+    cmap: str = "Purples",
+    annotate: bool = True,
+    colorbar: bool = True,
+) -> dict[str, Any]:
+    """The trapping map of Fig. 6: for each ``(x, y)`` cell (default obstacle shape K and Be),
+    the fraction of runs (over the other parameters, e.g. the offsets ``D_x/L``) that end
+    trapped, annotated with the number of trapping events ``TE``
+    (:func:`fiberrs.sweep.trapping_counts`). Returns the artists
+    ``{"mesh": QuadMesh, "texts": [Text], "colorbar": Colorbar or None}``.
+
+    The trapped shapes themselves (the paper's centre-line PDFs) are in the trajectories:
+    :meth:`~fiberrs.sweep.SweepResult.load` a row's run file.
+    """
+    from .sweep import trapping_counts
+
+    counts = trapping_counts(data, x, y, where=where)
+    xv = sorted(counts[x].unique())
+    yv = sorted(counts[y].unique())
+    grid = np.full((len(yv), len(xv)), np.nan)
+    te = np.zeros((len(yv), len(xv)), dtype=int)
+    for _, row in counts.iterrows():
+        i, j = yv.index(row[y]), xv.index(row[x])
+        grid[i, j] = row["trapping_probability"]
+        te[i, j] = int(row["n_trapped"])
+    ax = _axes(ax, (6.0, 4.5))
+    mesh = ax.pcolormesh(
+        np.arange(len(xv) + 1) - 0.5,
+        np.arange(len(yv) + 1) - 0.5,
+        np.ma.masked_invalid(grid),
+        cmap=cmap,
+        vmin=0.0,
+        vmax=1.0,
+    )
+    ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv])
+    ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv])
+    ax.set_xlabel(_sweep_label(x))
+    ax.set_ylabel(_sweep_label(y))
+    texts = []
+    if annotate:
+        for i in range(len(yv)):
+            for j in range(len(xv)):
+                if np.isfinite(grid[i, j]):
+                    color = "white" if grid[i, j] > 0.5 else "black"
+                    texts.append(
+                        ax.text(
+                            j,
+                            i,
+                            f"TE = {te[i, j]}",
+                            ha="center",
+                            va="center",
+                            color=color,
+                            fontsize=8,
+                        )
+                    )
+    cb = None
+    if colorbar:
+        cb = ax.figure.colorbar(mesh, ax=ax, label=_sweep_label("trapping_probability"))
+    return {"mesh": mesh, "texts": texts, "colorbar": cb}
+
+
+__all__ += ["plot_phase_diagram", "plot_trapping_map"]

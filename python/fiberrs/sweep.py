@@ -164,6 +164,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .case import Case
+from .plotting import plot_phase_diagram, plot_trapping_map  # re-exported (they moved there)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -177,12 +178,15 @@ __all__ = [
     "RunSpec",
     "SweepResult",
     "SweepSpec",
+    "as_table",
     "expand_grid",
     "load_sweep",
     "load_sweep_toml",
+    "numeric_column",
     "plot_phase_diagram",
     "plot_trapping_map",
     "run_id",
+    "select_rows",
     "sweep",
     "sweep_from_toml",
     "trapping_counts",
@@ -1143,11 +1147,13 @@ def sweep_from_toml(path: str | Path, store: str | Path, **kwargs: Any) -> Sweep
 
 
 # ----------------------------------------------------------------------------------------------
-# Plots (matplotlib imported lazily)
+# Tables of sweep results (the plots of Figs. 5 and 6 are in fiberrs.plotting)
 # ----------------------------------------------------------------------------------------------
 
 
-def _as_table(data: Any) -> pd.DataFrame:
+def as_table(data: Any) -> pd.DataFrame:
+    """The run table of ``data``: a :class:`SweepResult`, a DataFrame (returned as is) or an
+    ``xarray.Dataset`` (flattened back to one row per grid point)."""
     import pandas as pd
 
     if isinstance(data, SweepResult):
@@ -1159,7 +1165,9 @@ def _as_table(data: Any) -> pd.DataFrame:
     raise TypeError(f"expected a SweepResult, DataFrame or xarray.Dataset, got {type(data)}")
 
 
-def _select(df: pd.DataFrame, where: Mapping[str, Any] | None) -> pd.DataFrame:
+def select_rows(df: pd.DataFrame, where: Mapping[str, Any] | None) -> pd.DataFrame:
+    """The rows of ``df`` whose columns equal ``where``'s values (numbers compared with a
+    relative tolerance of 1e-9, so 0.3 matches a grid value 0.30000000000000004)."""
     if not where:
         return df
     mask = np.ones(len(df), dtype=bool)
@@ -1168,170 +1176,27 @@ def _select(df: pd.DataFrame, where: Mapping[str, Any] | None) -> pd.DataFrame:
             raise KeyError(f"where: no column {key!r}")
         col = df[key]
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            mask &= np.isclose(_numeric(col), float(value), rtol=1e-9, atol=1e-12)
+            mask &= np.isclose(numeric_column(col), float(value), rtol=1e-9, atol=1e-12)
         else:
             mask &= (col == value).to_numpy()
     return df[mask]
 
 
-def _numeric(col: Any) -> np.ndarray:
+def numeric_column(col: Any) -> np.ndarray:
     """A column as a float array (non-numbers as NaN)."""
     import pandas as pd
 
     return pd.to_numeric(col, errors="coerce").to_numpy(dtype=float)
 
 
-def _axes(ax: Any) -> Any:
-    if ax is not None:
-        return ax
-    import matplotlib.pyplot as plt
-
-    return plt.gca()
-
-
-def plot_phase_diagram(
-    data: Any,
-    x: str = "K",
-    y: str = "xi",
-    value: str = "shift_delta_x",
-    *,
-    where: Mapping[str, Any] | None = None,
-    ax: Any = None,
-    cmap: str = "viridis",
-    trapped_color: str = "purple",
-    size: float = 60.0,
-    colorbar: bool = True,
-) -> dict[str, Any]:
-    """The phase diagram of Fig. 5: the lateral shift ``value`` (δx/L) at each ``(x, y)``,
-    trapped runs in ``trapped_color``, other outcomes (failed, undecided, no contact) as grey
-    crosses.
-
-    ``data`` is a :class:`SweepResult`, its table or its Dataset; ``where`` selects a slice
-    (e.g. ``{"Be": 100}``; each ``(x, y)`` must then hold one run). Returns the artists:
-    ``{"gliding", "trapped", "other"}`` (``PathCollection``) and ``"colorbar"`` (or ``None``).
-    """
-    df = _select(_as_table(data), where)
-    if df.duplicated([x, y]).any():
-        raise ValueError(
-            f"several runs share an ({x}, {y}) point: select one slice with where={{...}}"
-        )
-    ax = _axes(ax)
-    xs, ys = _numeric(df[x]), _numeric(df[y])
-    outcome = df["outcome"].to_numpy(dtype=object) if "outcome" in df else np.full(len(df), None)
-    status = df["status"].to_numpy(dtype=object)
-    vals = _numeric(df[value])
-    ok = status == "completed"
-    trapped = ok & (outcome == "trapped")
-    gliding = ok & ~trapped & np.isfinite(vals) & (outcome == "glided")
-    other = ~(trapped | gliding)
-    art: dict[str, Any] = {}
-    art["gliding"] = ax.scatter(
-        xs[gliding], ys[gliding], c=vals[gliding], cmap=cmap, s=size, label="glided"
-    )
-    art["trapped"] = ax.scatter(
-        xs[trapped], ys[trapped], color=trapped_color, s=size, marker="s", label="trapped"
-    )
-    art["other"] = ax.scatter(
-        xs[other], ys[other], color="0.6", s=size * 0.6, marker="x", label="other"
-    )
-    art["colorbar"] = None
-    if colorbar and gliding.any():
-        art["colorbar"] = ax.figure.colorbar(art["gliding"], ax=ax, label=_label(value))
-    ax.set_xlabel(_label(x))
-    ax.set_ylabel(_label(y))
-    if where:
-        ax.set_title(", ".join(f"{_label(k)} = {v:g}" for k, v in where.items()))
-    return art
-
-
-_LABELS = {
-    "K": r"$\mathcal{K}$",
-    "xi": r"$\xi$",
-    "Be": r"$Be$",
-    "Dx_over_L": r"$D_x/L$",
-    "Dy_over_L": r"$D_y/L$",
-    "shift_delta_x": r"$\delta x/L$",
-    "shift_theta0": r"$\theta_0$ (rad)",
-    "trapping_probability": "trapping probability",
-}
-
-
-def _label(key: str) -> str:
-    return _LABELS.get(key, key)
-
-
 def trapping_counts(data: Any, x: str = "K", y: str = "Be", *, where: Any = None) -> pd.DataFrame:
     """Trapping events per ``(x, y)`` cell over every other parameter (e.g. the offsets
     ``D_x/L``): columns ``x, y, n_runs`` (completed runs), ``n_trapped`` (TE) and
     ``trapping_probability`` (``n_trapped / n_runs``)."""
-    df = _select(_as_table(data), where)
+    df = select_rows(as_table(data), where)
     df = df[df["status"] == "completed"].assign(_trapped=lambda d: d["outcome"] == "trapped")
     g = df.groupby([x, y], sort=True)["_trapped"]
     out = g.agg(n_runs="size", n_trapped="sum").reset_index()
     out["n_trapped"] = out["n_trapped"].astype(int)
     out["trapping_probability"] = out["n_trapped"] / out["n_runs"]
     return out
-
-
-def plot_trapping_map(
-    data: Any,
-    x: str = "K",
-    y: str = "Be",
-    *,
-    where: Mapping[str, Any] | None = None,
-    ax: Any = None,
-    cmap: str = "Purples",
-    annotate: bool = True,
-    colorbar: bool = True,
-) -> dict[str, Any]:
-    """The trapping map of Fig. 6: for each ``(x, y)`` cell (default obstacle shape K and Be),
-    the fraction of runs (over the other parameters, e.g. the offsets ``D_x/L``) that end
-    trapped, annotated with the number of trapping events ``TE``. Returns the artists
-    ``{"mesh": QuadMesh, "texts": [Text], "colorbar": Colorbar or None}``.
-
-    The trapped shapes themselves (the paper's centre-line PDFs) are in the trajectories:
-    :meth:`SweepResult.load` a row's run file.
-    """
-    counts = trapping_counts(data, x, y, where=where)
-    xv = sorted(counts[x].unique())
-    yv = sorted(counts[y].unique())
-    grid = np.full((len(yv), len(xv)), np.nan)
-    te = np.zeros((len(yv), len(xv)), dtype=int)
-    for _, row in counts.iterrows():
-        i, j = yv.index(row[y]), xv.index(row[x])
-        grid[i, j] = row["trapping_probability"]
-        te[i, j] = int(row["n_trapped"])
-    ax = _axes(ax)
-    mesh = ax.pcolormesh(
-        np.arange(len(xv) + 1) - 0.5,
-        np.arange(len(yv) + 1) - 0.5,
-        np.ma.masked_invalid(grid),
-        cmap=cmap,
-        vmin=0.0,
-        vmax=1.0,
-    )
-    ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv])
-    ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv])
-    ax.set_xlabel(_label(x))
-    ax.set_ylabel(_label(y))
-    texts = []
-    if annotate:
-        for i in range(len(yv)):
-            for j in range(len(xv)):
-                if np.isfinite(grid[i, j]):
-                    dark = grid[i, j] > 0.5
-                    texts.append(
-                        ax.text(
-                            j,
-                            i,
-                            f"TE = {te[i, j]}",
-                            ha="center",
-                            va="center",
-                            color="white" if dark else "black",
-                            fontsize=8,
-                        )
-                    )
-    cb = None
-    if colorbar:
-        cb = ax.figure.colorbar(mesh, ax=ax, label=_label("trapping_probability"))
-    return {"mesh": mesh, "texts": texts, "colorbar": cb}

@@ -427,8 +427,17 @@ def _fake_table() -> pd.DataFrame:
 
 def test_plot_helpers() -> None:
     pytest.importorskip("matplotlib")
-    from fiberrs.sweep import plot_phase_diagram, plot_trapping_map, trapping_counts
+    import importlib
+
+    from fiberrs.plotting import plot_phase_diagram, plot_trapping_map
+    from fiberrs.sweep import trapping_counts
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    # the plots live in fiberrs.plotting; the old fiberrs.sweep names are the same functions
+    # (the module, not fiberrs.sweep: that attribute is the sweep function)
+    module = importlib.import_module("fiberrs.sweep")
+    assert module.plot_phase_diagram is plot_phase_diagram
+    assert module.plot_trapping_map is plot_trapping_map
     from matplotlib.figure import Figure
 
     df = _fake_table()
@@ -451,3 +460,6 @@ def test_plot_helpers() -> None:
     assert len(art2["texts"]) == 6 and art2["texts"][0].get_text().startswith("TE = ")
     assert art2["mesh"].get_array().shape == (2, 3)
     fig.savefig(os.devnull, format="png")
+    # without ax: a figure of its own (Agg canvas, no pyplot), as every fiberrs.plotting function
+    own = plot_trapping_map(df, x="K", y="Be", annotate=False)
+    assert own["mesh"].axes.figure is not fig and not own["texts"]
