@@ -44,10 +44,7 @@ pub struct ObstacleConstraint {
     radii: Vec<f64>,
     viscosity: f64,
     soa: BeadSoa,
-    /// Components per obstacle bead in the constraint: 3, or 2 for a single slice in the fiber
-    /// plane with in-plane forces only (the z rows then decouple exactly).
-    dof: usize,
-    /// Lower Cholesky factor `L` of `M_OO` (dof·N_O square).
+    /// Lower Cholesky factor `L` of `M_OO` (3N_O square).
     factor: Mat<f64>,
     /// `M_OO⁻¹` itself for small obstacles (≤ [`INVERSE_MAX_DIM`] unknowns): one dense product per
     /// call is faster than two dependent triangular solves.
@@ -68,24 +65,10 @@ impl ObstacleConstraint {
     /// Assembles `M_OO` and factorizes it. Refuses (with the size needed) a matrix that would
     /// not fit in memory, and a matrix that is not positive definite.
     pub fn new(positions: &[f64], radii: &[f64], viscosity: f64) -> Result<Self> {
-        Self::with_planar_forces(positions, radii, viscosity, false)
-    }
-
-    /// As [`ObstacleConstraint::new`]; with `planar_forces` (all fiber forces in the plane
-    /// `z = 0`) and every obstacle bead in that plane, only the in-plane components are kept:
-    /// the out-of-plane rows of `M_OO` and `M_OF` then vanish exactly.
-    pub fn with_planar_forces(
-        positions: &[f64],
-        radii: &[f64],
-        viscosity: f64,
-        planar_forces: bool,
-    ) -> Result<Self> {
         check_beads("obstacle_positions", positions, "obstacle_radii", radii)?;
         check_positive_scalar("viscosity", viscosity)?;
         let n = radii.len();
-        let in_plane = positions.chunks_exact(3).all(|p| p[2] == 0.0);
-        let d = if planar_forces && in_plane { 2 } else { 3 };
-        let dim = d * n;
+        let dim = 3 * n;
         check_memory(
             &format!("factorizing the obstacle mobility of {n} beads ({dim}×{dim} doubles)"),
             factorization_bytes(n),
@@ -93,7 +76,7 @@ impl ObstacleConstraint {
         let mut m = Mat::<f64>::zeros(dim, dim);
         if n > 0 {
             let mut buf = vec![0.0; dim * dim];
-            fill_self_block(positions, radii, d, viscosity, &mut buf);
+            fill_self_block(positions, radii, 3, viscosity, &mut buf);
             copy_col_major(&buf, &mut m);
             drop(buf);
             let diag: Vec<f64> = (0..dim).map(|i| m[(i, i)]).collect();
@@ -140,7 +123,6 @@ impl ObstacleConstraint {
             radii: radii.to_vec(),
             viscosity,
             soa,
-            dof: d,
             inverse: explicit_inverse(&m),
             factor: m,
         })
@@ -161,17 +143,7 @@ impl ObstacleConstraint {
         &self.radii
     }
 
-    /// The obstacle beads in structure-of-arrays form (forces zero).
-    pub fn soa(&self) -> &BeadSoa {
-        &self.soa
-    }
-
-    /// Components per obstacle bead kept in the constraint (2 or 3).
-    pub fn dof(&self) -> usize {
-        self.dof
-    }
-
-    /// Solves `M_OO x = b` in place (`b` of length dof·N_O); `scratch` is reused.
+    /// Solves `M_OO x = b` in place (`b` of length 3N_O); `scratch` is reused.
     pub fn solve_with(&self, b: &mut [f64], scratch: &mut Vec<f64>) {
         let dim = b.len();
         match &self.inverse {
@@ -185,7 +157,7 @@ impl ObstacleConstraint {
         }
     }
 
-    /// Solves `M_OO x = b` in place with the Cholesky factor (`b` of length dof·N_O).
+    /// Solves `M_OO x = b` in place with the Cholesky factor (`b` of length 3N_O).
     pub fn solve_in_place(&self, b: &mut [f64]) {
         let dim = b.len();
         if dim == 0 {
@@ -215,21 +187,7 @@ impl ObstacleConstraint {
         // v_O = M_OF F_F
         rect_matvec_soa(&self.soa, fiber, self.viscosity, false, work);
         // w = M_OO⁻¹ v_O: the (negated) obstacle force that keeps U_O = 0.
-        if self.dof == 2 {
-            // Compress to (x, y) in place, solve, expand back (z multipliers vanish).
-            for i in 0..no {
-                work[2 * i] = work[3 * i];
-                work[2 * i + 1] = work[3 * i + 1];
-            }
-            self.solve_with(&mut work[..2 * no], fiber_work);
-            for i in (0..no).rev() {
-                work[3 * i + 2] = 0.0;
-                work[3 * i + 1] = work[2 * i + 1];
-                work[3 * i] = work[2 * i];
-            }
-        } else {
-            self.solve_with(work, fiber_work);
-        }
+        self.solve_with(work, fiber_work);
         if obstacle_work.n != no {
             *obstacle_work = self.soa.clone();
         }
@@ -253,15 +211,9 @@ impl ObstacleConstraint {
         let nf = fiber_radii.len();
         let m = d * nf;
         let no = self.n();
-        if d == 3 && self.dof == 2 {
-            return Err(FiberError::invalid(
-                "d",
-                "this obstacle constraint keeps in-plane components only; use d = 2",
-            ));
-        }
         check_memory(
             "the dense effective mobility for the Jacobian",
-            ((m * m + self.dof * no * m) * 8) as u64,
+            ((m * m + 3 * no * m) * 8) as u64,
         )?;
         let mut meff = Mat::<f64>::zeros(m, m);
         {

@@ -152,12 +152,6 @@ impl BlockJacobian {
         self.n
     }
 
-    /// Resets to zero (keeps allocations).
-    pub fn clear(&mut self) {
-        self.band.iter_mut().for_each(|m| *m = Matrix3::zeros());
-        self.extra.clear();
-    }
-
     /// Adds `m` to block `(i, j)`.
     pub fn add(&mut self, i: usize, j: usize, m: &Matrix3<f64>) {
         let h = Self::HALF_WIDTH;

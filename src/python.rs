@@ -568,6 +568,20 @@ impl PySystem {
         self.inner.counters()
     }
 
+    /// Returns the system itself: `Result.system` was a method and is now a property, so the
+    /// old spelling `result.system()` keeps working (deprecated).
+    fn __call__(slf: Bound<'_, Self>) -> PyResult<Bound<'_, Self>> {
+        let py = slf.py();
+        let category = py.get_type::<pyo3::exceptions::PyDeprecationWarning>();
+        PyErr::warn(
+            py,
+            &category,
+            c"Result.system is a property: write result.system, not result.system()",
+            1,
+        )?;
+        Ok(slf)
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "System(n_fiber_beads={}, n_obstacle_beads={}, planar={})",

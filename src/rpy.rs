@@ -223,8 +223,8 @@ impl BeadSoa {
 }
 
 /// One target bead against a run of source beads `[j0, j1)` (a multiple of LANES long, except
-/// possibly at the end of the padded array). Returns the velocity of the target. When `sym` is
-/// set, also accumulates the reciprocal velocities of the sources (forces `fi` on the target) into
+/// possibly at the end of the padded array). Returns the velocity of the target. When `recip` is
+/// given, also accumulates the reciprocal velocities of the sources (forces `fi` on the target) into
 /// `ux, uy, uz` (indexed from `j0`). `skip` is a source index to ignore (the target itself).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -492,7 +492,8 @@ multiversion! {
 /// Explicit AVX-512 kernels (x86_64, selected at run time).
 ///
 /// Same arithmetic plan as the portable kernel, but: `1/r` from `vrsqrt14pd` (relative error
-/// < 2⁻¹⁴) refined by two Newton steps (error ~1e-16, far below the 1e-12 tolerance of the
+/// < 2⁻¹⁴) refined by one correction step, the series of `(1 − e)^(−1/2)` through `e³` with
+/// `e = 1 − r² y₀²` (truncation error `35e⁴/128` < 1e-16, far below the 1e-12 tolerance of the
 /// products); near pairs (`r ≤ a_i + a_j`, regimes II/III, and the self pair) are masked out of
 /// the vector path and evaluated by the scalar [`pair_exact`]; `R` target rows share each
 /// chunk of 8 sources (and, in the symmetric product, one load/store of the sources'

@@ -10,7 +10,7 @@ Defaults written ``= ...`` are those of the Rust core, returned by :func:`defaul
 """
 
 from collections.abc import Sequence
-from typing import TypedDict, final
+from typing import NoReturn, TypedDict, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -164,6 +164,9 @@ class System:
         """``(number of repelling pairs, min r/(a_i + a_j))``."""
     def state_from_positions(self, positions: ArrayLike) -> _FloatArray: ...
     def positions_from_state(self, y: ArrayLike) -> _FloatArray: ...
+    def __call__(self, *args: NoReturn, **kwargs: NoReturn) -> System:
+        """The system itself, with a ``DeprecationWarning``: keeps the old method spelling
+        ``Result.system()`` working now that ``Result.system`` is a property."""
     @property
     def n_dof(self) -> int: ...
     @property

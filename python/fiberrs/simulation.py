@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import BDF
+from threadpoolctl import threadpool_limits
 
 from . import _core
 from .case import Case, Scene, midpoint, straight_fiber
@@ -99,8 +100,11 @@ class Result:
     def n_frames(self) -> int:
         return int(self.times.shape[0])
 
+    @property
     def system(self) -> Any:
-        """The Rust system of this scene (built on first use, e.g. for a loaded file)."""
+        """The Rust system of this scene (built on first use, e.g. for a loaded file); an
+        attribute, as :attr:`Simulation.system` is. The old method spelling ``res.system()``
+        still works and warns (``DeprecationWarning``)."""
         if self._system is None:
             self._system = build_system(_scene_of(self.case, self.positions[0]))
         return self._system
@@ -109,11 +113,11 @@ class Result:
         """Force breakdown at frame ``k`` (units of ``F^G`` for a case): ``stretching``,
         ``bending``, ``elastic``, ``gravity``, ``repulsion``, ``total`` ``(N_F, 3)`` and
         ``repulsion_tangential`` ``(N_F,)``."""
-        return dict(self.system().forces(self.positions[k]))
+        return dict(self.system.forces(self.positions[k]))
 
     def repulsion_forces(self, k: int) -> FloatArray:
         """Total repulsion on each fiber bead at frame ``k``, ``(N_F, 3)``."""
-        return np.asarray(self.system().forces(self.positions[k])["repulsion"])
+        return np.asarray(self.system.forces(self.positions[k])["repulsion"])
 
 
 def _scene_of(case: Case | Scene, positions: FloatArray) -> Scene:
@@ -488,20 +492,10 @@ def _check_tolerances(rtol: float, atol: float) -> None:
         raise ValueError(f"atol: must be finite and > 0, got {atol!r}")
 
 
-class _single_threaded_blas:
-    """Limit numpy/scipy BLAS to one thread inside the solver (their pools fight over cores)."""
-
-    def __enter__(self) -> None:
-        try:
-            from threadpoolctl import threadpool_limits
-
-            self._ctx: Any = threadpool_limits(limits=1, user_api="blas")
-        except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-            self._ctx = None
-
-    def __exit__(self, *exc: object) -> None:
-        if self._ctx is not None:
-            self._ctx.unregister()
+def _single_threaded_blas() -> Any:
+    """Limit numpy/scipy BLAS to one thread inside the solver (their pools fight over cores with
+    the core's rayon pool); a context manager."""
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 # --------------------------------------------------------------------------------------------

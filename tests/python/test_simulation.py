@@ -284,3 +284,53 @@ def test_keyboard_interrupt_propagates_with_the_partial_result() -> None:
     np.testing.assert_array_equal(res.times, np.linspace(0, 4, 21)[: res.n_frames])
     assert info.value.time == res.times[-1]
     assert res.stats.n_steps > 0 and res.stats.n_rhs > 0
+
+
+def test_bdf_uses_the_rust_lu(monkeypatch: pytest.MonkeyPatch) -> None:
+    """simulation.py replaces scipy BDF's ``lu``/``solve_lu`` by the Rust LU and progress.py
+    reads ``h_abs``/``order``: both are scipy internals (pinned range in pyproject.toml). Every
+    Newton matrix must be factorized by ``_core.lu_factor`` and scipy's own LU never called."""
+    import scipy.integrate._ivp.bdf as bdf
+    from cases import FAST
+    from fiberrs import _core
+
+    factored: list[int] = []
+    solved: list[int] = []
+    real_factor = _core.lu_factor
+
+    class CountingFactor:
+        def __init__(self, a: np.ndarray) -> None:
+            factored.append(a.shape[0])
+            self.inner = real_factor(a)
+
+        def solve(self, b: np.ndarray) -> np.ndarray:
+            solved.append(b.shape[0])
+            return self.inner.solve(b)
+
+    def scipy_lu(*args: object, **kwargs: object) -> None:
+        raise AssertionError("scipy's LU was called instead of the Rust LU")
+
+    monkeypatch.setattr(_core, "lu_factor", CountingFactor)
+    monkeypatch.setattr(bdf, "lu_factor", scipy_lu)
+    monkeypatch.setattr(bdf, "lu_solve", scipy_lu)
+    steps: list[tuple[float, int]] = []
+    sim = Simulation(Case(**FAST))
+    res = sim.run(2.0, 5, on_step=lambda s: steps.append((float(s.h_abs), int(s.order))))
+    assert res.status == "completed"
+    n = sim.system.n_dof
+    assert len(factored) == res.stats.n_lu > 0 and set(factored) == {n}
+    assert len(solved) >= res.stats.n_steps > 0 and set(solved) == {n}
+    assert len(steps) == res.stats.n_steps
+    assert all(h > 0 and 1 <= order <= 5 for h, order in steps)
+
+
+def test_system_is_an_attribute_of_simulation_and_result() -> None:
+    """One convention: ``Simulation.system`` and ``Result.system`` are attributes; the old
+    ``Result.system()`` spelling returns the same object with a DeprecationWarning."""
+    from cases import FAST
+
+    sim = Simulation(Case(**FAST))
+    res = sim.run(0.5, 2)
+    assert res.system is sim.system
+    with pytest.warns(DeprecationWarning, match="property"):
+        assert res.system() is sim.system
