@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Builds the fiberrs wheel, installs it into .venv (not the source tree), and runs the whole
-# default test suite: the Rust kernel tests (cargo test) and pytest. Long physics runs are
-# marked `slow` and excluded; run them with `bash scripts/test.sh -m slow`.
-# Extra arguments are passed to pytest.
+# Builds the fiberrs wheel, installs it into .venv (not the source tree), and runs the quality
+# gates (ruff check, ruff format --check, mypy.stubtest of the _core.pyi stub against the built
+# extension, cargo fmt/clippy) and the whole default test suite: the Rust kernel tests (cargo
+# test) and pytest. Long physics runs are marked `slow` and excluded; run them with
+# `bash scripts/test.sh -m slow`. Extra arguments are passed to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$(pwd)
@@ -14,9 +15,23 @@ rm -rf dist
 .venv/bin/maturin build --release --quiet --out dist
 .venv/bin/python -m pip install --quiet --force-reinstall --no-deps dist/fiberrs-*.whl
 .venv/bin/python -m pip install --quiet "$(ls dist/fiberrs-*.whl)[dev,movie]"
+LOGS=$(mktemp -d)
+trap 'rm -rf "$LOGS"' EXIT
+echo "== ruff check, ruff format --check =="
+LINTED=(python tests examples benches scripts)
+.venv/bin/ruff check "${LINTED[@]}"
+.venv/bin/ruff format --check "${LINTED[@]}"
+echo "== mypy.stubtest: python/fiberrs/_core.pyi against the installed extension =="
+# From /, so that the installed wheel (not the source tree) is what is checked.
+(cd / && "$REPO/.venv/bin/python" -m mypy.stubtest fiberrs._core)
 echo "== cargo fmt --check, cargo clippy, cargo test =="
 cargo fmt --check
 cargo clippy --all-targets --features python -- -D warnings
-cargo test
+cargo test 2>&1 | tee "$LOGS/cargo.log"
 echo "== pytest (fiberrs imported from $(cd / && "$REPO/.venv/bin/python" -c 'import fiberrs; print(fiberrs.__file__)')) =="
-.venv/bin/python -m pytest -p no:cacheprovider "$@"
+.venv/bin/python -m pytest -p no:cacheprovider "$@" 2>&1 | tee "$LOGS/pytest.log"
+echo "== summary =="
+echo "cargo test:"
+grep -E "^test result:" "$LOGS/cargo.log"
+echo "pytest:"
+tail -n 1 "$LOGS/pytest.log"
