@@ -1,5 +1,7 @@
 //! Errors of the numerical core. Every fallible entry point returns [`FiberError`]; the Python
-//! bindings map it to `ValueError` (or `MemoryError` for [`FiberError::TooLarge`]).
+//! bindings map each variant to its own exception class (`fiberrs._core.InvalidArgumentError`,
+//! `NonFiniteError`, `SingularMobilityError` — all `ValueError`s — and `TooLargeError`, a
+//! `MemoryError`), all subclasses of `fiberrs.FiberrsError`.
 
 use thiserror::Error;
 
@@ -8,14 +10,24 @@ use thiserror::Error;
 pub enum FiberError {
     /// An argument has the wrong shape, a non-finite entry or a value out of range.
     #[error("{name}: {message}")]
-    InvalidArgument { name: String, message: String },
+    InvalidArgument {
+        /// The argument (e.g. `fibers[0].radius`).
+        name: String,
+        /// The rule it breaks and the value given.
+        message: String,
+    },
 
     /// The obstacle mobility could not be Cholesky-factorized.
     #[error(
         "obstacle mobility M_OO is not positive definite (pivot {pivot} of {size}); \
          obstacle beads are probably coincident or nested: check obstacle_positions/obstacle_radii"
     )]
-    NotPositiveDefinite { pivot: usize, size: usize },
+    NotPositiveDefinite {
+        /// Index of the failing pivot.
+        pivot: usize,
+        /// Order of the matrix.
+        size: usize,
+    },
 
     /// A dense matrix would not fit in memory.
     #[error(
@@ -23,16 +35,26 @@ pub enum FiberError {
          ({available_gib:.2} GiB) are available; reduce the number of beads"
     )]
     TooLarge {
+        /// What would be allocated.
         what: String,
+        /// Bytes it needs.
         needed_bytes: u64,
+        /// The same in GiB.
         needed_gib: f64,
+        /// Bytes available (`MemAvailable`).
         available_bytes: u64,
+        /// The same in GiB.
         available_gib: f64,
     },
 
     /// A state vector or a computed quantity is not finite.
     #[error("{what} is not finite{detail}")]
-    NonFinite { what: String, detail: String },
+    NonFinite {
+        /// The quantity (e.g. `state y`, `fiber velocity`).
+        what: String,
+        /// Where: entry and bead (may be empty).
+        detail: String,
+    },
 }
 
 impl FiberError {

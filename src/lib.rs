@@ -11,6 +11,8 @@
 //! The numerical core uses plain slices, nalgebra and faer; the Python bindings live in
 //! `python.rs` behind the `python` feature.
 
+#![warn(missing_docs)]
+
 pub mod constraint;
 pub mod contact;
 pub mod elastic;

@@ -155,14 +155,23 @@ pub(crate) fn bead(flat: &[f64], i: usize) -> [f64; 3] {
 /// `LANES` (8) with far-away, force-free dummy beads.
 #[derive(Clone, Debug, Default)]
 pub struct BeadSoa {
+    /// Number of real beads (the arrays are padded beyond it).
     pub n: usize,
+    /// Centre x coordinates.
     pub x: Vec<f64>,
+    /// Centre y coordinates.
     pub y: Vec<f64>,
+    /// Centre z coordinates.
     pub z: Vec<f64>,
+    /// Radii `a`.
     pub a: Vec<f64>,
+    /// Squared radii `a²`.
     pub a2: Vec<f64>,
+    /// Force x components.
     pub fx: Vec<f64>,
+    /// Force y components.
     pub fy: Vec<f64>,
+    /// Force z components.
     pub fz: Vec<f64>,
 }
 

@@ -72,9 +72,13 @@ impl Default for SystemConfig {
 /// Per-bead force contributions (flat, 3 per fiber bead).
 #[derive(Clone, Debug, Default)]
 pub struct ForceBreakdown {
+    /// Stretching force `F^S` (SPEC §2.1).
     pub stretching: Vec<f64>,
+    /// Bending force `F^B` (SPEC §2.2).
     pub bending: Vec<f64>,
+    /// External (gravity) force `F^G`.
     pub gravity: Vec<f64>,
+    /// Steric repulsion `F^R` from obstacle and fiber beads (SPEC §3).
     pub repulsion: Vec<f64>,
     /// `F^R_i · τ̂_i`, the tangential (friction) part of the repulsion on each bead.
     pub repulsion_tangential: Vec<f64>,
@@ -132,100 +136,25 @@ impl std::fmt::Debug for System {
 impl System {
     /// Validates the configuration, factorizes the obstacle mobility and builds the grid.
     pub fn new(cfg: SystemConfig) -> Result<Self> {
-        if cfg.fibers.is_empty() {
-            return Err(FiberError::invalid(
-                "fibers",
-                "at least one fiber is required",
-            ));
-        }
-        check_positive_scalar("viscosity", cfg.viscosity)?;
-        let rep = cfg.contact.repulsion;
-        if !(rep.strength.is_finite() && rep.strength >= 0.0) {
-            return Err(FiberError::invalid(
-                "repulsion_strength",
-                format!("must be finite and >= 0, got {}", rep.strength),
-            ));
-        }
-        if !(rep.cutoff_factor.is_finite() && rep.cutoff_factor > 1.0 && rep.cutoff_factor <= 3.0) {
-            return Err(FiberError::invalid(
-                "cutoff_factor",
-                format!("must be in (1, 3], got {}", rep.cutoff_factor),
-            ));
-        }
-        let reuse = cfg.mobility_reuse_distance;
-        if !(reuse.is_finite() && reuse >= 0.0) {
-            return Err(FiberError::invalid(
-                "mobility_reuse_distance",
-                format!("must be finite and >= 0, got {reuse}"),
-            ));
-        }
-        if cfg.contact.min_index_gap < 1 {
-            return Err(FiberError::invalid("min_index_gap", "must be >= 1, got 0"));
-        }
-        let total = cfg
-            .fibers
-            .iter()
-            .try_fold(0usize, |acc, f| acc.checked_add(f.n_beads));
-        let Some(total) = total.filter(|&t| t.checked_mul(1024).is_some()) else {
-            return Err(FiberError::invalid(
-                "fiber_n_beads",
-                "too many fiber beads: the total overflows the address space",
-            ));
-        };
-        // Per-bead buffers (positions, forces, velocities, SoA copies, Jacobian band): ~400 B.
-        check_memory(
-            &format!("the state of {total} fiber beads"),
-            (total as u64) * 400,
-        )?;
-        let mut offsets = Vec::with_capacity(cfg.fibers.len() + 1);
-        offsets.push(0);
-        let mut fiber_radii = Vec::new();
-        let mut bead_forces = Vec::new();
-        for (k, f) in cfg.fibers.iter().enumerate() {
-            if f.n_beads < 3 {
-                return Err(FiberError::invalid(
-                    format!("fibers[{k}].n_beads"),
-                    format!("must be >= 3, got {}", f.n_beads),
-                ));
-            }
-            let e = &f.elasticity;
-            check_positive_scalar(&format!("fibers[{k}].radius"), e.radius)?;
-            check_positive_scalar(&format!("fibers[{k}].bending_modulus"), e.bending_modulus)?;
-            check_positive_scalar(
-                &format!("fibers[{k}].stretching_modulus"),
-                e.stretching_modulus,
-            )?;
-            check_finite(&format!("fibers[{k}].bead_force"), &f.bead_force)?;
-            if cfg.planar && f.bead_force[2] != 0.0 {
-                return Err(FiberError::invalid(
-                    format!("fibers[{k}].bead_force"),
-                    "must have a zero z component in a planar system",
-                ));
-            }
-            fiber_radii.extend(std::iter::repeat_n(e.radius, f.n_beads));
-            for _ in 0..f.n_beads {
-                bead_forces.extend_from_slice(&f.bead_force);
-            }
-            offsets.push(offsets[k] + f.n_beads);
-        }
-        let n_fiber = fiber_radii.len();
+        check_scalars(&cfg)?;
+        let tables = FiberTables::new(&cfg.fibers, cfg.planar)?;
         let obstacle =
             ObstacleConstraint::new(&cfg.obstacle_positions, &cfg.obstacle_radii, cfg.viscosity)?;
-        let max_fiber_radius = fiber_radii.iter().cloned().fold(0.0, f64::max);
+        let max_fiber_radius = tables.radii.iter().cloned().fold(0.0, f64::max);
         let max_obstacle_radius = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
         let grid = CellGrid::new(
             &cfg.obstacle_positions,
-            rep.cutoff_factor * (max_fiber_radius + max_obstacle_radius),
+            cfg.contact.repulsion.cutoff_factor * (max_fiber_radius + max_obstacle_radius),
         );
         if cfg.planar {
             check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, &grid)?;
         }
         Ok(System {
             fibers: cfg.fibers,
-            offsets,
-            n_fiber,
-            fiber_radii,
-            bead_forces,
+            offsets: tables.offsets,
+            n_fiber: tables.radii.len(),
+            fiber_radii: tables.radii,
+            bead_forces: tables.bead_forces,
             obstacle,
             grid,
             contact: cfg.contact,
@@ -693,6 +622,112 @@ impl System {
         }
         Ok(out)
     }
+}
+
+/// Checks the scalar parameters of a configuration (viscosity, contact law, reuse distance)
+/// and that it has at least one fiber.
+fn check_scalars(cfg: &SystemConfig) -> Result<()> {
+    if cfg.fibers.is_empty() {
+        return Err(FiberError::invalid(
+            "fibers",
+            "at least one fiber is required",
+        ));
+    }
+    check_positive_scalar("viscosity", cfg.viscosity)?;
+    let rep = cfg.contact.repulsion;
+    if !(rep.strength.is_finite() && rep.strength >= 0.0) {
+        return Err(FiberError::invalid(
+            "repulsion_strength",
+            format!("must be finite and >= 0, got {}", rep.strength),
+        ));
+    }
+    if !(rep.cutoff_factor.is_finite() && rep.cutoff_factor > 1.0 && rep.cutoff_factor <= 3.0) {
+        return Err(FiberError::invalid(
+            "cutoff_factor",
+            format!("must be in (1, 3], got {}", rep.cutoff_factor),
+        ));
+    }
+    let reuse = cfg.mobility_reuse_distance;
+    if !(reuse.is_finite() && reuse >= 0.0) {
+        return Err(FiberError::invalid(
+            "mobility_reuse_distance",
+            format!("must be finite and >= 0, got {reuse}"),
+        ));
+    }
+    if cfg.contact.min_index_gap < 1 {
+        return Err(FiberError::invalid("min_index_gap", "must be >= 1, got 0"));
+    }
+    Ok(())
+}
+
+/// Per-bead tables of all fibers, concatenated: first bead of each fiber (and the total),
+/// radii, external forces.
+struct FiberTables {
+    offsets: Vec<usize>,
+    radii: Vec<f64>,
+    bead_forces: Vec<f64>,
+}
+
+impl FiberTables {
+    /// Validates each fiber (and the memory the state needs) and builds the tables.
+    fn new(fibers: &[FiberSpec], planar: bool) -> Result<Self> {
+        let total = fibers
+            .iter()
+            .try_fold(0usize, |acc, f| acc.checked_add(f.n_beads));
+        let Some(total) = total.filter(|&t| t.checked_mul(1024).is_some()) else {
+            return Err(FiberError::invalid(
+                "fiber_n_beads",
+                "too many fiber beads: the total overflows the address space",
+            ));
+        };
+        // Per-bead buffers (positions, forces, velocities, SoA copies, Jacobian band): ~400 B.
+        check_memory(
+            &format!("the state of {total} fiber beads"),
+            (total as u64) * 400,
+        )?;
+        let mut t = FiberTables {
+            offsets: Vec::with_capacity(fibers.len() + 1),
+            radii: Vec::new(),
+            bead_forces: Vec::new(),
+        };
+        t.offsets.push(0);
+        for (k, f) in fibers.iter().enumerate() {
+            check_fiber(k, f, planar)?;
+            t.radii
+                .extend(std::iter::repeat_n(f.elasticity.radius, f.n_beads));
+            for _ in 0..f.n_beads {
+                t.bead_forces.extend_from_slice(&f.bead_force);
+            }
+            t.offsets.push(t.offsets[k] + f.n_beads);
+        }
+        Ok(t)
+    }
+}
+
+/// Checks fiber `k`: at least 3 beads, positive radius and moduli, a finite force (with no z
+/// component in a planar system).
+fn check_fiber(k: usize, f: &FiberSpec, planar: bool) -> Result<()> {
+    if f.n_beads < 3 {
+        return Err(FiberError::invalid(
+            format!("fibers[{k}].n_beads"),
+            format!("must be >= 3, got {}", f.n_beads),
+        ));
+    }
+    let e = &f.elasticity;
+    check_positive_scalar(&format!("fibers[{k}].radius"), e.radius)?;
+    check_positive_scalar(&format!("fibers[{k}].bending_modulus"), e.bending_modulus)?;
+    check_positive_scalar(
+        &format!("fibers[{k}].stretching_modulus"),
+        e.stretching_modulus,
+    )?;
+    check_finite(&format!("fibers[{k}].bead_force"), &f.bead_force)?;
+    if planar && f.bead_force[2] != 0.0 {
+        return Err(FiberError::invalid(
+            format!("fibers[{k}].bead_force"),
+            "must have a zero z component in a planar system",
+        ));
+    }
+    Ok(())
 }
 
 /// The partner of a fiber bead in a repelling pair.
