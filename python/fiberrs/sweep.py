@@ -1,144 +1,10 @@
 """Parameter sweeps: many :class:`~fiberrs.Case` runs on a laptop or a cluster, into a resumable
 store, summarised as one table (pandas / Parquet) and, for grids, an ``xarray.Dataset``.
 
-Parameter sweeps
-================
-
-A sweep is a base case, the run settings and a *grid* of :class:`~fiberrs.Case` keyword values::
-
-    import fiberrs
-
-    base = fiberrs.Case(n_beads=127, xi=2, alpha=2, Dy_over_L=5)
-    res = fiberrs.sweep(
-        base,
-        {"K": [-0.6, -0.3, 0, 0.3, 0.6], "Be": [10, 100, 200, 1000],
-         "Dx_over_L": np.linspace(0, 0.5, 51)},
-        store="fig6-store",
-        t_end=40.0,  # T = L eta / W
-        n_frames=161,
-    )
-    res.table                    # pandas DataFrame, one row per run
-    ds = res.to_xarray()         # xarray.Dataset over the axes K, Be, Dx_over_L
-    from fiberrs.sweep import plot_trapping_map
-    plot_trapping_map(ds, x="K", y="Be")   # Fig. 6: trapping events per (K, Be) over D_x/L
-
-A grid is a mapping ``{keyword: [values]}`` (the Cartesian product, in the order given, last
-key fastest) or a list of explicit points ``[{keyword: value, ...}, ...]``. Every point is
-validated (``ValueError`` naming the key and the point) before anything runs.
-
-From the command line, with a sweep file (see ``examples/sweep_small.toml``)::
-
-    fiberrs sweep sweep.toml --store DIR              # local: one worker per core
-    fiberrs sweep sweep.toml --store DIR --workers 4
-    fiberrs sweep sweep.toml --store DIR --scheduler tcp://head-node:8786
-
-Sweep file
-----------
-
-A sweep file is a case file (``[meta]``, ``[fiber]``, ``[obstacle]``, ``[interactions]``,
-``[solver]``, ``[run]``, as written by ``fiberrs init``) that is the base case, plus either a
-``[grid]`` table (Cartesian product) or ``[[points]]`` entries (explicit points), keyed by
-Case keywords (``Be``, ``K``, ``xi``, ``Dx_over_L``, ``n_beads``, ...)::
-
-    [grid]
-    Be = [10.0, 100.0]
-    K = [-0.3, 0.0, 0.3]
-    Dx_over_L = { start = 0.0, stop = 0.5, num = 51 }   # numpy.linspace, 12 digits
-
-    # or, instead of [grid]:
-    [[points]]
-    Be = 10.0
-    K = -0.6
-
-Engines
--------
-
-``executor`` (``--workers`` / ``--scheduler`` on the command line) picks where runs execute:
-
-* ``None`` (default): a ``dask.distributed`` cluster on this machine: the scheduler in this
-  process, ``workers`` single-threaded workers (default: one per core) in a ``dask worker``
-  process started with ``subprocess``, with ``RAYON_NUM_THREADS=1`` so each run uses one core
-  (BLAS is single-threaded inside a run already). The workers never import the calling script,
-  so a script needs no ``if __name__ == "__main__":`` guard. Without dask installed, a
-  ``concurrent.futures.ProcessPoolExecutor`` with the same settings (which, like every
-  multiprocessing pool, does need the guard).
-* ``"tcp://host:8786"`` (any scheduler address) or the path of a dask *scheduler file*: a
-  ``distributed.Client`` to that cluster.
-* a ``distributed.Client``, or any ``concurrent.futures.Executor`` (e.g. a
-  ``ProcessPoolExecutor``): used as is and not closed.
-* ``"processes"``: a process pool even when dask is installed; ``"serial"``: in this process,
-  one run after another (debugging).
-
-The Rust core releases the GIL during right-hand-side and Jacobian evaluations, so a dask
-worker's event loop keeps answering the scheduler while a run computes.
-
-Running on a SLURM cluster (dask-jobqueue)
-------------------------------------------
-
-The store must be a directory on a file system that the driver and every worker see under the
-same path (home, project or scratch space; not a node-local ``/tmp``). Install
-``fiberrs[sweep] dask-jobqueue`` in an environment the compute nodes can load, then from a login
-node (or a small interactive job)::
-
-    from dask_jobqueue import SLURMCluster
-    from distributed import Client
-    import fiberrs
-
-    cluster = SLURMCluster(
-        queue="compute", account="myproject",
-        cores=32, processes=32,          # 32 single-threaded workers per node
-        memory="64GB", walltime="04:00:00",
-        job_script_prologue=["source ~/fiberrs-env/bin/activate",
-                             "export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1"],
-    )
-    cluster.adapt(minimum_jobs=1, maximum_jobs=20)
-    client = Client(cluster)
-    fiberrs.sweep(base, grid, "/scratch/me/fig6-store", t_end=40.0, executor=client)
-
-Or start the scheduler and workers yourself in a batch job and point the command line at them::
-
-    dask scheduler --scheduler-file $SCRATCH/sched.json &
-    srun dask worker --scheduler-file $SCRATCH/sched.json --nthreads 1 --nworkers 32 &
-    fiberrs sweep sweep.toml --store $SCRATCH/fig6-store --scheduler $SCRATCH/sched.json
-
-A job that hits its wall time, a preempted node or a killed driver loses at most the runs in
-progress: submit the same sweep again and it resumes (below). dask reschedules the runs of a
-worker that dies during a sweep by itself.
-
-Store
------
-
-::
-
-    STORE/
-      runs/<run_id>/case.toml      the run's full case file (fiberrs run case.toml reproduces it)
-      runs/<run_id>/run.h5         the trajectory (fiberrs.io run file, flushed frame by frame)
-      runs/<run_id>/summary.json   status, message, parameters, analysis summary, timings
-      runs/<run_id>/attempts.log   one line per time a worker started the run
-      sweep.json                   the last sweep's run ids, grid axes and settings
-      table.parquet                the last sweep's table
-
-``run_id`` is the first 16 hex digits of the SHA-256 of the run's canonical, validated case file
-(:meth:`~fiberrs.config.CaseFile.canonical`: physics, solver and run settings; not ``[meta]``),
-so equal runs of different sweeps share a directory. ``summary.json`` is written atomically
-(temporary file + rename) once the run file is closed. Running a sweep again skips runs whose
-summary says ``completed`` (or ``failed``, unless ``rerun_failed=True`` / ``--rerun-failed``),
-resumes killed or interrupted runs from their last frame, and records runs that fail
-(numerically, or with an invalid geometry) with the error, without stopping the others. A run
-is locked (``fcntl.flock``) while a worker runs it, so two sweeps on one store never compute
-the same run at the same time.
-
-Table
------
-
-One row per run, in grid order: ``run_id``, every Case parameter (``initial_shape`` as its name,
-or ``"array"``), ``status`` (``completed``, ``failed``, ``interrupted``, ``pending`` for a run
-lost with its worker pool), ``message``, ``outcome`` (``glided``, ``trapped``, ``no_contact``,
-``undecided``), ``shift_delta_x`` (δx/L), ``shift_theta0`` and ``shift_beta0`` (rad),
-``residence_time`` (T), ``friction_signed_at_max`` and ``friction_abs_max`` (F^G), ``wall_time``
-(solver seconds, all segments), ``elapsed`` (seconds of the last attempt's task, I/O included),
-``attempts``, then the other keys of :func:`fiberrs.analysis.summary`.
-"""
+The user guide is ``docs/sweeps.md``: grids and sweep files, the engines (the default local one
+needs no ``if __name__ == "__main__":`` guard, and why it is built the way it is), SLURM
+clusters, the store layout and the table's columns. The plots of Figs. 5 and 6 are in
+:mod:`fiberrs.plotting` (re-exported here)."""
 
 from __future__ import annotations
 
@@ -163,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .case import Case
+from .case import Case, Scene
 from .plotting import plot_phase_diagram, plot_trapping_map  # re-exported (they moved there)
 
 if TYPE_CHECKING:
@@ -179,12 +45,14 @@ __all__ = [
     "SweepResult",
     "SweepSpec",
     "as_table",
+    "case_runs",
     "expand_grid",
     "load_sweep",
     "load_sweep_toml",
     "numeric_column",
     "plot_phase_diagram",
     "plot_trapping_map",
+    "run_cases",
     "run_id",
     "select_rows",
     "sweep",
@@ -298,16 +166,47 @@ def run_id(config: CaseFile) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
-    """One run of a sweep: its ``run_id``, grid ``point``, full ``case`` and case file."""
+    """One run of a sweep: its ``run_id``, grid ``point``, ``case`` (``None`` for a scene), case
+    file and ``label`` (the name :func:`run_cases` was given for it, else ``""``)."""
 
     run_id: str
     point: dict[str, Any]
-    case: Case
+    case: Case | None
     config: CaseFile
+    label: str = ""
 
     def toml(self) -> str:
         """The case file's TOML text (what the worker runs)."""
         return self.config.to_toml(comments=False)
+
+    def columns(self) -> dict[str, Any]:
+        """The run's input columns of the table: ``label`` (if any), then every Case parameter
+        (arrays as ``"array"``), or for a scene ``n_fibers`` and ``n_obstacles``."""
+        out: dict[str, Any] = {"label": self.label} if self.label else {}
+        if self.case is not None:
+            params = self.case.parameters()
+        else:
+            cfg = self.config
+            params = {"n_fibers": len(cfg.fibers or []), "n_obstacles": len(cfg.obstacle_list())}
+        for k, v in params.items():
+            out[k] = "array" if isinstance(v, (list, np.ndarray)) else v
+        return out
+
+
+def _settings(cfg: CaseFile) -> dict[str, Any]:
+    """The run and solver settings of a case file, as :func:`config_from_objects` keywords."""
+    settings: dict[str, Any] = {
+        "t_end": cfg.run.t_end,
+        "rtol": cfg.solver.rtol,
+        "atol": cfg.solver.atol,
+        "max_step": cfg.solver.max_step,
+        "planar": cfg.solver.planar,
+    }
+    if cfg.run.frame_interval is not None:
+        settings["frame_interval"] = cfg.run.frame_interval
+    else:
+        settings["n_frames"] = cfg.run.frame_count
+    return settings
 
 
 @dataclasses.dataclass
@@ -325,17 +224,7 @@ class SweepSpec:
         axes, points = expand_grid(self.grid)
         base_case = self.base.to_case()
         cfg = self.base
-        settings: dict[str, Any] = {
-            "t_end": cfg.run.t_end,
-            "rtol": cfg.solver.rtol,
-            "atol": cfg.solver.atol,
-            "max_step": cfg.solver.max_step,
-            "planar": cfg.solver.planar,
-        }
-        if cfg.run.frame_interval is not None:
-            settings["frame_interval"] = cfg.run.frame_interval
-        else:
-            settings["n_frames"] = cfg.run.frame_count
+        settings = _settings(cfg)
         specs: list[RunSpec] = []
         name = self.name or cfg.meta.name
         for i, point in enumerate(points):
@@ -413,7 +302,7 @@ def _base_config(
 
 
 def load_sweep_toml(path: str | Path) -> SweepSpec:
-    """Read a sweep file: a case file plus ``[grid]`` or ``[[points]]`` (module docstring).
+    """Read a sweep file: a case file plus ``[grid]`` or ``[[points]]`` (docs/sweeps.md).
 
     Raises :class:`~fiberrs.config.ConfigError` for a bad file (the case tables are checked as
     for ``fiberrs validate``) and ``ValueError`` naming the key for a bad grid.
@@ -858,12 +747,27 @@ def _open_engine(executor: Any, workers: int | None) -> _Engine:
 # ----------------------------------------------------------------------------------------------
 
 
-def _row(spec_params: dict[str, Any], rid: str, record: dict[str, Any] | None) -> dict[str, Any]:
+def _flat_summary(summary: Any) -> dict[str, Any]:
+    """A run's analysis summary as one mapping: a one-fiber run's as stored; for a run of
+    several fibers (a list of per-fiber summaries) each key holds the list of the fibers'
+    values, in fiber order."""
+    if not summary:
+        return {}
+    if isinstance(summary, Mapping):
+        return dict(summary)
+    if len(summary) == 1:
+        return {k: v for k, v in summary[0].items() if k != "fiber"}
+    keys = dict.fromkeys(k for d in summary for k in d if k != "fiber")
+    return {k: [d.get(k) for d in summary] for k in keys}
+
+
+def _row(columns: dict[str, Any], rid: str, record: dict[str, Any] | None) -> dict[str, Any]:
+    """One table row: ``run_id``, the run's input ``columns``, then its record and summary."""
     row: dict[str, Any] = {"run_id": rid}
-    for k, v in spec_params.items():
+    for k, v in columns.items():
         row[k] = v if not isinstance(v, (list, np.ndarray)) else "array"
     record = record or {"status": "pending", "message": ""}
-    summ = record.get("summary") or {}
+    summ = _flat_summary(record.get("summary"))
     row["status"] = record.get("status", "pending")
     row["message"] = record.get("message", "")
     for k in KEY_COLUMNS[2:]:
@@ -885,7 +789,7 @@ def _frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
         if col in df:
             df[col] = df[col].astype(object).where(df[col].notna(), None)
     for col in ("shift_delta_x", "shift_theta0", "shift_beta0", "residence_time"):
-        if col in df:
+        if col in df and not df[col].map(lambda v: isinstance(v, list)).any():
             df[col] = pd.to_numeric(df[col], errors="coerce").astype(float)
     return df
 
@@ -921,6 +825,14 @@ class SweepResult:
         from .io import load
 
         return load(self.run_dir(run) / _RUNFILE)
+
+    def results(self) -> list[Any]:
+        """The :class:`~fiberrs.Result` of every row, in table order (``None`` for a run with no
+        run file: pending, or failed before its first frame)."""
+        from .io import load
+
+        paths = [self.run_dir(str(rid)) / _RUNFILE for rid in self.table["run_id"]]
+        return [load(p) if p.exists() else None for p in paths]
 
     def to_parquet(self, path: str | Path | None = None) -> Path:
         """Write the table as Parquet (default ``STORE/table.parquet``), atomically."""
@@ -1029,87 +941,248 @@ def sweep(
     (``T``) are the BDF settings. ``executor``: ``None`` (a local dask cluster with ``workers``
     single-threaded processes, default one per core), a scheduler address or scheduler-file
     path, a ``distributed.Client``, any ``concurrent.futures.Executor``, ``"processes"`` or
-    ``"serial"`` (module docstring). Finished runs are skipped, killed ones resumed, failed ones
+    ``"serial"`` (docs/sweeps.md). Finished runs are skipped, killed ones resumed, failed ones
     recorded (and re-run with ``rerun_failed=True``). ``progress=None`` shows a bar only on a
     terminal. The table is also written to ``STORE/table.parquet``.
     """
     _check_not_bootstrapping()
-    t_start = time.perf_counter()
     cfg = _base_config(base, t_end, n_frames, frame_interval, rtol, atol, max_step, planar, name)
-    spec = SweepSpec(cfg, grid, name)
-    axes, runs = spec.runs()
+    axes, runs = SweepSpec(cfg, grid, name).runs()
+    return _run_all(
+        runs,
+        [r.columns() for r in runs],
+        store,
+        axes=axes,
+        meta={"name": name or cfg.meta.name, "base": cfg.canonical()},
+        executor=executor,
+        workers=workers,
+        rerun_failed=rerun_failed,
+        progress=progress,
+    )
+
+
+def run_cases(
+    cases: Sequence[Case | Scene | CaseFile],
+    store: str | Path,
+    t_end: float | None = None,
+    n_frames: int | None = None,
+    *,
+    labels: Sequence[str] | None = None,
+    frame_interval: float | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_step: float | None = None,
+    planar: bool | None = None,
+    executor: Any = None,
+    workers: int | None = None,
+    rerun_failed: bool = False,
+    progress: bool | None = None,
+    name: str = "",
+) -> SweepResult:
+    """Run a list of complete cases into the resumable ``store`` as :func:`sweep` runs a grid,
+    and return the :class:`SweepResult` (one row per case, in the order given).
+
+    Each entry is a :class:`~fiberrs.Case` or a :class:`~fiberrs.Scene` (run with ``t_end``,
+    in ``T``, and the frame and solver settings given here; ``n_frames`` defaults to 201) or a
+    :class:`~fiberrs.config.CaseFile` (run with its own settings; e.g. one from
+    :func:`~fiberrs.config.config_from_objects` with its own ``rtol``). The cases may differ in
+    anything, the resolution and the obstacles included. ``labels`` (one distinct string per
+    case) name the rows: a ``label`` column, and the dimension of :meth:`SweepResult.to_xarray`.
+    The table also holds each run's ``t_end``, ``rtol`` and ``atol``. Engines, resumption and
+    failures as for :func:`sweep`; :meth:`SweepResult.results` loads the trajectories.
+    """
+    _check_not_bootstrapping()
+    runs = case_runs(
+        cases,
+        labels=labels,
+        t_end=t_end,
+        n_frames=n_frames,
+        frame_interval=frame_interval,
+        rtol=rtol,
+        atol=atol,
+        max_step=max_step,
+        planar=planar,
+        name=name,
+    )
+    return _run_all(
+        runs,
+        [_case_columns(r) for r in runs],
+        store,
+        axes=None,
+        meta={"name": name, "base": None},
+        executor=executor,
+        workers=workers,
+        rerun_failed=rerun_failed,
+        progress=progress,
+    )
+
+
+def case_runs(
+    cases: Sequence[Case | Scene | CaseFile],
+    *,
+    labels: Sequence[str] | None = None,
+    t_end: float | None = None,
+    name: str = "",
+    **settings: Any,
+) -> list[RunSpec]:
+    """The :class:`RunSpec` of each of ``cases`` (:func:`run_cases`; ``settings`` are the frame
+    and solver keywords of :func:`~fiberrs.config.config_from_objects`). ``ValueError``
+    naming the case for an invalid one."""
+    from .config import CaseFile, ConfigError, config_from_objects
+
+    if isinstance(cases, (Case, Scene, CaseFile)) or not isinstance(cases, Sequence):
+        raise TypeError("cases: expected a list of Case, Scene or CaseFile objects")
+    if not cases:
+        raise ValueError("cases: the list is empty")
+    if labels is not None:
+        labels = [str(x) for x in labels]
+        if len(labels) != len(cases) or len(set(labels)) != len(labels) or "" in labels:
+            raise ValueError(
+                f"labels: must be {len(cases)} distinct non-empty names, one per case, "
+                f"got {labels!r}"
+            )
+    settings = {k: v for k, v in settings.items() if v is not None}
+    settings.setdefault("max_step", math.inf)
+    if "frame_interval" not in settings:
+        settings.setdefault("n_frames", 201)
+    specs: list[RunSpec] = []
+    for i, obj in enumerate(cases):
+        label = labels[i] if labels is not None else ""
+        where = f"cases[{i}]" + (f" ({label})" if label else "")
+        try:
+            if isinstance(obj, CaseFile):
+                cfg = obj
+            elif isinstance(obj, (Case, Scene)):
+                if t_end is None:
+                    raise ValueError("t_end: required (final time of every run, in T)")
+                cfg = config_from_objects(
+                    obj, t_end=t_end, name=name, description=label, **settings
+                )
+            else:
+                raise TypeError(f"expected a Case, Scene or CaseFile, got {type(obj).__name__}")
+            case = None if cfg.is_scene else cfg.to_case()
+        except (ValueError, ConfigError) as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        specs.append(RunSpec(run_id(cfg), {}, case, cfg, label))
+    columns = [_case_columns(r) for r in specs]
+    keys = ["label"] if labels is not None else _varying_columns(columns)
+    return [
+        dataclasses.replace(r, point={k: c[k] for k in keys})
+        for r, c in zip(specs, columns, strict=True)
+    ]
+
+
+def _varying_columns(columns: list[dict[str, Any]]) -> list[str]:
+    """The keys whose values are not the same in every one of ``columns``."""
+    keys = list(dict.fromkeys(k for c in columns for k in c))
+    return [k for k in keys if len({json.dumps(c.get(k), default=str) for c in columns}) > 1]
+
+
+def _run_all(
+    runs: list[RunSpec],
+    columns: list[dict[str, Any]],
+    store: str | Path,
+    *,
+    axes: dict[str, list[Any]] | None,
+    meta: dict[str, Any],
+    executor: Any,
+    workers: int | None,
+    rerun_failed: bool,
+    progress: bool | None,
+) -> SweepResult:
+    """Record the sweep in ``store``, run what is not done yet, return the table (one row per
+    run: ``run_id``, its input ``columns``, its record)."""
+    t_start = time.perf_counter()
     st = Path(store).resolve()
     (st / "runs").mkdir(parents=True, exist_ok=True)
-    params = [r.case.parameters() for r in runs]
-    point_keys = list(dict.fromkeys(k for r in runs for k in r.point))
-    meta = {
-        "name": name or cfg.meta.name,
+    record = {
+        **meta,
         "created": _now(),
-        "base": cfg.canonical(),
         "axes": axes,
-        "point_keys": point_keys,
+        "point_keys": list(dict.fromkeys(k for r in runs for k in r.point)),
         "run_ids": [r.run_id for r in runs],
-        "parameters": [
-            {k: (v if not isinstance(v, (list, np.ndarray)) else "array") for k, v in p.items()}
-            for p in params
-        ],
+        "parameters": columns,
     }
-    _atomic_write(st / "sweep.json", json.dumps(meta, indent=1, default=str))
+    _atomic_write(st / "sweep.json", json.dumps(record, indent=1, default=str))
+    records, todo = _pending(st, runs, rerun_failed)
+    n_skipped = len(records) - len(todo)
+    log.info("sweep: %d runs, %d already done, %d to run", len(records), n_skipped, len(todo))
+    if todo:
+        _submit_all(st, todo, records, executor, workers, rerun_failed, progress, n_skipped)
+    rows = [_row(c, r.run_id, records.get(r.run_id)) for c, r in zip(columns, runs, strict=True)]
+    result = SweepResult(
+        _frame(rows), st, axes, n_skipped=n_skipped, wall_time=time.perf_counter() - t_start
+    )
+    result.to_parquet()
+    return result
 
+
+def _case_columns(r: RunSpec) -> dict[str, Any]:
+    """The input columns of a run of :func:`run_cases`: :meth:`RunSpec.columns` and the run
+    settings ``t_end`` (T), ``rtol`` and ``atol`` (L), which may differ from case to case."""
+    cfg = r.config
+    return {**r.columns(), "t_end": cfg.run.t_end, "rtol": cfg.solver.rtol, "atol": cfg.solver.atol}
+
+
+def _pending(
+    store: Path, runs: list[RunSpec], rerun_failed: bool
+) -> tuple[dict[str, dict[str, Any] | None], list[RunSpec]]:
+    """``(records, todo)``: the record of every distinct run (``None`` where there is none
+    yet) and the runs to execute (not finished, or failed and ``rerun_failed``)."""
     records: dict[str, dict[str, Any] | None] = {}
     todo: list[RunSpec] = []
-    seen: set[str] = set()
     for r in runs:
-        if r.run_id in seen:
+        if r.run_id in records:
             continue
-        seen.add(r.run_id)
-        rec = _read_record(st / "runs" / r.run_id)
+        rec = _read_record(store / "runs" / r.run_id)
         status = rec.get("status") if rec else None
         if status == "completed" or (status == "failed" and not rerun_failed):
             records[r.run_id] = rec
         else:
             records[r.run_id] = rec if rec and status not in _FINAL else None
             todo.append(r)
-    n_total = len(seen)
-    n_skipped = n_total - len(todo)
-    log.info("sweep: %d runs, %d already done, %d to run", n_total, n_skipped, len(todo))
+    return records, todo
 
+
+def _submit_all(
+    store: Path,
+    todo: list[RunSpec],
+    records: dict[str, dict[str, Any] | None],
+    executor: Any,
+    workers: int | None,
+    rerun_failed: bool,
+    progress: bool | None,
+    n_skipped: int,
+) -> None:
+    """Run ``todo`` on the engine ``executor`` names, filling ``records`` as runs finish."""
     n_failed = sum(1 for rec in records.values() if rec and rec.get("status") == "failed")
-    if todo:
-        engine = _open_engine(executor, workers)
-        bar = _progress_bar(n_total, n_skipped, progress)
-        bar.set_postfix_str(f"failed={n_failed}", refresh=False)
-        futures: dict[Any, RunSpec] = {}
-        try:
-            for r in todo:
-                fut = engine.submit(_execute, str(st), r.run_id, r.toml(), r.point, rerun_failed)
-                futures[fut] = r
-            for fut in engine.as_completed(list(futures)):
-                r = futures[fut]
-                try:
-                    rec = fut.result()
-                except Exception as exc:  # noqa: BLE001 - lost task (worker died too often)
-                    rec = _lost(st, r, exc)
-                records[r.run_id] = rec
-                if rec is not None and rec.get("status") == "failed":
-                    n_failed += 1
-                bar.set_postfix_str(f"failed={n_failed}", refresh=False)
-                bar.update(1)
-        except BaseException:
-            for fut in futures:
-                with contextlib.suppress(Exception):
-                    fut.cancel()
-            raise
-        finally:
-            bar.close()
-            engine.close()
-
-    rows = [_row(p, r.run_id, records.get(r.run_id)) for p, r in zip(params, runs, strict=True)]
-    result = SweepResult(
-        _frame(rows), st, axes, n_skipped=n_skipped, wall_time=time.perf_counter() - t_start
-    )
-    result.to_parquet()
-    return result
+    engine = _open_engine(executor, workers)
+    bar = _progress_bar(len(records), n_skipped, progress)
+    bar.set_postfix_str(f"failed={n_failed}", refresh=False)
+    futures: dict[Any, RunSpec] = {}
+    try:
+        for r in todo:
+            fut = engine.submit(_execute, str(store), r.run_id, r.toml(), r.point, rerun_failed)
+            futures[fut] = r
+        for fut in engine.as_completed(list(futures)):
+            r = futures[fut]
+            try:
+                rec = fut.result()
+            except Exception as exc:  # noqa: BLE001 - lost task (worker died too often)
+                rec = _lost(store, r, exc)
+            records[r.run_id] = rec
+            if rec is not None and rec.get("status") == "failed":
+                n_failed += 1
+            bar.set_postfix_str(f"failed={n_failed}", refresh=False)
+            bar.update(1)
+    except BaseException:
+        for fut in futures:
+            with contextlib.suppress(Exception):
+                fut.cancel()
+        raise
+    finally:
+        bar.close()
+        engine.close()
 
 
 def _lost(store: Path, r: RunSpec, exc: BaseException) -> dict[str, Any] | None:

@@ -244,6 +244,43 @@ def test_failed_runs_are_recorded_and_rerun_on_request(tmp_path: Path) -> None:
     assert set(ds.sizes) == {"Dx_over_L", "repulsion_ratio", "Dy_over_L"}
 
 
+def test_run_cases_of_cases_scenes_and_case_files(tmp_path: Path) -> None:
+    """run_cases runs a list of complete cases (differing in resolution, a scene, a case file
+    with its own rtol) into a store, one labelled row each; a scene built from a Case is the
+    same run as the Case (the same numbers); results() gives every trajectory in row order."""
+    from fiberrs.config import config_from_objects
+    from fiberrs.sweep import run_cases
+
+    case = QUICK.replace(Dx_over_L=0.3)
+    scene = case.scene(fiberrs.Simulation(case).initial_positions)
+    own_rtol = config_from_objects(case, t_end=10.0, n_frames=41, rtol=1e-5)
+    cases = [case, case.replace(n_beads=20), scene, own_rtol]
+    labels = ["case", "N20", "scene", "rtol"]
+    res = run_cases(cases, tmp_path / "s", 10.0, 41, labels=labels, executor="serial")
+    t = res.table
+    assert list(t["label"]) == labels and list(t["status"]) == ["completed"] * 4
+    assert list(t["n_beads"].iloc[[0, 1, 3]]) == [16, 20, 16] and t["n_fibers"].iloc[2] == 1
+    assert list(t["rtol"]) == [1e-6, 1e-6, 1e-6, 1e-5] and (t["t_end"] == 10.0).all()
+    # the scene is the Case's run (same beads, same ODE): same outcome and shift
+    assert t["outcome"].iloc[2] == t["outcome"].iloc[0] == "glided"
+    assert t["shift_delta_x"].iloc[2] == pytest.approx(t["shift_delta_x"].iloc[0], rel=1e-12)
+    results = res.results()
+    assert [r.n_frames for r in results] == [41] * 4
+    assert fiberrs.analysis.lateral_shift(results[1]).delta_x == pytest.approx(
+        t["shift_delta_x"].iloc[1], rel=1e-12
+    )
+    assert dict(res.to_xarray().sizes) == {"label": 4}
+    again = run_cases(cases, tmp_path / "s", 10.0, 41, labels=labels, executor="serial")
+    assert again.n_skipped == 4
+    # without labels, the points are the columns that differ between the cases
+    plain = run_cases(cases[:2], tmp_path / "s", 10.0, 41, executor="serial")
+    assert plain.n_skipped == 2 and dict(plain.to_xarray().sizes) == {"n_beads": 2}
+    with pytest.raises(ValueError, match="labels: must be 2 distinct"):
+        run_cases(cases[:2], tmp_path / "s", 10.0, labels=["a", "a"], executor="serial")
+    with pytest.raises(ValueError, match=r"cases\[0\]: t_end: required"):
+        run_cases([case], tmp_path / "s", executor="serial")
+
+
 def test_concurrent_futures_executor(tmp_path: Path) -> None:
     """Any concurrent.futures.Executor runs a sweep (here threads, for speed)."""
     from concurrent.futures import ThreadPoolExecutor
