@@ -503,6 +503,38 @@ impl PySystem {
         Ok((r.n_pairs, r.min_distance_ratio))
     }
 
+    /// Fiber beads within the repulsion cutoff `R_c = c (a_i + a_O)` of an obstacle bead:
+    /// `(N_F,)` bool for positions `(N_F, 3)`, `(n, N_F)` for frames `(n, N_F, 3)` (the frames
+    /// in parallel, without the GIL).
+    fn obstacle_contacts<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let nf = self.inner.n_fiber_beads();
+        let ndim: usize = py
+            .import("numpy")?
+            .call_method1("ndim", (positions,))?
+            .extract()?;
+        match ndim {
+            2 => {
+                let p = self.read_positions(positions)?;
+                let m = self.inner.obstacle_contacts(&p)?;
+                Ok(PyArray1::from_vec(py, m).into_any())
+            }
+            3 => {
+                let (p, dims) = read_array(positions, "positions", &[None, Some(nf), Some(3)])?;
+                let inner = &self.inner;
+                let m = py.detach(|| inner.obstacle_contacts_frames(&p))?;
+                Ok(PyArray1::from_vec(py, m).reshape([dims[0], nf])?.into_any())
+            }
+            _ => Err(invalid(
+                "positions",
+                format!("expected shape ({nf}, 3) or (n, {nf}, 3), got {ndim} dimensions"),
+            )),
+        }
+    }
+
     /// State vector `(n_dof,)` from fiber positions `(N_F, 3)`.
     fn state_from_positions<'py>(
         &self,

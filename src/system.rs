@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
 use nalgebra::Vector3;
+use rayon::prelude::*;
 
 use crate::constraint::ObstacleConstraint;
 use crate::contact::CellGrid;
@@ -301,6 +302,39 @@ impl System {
         &positions[3 * self.offsets[k]..3 * self.offsets[k + 1]]
     }
 
+    /// Calls `visit(i, j, d, a_i, a_j)` for every fiber bead `i` and obstacle bead `j` closer
+    /// than the repulsion cutoff `R_c = c (a_i + a_j)` (`d = r_i − r_j`), found through the
+    /// neighbour grid, in a fixed order (by `i`, then grid order). These are the fiber–obstacle
+    /// pairs of [`Self::for_each_contact`] when that pair kind repels, and the contacts of
+    /// [`Self::obstacle_contacts`] whether or not it does.
+    fn for_each_obstacle_pair(
+        &self,
+        positions: &[f64],
+        mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
+    ) {
+        if self.obstacle.n() == 0 {
+            return;
+        }
+        let rep = &self.contact.repulsion;
+        let opos = self.obstacle.positions();
+        let orad = self.obstacle.radii();
+        for i in 0..self.n_fiber {
+            let p = &positions[3 * i..3 * i + 3];
+            let ai = self.fiber_radii[i];
+            self.grid.for_each_near(p, |j| {
+                let d = Vector3::new(
+                    p[0] - opos[3 * j],
+                    p[1] - opos[3 * j + 1],
+                    p[2] - opos[3 * j + 2],
+                );
+                let rc = rep.cutoff(ai, orad[j]);
+                if d.norm_squared() < rc * rc {
+                    visit(i, j, &d, ai, orad[j]);
+                }
+            });
+        }
+    }
+
     /// Calls `visit(i, j_or_obstacle, d, a_i, a_j)` for every repelling pair, in a fixed order:
     /// fiber–obstacle pairs (`Pair::Obstacle`) then fiber–fiber pairs (`Pair::Fiber(j)`, j > i).
     fn for_each_contact(
@@ -309,24 +343,10 @@ impl System {
         mut visit: impl FnMut(usize, Pair, &Vector3<f64>, f64, f64),
     ) {
         let rep = &self.contact.repulsion;
-        if self.contact.fiber_obstacle && self.obstacle.n() > 0 {
-            let opos = self.obstacle.positions();
-            let orad = self.obstacle.radii();
-            for i in 0..self.n_fiber {
-                let p = &positions[3 * i..3 * i + 3];
-                let ai = self.fiber_radii[i];
-                self.grid.for_each_near(p, |j| {
-                    let d = Vector3::new(
-                        p[0] - opos[3 * j],
-                        p[1] - opos[3 * j + 1],
-                        p[2] - opos[3 * j + 2],
-                    );
-                    let rc = rep.cutoff(ai, orad[j]);
-                    if d.norm_squared() < rc * rc {
-                        visit(i, Pair::Obstacle, &d, ai, orad[j]);
-                    }
-                });
-            }
+        if self.contact.fiber_obstacle {
+            self.for_each_obstacle_pair(positions, |i, _, d, ai, aj| {
+                visit(i, Pair::Obstacle, d, ai, aj)
+            });
         }
         if self.contact.fiber_fiber {
             let gap = self.contact.min_index_gap;
@@ -378,6 +398,45 @@ impl System {
             rep.min_distance_ratio = rep.min_distance_ratio.min(d.norm() / (ai + aj));
         });
         Ok(rep)
+    }
+
+    /// Which fiber beads touch an obstacle (length `N_F`): bead `i` is in contact when it is
+    /// closer than the repulsion cutoff `R_c = c (a_i + a_O)` to some obstacle bead (SPEC §3.1),
+    /// i.e. exactly the beads an obstacle pushes on when fiber–obstacle repulsion is on (the
+    /// same pairs as the force, [`Self::for_each_obstacle_pair`]). Geometric: the flag
+    /// `ContactOptions::fiber_obstacle` does not change it.
+    pub fn obstacle_contacts(&self, positions: &[f64]) -> Result<Vec<bool>> {
+        self.check_positions(positions)?;
+        let mut out = vec![false; self.n_fiber];
+        self.mark_obstacle_contacts(positions, &mut out);
+        Ok(out)
+    }
+
+    /// [`Self::obstacle_contacts`] of `n` configurations stored back to back (`frames` of length
+    /// `3 N_F n`): `n N_F` flags, frame by frame. The frames run in parallel (rayon).
+    pub fn obstacle_contacts_frames(&self, frames: &[f64]) -> Result<Vec<bool>> {
+        let m = 3 * self.n_fiber;
+        if !frames.len().is_multiple_of(m) {
+            return Err(FiberError::invalid(
+                "positions",
+                format!(
+                    "has {} coordinates, not a whole number of frames of shape ({}, 3)",
+                    frames.len(),
+                    self.n_fiber
+                ),
+            ));
+        }
+        check_finite("positions", frames)?;
+        let mut out = vec![false; frames.len() / 3];
+        out.par_chunks_mut(self.n_fiber)
+            .zip(frames.par_chunks(m))
+            .for_each(|(o, p)| self.mark_obstacle_contacts(p, o));
+        Ok(out)
+    }
+
+    /// Sets `out[i]` for every fiber bead `i` within the cutoff of an obstacle bead.
+    fn mark_obstacle_contacts(&self, positions: &[f64], out: &mut [bool]) {
+        self.for_each_obstacle_pair(positions, |i, _, _, _, _| out[i] = true);
     }
 
     /// Total force `F' = F^G + F^E + F^R` on the fiber beads, into `out` (length 3N_F).
@@ -780,5 +839,132 @@ fn check_mirror_symmetric(positions: &[f64], radii: &[f64], grid: &CellGrid) -> 
                 positions[3 * i + 2]
             ),
         )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::rngs::SmallRng;
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+    use crate::contact::Repulsion;
+
+    /// Two fibers (radii 0.02 and 0.035, 7 and 5 beads) and 30 obstacle beads of radii in
+    /// [0.02, 0.06] on a ring of radius 0.3, with repulsion pairs `fiber_obstacle`.
+    fn ring_system(fiber_obstacle: bool) -> System {
+        let fiber = |n_beads: usize, radius: f64| FiberSpec {
+            n_beads,
+            elasticity: FiberElasticity {
+                radius,
+                bending_modulus: 1.0,
+                stretching_modulus: 100.0,
+            },
+            bead_force: [0.0, -1.0 / n_beads as f64, 0.0],
+        };
+        let n_o = 30;
+        let mut obstacle_positions = Vec::new();
+        let mut obstacle_radii = Vec::new();
+        for k in 0..n_o {
+            let phi = 2.0 * std::f64::consts::PI * k as f64 / n_o as f64;
+            obstacle_positions.extend([0.3 * phi.cos(), 0.3 * phi.sin(), 0.0]);
+            obstacle_radii.push(0.02 + 0.04 * ((k * 7) % 11) as f64 / 10.0);
+        }
+        System::new(SystemConfig {
+            fibers: vec![fiber(7, 0.02), fiber(5, 0.035)],
+            obstacle_positions,
+            obstacle_radii,
+            contact: ContactOptions {
+                repulsion: Repulsion {
+                    strength: 4.0,
+                    cutoff_factor: 1.1,
+                },
+                fiber_obstacle,
+                fiber_fiber: false,
+                min_index_gap: 2,
+            },
+            ..SystemConfig::default()
+        })
+        .unwrap()
+    }
+
+    /// Bead `i` within `R_c = c (a_i + a_O)` of some obstacle bead, over all pairs.
+    fn brute_force_contacts(sys: &System, positions: &[f64]) -> Vec<bool> {
+        let (opos, orad) = (sys.obstacle.positions(), sys.obstacle.radii());
+        (0..sys.n_fiber)
+            .map(|i| {
+                (0..orad.len()).any(|j| {
+                    let r2: f64 = (0..3)
+                        .map(|c| (positions[3 * i + c] - opos[3 * j + c]).powi(2))
+                        .sum();
+                    r2 < (1.1 * (sys.fiber_radii[i] + orad[j])).powi(2)
+                })
+            })
+            .collect()
+    }
+
+    /// Random frames of 12 beads in a band around the obstacle ring (radius 0.3 ± 0.12): some
+    /// beads touch, some do not.
+    fn random_frames(n: usize, seed: u64) -> Vec<f64> {
+        let mut rng = SmallRng::seed_from_u64(seed);
+        (0..12 * n)
+            .flat_map(|_| {
+                let phi = rng.random_range(0.0..2.0 * std::f64::consts::PI);
+                let rho = 0.3 + rng.random_range(-0.12..0.12);
+                [
+                    rho * phi.cos(),
+                    rho * phi.sin(),
+                    rng.random_range(-0.08..0.08),
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn obstacle_contacts_are_the_beads_within_the_cutoff_and_those_the_obstacle_pushes() {
+        let sys = ring_system(true);
+        let frames = random_frames(40, 3);
+        let batch = sys.obstacle_contacts_frames(&frames).unwrap();
+        let (mut touching, mut free) = (0, 0);
+        for (k, p) in frames.chunks(36).enumerate() {
+            let mask = sys.obstacle_contacts(p).unwrap();
+            assert_eq!(mask, brute_force_contacts(&sys, p), "frame {k}");
+            assert_eq!(
+                &batch[12 * k..12 * k + 12],
+                &mask[..],
+                "frame {k} of the batch"
+            );
+            let push = sys.force_breakdown(p).unwrap().repulsion;
+            for (i, &m) in mask.iter().enumerate() {
+                assert_eq!(
+                    m,
+                    push[3 * i..3 * i + 3].iter().any(|&f| f != 0.0),
+                    "bead {i}"
+                );
+            }
+            touching += mask.iter().filter(|&&m| m).count();
+            free += mask.iter().filter(|&&m| !m).count();
+        }
+        assert!(
+            touching > 20 && free > 20,
+            "{touching} touching, {free} free beads"
+        );
+        // Geometric: the same beads touch with fiber-obstacle repulsion switched off.
+        let off = ring_system(false);
+        assert_eq!(off.obstacle_contacts_frames(&frames).unwrap(), batch);
+        assert!(off.obstacle_contacts_frames(&[]).unwrap().is_empty());
+    }
+
+    #[test]
+    fn obstacle_contacts_reject_bad_positions() {
+        let sys = ring_system(true);
+        let mut frames = random_frames(2, 4);
+        let e = sys.obstacle_contacts(&frames).unwrap_err().to_string();
+        assert!(e.contains("positions") && e.contains("(12, 3)"), "{e}");
+        let e = sys.obstacle_contacts_frames(&frames[..35]).unwrap_err();
+        assert!(e.to_string().contains("whole number of frames"), "{e}");
+        frames[40] = f64::NAN;
+        let e = sys.obstacle_contacts_frames(&frames).unwrap_err();
+        assert!(e.to_string().contains("positions"), "{e}");
     }
 }

@@ -162,6 +162,12 @@ class System:
         """Total potential ``Phi`` (elastic + repulsion + gravity, SPEC §4.3)."""
     def contact_report(self, positions: ArrayLike) -> tuple[int, float]:
         """``(number of repelling pairs, min r/(a_i + a_j))``."""
+    def obstacle_contacts(self, positions: ArrayLike) -> NDArray[np.bool_]:
+        """Which fiber beads touch an obstacle: bead ``i`` is in contact when it is closer than
+        the repulsion cutoff ``R_c = cutoff_factor (a_i + a_O)`` to some obstacle bead (SPEC
+        §3.1), the fiber-obstacle pairs of the repulsion (whether or not ``fiber_obstacle``
+        repulsion is on). ``(N_F,)`` for positions ``(N_F, 3)``; ``(n, N_F)`` for frames
+        ``(n, N_F, 3)``, computed in parallel without the GIL."""
     def state_from_positions(self, positions: ArrayLike) -> _FloatArray: ...
     def positions_from_state(self, y: ArrayLike) -> _FloatArray: ...
     def __call__(self, *args: NoReturn, **kwargs: NoReturn) -> System:
