@@ -776,15 +776,20 @@ def sorting_lattice(
     width: float,
     bead_radius: float,
     *,
+    K: float = 0.0,
+    Y: float = 0.0,
     spacing: float | None = None,
     ds_over_C: float = 0.02,
     center: ArrayLike = (0.0, 0.0),
 ) -> list[Obstacle]:
-    """Centred-square unit cell of circular obstacles (SPEC §5.4, Fig. 8), lengths in ``L``.
+    """Centred-square unit cell of obstacles (SPEC §5.4, Fig. 8), lengths in ``L``.
 
-    Circles of diameter ``width`` sit at the centre and at ``(+-d/sqrt 2, +-d/sqrt 2)`` with the
-    nearest-neighbour distance ``d = spacing`` (default ``1.5 * width``). Order: centre, top-left,
-    top-right, bottom-left, bottom-right. One slice per obstacle.
+    Five equal conformal obstacles of width ``width`` and shape ``K``, ``Y`` (as
+    :func:`conformal_obstacle`: ``-1 < K < 1``, no cusp; the default ``K = Y = 0`` is the
+    paper's circles; Fig. 8d uses ``K = -0.3``) sit at the centre and at
+    ``(+-d/sqrt 2, +-d/sqrt 2)`` with the nearest-neighbour distance ``d = spacing`` (default
+    ``1.5 * width``). Order: centre, top-left, top-right, bottom-left, bottom-right. One slice
+    per obstacle. ``ValueError`` if the obstacles would overlap.
     """
     width = _positive("width", width)
     d = 1.5 * width if spacing is None else _positive("spacing", spacing)
@@ -798,11 +803,13 @@ def sorting_lattice(
     h = d / _SQRT2
     offsets = [(0.0, 0.0), (-h, h), (h, h), (-h, -h), (h, -h)]
     names = ["centre", "top-left", "top-right", "bottom-left", "bottom-right"]
-    base = conformal_obstacle(0.0, width, bead_radius, ds_over_C=ds_over_C, center=ctr)
-    return [
+    base = conformal_obstacle(K, width, bead_radius, ds_over_C=ds_over_C, center=ctr, Y=Y)
+    cell = [
         replace(base.translated(off), name=f"lattice {nm}")
         for off, nm in zip(offsets, names, strict=True)
     ]
+    check_obstacles_disjoint(cell)  # beads of radius a_O reach past the contours
+    return cell
 
 
 def max_penetration(alpha: float) -> float:

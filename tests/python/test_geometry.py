@@ -350,6 +350,27 @@ def test_sorting_lattice() -> None:
         sorting_lattice(1.0, 0.01, spacing=0.9)
 
 
+def test_sorting_lattice_of_shaped_obstacles() -> None:
+    """K and Y shape every obstacle of the cell as conformal_obstacle does (Fig. 8d: K = -0.3),
+    are refused as it refuses them, and shapes that would touch their neighbours are refused."""
+    lat = sorting_lattice(1.0, 0.01, K=-0.3, ds_over_C=0.01)
+    ref = conformal_obstacle(-0.3, 1.0, 0.01, ds_over_C=0.01)
+    for o in lat:
+        assert o.K == -0.3 and o.n_per_slice == ref.n_per_slice
+        np.testing.assert_allclose(o.positions - [*o.center, 0.0], ref.positions, atol=1e-12)
+    assert sorting_lattice(1.0, 0.01, K=0.3, Y=0.1)[0].Y == 0.1
+    for bad in (1.0, -1.2, float("nan")):
+        with pytest.raises(ValueError, match=r"K=.*open range \(-1, 1\)"):
+            sorting_lattice(1.0, 0.01, K=bad)
+    with pytest.raises(ValueError, match="Y=inf must be a finite number"):
+        sorting_lattice(1.0, 0.01, Y=float("inf"))
+    # a tight cell (d = 1.05 omega): circles clear their neighbours; Y = 0.3 stretches each
+    # obstacle to a height of 1.8 omega and the diagonal neighbours (offset 0.74 omega) cross
+    sorting_lattice(1.0, 0.01, spacing=1.05, ds_over_C=0.01)
+    with pytest.raises(ValueError, match="intersecting contours"):
+        sorting_lattice(1.0, 0.01, Y=0.3, spacing=1.05, ds_over_C=0.01)
+
+
 def test_check_gaps() -> None:
     a = 0.01
     # circle of radius R with N beads: gap = 2 R sin(pi/N) - 2 a_O, refused when >= 2 a
