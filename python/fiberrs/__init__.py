@@ -12,13 +12,26 @@ from importlib.metadata import PackageNotFoundError, version
 from . import analysis, catalog, geometry, params, theory
 from ._core import System, rpy_coefficients, rpy_matrix, rpy_matvec, rpy_matvec_rect
 from .case import Case, Fiber, Scene
-from .errors import ConfigError, FiberrsError, RunFileError
+from .errors import (
+    ConfigError,
+    ContactPenetrationError,
+    ErrorRecord,
+    FiberrsError,
+    InvalidArgumentError,
+    NonFiniteError,
+    NonFiniteStateError,
+    RunFileError,
+    SimulationError,
+    SingularMobilityError,
+    SolverMemoryError,
+    StepSizeError,
+    TooLargeError,
+)
 from .geometry import Obstacle, conformal_obstacle, contour_obstacle, sorting_lattice
 from .rigid import rigid_rod_velocity, rigid_settling_speed
 from .simulation import (
     Result,
     Simulation,
-    SimulationError,
     SolverStats,
     build_system,
     equilibrium_shape,
@@ -32,15 +45,23 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 __all__ = [
     "Case",
     "ConfigError",
+    "ContactPenetrationError",
+    "ErrorRecord",
     "Fiber",
     "FiberrsError",
+    "InvalidArgumentError",
+    "NonFiniteError",
+    "NonFiniteStateError",
     "Obstacle",
     "Result",
     "RunFileError",
     "Scene",
     "Simulation",
     "SimulationError",
+    "SingularMobilityError",
+    "SolverMemoryError",
     "SolverStats",
+    "StepSizeError",
     "System",
     "__version__",
     "analysis",
@@ -59,6 +80,7 @@ __all__ = [
     "rpy_matvec_rect",
     "sorting_lattice",
     "theory",
+    "TooLargeError",
 ]
 
 # User-facing layer: run files (h5py is imported on first use, not here).

@@ -221,7 +221,8 @@ def validate(cases: tuple[Path, ...]) -> None:
     """Check case files (schema, ranges and geometry) without running them.
 
     Prints one line per file; each problem is printed as FILE: key.path: message. Exits 2 if
-    any file is invalid.
+    any file is invalid. The geometry of a Case is checked with a straight fiber at the release
+    point (no equilibrium shape is computed); `fiberrs run` checks the exact shape again.
     """
     from .config import ConfigError, load_case_toml
 
@@ -234,9 +235,29 @@ def validate(cases: tuple[Path, ...]) -> None:
             for line in exc.errors:
                 click.echo(f"{path}: error: {line}", err=True)
             continue
-        click.echo(f"{path}: ok ({_describe(cf)})")
+        note = "" if cf.is_scene else "; geometry checked with a straight fiber"
+        click.echo(f"{path}: ok ({_describe(cf)}{note})")
     if bad:
         sys.exit(EXIT_USER_ERROR)
+
+
+@cli.command()
+@click.option("--json", "as_json", is_flag=True, help="The JSON schema instead of the table.")
+def schema(as_json: bool) -> None:
+    """Every case-file table and key: type, default, unit, allowed range, description.
+
+    Generated from the parameter model (fiberrs.params), like the validation itself.
+    """
+    from .schema import json_schema, reference_rows
+
+    if as_json:
+        click.echo(json.dumps(json_schema(), indent=2, default=str))
+        return
+    for table, rows in reference_rows().items():
+        click.echo(f"[{table}]")
+        for key, kind, default, unit, description in rows:
+            click.echo(f"  {key:22s} {kind:8s} {default:>14s} {unit:>14s}  {description}")
+        click.echo("")
 
 
 @cli.command()
@@ -281,15 +302,18 @@ def info(runfile: Path, as_json: bool) -> None:
     from .io import read_run
 
     rf = read_run(runfile)
-    summary = rf.summary
-    if summary is None and rf.n_frames >= 2:
+    summaries = list(rf.fiber_summaries or [])
+    if not summaries and rf.n_frames >= 2:
         from .analysis import summary as make_summary
         from .io import load
 
         try:
-            summary = make_summary(load(runfile))
+            made = make_summary(load(runfile))
         except Exception as exc:  # noqa: BLE001 - informative only
             log.warning("no analysis summary: %s", exc)
+        else:
+            summaries = made if isinstance(made, list) else [made]
+    summary: Any = summaries[0] if len(summaries) == 1 else (summaries or None)
     span = [float(rf.times[0]), float(rf.times[-1])] if rf.n_frames else None
     data = {
         "file": str(runfile),
@@ -324,11 +348,12 @@ def info(runfile: Path, as_json: bool) -> None:
     click.echo("\n[solver statistics]")
     for k, v in rf.stats.items():
         click.echo(f"  {k:16s} {v:.4g}" if isinstance(v, float) else f"  {k:16s} {v}")
-    if summary:
-        click.echo("\n[analysis summary]")
-        for k, v in summary.items():
-            if v is not None:
-                click.echo(f"  {k:24s} {v:.6g}" if isinstance(v, float) else f"  {k:24s} {v}")
+    for k, one in enumerate(summaries):
+        title = "analysis summary" + (f", fiber {k}" if len(summaries) > 1 else "")
+        click.echo(f"\n[{title}]")
+        for key, v in one.items():
+            if v is not None and key != "fiber":
+                click.echo(f"  {key:24s} {v:.6g}" if isinstance(v, float) else f"  {key:24s} {v}")
     click.echo("\n[case]")
     for line in rf.case_toml.strip().splitlines():
         click.echo(f"  {line}")

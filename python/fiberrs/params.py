@@ -25,7 +25,14 @@ from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import AfterValidator, BeforeValidator, Field, ValidationError
+from pydantic import (
+    AfterValidator,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+)
 from pydantic_core import PydanticCustomError
 
 from . import _core
@@ -199,12 +206,12 @@ class Param:
         meta: list[Any] = []
         if self.kind in ("float", "int", "bool", "str"):
             base: Any = _TYPES[self.kind]
+            if self.kind == "float" and self.allow_inf:
+                meta.append(Field(allow_inf_nan=True))
             if not strict:
                 coerce = {"float": _number, "int": _integer, "bool": _boolean}.get(self.kind)
                 if coerce is not None:
                     meta.append(BeforeValidator(coerce))
-            if self.kind == "float" and self.allow_inf:
-                meta.append(Field(allow_inf_nan=True))
             if self.choices:
                 meta.append(AfterValidator(_choice(self.choices)))
             if self.rule is not None:
@@ -239,6 +246,19 @@ class Param:
         extra.update(self.extra)
         return Field(default, description=self.description(), json_schema_extra=extra, **overrides)
 
+    def validate(self, value: Any) -> Any:
+        """``value`` checked and coerced as this parameter (``ConfigError`` naming it)."""
+        adapter = _ADAPTERS.get(self)
+        if adapter is None:
+            adapter = _ADAPTERS[self] = TypeAdapter(self.annotation(), config=_ADAPTER_CONFIG)
+        try:
+            return adapter.validate_python(value)
+        except ValidationError as exc:
+            raise ConfigError(records_from(exc, self.name)) from None
+
+    def __hash__(self) -> int:
+        return id(self)
+
     def with_(self, **changes: Any) -> Param:
         """A copy with some attributes changed (e.g. another default or doc in one table)."""
         kw = {f: getattr(self, f) for f in self.__dataclass_fields__}
@@ -271,6 +291,10 @@ def _row_lengths(width: int) -> Callable[[Any], Any]:
         return v
 
     return check
+
+
+_ADAPTERS: dict[Param, TypeAdapter[Any]] = {}
+_ADAPTER_CONFIG = ConfigDict(allow_inf_nan=False, arbitrary_types_allowed=True)
 
 
 def _choice(choices: tuple[str, ...]) -> Callable[[Any], Any]:

@@ -46,6 +46,7 @@ __all__ = [
     "check_case_geometry",
     "config_from_objects",
     "json_schema",
+    "reference_rows",
 ]
 
 #: Version of the case-file layout (written as ``format = 1`` under ``[meta]``).
@@ -796,6 +797,34 @@ def _plain(v: Any) -> Any:
     if isinstance(v, (np.floating, np.integer, np.bool_)):
         return v.item()
     return v
+
+
+def reference_rows() -> dict[str, list[tuple[str, str, str, str, str]]]:
+    """The case-file reference, one row per key: ``(key, type, default, unit, description)``
+    for each table (``fiberrs schema``; the documentation's TOML reference)."""
+    tables: dict[str, Any] = {
+        "meta": MetaTable,
+        **_CASE_TABLE_MODELS,
+        "scene": SceneTable,
+        "fibers": SceneFiber,
+        **{f"obstacles (type = {k!r})": v for k, v in OBSTACLE_KINDS.items()},
+        "solver": SolverTable,
+        "run": RunTable,
+    }
+    out: dict[str, list[tuple[str, str, str, str, str]]] = {}
+    for name, model in tables.items():
+        ps = getattr(model, "__params__", {})
+        rows = []
+        for key, info in model.model_fields.items():
+            p = ps.get(key)
+            kind = p.kind if p is not None else "str" if key != "format" else "int"
+            if key == "type":
+                kind = "str"
+            default = "required" if info.is_required() else repr(info.default)
+            unit = p.unit if p is not None and p.unit not in ("", "1") else "-"
+            rows.append((key, kind, default, unit, info.description or ""))
+        out[name] = rows
+    return out
 
 
 def json_schema() -> dict[str, Any]:

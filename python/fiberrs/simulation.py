@@ -26,6 +26,7 @@ from scipy.integrate import BDF
 from threadpoolctl import threadpool_limits
 
 from . import _core
+from . import params as P
 from .case import Case, Scene, midpoint, straight_fiber
 from .config import load_case_toml, save_case_toml
 from .errors import (
@@ -44,8 +45,8 @@ FloatArray = NDArray[np.float64]
 log = logging.getLogger("fiberrs")
 
 #: Default relative and absolute (units of L) tolerances of the BDF solver (SPEC A27).
-DEFAULT_RTOL = 1e-6
-DEFAULT_ATOL = 1e-8
+DEFAULT_RTOL: float = P.RTOL_P.default
+DEFAULT_ATOL: float = P.ATOL_P.default
 
 FrameCallback = Callable[[int, float, FloatArray], None]
 
@@ -262,7 +263,7 @@ class Simulation:
     def run(
         self,
         t_end: float,
-        n_frames: int = 201,
+        n_frames: int = P.DEFAULT_N_FRAMES,
         *,
         rtol: float | None = None,
         atol: float | None = None,
@@ -295,8 +296,7 @@ class Simulation:
         _check_tolerances(rtol, atol)
         t_start, t_end = float(t_start), float(t_end)
         frames = _frame_times(t_start, t_end, n_frames, frame_times)
-        if not (max_step > 0):
-            raise ValueError(f"max_step: must be > 0, got {max_step}")
+        P.MAX_STEP_P.validate(max_step)
         x0 = self.initial_positions if start_positions is None else start_positions
         y0 = np.asarray(self.system.state_from_positions(x0), dtype=float)
         rec = _Recorder(self.system, self._empty_result(), on_frame)
@@ -486,10 +486,8 @@ def _use_rust_lu(solver: BDF) -> None:
 
 
 def _check_tolerances(rtol: float, atol: float) -> None:
-    if not (isinstance(rtol, (int, float)) and math.isfinite(rtol) and 1e-13 <= rtol <= 0.1):
-        raise ValueError(f"rtol: must be in [1e-13, 0.1], got {rtol!r}")
-    if not (isinstance(atol, (int, float)) and math.isfinite(atol) and atol > 0):
-        raise ValueError(f"atol: must be finite and > 0, got {atol!r}")
+    P.RTOL_P.validate(rtol)
+    P.ATOL_P.validate(atol)
 
 
 def _single_threaded_blas() -> Any:
@@ -548,7 +546,7 @@ def equilibrium_shape(
                     return shape.copy()
             except (OSError, ValueError):
                 log.warning("ignoring unreadable equilibrium cache file %s", path)
-    free = Case(n_beads=key[0], Be=key[1], obstacle=False, initial_shape="straight", Dy_over_L=0.0)
+    free = Case(n_beads=key[0], Be=key[1], with_obstacle=False, initial_shape="straight", Dy_over_L=0.0)
     sim = Simulation(free, rtol=1e-8, atol=1e-10)
     res = sim.run(t_settle, n_frames=2)
     pos, t = res.positions[-1], t_settle

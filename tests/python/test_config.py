@@ -19,8 +19,8 @@ from fiberrs.config import (
     save_case_toml,
     template,
 )
-from fiberrs.toml_writer import tomllib
 from fiberrs.geometry import conformal_obstacle, contour_obstacle
+from fiberrs.toml_writer import tomllib
 
 
 def fast_toml(**changes: object) -> str:

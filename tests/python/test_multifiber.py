@@ -142,7 +142,7 @@ def test_friction_profile_is_the_fibers_own(runs: dict[str, fiberrs.Result]) -> 
     both, alone = runs["both"], runs["a"]
     contact = np.flatnonzero(analysis.contact_mask(both, fiber=0))
     assert contact.size
-    system_a = alone.system()
+    system_a = alone.system
     for k in contact[:: max(1, contact.size // 4)]:
         prof = analysis.tangential_repulsion(both, int(k), fiber=0)
         ref = system_a.forces(both.positions[k, analysis.fiber_slice(both, 0)])

@@ -121,7 +121,7 @@ def test_deprecated_spellings_still_work() -> None:
     assert case.with_obstacle is False and case.obstacles() == []
     with pytest.warns(DeprecationWarning):
         assert case.obstacle is False
-    with pytest.raises(ConfigError, match="not both"):
+    with pytest.raises(ConfigError, match="not both"), pytest.warns(DeprecationWarning):
         fiberrs.Case(obstacle=False, with_obstacle=True)
 
 

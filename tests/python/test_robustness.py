@@ -232,9 +232,9 @@ CATALOGUE: list[tuple[str, Callable[[], Any], type[BaseException], str]] = [
     ),
     (
         "case-flag-not-bool",
-        lambda: fiberrs.Case(obstacle="yes"),
+        lambda: fiberrs.Case(with_obstacle="yes"),
         ValueError,
-        "obstacle: must be true or false",
+        "with_obstacle: must be true or false",
     ),
     (
         "case-replace-unknown",
@@ -342,7 +342,7 @@ CATALOGUE: list[tuple[str, Callable[[], Any], type[BaseException], str]] = [
         "sim-atol-nan",
         lambda: fiberrs.Simulation(fiberrs.Case(**FAST), atol=nan),
         ValueError,
-        "atol: must be finite and > 0",
+        "atol: must be a finite number, got nan",
     ),
     (
         "run-t-end-negative",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import fiberrs
 import numpy as np
 import pytest
-from fiberrs import Case, Simulation, analysis, rigid_settling_speed
+from fiberrs import Case, Simulation, analysis, catalog, rigid_settling_speed
 from fiberrs.case import straight_fiber
 
 # SPEC §6.4 [computed]: (N_F, V_perp eta/W, V_par/V_perp)
@@ -33,7 +33,7 @@ def test_tilted_rigid_rod_velocity() -> None:
 
 
 def test_nearly_rigid_fiber_settles_at_v_perp_without_deforming() -> None:
-    case = Case(n_beads=20, Be=0.5, obstacle=False, initial_shape="straight", Dy_over_L=0.0)
+    case = Case(n_beads=20, Be=0.5, with_obstacle=False, initial_shape="straight", Dy_over_L=0.0)
     sim = Simulation(case)
     res = sim.run(2.0, n_frames=5)
     v = np.linalg.norm(sim.fiber_velocities(res.positions[-1]).mean(axis=0))
@@ -57,7 +57,7 @@ def test_free_fiber_equilibrium(
     n: int, Be: float, v_ratio: float, sag: float, width: float
 ) -> None:
     shape = fiberrs.equilibrium_shape(n, Be)
-    case = Case(n_beads=n, Be=Be, obstacle=False, initial_shape=shape, Dy_over_L=0.0)
+    case = Case(n_beads=n, Be=Be, with_obstacle=False, initial_shape=shape, Dy_over_L=0.0)
     sim = Simulation(case)
     u = sim.fiber_velocities(sim.initial_positions).mean(axis=0)
     # The table is stationary to 4 digits: tolerance of two units in the last digit.
@@ -130,16 +130,7 @@ def test_small_gliding_run() -> None:
 
 def test_set2_trapping_event() -> None:
     """SPEC §8.7.2 (Set II): the fiber slows continuously and stays trapped, asymmetrically."""
-    case = Case(
-        n_beads=91,
-        Be=210,
-        xi=9.35,
-        alpha=0.61,
-        ds_over_C=0.02,
-        K=0,
-        Dx_over_L=0.03,
-        Dy_over_L=1.45,
-    )
+    case = catalog.case("set2-trapping")
     res = Simulation(case).run(16.0, n_frames=161)
     assert analysis.classify(res) == "trapped"
     speed = analysis.speed(res) / res.v_perp

@@ -229,7 +229,9 @@ def test_far_obstacle_reduces_to_free_settling(
     """
     n, be, v_ratio, sag, width = row
     shape = fiberrs.equilibrium_shape(n, be)
-    free = Simulation(Case(n_beads=n, Be=be, with_obstacle=False, initial_shape=shape, Dy_over_L=0.0))
+    free = Simulation(
+        Case(n_beads=n, Be=be, with_obstacle=False, initial_shape=shape, Dy_over_L=0.0)
+    )
     u_free = free.fiber_velocities(free.initial_positions).mean(axis=0)
     assert np.linalg.norm(u_free) / free.v_perp == pytest.approx(v_ratio, abs=EQUILIBRIUM_ABS)
     for dy in (5.0, 10.0, 20.0, 40.0):
