@@ -5,13 +5,13 @@ Every public function takes a result object ``res`` (see :class:`ResultLike`) wi
 - ``res.times`` ``(n,)`` in units of ``T = L eta / W``;
 - ``res.positions`` ``(n, N_F, 3)`` fiber bead centres in units of ``L``;
 - ``res.obstacle_positions`` ``(N_O, 3)`` and ``res.obstacle_radii`` ``(N_O,)`` in ``L``;
-- ``res.fiber_radius`` (``a = 1/(2 N_F)`` in ``L``), ``res.v_perp`` (rigid broadside speed in
-  ``L/T``), ``res.cutoff_factor`` (``R_c / sigma``, default in :mod:`fiberrs.params`);
-- ``res.forces(k)``: the Rust force breakdown at frame ``k`` (``System.forces``): ``repulsion``
-  ``(N_F, 3)`` and ``repulsion_tangential`` ``(N_F,)``, in units of the fiber weight ``F^G = W L``;
+- ``res.v_perp`` (rigid broadside speed in ``L/T``);
+- ``res.system``: the Rust :class:`fiberrs._core.System` of the scene. Contacts are its
+  ``obstacle_contacts`` (the repulsion's own pairs, SPEC §3.1); ``res.forces(k)`` is its force
+  breakdown at frame ``k`` (``System.forces``): ``repulsion`` ``(N_F, 3)`` and
+  ``repulsion_tangential`` ``(N_F,)``, in units of the fiber weight ``F^G = W L``;
 - optionally ``res.fiber_offsets`` (bead ``k`` of fiber ``f`` is row ``fiber_offsets[f] + k``;
-  absent means one fiber), ``res.fiber_radii`` ``(N_F,)`` (bead radii; absent means
-  ``fiber_radius`` for every bead) and ``res.case`` (the :class:`~fiberrs.Case` or
+  absent means one fiber) and ``res.case`` (the :class:`~fiberrs.Case` or
   :class:`~fiberrs.Scene`, for the rigid speed of fibers after the first).
 
 Several fibers: every per-fiber function takes ``fiber=`` (an index into the result's fibers,
@@ -29,13 +29,15 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from .errors import ConfigError, record
+
+if TYPE_CHECKING:
+    from ._core import System
 
 __all__ = [
     "FrictionTotals",
@@ -75,9 +77,10 @@ class ResultLike(Protocol):
     positions: FloatArray
     obstacle_positions: FloatArray
     obstacle_radii: FloatArray
-    fiber_radius: float
     v_perp: float
-    cutoff_factor: float
+
+    @property
+    def system(self) -> System: ...
 
     def forces(self, k: int) -> Mapping[str, FloatArray]: ...
 
@@ -157,16 +160,6 @@ def fiber_slice(res: ResultLike, fiber: int | None = None) -> slice:
 def _positions(res: ResultLike, fiber: int | None) -> FloatArray:
     """``(n, N_k, 3)`` bead positions of one fiber."""
     return _all_positions(res)[:, fiber_slice(res, fiber)]
-
-
-def _bead_radii(res: ResultLike, fiber: int | None) -> FloatArray:
-    """``(N_k,)`` bead radii of one fiber (``res.fiber_radii``, else ``res.fiber_radius``)."""
-    sl = fiber_slice(res, fiber)
-    radii = getattr(res, "fiber_radii", None)
-    n_beads = int(np.asarray(res.positions).shape[1])
-    if radii is not None and np.asarray(radii).reshape(-1).shape[0] == n_beads:
-        return np.asarray(radii, dtype=float).reshape(-1)[sl]
-    return np.full(sl.stop - sl.start, float(res.fiber_radius))
 
 
 def fiber_v_perp(res: ResultLike, fiber: int | None = None) -> float:
@@ -277,31 +270,13 @@ def contact_mask(res: ResultLike, fiber: int | None = None) -> BoolArray:
     bead.
 
     ``R_c = cutoff_factor (a_i + a_O)`` with the fiber's own bead radius ``a_i`` (SPEC §3.1),
-    i.e. exactly the frames where an obstacle pushes on the fiber. Uses a k-d tree on the
-    obstacle beads, over all frames at once.
+    i.e. exactly the frames where an obstacle pushes on the fiber: the per-bead flags are the
+    Rust ``res.system.obstacle_contacts`` over all frames at once (the repulsion's own pair
+    search, frames in parallel).
     """
-    r = _positions(res, fiber)
-    a = _bead_radii(res, fiber)
-    obs, rad = _obstacles(res)
-    n, nf, _ = r.shape
-    if obs.shape[0] == 0:
-        return np.zeros(n, dtype=bool)
-    cf = float(res.cutoff_factor)
-    tree = cKDTree(obs)
-    flat = r.reshape(-1, 3)
-    a_flat = np.tile(a, n)
-    if np.ptp(rad) == 0.0 and np.ptp(a) == 0.0:
-        rc = cf * (float(a[0]) + float(rad[0]))
-        d, _ = tree.query(flat, k=1, distance_upper_bound=rc)
-        return (d < rc).reshape(n, nf).any(axis=1)
-    reach = cf * (float(np.max(a)) + float(np.max(rad)))
-    hit = np.zeros(flat.shape[0], dtype=bool)
-    for i, near in enumerate(tree.query_ball_point(flat, reach)):
-        if near:
-            idx = np.asarray(near)
-            dist = np.linalg.norm(obs[idx] - flat[i], axis=1)
-            hit[i] = bool(np.any(dist < cf * (a_flat[i] + rad[idx])))
-    return hit.reshape(n, nf).any(axis=1)
+    sl = fiber_slice(res, fiber)
+    touching = np.asarray(res.system.obstacle_contacts(_all_positions(res)), dtype=bool)
+    return touching[:, sl].any(axis=1)
 
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from types import SimpleNamespace
 from typing import Any
 
@@ -75,15 +76,16 @@ class FakeResult:
     fiber_radii: np.ndarray | None = None  # per bead; None: fiber_radius everywhere
     case: Any = None  # the scene's fibers, for the rigid speed of fibers after the first
 
-    def forces(self, k: int) -> dict[str, np.ndarray]:
-        """The Rust force breakdown (fiber-obstacle repulsion only, ``F_R`` in ``F^G``), as
-        ``fiberrs.Result.forces`` gives it."""
+    @cached_property
+    def system(self) -> _core.System:
+        """The Rust system of these fibers and obstacle beads (fiber-obstacle repulsion only,
+        ``F_R`` in ``F^G``), as ``fiberrs.Result.system`` is."""
         n = self.positions.shape[1]
         offsets = self.fiber_offsets or [0, n]
         sizes = np.diff(offsets).tolist()
         radii = self.fiber_radii if self.fiber_radii is not None else np.full(n, self.fiber_radius)
         obs = np.asarray(self.obstacle_positions, dtype=float).reshape(-1, 3)
-        system = _core.System(
+        return _core.System(
             fiber_n_beads=sizes,
             fiber_radius=[float(radii[o]) for o in offsets[:-1]],
             bending_modulus=[1.0] * len(sizes),
@@ -95,7 +97,10 @@ class FakeResult:
             cutoff_factor=self.cutoff_factor,
             fiber_fiber=False,
         )
-        return dict(system.forces(self.positions[k]))
+
+    def forces(self, k: int) -> dict[str, np.ndarray]:
+        """The Rust force breakdown at frame ``k``, as ``fiberrs.Result.forces`` gives it."""
+        return dict(self.system.forces(self.positions[k]))
 
 
 def rod(center: np.ndarray, theta: float, n: int) -> np.ndarray:
@@ -206,6 +211,32 @@ def test_contact_mask_matches_brute_force(seed: int, equal: bool) -> None:
         )
     forces = np.array([np.abs(f).sum() > 0 for f in rust])
     np.testing.assert_array_equal(contact_mask(res), forces)
+
+
+def test_obstacle_contacts_match_brute_force_near_an_obstacle() -> None:
+    """Per bead, ``System.obstacle_contacts`` is ``|r_i - r_O| < 1.1 (a_i + a_O)`` for some
+    obstacle bead, over all pairs; one frame ``(N_F, 3)`` or a batch ``(n, N_F, 3)``."""
+    rng = np.random.default_rng(7)
+    n_o, a = 40, 0.02
+    phi = np.linspace(0.0, 2.0 * math.pi, n_o, endpoint=False)
+    obs = np.column_stack([0.3 * np.cos(phi), 0.3 * np.sin(phi), np.zeros(n_o)])
+    rad = rng.uniform(0.01, 0.05, n_o)
+    # 8 frames of two fibers (9 and 6 beads, radii a and 2a) scattered over a band around the
+    # ring, so that some beads touch and some do not
+    sizes, radii = [9, 6], np.array([a] * 9 + [2 * a] * 6)
+    ang = rng.uniform(0.0, 2.0 * math.pi, (8, 15))
+    rho = 0.3 + rng.uniform(-0.1, 0.1, (8, 15))
+    pos = np.stack([rho * np.cos(ang), rho * np.sin(ang), rng.uniform(-0.05, 0.05, (8, 15))], -1)
+    res = FakeResult(
+        np.arange(8.0), pos, obs, rad, a, fiber_offsets=[0, *np.cumsum(sizes)], fiber_radii=radii
+    )
+    d = np.linalg.norm(pos[:, :, None, :] - obs[None, None, :, :], axis=3)
+    brute = (d < 1.1 * (radii[:, None] + rad[None, :])[None]).any(axis=2)
+    assert 10 < brute.sum() < brute.size - 10  # both kinds of bead are there
+    np.testing.assert_array_equal(res.system.obstacle_contacts(pos), brute)
+    np.testing.assert_array_equal(res.system.obstacle_contacts(pos[3]), brute[3])
+    for f, sl in enumerate([slice(0, 9), slice(9, 15)]):
+        np.testing.assert_array_equal(contact_mask(res, f), brute[:, sl].any(axis=1))
 
 
 def _contact_pattern(pattern: list[bool]) -> FakeResult:
