@@ -461,3 +461,41 @@ def test_export_xdmf(fast_run: Path, env: dict[str, str]) -> None:
     proc = fiberrs("export", fast_run, "--xdmf", env=env)
     assert proc.returncode == 0, proc.stderr
     assert fast_run.with_suffix(".xdmf").stat().st_size > 0
+
+
+TWO_FIBERS: dict[str, Any] = {
+    "scene": {},
+    "fibers": [
+        {"n_beads": 12, "length": 1.0, "Be": 50.0, "center": [0.1, 1.0]},
+        {"n_beads": 12, "length": 1.0, "Be": 50.0, "center": [6.0, -1.0]},
+    ],
+    "obstacles": [
+        {"type": "conformal", "K": 0.0, "width": 0.5, "bead_radius": 2.0 / 24, "touching": True}
+    ],
+    "run": {"t_end": 2.0, "n_frames": 11},
+}
+
+
+def test_info_shows_one_summary_per_fiber(tmp_path: Path, env: dict[str, str]) -> None:
+    case = tmp_path / "two.toml"
+    case.write_text(dumps(TWO_FIBERS))
+    proc = fiberrs("run", case, env=env)
+    assert proc.returncode == 0, proc.stderr
+    info = fiberrs("info", tmp_path / "two.h5", env=env)
+    assert info.returncode == 0, info.stderr
+    assert "[analysis summary, fiber 0]" in info.stdout
+    assert "[analysis summary, fiber 1]" in info.stdout
+    data = json.loads(fiberrs("info", tmp_path / "two.h5", "--json", env=env).stdout)
+    assert [s["fiber"] for s in data["summary"]] == [0, 1]
+    assert data["summary"][1]["outcome"] == "no_contact"
+
+
+def test_schema_lists_every_key_with_unit_and_range(env: dict[str, str]) -> None:
+    proc = fiberrs("schema", env=env)
+    assert proc.returncode == 0, proc.stderr
+    for text in ("[fiber]", "[obstacle]", "[solver]", "[fibers]"):
+        assert text in proc.stdout
+    be = next(line for line in proc.stdout.splitlines() if line.strip().startswith("Be "))
+    assert "100.0" in be and "> 0" in be and "W L^3 / EI" in be
+    schema = json.loads(fiberrs("schema", "--json", env=env).stdout)
+    assert schema["$defs"]["FiberTable"]["properties"]["Be"]["range"] == "> 0"
