@@ -185,6 +185,34 @@ def test_jacobian_is_meff_times_force_jacobian() -> None:
         np.testing.assert_allclose(fd, k[:, c], atol=1e-5 * np.abs(k).max())
 
 
+def test_obstacle_contacts_one_frame_a_batch_and_bad_shapes() -> None:
+    """Beads within R_c = 1.1 (a + a_O) of the ring are exactly those the obstacle pushes on;
+    a batch of frames gives each frame's flags; wrong shapes name ``positions``."""
+    a, a_o = 0.05, 0.03
+    s = _system(np.zeros((9, 3)), a, _ring(60, 0.45), a_o, planar=False)
+    # a straight fiber whose middle bead rests 1.05 (a + a_O) above the ring, the others higher;
+    # bead spacing 2.5 a, so that no fiber-fiber pair repels
+    x = np.linspace(-0.5, 0.5, 9)
+    fiber = np.column_stack([x, np.full(9, 0.45 + 1.05 * (a + a_o)), np.zeros(9)])
+    mask = s.obstacle_contacts(fiber)
+    assert mask.dtype == np.bool_ and mask.shape == (9,) and mask[4] and not mask[0]
+    pushed = np.abs(s.forces(fiber)["repulsion"]).sum(axis=1) > 0
+    np.testing.assert_array_equal(mask, pushed)
+    frames = np.stack([fiber, fiber + [0.0, 1.0, 0.0], fiber * [0.5, 0.0, 1.0]])
+    batch = s.obstacle_contacts(frames)
+    assert batch.shape == (3, 9)
+    np.testing.assert_array_equal(batch, [s.obstacle_contacts(f) for f in frames])
+    assert not batch[1].any() and not batch[2].any()  # far above; at the ring's centre
+    assert s.obstacle_contacts(np.zeros((0, 9, 3))).shape == (0, 9)
+    with pytest.raises(_core.InvalidArgumentError, match=r"positions: expected shape \(9, 3\) or"):
+        s.obstacle_contacts(fiber.ravel())
+    with pytest.raises(_core.InvalidArgumentError, match=r"positions: expected shape \(N, 9, 3\)"):
+        s.obstacle_contacts(np.zeros((2, 8, 3)))
+    frames[1, 3, 0] = np.nan
+    with pytest.raises(_core.InvalidArgumentError, match="positions: entry 36 is NaN"):
+        s.obstacle_contacts(frames)
+
+
 def test_system_rejects_bad_input_with_named_parameter() -> None:
     a = 0.05
     fiber = np.column_stack([np.linspace(-0.2, 0.2, 5), np.zeros(5), np.zeros(5)])
