@@ -246,16 +246,22 @@ SceneFiber = _table(
 )
 
 
+def _renamed(data: Any, old: str, new: str) -> Any:
+    """A table with the deprecated key ``old`` read as ``new`` (its replacement)."""
+    if not (isinstance(data, dict) and old in data):
+        return data
+    if new in data:
+        raise key_error(old, f"give {new} ({old} is its old name), not both")
+    out = {k: v for k, v in data.items() if k != old}
+    out[new] = data[old]
+    return out
+
+
 class _ConformalBase(_Model):
     @model_validator(mode="before")
     @classmethod
     def _alias(cls, data: Any) -> Any:
-        if isinstance(data, dict) and "touching" in data:
-            if "touching_beads" in data:
-                raise key_error("touching", "give touching_beads (touching is its old name)")
-            data = {**data, "touching_beads": data["touching"]}
-            del data["touching"]
-        return data
+        return _renamed(data, "touching", "touching_beads")
 
     @model_validator(mode="after")
     def _one(self) -> Any:
@@ -355,12 +361,7 @@ class _LatticeBase(_Model):
     @model_validator(mode="before")
     @classmethod
     def _alias(cls, data: Any) -> Any:
-        if isinstance(data, dict) and "spacing" in data:
-            if "center_distance" in data:
-                raise key_error("spacing", "give center_distance (spacing is its old name)")
-            data = {**data, "center_distance": data["spacing"]}
-            del data["spacing"]
-        return data
+        return _renamed(data, "spacing", "center_distance")
 
     def build(self) -> list[Obstacle]:
         s: Any = self

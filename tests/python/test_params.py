@@ -14,7 +14,7 @@ from cases import FAST
 from fiberrs import _core, catalog, params
 from fiberrs.config import config_from_objects, parse_case_toml, template
 from fiberrs.errors import ConfigError, ErrorRecord
-from fiberrs.schema import CASE_KEYS, CASE_TABLES, CaseFile, json_schema
+from fiberrs.schema import CASE_KEYS, CASE_TABLES, CaseFile, case_file_from_dict, json_schema
 
 SRC = Path(fiberrs.__file__).parent
 
@@ -174,3 +174,22 @@ def test_no_parameter_default_written_twice() -> None:
 def test_case_tables_cover_case_exactly() -> None:
     names = [p.name for ps in CASE_TABLES.values() for p in ps]
     assert sorted(names) == sorted(params.model_params(fiberrs.Case))
+
+
+def test_renamed_toml_keys_are_read_as_their_replacements() -> None:
+    base = {
+        "scene": {},
+        "run": {"t_end": 1.0},
+        "fibers": [{"n_beads": 8, "radius": 0.05, "bending_modulus": 1.0, "center": [0.0, 3.0]}],
+    }
+    old = {"type": "conformal", "width": 1.0, "bead_radius": 0.05, "touching": True}
+    new = {"type": "conformal", "width": 1.0, "bead_radius": 0.05, "touching_beads": True}
+    a = CaseFile.model_validate({**base, "obstacles": [old]}).to_scene()
+    b = CaseFile.model_validate({**base, "obstacles": [new]}).to_scene()
+    np.testing.assert_array_equal(a.obstacle_positions, b.obstacle_positions)
+    lat = {"type": "lattice", "width": 0.5, "bead_radius": 0.03}
+    c = CaseFile.model_validate({**base, "obstacles": [{**lat, "spacing": 1.0}]}).to_scene()
+    d = CaseFile.model_validate({**base, "obstacles": [{**lat, "center_distance": 1.0}]})
+    np.testing.assert_array_equal(c.obstacle_positions, d.to_scene().obstacle_positions)
+    with pytest.raises(ConfigError, match=r"obstacles\[0\]\.touching: give touching_beads"):
+        case_file_from_dict({**base, "obstacles": [{**new, "touching": True}]})
