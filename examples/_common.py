@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import os
+import tempfile
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +24,25 @@ def parse_args(doc: str | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="coarser and fewer runs (minutes)")
     ap.add_argument("--out", type=Path, default=None, help="output folder")
+    ap.add_argument(
+        "--store",
+        type=Path,
+        default=None,
+        help="keep the runs in this fiberrs.sweep store (reused by the next call; default: a "
+        "temporary store, deleted at the end)",
+    )
     return ap.parse_args()
+
+
+@contextlib.contextmanager
+def sweep_store(args: argparse.Namespace, name: str) -> Iterator[Path]:
+    """The store directory of the example's runs: ``--store DIR/NAME``, else a temporary one
+    (so that a changed fiberrs never reuses runs of an older one)."""
+    if args.store is not None:
+        yield args.store / name
+        return
+    with tempfile.TemporaryDirectory(prefix=f"fiberrs-{name}-") as tmp:
+        yield Path(tmp)
 
 
 def output_dir(args: argparse.Namespace, name: str) -> Path:
