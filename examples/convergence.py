@@ -8,19 +8,21 @@ ratio (epsilon = 1/N_F), so changing it changes the fiber, not only its discreti
 paper ties N_F to xi through epsilon (SPEC §6.1). The obstacle bead radius a_O = alpha a is kept
 touching (Delta s = 2 a_O) by adjusting alpha with ds/C and N_F, so the bead roughness changes
 with the resolution too (the model has no resolution knob that leaves it alone). Writes
-convergence.csv and convergence.png.
+convergence.csv and convergence.png. The runs go through fiberrs.sweep.run_cases (each rtol
+variant as a case file with its own solver setting).
 
     python examples/convergence.py [--quick]
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-from _common import output_dir, parse_args, write_table
-from fiberrs import Case, Simulation, analysis
+from _common import output_dir, parse_args, sweep_store, write_table
+from fiberrs import Case, Result, analysis
+from fiberrs.config import config_from_objects
+from fiberrs.sweep import run_cases
 
 BASES = {
     "paper-like": dict(
@@ -46,9 +48,9 @@ BASES = {
 }
 
 
-def run_one(job: tuple[str, str, object, dict, float, float]) -> list:
-    base, knob, value, params, rtol, t_end = job
-    res = Simulation(Case(**params), rtol=rtol).run(t_end, n_frames=int(t_end * 4) + 1)
+def readings(res: Result, job: tuple[str, str, object]) -> list:
+    """One table row: base, knob, value, outcome, theta0, dx/L, BDF steps, solver seconds."""
+    base, knob, value = job
     outcome = analysis.classify(res)
     try:
         s = analysis.lateral_shift(res)
@@ -62,7 +64,7 @@ def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "convergence")
     t_end = 60.0 if args.quick else 120.0
-    jobs = []
+    jobs, files = [], []
     for name, p in BASES.items():
         n0 = p["n_beads"]
         for knob, values in [
@@ -83,9 +85,17 @@ def main() -> None:
                         params["alpha"] = p["alpha"] * float(v) / p["ds_over_C"]
                     else:
                         params["alpha"] = p["alpha"] * int(v) / n0
-                jobs.append((name, knob, v, params, rtol, t_end))
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        rows = list(pool.map(run_one, jobs))
+                jobs.append((name, knob, v))
+                files.append(
+                    config_from_objects(
+                        Case(**params), t_end=t_end, n_frames=int(t_end * 4) + 1, rtol=rtol
+                    )
+                )
+    with sweep_store(args, "convergence") as store:
+        sw = run_cases(files, store, name="convergence")
+        if sw.counts.get("completed", 0) != len(files):
+            raise SystemExit(f"runs did not complete:\n{sw.table[['status', 'message']]}")
+        rows = [readings(res, job) for res, job in zip(sw.results(), jobs, strict=True)]
     for r in rows:
         print(r)
     write_table(

@@ -7,21 +7,22 @@ angle is typically below pi/6. Also fig4_resolution.csv: the Be = 1000 runs agai
 ds/C = 0.02, 0.005, 0.0025 (alpha = 4, 1, 0.5, touching beads), since the exit there is set by the
 bead roughness of the obstacle.
 
+The runs go through fiberrs.sweep.run_cases (two worker processes by default).
+
     python examples/fig4_shapes.py [--quick]
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
-
 import matplotlib.pyplot as plt
-from _common import output_dir, parse_args, write_table
-from fiberrs import Case, Simulation, analysis
+from _common import output_dir, parse_args, sweep_store, write_table
+from fiberrs import Case, Result, analysis
+from fiberrs.sweep import run_cases
 
 
-def run_one(params: tuple[float, float, float, float, float]) -> dict:
-    Be, K, t_end, ds_over_C, alpha = params
-    case = Case(
+def case(Be: float, K: float, ds_over_C: float, alpha: float) -> Case:
+    """xi = 1 (N_F = 64), D = (0.05, 5) L, one slice."""
+    return Case(
         n_beads=64,
         Be=Be,
         xi=1.0,
@@ -31,7 +32,11 @@ def run_one(params: tuple[float, float, float, float, float]) -> dict:
         Dx_over_L=0.05,
         Dy_over_L=5,
     )
-    res = Simulation(case).run(t_end, n_frames=int(t_end * 4) + 1)
+
+
+def readings(res: Result, params: tuple[float, float, float, float]) -> dict:
+    """Outcome, centre-of-mass path, lateral shift and residence time of one run."""
+    Be, K, ds_over_C, alpha = params
     out = {
         "Be": Be,
         "K": K,
@@ -65,15 +70,20 @@ def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig4")
     t_end = 60.0 if args.quick else 150.0
-    jobs = [(Be, K, t_end, 0.01, 2.0) for Be in (100.0, 1000.0) for K in (0.0, 0.3, 0.6)]
+    jobs = [(Be, K, 0.01, 2.0) for Be in (100.0, 1000.0) for K in (0.0, 0.3, 0.6)]
     # Obstacle-resolution check of the Be = 1000 panel (touching beads: alpha follows ds/C).
     res_ks = (0.6,) if args.quick else (0.0, 0.3, 0.6)
     res_ds = (
         ((0.02, 4.0), (0.005, 1.0)) if args.quick else ((0.02, 4.0), (0.005, 1.0), (0.0025, 0.5))
     )
-    res_jobs = [(1000.0, K, t_end, ds, a) for K in res_ks for ds, a in res_ds]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(run_one, jobs + res_jobs))
+    res_jobs = [(1000.0, K, ds, a) for K in res_ks for ds, a in res_ds]
+    with sweep_store(args, "fig4") as store:
+        sw = run_cases(
+            [case(*p) for p in jobs + res_jobs], store, t_end, int(t_end * 4) + 1, name="fig4"
+        )
+        if sw.counts.get("completed", 0) != len(sw.table):
+            raise SystemExit(f"runs did not complete:\n{sw.table[['status', 'message']]}")
+        results = [readings(r, p) for r, p in zip(sw.results(), jobs + res_jobs, strict=True)]
     resolution = results[len(jobs) :]
     results = results[: len(jobs)]
     write_table(
