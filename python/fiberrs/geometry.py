@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -778,27 +779,38 @@ def sorting_lattice(
     *,
     K: float = 0.0,
     Y: float = 0.0,
-    spacing: float | None = None,
+    center_distance: float | None = None,
     ds_over_C: float = 0.02,
     center: ArrayLike = (0.0, 0.0),
+    spacing: float | None = None,
 ) -> list[Obstacle]:
     """Centred-square unit cell of obstacles (SPEC §5.4, Fig. 8), lengths in ``L``.
 
     Five equal conformal obstacles of width ``width`` and shape ``K``, ``Y`` (as
     :func:`conformal_obstacle`: ``-1 < K < 1``, no cusp; the default ``K = Y = 0`` is the
     paper's circles; Fig. 8d uses ``K = -0.3``) sit at the centre and at
-    ``(+-d/sqrt 2, +-d/sqrt 2)`` with the nearest-neighbour distance ``d = spacing`` (default
-    ``1.5 * width``). Order: centre, top-left, top-right, bottom-left, bottom-right. One slice
-    per obstacle. ``ValueError`` if the obstacles would overlap.
+    ``(+-d/sqrt 2, +-d/sqrt 2)`` with the centre-to-corner distance ``d = center_distance``
+    (default ``1.5 * width``; ``spacing`` is its deprecated old name). Order: centre, top-left,
+    top-right, bottom-left, bottom-right. One slice per obstacle. ``ValueError`` if the
+    obstacles would overlap.
     """
+    if spacing is not None:
+        warnings.warn(
+            "sorting_lattice(spacing=...) is deprecated; use center_distance=",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        if center_distance is not None:
+            raise ValueError("give center_distance (spacing is its old name), not both")
+        center_distance = spacing
     width = _positive("width", width)
-    d = 1.5 * width if spacing is None else _positive("spacing", spacing)
+    d = 1.5 * width if center_distance is None else _positive("center_distance", center_distance)
     ctr = np.asarray(center, dtype=float).ravel()
     if ctr.shape != (2,) or not np.all(np.isfinite(ctr)):
         raise ValueError(f"center={center!r} must be a finite (x, y) pair")
     if d <= width:
         raise ValueError(
-            f"spacing={d} must exceed the obstacle width {width} (obstacles would overlap)"
+            f"center_distance={d} must exceed the obstacle width {width} (obstacles would overlap)"
         )
     h = d / _SQRT2
     offsets = [(0.0, 0.0), (-h, h), (h, h), (-h, -h), (h, -h)]

@@ -368,7 +368,9 @@ class _LatticeBase(_Model):
         return sorting_lattice(
             s.width,
             s.bead_radius,
-            spacing=s.center_distance,
+            K=s.K,
+            Y=s.Y,
+            center_distance=s.center_distance,
             ds_over_C=s.ds_over_C,
             center=tuple(s.center),
         )
@@ -379,6 +381,8 @@ LatticeSpec = _table(
     '``type = "lattice"``: the five-circle sorting cell of Fig. 8 '
     "(:func:`~fiberrs.sorting_lattice`).",
     (
+        P.K,
+        P.Y,
         P.LATTICE_WIDTH,
         P.OBS_BEAD_RADIUS,
         P.CENTER_DISTANCE,

@@ -346,8 +346,13 @@ def test_sorting_lattice() -> None:
     assert top_gap == pytest.approx(2 * h - 1.0, abs=1e-5)
     assert top_gap == pytest.approx(1.121, abs=5e-4)
     check_obstacles_disjoint(lat)
-    with pytest.raises(ValueError, match="spacing"):
-        sorting_lattice(1.0, 0.01, spacing=0.9)
+    with pytest.raises(ValueError, match="center_distance"):
+        sorting_lattice(1.0, 0.01, center_distance=0.9)
+    with pytest.warns(DeprecationWarning, match="center_distance"):
+        old = sorting_lattice(1.0, 0.01, spacing=1.6)
+    np.testing.assert_array_equal(
+        old[1].positions, sorting_lattice(1.0, 0.01, center_distance=1.6)[1].positions
+    )
 
 
 def test_sorting_lattice_of_shaped_obstacles() -> None:
@@ -366,9 +371,9 @@ def test_sorting_lattice_of_shaped_obstacles() -> None:
         sorting_lattice(1.0, 0.01, Y=float("inf"))
     # a tight cell (d = 1.05 omega): circles clear their neighbours; Y = 0.3 stretches each
     # obstacle to a height of 1.8 omega and the diagonal neighbours (offset 0.74 omega) cross
-    sorting_lattice(1.0, 0.01, spacing=1.05, ds_over_C=0.01)
+    sorting_lattice(1.0, 0.01, center_distance=1.05, ds_over_C=0.01)
     with pytest.raises(ValueError, match="intersecting contours"):
-        sorting_lattice(1.0, 0.01, Y=0.3, spacing=1.05, ds_over_C=0.01)
+        sorting_lattice(1.0, 0.01, Y=0.3, center_distance=1.05, ds_over_C=0.01)
 
 
 def test_check_gaps() -> None:
