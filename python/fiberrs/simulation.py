@@ -546,7 +546,9 @@ def equilibrium_shape(
                     return shape.copy()
             except (OSError, ValueError):
                 log.warning("ignoring unreadable equilibrium cache file %s", path)
-    free = Case(n_beads=key[0], Be=key[1], with_obstacle=False, initial_shape="straight", Dy_over_L=0.0)
+    free = Case(
+        n_beads=key[0], Be=key[1], with_obstacle=False, initial_shape="straight", Dy_over_L=0.0
+    )
     sim = Simulation(free, rtol=1e-8, atol=1e-10)
     res = sim.run(t_settle, n_frames=2)
     pos, t = res.positions[-1], t_settle
