@@ -246,31 +246,26 @@ fn row_kernel(
     j1: usize,
     skip: usize,
     viscosity: f64,
-    mut recip: Option<(&mut [f64], &mut [f64], &mut [f64])>,
+    mut recip: Option<Recip<'_, '_, '_>>,
 ) -> [f64; 3] {
     let pref = 1.0 / (8.0 * PI * viscosity);
     let ai2 = ai * ai;
     let mut acc = [[0.0f64; LANES]; 3];
     let mut tail = [0.0f64; 3];
+    // Exact contribution of source jj (near pairs, and the remainder of an unpadded range).
+    let mut exact = |jj: usize, recip: &mut Option<Recip<'_, '_, '_>>| {
+        let r = recip.as_mut().map(|r| (jj - j0, r));
+        let u = pair_exact(xi, fi, ai, src, jj, skip, viscosity, r);
+        tail[0] += u[0];
+        tail[1] += u[1];
+        tail[2] += u[2];
+    };
     let mut j = j0;
     while j < j1 {
-        let len = (j1 - j).min(LANES);
-        if len < LANES {
+        if j1 - j < LANES {
             // Remainder (only in unpadded subranges): scalar exact path.
             for jj in j..j1 {
-                let u = pair_exact(
-                    xi,
-                    fi,
-                    ai,
-                    src,
-                    jj,
-                    skip,
-                    viscosity,
-                    recip.as_mut().map(|r| (jj - j0, r)),
-                );
-                tail[0] += u[0];
-                tail[1] += u[1];
-                tail[2] += u[2];
+                exact(jj, &mut recip);
             }
             break;
         }
@@ -287,26 +282,16 @@ fn row_kernel(
         let mut rx = [0.0; LANES];
         let mut ry = [0.0; LANES];
         let mut rz = [0.0; LANES];
+        // The lane loop stays in this function: moved into a helper (returning the reciprocal
+        // lanes), LLVM stopped vectorizing the AVX2 rectangular product (3x slower) or the
+        // portable one (1.4x), depending on the variant.
         for l in 0..LANES {
             let dx = xi[0] - xs[l];
             let dy = xi[1] - ys[l];
             let dz = xi[2] - zs[l];
-            let r2 = dx * dx + dy * dy + dz * dz;
-            let s = ai + asr[l];
-            let is_near = r2 <= s * s;
+            let (is_near, f, gg) = far_coefficients([dx, dy, dz], ai + asr[l], ai2 + a2s[l], pref);
             near[l] = is_near;
             any_near |= is_near;
-            // Far field (regime I), masked to zero for near pairs.
-            let inv_r = 1.0 / r2.sqrt();
-            let inv_r2 = inv_r * inv_r;
-            let q = (ai2 + a2s[l]) * inv_r2;
-            let c = pref * inv_r;
-            let f = if is_near {
-                0.0
-            } else {
-                c * (1.0 + q * (1.0 / 3.0))
-            };
-            let gg = if is_near { 0.0 } else { c * (1.0 - q) * inv_r2 };
             let dfj = dx * fxs[l] + dy * fys[l] + dz * fzs[l];
             acc[0][l] += f * fxs[l] + gg * dfj * dx;
             acc[1][l] += f * fys[l] + gg * dfj * dy;
@@ -327,20 +312,7 @@ fn row_kernel(
         if any_near {
             for (l, &is_near) in near.iter().enumerate() {
                 if is_near {
-                    let jj = j + l;
-                    let u = pair_exact(
-                        xi,
-                        fi,
-                        ai,
-                        src,
-                        jj,
-                        skip,
-                        viscosity,
-                        recip.as_mut().map(|r| (jj - j0, r)),
-                    );
-                    tail[0] += u[0];
-                    tail[1] += u[1];
-                    tail[2] += u[2];
+                    exact(j + l, &mut recip);
                 }
             }
         }
@@ -351,6 +323,27 @@ fn row_kernel(
         out[c] += acc[c].iter().sum::<f64>();
     }
     out
+}
+
+/// Far-field (regime I) coefficients `(near, f, g/r²)` of a pair at separation `d` with
+/// `s = a_i + a_j`, `a2 = a_i² + a_j²` and `pref = 1/(8πη)`: `f = c (1 + q/3)`,
+/// `g/r² = c (1 − q)/r²`, `c = pref/r`, `q = a2/r²`; both zero for a near pair (`r ≤ s`),
+/// which the exact [`pair_exact`] takes.
+#[inline(always)]
+fn far_coefficients(d: [f64; 3], s: f64, a2: f64, pref: f64) -> (bool, f64, f64) {
+    let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let is_near = r2 <= s * s;
+    let inv_r = 1.0 / r2.sqrt();
+    let inv_r2 = inv_r * inv_r;
+    let q = a2 * inv_r2;
+    let c = pref * inv_r;
+    let f = if is_near {
+        0.0
+    } else {
+        c * (1.0 + q * (1.0 / 3.0))
+    };
+    let gg = if is_near { 0.0 } else { c * (1.0 - q) * inv_r2 };
+    (is_near, f, gg)
 }
 
 /// Reciprocal-velocity arrays `(u_x, u_y, u_z)` of the sources of a symmetric product.
@@ -512,7 +505,7 @@ multiversion! {
 mod avx512 {
     use std::arch::x86_64::*;
 
-    use super::{pair_exact, BeadSoa, LANES, PI};
+    use super::{pair_exact, BeadSoa, Recip, LANES, PI};
 
     /// Target rows per register block.
     const R: usize = 8;
@@ -641,6 +634,95 @@ mod avx512 {
         }
     }
 
+    /// Adds the velocity of a target from the forces `F_j` of the sources `s`, lane-wise:
+    /// `acc += f F_j + (g/r²)(d·F_j) d`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn add_target_velocity(acc: &mut [__m512d; 3], pr: &Pair, s: &Chunk) {
+        let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
+        let w = _mm512_mul_pd(
+            pr.gg,
+            _mm512_fmadd_pd(dz, s.fz, _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx))),
+        );
+        acc[0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[0]));
+        acc[1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[1]));
+        acc[2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[2]));
+    }
+
+    /// Adds the reciprocal velocities of the sources from the force `F_i` on target `r`:
+    /// `u += f F_i + (g/r²)(d·F_i) d`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn add_reciprocal_velocity(u: &mut [__m512d; 3], pr: &Pair, r: &Row) {
+        let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
+        let (fxi, fyi, fzi) = (
+            _mm512_set1_pd(r.fx),
+            _mm512_set1_pd(r.fy),
+            _mm512_set1_pd(r.fz),
+        );
+        let wi = _mm512_mul_pd(
+            pr.gg,
+            _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
+        );
+        u[0] = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, u[0]));
+        u[1] = _mm512_fmadd_pd(wi, dy, _mm512_fmadd_pd(f, fyi, u[1]));
+        u[2] = _mm512_fmadd_pd(wi, dz, _mm512_fmadd_pd(f, fzi, u[2]));
+    }
+
+    /// Adds to `tail[k]` the exact contributions of the near pairs of one pass: lane `l` of
+    /// `chunks[ci][k]` flags row `k` against source `p0 + 8 ci + l`. In a fixed order (chunk,
+    /// row, lane). With `recip = (base, (ux, uy, uz))`, the reciprocal parts go into `u*[j − base]`.
+    #[inline]
+    fn add_near_pairs<const K: usize>(
+        src: &BeadSoa,
+        rows: &[Row; K],
+        chunks: &[[u8; K]],
+        p0: usize,
+        viscosity: f64,
+        mut recip: Option<(usize, Recip<'_, '_, '_>)>,
+        tail: &mut [[f64; 3]; K],
+    ) {
+        for (ci, masks) in chunks.iter().enumerate() {
+            for k in 0..K {
+                let r = &rows[k];
+                let mut m = masks[k];
+                while m != 0 {
+                    let jj = p0 + ci * LANES + m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    let u = pair_exact(
+                        [r.x, r.y, r.z],
+                        [r.fx, r.fy, r.fz],
+                        r.a,
+                        src,
+                        jj,
+                        r.skip,
+                        viscosity,
+                        recip.as_mut().map(|(base, u)| (jj - *base, u)),
+                    );
+                    tail[k][0] += u[0];
+                    tail[k][1] += u[1];
+                    tail[k][2] += u[2];
+                }
+            }
+        }
+    }
+
+    /// Each row's velocity: its exact near-pair part `tail` plus the lanes of its far part `acc`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn row_velocities<const K: usize>(
+        acc: &[[__m512d; 3]; K],
+        tail: [[f64; 3]; K],
+    ) -> [[f64; 3]; K] {
+        let mut out = tail;
+        for k in 0..K {
+            for c in 0..3 {
+                out[k][c] += _mm512_reduce_add_pd(acc[k][c]);
+            }
+        }
+        out
+    }
+
     /// Rows `rows` against columns `[c0, c1)` (multiples of 8, within the padded length) of the
     /// symmetric product. Lanes outside `first_valid[k]` of the first chunk are skipped for row k.
     /// Returns each row's velocity; adds the reciprocal velocities of the columns into
@@ -666,8 +748,7 @@ mod avx512 {
         debug_assert!(c1 <= src.x.len() && base <= c0 && bx.len() >= c1 - base);
         debug_assert!(by.len() >= c1 - base && bz.len() >= c1 - base);
         let pref = _mm512_set1_pd(1.0 / (8.0 * PI * viscosity));
-        let zero = _mm512_setzero_pd();
-        let mut acc = [[zero; 3]; K];
+        let mut acc = [[_mm512_setzero_pd(); 3]; K];
         let mut tail = [[0.0f64; 3]; K];
         let mut valid = first_valid;
         let mut near = [[0u8; K]; PASS_CHUNKS];
@@ -676,7 +757,7 @@ mod avx512 {
             let p1 = (p0 + PASS_CHUNKS * LANES).min(c1);
             let mut any_near = 0u8;
             let mut j = p0;
-            // Hot loop: no calls, so everything stays in registers.
+            // Hot loop: no calls once the helpers are inlined, so everything stays in registers.
             while j < p1 {
                 let s = unsafe { load_chunk(src, j) };
                 let o = j - base;
@@ -685,91 +766,40 @@ mod avx512 {
                     by.as_mut_ptr().wrapping_add(o),
                     bz.as_mut_ptr().wrapping_add(o),
                 );
-                let (mut ux, mut uy, mut uz) = unsafe {
-                    (
+                let mut u = unsafe {
+                    [
                         _mm512_loadu_pd(px),
                         _mm512_loadu_pd(py),
                         _mm512_loadu_pd(pz),
-                    )
+                    ]
                 };
                 let ci = (j - p0) / LANES;
                 for k in 0..K {
-                    let r = &rows[k];
-                    let pr = pair(r, &s, pref, valid[k]);
+                    let pr = pair(&rows[k], &s, pref, valid[k]);
                     near[ci][k] = pr.near;
                     any_near |= pr.near;
-                    let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
-                    let w = _mm512_mul_pd(
-                        pr.gg,
-                        _mm512_fmadd_pd(
-                            dz,
-                            s.fz,
-                            _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx)),
-                        ),
-                    );
-                    acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
-                    acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
-                    acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
-                    let (fxi, fyi, fzi) = (
-                        _mm512_set1_pd(r.fx),
-                        _mm512_set1_pd(r.fy),
-                        _mm512_set1_pd(r.fz),
-                    );
-                    let wi = _mm512_mul_pd(
-                        pr.gg,
-                        _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
-                    );
-                    ux = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, ux));
-                    uy = _mm512_fmadd_pd(wi, dy, _mm512_fmadd_pd(f, fyi, uy));
-                    uz = _mm512_fmadd_pd(wi, dz, _mm512_fmadd_pd(f, fzi, uz));
+                    add_target_velocity(&mut acc[k], &pr, &s);
+                    add_reciprocal_velocity(&mut u, &pr, &rows[k]);
                 }
                 unsafe {
-                    _mm512_storeu_pd(px, ux);
-                    _mm512_storeu_pd(py, uy);
-                    _mm512_storeu_pd(pz, uz);
+                    _mm512_storeu_pd(px, u[0]);
+                    _mm512_storeu_pd(py, u[1]);
+                    _mm512_storeu_pd(pz, u[2]);
                 }
                 valid = [0xff; K];
                 j += LANES;
             }
-            // Near pairs of this pass, exactly, in a fixed order (chunk, row, lane).
             if any_near != 0 {
-                let mut recip = (&mut *bx, &mut *by, &mut *bz);
-                for (ci, masks) in near.iter().enumerate().take((p1 - p0) / LANES) {
-                    for k in 0..K {
-                        let r = &rows[k];
-                        let mut m = masks[k];
-                        while m != 0 {
-                            let jj = p0 + ci * LANES + m.trailing_zeros() as usize;
-                            m &= m - 1;
-                            let u = pair_exact(
-                                [r.x, r.y, r.z],
-                                [r.fx, r.fy, r.fz],
-                                r.a,
-                                src,
-                                jj,
-                                r.skip,
-                                viscosity,
-                                Some((jj - base, &mut recip)),
-                            );
-                            tail[k][0] += u[0];
-                            tail[k][1] += u[1];
-                            tail[k][2] += u[2];
-                        }
-                    }
-                }
+                let chunks = &near[..(p1 - p0) / LANES];
+                let recip = Some((base, (&mut *bx, &mut *by, &mut *bz)));
+                add_near_pairs(src, rows, chunks, p0, viscosity, recip, &mut tail);
             }
             p0 = p1;
         }
-        let mut out = tail;
-        for k in 0..K {
-            for c in 0..3 {
-                out[k][c] += _mm512_reduce_add_pd(acc[k][c]);
-            }
-        }
-        out
+        row_velocities(&acc, tail)
     }
 
-    /// Rows `rows` against all sources of `src` (no reciprocal part).
+    /// Rows `rows` (without forces) against all sources of `src` (no reciprocal part).
     ///
     /// # Safety
     /// AVX-512F available.
@@ -782,8 +812,7 @@ mod avx512 {
     ) -> [[f64; 3]; K] {
         let padded = src.x.len();
         let pref = _mm512_set1_pd(1.0 / (8.0 * PI * viscosity));
-        let zero = _mm512_setzero_pd();
-        let mut acc = [[zero; 3]; K];
+        let mut acc = [[_mm512_setzero_pd(); 3]; K];
         let mut tail = [[0.0f64; 3]; K];
         let mut near = [[0u8; K]; PASS_CHUNKS];
         let mut p0 = 0;
@@ -791,7 +820,7 @@ mod avx512 {
             let p1 = (p0 + PASS_CHUNKS * LANES).min(padded);
             let mut any_near = 0u8;
             let mut j = p0;
-            // Hot loop: no calls, so everything stays in registers.
+            // Hot loop: no calls once the helpers are inlined, so everything stays in registers.
             while j < p1 {
                 let s = unsafe { load_chunk(src, j) };
                 let ci = (j - p0) / LANES;
@@ -799,55 +828,17 @@ mod avx512 {
                     let pr = pair(&rows[k], &s, pref, 0xff);
                     near[ci][k] = pr.near;
                     any_near |= pr.near;
-                    let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
-                    let w = _mm512_mul_pd(
-                        pr.gg,
-                        _mm512_fmadd_pd(
-                            dz,
-                            s.fz,
-                            _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx)),
-                        ),
-                    );
-                    acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
-                    acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
-                    acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
+                    add_target_velocity(&mut acc[k], &pr, &s);
                 }
                 j += LANES;
             }
             if any_near != 0 {
-                for (ci, masks) in near.iter().enumerate().take((p1 - p0) / LANES) {
-                    for k in 0..K {
-                        let r = &rows[k];
-                        let mut m = masks[k];
-                        while m != 0 {
-                            let jj = p0 + ci * LANES + m.trailing_zeros() as usize;
-                            m &= m - 1;
-                            let u = pair_exact(
-                                [r.x, r.y, r.z],
-                                [0.0; 3],
-                                r.a,
-                                src,
-                                jj,
-                                r.skip,
-                                viscosity,
-                                None,
-                            );
-                            tail[k][0] += u[0];
-                            tail[k][1] += u[1];
-                            tail[k][2] += u[2];
-                        }
-                    }
-                }
+                let chunks = &near[..(p1 - p0) / LANES];
+                add_near_pairs(src, rows, chunks, p0, viscosity, None, &mut tail);
             }
             p0 = p1;
         }
-        let mut out = tail;
-        for k in 0..K {
-            for c in 0..3 {
-                out[k][c] += _mm512_reduce_add_pd(acc[k][c]);
-            }
-        }
-        out
+        row_velocities(&acc, tail)
     }
 
     /// AVX-512 version of [`super::sym_tile`] (same contract).
