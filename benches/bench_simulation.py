@@ -20,13 +20,11 @@ import time
 
 import fiberrs
 import numpy as np
-from fiberrs import Case, Simulation
+from fiberrs import Simulation
 from scipy.integrate import BDF
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
-PAPER_LIKE = Case(
-    n_beads=64, Be=100.0, xi=1.0, K=0.0, alpha=2.0, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5.0
-)
+PAPER_LIKE = fiberrs.catalog.case("paper-like")
 
 
 def rpy_blocks(ra: np.ndarray, aa: np.ndarray, rb: np.ndarray, ab: np.ndarray) -> np.ndarray:

@@ -13,34 +13,16 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Timer, output_dir, parse_args, write_table
-from fiberrs import Case, Simulation, analysis, plotting
+from fiberrs import Simulation, analysis, catalog, plotting
 
 SETS = {
     "set1": dict(
-        case=Case(
-            n_beads=75,
-            Be=200,
-            xi=7.71,
-            alpha=0.61,
-            ds_over_C=0.02,
-            K=0,
-            Dx_over_L=0.25,
-            Dy_over_L=1.75,
-        ),
+        case=catalog.case("set1-gliding"),
         t_end=12.0,
         frame=10.0 / 57.5,  # 10 s of the experiment in T (T = 57.5 s)
     ),
     "set2": dict(
-        case=Case(
-            n_beads=91,
-            Be=210,
-            xi=9.35,
-            alpha=0.61,
-            ds_over_C=0.02,
-            K=0,
-            Dx_over_L=0.03,
-            Dy_over_L=1.45,
-        ),
+        case=catalog.case("set2-trapping"),
         t_end=20.0,
         frame=10.0 / 82.4,  # T = 82.4 s
     ),

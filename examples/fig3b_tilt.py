@@ -14,7 +14,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Timer, output_dir, parse_args, write_table
-from fiberrs import Case, Simulation, analysis, plotting, theory
+from fiberrs import Simulation, analysis, catalog, plotting, theory
 
 
 def main() -> None:
@@ -22,9 +22,7 @@ def main() -> None:
     out = output_dir(args, "fig3b")
     n_beads = 64 if args.quick else 127
     xi = 1.0 if args.quick else 2.0
-    case = Case(
-        n_beads=n_beads, Be=10, xi=xi, K=0.6, alpha=2, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5
-    )
+    case = catalog.case("fig3b-tilt", n_beads=n_beads, xi=xi)
     t_end = 250.0 if args.quick else 700.0
     with Timer() as tm:
         res = Simulation(case).run(t_end, n_frames=int(t_end * 4) + 1)

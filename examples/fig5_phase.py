@@ -27,7 +27,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from _common import output_dir, parse_args
-from fiberrs import analysis
+from fiberrs import analysis, catalog
 from fiberrs.plotting import plot_obstacles
 from fiberrs.sweep import SweepResult, plot_phase_diagram
 from fiberrs.theory import li2013_lateral_shift
@@ -52,14 +52,13 @@ COLS = [
 ]
 
 
-def n_beads(xi: float) -> int:
-    return int(round(200 * xi / math.pi))
+n_beads = catalog.paper_n_beads
 
 
 def run_grid(quick: bool, out: Path) -> tuple[pd.DataFrame, dict[float, SweepResult]]:
     xis = [0.5, 1.0, 2.0] if quick else [0.5, 1.0, 2.0, 5.0]
     points = [{"K": K, "xi": xi, "n_beads": n_beads(xi)} for K in KS for xi in xis]
-    base = fiberrs.Case(alpha=2.0, ds_over_C=0.01, Dx_over_L=0.05, Dy_over_L=5.0)
+    base = fiberrs.Case(**catalog.PAPER_STUDY)
     tables, results = [], {}
     for Be, t_end in BES:
         res = fiberrs.sweep(

@@ -21,6 +21,7 @@ import fiberrs
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import output_dir, parse_args, write_table
+from fiberrs import catalog
 from fiberrs.plotting import plot_obstacles
 from fiberrs.sweep import plot_trapping_map, trapping_counts
 
@@ -29,7 +30,7 @@ def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig6")
     n_dx = 11 if args.quick else 51
-    base = fiberrs.Case(n_beads=127, xi=2.0, alpha=2.0, ds_over_C=0.01, Dy_over_L=5.0)
+    base = catalog.case("fig6-trapping")
     grid = {
         "K": [-0.6, -0.3, 0.0, 0.3, 0.6],
         "Be": [10.0, 100.0, 200.0, 1000.0],

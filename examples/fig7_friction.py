@@ -27,7 +27,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import output_dir, parse_args, sweep_store, write_table
-from fiberrs import Case, Result, analysis, plotting
+from fiberrs import Case, Result, analysis, catalog, plotting
 from fiberrs.config import config_from_objects
 from fiberrs.sweep import run_cases
 
@@ -38,10 +38,8 @@ T_TRAPPED = 40.0
 
 def case(Be: float, xi: float, K: float, Dx_over_L: float) -> Case:
     """N_F = round(200 xi / pi), alpha = 2, ds/C = 0.01, one slice, D_y = 5 L."""
-    n = int(round(200 * xi / np.pi))
-    return Case(
-        n_beads=n, Be=Be, xi=xi, K=K, alpha=2, ds_over_C=0.01, Dx_over_L=Dx_over_L, Dy_over_L=5
-    )
+    n = catalog.paper_n_beads(xi)
+    return Case(**{**catalog.PAPER_STUDY, "Dx_over_L": Dx_over_L}, n_beads=n, Be=Be, xi=xi, K=K)
 
 
 def friction_readings(res: Result) -> dict:

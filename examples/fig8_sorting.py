@@ -23,7 +23,7 @@ import fiberrs
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import output_dir, parse_args, sweep_store, write_table
-from fiberrs import Case, Fiber, Scene, analysis, geometry
+from fiberrs import Case, Fiber, Scene, analysis, catalog, geometry
 from fiberrs.sweep import run_cases
 
 SQRT_HALF = np.sqrt(0.5)
@@ -46,7 +46,7 @@ RUNS = [
 def scene(xi: float, Be: float, K: float) -> Scene:
     """One fiber (N_F = round(200 xi / pi), equilibrium shape, released at D = (0.05, 5) L)
     above the lattice cell of obstacles of width omega = L / xi and shape K."""
-    n = int(round(200 * xi / np.pi))
+    n = catalog.paper_n_beads(xi)
     case = Case(n_beads=n, Be=Be, xi=xi, alpha=2, Dx_over_L=0.05, Dy_over_L=5)
     shape = case.place(fiberrs.equilibrium_shape(n, Be))
     fiber = Fiber(shape, case.fiber_radius, case.bending_modulus, 1.0, case.stretching_modulus)

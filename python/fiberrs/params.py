@@ -139,6 +139,26 @@ def _rows(width: int) -> Callable[[Any], Any]:
     return convert
 
 
+def _matrix3(v: Any) -> tuple[tuple[float, ...], ...]:
+    try:
+        arr = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise PydanticCustomError("vector", "must be a 3 x 3 array of numbers") from None
+    if arr.shape != (3, 3):
+        raise PydanticCustomError(
+            "vector", "must be a 3 x 3 array, got shape {shape}", {"shape": arr.shape}
+        )
+    if not np.all(np.isfinite(arr)):
+        raise PydanticCustomError("vector", "all entries must be finite")
+    return tuple(tuple(float(x) for x in row) for row in arr)
+
+
+def _matrix3_rows(v: list[list[float]]) -> list[list[float]]:
+    if len(v) != 3 or any(len(row) != 3 for row in v):
+        raise PydanticCustomError("vector", "must be 3 rows of 3 numbers")
+    return v
+
+
 def _vector(width: int) -> Callable[[Any], Any]:
     def convert(v: Any) -> tuple[float, ...]:
         try:
@@ -168,10 +188,10 @@ _TYPES: dict[str, Any] = {"float": float, "int": int, "bool": bool, "str": str}
 @dataclass(frozen=True)
 class Param:
     """One parameter: ``name``, ``kind`` (``float``, ``int``, ``bool``, ``str``, ``rows2``,
-    ``rows3``, ``vec2``, ``vec3``, ``any``), ``default`` (``...`` when required), ``unit`` (``1``
-    for dimensionless, ``L``, ``T``, ``F^G``, ...), ``doc`` (one line), ``rule`` (the allowed
-    range), ``choices`` (allowed strings), ``optional`` (``None`` allowed: "not given"),
-    ``allow_inf`` (``inf`` is a value, e.g. ``max_step``)."""
+    ``rows3``, ``vec2``, ``vec3``, ``matrix3``, ``any``), ``default`` (``...`` when required),
+    ``unit`` (``1`` for dimensionless, ``L``, ``T``, ``F^G``, ...), ``doc`` (one line),
+    ``rule`` (the allowed range), ``choices`` (allowed strings), ``optional`` (``None``
+    allowed: "not given"), ``allow_inf`` (``inf`` is a value, e.g. ``max_step``)."""
 
     name: str
     kind: str
@@ -224,6 +244,13 @@ class Param:
             else:
                 base = Any
                 meta.append(BeforeValidator(_rows(width)))
+        elif self.kind == "matrix3":
+            if strict:
+                base = list[list[float]]
+                meta.append(AfterValidator(_matrix3_rows))
+            else:
+                base = Any
+                meta.append(BeforeValidator(_matrix3))
         elif self.kind in ("vec2", "vec3"):
             width = int(self.kind[-1])
             if strict:
@@ -462,6 +489,36 @@ CENTER_DISTANCE = Param(
 )
 LATTICE_DS = DS_OVER_C_P.with_(default=0.02)
 
+# Ambient flows (SPEC §11.1); velocities in length / time (L / T for a Case)
+AXES = ("x", "y", "z")
+FLOW_VELOCITY = Param("velocity", "vec3", ..., "length/time", "uniform velocity U")
+FLOW_OFFSET_VELOCITY = Param(
+    "velocity", "vec3", (0.0, 0.0, 0.0), "length/time", "velocity at the origin U_0"
+)
+FLOW_GRADIENT = Param(
+    "gradient", "matrix3", ..., "1/time", "velocity gradient G[a][b] = du_a/dr_b (traceless)"
+)
+FLOW_ORIGIN = Param("origin", "vec3", (0.0, 0.0, 0.0), "length", "point r_0 where u = U_0")
+SHEAR_RATE = Param("rate", "float", ..., "1/time", "shear rate gamma-dot")
+SHEAR_DIRECTION = Param("direction", "str", "x", "", "axis of the flow velocity", choices=AXES)
+SHEAR_GRADIENT = Param(
+    "gradient", "str", "y", "", "axis along which the velocity varies", choices=AXES
+)
+SHEAR_ORIGIN = Param(
+    "origin", "float", 0.0, "length", "coordinate along the gradient axis where u = 0"
+)
+POISEUILLE_MAX = Param("max_velocity", "float", ..., "length/time", "centreline velocity U_max")
+POISEUILLE_DIRECTION = SHEAR_DIRECTION.with_(doc="axis of the flow velocity")
+POISEUILLE_ACROSS = Param(
+    "across", "str", "y", "", "axis across the parabolic profile", choices=AXES
+)
+POISEUILLE_CENTER = Param(
+    "center", "float", 0.0, "length", "coordinate of the centreline along the across axis"
+)
+POISEUILLE_HALF_WIDTH = Param(
+    "half_width", "float", ..., "length", "half width h: u = U_max (1 - s^2 / h^2)", GT0
+)
+
 # Interactions (SPEC §3); the contact-law defaults are the Rust core's
 VISCOSITY = Param(
     "viscosity",
@@ -608,8 +665,18 @@ def raising_config_errors(
                 if new in kwargs:
                     raise ConfigError(record(new, f"give {new} or its old name {old}, not both"))
                 kwargs[new] = kwargs.pop(old)
+        if args:
+            names = list(getattr(cls, "__pydantic_fields__", {}))
+            if len(args) > len(names):
+                raise ConfigError(
+                    record("", f"{cls.__name__} takes at most {len(names)} arguments", len(args))
+                )
+            for name, value in zip(names, args, strict=False):
+                if name in kwargs:
+                    raise ConfigError(record(name, "given twice (by position and by name)"))
+                kwargs[name] = value
         try:
-            init(self, *args, **kwargs)
+            init(self, **kwargs)
         except ValidationError as exc:
             raise ConfigError(records_from(exc, prefix, model=cls)) from None
 
@@ -696,6 +763,8 @@ def _record(err: Any, loc: list[Any], model: Any) -> ErrorRecord:
             record(key, ctx["rule"], ctx["value"]) if "value" in ctx else record(key, ctx["rule"])
         )
     if etype in ("rule", "number", "integer", "boolean", "choice", "vector", "rows"):
+        if ", got " in err["msg"]:  # the message shows what was given (a shape, a count)
+            return record(key, err["msg"])
         return record(key, err["msg"], value)
     if etype == "value_error":
         inner = ctx.get("error")
