@@ -16,6 +16,7 @@ forces are in units of ``F^G``. A :class:`Case` maps its groups to model paramet
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import fields
 from typing import Any
@@ -126,6 +127,7 @@ Fiber = _build(Fiber, prefix="fiber")  # type: ignore[misc]
     P.FIBER_FIBER,
     P.MIN_INDEX_GAP,
     P.CHECK_GEOMETRY,
+    P.FLOW,
 )
 class Scene:
     """A hand-built scene: fibers and obstacles with physical parameters (consistent units).
@@ -134,14 +136,16 @@ class Scene:
     number), ``viscosity`` ``eta``, ``repulsion_strength`` ``F_R`` (force at contact; the paper
     uses ``4 F^G``), ``cutoff_factor`` ``R_c / (a_i + a_j)``; ``fiber_fiber_repulsion`` and
     ``min_index_gap`` select the fiber-fiber pairs that repel (SPEC §3.2, A3);
-    ``check_geometry`` runs :meth:`validate_geometry` on construction. Ranges and defaults:
-    :mod:`fiberrs.params`.
+    ``check_geometry`` runs :meth:`validate_geometry` on construction; ``flow`` an ambient flow
+    (:mod:`fiberrs.flow`, SPEC §11.1) in the scene's units, ``None`` for a quiescent fluid.
+    Ranges and defaults: :mod:`fiberrs.params`.
     """
 
     fibers: Any
     obstacles: Any = ()
 
     def __post_init__(self) -> None:
+        _check_flow(self.flow)
         if isinstance(self.fibers, Fiber):
             raise key_error("fibers", "must be a list of fiberrs.Fiber (wrap one fiber in [ ])")
         try:
@@ -229,6 +233,17 @@ class Scene:
 Scene = _build(Scene)  # type: ignore[misc]
 
 
+def _check_flow(flow: Any) -> None:
+    from .flow import Flow
+
+    if flow is not None and not isinstance(flow, Flow):
+        raise key_error(
+            "flow",
+            "must be a fiberrs flow (UniformFlow, ShearFlow, ...) or None",
+            type(flow).__name__,
+        )
+
+
 def _replace(obj: Any, changes: dict[str, Any]) -> Any:
     params = obj.parameters()
     unknown = set(changes) - set(params) - set(getattr(obj, "__aliases__", {}))
@@ -264,6 +279,8 @@ def _replace(obj: Any, changes: dict[str, Any]) -> Any:
     P.FIBER_FIBER,
     P.MIN_INDEX_GAP,
     P.WITH_OBSTACLE,
+    P.WEIGHT_RATIO,
+    P.FLOW,
 )
 class Case:
     """One simulation of the paper in its dimensionless groups (SPEC §6.1), validated on
@@ -283,10 +300,20 @@ class Case:
     initial_shape : ``"equilibrium"`` (free-settling shape at ``Be``, SPEC §6.6), ``"straight"``
         (straight and horizontal), or an ``(N_F, 3)`` array (translated so its midpoint sits at
         ``(D_x, D_y, 0)``).
-    repulsion_ratio : ``F_R / F^G`` (4 in the paper); ``cutoff_factor`` ``R_c/(a_i+a_j)``.
+    repulsion_ratio : ``F_R / (W L)`` (4 in the paper, where ``F^G = W L``); ``cutoff_factor``
+        ``R_c/(a_i+a_j)``.
     fiber_fiber_repulsion, min_index_gap : self-contact of the fiber (SPEC §3.2).
     with_obstacle : ``True`` for the conformal obstacle, ``False`` for a free fiber (the old
         keyword ``obstacle=`` still works, with a ``DeprecationWarning``).
+    flow : an ambient flow (:mod:`fiberrs.flow`) with velocities in ``L / T = W / eta`` and
+        rates in ``1 / T``, or ``None``. Its dimensionless groups: :attr:`flow_speed_ratio`
+        ``U / V_perp`` (flow against settling) and :attr:`elastoviscous_number`
+        ``mu = 8 pi eta U L^3 / B = 8 pi U Be`` for a uniform or Poiseuille flow of speed ``U``,
+        ``8 pi eta gamma L^4 / B = 8 pi gamma Be`` for a linear flow of rate ``gamma``
+        (SPEC §11.1; the number that matters for a neutrally buoyant fiber,
+        ``repulsion_ratio`` and ``weight`` aside).
+    weight : ``F^G`` in units of ``W L`` (1: the fiber settles; 0: neutrally buoyant, carried
+        by the flow only).
 
     The model parameters derived from the groups (SPEC §6.1) are listed in
     :mod:`fiberrs.case` and returned by the properties below.
@@ -295,6 +322,7 @@ class Case:
     __aliases__ = {"obstacle": "with_obstacle"}
 
     def __post_init__(self) -> None:
+        _check_flow(self.flow)
         shape = self.initial_shape
         if isinstance(shape, str):
             if shape not in INITIAL_SHAPES:
@@ -348,6 +376,37 @@ class Case:
         """``S = 4 B / a^2`` in units of ``W L``."""
         return stretching_from_bending(self.bending_modulus, self.fiber_radius)
 
+    @property
+    def v_perp(self) -> float:
+        """``V_perp`` in ``L / T``: the rigid bead rod of weight ``W L`` falling broadside
+        (SPEC §6.4; the reference speed even for a neutrally buoyant fiber)."""
+        from .rigid import rigid_settling_speed
+
+        return rigid_settling_speed(
+            self.n_beads, radius=self.fiber_radius, viscosity=1.0, weight=1.0
+        )
+
+    @property
+    def flow_speed_ratio(self) -> float | None:
+        """``U / V_perp``: the flow's characteristic speed against the settling speed, with
+        ``U`` the flow speed (uniform, Poiseuille) or ``gamma L`` (linear flows of rate
+        ``gamma``, ``L = 1``); ``None`` without a flow."""
+        if self.flow is None:
+            return None
+        rate = self.flow.rate
+        return (self.flow.speed if rate is None else rate * 1.0) / self.v_perp
+
+    @property
+    def elastoviscous_number(self) -> float | None:
+        """``mu = 8 pi eta U L^3 / B = 8 pi U Be`` (uniform, Poiseuille: ``U`` the flow speed)
+        or ``8 pi eta gamma L^4 / B = 8 pi gamma Be`` (linear flows: ``gamma = |G|_2``), in the
+        case's units ``eta = L = 1``, ``B = 1 / Be``; ``None`` without a flow."""
+        if self.flow is None:
+            return None
+        rate = self.flow.rate
+        scale = self.flow.speed if rate is None else rate
+        return 8.0 * math.pi * scale * self.Be
+
     def parameters(self) -> dict[str, Any]:
         """The case's keyword arguments (arrays as nested lists), for serialisation."""
         out: dict[str, Any] = {}
@@ -390,7 +449,7 @@ class Case:
             positions=fiber_positions,
             radius=self.fiber_radius,
             bending_modulus=self.bending_modulus,
-            weight=1.0,
+            weight=self.weight,
             stretching_modulus=self.stretching_modulus,
         )
         return Scene(
@@ -402,6 +461,7 @@ class Case:
             fiber_fiber_repulsion=self.fiber_fiber_repulsion,
             min_index_gap=self.min_index_gap,
             check_geometry=check_geometry,
+            flow=self.flow,
         )
 
 

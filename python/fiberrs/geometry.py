@@ -474,7 +474,8 @@ class Obstacle:
     spacing : arc-length spacing ``ds = C / N_s`` between consecutive beads of a slice.
     perimeter : contour length ``C``.
     width : horizontal extent of the contour (``omega``).
-    kind : ``"conformal"`` or ``"contour"``; ``K``, ``Y`` are set for conformal obstacles.
+    kind : ``"conformal"``, ``"contour"`` or ``"beads"`` (:meth:`from_beads`: any bead set, no
+        contour, no slice structure); ``K``, ``Y`` are set for conformal obstacles.
     name : free-form label used in error messages.
     """
 
@@ -505,6 +506,41 @@ class Obstacle:
             raise ValueError("radii must have shape (N_O,)")
         if self.positions.shape[0] != self.n_rings * self.n_per_slice:
             raise ValueError("positions must hold n_rings * n_per_slice beads")
+
+    @classmethod
+    def from_beads(cls, positions: ArrayLike, radii: ArrayLike, name: str = "beads") -> Obstacle:
+        """Any bead set as a fixed obstacle: ``positions (N_O, 3)`` bead centres, ``radii`` one
+        radius or ``(N_O,)`` (lengths in the scene's units). For a user's own meshing (and a
+        single held sphere): no contour and no slices, so the slip-through check of
+        :func:`check_gaps` does not apply (the beads' layout is the user's responsibility);
+        overlaps with fibers and other obstacles are still refused."""
+        pos = np.asarray(positions, dtype=float)
+        if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 1:
+            raise ValueError(f"positions must have shape (N_O, 3) with N_O >= 1, got {pos.shape}")
+        if not np.all(np.isfinite(pos)):
+            raise ValueError("positions must be finite")
+        rad = np.broadcast_to(np.asarray(radii, dtype=float), (pos.shape[0],)).copy()
+        if not np.all(np.isfinite(rad)) or np.any(rad <= 0):
+            raise ValueError("radii must be finite and > 0")
+        return cls(
+            positions=pos,
+            radii=rad,
+            center=pos[:, :2].mean(axis=0),
+            contour=np.zeros((0, 2)),
+            bead_radius=float(rad.max()),
+            n_rings=1,
+            n_per_slice=pos.shape[0],
+            spacing=math.nan,
+            perimeter=0.0,
+            width=float(np.ptp(pos[:, 0])),
+            kind="beads",
+            name=name,
+        )
+
+    @property
+    def has_contour(self) -> bool:
+        """Whether the obstacle has a bead-centre contour (not so for :meth:`from_beads`)."""
+        return self.contour.shape[0] >= 3
 
     @property
     def n_beads(self) -> int:
@@ -865,6 +901,8 @@ def check_gaps(obstacle: Obstacle | Sequence[Obstacle], fiber_radius: float) -> 
     """
     a = _positive("fiber_radius", fiber_radius)
     for obs in _as_list(obstacle):
+        if not obs.has_contour:
+            continue  # a bead set of the user's own (Obstacle.from_beads): no slices to check
         gaps = slice_gaps(obs)
         k = int(np.argmax(gaps))
         g = float(gaps.ravel()[k])
@@ -897,7 +935,11 @@ def check_fiber_clear(
         r = np.column_stack([r, np.zeros(r.shape[0])])
     a = _positive("fiber_radius", fiber_radius)
     for j, obs in enumerate(_as_list(obstacles)):
-        inside = points_in_polygon(r[:, :2], obs.contour)
+        inside = (
+            points_in_polygon(r[:, :2], obs.contour)
+            if obs.has_contour
+            else np.zeros(r.shape[0], dtype=bool)
+        )
         if np.any(inside):
             i = int(np.argmax(inside))
             raise ValueError(
@@ -933,8 +975,11 @@ def check_obstacles_disjoint(obstacles: Sequence[Obstacle]) -> None:
             A, B = obs[i], obs[j]
             pa = np.asarray(A.contour)[:-1]
             pb = np.asarray(B.contour)[:-1]
-            nested = bool(points_in_polygon(pa[:1], pb)[0] or points_in_polygon(pb[:1], pa)[0])
-            if nested or _polygons_cross(pa, pb):
+            both = A.has_contour and B.has_contour
+            nested = both and bool(
+                points_in_polygon(pa[:1], pb)[0] or points_in_polygon(pb[:1], pa)[0]
+            )
+            if nested or (both and _polygons_cross(pa, pb)):
                 raise ValueError(
                     f"obstacles {i} ({A.name!r}) and {j} ({B.name!r}) have intersecting contours; "
                     "move them apart (e.g. a larger lattice spacing)."

@@ -139,6 +139,18 @@ def _rows(width: int) -> Callable[[Any], Any]:
     return convert
 
 
+def _each(rule: Rule) -> Callable[[Any], Any]:
+    def check(v: list[float]) -> list[float]:
+        for i, x in enumerate(v):
+            if not rule.check(x):
+                raise PydanticCustomError(
+                    "vector", "entry {i} " + rule.text + ", got {x}", {"i": i, "x": x}
+                )
+        return v
+
+    return check
+
+
 def _matrix3(v: Any) -> tuple[tuple[float, ...], ...]:
     try:
         arr = np.array(v, dtype=float)
@@ -244,6 +256,10 @@ class Param:
             else:
                 base = Any
                 meta.append(BeforeValidator(_rows(width)))
+        elif self.kind == "floats":
+            base = list[float]
+            if self.rule is not None:
+                meta.append(AfterValidator(_each(self.rule)))
         elif self.kind == "matrix3":
             if strict:
                 base = list[list[float]]
@@ -380,6 +396,15 @@ STRETCHING = Param(
     optional=True,
 )
 
+WEIGHT_RATIO = Param(
+    "weight",
+    "float",
+    1.0,
+    "W L",
+    "fiber weight F^G in units of W L (0: neutrally buoyant, carried by a flow)",
+    GE0,
+)
+
 # Obstacle of a Case (SPEC §5)
 WITH_OBSTACLE = Param(
     "with_obstacle",
@@ -488,6 +513,8 @@ CENTER_DISTANCE = Param(
     optional=True,
 )
 LATTICE_DS = DS_OVER_C_P.with_(default=0.02)
+BEAD_POSITIONS = POSITIONS.with_(doc="obstacle bead centres [[x, y, z], ...]")
+BEAD_RADII = Param("radii", "floats", ..., "length", "obstacle bead radii, one per bead", GT0)
 
 # Ambient flows (SPEC §11.1); velocities in length / time (L / T for a Case)
 AXES = ("x", "y", "z")
@@ -517,6 +544,16 @@ POISEUILLE_CENTER = Param(
 )
 POISEUILLE_HALF_WIDTH = Param(
     "half_width", "float", ..., "length", "half width h: u = U_max (1 - s^2 / h^2)", GT0
+)
+
+FLOW = Param(
+    "flow",
+    "any",
+    None,
+    "",
+    "ambient flow (fiberrs.UniformFlow, LinearFlow, ShearFlow, PoiseuilleFlow, "
+    "CallableFlow); None for a quiescent fluid",
+    optional=True,
 )
 
 # Interactions (SPEC §3); the contact-law defaults are the Rust core's
@@ -790,9 +827,10 @@ def _record(err: Any, loc: list[Any], model: Any) -> ErrorRecord:
         return record(key, f"must have {want} entries", ctx.get("actual_length"))
     if etype in ("union_tag_invalid", "union_tag_not_found"):
         tags = ctx.get("expected_tags", "")
+        tag_key = str(ctx.get("discriminator", "type")).strip("'\"")
         if etype == "union_tag_not_found":
-            return record(join_key([*loc, "type"]), f"required key missing (one of {tags})")
-        return record(join_key([*loc, "type"]), f"must be one of {tags}", ctx.get("tag", value))
+            return record(join_key([*loc, tag_key]), f"required key missing (one of {tags})")
+        return record(join_key([*loc, tag_key]), f"must be one of {tags}", ctx.get("tag", value))
     return record(key, _TYPE_RULES.get(etype, err["msg"]), value)
 
 

@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 from . import params as P
 from .case import INITIAL_SHAPES, Case, Fiber, Scene, midpoint, straight_fiber
 from .errors import ConfigError, record
+from .flow import FLOW_KINDS
 from .geometry import (
     Obstacle,
     check_fiber_clear,
@@ -60,13 +61,20 @@ class _Model(BaseModel):
 
 
 def _table(
-    name: str, doc: str, params: Sequence[Param], base: type = _Model, tag: str | None = None
+    name: str,
+    doc: str,
+    params: Sequence[Param],
+    base: type = _Model,
+    tag: str | None = None,
+    tag_key: str = "type",
 ) -> Any:
     """A strict pydantic model with one field per parameter (TOML key = ``toml_key`` extra or
-    the parameter name); ``tag`` adds the ``type = "tag"`` key of an obstacle kind."""
+    the parameter name); ``tag`` adds the ``type = "tag"`` key of an obstacle kind (or
+    ``kind = "tag"`` of a flow, with ``tag_key``)."""
     fields: dict[str, Any] = {}
     if tag is not None:
-        fields["type"] = (Literal[tag], Field(..., description="obstacle kind"))
+        what = "flow kind" if tag_key == "kind" else "obstacle kind"
+        fields[tag_key] = (Literal[tag], Field(..., description=what))
     for p in params:
         key = p.extra.get("toml_key", p.name)
         fields[key] = (p.annotation(strict=True), p.field())
@@ -81,7 +89,7 @@ def _table(
 
 #: Table -> the Case parameters it holds (the only place the grouping is written).
 CASE_TABLES: dict[str, tuple[Param, ...]] = {
-    "fiber": (P.N_BEADS, P.BE, P.DX, P.DY, P.INITIAL_SHAPE),
+    "fiber": (P.N_BEADS, P.BE, P.DX, P.DY, P.INITIAL_SHAPE, P.WEIGHT_RATIO),
     "obstacle": (P.WITH_OBSTACLE, P.XI, P.K, P.Y, P.ALPHA, P.DS_OVER_C_P, P.TOUCHING, P.N_RINGS),
     "interactions": (P.REPULSION_RATIO, P.CUTOFF_FACTOR, P.FIBER_FIBER, P.MIN_INDEX_GAP),
 }
@@ -92,7 +100,7 @@ CASE_KEYS: dict[str, tuple[str, str]] = {
     for table, ps in CASE_TABLES.items()
     for p in ps
 }
-_missing = set(P.model_params(Case)) - set(CASE_KEYS)
+_missing = set(P.model_params(Case)) - set(CASE_KEYS) - {"flow"}  # flow: its own [flow] table
 if _missing:  # pragma: no cover - a Case field without a table is a programming error
     raise RuntimeError(f"Case fields without a case-file table: {sorted(_missing)}")
 
@@ -393,17 +401,79 @@ LatticeSpec = _table(
     tag="lattice",
 )
 
+
+class _BeadsBase(_Model):
+    @model_validator(mode="after")
+    def _sizes(self) -> Any:
+        s: Any = self
+        if len(s.radii) != len(s.positions):
+            raise key_error(
+                "radii", f"must have one entry per bead ({len(s.positions)})", len(s.radii)
+            )
+        return self
+
+    def build(self) -> list[Obstacle]:
+        s: Any = self
+        return [Obstacle.from_beads(s.positions, s.radii, name=s.name or "beads")]
+
+
+BeadsSpec = _table(
+    "BeadsSpec",
+    '``type = "beads"``: any bead set held fixed (:meth:`~fiberrs.Obstacle.from_beads`).',
+    (P.BEAD_POSITIONS, P.BEAD_RADII, P.OBS_NAME),
+    _BeadsBase,
+    tag="beads",
+)
+
+
 #: Obstacle kind -> its table model.
 OBSTACLE_KINDS: dict[str, Any] = {
     "conformal": ConformalSpec,
     "contour": ContourSpec,
     "lattice": LatticeSpec,
+    "beads": BeadsSpec,
 }
 
 ObstacleSpec = Annotated[
-    Union[ConformalSpec, ContourSpec, LatticeSpec],  # noqa: UP007 - discriminated union
+    Union[ConformalSpec, ContourSpec, LatticeSpec, BeadsSpec],  # noqa: UP007 - discriminated union
     Field(discriminator="type"),
 ]
+
+# ----------------------------------------------------------------------------------------------
+# Flow ([flow], for a Case and a Scene alike)
+# ----------------------------------------------------------------------------------------------
+
+
+class _FlowBase(_Model):
+    _flow_class: Any = None
+
+    def build(self) -> Any:
+        """The flow object (:mod:`fiberrs.flow`)."""
+        kw = {k: getattr(self, k) for k in type(self).model_fields if k != "kind"}
+        return self._flow_class(**kw)
+
+
+def _flow_table(kind: str, cls: Any) -> Any:
+    model = _table(
+        f"{cls.__name__}Table",
+        f'``[flow] kind = "{kind}"``: ' + " ".join((cls.__doc__ or "").split()),
+        list(P.model_params(cls).values()),
+        _FlowBase,
+        tag=kind,
+        tag_key="kind",
+    )
+    model._flow_class = cls
+    return model
+
+
+#: Flow kind -> its table model.
+FLOW_TABLES: dict[str, Any] = {k: _flow_table(k, c) for k, c in FLOW_KINDS.items()}
+
+FlowSpec = Annotated[
+    Union[tuple(FLOW_TABLES.values())],  # noqa: UP007 - discriminated union
+    Field(discriminator="kind"),
+]
+
 
 # ----------------------------------------------------------------------------------------------
 # Solver and run
@@ -472,6 +542,7 @@ class CaseFile(_Model):
     scene: SceneTable | None = None  # type: ignore[valid-type]
     fibers: list[SceneFiber] | None = None  # type: ignore[valid-type]
     obstacles: list[ObstacleSpec] | None = None
+    flow: FlowSpec | None = None  # type: ignore[valid-type]
     solver: SolverTable = Field(default_factory=SolverTable)  # type: ignore[valid-type]
     run: RunTable  # type: ignore[valid-type]
 
@@ -508,9 +579,18 @@ class CaseFile(_Model):
             raise ConfigError(record("fiber", "this file describes a scene, not a Case"))
         return {kw: getattr(self.table(t), k) for kw, (t, k) in CASE_KEYS.items()}
 
+    def flow_object(self) -> Any:
+        """The ambient flow of the file (:mod:`fiberrs.flow`), or ``None``."""
+        if self.flow is None:
+            return None
+        try:
+            return self.flow.build()
+        except ConfigError as exc:
+            raise ConfigError(_unprefix(exc.records, "flow")).prefixed("flow") from None
+
     def to_case(self) -> Case:
         """The :class:`~fiberrs.Case` (no geometry checks; see :meth:`build`)."""
-        params = self.case_parameters()
+        params = {**self.case_parameters(), "flow": self.flow_object()}
         try:
             return Case(**params)
         except ConfigError as exc:
@@ -546,7 +626,13 @@ class CaseFile(_Model):
         sc = self.scene or SceneTable()
         kwargs = {k: getattr(sc, k) for k in type(sc).model_fields}
         try:
-            return Scene(fibers=fibers, obstacles=obstacles, check_geometry=False, **kwargs)
+            return Scene(
+                fibers=fibers,
+                obstacles=obstacles,
+                check_geometry=False,
+                flow=self.flow_object(),
+                **kwargs,
+            )
         except ConfigError as exc:
             raise exc.prefixed("scene") from None
 
@@ -689,7 +775,7 @@ def _obstacle_owners(
 def _drop_tags(loc: Sequence[Any]) -> list[Any]:
     parts: list[Any] = []
     for p in loc:
-        if isinstance(p, str) and p in OBSTACLE_KINDS and parts:
+        if isinstance(p, str) and (p in OBSTACLE_KINDS or p in FLOW_TABLES) and parts:
             continue  # the discriminated-union tag pydantic inserts
         parts.append(p)
     return parts
@@ -766,10 +852,19 @@ def config_from_objects(
             del data["obstacles"]
     else:
         raise TypeError(f"expected a Case, Scene or Simulation, got {type(obj).__name__}")
+    if obj.flow is not None:
+        data["flow"] = obj.flow.table()
     return case_file_from_dict(_plain(data))
 
 
 def _obstacle_spec(o: Obstacle) -> dict[str, Any]:
+    if o.kind == "beads":
+        return {
+            "type": "beads",
+            "positions": np.asarray(o.positions).tolist(),
+            "radii": np.asarray(o.radii).tolist(),
+            "name": o.name,
+        }
     if o.kind == "conformal":
         return {
             "type": "conformal",

@@ -30,6 +30,7 @@ from . import params as P
 from .case import Case, Scene, midpoint, straight_fiber
 from .config import load_case_toml, save_case_toml
 from .errors import (
+    ConfigError,
     ContactPenetrationError,
     NonFiniteError,
     NonFiniteStateError,
@@ -37,6 +38,7 @@ from .errors import (
     SolverMemoryError,
     StepSizeError,
     attach_result,
+    record,
 )
 from .rigid import rigid_settling_speed
 from .schema import CaseFile
@@ -140,6 +142,8 @@ def build_system(
     ``mobility_reuse`` is the Jacobian's ``M_eff`` reuse distance in fiber bead radii."""
     fibers = scene.fibers
     opos, orad = scene.obstacle_positions, scene.obstacle_radii
+    if scene.flow is not None and not hasattr(_core, "flow_mirror_symmetric"):
+        raise ConfigError(record("flow", "this build of the core has no ambient-flow support"))
     if planar is None:
         planar = all(np.all(f.positions[:, 2] == 0.0) for f in fibers) and bool(
             _core.mirror_symmetric(opos, orad)

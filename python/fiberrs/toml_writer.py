@@ -86,7 +86,7 @@ def write_case_file(cf: CaseFile, comments: bool, header: str | None) -> str:
     if header:
         out += [f"# {h}".rstrip() for h in header.splitlines()]
         out.append("")
-    order = ["meta", *(_SCENE_TABLES if cf.is_scene else CASE_TABLES), "solver", "run"]
+    order = ["meta", *(_SCENE_TABLES if cf.is_scene else CASE_TABLES), "flow", "solver", "run"]
     for name in order:
         val = getattr(cf, name) if cf.is_scene else cf.table(name)
         if val is None:

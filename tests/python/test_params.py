@@ -27,6 +27,8 @@ def test_case_fields_are_the_parameters() -> None:
     case = fiberrs.Case()
     for name, p in ps.items():
         assert getattr(case, name) == p.default, name
+        if name == "flow":  # the [flow] table, shared with scenes
+            continue
         table, key = CASE_KEYS[name]
         model = CaseFile.model_fields[table].annotation.__args__[0]
         assert model.model_fields[key].default == p.default, name
@@ -173,7 +175,7 @@ def test_no_parameter_default_written_twice() -> None:
 
 def test_case_tables_cover_case_exactly() -> None:
     names = [p.name for ps in CASE_TABLES.values() for p in ps]
-    assert sorted(names) == sorted(params.model_params(fiberrs.Case))
+    assert sorted([*names, "flow"]) == sorted(params.model_params(fiberrs.Case))
 
 
 def test_renamed_toml_keys_are_read_as_their_replacements() -> None:
