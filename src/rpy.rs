@@ -649,26 +649,6 @@ mod avx512 {
         acc[2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[2]));
     }
 
-    /// Adds the reciprocal velocities of the sources from the force `F_i` on target `r`:
-    /// `u += f F_i + (g/r²)(d·F_i) d`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    fn add_reciprocal_velocity(u: &mut [__m512d; 3], pr: &Pair, r: &Row) {
-        let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
-        let (fxi, fyi, fzi) = (
-            _mm512_set1_pd(r.fx),
-            _mm512_set1_pd(r.fy),
-            _mm512_set1_pd(r.fz),
-        );
-        let wi = _mm512_mul_pd(
-            pr.gg,
-            _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
-        );
-        u[0] = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, u[0]));
-        u[1] = _mm512_fmadd_pd(wi, dy, _mm512_fmadd_pd(f, fyi, u[1]));
-        u[2] = _mm512_fmadd_pd(wi, dz, _mm512_fmadd_pd(f, fzi, u[2]));
-    }
-
     /// Adds to `tail[k]` the exact contributions of the near pairs of one pass: lane `l` of
     /// `chunks[ci][k]` flags row `k` against source `p0 + 8 ci + l`. In a fixed order (chunk,
     /// row, lane). With `recip = (base, (ux, uy, uz))`, the reciprocal parts go into `u*[j − base]`.
@@ -724,7 +704,9 @@ mod avx512 {
     }
 
     /// Rows `rows` against columns `[c0, c1)` (multiples of 8, within the padded length) of the
-    /// symmetric product. Lanes outside `first_valid[k]` of the first chunk are skipped for row k.
+    /// symmetric product. Kept in one piece: with its near-pair pass moved into
+    /// [`add_near_pairs`] (as [`rect_rows`] has it) and its sums into [`row_velocities`], the
+    /// product of 4000 beads ran 4–9% slower. Lanes outside `first_valid[k]` of the first chunk are skipped for row k.
     /// Returns each row's velocity; adds the reciprocal velocities of the columns into
     /// `bx, by, bz` (index `j − base`).
     ///
@@ -748,7 +730,8 @@ mod avx512 {
         debug_assert!(c1 <= src.x.len() && base <= c0 && bx.len() >= c1 - base);
         debug_assert!(by.len() >= c1 - base && bz.len() >= c1 - base);
         let pref = _mm512_set1_pd(1.0 / (8.0 * PI * viscosity));
-        let mut acc = [[_mm512_setzero_pd(); 3]; K];
+        let zero = _mm512_setzero_pd();
+        let mut acc = [[zero; 3]; K];
         let mut tail = [[0.0f64; 3]; K];
         let mut valid = first_valid;
         let mut near = [[0u8; K]; PASS_CHUNKS];
@@ -757,7 +740,7 @@ mod avx512 {
             let p1 = (p0 + PASS_CHUNKS * LANES).min(c1);
             let mut any_near = 0u8;
             let mut j = p0;
-            // Hot loop: no calls once the helpers are inlined, so everything stays in registers.
+            // Hot loop: no calls, so everything stays in registers.
             while j < p1 {
                 let s = unsafe { load_chunk(src, j) };
                 let o = j - base;
@@ -766,37 +749,88 @@ mod avx512 {
                     by.as_mut_ptr().wrapping_add(o),
                     bz.as_mut_ptr().wrapping_add(o),
                 );
-                let mut u = unsafe {
-                    [
+                let (mut ux, mut uy, mut uz) = unsafe {
+                    (
                         _mm512_loadu_pd(px),
                         _mm512_loadu_pd(py),
                         _mm512_loadu_pd(pz),
-                    ]
+                    )
                 };
                 let ci = (j - p0) / LANES;
                 for k in 0..K {
-                    let pr = pair(&rows[k], &s, pref, valid[k]);
+                    let r = &rows[k];
+                    let pr = pair(r, &s, pref, valid[k]);
                     near[ci][k] = pr.near;
                     any_near |= pr.near;
-                    add_target_velocity(&mut acc[k], &pr, &s);
-                    add_reciprocal_velocity(&mut u, &pr, &rows[k]);
+                    let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
+                    let w = _mm512_mul_pd(
+                        pr.gg,
+                        _mm512_fmadd_pd(
+                            dz,
+                            s.fz,
+                            _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx)),
+                        ),
+                    );
+                    acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
+                    acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
+                    acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
+                    let (fxi, fyi, fzi) = (
+                        _mm512_set1_pd(r.fx),
+                        _mm512_set1_pd(r.fy),
+                        _mm512_set1_pd(r.fz),
+                    );
+                    let wi = _mm512_mul_pd(
+                        pr.gg,
+                        _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
+                    );
+                    ux = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, ux));
+                    uy = _mm512_fmadd_pd(wi, dy, _mm512_fmadd_pd(f, fyi, uy));
+                    uz = _mm512_fmadd_pd(wi, dz, _mm512_fmadd_pd(f, fzi, uz));
                 }
                 unsafe {
-                    _mm512_storeu_pd(px, u[0]);
-                    _mm512_storeu_pd(py, u[1]);
-                    _mm512_storeu_pd(pz, u[2]);
+                    _mm512_storeu_pd(px, ux);
+                    _mm512_storeu_pd(py, uy);
+                    _mm512_storeu_pd(pz, uz);
                 }
                 valid = [0xff; K];
                 j += LANES;
             }
+            // Near pairs of this pass, exactly, in a fixed order (chunk, row, lane).
             if any_near != 0 {
-                let chunks = &near[..(p1 - p0) / LANES];
-                let recip = Some((base, (&mut *bx, &mut *by, &mut *bz)));
-                add_near_pairs(src, rows, chunks, p0, viscosity, recip, &mut tail);
+                let mut recip = (&mut *bx, &mut *by, &mut *bz);
+                for (ci, masks) in near.iter().enumerate().take((p1 - p0) / LANES) {
+                    for k in 0..K {
+                        let r = &rows[k];
+                        let mut m = masks[k];
+                        while m != 0 {
+                            let jj = p0 + ci * LANES + m.trailing_zeros() as usize;
+                            m &= m - 1;
+                            let u = pair_exact(
+                                [r.x, r.y, r.z],
+                                [r.fx, r.fy, r.fz],
+                                r.a,
+                                src,
+                                jj,
+                                r.skip,
+                                viscosity,
+                                Some((jj - base, &mut recip)),
+                            );
+                            tail[k][0] += u[0];
+                            tail[k][1] += u[1];
+                            tail[k][2] += u[2];
+                        }
+                    }
+                }
             }
             p0 = p1;
         }
-        row_velocities(&acc, tail)
+        let mut out = tail;
+        for k in 0..K {
+            for c in 0..3 {
+                out[k][c] += _mm512_reduce_add_pd(acc[k][c]);
+            }
+        }
+        out
     }
 
     /// Rows `rows` (without forces) against all sources of `src` (no reciprocal part).
