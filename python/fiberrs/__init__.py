@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import analysis, catalog, geometry, params, theory
+from . import analysis, catalog, flow, geometry, params, theory
 from ._core import System, rpy_coefficients, rpy_matrix, rpy_matvec, rpy_matvec_rect
 from .case import Case, Fiber, Scene
 from .errors import (
@@ -27,6 +27,7 @@ from .errors import (
     StepSizeError,
     TooLargeError,
 )
+from .flow import CallableFlow, LinearFlow, PoiseuilleFlow, ShearFlow, UniformFlow
 from .geometry import Obstacle, conformal_obstacle, contour_obstacle, sorting_lattice
 from .rigid import rigid_rod_velocity, rigid_settling_speed
 from .simulation import (
@@ -43,6 +44,7 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
     from ._core import __version__
 
 __all__ = [
+    "CallableFlow",
     "Case",
     "ConfigError",
     "ContactPenetrationError",
@@ -50,12 +52,15 @@ __all__ = [
     "Fiber",
     "FiberrsError",
     "InvalidArgumentError",
+    "LinearFlow",
     "NonFiniteError",
     "NonFiniteStateError",
     "Obstacle",
+    "PoiseuilleFlow",
     "Result",
     "RunFileError",
     "Scene",
+    "ShearFlow",
     "Simulation",
     "SimulationError",
     "SingularMobilityError",
@@ -70,6 +75,7 @@ __all__ = [
     "conformal_obstacle",
     "contour_obstacle",
     "equilibrium_shape",
+    "flow",
     "geometry",
     "params",
     "rigid_rod_velocity",
@@ -81,6 +87,7 @@ __all__ = [
     "sorting_lattice",
     "theory",
     "TooLargeError",
+    "UniformFlow",
 ]
 
 # User-facing layer: run files (h5py is imported on first use, not here).

@@ -40,6 +40,7 @@ from .errors import (
     attach_result,
     record,
 )
+from .flow import CallableFlow
 from .rigid import rigid_settling_speed
 from .schema import CaseFile
 
@@ -138,17 +139,28 @@ def build_system(
     scene: Scene, planar: bool | None = None, mobility_reuse: float = MOBILITY_REUSE_FRACTION
 ) -> Any:
     """The Rust ``System`` for a scene. ``planar=None`` picks the exact 2D reduction
-    (SPEC §4.2) when every fiber lies in ``z = 0`` and the obstacles are mirror-symmetric.
-    ``mobility_reuse`` is the Jacobian's ``M_eff`` reuse distance in fiber bead radii."""
+    (SPEC §4.2) when every fiber lies in ``z = 0`` and the obstacles and the flow are
+    mirror-symmetric. ``mobility_reuse`` is the Jacobian's ``M_eff`` reuse distance in fiber
+    bead radii. With a :class:`~fiberrs.flow.CallableFlow`, the returned object wraps the Rust
+    system and adds the Python flow at the fiber beads (:class:`CallableFlowSystem`)."""
     fibers = scene.fibers
     opos, orad = scene.obstacle_positions, scene.obstacle_radii
-    if scene.flow is not None and not hasattr(_core, "flow_mirror_symmetric"):
-        raise ConfigError(record("flow", "this build of the core has no ambient-flow support"))
+    flow = scene.flow
     if planar is None:
-        planar = all(np.all(f.positions[:, 2] == 0.0) for f in fibers) and bool(
-            _core.mirror_symmetric(opos, orad)
+        planar = (
+            all(np.all(f.positions[:, 2] == 0.0) for f in fibers)
+            and bool(_core.mirror_symmetric(opos, orad))
+            and (flow is None or flow.mirror_symmetric)
         )
-    return _core.System(
+    if isinstance(flow, CallableFlow):
+        if planar:
+            raise ConfigError(
+                record("planar", "a CallableFlow cannot be checked for mirror symmetry; use 3D")
+            )
+        core_flow: dict[str, Any] | None = flow.core_given(opos)
+    else:
+        core_flow = None if flow is None else flow.core()
+    system = _core.System(
         fiber_n_beads=[f.n_beads for f in fibers],
         fiber_radius=[f.radius for f in fibers],
         bending_modulus=[f.bending_modulus for f in fibers],
@@ -163,7 +175,61 @@ def build_system(
         min_index_gap=scene.min_index_gap,
         planar=planar,
         mobility_reuse_distance=mobility_reuse * min(f.radius for f in fibers),
+        **({} if core_flow is None else {"flow": core_flow}),
     )
+    if isinstance(flow, CallableFlow):
+        return CallableFlowSystem(system, flow)
+    return system
+
+
+class CallableFlowSystem:
+    """A Rust ``System`` whose ambient flow is a Python :class:`~fiberrs.flow.CallableFlow`:
+    the core holds the obstacle against the flow (``lambda_inf`` from the flow at the obstacle
+    beads, computed once) and adds ``M_FO lambda_inf``; this wrapper adds ``u(R_F)`` to the
+    right-hand side and velocities, ``blockdiag grad u(r_i)`` to the Jacobian, and ``u`` at the
+    probes of :meth:`flow_at`. Every other attribute is the Rust system's."""
+
+    def __init__(self, system: Any, flow: CallableFlow) -> None:
+        self._system = system
+        self.flow = flow
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._system, name)
+
+    def rhs(self, t: float, y: ArrayLike) -> FloatArray:
+        yy = np.asarray(y, dtype=float)
+        u = self.flow.velocity_at(yy.reshape(-1, 3))
+        return np.asarray(self._system.rhs(t, yy)) + u.reshape(-1)
+
+    def jacobian(self, t: float, y: ArrayLike) -> FloatArray:
+        yy = np.asarray(y, dtype=float)
+        g = self.flow.gradient_at(yy.reshape(-1, 3))
+        jac = np.array(self._system.jacobian(t, yy), dtype=float)
+        for i in range(g.shape[0]):
+            jac[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] += g[i]
+        return jac
+
+    def velocities(self, positions: ArrayLike) -> FloatArray:
+        pos = np.asarray(positions, dtype=float)
+        return np.asarray(self._system.velocities(pos)) + self.flow.velocity_at(pos)
+
+    def flow_at(self, points: ArrayLike, positions: ArrayLike | None = None) -> FloatArray:
+        pts = np.asarray(points, dtype=float)
+        return np.asarray(self._system.flow_at(pts, positions)) + self.flow.velocity_at(pts)
+
+
+def reference_speed(scene: Scene) -> float:
+    """The speed results are scaled by (``v_perp``): the first fiber's rigid broadside settling
+    speed ``V_perp`` (SPEC §6.4), or for a neutrally buoyant fiber the flow's speed (``nan``
+    without either)."""
+    first = scene.fibers[0]
+    if first.weight > 0.0:
+        return rigid_settling_speed(
+            first.n_beads, radius=first.radius, viscosity=scene.viscosity, weight=first.weight
+        )
+    if scene.flow is not None and scene.flow.speed > 0.0:
+        return float(scene.flow.speed)
+    return math.nan
 
 
 class Simulation:
@@ -195,13 +261,9 @@ class Simulation:
         else:
             self.scene = case
         self.system = build_system(self.scene, planar)
-        first = self.scene.fibers[0]
-        self.v_perp = rigid_settling_speed(
-            first.n_beads,
-            radius=first.radius,
-            viscosity=self.scene.viscosity,
-            weight=first.weight,
-        )
+        #: Reference speed of the results (``V_perp``, :func:`reference_speed`; a Case's
+        #: ``V_perp`` of weight ``W L`` even for a neutrally buoyant fiber).
+        self.v_perp = case.v_perp if isinstance(case, Case) else reference_speed(self.scene)
 
     @classmethod
     def from_case_file(cls, cf: CaseFile, check_geometry: bool = True) -> Simulation:
@@ -240,8 +302,20 @@ class Simulation:
         return np.asarray(self.system.obstacle_radii)
 
     def fiber_velocities(self, positions: ArrayLike) -> FloatArray:
-        """Constrained fiber velocities ``U_F = M_eff F'`` at fiber positions ``(N_F, 3)``."""
+        """Constrained fiber velocities at fiber positions ``(N_F, 3)``:
+        ``U_F = u~(R_F) + M_FO lambda_inf + M_eff F'`` (SPEC §11.1; ``M_eff F'`` without a
+        flow)."""
         return np.asarray(self.system.velocities(positions))
+
+    def flow_at(self, points: ArrayLike, positions: ArrayLike | None = None) -> FloatArray:
+        """Fluid velocity ``(M, 3)`` at point probes ``(M, 3)``: the ambient flow plus the
+        obstacle's response ``sum_o M(r, r_o) lambda_inf_o`` (the flow past the held obstacle,
+        SPEC §11.1); with ``positions`` (a fiber configuration ``(N_F, 3)``), also the
+        disturbance of the fiber's forces and of the obstacle's reaction to them. Without a
+        flow and without ``positions`` it is zero."""
+        pts = np.asarray(points, dtype=float)
+        pos = None if positions is None else np.asarray(positions, dtype=float)
+        return np.asarray(self.system.flow_at(pts, pos))
 
     def energy(self, positions: ArrayLike) -> float:
         """Total potential ``Phi`` (SPEC §4.3) at fiber positions ``(N_F, 3)``."""
@@ -587,13 +661,16 @@ def _com_speed(sim: Simulation, positions: FloatArray) -> float:
 
 
 def initial_positions(case: Case) -> FloatArray:
-    """Initial fiber positions of a case: its shape with the midpoint at ``(D_x, D_y, 0)``."""
+    """Initial fiber positions of a case: its shape with the midpoint at ``(D_x, D_y, 0)``. The
+    equilibrium shape is that of ``Be * weight``; a neutrally buoyant fiber (``weight = 0``)
+    starts straight."""
     shape = case.initial_shape
     if isinstance(shape, str):
-        if shape == "straight":
+        if shape == "straight" or case.weight == 0.0:
             base = straight_fiber(case.n_beads, case.fiber_radius)
         else:
-            base = equilibrium_shape(case.n_beads, case.Be)
+            # the shape depends on F^G L^2 / B = weight Be (SPEC §6.6)
+            base = equilibrium_shape(case.n_beads, case.Be * case.weight)
     else:
         base = np.asarray(shape, dtype=float)
     return case.place(base)
