@@ -363,10 +363,11 @@ def info(runfile: Path, as_json: bool) -> None:
 @click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "--kind",
-    type=click.Choice(["trajectory", "chrono", "velocity", "tilt", "all"]),
+    type=click.Choice(["trajectory", "chrono", "velocity", "tilt", "flow", "all"]),
     default="chrono",
     show_default=True,
-    help="What to draw (all: a 2x2 figure).",
+    help="What to draw (all: a 2x2 figure of the first four; flow: streamlines of the "
+    "disturbed ambient flow around the obstacle with the trajectory).",
 )
 @click.option(
     "-o",
@@ -378,7 +379,7 @@ def info(runfile: Path, as_json: bool) -> None:
 @click.option("--dpi", type=click.IntRange(20, 1200), default=150, show_default=True)
 @_user_errors
 def plot(runfile: Path, kind: str, output: Path | None, dpi: int) -> None:
-    """Plot a run file (trajectory, chronophotography, velocity or tilt)."""
+    """Plot a run file (trajectory, chronophotography, velocity, tilt or flow)."""
     from .io import load
     from .movie import plot_figure
 

@@ -31,6 +31,7 @@ PLOT_KINDS = {
     "chrono": "plot_chronophotography",
     "velocity": "plot_velocity",
     "tilt": "plot_tilt",
+    "flow": "plot_flow",
 }
 
 

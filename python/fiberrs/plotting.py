@@ -30,6 +30,7 @@ from .analysis import (
     speed,
     tilt_angle,
 )
+from .errors import ConfigError, record
 from .geometry import Obstacle
 
 if TYPE_CHECKING:
@@ -38,6 +39,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "plot_chronophotography",
+    "plot_flow",
     "plot_obstacles",
     "plot_tilt",
     "plot_trajectory",
@@ -199,6 +201,87 @@ def plot_trajectory(
     _legend(res, ax, artists)
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    return artists
+
+
+def plot_flow(
+    res: ResultLike,
+    ax: Axes | None = None,
+    *,
+    frame: int | None = None,
+    extent: Sequence[float] | None = None,
+    resolution: int = 120,
+    trajectory: bool = True,
+) -> list[Artist]:
+    """Streamlines of the fluid velocity in the fiber plane ``z = 0``, coloured by speed, around
+    the obstacle(s), with each fiber's centre-of-mass trajectory (``trajectory``).
+
+    The velocity is ``Simulation.flow_at`` (SPEC §11.1) on a ``resolution`` x ``resolution``
+    grid: the ambient flow plus the held obstacle's response; with ``frame`` (an index into the
+    result's frames) also the disturbance of the fiber at that frame, which is drawn. Points
+    inside obstacle beads are masked. ``extent = (x0, x1, y0, y1)`` in ``L`` (default: the
+    obstacles and the trajectory with a margin). Speed in the result's length / time units.
+    """
+    ax = _axes(ax, (6.5, 5.5))
+    system = res.system
+    pos = np.asarray(res.positions)
+    opos = np.asarray(res.obstacle_positions).reshape(-1, 3)
+    orad = np.asarray(res.obstacle_radii).reshape(-1)
+    if extent is None:
+        pts = np.vstack([pos.reshape(-1, 3)[:, :2], opos[:, :2]]) if opos.size else pos[..., :2]
+        pts = pts.reshape(-1, 2)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = 0.15 * float(np.max(hi - lo)) + 0.1
+        extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
+    x0, x1, y0, y1 = (float(v) for v in extent)
+    if not (x1 > x0 and y1 > y0):
+        raise ConfigError(
+            record("extent", "must be (x0, x1, y0, y1) with x1 > x0 and y1 > y0", extent)
+        )
+    n = int(resolution)
+    if n < 8:
+        raise ConfigError(record("resolution", "must be an integer >= 8", resolution))
+    gx, gy = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, n))
+    probes = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    fiber_at = None if frame is None else pos[int(frame)]
+    u = np.asarray(system.flow_at(probes, fiber_at))
+    if not np.any(u):
+        raise ConfigError(
+            record(
+                "flow",
+                "no flow to draw: the run has no ambient flow (in Python, give frame= to draw "
+                "the disturbance of the fiber's own forces)",
+            )
+        )
+    inside = np.zeros(gx.size, dtype=bool)
+    for r, a in zip(opos, orad, strict=True):
+        inside |= np.hypot(probes[:, 0] - r[0], probes[:, 1] - r[1]) < a
+    ux = np.ma.masked_array(u[:, 0], inside).reshape(gx.shape)
+    uy = np.ma.masked_array(u[:, 1], inside).reshape(gx.shape)
+    mag = np.hypot(ux, uy)
+    stream = ax.streamplot(gx, gy, ux, uy, color=mag, cmap="viridis", density=1.4, linewidth=0.8)
+    ax.figure.colorbar(stream.lines, ax=ax, label="|u| (length / time)")
+    artists: list[Artist] = [stream.lines]
+    artists += plot_obstacles(res, ax)
+    if trajectory:
+        for fiber, c, lab in _fibers(res, None, None):
+            xcm = center_of_mass(res, fiber)
+            (line,) = ax.plot(
+                xcm[:, 0],
+                xcm[:, 1],
+                color="tab:red" if c == FIBER_COLORS[0] else c,
+                linewidth=1.4,
+                label=lab,
+            )
+            artists.append(line)
+    if fiber_at is not None:
+        (shape,) = ax.plot(fiber_at[:, 0], fiber_at[:, 1], color="k", linewidth=2.0)
+        artists.append(shape)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
     ax.set_xlabel("x / L")
     ax.set_ylabel("y / L")
     return artists
