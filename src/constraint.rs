@@ -171,6 +171,8 @@ impl ObstacleConstraint {
     /// Subtracts the obstacle correction from fiber velocities:
     /// `u_F −= M_FO M_OO⁻¹ M_OF F_F`. `fiber` holds fiber positions and forces; `work` is
     /// scratch of length 3N_O (reused), `obstacle_work` a second SoA (reused) for the multipliers.
+    /// With `lambda_inf` (the multipliers of an ambient flow, SPEC §11.1, flat 3N_O) the same
+    /// product also adds `M_FO λ∞`: `u_F −= M_FO (M_OO⁻¹ M_OF F_F − λ∞)`.
     pub fn subtract_correction(
         &self,
         fiber: &BeadSoa,
@@ -178,16 +180,18 @@ impl ObstacleConstraint {
         work: &mut Vec<f64>,
         obstacle_work: &mut BeadSoa,
         fiber_work: &mut Vec<f64>,
+        lambda_inf: Option<&[f64]>,
     ) {
         let no = self.n();
         if no == 0 || fiber.n == 0 {
             return;
         }
-        work.resize(3 * no, 0.0);
-        // v_O = M_OF F_F
-        rect_matvec_soa(&self.soa, fiber, self.viscosity, false, work);
-        // w = M_OO⁻¹ v_O: the (negated) obstacle force that keeps U_O = 0.
-        self.solve_with(work, fiber_work);
+        self.constraint_response(fiber, work, fiber_work);
+        if let Some(l) = lambda_inf {
+            for (w, l) in work.iter_mut().zip(l) {
+                *w -= l;
+            }
+        }
         if obstacle_work.n != no {
             *obstacle_work = self.soa.clone();
         }
@@ -198,6 +202,47 @@ impl ObstacleConstraint {
         for (u, c) in u_fiber.iter_mut().zip(fiber_work.iter()) {
             *u -= c;
         }
+    }
+
+    /// `w = M_OO⁻¹ M_OF F_F` into `work` (length 3N_O), for fiber positions and forces in `fiber`:
+    /// minus the total force `F'_O + λ_F` the obstacle beads exert on the fluid to stay still
+    /// (SPEC §4.1). `scratch` is reused.
+    pub fn constraint_response(
+        &self,
+        fiber: &BeadSoa,
+        work: &mut Vec<f64>,
+        scratch: &mut Vec<f64>,
+    ) {
+        work.clear();
+        work.resize(3 * self.n(), 0.0);
+        if self.n() == 0 || fiber.n == 0 {
+            return;
+        }
+        // v_O = M_OF F_F
+        rect_matvec_soa(&self.soa, fiber, self.viscosity, false, work);
+        // w = M_OO⁻¹ v_O: the (negated) obstacle force that keeps U_O = 0.
+        self.solve_with(work, scratch);
+    }
+
+    /// Multipliers `λ∞ = −M_OO⁻¹ ũ_O` that hold the obstacle still in an ambient flow of
+    /// (Faxén) velocity `ũ_O` at its beads (flat 3N_O; SPEC §11.1), with the Cholesky factor.
+    pub fn flow_multipliers(&self, u_obstacle: &[f64]) -> Vec<f64> {
+        let mut x = u_obstacle.to_vec();
+        self.solve_in_place(&mut x);
+        x.iter_mut().for_each(|v| *v = -*v);
+        x
+    }
+
+    /// Velocities `M_TO F_O` of `targets` due to forces `forces` (flat 3N_O) on the obstacle
+    /// beads, into `out` (length 3 targets.n, overwritten).
+    pub fn velocities_from_obstacle(&self, targets: &BeadSoa, forces: &[f64], out: &mut [f64]) {
+        out.iter_mut().for_each(|v| *v = 0.0);
+        if self.n() == 0 || targets.n == 0 {
+            return;
+        }
+        let mut src = self.soa.clone();
+        src.set_forces(forces);
+        rect_matvec_soa(targets, &src, self.viscosity, false, out);
     }
 
     /// Dense effective mobility `M_eff = M_FF − YᵀY`, `Y = L⁻¹ M_OF`, over `d` ∈ {2, 3}

@@ -5,6 +5,7 @@
 //! * [`elastic`] — stretching and bending forces and their Jacobians (SPEC §2);
 //! * [`contact`] — steric repulsion and the neighbour grid (SPEC §3);
 //! * [`constraint`] — obstacle factorization and effective fiber mobility (SPEC §4);
+//! * [`flow`] — steady ambient flows past the obstacle (SPEC §11.1);
 //! * [`system`] — a scene: right-hand side, Jacobian, force breakdown;
 //! * [`linalg`] — the dense LU of the integrator's Newton iterations.
 //!
@@ -17,6 +18,7 @@ pub mod constraint;
 pub mod contact;
 pub mod elastic;
 pub mod error;
+pub mod flow;
 pub mod linalg;
 pub mod rpy;
 pub mod system;

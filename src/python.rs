@@ -11,6 +11,7 @@ use pyo3::types::{PyDict, PyTuple, PyType};
 use crate::contact::{ContactOptions, Repulsion};
 use crate::elastic::FiberElasticity;
 use crate::error::FiberError;
+use crate::flow::FlowField;
 use crate::linalg::DenseLu;
 use crate::system::{FiberSpec, System, SystemConfig};
 use crate::{rpy, system};
@@ -244,6 +245,109 @@ fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> PyResult<(f64, 
     Ok(rpy::rpy_coefficients(r, ai, aj, viscosity))
 }
 
+/// The keys of each flow kind's dict (besides `kind`).
+fn flow_keys(kind: &str) -> Option<&'static [&'static str]> {
+    Some(match kind {
+        "uniform" => &["velocity"],
+        "linear" => &["velocity", "gradient", "origin"],
+        "poiseuille" => &[
+            "max_velocity",
+            "direction",
+            "across",
+            "center",
+            "half_width",
+        ],
+        "given" => &["obstacle_velocity"],
+        _ => return None,
+    })
+}
+
+/// An ambient flow from its dict (`fiberrs.flow.Flow.core()`): `kind` and that kind's keys,
+/// each validated; errors name `flow.<key>`.
+fn read_flow(obj: &Bound<'_, PyAny>) -> PyResult<FlowField> {
+    let dict = obj.cast::<PyDict>().map_err(|_| {
+        invalid(
+            "flow",
+            format!(
+                "must be None or a dict with a 'kind' key, got {}",
+                obj.get_type().name().map_or("?".into(), |n| n.to_string())
+            ),
+        )
+    })?;
+    let kind: String = match dict.get_item("kind")? {
+        None => return Err(invalid("flow.kind", "is required")),
+        Some(k) => k.extract().map_err(|_| {
+            invalid(
+                "flow.kind",
+                "must be a string: uniform, linear, poiseuille or given",
+            )
+        })?,
+    };
+    let Some(keys) = flow_keys(&kind) else {
+        return Err(invalid(
+            "flow.kind",
+            format!("must be uniform, linear, poiseuille or given, got {kind:?}"),
+        ));
+    };
+    for key in dict.keys() {
+        let key: String = key.str()?.extract()?;
+        if key != "kind" && !keys.contains(&key.as_str()) {
+            return Err(invalid(
+                format!("flow.{key}"),
+                format!(
+                    "unknown key for a {kind} flow; allowed: kind, {}",
+                    keys.join(", ")
+                ),
+            ));
+        }
+    }
+    let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+        dict.get_item(key)?.ok_or_else(|| {
+            invalid(
+                format!("flow.{key}"),
+                format!("is required for a {kind} flow"),
+            )
+        })
+    };
+    let vector = |key: &str| -> PyResult<Vec<f64>> {
+        Ok(read_array(&get(key)?, &format!("flow.{key}"), &[Some(3)])?.0)
+    };
+    let scalar = |key: &str| -> PyResult<f64> {
+        get(key)?
+            .extract::<f64>()
+            .map_err(|_| invalid(format!("flow.{key}"), "must be a real number"))
+    };
+    Ok(match kind.as_str() {
+        "uniform" => FlowField::uniform(&vector("velocity")?)?,
+        "linear" => {
+            let (g, _) = read_array(&get("gradient")?, "flow.gradient", &[Some(3), Some(3)])?;
+            FlowField::linear(&vector("velocity")?, &g, &vector("origin")?)?
+        }
+        "poiseuille" => FlowField::poiseuille(
+            scalar("max_velocity")?,
+            &vector("direction")?,
+            &vector("across")?,
+            scalar("center")?,
+            scalar("half_width")?,
+        )?,
+        _ => {
+            let (v, _) = read_array(
+                &get("obstacle_velocity")?,
+                "flow.obstacle_velocity",
+                &[None, Some(3)],
+            )?;
+            FlowField::given(v)?
+        }
+    })
+}
+
+/// Whether a flow dict describes a flow mirror-symmetric about `z = 0` (the exact planar
+/// reduction, SPEC §4.2); `False` for a `given` flow (only known at the obstacle beads).
+#[pyfunction]
+fn flow_mirror_symmetric(flow: &Bound<'_, PyAny>) -> PyResult<bool> {
+    Ok(read_flow(flow)?.mirror_symmetric())
+}
+
 /// A scene for the integrator (see `fiberrs/_core.pyi` for the documentation).
 #[pyclass(name = "System", module = "fiberrs._core", frozen)]
 struct PySystem {
@@ -279,7 +383,8 @@ impl PySystem {
         fiber_fiber = ContactOptions::default().fiber_fiber,
         min_index_gap = ContactOptions::default().min_index_gap as i64,
         planar = SystemConfig::default().planar,
-        mobility_reuse_distance = SystemConfig::default().mobility_reuse_distance
+        mobility_reuse_distance = SystemConfig::default().mobility_reuse_distance,
+        flow = None
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -299,7 +404,12 @@ impl PySystem {
         min_index_gap: i64,
         planar: bool,
         mobility_reuse_distance: f64,
+        flow: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let flow = match flow {
+            Some(f) if !f.is_none() => Some(read_flow(f)?),
+            _ => None,
+        };
         let nf = fiber_n_beads.len();
         let radius = float_list(fiber_radius, "fiber_radius", nf)?;
         let bend = float_list(bending_modulus, "bending_modulus", nf)?;
@@ -355,6 +465,7 @@ impl PySystem {
             },
             planar,
             mobility_reuse_distance,
+            flow,
         };
         let inner = py.detach(|| System::new(cfg))?;
         Ok(PySystem { inner })
@@ -535,6 +646,25 @@ impl PySystem {
         }
     }
 
+    /// Fluid velocity `(M, 3)` at point probes `(M, 3)`: the ambient flow and the obstacle's
+    /// response to it, plus the fiber's disturbance for `positions` `(N_F, 3)` if given.
+    #[pyo3(signature = (points, positions = None))]
+    fn flow_at<'py>(
+        &self,
+        py: Python<'py>,
+        points: &Bound<'py, PyAny>,
+        positions: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (pts, _) = read_array(points, "points", &[None, Some(3)])?;
+        let pos = match positions {
+            Some(p) if !p.is_none() => Some(self.read_positions(p)?),
+            _ => None,
+        };
+        let inner = &self.inner;
+        let u = py.detach(|| inner.flow_at(&pts, pos.as_deref()))?;
+        to_n3(py, u)
+    }
+
     /// State vector `(n_dof,)` from fiber positions `(N_F, 3)`.
     fn state_from_positions<'py>(
         &self,
@@ -588,6 +718,12 @@ impl PySystem {
     #[getter]
     fn obstacle_radii<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_slice(py, self.inner.obstacle().radii())
+    }
+    /// `λ∞` `(N_O, 3)`: the forces the obstacle beads exert on the fluid to hold still in the
+    /// ambient flow (zeros without a flow).
+    #[getter]
+    fn lambda_inf<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        to_n3(py, self.inner.lambda_inf().to_vec())
     }
     /// `r/(a_i + a_j)` at the maximum of the contact law, `R_c/(3σ)`: closer pairs have breached it.
     #[getter]
@@ -720,6 +856,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyLuFactor>()?;
     m.add_function(wrap_pyfunction!(lu_factor, m)?)?;
     m.add_function(wrap_pyfunction!(mirror_symmetric, m)?)?;
+    m.add_function(wrap_pyfunction!(flow_mirror_symmetric, m)?)?;
     m.add_function(wrap_pyfunction!(defaults, m)?)?;
     m.add("FiberrsError", m.py().get_type::<FiberrsError>())?;
     for e in [

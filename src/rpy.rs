@@ -70,6 +70,39 @@ pub fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> (f64, f64) 
     }
 }
 
+/// Radial derivatives `(f', g')` of the coefficients of [`rpy_coefficients`] with respect to
+/// `r`, in the regime that holds at `r` (SPEC §1.1; units 1/(viscosity × length²)):
+///
+/// * (I) `f' = −c (1/r² + S/r⁴)`, `g' = −c (1/r² − 3S/r⁴)` with `c = 1/(8πη)`, `S = a_i² + a_j²`;
+/// * (II) `f' = −3K q (r² − Δ²) / (32 r⁴)`, `g' = −3K p (r² + 3Δ²) / (32 r⁴)` with
+///   `K = 1/(6πη a_i a_j)`, `Δ = a_i − a_j`, `q = Δ² + 3r²`, `p = Δ² − r²`;
+/// * (III) `f' = g' = 0`.
+///
+/// `f` is `C¹` at `r = a_i + a_j` and only `C⁰` at `r = |a_i − a_j|`, where this returns the
+/// derivative of regime III (the closed side of its condition).
+#[inline]
+pub fn rpy_coefficient_derivatives(r: f64, ai: f64, aj: f64, viscosity: f64) -> (f64, f64) {
+    let sum = ai + aj;
+    let diff = ai - aj;
+    if r > sum {
+        let c = 1.0 / (8.0 * PI * viscosity * r * r);
+        let (xi, xj) = (ai / r, aj / r);
+        let s = xi * xi + xj * xj;
+        (-c * (1.0 + s), -c * (1.0 - 3.0 * s))
+    } else if r > diff.abs() {
+        // Scaled by a_> as in `rpy_coefficients`: the ratios below are dimensionless.
+        let scale = ai.max(aj);
+        let (r, ai, aj) = (r / scale, ai / scale, aj / scale);
+        let d2 = (ai - aj) * (ai - aj);
+        let r2 = r * r;
+        let c = 3.0 / (6.0 * PI * viscosity * ai * aj * 32.0 * scale * scale * r2 * r2);
+        let (q, p) = (d2 + 3.0 * r2, d2 - r2);
+        (-c * q * (r2 - d2), -c * p * (r2 + 3.0 * d2))
+    } else {
+        (0.0, 0.0)
+    }
+}
+
 /// The 3×3 block `M_ij` for two distinct beads (`r_i`, `r_j` positions).
 pub fn rpy_block(ri: &[f64; 3], rj: &[f64; 3], ai: f64, aj: f64, viscosity: f64) -> Matrix3<f64> {
     let d = Vector3::new(ri[0] - rj[0], ri[1] - rj[1], ri[2] - rj[2]);

@@ -8,7 +8,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::constraint::ObstacleConstraint;
@@ -19,7 +19,8 @@ use crate::elastic::{
     stretching_energy, BlockJacobian, FiberElasticity,
 };
 use crate::error::{check_finite, check_memory, check_positive_scalar, FiberError, Result};
-use crate::rpy::{self, bead, sym_matvec_soa, BeadSoa};
+use crate::flow::{mobility_derivative_applied, FlowField};
+use crate::rpy::{self, bead, rect_matvec_soa, sym_matvec_soa, BeadSoa};
 
 /// One fiber of a scene.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,11 +53,13 @@ pub struct SystemConfig {
     /// scale of a bead radius, and the Jacobian only steers Newton's iteration, so this never
     /// changes the accuracy of the solution (SPEC §4.4).
     pub mobility_reuse_distance: f64,
+    /// Steady ambient flow (SPEC §11.1); `None` for a quiescent fluid.
+    pub flow: Option<FlowField>,
 }
 
 impl Default for SystemConfig {
     /// No fibers, no obstacle, `η = 1` ([`rpy::DEFAULT_VISCOSITY`]), [`ContactOptions::default`],
-    /// 3D state, the Jacobian's `M_eff` recomputed at every call.
+    /// 3D state, the Jacobian's `M_eff` recomputed at every call, no ambient flow.
     fn default() -> Self {
         SystemConfig {
             fibers: Vec::new(),
@@ -66,6 +69,7 @@ impl Default for SystemConfig {
             contact: ContactOptions::default(),
             planar: false,
             mobility_reuse_distance: 0.0,
+            flow: None,
         }
     }
 }
@@ -120,6 +124,9 @@ pub struct System {
     workspace: Mutex<Workspace>,
     mobility_reuse_distance: f64,
     mobility_cache: Mutex<Option<(Vec<f64>, faer::Mat<f64>)>>,
+    flow: Option<FlowField>,
+    /// `λ∞ = −M_OO⁻¹ ũ(R_O)` (flat 3N_O; zeros without a flow).
+    lambda_inf: Vec<f64>,
     n_rhs: AtomicU64,
     n_jac: AtomicU64,
 }
@@ -150,6 +157,10 @@ impl System {
         if cfg.planar {
             check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, &grid)?;
         }
+        let lambda_inf = match &cfg.flow {
+            None => vec![0.0; cfg.obstacle_positions.len()],
+            Some(flow) => flow_multipliers(flow, &obstacle, cfg.planar)?,
+        };
         Ok(System {
             fibers: cfg.fibers,
             offsets: tables.offsets,
@@ -164,6 +175,8 @@ impl System {
             workspace: Mutex::new(Workspace::default()),
             mobility_reuse_distance: cfg.mobility_reuse_distance,
             mobility_cache: Mutex::new(None),
+            flow: cfg.flow,
+            lambda_inf,
             n_rhs: AtomicU64::new(0),
             n_jac: AtomicU64::new(0),
         })
@@ -503,8 +516,17 @@ impl System {
         Ok(e)
     }
 
-    /// `U_F = M_eff F_F` for given fiber forces (flat 3N_F) at given positions, into `ws`.
-    fn apply_mobility(&self, positions: &[f64], forces: &[f64], ws: &mut Workspace) {
+    /// `U_F = M_eff F_F` for given fiber forces (flat 3N_F) at given positions, into `ws`; with
+    /// `with_flow` and an ambient flow, `U_F = ũ(R_F) + M_FO λ∞ + M_eff F_F` (SPEC §11.1; the
+    /// `M_FO λ∞` term rides on the product of the constraint correction).
+    fn apply_mobility(
+        &self,
+        positions: &[f64],
+        forces: &[f64],
+        ws: &mut Workspace,
+        with_flow: bool,
+    ) {
+        let flow = self.flow.as_ref().filter(|_| with_flow);
         let n3 = 3 * self.n_fiber;
         ws.fiber.set_positions(positions, &self.fiber_radii);
         ws.fiber.set_forces(forces);
@@ -517,7 +539,24 @@ impl System {
             &mut ws.work,
             &mut ws.obstacle,
             &mut ws.fiber_work,
+            flow.map(|_| &self.lambda_inf[..]),
         );
+        if let Some(flow) = flow {
+            self.add_faxen_velocity(flow, positions, &mut ws.velocities);
+        }
+    }
+
+    /// Adds `ũ(r_i)` of every fiber bead to `out` (flat 3N_F); nothing for a given flow.
+    fn add_faxen_velocity(&self, flow: &FlowField, positions: &[f64], out: &mut [f64]) {
+        if !flow.is_analytic() {
+            return;
+        }
+        for (i, &a) in self.fiber_radii.iter().enumerate() {
+            let u = flow.faxen_velocity(&positions[3 * i..3 * i + 3], a);
+            for c in 0..3 {
+                out[3 * i + c] += u[c];
+            }
+        }
     }
 
     fn with_workspace<T>(&self, f: impl FnOnce(&mut Workspace) -> T) -> T {
@@ -527,19 +566,20 @@ impl System {
         }
     }
 
-    /// Constrained fiber velocities `U_F = M_eff F'` (flat 3N_F) at a configuration.
+    /// Constrained fiber velocities `U_F = M_eff F'` (flat 3N_F) at a configuration; with an
+    /// ambient flow `U_F = ũ(R_F) + M_FO λ∞ + M_eff F'` (`ũ` omitted for a given flow).
     pub fn velocities(&self, positions: &[f64]) -> Result<Vec<f64>> {
         self.check_positions(positions)?;
         self.with_workspace(|ws| {
             let mut forces = std::mem::take(&mut ws.forces);
             self.total_force(positions, &mut forces);
-            self.apply_mobility(positions, &forces, ws);
+            self.apply_mobility(positions, &forces, ws, true);
             ws.forces = forces;
             Ok(ws.velocities.clone())
         })
     }
 
-    /// `U_F = M_eff F` for arbitrary fiber forces `F` (flat 3N_F).
+    /// `U_F = M_eff F` for arbitrary fiber forces `F` (flat 3N_F), without the ambient flow.
     pub fn mobility_product(&self, positions: &[f64], forces: &[f64]) -> Result<Vec<f64>> {
         self.check_positions(positions)?;
         if forces.len() != positions.len() {
@@ -550,7 +590,7 @@ impl System {
         }
         check_finite("forces", forces)?;
         self.with_workspace(|ws| {
-            self.apply_mobility(positions, forces, ws);
+            self.apply_mobility(positions, forces, ws, false);
             Ok(ws.velocities.clone())
         })
     }
@@ -564,7 +604,7 @@ impl System {
             let r = self.positions_from_state(y, &mut pos);
             if r.is_ok() {
                 self.total_force(&pos, &mut forces);
-                self.apply_mobility(&pos, &forces, ws);
+                self.apply_mobility(&pos, &forces, ws, true);
             }
             ws.positions = pos;
             ws.forces = forces;
@@ -617,8 +657,9 @@ impl System {
             .effective_mobility(positions, &self.fiber_radii, self.dof_per_bead())
     }
 
-    /// Jacobian `∂(dy/dt)/∂y ≈ M_eff K` (the ∂M/∂R term is neglected, SPEC §4.4); row-major
-    /// `n_dof × n_dof`.
+    /// Jacobian `∂(dy/dt)/∂y ≈ M_eff K` (the ∂M/∂R term is neglected, SPEC §4.4), plus with an
+    /// ambient flow the exact block-diagonal terms of [`Self::flow_jacobian_blocks`] (SPEC §11.1);
+    /// row-major `n_dof × n_dof`.
     pub fn jacobian(&self, y: &[f64]) -> Result<Vec<f64>> {
         self.n_jac.fetch_add(1, Ordering::Relaxed);
         let mut pos = Vec::new();
@@ -673,6 +714,15 @@ impl System {
                 out[r * m + c] = jt[c * m + r];
             }
         }
+        if self.flow.is_some() {
+            for (i, blk) in self.flow_jacobian_blocks(&pos)?.iter().enumerate() {
+                for a in 0..d {
+                    for b in 0..d {
+                        out[(d * i + a) * m + d * i + b] += blk[(a, b)];
+                    }
+                }
+            }
+        }
         if out.iter().any(|v| !v.is_finite()) {
             return Err(FiberError::NonFinite {
                 what: "Jacobian".into(),
@@ -681,6 +731,152 @@ impl System {
         }
         Ok(out)
     }
+}
+
+impl System {
+    /// The ambient flow, if any.
+    pub fn flow(&self) -> Option<&FlowField> {
+        self.flow.as_ref()
+    }
+
+    /// `λ∞ = −M_OO⁻¹ ũ(R_O)`, the forces the obstacle beads exert on the fluid to hold still in
+    /// the ambient flow (flat 3N_O; zeros without a flow; SPEC §11.1).
+    pub fn lambda_inf(&self) -> &[f64] {
+        &self.lambda_inf
+    }
+
+    /// The flow part of the fiber velocities, `ũ(R_F) + M_FO λ∞` (flat 3N_F; `ũ` omitted for a
+    /// given flow), zero without a flow.
+    pub fn flow_velocity(&self, positions: &[f64]) -> Result<Vec<f64>> {
+        self.check_positions(positions)?;
+        let mut out = vec![0.0; positions.len()];
+        if let Some(flow) = &self.flow {
+            let mut fiber = BeadSoa::default();
+            fiber.set_positions(positions, &self.fiber_radii);
+            self.obstacle
+                .velocities_from_obstacle(&fiber, &self.lambda_inf, &mut out);
+            self.add_faxen_velocity(flow, positions, &mut out);
+        }
+        Ok(out)
+    }
+
+    /// The exact Jacobian blocks of [`Self::flow_velocity`] (SPEC §11.1), one 3×3 block per
+    /// fiber bead, `B_i = ∇ũ(r_i) + Σ_o ∂_{r_i}[M(r_i, r_o; a_i, a_o) λ∞_o]` (`[α][β] =
+    /// ∂U_α/∂r_β`; all RPY regimes); empty without a flow. Beads in parallel.
+    pub fn flow_jacobian_blocks(&self, positions: &[f64]) -> Result<Vec<Matrix3<f64>>> {
+        self.check_positions(positions)?;
+        let Some(flow) = &self.flow else {
+            return Ok(Vec::new());
+        };
+        let (opos, orad) = (self.obstacle.positions(), self.obstacle.radii());
+        let lam = &self.lambda_inf;
+        Ok((0..self.n_fiber)
+            .into_par_iter()
+            .map(|i| {
+                let p = &positions[3 * i..3 * i + 3];
+                let ai = self.fiber_radii[i];
+                let mut blk = flow.gradient(p);
+                for (o, &ao) in orad.iter().enumerate() {
+                    let d = Vector3::new(
+                        p[0] - opos[3 * o],
+                        p[1] - opos[3 * o + 1],
+                        p[2] - opos[3 * o + 2],
+                    );
+                    let l = Vector3::new(lam[3 * o], lam[3 * o + 1], lam[3 * o + 2]);
+                    blk += mobility_derivative_applied(&d, ai, ao, self.viscosity, &l);
+                }
+                blk
+            })
+            .collect())
+    }
+
+    /// Fluid velocity at point probes (flat `3M`; radius 0 in the RPY blocks, SPEC §11.1):
+    /// `u(p) + Σ_o M(p, r_o; 0, a_o) λ∞_o` (`u` omitted for a given flow), and with `positions`
+    /// (a fiber configuration, flat 3N_F) also the fiber's disturbance
+    /// `Σ_F M(p, r_F; 0, a_F) F'_F − Σ_o M(p, r_o; 0, a_o) w_o` with `w = M_OO⁻¹ M_OF F'_F`
+    /// (`−w = F'_O + λ_F`, the obstacle's reaction, SPEC §4.1). Probes in parallel.
+    pub fn flow_at(&self, points: &[f64], positions: Option<&[f64]>) -> Result<Vec<f64>> {
+        if !points.len().is_multiple_of(3) {
+            return Err(FiberError::invalid(
+                "points",
+                format!("expected shape (M, 3), got {} coordinates", points.len()),
+            ));
+        }
+        check_finite("points", points)?;
+        let m = points.len() / 3;
+        let mut probes = BeadSoa::default();
+        probes.set_positions(points, &vec![0.0; m]);
+        let mut out = vec![0.0; points.len()];
+        let mut obstacle_forces = self.lambda_inf.clone();
+        if let Some(p) = positions {
+            self.check_positions(p)?;
+            let mut forces = Vec::new();
+            self.total_force(p, &mut forces);
+            let fiber = BeadSoa::new(p, &self.fiber_radii, &forces);
+            let (mut w, mut scratch) = (Vec::new(), Vec::new());
+            self.obstacle
+                .constraint_response(&fiber, &mut w, &mut scratch);
+            for (f, w) in obstacle_forces.iter_mut().zip(&w) {
+                *f -= w;
+            }
+            rect_matvec_soa(&probes, &fiber, self.viscosity, false, &mut out);
+        }
+        if self.obstacle.n() > 0 && (self.flow.is_some() || positions.is_some()) {
+            let mut v = vec![0.0; points.len()];
+            self.obstacle
+                .velocities_from_obstacle(&probes, &obstacle_forces, &mut v);
+            out.iter_mut().zip(&v).for_each(|(o, v)| *o += v);
+        }
+        if let Some(flow) = self.flow.as_ref().filter(|f| f.is_analytic()) {
+            out.par_chunks_mut(3)
+                .zip(points.par_chunks(3))
+                .for_each(|(o, p)| {
+                    let u = flow.velocity(p);
+                    for c in 0..3 {
+                        o[c] += u[c];
+                    }
+                });
+        }
+        Ok(out)
+    }
+}
+
+/// `λ∞ = −M_OO⁻¹ ũ(R_O)` of a flow past the obstacle (obstacle beads with their own radius in
+/// the Faxén term; the given velocities for a given flow), after checking that the flow fits
+/// the obstacle and, for a planar system, that it is mirror-symmetric about `z = 0`.
+fn flow_multipliers(
+    flow: &FlowField,
+    obstacle: &ObstacleConstraint,
+    planar: bool,
+) -> Result<Vec<f64>> {
+    if planar && !flow.mirror_symmetric() {
+        return Err(FiberError::invalid(
+            "flow",
+            "a planar system needs a flow mirror-symmetric about z = 0 (u_z = 0 in the plane \
+             z = 0, G_xz = G_zx = G_yz = G_zy = 0, a Poiseuille direction and across in the xy \
+             plane; the core cannot check a given flow); use planar = false or a symmetric flow",
+        ));
+    }
+    let (pos, rad) = (obstacle.positions(), obstacle.radii());
+    let u: Vec<f64> = match flow {
+        FlowField::Given { obstacle_velocity } => {
+            if obstacle_velocity.len() != pos.len() {
+                return Err(FiberError::invalid(
+                    "flow.obstacle_velocity",
+                    format!(
+                        "expected shape ({}, 3), one velocity per obstacle bead, got {} rows",
+                        rad.len(),
+                        obstacle_velocity.len() / 3
+                    ),
+                ));
+            }
+            obstacle_velocity.clone()
+        }
+        _ => (0..rad.len())
+            .flat_map(|o| flow.faxen_velocity(&pos[3 * o..3 * o + 3], rad[o]))
+            .collect(),
+    };
+    Ok(obstacle.flow_multipliers(&u))
 }
 
 /// Checks the scalar parameters of a configuration (viscosity, contact law, reuse distance)

@@ -315,6 +315,7 @@ fn test_system(planar: bool, with_obstacle: bool) -> (System, Vec<f64>) {
         },
         planar,
         mobility_reuse_distance: 0.0,
+        flow: None,
     };
     let sys = System::new(cfg).unwrap();
     // A bent fiber resting on the top of the obstacle: several contacts within the cutoff.
@@ -466,6 +467,7 @@ fn bad_configurations_are_errors() {
         },
         planar: true,
         mobility_reuse_distance: 0.0,
+        flow: None,
     };
     let e = System::new(cfg).unwrap_err();
     assert!(e.to_string().contains("planar"), "{e}");
