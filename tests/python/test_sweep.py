@@ -47,9 +47,9 @@ SLOWER_RUN = {"t_end": 40.0, "n_frames": 161}
 @pytest.fixture(scope="module")
 def client() -> Iterator[Any]:
     """A two-worker local dask cluster shared by the tests of this module."""
-    from fiberrs.sweep import _local_cluster
+    from fiberrs.engines import local_cluster
 
-    cluster, cl = _local_cluster(2)
+    cluster, cl = local_cluster(2)
     try:
         yield cl
     finally:
@@ -119,12 +119,13 @@ def test_invalid_point_is_rejected_before_running(tmp_path: Path) -> None:
 
 
 def test_run_ids_hash_the_canonical_case(tmp_path: Path) -> None:
-    from fiberrs.sweep import SweepSpec, _base_config
+    from fiberrs.sweep import SweepSpec
+    from fiberrs.sweep_spec import base_config
 
-    base = _base_config(QUICK, 5.0, 11, None, None, None, None, None, "")
+    base = base_config(QUICK, 5.0, 11, None, None, None, None, None, "")
     _, a = SweepSpec(base, {"Be": [50, 50.0, 60.0]}).runs()
     assert a[0].run_id == a[1].run_id != a[2].run_id  # 50 and 50.0 are the same case
-    other = _base_config(QUICK, 6.0, 11, None, None, None, None, None, "named")
+    other = base_config(QUICK, 6.0, 11, None, None, None, None, None, "named")
     _, b = SweepSpec(other, {"Be": [50.0]}).runs()
     assert b[0].run_id != a[0].run_id  # the run settings are part of the hash, the name is not
     _, c = SweepSpec(base.model_copy(), {"Be": [50.0]}, name="x").runs()

@@ -1,0 +1,358 @@
+"""What a sweep runs: grids of :class:`~fiberrs.Case` keywords, the run of each point
+(:class:`RunSpec`, named by the hash of its canonical case file), sweep files (a case file plus
+``[grid]`` or ``[[points]]``, docs/sweeps.md) and lists of complete cases.
+
+Nothing here runs anything; bad input is refused before a run starts (``ValueError`` naming the
+point and the key, :class:`~fiberrs.errors.ConfigError` for a sweep file).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .case import Case, Scene
+
+if TYPE_CHECKING:
+    from .config import CaseFile
+
+__all__ = [
+    "RunSpec",
+    "SweepSpec",
+    "base_config",
+    "case_columns",
+    "case_runs",
+    "expand_grid",
+    "load_sweep_toml",
+    "run_id",
+]
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def _values(key: str, values: Any) -> list[Any]:
+    """A grid axis: a sequence, a 1-D array, a scalar, or ``{start, stop, num}`` (linspace)."""
+    if isinstance(values, Mapping):
+        unknown = set(values) - {"start", "stop", "num"}
+        if unknown or not {"start", "stop", "num"} <= set(values):
+            raise ValueError(f"grid.{key}: a table must hold exactly start, stop and num")
+        num = values["num"]
+        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+            raise ValueError(f"grid.{key}.num: must be an integer >= 1, got {num!r}")
+        # 12 significant digits: 0.3, not 0.30000000000000004 (the run ids hash exact values)
+        return [float(f"{x:.12g}") for x in np.linspace(values["start"], values["stop"], num)]
+    if isinstance(values, (str, bytes)) or not isinstance(values, (Sequence, np.ndarray)):
+        return [_plain(values)]
+    out = [_plain(v) for v in values]
+    if not out:
+        raise ValueError(f"grid.{key}: must hold at least one value")
+    return out
+
+
+def _check_key(key: str, where: str) -> None:
+    from .config import CASE_KEYS
+
+    if key not in CASE_KEYS:
+        allowed = ", ".join(sorted(CASE_KEYS))
+        raise ValueError(f"{where}{key}: not a Case keyword (allowed: {allowed})")
+
+
+def expand_grid(
+    grid: Mapping[str, Any] | Sequence[Mapping[str, Any]],
+) -> tuple[dict[str, list[Any]] | None, list[dict[str, Any]]]:
+    """The points of a grid: ``(axes, points)``.
+
+    A mapping ``{keyword: values}`` is a Cartesian grid: ``axes`` is ``{keyword: values}`` and
+    the points run through the product (last key fastest). A sequence of mappings is a list of
+    explicit points (``axes`` is ``None``). Keys must be :class:`~fiberrs.Case` keywords.
+    """
+    if isinstance(grid, Mapping):
+        axes: dict[str, list[Any]] = {}
+        for key, values in grid.items():
+            _check_key(str(key), "grid.")
+            axes[str(key)] = _values(str(key), values)
+        keys = list(axes)
+        points = [
+            dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes.values())
+        ]
+        return axes, points
+    if isinstance(grid, (str, bytes)) or not isinstance(grid, Sequence):
+        raise TypeError("grid: expected a mapping {keyword: values} or a list of points")
+    points = []
+    for i, point in enumerate(grid):
+        if not isinstance(point, Mapping):
+            raise TypeError(f"points[{i}]: expected a mapping {{keyword: value}}")
+        for key in point:
+            _check_key(str(key), f"points[{i}].")
+        points.append({str(k): _plain(v) for k, v in point.items()})
+    if not points:
+        raise ValueError("points: the sweep has no points")
+    return None, points
+
+
+def run_id(config: CaseFile) -> str:
+    """The store name of a run: 16 hex digits of the SHA-256 of its canonical case file."""
+    text = json.dumps(config.canonical(), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: its ``run_id``, grid ``point``, ``case`` (``None`` for a scene), case
+    file and ``label`` (the name :func:`fiberrs.sweep.run_cases` was given for it, else ``""``)."""
+
+    run_id: str
+    point: dict[str, Any]
+    case: Case | None
+    config: CaseFile
+    label: str = ""
+
+    def toml(self) -> str:
+        """The case file's TOML text (what the worker runs)."""
+        return self.config.to_toml(comments=False)
+
+    def columns(self) -> dict[str, Any]:
+        """The run's input columns of the table: ``label`` (if any), then every Case parameter
+        (arrays as ``"array"``), or for a scene ``n_fibers`` and ``n_obstacles``."""
+        out: dict[str, Any] = {"label": self.label} if self.label else {}
+        if self.case is not None:
+            params = self.case.parameters()
+        else:
+            cfg = self.config
+            params = {"n_fibers": len(cfg.fibers or []), "n_obstacles": len(cfg.obstacle_list())}
+        for k, v in params.items():
+            out[k] = "array" if isinstance(v, (list, np.ndarray)) else v
+        return out
+
+
+def _settings(cfg: CaseFile) -> dict[str, Any]:
+    """The run and solver settings of a case file, as :func:`config_from_objects` keywords."""
+    settings: dict[str, Any] = {
+        "t_end": cfg.run.t_end,
+        "rtol": cfg.solver.rtol,
+        "atol": cfg.solver.atol,
+        "max_step": cfg.solver.max_step,
+        "planar": cfg.solver.planar,
+    }
+    if cfg.run.frame_interval is not None:
+        settings["frame_interval"] = cfg.run.frame_interval
+    else:
+        settings["n_frames"] = cfg.run.frame_count
+    return settings
+
+
+@dataclasses.dataclass
+class SweepSpec:
+    """A sweep: the base case file (base Case plus run and solver settings) and the grid."""
+
+    base: CaseFile
+    grid: Mapping[str, Any] | Sequence[Mapping[str, Any]]
+    name: str = ""
+
+    def runs(self) -> tuple[dict[str, list[Any]] | None, list[RunSpec]]:
+        """``(axes, runs)``: every point validated (``ValueError`` naming the point and key)."""
+        from .config import ConfigError, config_from_objects
+
+        axes, points = expand_grid(self.grid)
+        base_case = self.base.to_case()
+        cfg = self.base
+        settings = _settings(cfg)
+        specs: list[RunSpec] = []
+        name = self.name or cfg.meta.name
+        for i, point in enumerate(points):
+            try:
+                case = base_case.replace(**point)
+                config = config_from_objects(
+                    case,
+                    name=name,
+                    description=", ".join(f"{k} = {v}" for k, v in point.items()),
+                    **settings,
+                )
+            except (ValueError, ConfigError) as exc:
+                raise ValueError(f"grid point {i} {point}: {exc}") from None
+            specs.append(RunSpec(run_id(config), point, case, config))
+        if axes is not None:
+            # the axis values as the Case normalised them (50 -> 50.0), for the xarray coords
+            n = len(specs)
+            stride = n
+            for key, values in axes.items():
+                stride //= len(values)
+                axes[key] = [getattr(specs[j * stride].case, key) for j in range(len(values))]
+        return axes, specs
+
+
+def base_config(
+    base: Case | CaseFile,
+    t_end: float | None,
+    n_frames: int | None,
+    frame_interval: float | None,
+    rtol: float | None,
+    atol: float | None,
+    max_step: float | None,
+    planar: bool | None,
+    name: str,
+) -> CaseFile:
+    from .config import CaseFile, config_from_objects
+
+    if isinstance(base, CaseFile):
+        if base.is_scene:
+            raise ValueError("base: a sweep varies a Case, not a scene")
+        run = base.run
+        solver = base.solver
+        t = run.t_end if t_end is None else t_end
+        if n_frames is None and frame_interval is None:
+            n_frames, frame_interval = run.n_frames, run.frame_interval
+            if n_frames is None and frame_interval is None:
+                n_frames = run.frame_count
+        return config_from_objects(
+            base.to_case(),
+            t_end=t,
+            n_frames=n_frames,
+            frame_interval=frame_interval,
+            rtol=solver.rtol if rtol is None else rtol,
+            atol=solver.atol if atol is None else atol,
+            max_step=solver.max_step if max_step is None else max_step,
+            planar=solver.planar if planar is None else planar,
+            name=name or base.meta.name,
+            description=base.meta.description,
+        )
+    if not isinstance(base, Case):
+        raise TypeError(f"base: expected a Case or a CaseFile, got {type(base).__name__}")
+    if t_end is None:
+        raise ValueError("t_end: required (final time of every run, in T)")
+    return config_from_objects(
+        base,
+        t_end=t_end,
+        n_frames=n_frames,
+        frame_interval=frame_interval,
+        rtol=rtol,
+        atol=atol,
+        max_step=math.inf if max_step is None else max_step,
+        planar=planar,
+        name=name,
+    )
+
+
+def load_sweep_toml(path: str | Path) -> SweepSpec:
+    """Read a sweep file: a case file plus ``[grid]`` or ``[[points]]`` (docs/sweeps.md).
+
+    Raises :class:`~fiberrs.config.ConfigError` for a bad file (the case tables are checked as
+    for ``fiberrs validate``) and ``ValueError`` naming the key for a bad grid.
+    """
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    from .config import ConfigError, case_file_from_dict
+
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", str(p)) from None
+    grid = data.pop("grid", None)
+    points = data.pop("points", None)
+    if (grid is None) == (points is None):
+        raise ConfigError("give exactly one of a [grid] table or [[points]] entries", str(p))
+
+    base = case_file_from_dict(data, str(p))
+    if base.is_scene:
+        raise ConfigError("fiber: a sweep file describes a Case, not a scene", str(p))
+    spec = SweepSpec(base=base, grid=grid if grid is not None else points, name=base.meta.name)
+    try:
+        spec.runs()
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(str(exc), str(p)) from None
+    return spec
+
+
+def _check_labels(labels: Sequence[str] | None, n: int) -> list[str] | None:
+    """``labels`` as strings (``ValueError`` unless ``n`` distinct non-empty names)."""
+    if labels is None:
+        return None
+    out = [str(x) for x in labels]
+    if len(out) != n or len(set(out)) != len(out) or "" in out:
+        raise ValueError(f"labels: must be {n} distinct non-empty names, one per case, got {out!r}")
+    return out
+
+
+def _case_config(obj: Any, t_end: float | None, name: str, label: str, **settings: Any) -> CaseFile:
+    """The case file of one entry of :func:`case_runs` (a CaseFile as it is)."""
+    from .config import CaseFile, config_from_objects
+
+    if isinstance(obj, CaseFile):
+        return obj
+    if not isinstance(obj, (Case, Scene)):
+        raise TypeError(f"expected a Case, Scene or CaseFile, got {type(obj).__name__}")
+    if t_end is None:
+        raise ValueError("t_end: required (final time of every run, in T)")
+    return config_from_objects(obj, t_end=t_end, name=name, description=label, **settings)
+
+
+def case_runs(
+    cases: Sequence[Case | Scene | CaseFile],
+    *,
+    labels: Sequence[str] | None = None,
+    t_end: float | None = None,
+    name: str = "",
+    **settings: Any,
+) -> list[RunSpec]:
+    """The :class:`RunSpec` of each of ``cases`` (:func:`fiberrs.sweep.run_cases`; ``settings``
+    are the frame and solver keywords of :func:`~fiberrs.config.config_from_objects`).
+    ``ValueError`` naming the case for an invalid one."""
+    from .config import CaseFile, ConfigError
+
+    if isinstance(cases, (Case, Scene, CaseFile)) or not isinstance(cases, Sequence):
+        raise TypeError("cases: expected a list of Case, Scene or CaseFile objects")
+    if not cases:
+        raise ValueError("cases: the list is empty")
+    names = _check_labels(labels, len(cases))
+    settings = {k: v for k, v in settings.items() if v is not None}
+    settings.setdefault("max_step", math.inf)
+    if "frame_interval" not in settings:
+        settings.setdefault("n_frames", 201)
+    specs: list[RunSpec] = []
+    for i, obj in enumerate(cases):
+        label = names[i] if names is not None else ""
+        try:
+            cfg = _case_config(obj, t_end, name, label, **settings)
+            case = None if cfg.is_scene else cfg.to_case()
+        except (ValueError, ConfigError) as exc:
+            where = f"cases[{i}]" + (f" ({label})" if label else "")
+            raise ValueError(f"{where}: {exc}") from None
+        specs.append(RunSpec(run_id(cfg), {}, case, cfg, label))
+    columns = [case_columns(r) for r in specs]
+    keys = ["label"] if names is not None else _varying_columns(columns)
+    return [
+        dataclasses.replace(r, point={k: c[k] for k in keys})
+        for r, c in zip(specs, columns, strict=True)
+    ]
+
+
+def _varying_columns(columns: list[dict[str, Any]]) -> list[str]:
+    """The keys whose values are not the same in every one of ``columns``."""
+    keys = list(dict.fromkeys(k for c in columns for k in c))
+    return [k for k in keys if len({json.dumps(c.get(k), default=str) for c in columns}) > 1]
+
+
+def case_columns(r: RunSpec) -> dict[str, Any]:
+    """The input columns of a run of :func:`fiberrs.sweep.run_cases`: :meth:`RunSpec.columns`
+    and the run settings ``t_end`` (T), ``rtol`` and ``atol`` (L), which may differ from case to
+    case."""
+    cfg = r.config
+    return {**r.columns(), "t_end": cfg.run.t_end, "rtol": cfg.solver.rtol, "atol": cfg.solver.atol}
