@@ -9,8 +9,8 @@ for a wrong shape, a non-finite entry or an out-of-range value (:class:`InvalidA
 Defaults written ``= ...`` are those of the Rust core, returned by :func:`defaults`.
 """
 
-from collections.abc import Sequence
-from typing import NoReturn, TypedDict, final
+from collections.abc import Mapping, Sequence
+from typing import Any, NoReturn, TypedDict, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,6 +24,7 @@ __all__ = [
     "LuFactor",
     "lu_factor",
     "mirror_symmetric",
+    "flow_mirror_symmetric",
     "defaults",
     "FiberrsError",
     "InvalidArgumentError",
@@ -69,6 +70,13 @@ class _Defaults(TypedDict):
 def mirror_symmetric(positions: ArrayLike, radii: ArrayLike) -> bool:
     """Whether the beads are mirror-symmetric about ``z = 0`` (each has an image of the same
     radius within ``1e-9`` of its radius), so that the planar state is exact (SPEC §4.2)."""
+
+def flow_mirror_symmetric(flow: Mapping[str, Any]) -> bool:
+    """Whether a flow dict (the ``flow=`` of :class:`System`) is symmetric under ``z -> -z``,
+    within ``1e-12`` of its scale: a uniform flow with ``U_z = 0``; a linear flow with
+    ``G_xz = G_zx = G_yz = G_zy = 0`` and ``u_z = 0`` at ``z = 0``; a Poiseuille flow with
+    ``direction`` and ``across`` in the xy plane. ``False`` for a ``given`` flow (known only at
+    the obstacle beads). The condition of the exact planar reduction (SPEC §4.2)."""
 
 class _BuildInfo(TypedDict):
     """Provenance recorded when the extension was compiled (build.rs)."""
@@ -122,7 +130,29 @@ def lu_factor(a: ArrayLike) -> LuFactor:
 class System:
     """A scene for the integrator: fibers, a fixed obstacle (``M_OO`` Cholesky-factorized once),
     the repulsion law. State ``y``: fiber bead coordinates, ``(x, y)`` per bead when ``planar``
-    (exact for obstacles mirror-symmetric about ``z = 0``), else ``(x, y, z)``."""
+    (exact for obstacles mirror-symmetric about ``z = 0``), else ``(x, y, z)``.
+
+    ``flow``: a steady ambient flow (SPEC §11.1), ``None`` for a quiescent fluid, or a dict
+    (velocities in length / time):
+
+    * ``{"kind": "uniform", "velocity": [3]}``;
+    * ``{"kind": "linear", "velocity": [3], "gradient": [[3], [3], [3]], "origin": [3]}``:
+      ``u = velocity + G (r - origin)``, ``G[a][b] = du_a/dr_b``, traceless
+      (``|tr G| <= 1e-12 max |G_ab|``);
+    * ``{"kind": "poiseuille", "max_velocity", "direction": [3], "across": [3], "center",
+      "half_width"}``: ``u = max_velocity (1 - s^2/h^2) direction``, ``s = r . across - center``
+      (unbounded; ``direction`` and ``across`` nonzero, orthogonal, normalised here; ``h > 0``);
+    * ``{"kind": "given", "obstacle_velocity": (N_O, 3)}``: a flow evaluated by the caller; the
+      core uses it at the obstacle beads only (``lambda_inf``), and ``rhs``, ``jacobian``,
+      ``velocities`` and ``flow_at`` then include ``M_FO lambda_inf`` and its derivative but not
+      ``u`` (nor its gradient) at the fiber beads or probes: the caller adds those.
+
+    Each bead moves with the Faxén velocity ``u~ = u + (a^2/6) lap u`` (obstacle beads with their
+    own radius); ``lambda_inf = -M_OO^-1 u~(R_O)`` is solved once here, and
+    ``U_F = u~(R_F) + M_FO lambda_inf + M_eff F'``. A planar system needs a flow that
+    :func:`flow_mirror_symmetric` accepts (else ``InvalidArgumentError`` naming ``flow``). Bad
+    entries raise ``InvalidArgumentError`` naming ``flow.<key>``. ``energy`` ignores the flow
+    (the flow does work on the fiber: ``Phi`` may then increase)."""
 
     def __new__(
         cls,
@@ -142,15 +172,26 @@ class System:
         min_index_gap: int = ...,
         planar: bool = ...,
         mobility_reuse_distance: float = ...,
+        flow: Mapping[str, Any] | None = None,
     ) -> System: ...
     def rhs(self, t: float, y: ArrayLike) -> _FloatArray:
-        """``dy/dt = M_eff F'`` (the signature of scipy's ``solve_ivp``)."""
+        """``dy/dt = M_eff F'``, with a flow ``u~(R_F) + M_FO lambda_inf + M_eff F'`` (the
+        signature of scipy's ``solve_ivp``)."""
     def jacobian(self, t: float, y: ArrayLike) -> _FloatArray:
-        """``≈ M_eff K`` ``(n_dof, n_dof)`` with the analytic force Jacobian ``K`` (SPEC §4.4)."""
+        """``≈ M_eff K`` ``(n_dof, n_dof)`` with the analytic force Jacobian ``K`` (SPEC §4.4);
+        with a flow plus the exact blocks ``grad u~(r_i) + d/dr_i [sum_o M(r_i, r_o)
+        lambda_inf_o]`` on the diagonal (SPEC §11.1)."""
     def velocities(self, positions: ArrayLike) -> _FloatArray:
-        """Constrained fiber velocities ``(N_F, 3)``."""
+        """Constrained fiber velocities ``(N_F, 3)`` (with the flow, as :meth:`rhs`)."""
+    def flow_at(self, points: ArrayLike, positions: ArrayLike | None = None) -> _FloatArray:
+        """Fluid velocity ``(M, 3)`` at point probes ``(M, 3)`` (radius 0 in the RPY blocks):
+        ``u(p) + sum_o M(p, r_o; 0, a_o) lambda_inf_o`` (``u`` omitted for a ``given`` flow;
+        zero without a flow). With ``positions`` (a fiber configuration ``(N_F, 3)``) also the
+        fiber's disturbance ``sum_F M(p, r_F; 0, a_F) F'_F + sum_o M(p, r_o; 0, a_o)
+        (F'_O + lambda_F)_o``, ``F'_O + lambda_F = -M_OO^-1 M_OF F'_F`` (SPEC §4.1). In
+        parallel, without the GIL."""
     def mobility_product(self, positions: ArrayLike, forces: ArrayLike) -> _FloatArray:
-        """``M_eff F`` ``(N_F, 3)`` for arbitrary fiber forces."""
+        """``M_eff F`` ``(N_F, 3)`` for arbitrary fiber forces (no flow term)."""
     def effective_mobility(self, positions: ArrayLike) -> _FloatArray:
         """Dense ``M_eff = M_FF - M_FO M_OO^-1 M_OF`` over the state components."""
     def force_jacobian(self, positions: ArrayLike) -> _FloatArray:
@@ -189,6 +230,11 @@ class System:
     def obstacle_positions(self) -> _FloatArray: ...
     @property
     def obstacle_radii(self) -> _FloatArray: ...
+    @property
+    def lambda_inf(self) -> _FloatArray:
+        """``lambda_inf = -M_OO^-1 u~(R_O)`` ``(N_O, 3)``: the forces the obstacle beads exert on
+        the fluid to hold still in the flow (zeros without a flow; ``(0, 3)`` without an
+        obstacle)."""
     @property
     def breach_ratio(self) -> float:
         """``r/(a_i + a_j)`` at the maximum of the contact law, ``R_c/(3 sigma)``."""
