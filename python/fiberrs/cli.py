@@ -495,17 +495,14 @@ def sweep(
 
     if workers is not None and scheduler is not None:
         raise click.UsageError("--workers and --scheduler are mutually exclusive")
-    try:
-        res = sweep_from_toml(
-            sweepfile,
-            store,
-            executor=scheduler,
-            workers=workers,
-            rerun_failed=rerun_failed,
-            progress=progress,
-        )
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
+    res = sweep_from_toml(
+        sweepfile,
+        store,
+        executor=scheduler,
+        workers=workers,
+        rerun_failed=rerun_failed,
+        progress=progress,
+    )
     counts = res.counts
     done = ", ".join(f"{counts[k]} {k}" for k in sorted(counts))
     click.echo(

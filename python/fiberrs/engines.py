@@ -4,8 +4,8 @@ process pool, any ``concurrent.futures.Executor``, or this process ("serial").
 
 :func:`open_engine` turns the ``executor`` argument of :func:`fiberrs.sweep` into an
 :class:`Engine`; docs/sweeps.md ("Engines") explains the choice and the measurements behind the
-default. This module knows nothing of the store or of :mod:`fiberrs.sweep`: an engine runs any
-picklable function.
+default. This module knows nothing of the store or of :mod:`fiberrs.sweep` (it imports only
+:mod:`fiberrs.errors`): an engine runs any picklable function.
 """
 
 from __future__ import annotations
@@ -282,10 +282,16 @@ def _named_engine(executor: str, workers: int) -> Engine:
         return _futures_engine(_process_pool(workers), owned=True)
     from distributed import Client
 
-    if "://" not in executor and Path(executor).is_file():
-        client = Client(scheduler_file=executor)
-    else:
-        client = Client(executor)
+    from .errors import ConfigError, record
+
+    try:
+        if "://" not in executor and Path(executor).is_file():
+            client = Client(scheduler_file=executor)
+        else:
+            client = Client(executor)
+    except ValueError as exc:  # distributed's error for an address or file it cannot read
+        rule = f"must be a dask scheduler address (tcp://host:port) or scheduler file ({exc})"
+        raise ConfigError(record("executor", rule, executor)) from None
     return _dask_engine(client, [client])
 
 
@@ -293,10 +299,14 @@ def open_engine(executor: Any, workers: int | None) -> Engine:
     """The :class:`Engine` for ``executor``: ``None`` (a :func:`local_cluster` of ``workers``
     processes, default one per core; a process pool without dask.distributed), a string
     (``"serial"``, ``"processes"``, a scheduler address or scheduler file), a
-    ``distributed.Client`` or a ``concurrent.futures.Executor`` (both left open)."""
+    ``distributed.Client`` or a ``concurrent.futures.Executor`` (both left open).
+    :class:`~fiberrs.errors.ConfigError` (a ``ValueError``) for a bad ``workers`` or scheduler
+    address."""
+    from .errors import ConfigError, record
+
     n = int(workers) if workers is not None else (os.cpu_count() or 1)
     if n < 1:
-        raise ValueError(f"workers: must be >= 1, got {workers!r}")
+        raise ConfigError(record("workers", "must be >= 1", workers))
     if executor is None:
         try:
             cluster, client = local_cluster(n)

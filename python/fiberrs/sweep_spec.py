@@ -13,7 +13,6 @@ import hashlib
 import itertools
 import json
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -251,20 +250,19 @@ def base_config(
 def load_sweep_toml(path: str | Path) -> SweepSpec:
     """Read a sweep file: a case file plus ``[grid]`` or ``[[points]]`` (docs/sweeps.md).
 
-    Raises :class:`~fiberrs.config.ConfigError` for a bad file (the case tables are checked as
-    for ``fiberrs validate``) and ``ValueError`` naming the key for a bad grid.
+    Raises :class:`~fiberrs.errors.ConfigError` for a bad file: not UTF-8 or not TOML, a bad
+    case table (checked as for ``fiberrs validate``), or a bad grid or point (naming the point
+    and the key); ``OSError`` if it cannot be read.
     """
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover - Python 3.10
-        import tomli as tomllib
     from .config import ConfigError, case_file_from_dict
+    from .toml_writer import parse_toml
 
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", str(p)) from None
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"cannot read the sweep file: {exc}", str(p)) from None
+    data = parse_toml(text, str(p))
     grid = data.pop("grid", None)
     points = data.pop("points", None)
     if (grid is None) == (points is None):

@@ -155,6 +155,61 @@ def test_sweep_toml(tmp_path: Path) -> None:
     assert axes is None and [r.case.K for r in runs] == [0.0, 0.2]
 
 
+_INJECTED_BUG = """
+import sys
+import fiberrs.run_store
+from fiberrs.cli import main
+
+def broken(*args, **kwargs):
+    raise ValueError("injected bug")
+
+fiberrs.run_store.pending_runs = broken
+main(sys.argv[1:])
+"""
+
+
+def _cli(*args: str | Path, code: str | None = None) -> subprocess.CompletedProcess[str]:
+    """``fiberrs ARGS`` in a subprocess (or ``python -c code ARGS``)."""
+    head = ["-c", code] if code is not None else ["-m", "fiberrs"]
+    return subprocess.run(
+        [sys.executable, *head, *map(str, args)], capture_output=True, text=True, timeout=120
+    )
+
+
+def _one_error_line(proc: subprocess.CompletedProcess[str], *words: str) -> None:
+    """Input error: exit status 2, no traceback, one ``error:`` line holding ``words``."""
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and all(w in lines[0] for w in words), proc.stderr
+
+
+def test_cli_sweep_input_errors_are_one_line_bugs_show_a_traceback(tmp_path: Path) -> None:
+    """`fiberrs sweep` follows the rest of the CLI: bad input (a grid value out of range, a file
+    that is not UTF-8, a scheduler address dask cannot parse, a missing file) is one ``error:``
+    line with exit status 2; a ValueError raised inside the sweep machinery is a bug: Python's
+    traceback, exit status 1, not ``error: ...``."""
+    text = (ROOT / "examples" / "sweep_small.toml").read_text()
+    store = tmp_path / "store"
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("Be = [20.0, 50.0]", "Be = [20.0, -5.0]"))
+    _one_error_line(
+        _cli("sweep", bad, "--store", store), "grid point 5", "Be: must be > 0, got -5.0"
+    )
+    bad.write_bytes(b"\xff\xfe[fiber]\n")
+    _one_error_line(_cli("sweep", bad, "--store", store), "cannot read the sweep file")
+    _one_error_line(_cli("sweep", tmp_path / "none.toml", "--store", store), "none.toml")
+    good = tmp_path / "good.toml"
+    good.write_text(text)
+    proc = _cli("sweep", good, "--store", store, "--scheduler", "nonsense", "--no-progress")
+    _one_error_line(proc, "executor: must be a dask scheduler address", '"nonsense"')
+    bug = _cli("sweep", good, "--store", store, "--no-progress", code=_INJECTED_BUG)
+    assert bug.returncode == 1, bug.stderr
+    assert "Traceback (most recent call last)" in bug.stderr
+    assert bug.stderr.rstrip().endswith("ValueError: injected bug")
+    assert "error: injected bug" not in bug.stderr
+
+
 def test_import_fiberrs_stays_light() -> None:
     code = (
         "import sys, fiberrs; assert callable(fiberrs.sweep), fiberrs.sweep; "
