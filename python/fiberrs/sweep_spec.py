@@ -206,29 +206,26 @@ def base_config(
     planar: bool | None,
     name: str,
 ) -> CaseFile:
+    """The base case file of :func:`fiberrs.sweep.sweep`: a case-mode ``base`` CaseFile with
+    its run and solver settings where these are ``None`` (its frames unless ``n_frames`` or
+    ``frame_interval`` is given), or a Case with these settings (``t_end``, in T, required)."""
     from .config import CaseFile, config_from_objects
 
     if isinstance(base, CaseFile):
         if base.is_scene:
             raise ValueError("base: a sweep varies a Case, not a scene")
-        run = base.run
-        solver = base.solver
-        t = run.t_end if t_end is None else t_end
-        if n_frames is None and frame_interval is None:
-            n_frames, frame_interval = run.n_frames, run.frame_interval
-            if n_frames is None and frame_interval is None:
-                n_frames = run.frame_count
+        settings = _settings(base)
+        if n_frames is not None or frame_interval is not None:
+            settings.pop("n_frames", None)
+            settings.pop("frame_interval", None)
+        given = {"t_end": t_end, "n_frames": n_frames, "frame_interval": frame_interval}
+        given.update(rtol=rtol, atol=atol, max_step=max_step, planar=planar)
+        settings.update({k: v for k, v in given.items() if v is not None})
         return config_from_objects(
             base.to_case(),
-            t_end=t,
-            n_frames=n_frames,
-            frame_interval=frame_interval,
-            rtol=solver.rtol if rtol is None else rtol,
-            atol=solver.atol if atol is None else atol,
-            max_step=solver.max_step if max_step is None else max_step,
-            planar=solver.planar if planar is None else planar,
             name=name or base.meta.name,
             description=base.meta.description,
+            **settings,
         )
     if not isinstance(base, Case):
         raise TypeError(f"base: expected a Case or a CaseFile, got {type(base).__name__}")
