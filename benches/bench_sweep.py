@@ -27,7 +27,7 @@ import time
 import fiberrs
 import numpy as np
 from fiberrs.simulation import equilibrium_shape
-from fiberrs.sweep import _local_cluster
+from fiberrs.engines import local_cluster
 
 K_VALUES = [-0.6, -0.3, 0.0, 0.3, 0.6]
 BE_VALUES = [10.0, 100.0, 200.0, 1000.0]
@@ -61,7 +61,7 @@ def main() -> None:
     t_eq = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    cluster, client = _local_cluster(args.workers)
+    cluster, client = local_cluster(args.workers)
     t_start = time.perf_counter() - t0
     store = args.store or tempfile.mkdtemp(prefix="fiberrs-bench-sweep-")
     try:

@@ -27,7 +27,6 @@ import numpy as np
 
 from . import run_store
 from .engines import check_not_bootstrapping, open_engine
-from .engines import local_cluster as _local_cluster  # noqa: F401 - benches/bench_sweep.py
 from .plotting import plot_phase_diagram, plot_trapping_map  # re-exported (they moved there)
 from .sweep_spec import (
     RunSpec,
