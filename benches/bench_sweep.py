@@ -26,8 +26,8 @@ import time
 
 import fiberrs
 import numpy as np
-from fiberrs.simulation import equilibrium_shape
 from fiberrs.engines import local_cluster
+from fiberrs.simulation import equilibrium_shape
 
 K_VALUES = [-0.6, -0.3, 0.0, 0.3, 0.6]
 BE_VALUES = [10.0, 100.0, 200.0, 1000.0]
