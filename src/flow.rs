@@ -309,19 +309,60 @@ pub fn mobility_derivative_applied(
     viscosity: f64,
     lambda: &Vector3<f64>,
 ) -> Matrix3<f64> {
-    let r = d.norm();
-    if r == 0.0 {
-        return Matrix3::zeros();
+    let mut out = [[0.0; 3]; 3];
+    add_mobility_derivative(
+        [d[0], d[1], d[2]],
+        ai,
+        aj,
+        viscosity,
+        [lambda[0], lambda[1], lambda[2]],
+        &mut out,
+    );
+    Matrix3::from_fn(|a, b| out[a][b])
+}
+
+/// Adds [`mobility_derivative_applied`] to `out` (`out[α][β]`), in the expanded form
+/// `(f' λ_α + (g' − 2g/r)(r̂·λ) r̂_α) r̂_β + (g/r) r̂_α λ_β + (g/r)(r̂·λ) δ_αβ`.
+#[inline]
+pub fn add_mobility_derivative(
+    d: [f64; 3],
+    ai: f64,
+    aj: f64,
+    viscosity: f64,
+    lambda: [f64; 3],
+    out: &mut [[f64; 3]; 3],
+) {
+    let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    if r2 == 0.0 {
+        return;
     }
-    let e = d / r;
-    let el = e.dot(lambda);
-    let (_, g) = rpy_coefficients(r, ai, aj, viscosity);
-    let (fp, gp) = rpy_coefficient_derivatives(r, ai, aj, viscosity);
-    let gr = g / r;
-    // f' λ r̂ᵀ + g' (r̂·λ) r̂ r̂ᵀ + (g/r) [(r̂·λ)(I − r̂ r̂ᵀ) + r̂ (λ − (r̂·λ) r̂)ᵀ]
-    let t = lambda - e * el;
-    lambda * e.transpose() * fp
-        + e * e.transpose() * (gp * el)
-        + (Matrix3::identity() - e * e.transpose()) * (gr * el)
-        + e * t.transpose() * gr
+    let s = ai + aj;
+    let inv = 1.0 / r2.sqrt();
+    let (g, fp, gp) = if r2 > s * s {
+        // Regime I inline (the common case): c = 1/(8πη r), q = (a_i² + a_j²)/r².
+        let c = inv * (1.0 / (8.0 * std::f64::consts::PI * viscosity));
+        let q = (ai * ai + aj * aj) * inv * inv;
+        (
+            c * (1.0 - q),
+            -c * inv * (1.0 + q),
+            -c * inv * (1.0 - 3.0 * q),
+        )
+    } else {
+        let r = r2.sqrt();
+        let (_, g) = rpy_coefficients(r, ai, aj, viscosity);
+        let (fp, gp) = rpy_coefficient_derivatives(r, ai, aj, viscosity);
+        (g, fp, gp)
+    };
+    let e = [d[0] * inv, d[1] * inv, d[2] * inv];
+    let el = e[0] * lambda[0] + e[1] * lambda[1] + e[2] * lambda[2];
+    let gr = g * inv;
+    let ee = (gp - 2.0 * gr) * el;
+    for a in 0..3 {
+        let v = fp * lambda[a] + ee * e[a];
+        let w = gr * e[a];
+        for b in 0..3 {
+            out[a][b] += v * e[b] + w * lambda[b];
+        }
+        out[a][a] += gr * el;
+    }
 }

@@ -19,8 +19,11 @@ use crate::elastic::{
     stretching_energy, BlockJacobian, FiberElasticity,
 };
 use crate::error::{check_finite, check_memory, check_positive_scalar, FiberError, Result};
-use crate::flow::{mobility_derivative_applied, FlowField};
+use crate::flow::{add_mobility_derivative, FlowField};
 use crate::rpy::{self, bead, rect_matvec_soa, sym_matvec_soa, BeadSoa};
+
+/// Fiber–obstacle pairs below which the flow's Jacobian blocks are summed on the calling thread.
+const FLOW_PARALLEL_PAIRS: usize = 50_000;
 
 /// One fiber of a scene.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -770,24 +773,27 @@ impl System {
         };
         let (opos, orad) = (self.obstacle.positions(), self.obstacle.radii());
         let lam = &self.lambda_inf;
-        Ok((0..self.n_fiber)
-            .into_par_iter()
-            .map(|i| {
-                let p = &positions[3 * i..3 * i + 3];
-                let ai = self.fiber_radii[i];
-                let mut blk = flow.gradient(p);
-                for (o, &ao) in orad.iter().enumerate() {
-                    let d = Vector3::new(
-                        p[0] - opos[3 * o],
-                        p[1] - opos[3 * o + 1],
-                        p[2] - opos[3 * o + 2],
-                    );
-                    let l = Vector3::new(lam[3 * o], lam[3 * o + 1], lam[3 * o + 2]);
-                    blk += mobility_derivative_applied(&d, ai, ao, self.viscosity, &l);
-                }
-                blk
-            })
-            .collect())
+        let block = |i: usize| {
+            let p = &positions[3 * i..3 * i + 3];
+            let ai = self.fiber_radii[i];
+            let mut b = [[0.0; 3]; 3];
+            for (o, &ao) in orad.iter().enumerate() {
+                let d = [
+                    p[0] - opos[3 * o],
+                    p[1] - opos[3 * o + 1],
+                    p[2] - opos[3 * o + 2],
+                ];
+                let l = [lam[3 * o], lam[3 * o + 1], lam[3 * o + 2]];
+                add_mobility_derivative(d, ai, ao, self.viscosity, l, &mut b);
+            }
+            flow.gradient(p) + Matrix3::from_fn(|a, c| b[a][c])
+        };
+        // Parallel only where the pair count pays for waking the pool.
+        Ok(if self.n_fiber * orad.len() < FLOW_PARALLEL_PAIRS {
+            (0..self.n_fiber).map(block).collect()
+        } else {
+            (0..self.n_fiber).into_par_iter().map(block).collect()
+        })
     }
 
     /// Fluid velocity at point probes (flat `3M`; radius 0 in the RPY blocks, SPEC §11.1):
