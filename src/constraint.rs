@@ -213,12 +213,13 @@ impl ObstacleConstraint {
         work: &mut Vec<f64>,
         scratch: &mut Vec<f64>,
     ) {
-        work.clear();
-        work.resize(3 * self.n(), 0.0);
         if self.n() == 0 || fiber.n == 0 {
+            work.clear();
+            work.resize(3 * self.n(), 0.0);
             return;
         }
-        // v_O = M_OF F_F
+        // v_O = M_OF F_F (overwrites every entry)
+        work.resize(3 * self.n(), 0.0);
         rect_matvec_soa(&self.soa, fiber, self.viscosity, false, work);
         // w = M_OO⁻¹ v_O: the (negated) obstacle force that keeps U_O = 0.
         self.solve_with(work, scratch);
