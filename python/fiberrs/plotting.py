@@ -31,7 +31,7 @@ from .analysis import (
     tilt_angle,
 )
 from .errors import ConfigError, record
-from .geometry import Obstacle
+from .geometry import Obstacle, points_in_polygon
 
 if TYPE_CHECKING:
     from matplotlib.artist import Artist
@@ -206,6 +206,15 @@ def plot_trajectory(
     return artists
 
 
+def _contours(res: ResultLike) -> list[NDArray[np.float64]]:
+    """The bead-centre contours of the result's obstacles (those that have one)."""
+    scene: Any = getattr(res, "case", None)
+    obstacles = scene.obstacles() if callable(getattr(scene, "obstacles", None)) else None
+    if obstacles is None:
+        obstacles = getattr(scene, "obstacles", ()) or ()
+    return [np.asarray(o.contour) for o in obstacles if o.has_contour]
+
+
 def plot_flow(
     res: ResultLike,
     ax: Axes | None = None,
@@ -233,8 +242,8 @@ def plot_flow(
         pts = np.vstack([pos.reshape(-1, 3)[:, :2], opos[:, :2]]) if opos.size else pos[..., :2]
         pts = pts.reshape(-1, 2)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
-        pad = 0.15 * float(np.max(hi - lo)) + 0.1
-        extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
+        mid, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) * 1.15 + 0.1
+        extent = (mid[0] - half, mid[0] + half, mid[1] - half, mid[1] + half)
     x0, x1, y0, y1 = (float(v) for v in extent)
     if not (x1 > x0 and y1 > y0):
         raise ConfigError(
@@ -258,6 +267,8 @@ def plot_flow(
     inside = np.zeros(gx.size, dtype=bool)
     for r, a in zip(opos, orad, strict=True):
         inside |= np.hypot(probes[:, 0] - r[0], probes[:, 1] - r[1]) < a
+    for contour in _contours(res):
+        inside |= points_in_polygon(probes[:, :2], contour)
     ux = np.ma.masked_array(u[:, 0], inside).reshape(gx.shape)
     uy = np.ma.masked_array(u[:, 1], inside).reshape(gx.shape)
     mag = np.hypot(ux, uy)
@@ -271,8 +282,9 @@ def plot_flow(
             (line,) = ax.plot(
                 xcm[:, 0],
                 xcm[:, 1],
-                color="tab:red" if c == FIBER_COLORS[0] else c,
-                linewidth=1.4,
+                color="k" if c == FIBER_COLORS[0] else c,
+                lw=1.2,
+                ls="--",
                 label=lab,
             )
             artists.append(line)
@@ -281,7 +293,7 @@ def plot_flow(
         artists.append(shape)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
-    ax.set_aspect("equal")
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x / L")
     ax.set_ylabel("y / L")
     return artists

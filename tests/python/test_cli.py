@@ -499,3 +499,21 @@ def test_schema_lists_every_key_with_unit_and_range(env: dict[str, str]) -> None
     assert "100.0" in be and "> 0" in be and "W L^3 / EI" in be
     schema = json.loads(fiberrs("schema", "--json", env=env).stdout)
     assert schema["$defs"]["FiberTable"]["properties"]["Be"]["range"] == "> 0"
+
+
+def test_plot_flow_draws_the_disturbed_flow(tmp_path: Path, env: dict[str, str]) -> None:
+    data = with_changes(FAST_CASE, fiber__Dy_over_L=1.0, run__t_end=1.0, run__n_frames=6)
+    data["flow"] = {"kind": "uniform", "velocity": [0.0, -0.5, 0.0]}
+    case = tmp_path / "flow.toml"
+    case.write_text(dumps(data))
+    assert fiberrs("run", case, env=env).returncode == 0
+    fig = tmp_path / "flow.png"
+    proc = fiberrs("plot", tmp_path / "flow.h5", "--kind", "flow", "-o", fig, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert fig.stat().st_size > 10_000
+    quiet = tmp_path / "quiet.toml"
+    quiet.write_text(dumps(with_changes(FAST_CASE, run__t_end=1.0, run__n_frames=3)))
+    assert fiberrs("run", quiet, env=env).returncode == 0
+    none = fiberrs("plot", tmp_path / "quiet.h5", "--kind", "flow", env=env)
+    assert none.returncode == 2 and "no flow to draw" in none.stderr
+    no_traceback(none)

@@ -182,3 +182,137 @@ def test_obstacle_from_beads() -> None:
     cf = config_from_objects(scene, t_end=1.0)
     back = parse_case_toml(cf.to_toml()).to_scene()
     np.testing.assert_array_equal(back.obstacle_radii, [0.1, 0.2])
+
+
+# ----------------------------------------------------------------------------------------------
+# Physics through Simulation (SPEC §11.1)
+# ----------------------------------------------------------------------------------------------
+
+
+def _far_fiber(n: int = 12, a: float = 0.05, y: float = 0.0, x: float = 0.0) -> fiberrs.Fiber:
+    return fiberrs.Fiber(fiberrs.case.straight_fiber(n, a) + [x, y, 0.0], a, 1.0, weight=1.0)
+
+
+def test_held_sphere_is_stokes_sphere() -> None:
+    """One obstacle bead of radius a held in a uniform flow U: lambda_inf = -6 pi eta a U and
+    the flow past it is Stokes' solution, exactly (RPY between a point probe and a sphere is
+    the Faxén-corrected Stokeslet, which is Stokes' solution for r >= a)."""
+    a, eta = 0.3, 1.7
+    u_inf = np.array([0.4, -1.0, 0.25])
+    sphere = fiberrs.Obstacle.from_beads([[0.0, 0.0, 0.0]], a)
+    scene = fiberrs.Scene(
+        [_far_fiber(y=40.0)], [sphere], viscosity=eta, flow=UniformFlow(tuple(u_inf))
+    )
+    sim = fiberrs.Simulation(scene)
+    np.testing.assert_allclose(sim.system.lambda_inf[0], -6 * np.pi * eta * a * u_inf, rtol=1e-12)
+    dirs = RNG.normal(size=(50, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    dist = a * (1.0 + 9.0 * RNG.random(50))
+    pts = dirs * dist[:, None]
+    rh = dirs
+    rdotu = rh @ u_inf
+    stokes = (
+        u_inf
+        - (3 * a / (4 * dist) + a**3 / (4 * dist**3))[:, None] * u_inf
+        - ((3 * a / (4 * dist) - 3 * a**3 / (4 * dist**3)) * rdotu)[:, None] * rh
+    )
+    np.testing.assert_allclose(sim.flow_at(pts), stokes, atol=1e-12 * np.linalg.norm(u_inf))
+
+
+def test_free_fiber_is_carried_by_uniform_flow() -> None:
+    """No obstacle, uniform U: every bead's velocity is the quiescent one plus U (exactly), the
+    trajectory is the quiescent one translated by U t and the shape is unchanged (to the BDF
+    tolerance: rtol 1e-8 on O(1) positions)."""
+    u = np.array([0.3, 0.5, 0.0])
+    base = {"n_beads": 16, "Be": 50.0, "with_obstacle": False, "initial_shape": "straight"}
+    still = fiberrs.Simulation(fiberrs.Case(**base), rtol=1e-8, atol=1e-10)
+    moving = fiberrs.Simulation(
+        fiberrs.Case(**base, flow=UniformFlow(tuple(u))), rtol=1e-8, atol=1e-10
+    )
+    jitter = RNG.normal(scale=1e-3, size=still.initial_positions.shape)
+    x = still.initial_positions + jitter * [1.0, 1.0, 0.0]
+    np.testing.assert_allclose(
+        moving.fiber_velocities(x), still.fiber_velocities(x) + u, rtol=0, atol=1e-12
+    )
+    r0 = still.run(2.0, n_frames=5)
+    r1 = moving.run(2.0, n_frames=5)
+    shifted = r0.positions + u * r0.times[:, None, None]
+    np.testing.assert_allclose(r1.positions, shifted, atol=1e-6)
+
+
+def test_free_fiber_in_solid_body_rotation() -> None:
+    """u = Omega x (r - r_0): velocities differ from the quiescent ones by exactly
+    Omega x (r_i - r_0) (3D, out-of-plane rotation axis included)."""
+    omega, origin = np.array([0.2, -0.1, 0.7]), np.array([0.3, -0.2, 0.1])
+    fib = _far_fiber(n=10)
+    pos = fib.positions + RNG.normal(scale=1e-3, size=fib.positions.shape)
+    fib = fiberrs.Fiber(pos, fib.radius, fib.bending_modulus)
+    still = fiberrs.Simulation(fiberrs.Scene([fib]), planar=False)
+    turning = fiberrs.Simulation(
+        fiberrs.Scene([fib], flow=rotation(tuple(omega), origin=tuple(origin))), planar=False
+    )
+    want = still.fiber_velocities(pos) + np.cross(omega, pos - origin)
+    np.testing.assert_allclose(turning.fiber_velocities(pos), want, rtol=0, atol=1e-12)
+
+
+def test_far_obstacle_disturbs_as_its_stokeslet() -> None:
+    """A force-free (neutrally buoyant, straight) fiber 50 L from a held obstacle in a uniform
+    flow moves with U plus the obstacle's disturbance, whose size is bounded by its Stokeslet:
+    |u_d| <= |sum_o lambda_o| / (4 pi eta d) (1 + 2 R / d) with R the obstacle's radius about
+    its centre (the Oseen tensor's largest eigenvalue is 2 / (8 pi eta d), and the nearest
+    bead is at d - R at worst)."""
+    u = np.array([0.0, -1.0, 0.0])
+    case = fiberrs.Case(
+        n_beads=32,
+        Be=100.0,
+        xi=1.0,
+        ds_over_C=0.02,
+        Dy_over_L=-50.0,
+        initial_shape="straight",
+        weight=0.0,
+        flow=UniformFlow(tuple(u)),
+    )
+    sim = fiberrs.Simulation(case)
+    v = sim.fiber_velocities(sim.initial_positions)
+    lam = np.asarray(sim.system.lambda_inf)
+    opos = sim.obstacle_positions
+    d = float(np.min(np.linalg.norm(sim.initial_positions[:, None] - opos[None], axis=2)))
+    radius = float(np.max(np.linalg.norm(opos[:, :2], axis=1)))
+    bound = np.linalg.norm(lam.sum(axis=0)) / (4 * np.pi * d) * (1 + 2 * radius / d)
+    dev = np.linalg.norm(v - u, axis=1)
+    assert np.max(dev) <= bound
+    assert np.max(dev) > 0.1 * bound  # the disturbance is there, of the Stokeslet's size
+
+
+def test_callable_flow_matches_the_analytic_one() -> None:
+    """A CallableFlow returning a shear flow gives the analytic ShearFlow's velocities and
+    Jacobian (Faxén is zero for linear flows) with an obstacle present (lambda_inf from the
+    given obstacle velocities)."""
+    shear = ShearFlow(0.8, origin=0.3)
+    as_fn = CallableFlow(lambda r: (shear.velocity_at(r), shear.gradient_at(r)))
+    base = {**FAST, "weight": 0.0, "Dy_over_L": 1.5}
+    a = fiberrs.Simulation(fiberrs.Case(**base, flow=shear), planar=False)
+    b = fiberrs.Simulation(fiberrs.Case(**base, flow=as_fn))
+    x = a.initial_positions
+    np.testing.assert_allclose(b.fiber_velocities(x), a.fiber_velocities(x), atol=1e-12)
+    y = x.reshape(-1)
+    np.testing.assert_allclose(b.system.jacobian(0.0, y), a.system.jacobian(0.0, y), atol=1e-9)
+    np.testing.assert_allclose(b.flow_at(x + 0.3), a.flow_at(x + 0.3), atol=1e-12)
+    with pytest.raises(ConfigError, match="planar"):
+        fiberrs.Simulation(fiberrs.Case(**base, flow=as_fn), planar=True)
+
+
+def test_flow_run_through_a_case_file(tmp_path: object) -> None:
+    """A neutrally buoyant fiber carried down by a uniform flow onto the obstacle, from a case
+    file: it runs, meets the obstacle and moves on, and the run file keeps the flow."""
+    from fiberrs.runner import run_to_file
+
+    case = fiberrs.Case(**{**FAST, "Dx_over_L": 0.1}, weight=0.0, flow=UniformFlow((0, -0.5, 0)))
+    cf = config_from_objects(case, t_end=8.0, n_frames=41)
+    out = tmp_path / "flow.h5"  # type: ignore[operator]
+    res = run_to_file(cf, out, progress=False)
+    assert res.status == "completed"
+    assert fiberrs.analysis.first_contact_time(res) is not None
+    back = fiberrs.load(out)
+    assert isinstance(back.case.flow, UniformFlow)
+    np.testing.assert_allclose(back.positions, res.positions)
