@@ -908,6 +908,7 @@ def reference_rows() -> dict[str, list[tuple[str, str, str, str, str]]]:
         "scene": SceneTable,
         "fibers": SceneFiber,
         **{f"obstacles (type = {k!r})": v for k, v in OBSTACLE_KINDS.items()},
+        **{f"flow (kind = {k!r})": v for k, v in FLOW_TABLES.items()},
         "solver": SolverTable,
         "run": RunTable,
     }
@@ -918,7 +919,7 @@ def reference_rows() -> dict[str, list[tuple[str, str, str, str, str]]]:
         for key, info in model.model_fields.items():
             p = ps.get(key)
             kind = p.kind if p is not None else "str" if key != "format" else "int"
-            if key == "type":
+            if key in ("type", "kind"):
                 kind = "str"
             default = "required" if info.is_required() else repr(info.default)
             unit = p.unit if p is not None and p.unit not in ("", "1") else "-"
