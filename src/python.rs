@@ -370,6 +370,32 @@ impl PySystem {
     }
 }
 
+/// The `fiber_fiber_repulsion` argument of `System`, or its deprecated old name `fiber_fiber`
+/// (a `DeprecationWarning`); both at once is an error.
+fn fiber_fiber_repulsion_arg(
+    py: Python<'_>,
+    new: Option<bool>,
+    old: Option<bool>,
+) -> PyResult<bool> {
+    match (new, old) {
+        (Some(_), Some(_)) => Err(invalid(
+            "fiber_fiber",
+            "give fiber_fiber_repulsion (fiber_fiber is its old name), not both",
+        )),
+        (None, Some(v)) => {
+            let category = py.get_type::<pyo3::exceptions::PyDeprecationWarning>();
+            PyErr::warn(
+                py,
+                &category,
+                c"System(fiber_fiber=...) is deprecated; use fiber_fiber_repulsion=",
+                1,
+            )?;
+            Ok(v)
+        }
+        (v, None) => Ok(v.unwrap_or(ContactOptions::default().fiber_fiber)),
+    }
+}
+
 #[pymethods]
 impl PySystem {
     #[new]
@@ -380,11 +406,12 @@ impl PySystem {
         repulsion_strength = Repulsion::default().strength,
         cutoff_factor = Repulsion::default().cutoff_factor,
         fiber_obstacle = ContactOptions::default().fiber_obstacle,
-        fiber_fiber = ContactOptions::default().fiber_fiber,
+        fiber_fiber_repulsion = None,
         min_index_gap = ContactOptions::default().min_index_gap as i64,
         planar = SystemConfig::default().planar,
         mobility_reuse_distance = SystemConfig::default().mobility_reuse_distance,
-        flow = None
+        flow = None,
+        fiber_fiber = None
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -400,12 +427,14 @@ impl PySystem {
         repulsion_strength: f64,
         cutoff_factor: f64,
         fiber_obstacle: bool,
-        fiber_fiber: bool,
+        fiber_fiber_repulsion: Option<bool>,
         min_index_gap: i64,
         planar: bool,
         mobility_reuse_distance: f64,
         flow: Option<&Bound<'_, PyAny>>,
+        fiber_fiber: Option<bool>,
     ) -> PyResult<Self> {
+        let fiber_fiber = fiber_fiber_repulsion_arg(py, fiber_fiber_repulsion, fiber_fiber)?;
         let flow = match flow {
             Some(f) if !f.is_none() => Some(read_flow(f)?),
             _ => None,

@@ -168,11 +168,12 @@ class System:
         repulsion_strength: float = ...,
         cutoff_factor: float = ...,
         fiber_obstacle: bool = ...,
-        fiber_fiber: bool = ...,
+        fiber_fiber_repulsion: bool | None = None,
         min_index_gap: int = ...,
         planar: bool = ...,
         mobility_reuse_distance: float = ...,
         flow: Mapping[str, Any] | None = None,
+        fiber_fiber: bool | None = None,
     ) -> System: ...
     def rhs(self, t: float, y: ArrayLike) -> _FloatArray:
         """``dy/dt = M_eff F'``, with a flow ``u~(R_F) + M_FO lambda_inf + M_eff F'`` (the

@@ -171,7 +171,7 @@ def build_system(
         viscosity=scene.viscosity,
         repulsion_strength=scene.repulsion_strength,
         cutoff_factor=scene.cutoff_factor,
-        fiber_fiber=scene.fiber_fiber_repulsion,
+        fiber_fiber_repulsion=scene.fiber_fiber_repulsion,
         min_index_gap=scene.min_index_gap,
         planar=planar,
         mobility_reuse_distance=mobility_reuse * min(f.radius for f in fibers),

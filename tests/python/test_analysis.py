@@ -95,7 +95,7 @@ class FakeResult:
             obstacle_radii=self.obstacle_radii if obs.shape[0] else None,
             repulsion_strength=F_R,
             cutoff_factor=self.cutoff_factor,
-            fiber_fiber=False,
+            fiber_fiber_repulsion=False,
         )
 
     def forces(self, k: int) -> dict[str, np.ndarray]:

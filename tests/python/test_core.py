@@ -286,7 +286,7 @@ def test_defaults_are_plain_values_and_are_the_system_defaults() -> None:
         repulsion_strength=d["repulsion_strength"],
         cutoff_factor=d["cutoff_factor"],
         fiber_obstacle=d["fiber_obstacle"],
-        fiber_fiber=d["fiber_fiber_repulsion"],
+        fiber_fiber_repulsion=d["fiber_fiber_repulsion"],
         min_index_gap=d["min_index_gap"],
         planar=d["planar"],
         mobility_reuse_distance=d["mobility_reuse_distance"],
@@ -340,3 +340,20 @@ def test_mirror_symmetry_and_breach_ratio_come_from_the_core() -> None:
     s = _system(np.zeros((5, 3)), 0.05, ring, 0.03, planar=True)
     # the force law (q/Q)^4 r peaks at r = R_c / 3 (SPEC §3.1)
     assert s.breach_ratio == pytest.approx(_core.defaults()["cutoff_factor"] / 3, rel=1e-15)
+
+
+def test_fiber_fiber_is_a_deprecated_spelling() -> None:
+    base = {
+        "fiber_n_beads": [5],
+        "fiber_radius": [0.1],
+        "bending_modulus": [1.0],
+        "stretching_modulus": [400.0],
+        "bead_force": [[0.0, -0.2, 0.0]],
+    }
+    with pytest.warns(DeprecationWarning, match="fiber_fiber_repulsion"):
+        old = _core.System(**base, fiber_fiber=False)
+    new = _core.System(**base, fiber_fiber_repulsion=False)
+    y = np.column_stack([np.arange(5) * 0.2, np.zeros(5), np.zeros(5)]).reshape(-1)
+    np.testing.assert_array_equal(old.rhs(0.0, y), new.rhs(0.0, y))
+    with pytest.raises(ValueError, match="not both"):
+        _core.System(**base, fiber_fiber=False, fiber_fiber_repulsion=False)
