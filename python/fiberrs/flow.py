@@ -17,7 +17,9 @@ Flows (velocities in length / time: ``L / T`` for a :class:`~fiberrs.Case`, wher
   profile measured from ``center`` (an unbounded parabola: the ambient field only, no walls);
 * :class:`CallableFlow` a Python function returning the velocity and its gradient at points (an
   escape hatch: Python calls it at every right-hand side and Jacobian, and its Faxén correction
-  is not applied).
+  is not applied). Measured on the paper-like scene (N_F = 64, 100 obstacle beads, 3D): one rhs
+  costs 64 µs with a numpy shear as the callable, against 34 µs with :class:`ShearFlow`
+  evaluated in Rust and 33 µs without a flow.
 
 The analytic flows are evaluated by the Rust core from their :meth:`Flow.core` dict (what
 ``fiberrs._core.System(flow=...)`` reads); the ``*_at`` methods evaluate them in numpy for
