@@ -25,6 +25,10 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
         "fig7_friction.py",
         "fig8_sorting.py",
         "convergence.py",
+        "flow_depth.py",
+        "flow_streamlines.py",
+        "flow_map.py",
+        "jeffery.py",
     ],
 )
 def test_example_quick_mode_writes_its_figure_and_table(script: str, tmp_path: Path) -> None:
