@@ -9,8 +9,13 @@ largest sag) and turns as a rigid body.
 
 Jeffery: a spheroid of aspect ratio r_e turns as ``dphi/dt = -rate (sin^2 phi + B cos 2 phi)``
 with ``B = 1 / (r_e^2 + 1)``, period ``T = (2 pi / rate)(r_e + 1/r_e)``. B is fitted (least
-squares) to the measured ``dphi/dt`` (end-to-end vector, central differences) and r_e, T backed
-out; compared with the bead-chain aspect ratio r = L / (2a) = N_F and with Cox's slender-body
+squares) to the measured ``dphi/dt`` (end-to-end vector, central differences); that fit is
+limited by the finite-difference error of ``dphi/dt``. A sharper bound comes from the trajectory:
+once phi ~ 1 / (rate t) is small, a term B shifts phi from the B = 0 solution phi_thin
+(``cot phi = cot phi_0 + rate t``) by ``delta = -B rate t / 3`` (linearising
+``dphi/dt = -rate (phi^2 + B)`` about ``phi_thin``), so ``B_bound = 3 max|phi - phi_thin| /
+(rate t_end)`` and ``r_e >= 1 / sqrt(B_bound)``, an order-of-magnitude estimate. Both are
+compared with the bead-chain aspect ratio r = L / (2a) = N_F and with Cox's slender-body
 estimate r_e = 1.24 r / sqrt(ln r). A chain of point-force beads has no finite-thickness term:
 at phi = 0 every bead sits on the zero-velocity plane and the tensions of a straight chain only
 move beads along it, so B = 0 (r_e infinite, no flip) is what the model should give; the fit
@@ -40,14 +45,14 @@ def cox_aspect_ratio(r: float) -> float:
 
 
 def jeffery_angle(t: np.ndarray, r_e: float) -> np.ndarray:
-    """Jeffery's orbit from ``PHI0`` in ``ShearFlow(RATE)`` (clockwise):
-    ``tan phi = r_e tan(c0 - rate t / (r_e + 1/r_e))`` with ``tan c0 = tan(PHI0) / r_e``,
-    unwrapped."""
+    """Jeffery's orbit from ``PHI0`` in ``ShearFlow(RATE)`` (clockwise), the angle to the flow:
+    ``tan phi = tan(psi) / r_e`` with ``psi = psi_0 - rate t / (r_e + 1/r_e)``,
+    ``tan psi_0 = r_e tan(PHI0)`` (same quadrant), unwrapped. It solves
+    ``dphi/dt = -rate (r_e^2 sin^2 phi + cos^2 phi) / (r_e^2 + 1)``."""
     w = RATE / (r_e + 1.0 / r_e)
-    c0 = math.atan(math.tan(PHI0) / r_e)
-    c0 = c0 + math.pi if c0 < 0 else c0
-    arg = c0 - w * np.asarray(t)
-    return np.unwrap(2.0 * np.arctan2(r_e * np.sin(arg), np.cos(arg))) / 2.0
+    psi0 = math.atan2(r_e * math.sin(PHI0), math.cos(PHI0))
+    psi = psi0 - w * np.asarray(t)
+    return np.unwrap(np.arctan2(np.sin(psi), r_e * np.cos(psi)))
 
 
 def fiber_case(n_beads: int) -> Case:
@@ -102,21 +107,23 @@ def main() -> None:
         r_cox = cox_aspect_ratio(n)
         b_cox = 1.0 / (r_cox**2 + 1.0)
         dev_cox = float(np.max(np.abs(phi - jeffery_angle(t, r_cox))))
-        r_e = math.sqrt((1.0 - b_fit) / b_fit) if b_fit > 0 else math.inf
-        period = 2.0 * math.pi / RATE * (r_e + 1.0 / r_e) if b_fit > 0 else math.inf
+        dev_thin = float(np.max(np.abs(phi - thin)))
+        b_bound = 3.0 * dev_thin / (RATE * t_end)
+        r_min = 1.0 / math.sqrt(b_bound)
         rows.append(
             [
                 n,
                 case.elastoviscous_number,
                 b_fit,
                 resid,
-                r_e,
-                period,
+                b_bound,
+                r_min,
+                2.0 * math.pi / RATE * (r_min + 1.0 / r_min),
                 float(n),
                 r_cox,
                 b_cox,
                 2.0 * math.pi / RATE * (r_cox + 1.0 / r_cox),
-                float(np.max(np.abs(phi - thin))),
+                dev_thin,
                 dev_cox,
                 float(phi[-1]),
                 sag,
@@ -125,7 +132,7 @@ def main() -> None:
         )
         print(
             f"N_F = {n}: B = {b_fit:.3e} (rms resid {resid:.1e}; Cox B = {b_cox:.3e}), "
-            f"r_e = {r_e:.4g}, max|phi - thin rod| = {rows[-1][10]:.2e} "
+            f"B bound {b_bound:.1e} (r_e >~ {r_min:.3g}), max|phi - thin rod| = {dev_thin:.2e} "
             f"(- Jeffery(Cox) {dev_cox:.2e}), "
             f"sag {sag:.2e} L ({tm.seconds:.1f} s)"
         )
@@ -153,10 +160,11 @@ def main() -> None:
         [
             "N_F",
             "mu",
-            "B fit",
+            "B fit (finite differences)",
             "rms residual",
-            "r_e (from B)",
-            "T_Jeffery(r_e) * rate",
+            "B bound (trajectory)",
+            "r_e lower bound",
+            "T_Jeffery(r_e bound) * rate",
             "r = L/2a",
             "r_e Cox",
             "B Cox",
