@@ -8,10 +8,9 @@ flow ``u = -U e_y`` with ``U = V_perp``. Grid: K in {-0.6, -0.3, 0, 0.3, 0.6}, B
 offsets in [0, 0.5] (--quick: K in {-0.6, 0, 0.6}, Be in {10, 1000}, 3 offsets). t_end = 25 T:
 contact at t ~ 5 T, and the trapped/glided decision needs 5 T of stationary contact.
 
-The runs go one by one through `fiberrs.Simulation` and `fiberrs.analysis.summary` (the
-summary `fiberrs.sweep` stores), not through `fiberrs.sweep`: its result table cannot be written
-to Parquet while the case holds a flow object (the `flow` column; ArrowInvalid at
-`SweepResult.to_parquet`). The map and counts are the sweep module's own functions on that table.
+The runs go through `fiberrs.sweep` (a local dask cluster; the table carries the flow as its
+repr and its components, e.g. `flow_velocity_y`); the map and counts are the sweep module's
+`trapping_counts` and `plot_trapping_map`.
 
 Outputs: flow_map.png (trapping map, K against Be / mu), flow_map_counts.csv (trapping events per
 (K, Be) with mu), flow_map_runs.csv (one row per run), and, where the full Fig. 6 table exists,
@@ -22,16 +21,14 @@ flow_map_vs_fig6.csv (trapping probability with flow against gravity, per (K, Be
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import fiberrs
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from _common import HERE, Timer, output_dir, parse_args, write_table
-from fiberrs import analysis, catalog
-from fiberrs.errors import SimulationError
+from _common import HERE, Timer, output_dir, parse_args, sweep_store, write_table
+from fiberrs import catalog
 from fiberrs.sweep import plot_trapping_map, trapping_counts
 
 N_BEADS = 64
@@ -64,22 +61,9 @@ def main() -> None:
             "Be": [10.0, 100.0, 200.0, 1000.0],
             "Dx_over_L": list(np.round(np.linspace(0.0, 0.5, 11), 12)),
         }
-    rows = []
-    with Timer() as tm:
-        for K, Be, dx in itertools.product(grid["K"], grid["Be"], grid["Dx_over_L"]):
-            case = base.replace(K=K, Be=Be, Dx_over_L=dx)
-            try:
-                run = fiberrs.Simulation(case).run(T_END, n_frames=101)
-            except SimulationError as exc:
-                rows.append(
-                    {"K": K, "Be": Be, "Dx_over_L": dx, "status": "failed", "message": str(exc)}
-                )
-                continue
-            summ = analysis.summary(run, friction=False)
-            rows.append(
-                {"K": K, "Be": Be, "Dx_over_L": dx, "status": "completed", "message": "", **summ}
-            )
-    res = table = pd.DataFrame(rows)
+    with Timer() as tm, sweep_store(args, "flow_map") as store:
+        table = fiberrs.sweep(base, grid, store, t_end=T_END, n_frames=101).table
+    res = table
     print(f"{len(table)} runs in {tm.seconds:.1f} s")
     table.to_csv(out / "flow_map_runs.csv", index=False)
     counts = trapping_counts(res)

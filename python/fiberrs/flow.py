@@ -115,6 +115,25 @@ class Flow:
             out[f.name] = np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v
         return out
 
+    def columns(self) -> dict[str, Any]:
+        """The flow as scalar table columns (sweep tables): ``flow`` (its repr, also the label
+        of a grid axis of flows) and ``flow_<field>`` per field, vectors and matrices split by
+        component (``flow_velocity_y``, ``flow_gradient_xy``)."""
+        out: dict[str, Any] = {"flow": repr(self)}
+        for f in fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            arr = np.asarray(v)
+            if arr.ndim == 0:
+                out[f"flow_{f.name}"] = v
+            elif arr.ndim == 1:
+                for c, x in zip("xyz", arr, strict=False):
+                    out[f"flow_{f.name}_{c}"] = float(x)
+            else:
+                for i, row in zip("xyz", arr, strict=False):
+                    for j, x in zip("xyz", row, strict=False):
+                        out[f"flow_{f.name}_{i}{j}"] = float(x)
+        return out
+
     @property
     def speed(self) -> float:
         """Characteristic velocity ``U`` (length / time), for ``U / V_perp``."""

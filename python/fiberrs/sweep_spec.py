@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import params as P
 from .case import Case, Scene
 
 if TYPE_CHECKING:
@@ -44,6 +45,13 @@ def _plain(v: Any) -> Any:
     return v
 
 
+def _axis_value(v: Any) -> Any:
+    """A grid coordinate as the table shows it (a flow by its repr, like its column)."""
+    from .flow import Flow
+
+    return repr(v) if isinstance(v, Flow) else v
+
+
 def _values(key: str, values: Any) -> list[Any]:
     """A grid axis: a sequence, a 1-D array, a scalar, or ``{start, stop, num}`` (linspace)."""
     if isinstance(values, Mapping):
@@ -66,8 +74,8 @@ def _values(key: str, values: Any) -> list[Any]:
 def _check_key(key: str, where: str) -> None:
     from .config import CASE_KEYS
 
-    if key not in CASE_KEYS:
-        allowed = ", ".join(sorted(CASE_KEYS))
+    if key not in CASE_KEYS and key != "flow":
+        allowed = ", ".join(sorted([*CASE_KEYS, "flow"]))
         raise ValueError(f"{where}{key}: not a Case keyword (allowed: {allowed})")
 
 
@@ -135,7 +143,10 @@ class RunSpec:
             cfg = self.config
             params = {"n_fibers": len(cfg.fibers or []), "n_obstacles": len(cfg.obstacle_list())}
         for k, v in params.items():
-            out[k] = "array" if isinstance(v, (list, np.ndarray)) else v
+            if k == "flow":
+                out.update(v.columns() if v is not None else {"flow": None})
+            else:
+                out[k] = "array" if isinstance(v, (list, np.ndarray)) else v
         return out
 
 
@@ -184,14 +195,17 @@ class SweepSpec:
                 )
             except (ValueError, ConfigError) as exc:
                 raise ValueError(f"grid point {i} {point}: {exc}") from None
-            specs.append(RunSpec(run_id(config), point, case, config))
+            shown = {k: _axis_value(v) for k, v in point.items()}  # JSON-safe (a flow's repr)
+            specs.append(RunSpec(run_id(config), shown, case, config))
         if axes is not None:
             # the axis values as the Case normalised them (50 -> 50.0), for the xarray coords
             n = len(specs)
             stride = n
             for key, values in axes.items():
                 stride //= len(values)
-                axes[key] = [getattr(specs[j * stride].case, key) for j in range(len(values))]
+                axes[key] = [
+                    _axis_value(getattr(specs[j * stride].case, key)) for j in range(len(values))
+                ]
         return axes, specs
 
 
@@ -320,7 +334,7 @@ def case_runs(
     settings = {k: v for k, v in settings.items() if v is not None}
     settings.setdefault("max_step", math.inf)
     if "frame_interval" not in settings:
-        settings.setdefault("n_frames", 201)
+        settings.setdefault("n_frames", P.DEFAULT_N_FRAMES)
     specs: list[RunSpec] = []
     for i, obj in enumerate(cases):
         label = names[i] if names is not None else ""

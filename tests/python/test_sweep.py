@@ -556,3 +556,23 @@ def test_plot_helpers() -> None:
     # without ax: a figure of its own (Agg canvas, no pyplot), as every fiberrs.plotting function
     own = plot_trapping_map(df, x="K", y="Be", annotate=False)
     assert own["mesh"].axes.figure is not fig and not own["texts"]
+
+
+def test_sweep_over_flows(tmp_path: Path) -> None:
+    """A base case carried by a flow and a grid axis of flows: the table gets the flow's repr
+    and its components as columns, the store and the Parquet file round-trip, and each run
+    used its own flow (the faster flow moves the fiber further)."""
+    from fiberrs import UniformFlow
+
+    base = QUICK.replace(weight=0.0, flow=UniformFlow((0.0, -0.2, 0.0)))
+    flows = [UniformFlow((0.0, -0.2, 0.0)), UniformFlow((0.0, -0.4, 0.0))]
+    res = sweep(base, {"flow": flows}, tmp_path / "s", t_end=2.0, n_frames=5, executor="serial")
+    table = res.table
+    assert list(table["flow"]) == [repr(f) for f in flows]
+    assert list(table["flow_velocity_y"]) == [-0.2, -0.4]
+    assert set(table["status"]) == {"completed"}
+    runs = res.results()
+    drop = [float(r.positions[0, :, 1].mean() - r.positions[-1, :, 1].mean()) for r in runs]
+    assert drop[1] > 1.5 * drop[0] > 0
+    res.to_parquet(tmp_path / "t.parquet")
+    assert (tmp_path / "t.parquet").stat().st_size > 0
