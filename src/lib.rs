@@ -7,6 +7,7 @@
 //! * [`constraint`] — obstacle factorization and effective fiber mobility (SPEC §4);
 //! * [`flow`] — steady ambient flows past the obstacle (SPEC §11.1);
 //! * [`system`] — a scene: right-hand side, Jacobian, force breakdown;
+//! * [`wall`] — a plane no-slip wall: the Rotne–Prager–Blake mobility (SPEC §11.2);
 //! * [`linalg`] — the dense LU of the integrator's Newton iterations.
 //!
 //! The numerical core uses plain slices, nalgebra and faer; the Python bindings live in
@@ -22,6 +23,7 @@ pub mod flow;
 pub mod linalg;
 pub mod rpy;
 pub mod system;
+pub mod wall;
 
 #[cfg(feature = "python")]
 mod python;
