@@ -14,6 +14,7 @@ use crate::error::FiberError;
 use crate::flow::FlowField;
 use crate::linalg::DenseLu;
 use crate::system::{FiberSpec, System, SystemConfig};
+use crate::wall::{self, Wall};
 use crate::{rpy, system};
 
 create_exception!(
@@ -182,18 +183,55 @@ fn read_beads(
     Ok((p, r))
 }
 
-/// Dense RPY mobility matrix `(3N, 3N)` for beads at `positions (N, 3)` with `radii (N,)`.
+/// A wall from its dict `{"point": [3], "normal": [3]}`; errors name `wall.<key>`.
+fn read_wall(obj: &Bound<'_, PyAny>) -> PyResult<Wall> {
+    let dict = obj.cast::<PyDict>().map_err(|_| {
+        invalid(
+            "wall",
+            format!(
+                "must be None or a dict with keys 'point' and 'normal', got {}",
+                obj.get_type().name().map_or("?".into(), |n| n.to_string())
+            ),
+        )
+    })?;
+    for key in dict.keys() {
+        let key: String = key.str()?.extract()?;
+        if key != "point" && key != "normal" {
+            return Err(invalid(
+                format!("wall.{key}"),
+                "unknown key; allowed: point, normal",
+            ));
+        }
+    }
+    let vector = |key: &str| -> PyResult<[f64; 3]> {
+        let name = format!("wall.{key}");
+        let item = dict
+            .get_item(key)?
+            .ok_or_else(|| invalid(name.as_str(), "is required (a 3-vector)"))?;
+        let (v, _) = read_array(&item, &name, &[Some(3)])?;
+        Ok([v[0], v[1], v[2]])
+    };
+    Ok(Wall::new(vector("point")?, vector("normal")?)?)
+}
+
+/// Dense RPY mobility matrix `(3N, 3N)` for beads at `positions (N, 3)` with `radii (N,)`; with
+/// `wall` (a dict, see [`read_wall`]) the Rotne–Prager–Blake mobility above that wall.
 #[pyfunction]
-#[pyo3(signature = (positions, radii, viscosity = rpy::DEFAULT_VISCOSITY))]
+#[pyo3(signature = (positions, radii, viscosity = rpy::DEFAULT_VISCOSITY, wall = None))]
 fn rpy_matrix<'py>(
     py: Python<'py>,
     positions: &Bound<'py, PyAny>,
     radii: &Bound<'py, PyAny>,
     viscosity: f64,
+    wall: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (p, r) = read_beads(positions, radii, "positions", "radii")?;
+    let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
     let n = r.len();
-    let m = py.detach(|| rpy::rpy_matrix(&p, &r, viscosity))?;
+    let m = py.detach(|| match &wall {
+        None => rpy::rpy_matrix(&p, &r, viscosity),
+        Some(w) => wall::rpy_wall_matrix(&p, &r, viscosity, w),
+    })?;
     to_square(py, m, 3 * n)
 }
 

@@ -17,8 +17,10 @@
 //! effective heights `max(h_i, a_i)` (the bead moved along `n`), and the blocks are damped,
 //! `M = B M(h_eff) B` with `B_ii = min(1, h_i/a_i)`. `M(h_eff)` is an RPB matrix of beads no
 //! closer to the wall than their radius and `B` is positive, so `M` stays symmetric positive
-//! definite, and a bead's mobility vanishes as its centre reaches the wall. Bead centres on or
-//! below the wall (`h ≤ 0`) are refused.
+//! definite, and a bead's mobility vanishes as its centre reaches the wall. One exception, as in
+//! free space (SPEC §1): two beads of equal radius on the same wall normal, both closer to the
+//! wall than their radius, coincide after the lift, and `M` is then only semidefinite. Bead
+//! centres on or below the wall (`h ≤ 0`) are refused.
 
 use std::f64::consts::PI;
 

@@ -99,8 +99,23 @@ def rpy_coefficients(r: float, ai: float, aj: float, viscosity: float = ...) -> 
     """``(f, g)`` of the RPY block ``f I + g r̂r̂`` of two distinct beads at distance ``r``
     (SPEC §1.1, all three regimes)."""
 
-def rpy_matrix(positions: ArrayLike, radii: ArrayLike, viscosity: float = ...) -> _FloatArray:
-    """Dense RPY mobility ``(3N, 3N)`` for unequal radii (symmetric positive definite)."""
+def rpy_matrix(
+    positions: ArrayLike,
+    radii: ArrayLike,
+    viscosity: float = ...,
+    wall: Mapping[str, ArrayLike] | None = None,
+) -> _FloatArray:
+    """Dense RPY mobility ``(3N, 3N)`` for unequal radii (symmetric positive definite).
+
+    ``wall``: ``None`` (free space) or ``{"point": (3,), "normal": (3,)}``, a plane no-slip wall
+    with the fluid on the ``+normal`` side (the normal need not be unit; a zero or non-finite
+    one is refused naming ``wall.normal``). Then the matrix is the Rotne–Prager–Blake mobility
+    (SPEC §11.2): free RPY plus the Swan & Brady wall correction for unequal radii, with every
+    term at the effective heights ``max(h_i, a_i)`` and damped, ``M = B M(h_eff) B``,
+    ``B_ii = min(1, h_i / a_i)`` (``h_i`` a bead's height above the wall); it stays symmetric
+    positive definite, except that two equal beads on one wall normal, both below one radius,
+    coincide after the lift (then semidefinite, as free RPY is for coincident equal beads). A
+    bead centre on or below the wall is refused naming ``positions``."""
 
 def rpy_matvec(
     positions: ArrayLike, radii: ArrayLike, forces: ArrayLike, viscosity: float = ...
