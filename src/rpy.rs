@@ -144,6 +144,17 @@ pub fn check_beads(
     check_positive(radii_name, radii)
 }
 
+/// A zeroed `dim x dim` buffer for a dense matrix, refused before allocating when it would not
+/// fit in memory ([`crate::error::check_memory`]; `what` names it in the error).
+pub(crate) fn dense_buffer(what: &str, dim: usize) -> Result<Vec<f64>> {
+    let bytes = dim
+        .checked_mul(dim)
+        .and_then(|v| v.checked_mul(8))
+        .unwrap_or(usize::MAX);
+    crate::error::check_memory(what, bytes as u64)?;
+    Ok(vec![0.0; dim * dim])
+}
+
 /// Dense mobility matrix, row-major `(3N)×(3N)`, rows in parallel.
 pub fn rpy_matrix(positions: &[f64], radii: &[f64], viscosity: f64) -> Result<Vec<f64>> {
     check_beads("positions", positions, "radii", radii)?;
@@ -153,12 +164,7 @@ pub fn rpy_matrix(positions: &[f64], radii: &[f64], viscosity: f64) -> Result<Ve
         return Ok(Vec::new());
     }
     let dim = 3 * n;
-    let bytes = dim
-        .checked_mul(dim)
-        .and_then(|v| v.checked_mul(8))
-        .unwrap_or(usize::MAX);
-    crate::error::check_memory("dense RPY matrix", bytes as u64)?;
-    let mut out = vec![0.0; dim * dim];
+    let mut out = dense_buffer("dense RPY matrix", dim)?;
     out.par_chunks_mut(3 * dim)
         .enumerate()
         .for_each(|(i, rows)| {

@@ -177,11 +177,7 @@ pub fn rpy_wall_matrix(
         return Ok(Vec::new());
     }
     let dim = 3 * n;
-    let bytes = dim
-        .checked_mul(dim)
-        .and_then(|v| v.checked_mul(8))
-        .unwrap_or(usize::MAX);
-    crate::error::check_memory("dense RPY-wall matrix", bytes as u64)?;
+    let mut out = crate::rpy::dense_buffer("dense RPY-wall matrix", dim)?;
     let nv = wall.normal;
     let h_eff: Vec<f64> = heights.iter().zip(radii).map(|(&h, &a)| h.max(a)).collect();
     let damping: Vec<f64> = heights
@@ -196,7 +192,6 @@ pub fn rpy_wall_matrix(
             r.into()
         })
         .collect();
-    let mut out = vec![0.0; dim * dim];
     out.par_chunks_mut(3 * dim)
         .enumerate()
         .for_each(|(i, rows)| {

@@ -220,7 +220,7 @@ class Scene:
     def with_fiber_positions(self, positions: ArrayLike) -> Scene:
         """A copy with new initial fiber positions (all fibers concatenated)."""
         n = sum(f.n_beads for f in self.fibers)
-        pos = np.asarray(Fiber(positions, 1.0, 1.0).positions if np.ndim(positions) else [])
+        pos = P.POSITIONS.validate(positions)
         if pos.shape != (n, 3):
             raise ConfigError(record("positions", f"expected shape ({n}, 3)", pos.shape))
         new = [
