@@ -17,8 +17,9 @@ use faer::linalg::triangular_solve::{
 };
 use faer::{dyn_stack::MemBuffer, dyn_stack::MemStack, Accum, Mat, Par};
 
-use crate::error::{check_memory, check_positive_scalar, FiberError, Result};
-use crate::rpy::{check_beads, fill_block, fill_self_block, rect_matvec_soa, BeadSoa};
+use crate::error::{check_memory, FiberError, Result};
+use crate::mobility::{Beads, Mobility};
+use crate::rpy::check_beads;
 
 /// Parallelism of the one-time factorization: a fixed number of tasks (the hardware thread
 /// count, not the rayon pool size), so that the factor is bit-identical for any
@@ -42,8 +43,9 @@ const SINGULAR_PIVOT: f64 = 1e-10;
 pub struct ObstacleConstraint {
     positions: Vec<f64>,
     radii: Vec<f64>,
-    viscosity: f64,
-    soa: BeadSoa,
+    mobility: Mobility,
+    /// The obstacle beads prepared for products (forces set per call on a copy).
+    beads: Beads,
     /// Lower Cholesky factor `L` of `M_OO` (3N_O square).
     factor: Mat<f64>,
     /// `M_OO⁻¹` itself for small obstacles (≤ [`INVERSE_MAX_DIM`] unknowns): one dense product per
@@ -62,11 +64,13 @@ pub fn factorization_bytes(n_obstacle: usize) -> u64 {
 }
 
 impl ObstacleConstraint {
-    /// Assembles `M_OO` and factorizes it. Refuses (with the size needed) a matrix that would
-    /// not fit in memory, and a matrix that is not positive definite.
-    pub fn new(positions: &[f64], radii: &[f64], viscosity: f64) -> Result<Self> {
+    /// Assembles `M_OO` (free space or above the wall of `mobility`) and factorizes it. Refuses
+    /// (with the size needed) a matrix that would not fit in memory, a matrix that is not
+    /// positive definite, and obstacle beads on or below the wall.
+    pub fn new(positions: &[f64], radii: &[f64], mobility: Mobility) -> Result<Self> {
         check_beads("obstacle_positions", positions, "obstacle_radii", radii)?;
-        check_positive_scalar("viscosity", viscosity)?;
+        let mut beads = Beads::default();
+        mobility.set_positions("obstacle_positions", positions, radii, &mut beads)?;
         let n = radii.len();
         let dim = 3 * n;
         check_memory(
@@ -76,7 +80,7 @@ impl ObstacleConstraint {
         let mut m = Mat::<f64>::zeros(dim, dim);
         if n > 0 {
             let mut buf = vec![0.0; dim * dim];
-            fill_self_block(positions, radii, 3, viscosity, &mut buf);
+            mobility.fill_self_block(positions, radii, 3, &mut buf);
             copy_col_major(&buf, &mut m);
             drop(buf);
             let diag: Vec<f64> = (0..dim).map(|i| m[(i, i)]).collect();
@@ -116,13 +120,11 @@ impl ObstacleConstraint {
                 }
             }
         }
-        let mut soa = BeadSoa::default();
-        soa.set_positions(positions, radii);
         Ok(ObstacleConstraint {
             positions: positions.to_vec(),
             radii: radii.to_vec(),
-            viscosity,
-            soa,
+            mobility,
+            beads,
             inverse: explicit_inverse(&m),
             factor: m,
         })
@@ -141,6 +143,11 @@ impl ObstacleConstraint {
     /// Obstacle bead radii.
     pub fn radii(&self) -> &[f64] {
         &self.radii
+    }
+
+    /// The mobility (free space or above a wall) the constraint was built with.
+    pub fn mobility(&self) -> &Mobility {
+        &self.mobility
     }
 
     /// Solves `M_OO x = b` in place (`b` of length 3N_O); `scratch` is reused.
@@ -175,15 +182,15 @@ impl ObstacleConstraint {
     /// product also adds `M_FO λ∞`: `u_F −= M_FO (M_OO⁻¹ M_OF F_F − λ∞)`.
     pub fn subtract_correction(
         &self,
-        fiber: &BeadSoa,
+        fiber: &Beads,
         u_fiber: &mut [f64],
         work: &mut Vec<f64>,
-        obstacle_work: &mut BeadSoa,
+        obstacle_work: &mut Beads,
         fiber_work: &mut Vec<f64>,
         lambda_inf: Option<&[f64]>,
     ) {
         let no = self.n();
-        if no == 0 || fiber.n == 0 {
+        if no == 0 || fiber.n() == 0 {
             return;
         }
         self.constraint_response(fiber, work, fiber_work);
@@ -192,13 +199,13 @@ impl ObstacleConstraint {
                 *w -= l;
             }
         }
-        if obstacle_work.n != no {
-            *obstacle_work = self.soa.clone();
+        if obstacle_work.n() != no {
+            *obstacle_work = self.beads.clone();
         }
-        obstacle_work.set_forces(work);
-        fiber_work.resize(3 * fiber.n, 0.0);
+        self.mobility.set_forces(obstacle_work, work);
+        fiber_work.resize(3 * fiber.n(), 0.0);
         // u_F −= M_FO w (the fiber set is only read for its positions and radii here).
-        rect_matvec_soa(fiber, obstacle_work, self.viscosity, false, fiber_work);
+        self.mobility.rect_matvec(fiber, obstacle_work, fiber_work);
         for (u, c) in u_fiber.iter_mut().zip(fiber_work.iter()) {
             *u -= c;
         }
@@ -207,20 +214,15 @@ impl ObstacleConstraint {
     /// `w = M_OO⁻¹ M_OF F_F` into `work` (length 3N_O), for fiber positions and forces in `fiber`:
     /// minus the total force `F'_O + λ_F` the obstacle beads exert on the fluid to stay still
     /// (SPEC §4.1). `scratch` is reused.
-    pub fn constraint_response(
-        &self,
-        fiber: &BeadSoa,
-        work: &mut Vec<f64>,
-        scratch: &mut Vec<f64>,
-    ) {
-        if self.n() == 0 || fiber.n == 0 {
+    pub fn constraint_response(&self, fiber: &Beads, work: &mut Vec<f64>, scratch: &mut Vec<f64>) {
+        if self.n() == 0 || fiber.n() == 0 {
             work.clear();
             work.resize(3 * self.n(), 0.0);
             return;
         }
         // v_O = M_OF F_F (overwrites every entry)
         work.resize(3 * self.n(), 0.0);
-        rect_matvec_soa(&self.soa, fiber, self.viscosity, false, work);
+        self.mobility.rect_matvec(&self.beads, fiber, work);
         // w = M_OO⁻¹ v_O: the (negated) obstacle force that keeps U_O = 0.
         self.solve_with(work, scratch);
     }
@@ -236,14 +238,14 @@ impl ObstacleConstraint {
 
     /// Velocities `M_TO F_O` of `targets` due to forces `forces` (flat 3N_O) on the obstacle
     /// beads, into `out` (length 3 targets.n, overwritten).
-    pub fn velocities_from_obstacle(&self, targets: &BeadSoa, forces: &[f64], out: &mut [f64]) {
+    pub fn velocities_from_obstacle(&self, targets: &Beads, forces: &[f64], out: &mut [f64]) {
         out.iter_mut().for_each(|v| *v = 0.0);
-        if self.n() == 0 || targets.n == 0 {
+        if self.n() == 0 || targets.n() == 0 {
             return;
         }
-        let mut src = self.soa.clone();
-        src.set_forces(forces);
-        rect_matvec_soa(targets, &src, self.viscosity, false, out);
+        let mut src = self.beads.clone();
+        self.mobility.set_forces(&mut src, forces);
+        self.mobility.rect_matvec(targets, &src, out);
     }
 
     /// Dense effective mobility `M_eff = M_FF − YᵀY`, `Y = L⁻¹ M_OF`, over `d` ∈ {2, 3}
@@ -264,20 +266,20 @@ impl ObstacleConstraint {
         let mut meff = Mat::<f64>::zeros(m, m);
         {
             let mut buf = vec![0.0; m * m];
-            fill_self_block(fiber_positions, fiber_radii, d, self.viscosity, &mut buf);
+            self.mobility
+                .fill_self_block(fiber_positions, fiber_radii, d, &mut buf);
             copy_col_major(&buf, &mut meff);
         }
         if no > 0 && nf > 0 {
             let rows = 3 * no;
             let mut buf = vec![0.0; rows * m];
-            fill_block(
+            self.mobility.fill_block(
                 &self.positions,
                 &self.radii,
                 3,
                 fiber_positions,
                 fiber_radii,
                 d,
-                self.viscosity,
                 &mut buf,
                 rows,
             );

@@ -8,6 +8,7 @@
 //! * [`flow`] — steady ambient flows past the obstacle (SPEC §11.1);
 //! * [`system`] — a scene: right-hand side, Jacobian, force breakdown;
 //! * [`wall`] — a plane no-slip wall: the Rotne–Prager–Blake mobility (SPEC §11.2);
+//! * [`mobility`] — the mobility of a scene: free space or above a wall, one interface;
 //! * [`linalg`] — the dense LU of the integrator's Newton iterations.
 //!
 //! The numerical core uses plain slices, nalgebra and faer; the Python bindings live in
@@ -21,6 +22,7 @@ pub mod elastic;
 pub mod error;
 pub mod flow;
 pub mod linalg;
+pub mod mobility;
 pub mod rpy;
 pub mod system;
 pub mod wall;

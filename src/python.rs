@@ -449,6 +449,7 @@ impl PySystem {
         planar = SystemConfig::default().planar,
         mobility_reuse_distance = SystemConfig::default().mobility_reuse_distance,
         flow = None,
+        wall = None,
         fiber_fiber = None
     ))]
     #[allow(clippy::too_many_arguments)]
@@ -470,8 +471,10 @@ impl PySystem {
         planar: bool,
         mobility_reuse_distance: f64,
         flow: Option<&Bound<'_, PyAny>>,
+        wall: Option<&Bound<'_, PyAny>>,
         fiber_fiber: Option<bool>,
     ) -> PyResult<Self> {
+        let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
         let fiber_fiber = fiber_fiber_repulsion_arg(py, fiber_fiber_repulsion, fiber_fiber)?;
         let flow = match flow {
             Some(f) if !f.is_none() => Some(read_flow(f)?),
@@ -533,6 +536,7 @@ impl PySystem {
             planar,
             mobility_reuse_distance,
             flow,
+            wall,
         };
         let inner = py.detach(|| System::new(cfg))?;
         Ok(PySystem { inner })

@@ -19,8 +19,10 @@ use crate::elastic::{
     stretching_energy, BlockJacobian, FiberElasticity,
 };
 use crate::error::{check_finite, check_memory, check_positive_scalar, FiberError, Result};
-use crate::flow::{add_mobility_derivative, FlowField};
-use crate::rpy::{self, bead, rect_matvec_soa, sym_matvec_soa, BeadSoa};
+use crate::flow::FlowField;
+use crate::mobility::{Beads, Mobility};
+use crate::rpy::{self, bead};
+use crate::wall::Wall;
 
 /// Fiber–obstacle pairs below which the flow's Jacobian blocks are summed on the calling thread.
 const FLOW_PARALLEL_PAIRS: usize = 50_000;
@@ -58,11 +60,13 @@ pub struct SystemConfig {
     pub mobility_reuse_distance: f64,
     /// Steady ambient flow (SPEC §11.1); `None` for a quiescent fluid.
     pub flow: Option<FlowField>,
+    /// A plane no-slip wall (SPEC §11.2); `None` for unbounded fluid.
+    pub wall: Option<Wall>,
 }
 
 impl Default for SystemConfig {
     /// No fibers, no obstacle, `η = 1` ([`rpy::DEFAULT_VISCOSITY`]), [`ContactOptions::default`],
-    /// 3D state, the Jacobian's `M_eff` recomputed at every call, no ambient flow.
+    /// 3D state, the Jacobian's `M_eff` recomputed at every call, no ambient flow, no wall.
     fn default() -> Self {
         SystemConfig {
             fibers: Vec::new(),
@@ -73,6 +77,7 @@ impl Default for SystemConfig {
             planar: false,
             mobility_reuse_distance: 0.0,
             flow: None,
+            wall: None,
         }
     }
 }
@@ -106,8 +111,8 @@ struct Workspace {
     positions: Vec<f64>,
     forces: Vec<f64>,
     velocities: Vec<f64>,
-    fiber: BeadSoa,
-    obstacle: BeadSoa,
+    fiber: Beads,
+    obstacle: Beads,
     work: Vec<f64>,
     fiber_work: Vec<f64>,
 }
@@ -122,7 +127,7 @@ pub struct System {
     obstacle: ObstacleConstraint,
     grid: CellGrid,
     contact: ContactOptions,
-    viscosity: f64,
+    mobility: Mobility,
     planar: bool,
     workspace: Mutex<Workspace>,
     mobility_reuse_distance: f64,
@@ -149,8 +154,9 @@ impl System {
     pub fn new(cfg: SystemConfig) -> Result<Self> {
         check_scalars(&cfg)?;
         let tables = FiberTables::new(&cfg.fibers, cfg.planar)?;
+        let mobility = Mobility::new(cfg.viscosity, cfg.wall)?;
         let obstacle =
-            ObstacleConstraint::new(&cfg.obstacle_positions, &cfg.obstacle_radii, cfg.viscosity)?;
+            ObstacleConstraint::new(&cfg.obstacle_positions, &cfg.obstacle_radii, mobility)?;
         let max_fiber_radius = tables.radii.iter().cloned().fold(0.0, f64::max);
         let max_obstacle_radius = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
         let grid = CellGrid::new(
@@ -159,6 +165,18 @@ impl System {
         );
         if cfg.planar {
             check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, &grid)?;
+            if let Some(w) = &cfg.wall {
+                if w.normal()[2] != 0.0 {
+                    return Err(FiberError::invalid(
+                        "wall.normal",
+                        format!(
+                            "a planar system needs a wall mirror-symmetric about z = 0 (normal in \
+                             the xy plane), got normal {:?}; use planar = false",
+                            w.normal()
+                        ),
+                    ));
+                }
+            }
         }
         let lambda_inf = match &cfg.flow {
             None => vec![0.0; cfg.obstacle_positions.len()],
@@ -173,7 +191,7 @@ impl System {
             obstacle,
             grid,
             contact: cfg.contact,
-            viscosity: cfg.viscosity,
+            mobility,
             planar: cfg.planar,
             workspace: Mutex::new(Workspace::default()),
             mobility_reuse_distance: cfg.mobility_reuse_distance,
@@ -311,7 +329,11 @@ impl System {
                 ),
             ));
         }
-        check_finite("positions", positions)
+        check_finite("positions", positions)?;
+        if let Some(w) = self.mobility.wall() {
+            w.heights("positions", positions)?;
+        }
+        Ok(())
     }
 
     fn fiber_slice<'a>(&self, positions: &'a [f64], k: usize) -> &'a [f64] {
@@ -528,14 +550,15 @@ impl System {
         forces: &[f64],
         ws: &mut Workspace,
         with_flow: bool,
-    ) {
+    ) -> Result<()> {
         let flow = self.flow.as_ref().filter(|_| with_flow);
         let n3 = 3 * self.n_fiber;
-        ws.fiber.set_positions(positions, &self.fiber_radii);
-        ws.fiber.set_forces(forces);
+        self.mobility
+            .set_positions("positions", positions, &self.fiber_radii, &mut ws.fiber)?;
+        self.mobility.set_forces(&mut ws.fiber, forces);
         ws.velocities.clear();
         ws.velocities.resize(n3, 0.0);
-        sym_matvec_soa(&ws.fiber, self.viscosity, &mut ws.velocities);
+        self.mobility.sym_matvec(&ws.fiber, &mut ws.velocities);
         self.obstacle.subtract_correction(
             &ws.fiber,
             &mut ws.velocities,
@@ -547,6 +570,7 @@ impl System {
         if let Some(flow) = flow {
             self.add_faxen_velocity(flow, positions, &mut ws.velocities);
         }
+        Ok(())
     }
 
     /// Adds `ũ(r_i)` of every fiber bead to `out` (flat 3N_F); nothing for a given flow.
@@ -576,9 +600,9 @@ impl System {
         self.with_workspace(|ws| {
             let mut forces = std::mem::take(&mut ws.forces);
             self.total_force(positions, &mut forces);
-            self.apply_mobility(positions, &forces, ws, true);
+            let r = self.apply_mobility(positions, &forces, ws, true);
             ws.forces = forces;
-            Ok(ws.velocities.clone())
+            r.map(|_| ws.velocities.clone())
         })
     }
 
@@ -593,7 +617,7 @@ impl System {
         }
         check_finite("forces", forces)?;
         self.with_workspace(|ws| {
-            self.apply_mobility(positions, forces, ws, false);
+            self.apply_mobility(positions, forces, ws, false)?;
             Ok(ws.velocities.clone())
         })
     }
@@ -604,10 +628,10 @@ impl System {
         self.with_workspace(|ws| {
             let mut pos = std::mem::take(&mut ws.positions);
             let mut forces = std::mem::take(&mut ws.forces);
-            let r = self.positions_from_state(y, &mut pos);
+            let mut r = self.positions_from_state(y, &mut pos);
             if r.is_ok() {
                 self.total_force(&pos, &mut forces);
-                self.apply_mobility(&pos, &forces, ws, true);
+                r = self.apply_mobility(&pos, &forces, ws, true);
             }
             ws.positions = pos;
             ws.forces = forces;
@@ -754,8 +778,9 @@ impl System {
         self.check_positions(positions)?;
         let mut out = vec![0.0; positions.len()];
         if let Some(flow) = &self.flow {
-            let mut fiber = BeadSoa::default();
-            fiber.set_positions(positions, &self.fiber_radii);
+            let mut fiber = Beads::default();
+            self.mobility
+                .set_positions("positions", positions, &self.fiber_radii, &mut fiber)?;
             self.obstacle
                 .velocities_from_obstacle(&fiber, &self.lambda_inf, &mut out);
             self.add_faxen_velocity(flow, positions, &mut out);
@@ -784,7 +809,15 @@ impl System {
                     p[2] - opos[3 * o + 2],
                 ];
                 let l = [lam[3 * o], lam[3 * o + 1], lam[3 * o + 2]];
-                add_mobility_derivative(d, ai, ao, self.viscosity, l, &mut b);
+                self.mobility.add_derivative_applied(
+                    p,
+                    ai,
+                    &opos[3 * o..3 * o + 3],
+                    ao,
+                    d,
+                    l,
+                    &mut b,
+                );
             }
             flow.gradient(p) + Matrix3::from_fn(|a, c| b[a][c])
         };
@@ -810,22 +843,25 @@ impl System {
         }
         check_finite("points", points)?;
         let m = points.len() / 3;
-        let mut probes = BeadSoa::default();
-        probes.set_positions(points, &vec![0.0; m]);
+        let mut probes = Beads::default();
+        self.mobility
+            .set_positions("points", points, &vec![0.0; m], &mut probes)?;
         let mut out = vec![0.0; points.len()];
         let mut obstacle_forces = self.lambda_inf.clone();
         if let Some(p) = positions {
             self.check_positions(p)?;
             let mut forces = Vec::new();
             self.total_force(p, &mut forces);
-            let fiber = BeadSoa::new(p, &self.fiber_radii, &forces);
+            let fiber = self
+                .mobility
+                .beads("positions", p, &self.fiber_radii, &forces)?;
             let (mut w, mut scratch) = (Vec::new(), Vec::new());
             self.obstacle
                 .constraint_response(&fiber, &mut w, &mut scratch);
             for (f, w) in obstacle_forces.iter_mut().zip(&w) {
                 *f -= w;
             }
-            rect_matvec_soa(&probes, &fiber, self.viscosity, false, &mut out);
+            self.mobility.rect_matvec(&probes, &fiber, &mut out);
         }
         if self.obstacle.n() > 0 && (self.flow.is_some() || positions.is_some()) {
             let mut v = vec![0.0; points.len()];

@@ -28,7 +28,7 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::error::{check_positive_scalar, FiberError, Result};
-use crate::rpy::{bead, check_beads, rpy_block, self_mobility};
+use crate::rpy::{bead, check_beads, rpy_block, self_mobility, BeadSoa};
 
 /// A plane no-slip wall through `point` with unit `normal` (the fluid is on the `+normal` side).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -215,3 +215,46 @@ pub fn rpy_wall_matrix(
         });
     Ok(out)
 }
+
+/// Adds the wall part of a product, `out_i += Σ_j ΔM(s_i, s_j) F_j`, for targets `tgt` and
+/// sources `src` (prepared bead sets: lifted centres `s`, effective heights `ht`, `hs`, forces
+/// already damped; see [`crate::mobility`]). Every pair is evaluated, the self pair of a shared
+/// set included (its image term). Target rows in parallel, each summed in source order, so the
+/// result does not depend on the number of threads.
+pub fn add_wall_matvec(
+    wall: &Wall,
+    tgt: &BeadSoa,
+    ht: &[f64],
+    src: &BeadSoa,
+    hs: &[f64],
+    viscosity: f64,
+    out: &mut [f64],
+) {
+    let nv = wall.normal;
+    let row = |i: usize, o: &mut [f64]| {
+        let ri = Vector3::new(tgt.x[i], tgt.y[i], tgt.z[i]);
+        let mut u = Vector3::zeros();
+        for j in 0..src.n {
+            let d = ri - Vector3::new(src.x[j], src.y[j], src.z[j]);
+            let m = wall_correction(&d, ht[i], hs[j], tgt.a[i], src.a[j], &nv, viscosity);
+            u += m * Vector3::new(src.fx[j], src.fy[j], src.fz[j]);
+        }
+        for c in 0..3 {
+            o[c] += u[c];
+        }
+    };
+    if tgt.n * src.n < WALL_PARALLEL_PAIRS {
+        out.chunks_mut(3)
+            .take(tgt.n)
+            .enumerate()
+            .for_each(|(i, o)| row(i, o));
+    } else {
+        out.par_chunks_mut(3)
+            .take(tgt.n)
+            .enumerate()
+            .for_each(|(i, o)| row(i, o));
+    }
+}
+
+/// Below this many pairs the wall product runs on the calling thread.
+const WALL_PARALLEL_PAIRS: usize = 50_000;

@@ -8,6 +8,7 @@ use fiberrs::elastic::{
     add_bending_force, add_elastic_jacobian, add_stretching_force, bending_energy,
     stretching_energy, BlockJacobian, FiberElasticity,
 };
+use fiberrs::mobility::Mobility;
 use fiberrs::rpy::{rpy_coefficients, rpy_matrix};
 use fiberrs::system::{ContactOptions, FiberSpec, System, SystemConfig};
 use nalgebra::{DMatrix, DVector, Vector3};
@@ -181,7 +182,8 @@ fn one_obstacle_bead_constraint_closed_form() {
         (2.0, 3.3, 0.703582, 0.862653),
         (0.61, 1.73397, 0.671829, 0.848517),
     ] {
-        let obs = ObstacleConstraint::new(&[r, 0.0, 0.0], &[ao], 1.0).unwrap();
+        let obs = ObstacleConstraint::new(&[r, 0.0, 0.0], &[ao], Mobility::new(1.0, None).unwrap())
+            .unwrap();
         let m = obs.effective_mobility(&[0.0; 3], &[a], 3).unwrap();
         let s = 6.0 * PI * a;
         assert!(
@@ -231,7 +233,7 @@ fn schur_complement_equals_saddle_point_solve_and_obstacle_stays_still() {
         .collect();
     let frad = vec![a; nf];
     let ff: Vec<f64> = (0..3 * nf).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let obs = ObstacleConstraint::new(&opos, &orad, 1.0).unwrap();
+    let obs = ObstacleConstraint::new(&opos, &orad, Mobility::new(1.0, None).unwrap()).unwrap();
     let meff = obs.effective_mobility(&fpos, &frad, 3).unwrap();
     let u_schur: Vec<f64> = (0..3 * nf)
         .map(|r| (0..3 * nf).map(|c| meff[(r, c)] * ff[c]).sum())
@@ -316,6 +318,7 @@ fn test_system(planar: bool, with_obstacle: bool) -> (System, Vec<f64>) {
         planar,
         mobility_reuse_distance: 0.0,
         flow: None,
+        wall: None,
     };
     let sys = System::new(cfg).unwrap();
     // A bent fiber resting on the top of the obstacle: several contacts within the cutoff.
@@ -428,7 +431,8 @@ fn rhs_equals_dense_effective_mobility_times_force() {
 
 #[test]
 fn bad_configurations_are_errors() {
-    let coincident = ObstacleConstraint::new(&[0.0; 6], &[1.0, 1.0], 1.0);
+    let coincident =
+        ObstacleConstraint::new(&[0.0; 6], &[1.0, 1.0], Mobility::new(1.0, None).unwrap());
     assert!(
         coincident.is_err(),
         "coincident equal obstacle beads make M_OO singular"
@@ -468,6 +472,7 @@ fn bad_configurations_are_errors() {
         planar: true,
         mobility_reuse_distance: 0.0,
         flow: None,
+        wall: None,
     };
     let e = System::new(cfg).unwrap_err();
     assert!(e.to_string().contains("planar"), "{e}");

@@ -167,7 +167,14 @@ class System:
     ``U_F = u~(R_F) + M_FO lambda_inf + M_eff F'``. A planar system needs a flow that
     :func:`flow_mirror_symmetric` accepts (else ``InvalidArgumentError`` naming ``flow``). Bad
     entries raise ``InvalidArgumentError`` naming ``flow.<key>``. ``energy`` ignores the flow
-    (the flow does work on the fiber: ``Phi`` may then increase)."""
+    (the flow does work on the fiber: ``Phi`` may then increase).
+
+    ``wall``: a plane no-slip wall ``{"point": [3], "normal": [3]}`` (SPEC §11.2; the fluid is on
+    the ``+normal`` side), or ``None``. Every product (``M_OO``, ``M_eff``, ``rhs``, the
+    Jacobian, the flow response, ``flow_at``) then uses the Rotne–Prager–Blake mobility with the
+    near-wall regularisation; bead centres (obstacle, fiber, probes) on or below the wall are
+    refused, naming ``obstacle_positions``, ``positions`` or ``points``. A planar system needs a
+    normal in the xy plane."""
 
     def __new__(
         cls,
@@ -188,6 +195,7 @@ class System:
         planar: bool = ...,
         mobility_reuse_distance: float = ...,
         flow: Mapping[str, Any] | None = None,
+        wall: Mapping[str, Any] | None = None,
         fiber_fiber: bool | None = None,
     ) -> System: ...
     def rhs(self, t: float, y: ArrayLike) -> _FloatArray:

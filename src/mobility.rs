@@ -1,0 +1,310 @@
+//! The hydrodynamic mobility of a scene: free-space RPY (SPEC §1), or RPY plus the
+//! Rotne–Prager–Blake correction of one plane no-slip wall (SPEC §11.2).
+//!
+//! Everything downstream (the obstacle factorization, `M_eff`, the right-hand side, the
+//! Jacobian, the flow response) goes through one [`Mobility`], so a wall changes every product
+//! at once. With a wall, the near-wall regularisation of SPEC §11.2 is
+//!
+//! `M = B M(h_eff) B`,  `h_eff,i = max(h_i, a_i)`,  `B_ii = min(1, h_i/a_i)`:
+//!
+//! a bead set is *prepared* once per configuration ([`Mobility::set_positions`]): its centres
+//! are lifted along the normal to their effective heights (the [`BeadSoa`] then holds the lifted
+//! centres), forces are multiplied by `B` on the way in ([`Mobility::set_forces`]) and
+//! velocities by `B` on the way out. Free space is the special case `B = I`, no lift.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::error::{check_positive_scalar, Result};
+use crate::flow::add_mobility_derivative;
+use crate::rpy::{self, bead, rect_matvec_soa, rpy_block, self_mobility, sym_matvec_soa, BeadSoa};
+use crate::wall::{self, Wall};
+
+/// Free-space or wall-bounded mobility of beads in a fluid of viscosity `η`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Mobility {
+    viscosity: f64,
+    wall: Option<Wall>,
+}
+
+/// A bead set prepared for products with a [`Mobility`] (see the module docs).
+#[derive(Clone, Debug, Default)]
+pub struct Beads {
+    /// Centres (lifted to their effective heights above a wall), radii and the forces on the
+    /// beads (multiplied by the damping above a wall).
+    pub soa: BeadSoa,
+    /// Damping `B_ii = min(1, h_i/a_i)` per bead; empty in free space.
+    pub damping: Vec<f64>,
+    /// Effective heights `max(h_i, a_i)` per bead; empty in free space.
+    pub heights: Vec<f64>,
+}
+
+impl Beads {
+    /// Number of beads.
+    pub fn n(&self) -> usize {
+        self.soa.n
+    }
+}
+
+impl Mobility {
+    /// A mobility of viscosity `viscosity` (finite, > 0), above `wall` if given.
+    pub fn new(viscosity: f64, wall: Option<Wall>) -> Result<Self> {
+        check_positive_scalar("viscosity", viscosity)?;
+        Ok(Mobility { viscosity, wall })
+    }
+
+    /// Viscosity `η`.
+    pub fn viscosity(&self) -> f64 {
+        self.viscosity
+    }
+
+    /// The wall, if any.
+    pub fn wall(&self) -> Option<&Wall> {
+        self.wall.as_ref()
+    }
+
+    /// Prepares a bead set at `positions` (flat 3N) with `radii` (forces zero), reusing the
+    /// allocations of `beads`. Above a wall, refuses a centre on or below it (naming `name`).
+    pub fn set_positions(
+        &self,
+        name: &str,
+        positions: &[f64],
+        radii: &[f64],
+        beads: &mut Beads,
+    ) -> Result<()> {
+        match &self.wall {
+            None => {
+                beads.soa.set_positions(positions, radii);
+                beads.damping.clear();
+                beads.heights.clear();
+            }
+            Some(w) => {
+                let h = w.heights(name, positions)?;
+                let nv = w.normal();
+                let mut lifted = positions.to_vec();
+                beads.damping.clear();
+                beads.heights.clear();
+                for (i, (&hi, &a)) in h.iter().zip(radii).enumerate() {
+                    let lift = (a - hi).max(0.0);
+                    for c in 0..3 {
+                        lifted[3 * i + c] += lift * nv[c];
+                    }
+                    beads.damping.push((hi / a).min(1.0));
+                    beads.heights.push(hi.max(a));
+                }
+                beads.soa.set_positions(&lifted, radii);
+            }
+        }
+        Ok(())
+    }
+
+    /// A prepared bead set (see [`Self::set_positions`]) with `forces` (flat 3N).
+    pub fn beads(
+        &self,
+        name: &str,
+        positions: &[f64],
+        radii: &[f64],
+        forces: &[f64],
+    ) -> Result<Beads> {
+        let mut b = Beads::default();
+        self.set_positions(name, positions, radii, &mut b)?;
+        self.set_forces(&mut b, forces);
+        Ok(b)
+    }
+
+    /// Sets the forces of a prepared bead set (flat 3N; multiplied by the damping above a wall).
+    pub fn set_forces(&self, beads: &mut Beads, forces: &[f64]) {
+        beads.soa.set_forces(forces);
+        for (i, &b) in beads.damping.iter().enumerate() {
+            beads.soa.fx[i] *= b;
+            beads.soa.fy[i] *= b;
+            beads.soa.fz[i] *= b;
+        }
+    }
+
+    /// `out = M F` for one prepared bead set (self terms included; `out` of length 3N,
+    /// overwritten). Bit-identical for any number of threads.
+    pub fn sym_matvec(&self, src: &Beads, out: &mut [f64]) {
+        sym_matvec_soa(&src.soa, self.viscosity, out);
+        if let Some(w) = &self.wall {
+            wall::add_wall_matvec(
+                w,
+                &src.soa,
+                &src.heights,
+                &src.soa,
+                &src.heights,
+                self.viscosity,
+                out,
+            );
+            damp(&src.damping, out);
+        }
+    }
+
+    /// `out = M_TS F_S`: velocities of the targets `tgt` due to the forces on the sources `src`
+    /// (distinct bead sets; `out` of length 3 N_T, overwritten).
+    pub fn rect_matvec(&self, tgt: &Beads, src: &Beads, out: &mut [f64]) {
+        rect_matvec_soa(&tgt.soa, &src.soa, self.viscosity, false, out);
+        if let Some(w) = &self.wall {
+            wall::add_wall_matvec(
+                w,
+                &tgt.soa,
+                &tgt.heights,
+                &src.soa,
+                &src.heights,
+                self.viscosity,
+                out,
+            );
+            damp(&tgt.damping, out);
+        }
+    }
+
+    /// The 3×3 block `M_ij` between bead `i` (centre `ri`, radius `ai`) and a distinct bead `j`
+    /// (`same` for the self block of bead `i`, then `rj` and `aj` are ignored). Positions are
+    /// the actual centres (above a wall: checked by the caller, lifted here).
+    pub fn block(
+        &self,
+        ri: &[f64; 3],
+        ai: f64,
+        rj: &[f64; 3],
+        aj: f64,
+        same: bool,
+    ) -> Matrix3<f64> {
+        match &self.wall {
+            None => {
+                if same {
+                    Matrix3::identity() * self_mobility(ai, self.viscosity)
+                } else {
+                    rpy_block(ri, rj, ai, aj, self.viscosity)
+                }
+            }
+            Some(w) => {
+                let nv = Vector3::from(w.normal());
+                let (hi, hj) = (w.height(ri), if same { w.height(ri) } else { w.height(rj) });
+                let (ei, ej) = (hi.max(ai), hj.max(aj));
+                let si = Vector3::from(*ri) + nv * (ei - hi);
+                let (sj, aj) = if same {
+                    (si, ai)
+                } else {
+                    (Vector3::from(*rj) + nv * (ej - hj), aj)
+                };
+                let free = if same {
+                    Matrix3::identity() * self_mobility(ai, self.viscosity)
+                } else {
+                    rpy_block(&si.into(), &sj.into(), ai, aj, self.viscosity)
+                };
+                let damping = (hi / ai).min(1.0) * (hj / aj).min(1.0);
+                (free + wall::wall_correction(&(si - sj), ei, ej, ai, aj, &nv, self.viscosity))
+                    * damping
+            }
+        }
+    }
+
+    /// Adds `∂/∂r_i [M_ij λ]` (`out[α][β] = ∂(M_ij λ)_α/∂r_iβ`, source `j` fixed) for target
+    /// centre `ri` (radius `ai`), source centre `rj` (radius `aj`), `d = r_i − r_j`: exact in
+    /// free space ([`add_mobility_derivative`]); above a wall by central differences of
+    /// [`Self::block`] with steps `1e-6 (|d| + a_i)` (the Jacobian steers Newton's iteration and
+    /// never changes the solution, SPEC §4.4).
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_derivative_applied(
+        &self,
+        ri: &[f64],
+        ai: f64,
+        rj: &[f64],
+        aj: f64,
+        d: [f64; 3],
+        lambda: [f64; 3],
+        out: &mut [[f64; 3]; 3],
+    ) {
+        if self.wall.is_none() {
+            add_mobility_derivative(d, ai, aj, self.viscosity, lambda, out);
+            return;
+        }
+        let l = Vector3::from(lambda);
+        let rj = [rj[0], rj[1], rj[2]];
+        let step = 1e-6 * (Vector3::from(d).norm() + ai);
+        for b in 0..3 {
+            let (mut rp, mut rm) = ([ri[0], ri[1], ri[2]], [ri[0], ri[1], ri[2]]);
+            rp[b] += step;
+            rm[b] -= step;
+            let du = (self.block(&rp, ai, &rj, aj, false) - self.block(&rm, ai, &rj, aj, false))
+                * l
+                / (2.0 * step);
+            for a in 0..3 {
+                out[a][b] += du[a];
+            }
+        }
+    }
+
+    /// Dense block `M_TS` (rows: `dt` components of each target, columns: `ds` components of
+    /// each source; `dt`, `ds` ∈ {2, 3}), column-major into `out` with leading dimension `ld`.
+    /// Targets and sources are distinct bead sets, already checked against the wall.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fill_block(
+        &self,
+        targets: &[f64],
+        target_radii: &[f64],
+        dt: usize,
+        sources: &[f64],
+        source_radii: &[f64],
+        ds: usize,
+        out: &mut [f64],
+        ld: usize,
+    ) {
+        if self.wall.is_none() {
+            rpy::fill_block(
+                targets,
+                target_radii,
+                dt,
+                sources,
+                source_radii,
+                ds,
+                self.viscosity,
+                out,
+                ld,
+            );
+            return;
+        }
+        for (j, &aj) in source_radii.iter().enumerate() {
+            let rj = bead(sources, j);
+            for (i, &ai) in target_radii.iter().enumerate() {
+                let m = self.block(&bead(targets, i), ai, &rj, aj, false);
+                for b in 0..ds {
+                    let col = (ds * j + b) * ld;
+                    for a in 0..dt {
+                        out[col + dt * i + a] = m[(a, b)];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Dense symmetric self block of one bead set with `d` ∈ {2, 3} components per bead,
+    /// column-major `(d·n)×(d·n)`; beads already checked against the wall.
+    pub fn fill_self_block(&self, positions: &[f64], radii: &[f64], d: usize, out: &mut [f64]) {
+        if self.wall.is_none() {
+            rpy::fill_self_block(positions, radii, d, self.viscosity, out);
+            return;
+        }
+        let n = radii.len();
+        let ld = d * n;
+        for j in 0..n {
+            let rj = bead(positions, j);
+            for i in 0..n {
+                let m = self.block(&bead(positions, i), radii[i], &rj, radii[j], i == j);
+                for b in 0..d {
+                    for a in 0..d {
+                        out[(d * j + b) * ld + d * i + a] = m[(a, b)];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `out_i ← B_ii out_i` (nothing for an empty damping, i.e. free space).
+fn damp(damping: &[f64], out: &mut [f64]) {
+    for (i, &b) in damping.iter().enumerate() {
+        out[3 * i] *= b;
+        out[3 * i + 1] *= b;
+        out[3 * i + 2] *= b;
+    }
+}
