@@ -234,9 +234,9 @@ pub fn add_wall_matvec(
     let row = |i: usize, o: &mut [f64]| {
         let ri = Vector3::new(tgt.x[i], tgt.y[i], tgt.z[i]);
         let mut u = Vector3::zeros();
-        for j in 0..src.n {
+        for (j, &hj) in hs.iter().enumerate().take(src.n) {
             let d = ri - Vector3::new(src.x[j], src.y[j], src.z[j]);
-            let m = wall_correction(&d, ht[i], hs[j], tgt.a[i], src.a[j], &nv, viscosity);
+            let m = wall_correction(&d, ht[i], hj, tgt.a[i], src.a[j], &nv, viscosity);
             u += m * Vector3::new(src.fx[j], src.fy[j], src.fz[j]);
         }
         for c in 0..3 {
