@@ -71,30 +71,38 @@ impl Mobility {
         radii: &[f64],
         beads: &mut Beads,
     ) -> Result<()> {
-        match &self.wall {
-            None => {
-                beads.soa.set_positions(positions, radii);
-                beads.damping.clear();
-                beads.heights.clear();
-            }
-            Some(w) => {
-                let h = w.heights(name, positions)?;
-                let nv = w.normal();
-                let mut lifted = positions.to_vec();
-                beads.damping.clear();
-                beads.heights.clear();
-                for (i, (&hi, &a)) in h.iter().zip(radii).enumerate() {
-                    let lift = (a - hi).max(0.0);
-                    for c in 0..3 {
-                        lifted[3 * i + c] += lift * nv[c];
-                    }
-                    beads.damping.push((hi / a).min(1.0));
-                    beads.heights.push(hi.max(a));
-                }
-                beads.soa.set_positions(&lifted, radii);
-            }
+        if let Some(w) = &self.wall {
+            w.heights(name, positions)?;
         }
+        self.set_positions_continued(positions, radii, beads);
         Ok(())
+    }
+
+    /// [`Self::set_positions`] without the check: a centre on or below the wall is lifted to
+    /// its radius like any bead closer than its radius, with the damping `h/a` continued to
+    /// `h ≤ 0` (zero at the wall, negative below: `B M B` stays symmetric positive
+    /// semidefinite). For the integrator's trial states only, so that a Newton iterate that
+    /// dips through the wall yields a velocity (pushing back, since the contact force does)
+    /// instead of ending the run; recorded frames are checked (the breach test).
+    pub fn set_positions_continued(&self, positions: &[f64], radii: &[f64], beads: &mut Beads) {
+        beads.damping.clear();
+        beads.heights.clear();
+        let Some(w) = &self.wall else {
+            beads.soa.set_positions(positions, radii);
+            return;
+        };
+        let nv = w.normal();
+        let mut lifted = positions.to_vec();
+        for (i, &a) in radii.iter().enumerate() {
+            let hi = w.height(&bead(positions, i));
+            let lift = (a - hi).max(0.0);
+            for c in 0..3 {
+                lifted[3 * i + c] += lift * nv[c];
+            }
+            beads.damping.push((hi / a).min(1.0));
+            beads.heights.push(hi.max(a));
+        }
+        beads.soa.set_positions(&lifted, radii);
     }
 
     /// A prepared bead set (see [`Self::set_positions`]) with `forces` (flat 3N).

@@ -318,7 +318,19 @@ impl System {
         }
     }
 
+    /// Shape, finiteness and (above a wall) bead centres above it: the check of every public
+    /// call that takes fiber positions.
     fn check_positions(&self, positions: &[f64]) -> Result<()> {
+        self.check_shape(positions)?;
+        if let Some(w) = self.mobility.wall() {
+            w.heights("positions", positions)?;
+        }
+        Ok(())
+    }
+
+    /// Shape and finiteness only: for the contact report (which measures penetration of the
+    /// wall too) and the Jacobian at the integrator's trial states.
+    fn check_shape(&self, positions: &[f64]) -> Result<()> {
         if positions.len() != 3 * self.n_fiber {
             return Err(FiberError::invalid(
                 "positions",
@@ -329,11 +341,7 @@ impl System {
                 ),
             ));
         }
-        check_finite("positions", positions)?;
-        if let Some(w) = self.mobility.wall() {
-            w.heights("positions", positions)?;
-        }
-        Ok(())
+        check_finite("positions", positions)
     }
 
     fn fiber_slice<'a>(&self, positions: &'a [f64], k: usize) -> &'a [f64] {
@@ -374,11 +382,42 @@ impl System {
     }
 
     /// Calls `visit(i, j_or_obstacle, d, a_i, a_j)` for every repelling pair, in a fixed order:
-    /// fiber–obstacle pairs (`Pair::Obstacle`) then fiber–fiber pairs (`Pair::Fiber(j)`, j > i).
+    /// fiber–obstacle pairs (`Pair::Obstacle`), fiber–fiber pairs (`Pair::Fiber(j)`, j > i),
+    /// then fiber–wall pairs (`Pair::Wall`).
+    ///
+    /// Wall contact (SPEC §11.2, §3.1): a fiber bead of radius `a` at height `h` repels the wall
+    /// like a bead pair with its mirror image, a bead of the same radius at separation
+    /// `d = 2h n` (σ = 2a, so the cutoff is reached at `h = c a` and the breach ratio applies to
+    /// `h/a`). The image moves with the bead, so the force is the pair force `F(d)` (along
+    /// `+n`), its potential `φ(2h)/2` (`−∂_r[φ(2h)/2] = −φ'(2h) n = F`) and its Jacobian
+    /// `∂F/∂r = J(d) ∂d/∂r = 2 J(d) n nᵀ`, with `J` the pair Jacobian of [`crate::contact`].
     fn for_each_contact(
         &self,
         positions: &[f64],
         mut visit: impl FnMut(usize, Pair, &Vector3<f64>, f64, f64),
+    ) {
+        let rep = &self.contact.repulsion;
+        self.visit_pairs(positions, &mut visit);
+        if let Some(w) = self.mobility.wall() {
+            let n = Vector3::from(w.normal());
+            for i in 0..self.n_fiber {
+                let a = self.fiber_radii[i];
+                // |h|: a trial state below the wall is still pushed back up (frames past the
+                // breach are refused by the caller, see `contact_report`).
+                let d = n * (2.0 * w.height(&bead(positions, i)).abs());
+                let rc = rep.cutoff(a, a);
+                if d.norm_squared() < rc * rc {
+                    visit(i, Pair::Wall, &d, a, a);
+                }
+            }
+        }
+    }
+
+    /// The fiber–obstacle and fiber–fiber pairs of [`Self::for_each_contact`].
+    fn visit_pairs(
+        &self,
+        positions: &[f64],
+        visit: &mut impl FnMut(usize, Pair, &Vector3<f64>, f64, f64),
     ) {
         let rep = &self.contact.repulsion;
         if self.contact.fiber_obstacle {
@@ -426,14 +465,19 @@ impl System {
 
     /// Number of repelling pairs and the closest approach `min r/σ`.
     pub fn contact_report(&self, positions: &[f64]) -> Result<ContactReport> {
-        self.check_positions(positions)?;
+        self.check_shape(positions)?;
         let mut rep = ContactReport {
             n_pairs: 0,
             min_distance_ratio: f64::INFINITY,
         };
-        self.for_each_contact(positions, |_, _, d, ai, aj| {
+        self.for_each_contact(positions, |i, pair, d, ai, aj| {
             rep.n_pairs += 1;
-            rep.min_distance_ratio = rep.min_distance_ratio.min(d.norm() / (ai + aj));
+            let ratio = match (pair, self.mobility.wall()) {
+                // Signed: h/a, negative for a bead through the wall.
+                (Pair::Wall, Some(w)) => w.height(&bead(positions, i)) / ai,
+                _ => d.norm() / (ai + aj),
+            };
+            rep.min_distance_ratio = rep.min_distance_ratio.min(ratio);
         });
         Ok(rep)
     }
@@ -532,7 +576,14 @@ impl System {
             e += stretching_energy(p, &f.elasticity) + bending_energy(p, &f.elasticity);
         }
         let rep = self.contact.repulsion;
-        self.for_each_contact(positions, |_, _, d, ai, aj| e += rep.potential(d, ai, aj));
+        self.for_each_contact(positions, |_, pair, d, ai, aj| {
+            let phi = rep.potential(d, ai, aj);
+            e += if matches!(pair, Pair::Wall) {
+                0.5 * phi
+            } else {
+                phi
+            };
+        });
         e -= positions
             .iter()
             .zip(&self.bead_forces)
@@ -554,7 +605,7 @@ impl System {
         let flow = self.flow.as_ref().filter(|_| with_flow);
         let n3 = 3 * self.n_fiber;
         self.mobility
-            .set_positions("positions", positions, &self.fiber_radii, &mut ws.fiber)?;
+            .set_positions_continued(positions, &self.fiber_radii, &mut ws.fiber);
         self.mobility.set_forces(&mut ws.fiber, forces);
         ws.velocities.clear();
         ws.velocities.resize(n3, 0.0);
@@ -654,7 +705,7 @@ impl System {
 
     /// Force Jacobian `K = ∂F'/∂R` in block form (3×3 blocks over fiber beads).
     pub fn force_jacobian(&self, positions: &[f64]) -> Result<BlockJacobian> {
-        self.check_positions(positions)?;
+        self.check_shape(positions)?;
         let mut jac = BlockJacobian::new(self.n_fiber);
         for (k, f) in self.fibers.iter().enumerate() {
             add_elastic_jacobian(
@@ -667,11 +718,18 @@ impl System {
         let rep = self.contact.repulsion;
         self.for_each_contact(positions, |i, pair, d, ai, aj| {
             let m = rep.jacobian(d, ai, aj);
-            jac.add(i, i, &m);
-            if let Pair::Fiber(j) = pair {
-                jac.add(j, j, &m);
-                jac.add(i, j, &(-m));
-                jac.add(j, i, &(-m));
+            match pair {
+                Pair::Obstacle => jac.add(i, i, &m),
+                Pair::Fiber(j) => {
+                    jac.add(i, i, &m);
+                    jac.add(j, j, &m);
+                    jac.add(i, j, &(-m));
+                    jac.add(j, i, &(-m));
+                }
+                Pair::Wall => {
+                    let n = Vector3::from(self.mobility.wall().map_or([0.0; 3], |w| w.normal()));
+                    jac.add(i, i, &(m * (n * n.transpose()) * 2.0));
+                }
             }
         });
         Ok(jac)
@@ -707,7 +765,11 @@ impl System {
             _ => true,
         };
         if fresh {
-            *cache = Some((pos.clone(), self.effective_mobility(&pos)?));
+            *cache = Some((
+                pos.clone(),
+                self.obstacle
+                    .effective_mobility(&pos, &self.fiber_radii, self.dof_per_bead())?,
+            ));
         }
         let Some((_, meff)) = cache.as_ref() else {
             return Err(FiberError::invalid(
@@ -1032,6 +1094,8 @@ fn check_fiber(k: usize, f: &FiberSpec, planar: bool) -> Result<()> {
 enum Pair {
     Obstacle,
     Fiber(usize),
+    /// The bead and its mirror image in the wall (`d = 2h n`, both of the bead's radius).
+    Wall,
 }
 
 /// The first obstacle bead with no mirror image about `z = 0` (a bead of the same radius at

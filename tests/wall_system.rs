@@ -1,0 +1,178 @@
+//! A scene above a wall (SPEC §11.2): fiber–wall contact (force, potential, Jacobian against
+//! finite differences), the constrained mobility with the wall, the planar reduction, and the
+//! refusal of beads below the wall.
+
+use fiberrs::contact::Repulsion;
+use fiberrs::elastic::FiberElasticity;
+use fiberrs::system::{ContactOptions, FiberSpec, System, SystemConfig};
+use fiberrs::wall::Wall;
+use nalgebra::DMatrix;
+
+const A: f64 = 0.05;
+
+/// A 12-bead fiber lying along x just above a floor `y = −0.3` (normal +y), its middle beads
+/// within the contact cutoff, bent slightly out of the plane unless `planar`, and a small
+/// mirror-symmetric obstacle above it.
+fn scene(planar: bool, wall: Wall) -> (System, Vec<f64>) {
+    let n = 12;
+    let pos: Vec<f64> = (0..n)
+        .flat_map(|i| {
+            let x = (i as f64 - 5.5) * 2.0 * A;
+            let y = -0.3 + A * (1.02 + 0.4 * (x / 0.6).powi(2));
+            let z = if planar { 0.0 } else { 0.01 * x };
+            [x, y, z]
+        })
+        .collect();
+    let cfg = SystemConfig {
+        fibers: vec![FiberSpec {
+            n_beads: n,
+            elasticity: FiberElasticity {
+                radius: A,
+                bending_modulus: 0.01,
+                stretching_modulus: 4.0 * 0.01 / (A * A),
+            },
+            bead_force: [0.0, -1.0 / n as f64, 0.0],
+        }],
+        obstacle_positions: vec![0.0, 0.1, 0.04, 0.0, 0.1, -0.04],
+        obstacle_radii: vec![0.04, 0.04],
+        contact: ContactOptions {
+            repulsion: Repulsion {
+                strength: 4.0,
+                cutoff_factor: 1.1,
+            },
+            ..ContactOptions::default()
+        },
+        planar,
+        wall: Some(wall),
+        ..SystemConfig::default()
+    };
+    (System::new(cfg).unwrap(), pos)
+}
+
+fn floor() -> Wall {
+    Wall::new([0.0, -0.3, 0.0], [0.0, 1.0, 0.0]).unwrap()
+}
+
+fn total_force(sys: &System, p: &[f64]) -> Vec<f64> {
+    let b = sys.force_breakdown(p).unwrap();
+    (0..p.len())
+        .map(|i| b.stretching[i] + b.bending[i] + b.repulsion[i] + b.gravity[i])
+        .collect()
+}
+
+#[test]
+fn wall_contact_force_is_minus_the_gradient_and_its_jacobian_matches_finite_differences() {
+    let (sys, pos) = scene(false, floor());
+    let report = sys.contact_report(&pos).unwrap();
+    assert!(report.n_pairs >= 4, "beads must touch the wall: {report:?}");
+    // The wall pushes along +n only.
+    let b = sys.force_breakdown(&pos).unwrap();
+    for i in 0..pos.len() / 3 {
+        assert!(b.repulsion[3 * i + 1] >= 0.0);
+    }
+    let k = sys.force_jacobian(&pos).unwrap().to_dense();
+    let dim = pos.len();
+    let scale = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    // Central differences of a smooth force: error O(h²) relative to the Jacobian's scale.
+    let h = 1e-7;
+    for c in 0..dim {
+        let (mut pp, mut pm) = (pos.clone(), pos.clone());
+        pp[c] += h;
+        pm[c] -= h;
+        let (fp, fm) = (total_force(&sys, &pp), total_force(&sys, &pm));
+        for r in 0..dim {
+            let fd = (fp[r] - fm[r]) / (2.0 * h);
+            assert!(
+                (fd - k[r * dim + c]).abs() < 1e-5 * scale,
+                "K[{r},{c}] = {} vs finite differences {fd}",
+                k[r * dim + c]
+            );
+        }
+    }
+    let f = total_force(&sys, &pos);
+    for c in 0..dim {
+        let (mut pp, mut pm) = (pos.clone(), pos.clone());
+        pp[c] += 1e-6;
+        pm[c] -= 1e-6;
+        let fd = -(sys.energy(&pp).unwrap() - sys.energy(&pm).unwrap()) / 2e-6;
+        assert!(
+            (fd - f[c]).abs() < 1e-5 * scale.sqrt().max(1.0),
+            "component {c}: −dΦ/dr = {fd}, force {}",
+            f[c]
+        );
+    }
+}
+
+#[test]
+fn constrained_mobility_above_a_wall_is_symmetric_positive_definite_and_matches_rhs() {
+    let (sys, pos) = scene(
+        false,
+        Wall::new([0.0, -0.3, 0.0], [0.1, 1.0, 0.05]).unwrap(),
+    );
+    let meff = sys.effective_mobility(&pos).unwrap();
+    let f = total_force(&sys, &pos);
+    let u = sys.velocities(&pos).unwrap();
+    let scale = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    for r in 0..pos.len() {
+        let exact: f64 = (0..pos.len()).map(|c| meff[(r, c)] * f[c]).sum();
+        assert!((exact - u[r]).abs() < 1e-11 * scale, "row {r}");
+    }
+    let n = pos.len();
+    let m = DMatrix::from_fn(n, n, |r, c| meff[(r, c)]);
+    assert!((&m - m.transpose()).abs().max() < 1e-14 * m.abs().max());
+    assert!(m.cholesky().is_some());
+}
+
+#[test]
+fn planar_reduction_is_exact_for_a_wall_normal_in_the_plane() {
+    let (sys3, _) = scene(false, floor());
+    let (sys2, pos) = scene(true, floor());
+    let u3 = sys3.velocities(&pos).unwrap();
+    let y2 = sys2.state_from_positions(&pos).unwrap();
+    let mut u2 = vec![0.0; y2.len()];
+    sys2.rhs(&y2, &mut u2).unwrap();
+    let scale = u3.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    for i in 0..pos.len() / 3 {
+        assert!(u3[3 * i + 2].abs() < 1e-12 * scale, "out-of-plane velocity");
+        assert!((u3[3 * i] - u2[2 * i]).abs() < 1e-12 * scale);
+        assert!((u3[3 * i + 1] - u2[2 * i + 1]).abs() < 1e-12 * scale);
+    }
+}
+
+#[test]
+fn bad_wall_scenes_are_refused_naming_the_field() {
+    let cfg = |wall: Wall, planar: bool, obstacle_y: f64| SystemConfig {
+        fibers: vec![FiberSpec {
+            n_beads: 3,
+            elasticity: FiberElasticity {
+                radius: A,
+                bending_modulus: 1.0,
+                stretching_modulus: 400.0,
+            },
+            bead_force: [0.0; 3],
+        }],
+        obstacle_positions: vec![0.0, obstacle_y, 0.0],
+        obstacle_radii: vec![0.05],
+        planar,
+        wall: Some(wall),
+        ..SystemConfig::default()
+    };
+    let e = System::new(cfg(floor(), false, -0.4))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("obstacle_positions: bead 0 is at height"),
+        "{e}"
+    );
+    let tilted = Wall::new([0.0, 0.0, -1.0], [0.0, 0.0, 1.0]).unwrap();
+    let e = System::new(cfg(tilted, true, 0.2)).unwrap_err().to_string();
+    assert!(e.starts_with("wall.normal: a planar system needs"), "{e}");
+    // Fiber positions below the wall: refused by public calls; the contact report measures
+    // them (signed h/a) so the integrator can report the penetration.
+    let sys = System::new(cfg(floor(), false, 0.2)).unwrap();
+    let below = [0.0, -0.31, 0.0, 0.1, -0.2, 0.0, 0.2, -0.2, 0.0];
+    let e = sys.velocities(&below).unwrap_err().to_string();
+    assert!(e.starts_with("positions: bead 0 is at height"), "{e}");
+    let r = sys.contact_report(&below).unwrap();
+    assert!(r.min_distance_ratio < 0.0, "{r:?}");
+}
