@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import analysis, catalog, flow, geometry, params, theory
+from . import analysis, catalog, flow, geometry, params, theory, wall
 from ._core import System, rpy_coefficients, rpy_matrix, rpy_matvec, rpy_matvec_rect
 from .case import Case, Fiber, Scene
 from .errors import (
@@ -37,6 +37,7 @@ from .simulation import (
     build_system,
     equilibrium_shape,
 )
+from .wall import Wall
 
 try:
     __version__ = version("fiberrs")
@@ -86,8 +87,10 @@ __all__ = [
     "rpy_matvec_rect",
     "sorting_lattice",
     "theory",
+    "wall",
     "TooLargeError",
     "UniformFlow",
+    "Wall",
 ]
 
 # User-facing layer: run files (h5py is imported on first use, not here).

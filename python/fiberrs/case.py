@@ -36,6 +36,7 @@ from .geometry import (
     conformal_obstacle,
 )
 from .params import INITIAL_SHAPES, declare, key_error, raising_config_errors
+from .wall import WallSlipWarning, as_wall
 
 FloatArray = NDArray[np.float64]
 
@@ -128,6 +129,8 @@ Fiber = _build(Fiber, prefix="fiber")  # type: ignore[misc]
     P.MIN_INDEX_GAP,
     P.CHECK_GEOMETRY,
     P.FLOW,
+    P.WALL,
+    P.OBSTACLE_BELOW_WALL,
 )
 class Scene:
     """A hand-built scene: fibers and obstacles with physical parameters (consistent units).
@@ -137,8 +140,17 @@ class Scene:
     uses ``4 F^G``), ``cutoff_factor`` ``R_c / (a_i + a_j)``; ``fiber_fiber_repulsion`` and
     ``min_index_gap`` select the fiber-fiber pairs that repel (SPEC §3.2, A3);
     ``check_geometry`` runs :meth:`validate_geometry` on construction; ``flow`` an ambient flow
-    (:mod:`fiberrs.flow`, SPEC §11.1) in the scene's units, ``None`` for a quiescent fluid.
-    Ranges and defaults: :mod:`fiberrs.params`.
+    (:mod:`fiberrs.flow`, SPEC §11.1) in the scene's units, ``None`` for a quiescent fluid;
+    ``wall`` a plane no-slip wall (:class:`~fiberrs.Wall`, SPEC §11.2; one at most, ``None``
+    for unbounded fluid). With a wall, fiber bead centres on or below it are refused
+    (``ConfigError`` naming ``wall``), and so are obstacle beads unless
+    ``obstacle_below_wall = "drop"``, which removes them from :attr:`obstacle_positions` (and so
+    from the system, the results, the files and the figures): a bead whose centre is inside
+    the wall does nothing physical, the wall replaces it. A flow that does not vanish on the
+    wall is allowed with a :class:`~fiberrs.wall.WallSlipWarning` (:meth:`Wall.shear
+    <fiberrs.Wall.shear>` is the no-slip shear). These wall checks run whatever
+    ``check_geometry`` says (the core refuses such beads anyway). Ranges and defaults:
+    :mod:`fiberrs.params`.
     """
 
     fibers: Any
@@ -146,6 +158,7 @@ class Scene:
 
     def __post_init__(self) -> None:
         _check_flow(self.flow)
+        object.__setattr__(self, "wall", as_wall(self.wall))
         if isinstance(self.fibers, Fiber):
             raise key_error("fibers", "must be a list of fiberrs.Fiber (wrap one fiber in [ ])")
         try:
@@ -168,6 +181,10 @@ class Scene:
                 self.validate_geometry()
             except ValueError as exc:
                 raise ConfigError(record("obstacles", str(exc))) from None
+        if self.wall is not None:
+            self.wall.check_fibers([f.positions for f in fibers])
+            self.wall.obstacle_keep(self._all_obstacle_positions(), self.obstacle_below_wall)
+            self.wall.warn_if_slip(self.flow, length=max(f.length for f in fibers), stacklevel=5)
 
     def validate_geometry(self) -> None:
         """Refuse obstacles a fiber bead can slip through, overlapping obstacles, and fibers that
@@ -190,19 +207,39 @@ class Scene:
             k += f.n_beads
         return out
 
-    @property
-    def obstacle_positions(self) -> FloatArray:
-        """All obstacle beads, ``(N_O, 3)``."""
+    def _all_obstacle_positions(self) -> FloatArray:
         if not self.obstacles:
             return np.zeros((0, 3))
         return np.vstack([o.positions for o in self.obstacles])
 
+    def _obstacle_keep(self) -> NDArray[np.bool_] | None:
+        """Mask of the obstacle beads above the wall (``None``: all beads, no wall)."""
+        if self.wall is None or not self.obstacles:
+            return None
+        return self.wall.obstacle_keep(self._all_obstacle_positions(), "drop")
+
+    @property
+    def obstacle_positions(self) -> FloatArray:
+        """All obstacle beads the system holds, ``(N_O, 3)`` (without those on or below the
+        wall when ``obstacle_below_wall = "drop"``)."""
+        pos = self._all_obstacle_positions()
+        keep = self._obstacle_keep()
+        return pos if keep is None else pos[keep]
+
     @property
     def obstacle_radii(self) -> FloatArray:
-        """All obstacle bead radii, ``(N_O,)``."""
+        """All obstacle bead radii, ``(N_O,)`` (as :attr:`obstacle_positions`)."""
         if not self.obstacles:
             return np.zeros(0)
-        return np.concatenate([o.radii for o in self.obstacles])
+        rad = np.concatenate([o.radii for o in self.obstacles])
+        keep = self._obstacle_keep()
+        return rad if keep is None else rad[keep]
+
+    @property
+    def n_dropped_obstacle_beads(self) -> int:
+        """Obstacle beads left out because their centres are on or below the wall."""
+        keep = self._obstacle_keep()
+        return 0 if keep is None else int(np.sum(~keep))
 
     @property
     def initial_positions(self) -> FloatArray:
@@ -227,7 +264,9 @@ class Scene:
             Fiber(pos[s], f.radius, f.bending_modulus, f.weight, f.stretching_modulus)
             for f, s in zip(self.fibers, self.fiber_slices, strict=True)
         ]
-        return self.replace(fibers=new)
+        with warnings.catch_warnings():  # the flow and the wall were checked already
+            warnings.simplefilter("ignore", WallSlipWarning)
+            return self.replace(fibers=new)
 
 
 Scene = _build(Scene)  # type: ignore[misc]
@@ -281,6 +320,8 @@ def _replace(obj: Any, changes: dict[str, Any]) -> Any:
     P.WITH_OBSTACLE,
     P.WEIGHT_RATIO,
     P.FLOW,
+    P.WALL,
+    P.OBSTACLE_BELOW_WALL,
 )
 class Case:
     """One simulation of the paper in its dimensionless groups (SPEC §6.1), validated on
@@ -314,6 +355,17 @@ class Case:
         ``repulsion_ratio`` and ``weight`` aside).
     weight : ``F^G`` in units of ``W L`` (1: the fiber settles; 0: neutrally buoyant, carried
         by the flow only).
+    wall : a plane no-slip wall (:class:`~fiberrs.Wall`, SPEC §11.2) in units of ``L``, or
+        ``None``. Gravity is along ``-y`` and the obstacle centre at the origin, so a floor a
+        distance ``h`` below the obstacle centre is ``Wall(point=(0, -h, 0), normal=(0, 1,
+        0))`` (planar runs stay possible: its normal has no ``z`` component); a wall at one end
+        of the obstacle (as in the experiment) has normal ``(0, 0, 1)`` (3D runs). One wall at
+        most. A flow that does not vanish on the wall gets a
+        :class:`~fiberrs.wall.WallSlipWarning` (:meth:`Wall.shear <fiberrs.Wall.shear>` is the
+        no-slip shear). The geometry against the wall is checked by
+        :func:`~fiberrs.schema.check_case_geometry` and when the scene is built.
+    obstacle_below_wall : ``"refuse"`` (default) or ``"drop"`` the obstacle beads whose
+        centres are on or below the wall (see :class:`Scene`).
 
     The model parameters derived from the groups (SPEC §6.1) are listed in
     :mod:`fiberrs.case` and returned by the properties below.
@@ -323,6 +375,9 @@ class Case:
 
     def __post_init__(self) -> None:
         _check_flow(self.flow)
+        object.__setattr__(self, "wall", as_wall(self.wall))
+        if self.wall is not None:
+            self.wall.warn_if_slip(self.flow, length=1.0, stacklevel=5)
         shape = self.initial_shape
         if isinstance(shape, str):
             if shape not in INITIAL_SHAPES:
@@ -452,17 +507,21 @@ class Case:
             weight=self.weight,
             stretching_modulus=self.stretching_modulus,
         )
-        return Scene(
-            fibers=[fiber],
-            obstacles=self.obstacles(),
-            viscosity=1.0,
-            repulsion_strength=self.repulsion_ratio,
-            cutoff_factor=self.cutoff_factor,
-            fiber_fiber_repulsion=self.fiber_fiber_repulsion,
-            min_index_gap=self.min_index_gap,
-            check_geometry=check_geometry,
-            flow=self.flow,
-        )
+        with warnings.catch_warnings():  # the case warned about its flow and wall already
+            warnings.simplefilter("ignore", WallSlipWarning)
+            return Scene(
+                fibers=[fiber],
+                obstacles=self.obstacles(),
+                viscosity=1.0,
+                repulsion_strength=self.repulsion_ratio,
+                cutoff_factor=self.cutoff_factor,
+                fiber_fiber_repulsion=self.fiber_fiber_repulsion,
+                min_index_gap=self.min_index_gap,
+                check_geometry=check_geometry,
+                flow=self.flow,
+                wall=self.wall,
+                obstacle_below_wall=self.obstacle_below_wall,
+            )
 
 
 Case = _build(Case, aliases=Case.__aliases__)  # type: ignore[misc]

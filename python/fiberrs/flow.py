@@ -21,6 +21,12 @@ Flows (velocities in length / time: ``L / T`` for a :class:`~fiberrs.Case`, wher
   costs 64 µs with a numpy shear as the callable, against 34 µs with :class:`ShearFlow`
   evaluated in Rust and 33 µs without a flow.
 
+With a plane wall (:class:`~fiberrs.Wall`, SPEC §11.2) the ambient flow should satisfy no-slip
+on it: :meth:`Wall.shear <fiberrs.Wall.shear>` gives the simple shear along the wall,
+``u = rate (n . (r - p)) t``, a :class:`LinearFlow` that vanishes on the wall. The other flows
+do not satisfy no-slip at a wall; they are allowed with one, with a
+:class:`~fiberrs.wall.WallSlipWarning` when they do not vanish on it.
+
 The analytic flows are evaluated by the Rust core from their :meth:`Flow.core` dict (what
 ``fiberrs._core.System(flow=...)`` reads); the ``*_at`` methods evaluate them in numpy for
 plots and checks.
@@ -159,7 +165,8 @@ def _build(cls: type) -> Any:
 
 @declare(P.FLOW_VELOCITY)
 class UniformFlow(Flow):
-    """A uniform flow ``u = U`` (``velocity``, length / time)."""
+    """A uniform flow ``u = U`` (``velocity``, length / time). Unless ``U = 0`` it does not
+    satisfy no-slip at a wall."""
 
     kind = "uniform"
 
@@ -217,7 +224,8 @@ class _Linear(Flow):
 class LinearFlow(_Linear):
     """A linear flow ``u = U_0 + G (r - r_0)``: ``gradient`` ``G`` (3 x 3, traceless, 1 / time,
     ``G[a][b] = du_a/dr_b``), ``origin`` ``r_0`` (length), ``velocity`` ``U_0`` (length /
-    time)."""
+    time). It satisfies no-slip at a wall only when it vanishes on the wall plane, as
+    :meth:`Wall.shear <fiberrs.Wall.shear>` does."""
 
     kind = "linear"
 
@@ -240,7 +248,9 @@ LinearFlow = _build(LinearFlow)  # type: ignore[misc]
 class ShearFlow(_Linear):
     """Simple shear ``u = rate (r_g - origin) e_d``: velocity along ``direction``, varying along
     ``gradient`` (two different axes of ``"x"``, ``"y"``, ``"z"``), zero where the gradient
-    coordinate equals ``origin``. ``rate`` is the shear rate (1 / time)."""
+    coordinate equals ``origin``. ``rate`` is the shear rate (1 / time). It does not satisfy
+    no-slip at a wall unless the wall is the plane ``r_g = origin``; for a wall in any
+    orientation use :meth:`Wall.shear <fiberrs.Wall.shear>`."""
 
     kind = "shear"
 
@@ -290,7 +300,8 @@ class PoiseuilleFlow(Flow):
     """A plane Poiseuille profile ``u = U_max (1 - s^2 / h^2) e_d`` with ``s = r_a - center``:
     velocity along ``direction``, parabolic across ``across`` (two different axes), ``h =
     half_width`` > 0. Unbounded: it is the ambient field only (no walls; ``u < 0`` for
-    ``|s| > h``). ``lap u = -2 U_max / h^2 e_d``."""
+    ``|s| > h``). ``lap u = -2 U_max / h^2 e_d``. With a :class:`~fiberrs.Wall` it does not
+    satisfy no-slip unless the wall is one of the planes ``s = +-h``."""
 
     kind = "poiseuille"
 
@@ -345,7 +356,8 @@ class CallableFlow(Flow):
     Cost: one Python call per right-hand side and per Jacobian (plus the numpy work of ``fn``);
     the Faxén correction is not applied (give a flow whose Laplacian is negligible on the bead
     scale, or use an analytic flow). ``speed`` is the largest ``|u|`` seen at the first call
-    (over the fiber and obstacle beads) unless given."""
+    (over the fiber and obstacle beads) unless given. With a :class:`~fiberrs.Wall` nothing
+    checks that it vanishes on the wall (no-slip is the function's business)."""
 
     kind = "callable"
 

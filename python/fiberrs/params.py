@@ -556,6 +556,34 @@ FLOW = Param(
     optional=True,
 )
 
+# A plane no-slip wall (SPEC §11.2; fiberrs.Wall, the [wall] table)
+WALL_POINT = Param("point", "vec3", (0.0, 0.0, 0.0), "length", "a point p of the wall plane")
+WALL_NORMAL = Param(
+    "normal",
+    "vec3",
+    (0.0, 0.0, 1.0),
+    "1",
+    "wall normal n, pointing into the fluid (nonzero; normalised)",
+)
+WALL = Param(
+    "wall",
+    "any",
+    None,
+    "",
+    "a plane no-slip wall (fiberrs.Wall; one at most); None for unbounded fluid",
+    optional=True,
+)
+OBSTACLE_BELOW_WALL_CHOICES = ("refuse", "drop")
+OBSTACLE_BELOW_WALL = Param(
+    "obstacle_below_wall",
+    "str",
+    "refuse",
+    "",
+    "obstacle beads with centres on or below the wall: refuse, or drop them (the wall replaces "
+    "them)",
+    choices=OBSTACLE_BELOW_WALL_CHOICES,
+)
+
 # Interactions (SPEC §3); the contact-law defaults are the Rust core's
 VISCOSITY = Param(
     "viscosity",

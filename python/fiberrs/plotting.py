@@ -122,6 +122,32 @@ def _obstacle_data(
     raise TypeError("expected an Obstacle, a sequence of Obstacles, or a result")
 
 
+def _wall_of(source: Any) -> Any:
+    """The :class:`~fiberrs.Wall` of a result's case or scene (or of a Case / Scene), if any."""
+    scene = getattr(source, "case", source)
+    return getattr(scene, "wall", None)
+
+
+def _draw_wall(wall: Any, ax: Axes) -> list[Artist]:
+    """The wall's trace in the plane ``z = 0`` (the line ``n_x x + n_y y = n . p``) as an
+    infinite line; nothing for a wall parallel to that plane (normal along ``z``)."""
+    n, p = wall.unit_normal, wall.point_array
+    if n[0] == 0.0 and n[1] == 0.0:
+        return []
+    # the point of the trace nearest the origin, and the trace direction (-n_y, n_x)
+    nn = n[:2] / float(np.hypot(n[0], n[1]))
+    foot = nn * (float(n @ p) / float(np.hypot(n[0], n[1])))
+    tangent = np.array([-nn[1], nn[0]])
+    line = ax.axline(
+        (float(foot[0]), float(foot[1])),
+        (float(foot[0] + tangent[0]), float(foot[1] + tangent[1])),
+        color="0.25",
+        linewidth=2.0,
+        label="wall",
+    )
+    return [line]
+
+
 def plot_obstacles(
     obstacles_or_res: Any,
     ax: Axes | None = None,
@@ -129,12 +155,15 @@ def plot_obstacles(
     plane_only: bool = True,
     color: str = "tab:red",
     show_contour: bool = True,
+    wall: Any = None,
 ) -> list[Artist]:
     """Draw obstacle beads to scale as circles (and contours when known), equal aspect, in ``L``.
 
     With ``plane_only=True`` each bead is drawn as its cross-section with the fiber plane
     ``z = 0`` (radius ``sqrt(a_O^2 - z^2)``; beads not cutting the plane are skipped), so HCP rings
     do not clutter the picture; otherwise all beads are projected with their full radius.
+    A plane wall (``wall``, a :class:`~fiberrs.Wall`; by default the result's, if it has one) is
+    drawn as its trace in ``z = 0`` (a grey line; nothing for a wall with normal along ``z``).
     """
     from matplotlib.collections import PatchCollection
     from matplotlib.patches import Circle
@@ -142,6 +171,9 @@ def plot_obstacles(
     ax = _axes(ax)
     pos, rad, contours = _obstacle_data(obstacles_or_res)
     artists: list[Artist] = []
+    wall = _wall_of(obstacles_or_res) if wall is None else wall
+    if wall is not None:
+        artists += _draw_wall(wall, ax)
     if pos.shape[0]:
         if plane_only:
             z = pos[:, 2]
@@ -232,6 +264,7 @@ def plot_flow(
     result's frames) also the disturbance of the fiber at that frame, which is drawn. Points
     inside obstacle beads are masked. ``extent = (x0, x1, y0, y1)`` in ``L`` (default: the
     obstacles and the trajectory with a margin). Speed in the result's length / time units.
+    With a wall, points on or below it are masked (the fluid is above it).
     """
     ax = _axes(ax, (6.5, 5.5))
     system = res.system
@@ -255,7 +288,11 @@ def plot_flow(
     gx, gy = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, n))
     probes = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
     fiber_at = None if frame is None else pos[int(frame)]
-    u = np.asarray(system.flow_at(probes, fiber_at))
+    wall = _wall_of(res)
+    fluid = np.ones(gx.size, dtype=bool) if wall is None else wall.height(probes) > 0.0
+    u = np.zeros_like(probes)
+    if np.any(fluid):
+        u[fluid] = np.asarray(system.flow_at(probes[fluid], fiber_at))
     if not np.any(u):
         raise ConfigError(
             record(
@@ -264,7 +301,7 @@ def plot_flow(
                 "the disturbance of the fiber's own forces)",
             )
         )
-    inside = np.zeros(gx.size, dtype=bool)
+    inside = ~fluid
     for r, a in zip(opos, orad, strict=True):
         inside |= np.hypot(probes[:, 0] - r[0], probes[:, 1] - r[1]) < a
     for contour in _contours(res):

@@ -4,8 +4,10 @@
 A case file describes either a paper :class:`~fiberrs.Case` (tables ``[fiber]``, ``[obstacle]``,
 ``[interactions]``: exactly the ``Case`` fields, grouped) or a hand-built
 :class:`~fiberrs.Scene` (``[scene]``, ``[[fibers]]``, ``[[obstacles]]``), plus ``[meta]``,
-``[solver]`` and ``[run]``. Units are those of the objects: ``L`` and ``T = L eta / W`` for a
-case, the scene's own consistent units for a scene.
+``[solver]`` and ``[run]``, and for both the optional ``[flow]`` (an ambient flow) and
+``[wall]`` (a plane no-slip wall: ``point``, ``normal``, ``obstacle_below_wall``; one at most).
+Units are those of the objects: ``L`` and ``T = L eta / W`` for a case, the scene's own
+consistent units for a scene.
 
 Validation raises :class:`~fiberrs.errors.ConfigError` whose records read
 ``table.key: rule, got value``: first the schema (unknown keys, types, ranges, missing keys),
@@ -38,9 +40,11 @@ from .geometry import (
     sorting_lattice,
 )
 from .params import Param, key_error, records_from
+from .wall import Wall
 
 __all__ = [
     "CASE_KEYS",
+    "CASE_SHARED_KEYS",
     "CASE_TABLES",
     "CaseFile",
     "case_file_from_dict",
@@ -100,7 +104,13 @@ CASE_KEYS: dict[str, tuple[str, str]] = {
     for table, ps in CASE_TABLES.items()
     for p in ps
 }
-_missing = set(P.model_params(Case)) - set(CASE_KEYS) - {"flow"}  # flow: its own [flow] table
+#: Case keyword -> the table it is read from that a Scene shares (not a Case table).
+CASE_SHARED_KEYS: dict[str, tuple[str, str]] = {
+    "flow": ("flow", ""),  # the whole [flow] table
+    "wall": ("wall", ""),  # [wall] point, normal
+    "obstacle_below_wall": ("wall", "obstacle_below_wall"),
+}
+_missing = set(P.model_params(Case)) - set(CASE_KEYS) - set(CASE_SHARED_KEYS)
 if _missing:  # pragma: no cover - a Case field without a table is a programming error
     raise RuntimeError(f"Case fields without a case-file table: {sorted(_missing)}")
 
@@ -476,6 +486,43 @@ FlowSpec = Annotated[
 
 
 # ----------------------------------------------------------------------------------------------
+# Wall ([wall], for a Case and a Scene alike)
+# ----------------------------------------------------------------------------------------------
+
+
+class _WallBase(_Model):
+    @model_validator(mode="after")
+    def _wall(self) -> Any:
+        try:
+            self.build()
+        except ConfigError as exc:
+            r = exc.records[0]
+            value = [r.value] if r.has_value else []
+            raise key_error(r.key.removeprefix("wall."), r.rule, *value) from None
+        return self
+
+    def build(self) -> Any:
+        """The :class:`~fiberrs.Wall` (``ConfigError`` naming ``wall.<key>``)."""
+        s: Any = self
+        return Wall(point=s.point, normal=s.normal)
+
+    def case_parameters(self) -> dict[str, Any]:
+        """The ``Case`` / ``Scene`` keyword arguments of the table (``wall``,
+        ``obstacle_below_wall``)."""
+        s: Any = self
+        return {"wall": self.build(), "obstacle_below_wall": s.obstacle_below_wall}
+
+
+WallTable = _table(
+    "WallTable",
+    "``[wall]``: a plane no-slip wall through point with normal pointing into the fluid "
+    "(SPEC §11.2; one wall at most; length units of the file).",
+    (P.WALL_POINT, P.WALL_NORMAL, P.OBSTACLE_BELOW_WALL),
+    _WallBase,
+)
+
+
+# ----------------------------------------------------------------------------------------------
 # Solver and run
 # ----------------------------------------------------------------------------------------------
 
@@ -543,8 +590,22 @@ class CaseFile(_Model):
     fibers: list[SceneFiber] | None = None  # type: ignore[valid-type]
     obstacles: list[ObstacleSpec] | None = None
     flow: FlowSpec | None = None  # type: ignore[valid-type]
+    wall: WallTable | None = None  # type: ignore[valid-type]
     solver: SolverTable = Field(default_factory=SolverTable)  # type: ignore[valid-type]
     run: RunTable  # type: ignore[valid-type]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_wall(cls, data: Any) -> Any:
+        walls = data.get("wall") if isinstance(data, dict) else None
+        if isinstance(walls, list):
+            raise key_error(
+                "wall",
+                "one wall at a time: give one [wall] table, not [[wall]] (two-wall channels are "
+                "not supported)",
+                len(walls),
+            )
+        return data
 
     @model_validator(mode="after")
     def _mode(self) -> CaseFile:
@@ -588,9 +649,17 @@ class CaseFile(_Model):
         except ConfigError as exc:
             raise ConfigError(_unprefix(exc.records, "flow")).prefixed("flow") from None
 
+    def wall_parameters(self) -> dict[str, Any]:
+        """``wall`` and ``obstacle_below_wall`` of the ``[wall]`` table (empty without one)."""
+        return {} if self.wall is None else self.wall.case_parameters()
+
     def to_case(self) -> Case:
         """The :class:`~fiberrs.Case` (no geometry checks; see :meth:`build`)."""
-        params = {**self.case_parameters(), "flow": self.flow_object()}
+        params = {
+            **self.case_parameters(),
+            "flow": self.flow_object(),
+            **self.wall_parameters(),
+        }
         try:
             return Case(**params)
         except ConfigError as exc:
@@ -631,10 +700,13 @@ class CaseFile(_Model):
                 obstacles=obstacles,
                 check_geometry=False,
                 flow=self.flow_object(),
+                **self.wall_parameters(),
                 **kwargs,
             )
         except ConfigError as exc:
-            raise exc.prefixed("scene") from None
+            raise ConfigError(
+                [r if r.key.startswith("wall") else r.prefixed("scene") for r in exc.records]
+            ) from None
 
     def _check_scene_geometry(self, fibers: list[Fiber], obstacles: list[Obstacle]) -> None:
         a_min = min(f.radius for f in fibers)
@@ -734,13 +806,6 @@ def check_case_geometry(case: Case) -> None:
         obstacles = case.obstacles()
     except ValueError as exc:
         raise ConfigError(record("obstacle", str(exc))) from None
-    if not obstacles:
-        return
-    try:
-        check_gaps(obstacles, case.fiber_radius)
-    except ValueError as exc:
-        key = "touching_beads" if case.touching_beads else "ds_over_C"
-        raise ConfigError(record(f"obstacle.{key}", str(exc))) from None
     shape = case.initial_shape
     if isinstance(shape, str):
         shape = straight_fiber(case.n_beads, case.fiber_radius)
@@ -748,6 +813,22 @@ def check_case_geometry(case: Case) -> None:
     else:
         what = "the initial fiber"
     pos = shape - midpoint(shape) + np.array([case.Dx_over_L, case.Dy_over_L, 0.0])
+    if case.wall is not None:
+        try:
+            case.wall.check_fibers([pos])
+        except ConfigError as exc:
+            rule = f"{exc.records[0].rule} (checked with {what})"
+            raise ConfigError(record("wall", rule)) from None
+        if obstacles:
+            beads = np.vstack([o.positions for o in obstacles])
+            case.wall.obstacle_keep(beads, case.obstacle_below_wall)
+    if not obstacles:
+        return
+    try:
+        check_gaps(obstacles, case.fiber_radius)
+    except ValueError as exc:
+        key = "touching_beads" if case.touching_beads else "ds_over_C"
+        raise ConfigError(record(f"obstacle.{key}", str(exc))) from None
     try:
         check_fiber_clear(pos, case.fiber_radius, obstacles)
     except ValueError as exc:
@@ -854,6 +935,8 @@ def config_from_objects(
         raise TypeError(f"expected a Case, Scene or Simulation, got {type(obj).__name__}")
     if obj.flow is not None:
         data["flow"] = obj.flow.table()
+    if obj.wall is not None:
+        data["wall"] = {**obj.wall.table(), "obstacle_below_wall": obj.obstacle_below_wall}
     return case_file_from_dict(_plain(data))
 
 
@@ -909,6 +992,7 @@ def reference_rows() -> dict[str, list[tuple[str, str, str, str, str]]]:
         "fibers": SceneFiber,
         **{f"obstacles (type = {k!r})": v for k, v in OBSTACLE_KINDS.items()},
         **{f"flow (kind = {k!r})": v for k, v in FLOW_TABLES.items()},
+        "wall": WallTable,
         "solver": SolverTable,
         "run": RunTable,
     }

@@ -139,10 +139,12 @@ def build_system(
     scene: Scene, planar: bool | None = None, mobility_reuse: float = MOBILITY_REUSE_FRACTION
 ) -> Any:
     """The Rust ``System`` for a scene. ``planar=None`` picks the exact 2D reduction
-    (SPEC §4.2) when every fiber lies in ``z = 0`` and the obstacles and the flow are
-    mirror-symmetric. ``mobility_reuse`` is the Jacobian's ``M_eff`` reuse distance in fiber
-    bead radii. With a :class:`~fiberrs.flow.CallableFlow`, the returned object wraps the Rust
-    system and adds the Python flow at the fiber beads (:class:`CallableFlowSystem`)."""
+    (SPEC §4.2) when every fiber lies in ``z = 0`` and the obstacles, the flow and the wall
+    (normal with no ``z`` component) are mirror-symmetric. A wall (``scene.wall``) reaches the
+    core as ``wall={"point", "normal"}`` (SPEC §11.2). ``mobility_reuse`` is the Jacobian's
+    ``M_eff`` reuse distance in fiber bead radii. With a :class:`~fiberrs.flow.CallableFlow`,
+    the returned object wraps the Rust system and adds the Python flow at the fiber beads
+    (:class:`CallableFlowSystem`)."""
     fibers = scene.fibers
     opos, orad = scene.obstacle_positions, scene.obstacle_radii
     flow = scene.flow
@@ -151,6 +153,7 @@ def build_system(
             all(np.all(f.positions[:, 2] == 0.0) for f in fibers)
             and bool(_core.mirror_symmetric(opos, orad))
             and (flow is None or flow.mirror_symmetric)
+            and (scene.wall is None or scene.wall.mirror_symmetric)
         )
     if isinstance(flow, CallableFlow):
         if planar:
@@ -176,6 +179,7 @@ def build_system(
         planar=planar,
         mobility_reuse_distance=mobility_reuse * min(f.radius for f in fibers),
         **({} if core_flow is None else {"flow": core_flow}),
+        **({} if scene.wall is None else {"wall": scene.wall.core()}),
     )
     if isinstance(flow, CallableFlow):
         return CallableFlowSystem(system, flow)

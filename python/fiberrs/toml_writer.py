@@ -86,7 +86,8 @@ def write_case_file(cf: CaseFile, comments: bool, header: str | None) -> str:
     if header:
         out += [f"# {h}".rstrip() for h in header.splitlines()]
         out.append("")
-    order = ["meta", *(_SCENE_TABLES if cf.is_scene else CASE_TABLES), "flow", "solver", "run"]
+    tables = _SCENE_TABLES if cf.is_scene else CASE_TABLES
+    order = ["meta", *tables, "wall", "flow", "solver", "run"]
     for name in order:
         val = getattr(cf, name) if cf.is_scene else cf.table(name)
         if val is None:

@@ -14,7 +14,14 @@ from cases import FAST
 from fiberrs import _core, catalog, params
 from fiberrs.config import config_from_objects, parse_case_toml, template
 from fiberrs.errors import ConfigError, ErrorRecord
-from fiberrs.schema import CASE_KEYS, CASE_TABLES, CaseFile, case_file_from_dict, json_schema
+from fiberrs.schema import (
+    CASE_KEYS,
+    CASE_SHARED_KEYS,
+    CASE_TABLES,
+    CaseFile,
+    case_file_from_dict,
+    json_schema,
+)
 
 SRC = Path(fiberrs.__file__).parent
 
@@ -27,9 +34,9 @@ def test_case_fields_are_the_parameters() -> None:
     case = fiberrs.Case()
     for name, p in ps.items():
         assert getattr(case, name) == p.default, name
-        if name == "flow":  # the [flow] table, shared with scenes
+        table, key = CASE_KEYS.get(name) or CASE_SHARED_KEYS[name]
+        if not key:  # a whole table shared with scenes ([flow], [wall]): the object itself
             continue
-        table, key = CASE_KEYS[name]
         model = CaseFile.model_fields[table].annotation.__args__[0]
         assert model.model_fields[key].default == p.default, name
         assert model.model_fields[key].description == p.description()
@@ -175,7 +182,7 @@ def test_no_parameter_default_written_twice() -> None:
 
 def test_case_tables_cover_case_exactly() -> None:
     names = [p.name for ps in CASE_TABLES.values() for p in ps]
-    assert sorted([*names, "flow"]) == sorted(params.model_params(fiberrs.Case))
+    assert sorted([*names, *CASE_SHARED_KEYS]) == sorted(params.model_params(fiberrs.Case))
 
 
 def test_renamed_toml_keys_are_read_as_their_replacements() -> None:
