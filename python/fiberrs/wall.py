@@ -78,7 +78,7 @@ class Wall:
             raise key_error("normal", "must be a nonzero vector", list(self.normal))
         unit = n / scale  # no overflow or underflow in the norm
         unit = unit / float(np.linalg.norm(unit))
-        if abs(float(np.linalg.norm(n)) - 1.0) <= _UNIT_ULPS * np.finfo(float).eps:
+        if scale <= 1.0 and abs(float(np.linalg.norm(n)) - 1.0) <= _UNIT_ULPS * np.finfo(float).eps:
             unit = n
         object.__setattr__(self, "normal", tuple(float(x) for x in unit))
 
