@@ -8,11 +8,12 @@ from midpoint heights H = 10, 5, 2, 1 and 0.5 L and comes to rest on it. Per fra
 ``g`` = lowest bead height minus its radius, the speed V (mean bead velocity along -y), the sag
 and the width; the free-space run gives V_free, sag_free and width_free.
 
-Figure: V/V_free against the gap (all heights), sag and width against the gap, and the final
-shapes on the floor. Tables: wall_floor.csv (per height: V/V_free at release, the gaps at which V first falls 5% and
-10% below V_free, V/V_free at g = 1, 0.5 and 0.1 L, the final sag, width, largest bead speed and
-mirror asymmetry, the smallest h/a, wall time, BDF steps) and wall_floor_profile.csv (the
-H = 5 L run: V/V_free, sag, width against the gap).
+Figure: V/V_free against the gap (all heights), sag and width against the gap, and the
+shapes of the H = 10 L run on the way down and at rest. Tables: wall_floor.csv (per height:
+V/V_free at release, the gaps at which V first falls 5% and 10% below V_free, V/V_free at
+g = 1, 0.5 and 0.1 L, the final sag, width, largest bead speed and mirror asymmetry, the
+smallest h/a, wall time, BDF steps) and wall_floor_profile.csv (the H = 10 L run: V/V_free,
+sag, width against the gap).
 
     python examples/wall_floor.py [--quick]     (quick: N_F = 31, H = 2 and 0.5 L)
 """
@@ -103,11 +104,20 @@ def main() -> None:
         axes[1].semilogx(
             np.maximum(gap, 1e-4), sw[:, 1] / width_free, "--", label=f"width, H = {h:g} L"
         )
-        axes[2].plot(last[:, 0], last[:, 1] + h, ".-", ms=2, label=f"H = {h:g} L")
+        if h == max(heights):
+            for g in (1.0, 0.3, 0.1, 0.01, None):
+                k = len(gap) - 1 if g is None else int(np.argmin(np.abs(gap - g)))
+                lab = "at rest" if g is None else f"gap {gap[k]:.2g} L"
+                axes[2].plot(res.positions[k, :, 0], heights_of[k], ".-", ms=2, label=lab)
     axes[0].set(xlabel="gap (L)", ylabel="V / V_free", title="settling speed toward the floor")
     axes[1].set(xlabel="gap (L)", ylabel="/ free-space value", title="sag and width")
     axes[2].axhline(0.0, color="k", lw=2)
-    axes[2].set(xlabel="x / L", ylabel="height / L", title="at rest on the floor", aspect="equal")
+    axes[2].set(
+        xlabel="x / L",
+        ylabel="height above the floor / L",
+        title=f"shapes on the way down (H = {max(heights):g} L)",
+        ylim=(-0.02, 1.3),
+    )
     for ax in axes:
         ax.legend(fontsize=7)
     fig.tight_layout()
