@@ -116,6 +116,14 @@ class Wall:
         """The wall as the keys of a TOML ``[wall]`` table (``point``, ``normal``)."""
         return self.core()
 
+    def columns(self) -> dict[str, Any]:
+        """The wall as scalar table columns (sweep tables): ``wall`` (its repr) and
+        ``wall_point_x`` ... ``wall_normal_z``."""
+        out: dict[str, Any] = {"wall": repr(self)}
+        for name, vec in (("point", self.point), ("normal", self.normal)):
+            out.update({f"wall_{name}_{c}": float(x) for c, x in zip("xyz", vec, strict=True)})
+        return out
+
     def tangent(self, direction: Any) -> FloatArray:
         """The unit vector of ``direction`` (an axis ``"x"``, ``"y"``, ``"z"`` or a 3-vector),
         which must be tangent to the wall (``|t . n| <= TANGENT_TOL |t|``; ``ConfigError``

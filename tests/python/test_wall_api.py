@@ -64,6 +64,8 @@ def test_wall_height_is_signed() -> None:
     np.testing.assert_array_equal(w.height([[0.0, 0.0, 1.0], [5.0, 5.0, 4.0]]), [2.0, -1.0])
     assert w.height([0.0, 0.0, 3.0]) == 0.0
     assert w.core() == {"point": [1.0, 2.0, 3.0], "normal": [0.0, 0.0, -1.0]}
+    cols = w.columns()
+    assert cols["wall"] == repr(w) and cols["wall_point_y"] == 2.0 and cols["wall_normal_z"] == -1.0
 
 
 @pytest.mark.parametrize(
