@@ -13,7 +13,8 @@ buoyant fiber (N_F = 31, Be = 200, the fiber straight along y) at mid-height of 
 shear ``u = rate (z + D_O/2) e_x`` (:meth:`fiberrs.Wall.shear`), the rate set so that the flow
 speed at the fiber's plane is 1 L/T. The fiber starts 1.5 L upstream, with its midpoint at
 lateral offsets y0 = 0, 0.1, 0.2, 0.35 L from the post's axis, and is followed for 4 T; the same
-runs without the wall (the same linear flow, unbounded) show what the wall changes.
+runs without the wall in a uniform flow of 1 L/T (the model that ignores the wall; an unbounded
+linear shear would reverse below the wall's plane) show what the wall changes.
 
 Figure: (a) V/V_perp(t); (b) the midpoint trajectories (x, y) with the post's contour. Tables:
 wall_post_settling.csv and wall_post_shear.csv.
@@ -26,7 +27,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import Timer, output_dir, parse_args, write_table
-from fiberrs import LinearFlow, Simulation, Wall, analysis, catalog
+from fiberrs import Simulation, UniformFlow, Wall, analysis, catalog
 from fiberrs.case import midpoint
 
 SQRT3 = float(np.sqrt(3.0))
@@ -129,15 +130,7 @@ def shear(args, out) -> None:  # noqa: ANN001
     for y0 in offsets:
         for label, case in [
             ("wall", base.replace(wall=wall, flow=wall.shear(rate, "x"))),
-            (
-                "no wall",
-                base.replace(
-                    flow=LinearFlow(
-                        velocity=(0.5 * d_o * rate, 0.0, 0.0),
-                        gradient=((0.0, 0.0, rate), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
-                    )
-                ),
-            ),
+            ("no wall, uniform", base.replace(flow=UniformFlow((1.0, 0.0, 0.0)))),
         ]:
             case = case.replace(initial_shape=line, Dx_over_L=-1.5, Dy_over_L=y0)
             with Timer() as tm:
@@ -161,7 +154,7 @@ def shear(args, out) -> None:  # noqa: ANN001
                 ]
             )
             print(
-                f"(b) y0 = {y0:.2f} L, {label:7s}: {rows[-1][2]}, t_c {rows[-1][3]:.2f}, contact "
+                f"(b) y0 = {y0:.2f} L, {label:16s}: {rows[-1][2]}, t_c {rows[-1][3]:.2f}, contact "
                 f"{rows[-1][4]:.2f} of frames, x_end {rows[-1][5]:+.3f}, dy {rows[-1][6]:+.3f}, "
                 f"min z {rows[-1][7]:+.4f}, min u_x {rows[-1][8]:.3f} ({tm.seconds:.0f} s)"
             )

@@ -46,10 +46,12 @@ def _plain(v: Any) -> Any:
 
 
 def _axis_value(v: Any) -> Any:
-    """A grid coordinate as the table shows it (a flow by its repr, like its column)."""
+    """A grid coordinate as the table shows it (a flow or a wall by its repr, like its
+    column)."""
     from .flow import Flow
+    from .wall import Wall
 
-    return repr(v) if isinstance(v, Flow) else v
+    return repr(v) if isinstance(v, (Flow, Wall)) else v
 
 
 def _values(key: str, values: Any) -> list[Any]:
@@ -72,10 +74,10 @@ def _values(key: str, values: Any) -> list[Any]:
 
 
 def _check_key(key: str, where: str) -> None:
-    from .config import CASE_KEYS
+    from .schema import CASE_KEYS, CASE_SHARED_KEYS
 
-    if key not in CASE_KEYS and key != "flow":
-        allowed = ", ".join(sorted([*CASE_KEYS, "flow"]))
+    if key not in CASE_KEYS and key not in CASE_SHARED_KEYS:
+        allowed = ", ".join(sorted([*CASE_KEYS, *CASE_SHARED_KEYS]))
         raise ValueError(f"{where}{key}: not a Case keyword (allowed: {allowed})")
 
 
@@ -143,8 +145,8 @@ class RunSpec:
             cfg = self.config
             params = {"n_fibers": len(cfg.fibers or []), "n_obstacles": len(cfg.obstacle_list())}
         for k, v in params.items():
-            if k == "flow":
-                out.update(v.columns() if v is not None else {"flow": None})
+            if k in ("flow", "wall"):
+                out.update(v.columns() if v is not None else {k: None})
             else:
                 out[k] = "array" if isinstance(v, (list, np.ndarray)) else v
         return out

@@ -576,3 +576,22 @@ def test_sweep_over_flows(tmp_path: Path) -> None:
     assert drop[1] > 1.5 * drop[0] > 0
     res.to_parquet(tmp_path / "t.parquet")
     assert (tmp_path / "t.parquet").stat().st_size > 0
+
+
+def test_sweep_over_walls(tmp_path: Path) -> None:
+    """A grid axis of walls (floor heights): the table gets the wall's repr and its point and
+    normal as columns, Parquet round-trips, and the nearer floor slows the fiber more."""
+    from fiberrs import Wall
+
+    base = QUICK.replace(with_obstacle=False, Dx_over_L=0.0, Dy_over_L=0.0)
+    walls = [Wall(point=(0.0, -h, 0.0), normal=(0.0, 1.0, 0.0)) for h in (0.3, 3.0)]
+    res = sweep(base, {"wall": walls}, tmp_path / "s", t_end=0.2, n_frames=3, executor="serial")
+    table = res.table
+    assert list(table["wall"]) == [repr(w) for w in walls]
+    assert list(table["wall_point_y"]) == [-0.3, -3.0]
+    assert set(table["status"]) == {"completed"}
+    near, far = res.results()
+    drops = [float(r.positions[0, :, 1].mean() - r.positions[-1, :, 1].mean()) for r in (near, far)]
+    assert 0 < drops[0] < drops[1]
+    res.to_parquet(tmp_path / "t.parquet")
+    assert (tmp_path / "t.parquet").stat().st_size > 0
