@@ -126,15 +126,7 @@ impl Mobility {
     pub fn sym_matvec(&self, src: &Beads, out: &mut [f64]) {
         sym_matvec_soa(&src.soa, self.viscosity, out);
         if let Some(w) = &self.wall {
-            wall::add_wall_matvec(
-                w,
-                &src.soa,
-                &src.heights,
-                &src.soa,
-                &src.heights,
-                self.viscosity,
-                out,
-            );
+            wall::add_wall_sym_matvec(w, &src.soa, &src.heights, self.viscosity, out);
             damp(&src.damping, out);
         }
     }
@@ -144,7 +136,7 @@ impl Mobility {
     pub fn rect_matvec(&self, tgt: &Beads, src: &Beads, out: &mut [f64]) {
         rect_matvec_soa(&tgt.soa, &src.soa, self.viscosity, false, out);
         if let Some(w) = &self.wall {
-            wall::add_wall_matvec(
+            wall::add_wall_rect_matvec(
                 w,
                 &tgt.soa,
                 &tgt.heights,

@@ -235,25 +235,33 @@ fn rpy_matrix<'py>(
     to_square(py, m, 3 * n)
 }
 
-/// Matrix-free product `U = M F`, `(N, 3)`.
+/// Matrix-free product `U = M F`, `(N, 3)`; with `wall` (a dict, see [`read_wall`]) the
+/// Rotne–Prager–Blake product above that wall.
 #[pyfunction]
-#[pyo3(signature = (positions, radii, forces, viscosity = rpy::DEFAULT_VISCOSITY))]
+#[pyo3(signature = (positions, radii, forces, viscosity = rpy::DEFAULT_VISCOSITY, wall = None))]
 fn rpy_matvec<'py>(
     py: Python<'py>,
     positions: &Bound<'py, PyAny>,
     radii: &Bound<'py, PyAny>,
     forces: &Bound<'py, PyAny>,
     viscosity: f64,
+    wall: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (p, r) = read_beads(positions, radii, "positions", "radii")?;
     let (f, _) = read_array(forces, "forces", &[Some(r.len()), Some(3)])?;
-    let u = py.detach(|| rpy::rpy_matvec(&p, &r, &f, viscosity))?;
+    let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
+    let u = py.detach(|| match &wall {
+        None => rpy::rpy_matvec(&p, &r, &f, viscosity),
+        Some(w) => wall::rpy_wall_matvec(&p, &r, &f, viscosity, w),
+    })?;
     to_n3(py, u)
 }
 
-/// Rectangular product `U_T = M_TS F_S`: velocities of `targets` due to `forces` on `sources`.
+/// Rectangular product `U_T = M_TS F_S`: velocities of `targets` due to `forces` on `sources`;
+/// with `wall` (a dict, see [`read_wall`]) above that wall.
 #[pyfunction]
-#[pyo3(signature = (targets, target_radii, sources, source_radii, forces, viscosity = rpy::DEFAULT_VISCOSITY))]
+#[pyo3(signature = (targets, target_radii, sources, source_radii, forces, viscosity = rpy::DEFAULT_VISCOSITY, wall = None))]
+#[allow(clippy::too_many_arguments)]
 fn rpy_matvec_rect<'py>(
     py: Python<'py>,
     targets: &Bound<'py, PyAny>,
@@ -262,11 +270,16 @@ fn rpy_matvec_rect<'py>(
     source_radii: &Bound<'py, PyAny>,
     forces: &Bound<'py, PyAny>,
     viscosity: f64,
+    wall: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (t, tr) = read_beads(targets, target_radii, "targets", "target_radii")?;
     let (s, sr) = read_beads(sources, source_radii, "sources", "source_radii")?;
     let (f, _) = read_array(forces, "forces", &[Some(sr.len()), Some(3)])?;
-    let u = py.detach(|| rpy::rpy_matvec_rect(&t, &tr, &s, &sr, &f, viscosity))?;
+    let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
+    let u = py.detach(|| match &wall {
+        None => rpy::rpy_matvec_rect(&t, &tr, &s, &sr, &f, viscosity),
+        Some(w) => wall::rpy_wall_matvec_rect(&t, &tr, &s, &sr, &f, viscosity, w),
+    })?;
     to_n3(py, u)
 }
 

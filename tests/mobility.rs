@@ -43,10 +43,12 @@ fn assert_close(got: &[f64], want: &[f64], what: &str) {
     }
 }
 
-fn check(wall: Option<Wall>, seed: u64) {
+/// Products and blocks of `n` beads against the dense matrix (`n ≥ 400` takes the parallel,
+/// tiled paths of the products).
+fn check(wall: Option<Wall>, seed: u64, n: usize) {
     let eta = 0.8;
     let mob = Mobility::new(eta, wall).unwrap();
-    let (pos, rad) = beads(40, seed);
+    let (pos, rad) = beads(n, seed);
     let dense = match &wall {
         None => rpy_matrix(&pos, &rad, eta).unwrap(),
         Some(w) => rpy_wall_matrix(&pos, &rad, eta, w).unwrap(),
@@ -60,8 +62,8 @@ fn check(wall: Option<Wall>, seed: u64) {
     mob.sym_matvec(&b, &mut u);
     assert_close(&u, &dense_times(&dense, &f), "sym_matvec");
 
-    // Targets 0..15, sources 15..40: the off-diagonal block of the dense matrix.
-    let (nt, dim) = (15, pos.len());
+    // Targets 0..3n/8, the rest sources: the off-diagonal block of the dense matrix.
+    let (nt, dim) = (3 * n / 8, pos.len());
     let tgt = mob
         .beads("targets", &pos[..3 * nt], &rad[..nt], &vec![0.0; 3 * nt])
         .unwrap();
@@ -105,20 +107,73 @@ fn check(wall: Option<Wall>, seed: u64) {
 
 #[test]
 fn free_space_products_and_blocks_match_the_dense_matrix() {
-    check(None, 3);
+    check(None, 3, 40);
 }
 
 #[test]
 fn wall_products_and_blocks_match_the_dense_rotne_prager_blake_matrix() {
-    check(
-        Some(Wall::new([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]).unwrap()),
-        5,
-    );
-    // A tilted wall below every bead.
-    check(
-        Some(Wall::new([0.0, 0.0, -3.0], [0.3, -0.2, 1.0]).unwrap()),
-        7,
-    );
+    // Polydisperse beads (radii 0.05–0.2), overlapping, some closer to the wall than their
+    // radius (heights from 0.02): the floor, and tilted walls below every bead.
+    for n in [40, 400] {
+        check(
+            Some(Wall::new([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]).unwrap()),
+            5,
+            n,
+        );
+        check(
+            Some(Wall::new([0.0, 0.0, -3.0], [0.3, -0.2, 1.0]).unwrap()),
+            7,
+            n,
+        );
+        // Steeply tilted, the wall plane within the bead cloud: beads below it are moved up.
+        let wall = Wall::new([0.0, 0.0, 0.0], [-1.0, 2.0, 0.5]).unwrap();
+        let (pos, rad) = beads(n, 11);
+        let lifted = lift_above(&wall, &pos, &rad);
+        let mob = Mobility::new(1.3, Some(wall)).unwrap();
+        compare_with_dense(&mob, &wall, &lifted, &rad, 12);
+    }
+}
+
+/// The beads moved along the wall normal so that each centre is at a height between 0.1 and
+/// 1.1 of its radius (some below one radius, none below the wall).
+fn lift_above(wall: &Wall, pos: &[f64], rad: &[f64]) -> Vec<f64> {
+    let nv = wall.normal();
+    let mut out = pos.to_vec();
+    for (i, &a) in rad.iter().enumerate() {
+        let r = [pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]];
+        let target = a * (0.1 + (i % 11) as f64 / 10.0);
+        let dh = target - wall.height(&r);
+        for c in 0..3 {
+            out[3 * i + c] += dh * nv[c];
+        }
+    }
+    out
+}
+
+/// `sym_matvec` and `rect_matvec` against the dense matrix.
+fn compare_with_dense(mob: &Mobility, wall: &Wall, pos: &[f64], rad: &[f64], seed: u64) {
+    let dense = rpy_wall_matrix(pos, rad, mob.viscosity(), wall).unwrap();
+    let mut rng = SmallRng::seed_from_u64(seed);
+    let f: Vec<f64> = (0..pos.len())
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let b = mob.beads("positions", pos, rad, &f).unwrap();
+    let mut u = vec![0.0; pos.len()];
+    mob.sym_matvec(&b, &mut u);
+    assert_close(&u, &dense_times(&dense, &f), "sym_matvec");
+    let (nt, dim) = (rad.len() / 3, pos.len());
+    let tgt = mob
+        .beads("targets", &pos[..3 * nt], &rad[..nt], &vec![0.0; 3 * nt])
+        .unwrap();
+    let src = mob
+        .beads("sources", &pos[3 * nt..], &rad[nt..], &f[3 * nt..])
+        .unwrap();
+    let mut ut = vec![0.0; 3 * nt];
+    mob.rect_matvec(&tgt, &src, &mut ut);
+    let want: Vec<f64> = (0..3 * nt)
+        .map(|r| (3 * nt..dim).map(|c| dense[r * dim + c] * f[c]).sum())
+        .collect();
+    assert_close(&ut, &want, "rect_matvec");
 }
 
 #[test]

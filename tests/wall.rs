@@ -1,11 +1,17 @@
 //! The Rotne–Prager–Blake wall mobility (SPEC §11.2), without Python: Swan & Brady's self
 //! mobilities, symmetry and positive definiteness, the far-wall limit, rotation covariance and
-//! the refusal of bad input.
+//! the refusal of bad input; the matrix-free products (thread-count independence, symmetric
+//! against rectangular, the validated entry points); the wall's contact law.
 
 use std::f64::consts::PI;
 
+use fiberrs::contact::Repulsion;
+use fiberrs::mobility::{Beads, Mobility};
 use fiberrs::rpy::rpy_matrix;
-use fiberrs::wall::{rpy_wall_matrix, Wall};
+use fiberrs::wall::{
+    self, rpy_wall_matrix, rpy_wall_matvec, rpy_wall_matvec_rect, wall_repulsion_force,
+    wall_repulsion_jacobian, Wall,
+};
 use fiberrs::FiberError;
 use nalgebra::{DMatrix, Matrix3, Rotation3, SymmetricEigen, Unit, Vector3};
 use rand::rngs::SmallRng;
@@ -235,4 +241,213 @@ fn bad_input_names_its_field() {
     assert_eq!(invalid_name(e).0, "positions");
     let e = rpy_wall_matrix(&[0.0, 0.0, 5.0], &[1.0], 0.0, &floor()).unwrap_err();
     assert_eq!(invalid_name(e).0, "viscosity");
+}
+
+/// Polydisperse beads above a tilted wall (some below one radius) and random forces, prepared
+/// for products.
+fn prepared(n: usize, seed: u64) -> (Mobility, Beads, Vec<f64>) {
+    let wall = Wall::new([0.5, -0.5, -1.0], [0.2, 0.4, 1.0]).unwrap();
+    let mut rng = SmallRng::seed_from_u64(seed);
+    let (pos0, radii) = random_configuration(&mut rng, n);
+    // Measure the heights of random_configuration (made for the floor) along the tilted normal.
+    let nv = wall.normal();
+    let mut pos = pos0.clone();
+    for i in 0..n {
+        let r = [pos0[3 * i], pos0[3 * i + 1], pos0[3 * i + 2]];
+        let dh = pos0[3 * i + 2] - wall.height(&r);
+        for c in 0..3 {
+            pos[3 * i + c] += dh * nv[c];
+        }
+    }
+    let f: Vec<f64> = (0..3 * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let mob = Mobility::new(0.7, Some(wall)).unwrap();
+    let beads = mob.beads("positions", &pos, &radii, &f).unwrap();
+    (mob, beads, f)
+}
+
+#[test]
+fn wall_products_are_bit_identical_for_any_thread_count() {
+    // n = 700: above the parallel threshold of both wall products (50 000 pairs).
+    let (mob, beads, _) = prepared(700, 21);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut u = vec![0.0; 3 * beads.n()];
+            mob.sym_matvec(&beads, &mut u);
+            let mut v = vec![0.0; 3 * beads.n()];
+            wall::add_wall_rect_matvec(
+                mob.wall().unwrap(),
+                &beads.soa,
+                &beads.heights,
+                &beads.soa,
+                &beads.heights,
+                mob.viscosity(),
+                &mut v,
+            );
+            (u, v)
+        })
+    };
+    let (u1, v1) = run(1);
+    for threads in [2, 3] {
+        let (u, v) = run(threads);
+        assert!(
+            u.iter().zip(&u1).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "sym_matvec differs between 1 and {threads} threads"
+        );
+        assert!(
+            v.iter().zip(&v1).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "rect wall product differs between 1 and {threads} threads"
+        );
+    }
+}
+
+#[test]
+fn symmetric_wall_product_equals_the_rectangular_one_on_the_same_set() {
+    // Each unordered pair once, applied to both beads (ΔM_ji = ΔM_ijᵀ), against every ordered
+    // pair evaluated directly: equal to the round-off of sums of n terms.
+    for (n, seed) in [(1, 1), (7, 2), (40, 3), (700, 4)] {
+        let (mob, beads, _) = prepared(n, seed);
+        let w = mob.wall().unwrap();
+        let (mut sym, mut rect) = (vec![0.0; 3 * n], vec![0.0; 3 * n]);
+        wall::add_wall_sym_matvec(w, &beads.soa, &beads.heights, 0.7, &mut sym);
+        wall::add_wall_rect_matvec(
+            w,
+            &beads.soa,
+            &beads.heights,
+            &beads.soa,
+            &beads.heights,
+            0.7,
+            &mut rect,
+        );
+        let scale = rect.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for k in 0..3 * n {
+            assert!(
+                (sym[k] - rect[k]).abs() <= 1e-13 * scale,
+                "n = {n}, entry {k}: {} vs {}",
+                sym[k],
+                rect[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn wall_matvec_functions_validate_and_match_the_matrix() {
+    let (pos, radii) = random_configuration(&mut SmallRng::seed_from_u64(5), 30);
+    let f: Vec<f64> = (0..90).map(|k| ((k * 7) % 11) as f64 - 5.0).collect();
+    let m = rpy_wall_matrix(&pos, &radii, 1.0, &floor()).unwrap();
+    let u = rpy_wall_matvec(&pos, &radii, &f, 1.0, &floor()).unwrap();
+    let scale = u.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    for r in 0..90 {
+        let want: f64 = (0..90).map(|c| m[r * 90 + c] * f[c]).sum();
+        assert!((u[r] - want).abs() <= 1e-13 * scale * 10.0, "row {r}");
+    }
+    let ur = rpy_wall_matvec_rect(
+        &pos[..30],
+        &radii[..10],
+        &pos[30..],
+        &radii[10..],
+        &f[30..],
+        1.0,
+        &floor(),
+    )
+    .unwrap();
+    for r in 0..30 {
+        let want: f64 = (30..90).map(|c| m[r * 90 + c] * f[c]).sum();
+        assert!((ur[r] - want).abs() <= 1e-12 * scale, "rect row {r}");
+    }
+    let below = [0.0, 0.0, 1.0, 0.0, 0.0, -0.2];
+    let e = rpy_wall_matvec(&below, &[0.1, 0.1], &[0.0; 6], 1.0, &floor()).unwrap_err();
+    assert_eq!(invalid_name(e).0, "positions");
+    let e = rpy_wall_matvec_rect(
+        &below,
+        &[0.1, 0.1],
+        &[0.0, 0.0, 1.0],
+        &[0.1],
+        &[0.0; 3],
+        1.0,
+        &floor(),
+    )
+    .unwrap_err();
+    assert_eq!(invalid_name(e).0, "targets");
+    let e = rpy_wall_matvec_rect(
+        &[0.0, 0.0, 1.0],
+        &[0.1],
+        &below,
+        &[0.1, 0.1],
+        &[0.0; 6],
+        1.0,
+        &floor(),
+    )
+    .unwrap_err();
+    assert_eq!(invalid_name(e).0, "sources");
+    let e = rpy_wall_matvec(&pos, &radii, &f[..3], 1.0, &floor()).unwrap_err();
+    assert_eq!(invalid_name(e).0, "forces");
+    let mut bad = f.clone();
+    bad[4] = f64::NAN;
+    let e = rpy_wall_matvec(&pos, &radii, &bad, 1.0, &floor()).unwrap_err();
+    assert_eq!(invalid_name(e).0, "forces");
+    let e = rpy_wall_matvec(&pos, &radii, &f, -1.0, &floor()).unwrap_err();
+    assert_eq!(invalid_name(e).0, "viscosity");
+}
+
+#[test]
+fn wall_repulsion_is_the_image_pair_law() {
+    let rep = Repulsion::default();
+    let wall = Wall::new([1.0, 0.0, -2.0], [0.3, -1.0, 0.6]).unwrap();
+    let n = Vector3::from(wall.normal());
+    let a = 0.4;
+    // A point at height h, displaced along the wall from the wall point.
+    let along = Vector3::new(-0.6, 0.0, 0.3);
+    let along = along - n * along.dot(&n);
+    let at = |h: f64| -> [f64; 3] { (Vector3::from(wall.point()) + along + n * h).into() };
+    // Touching the wall (h = a): exactly F_R along +n.
+    let f = Vector3::from(wall_repulsion_force(&rep, &wall, &at(a), a).unwrap());
+    assert!((f - n * rep.strength).norm() <= 1e-14 * rep.strength, "{f}");
+    // Within the cutoff: along +n, nonzero; beyond it (h ≥ c a): none, and a zero Jacobian.
+    for h in [0.3 * a, 0.9 * a, 1.05 * a, 1.099 * a] {
+        let f = Vector3::from(wall_repulsion_force(&rep, &wall, &at(h), a).unwrap());
+        assert!(
+            f.dot(&n) > 0.0 && (f - n * f.dot(&n)).norm() <= 1e-14 * f.norm(),
+            "h = {h}"
+        );
+    }
+    for h in [1.1001 * a, 1.2 * a, 10.0 * a] {
+        assert!(
+            wall_repulsion_force(&rep, &wall, &at(h), a).is_none(),
+            "h = {h}"
+        );
+        assert_eq!(
+            wall_repulsion_jacobian(&rep, &wall, &at(h), a),
+            Matrix3::zeros()
+        );
+    }
+    // Jacobian against central differences: the force is polynomial in r (degree 9), so the
+    // O(step²) truncation with step 1e-6 a dominates round-off only below ~1e-8 relative.
+    for h in [0.5 * a, 0.95 * a, 1.05 * a] {
+        let r = at(h);
+        let jac = wall_repulsion_jacobian(&rep, &wall, &r, a);
+        let step = 1e-6 * a;
+        let scale = jac.abs().max();
+        for b in 0..3 {
+            let (mut rp, mut rm) = (r, r);
+            rp[b] += step;
+            rm[b] -= step;
+            let fp = Vector3::from(wall_repulsion_force(&rep, &wall, &rp, a).unwrap());
+            let fm = Vector3::from(wall_repulsion_force(&rep, &wall, &rm, a).unwrap());
+            let col = (fp - fm) / (2.0 * step);
+            for c in 0..3 {
+                assert!(
+                    (jac[(c, b)] - col[c]).abs() <= 1e-7 * scale,
+                    "h = {h}: ∂F_{c}/∂r_{b} = {} vs {}",
+                    jac[(c, b)],
+                    col[c]
+                );
+            }
+        }
+        assert!((jac - jac.transpose()).abs().max() <= 1e-15 * scale);
+    }
 }
