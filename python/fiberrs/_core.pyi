@@ -118,9 +118,17 @@ def rpy_matrix(
     bead centre on or below the wall is refused naming ``positions``."""
 
 def rpy_matvec(
-    positions: ArrayLike, radii: ArrayLike, forces: ArrayLike, viscosity: float = ...
+    positions: ArrayLike,
+    radii: ArrayLike,
+    forces: ArrayLike,
+    viscosity: float = ...,
+    wall: Mapping[str, ArrayLike] | None = None,
 ) -> _FloatArray:
-    """Matrix-free ``U = M F`` ``(N, 3)``, rayon-parallel, bit-identical for any thread count."""
+    """Matrix-free ``U = M F`` ``(N, 3)``, rayon-parallel, bit-identical for any thread count.
+
+    ``wall``: as in :func:`rpy_matrix` (then ``M`` is the Rotne–Prager–Blake mobility, equal
+    to ``rpy_matrix(..., wall=wall) @ F`` to round-off); a bead centre on or below the wall is
+    refused naming ``positions``, a zero or non-finite normal naming ``wall.normal``."""
 
 def rpy_matvec_rect(
     targets: ArrayLike,
@@ -129,8 +137,13 @@ def rpy_matvec_rect(
     source_radii: ArrayLike,
     forces: ArrayLike,
     viscosity: float = ...,
+    wall: Mapping[str, ArrayLike] | None = None,
 ) -> _FloatArray:
-    """Velocities ``(N_T, 3)`` of ``targets`` due to ``forces`` on distinct ``sources``."""
+    """Velocities ``(N_T, 3)`` of ``targets`` due to ``forces`` on distinct ``sources``.
+
+    ``wall``: as in :func:`rpy_matrix` (the off-diagonal block of the Rotne–Prager–Blake
+    mobility of targets and sources together); a bead centre on or below the wall is refused
+    naming ``targets`` or ``sources``."""
 
 @final
 class LuFactor:

@@ -225,3 +225,81 @@ def test_bead_on_or_below_the_wall_is_refused(z: float) -> None:
     pos = [[0.0, 0.0, 2.0], [1.0, 1.0, z]]
     with pytest.raises(_core.InvalidArgumentError, match=r"^positions: bead 1 is at height"):
         fiberrs.rpy_matrix(pos, [1.0, 1.0], wall=FLOOR)
+
+
+# --------------------------------------------------------------------------------------------
+# Matrix-free products: fiberrs.rpy_matvec / rpy_matvec_rect(..., wall=...)
+
+TILTED = {"point": [0.5, -1.0, -2.0], "normal": [1.0, -2.0, 0.5]}
+
+
+def cloud(n: int, wall: dict[str, Any], seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` polydisperse overlapping beads above ``wall``, a third of them closer to it than
+    their radius, and random forces."""
+    rng = np.random.default_rng(seed)
+    nv = unit(np.array(wall["normal"], dtype=float))
+    radii = rng.uniform(0.1, 0.6, n)
+    heights = np.where(
+        np.arange(n) % 3 == 0, rng.uniform(0.05, 1.0, n) * radii, rng.uniform(0.6, 4.0, n)
+    )
+    along = rng.uniform(-3.0, 3.0, (n, 3))
+    along -= np.outer(along @ nv, nv)
+    pos = np.array(wall["point"], dtype=float) + along + np.outer(heights, nv)
+    return pos, radii, rng.normal(size=(n, 3))
+
+
+#: Round-off of a sum of ``N`` terms, relative to the largest velocity.
+def round_off(n: int) -> float:
+    return 10 * n * np.finfo(float).eps
+
+
+@pytest.mark.parametrize("wall", [FLOOR, TILTED])
+@pytest.mark.parametrize("n", [1, 9, 60, 400])
+def test_matvec_equals_the_matrix_times_forces(wall: dict[str, Any], n: int) -> None:
+    pos, radii, f = cloud(n, wall, n)
+    m = fiberrs.rpy_matrix(pos, radii, 0.7, wall=wall)
+    want = (m @ f.ravel()).reshape(n, 3)
+    got = fiberrs.rpy_matvec(pos, radii, f, 0.7, wall=wall)
+    np.testing.assert_allclose(got, want, rtol=0, atol=round_off(n) * np.abs(want).max())
+
+
+@pytest.mark.parametrize("wall", [FLOOR, TILTED])
+def test_rect_product_equals_the_off_diagonal_block(wall: dict[str, Any]) -> None:
+    n, nt = 300, 110
+    pos, radii, f = cloud(n, wall, 3)
+    m = fiberrs.rpy_matrix(pos, radii, wall=wall)
+    want = (m[: 3 * nt, 3 * nt :] @ f[nt:].ravel()).reshape(nt, 3)
+    got = fiberrs.rpy_matvec_rect(pos[:nt], radii[:nt], pos[nt:], radii[nt:], f[nt:], wall=wall)
+    np.testing.assert_allclose(got, want, rtol=0, atol=round_off(n) * np.abs(want).max())
+
+
+def test_matvec_wall_none_is_free_space() -> None:
+    pos, radii, f = cloud(20, FLOOR, 1)
+    np.testing.assert_array_equal(
+        fiberrs.rpy_matvec(pos, radii, f, wall=None), fiberrs.rpy_matvec(pos, radii, f)
+    )
+    args = (pos[:5], radii[:5], pos[5:], radii[5:], f[5:])
+    np.testing.assert_array_equal(
+        fiberrs.rpy_matvec_rect(*args, wall=None), fiberrs.rpy_matvec_rect(*args)
+    )
+
+
+def test_matvec_bad_input_names_its_field() -> None:
+    ok = np.array([[0.0, 0.0, 1.0]])
+    below = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, -0.1]])
+    f1, f2 = np.zeros((1, 3)), np.zeros((2, 3))
+    err = _core.InvalidArgumentError
+    with pytest.raises(err, match=r"^positions: bead 1 is at height"):
+        fiberrs.rpy_matvec(below, [0.1, 0.1], f2, wall=FLOOR)
+    with pytest.raises(err, match=r"^targets: bead 1 is at height"):
+        fiberrs.rpy_matvec_rect(below, [0.1, 0.1], ok, [0.1], f1, wall=FLOOR)
+    with pytest.raises(err, match=r"^sources: bead 1 is at height"):
+        fiberrs.rpy_matvec_rect(ok, [0.1], below, [0.1, 0.1], f2, wall=FLOOR)
+    for normal, match in [([0, 0, 0], "must be a nonzero vector"), ([0, np.nan, 1], "entry 1")]:
+        wall = {"point": [0, 0, 0], "normal": normal}
+        with pytest.raises(err, match=rf"^wall\.normal: {match}"):
+            fiberrs.rpy_matvec(ok, [0.1], f1, wall=wall)
+        with pytest.raises(err, match=rf"^wall\.normal: {match}"):
+            fiberrs.rpy_matvec_rect(ok, [0.1], ok, [0.1], f1, wall=wall)
+    with pytest.raises(err, match=r"^forces: "):
+        fiberrs.rpy_matvec(ok, [0.1], [[0.0, np.inf, 0.0]], wall=FLOOR)
