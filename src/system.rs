@@ -390,7 +390,12 @@ impl System {
     /// `d = 2h n` (σ = 2a, so the cutoff is reached at `h = c a` and the breach ratio applies to
     /// `h/a`). The image moves with the bead, so the force is the pair force `F(d)` (along
     /// `+n`), its potential `φ(2h)/2` (`−∂_r[φ(2h)/2] = −φ'(2h) n = F`) and its Jacobian
-    /// `∂F/∂r = J(d) ∂d/∂r = 2 J(d) n nᵀ`, with `J` the pair Jacobian of [`crate::contact`].
+    /// `∂F/∂r = J(d) ∂d/∂r = 2 J(d) n nᵀ`, with `J` the pair Jacobian of [`crate::contact`]
+    /// (symmetric, zero for motions along the wall). Why this form: it is the pair law itself,
+    /// so a bead touching the wall (`h = a`) is pushed with exactly `F_R`, as a bead touching
+    /// another bead; the force vanishes smoothly at the cutoff (`C³`, good for BDF), and a
+    /// fiber resting on a floor sits where it would sit on a bead of its own radius
+    /// (`h/a ≈ 1.07`).
     fn for_each_contact(
         &self,
         positions: &[f64],

@@ -27,7 +27,6 @@ use std::f64::consts::PI;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use crate::contact::Repulsion;
 use crate::error::{check_finite, check_positive_scalar, FiberError, Result};
 use crate::mobility::Mobility;
 use crate::rpy::{bead, check_beads, rpy_block, self_mobility, BeadSoa};
@@ -973,42 +972,6 @@ pub fn rpy_wall_matvec_rect(
     let mut out = vec![0.0; targets.len()];
     mobility.rect_matvec(&tgt, &src, &mut out);
     Ok(out)
-}
-
-/// Steric repulsion of the wall on a bead of radius `a` centred at `r` (SPEC §3.1 with the
-/// wall as the bead's mirror image): the pair law of [`Repulsion::force`] between the bead and
-/// its image, a bead of the same radius at `r − 2h n` (`h` the height above the wall), i.e.
-/// separation `d = 2h n` and contact distance `σ = 2a`:
-///
-/// `F = (F_R/σ) (q/Q)⁴ d`, `q = R_c² − 4h²`, `Q = R_c² − σ²`, `R_c = c σ` (`c` the cutoff
-/// factor), for `2h < R_c`; `None` beyond the cutoff (`h ≥ c a`).
-///
-/// Why this form: it is the bead-pair law itself, so a bead touching the wall (`h = a`) is
-/// pushed with exactly `F_R`, as a bead touching another bead, the force vanishes like
-/// `(R_c − 2h)⁴` at the cutoff (`C³`, smooth for BDF), and a fiber resting on the floor sits
-/// where it would sit on a bead of its own radius (SPEC §3.1: `2h/σ ≈ 1.07`). It points along
-/// `+n` for a centre above the wall (`h > 0`; the mobility refuses others) and derives from the
-/// potential `φ(2h)/2` (`φ` the pair potential; the factor 1/2 because the image moves with the
-/// bead), so it is conservative with the symmetric Jacobian of [`wall_repulsion_jacobian`].
-pub fn wall_repulsion_force(
-    rep: &Repulsion,
-    wall: &Wall,
-    r: &[f64; 3],
-    a: f64,
-) -> Option<[f64; 3]> {
-    let d = wall.normal * (2.0 * wall.height(r));
-    let rc = rep.cutoff(a, a);
-    (d.norm_squared() < rc * rc).then(|| rep.force(&d, a, a).into())
-}
-
-/// `∂F/∂r` of [`wall_repulsion_force`] (zero beyond the cutoff): the pair Jacobian
-/// `∂F/∂d = F_R/(σQ⁴) [q⁴ I − 8q³ d dᵀ]` (SPEC §3.1) times `∂d/∂r = 2 n nᵀ` (the image moves
-/// opposite to the bead along the normal, and not at all along the wall), i.e.
-/// `2 F_R/(σQ⁴) (q⁴ − 32 q³ h²) n nᵀ`: symmetric, and zero for motions along the wall.
-pub fn wall_repulsion_jacobian(rep: &Repulsion, wall: &Wall, r: &[f64; 3], a: f64) -> Matrix3<f64> {
-    let n = wall.normal;
-    let d = n * (2.0 * wall.height(r));
-    rep.jacobian(&d, a, a) * (n * n.transpose() * 2.0)
 }
 
 #[cfg(test)]

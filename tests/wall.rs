@@ -5,13 +5,9 @@
 
 use std::f64::consts::PI;
 
-use fiberrs::contact::Repulsion;
 use fiberrs::mobility::{Beads, Mobility};
 use fiberrs::rpy::rpy_matrix;
-use fiberrs::wall::{
-    self, rpy_wall_matrix, rpy_wall_matvec, rpy_wall_matvec_rect, wall_repulsion_force,
-    wall_repulsion_jacobian, Wall,
-};
+use fiberrs::wall::{self, rpy_wall_matrix, rpy_wall_matvec, rpy_wall_matvec_rect, Wall};
 use fiberrs::FiberError;
 use nalgebra::{DMatrix, Matrix3, Rotation3, SymmetricEigen, Unit, Vector3};
 use rand::rngs::SmallRng;
@@ -392,62 +388,4 @@ fn wall_matvec_functions_validate_and_match_the_matrix() {
     assert_eq!(invalid_name(e).0, "forces");
     let e = rpy_wall_matvec(&pos, &radii, &f, -1.0, &floor()).unwrap_err();
     assert_eq!(invalid_name(e).0, "viscosity");
-}
-
-#[test]
-fn wall_repulsion_is_the_image_pair_law() {
-    let rep = Repulsion::default();
-    let wall = Wall::new([1.0, 0.0, -2.0], [0.3, -1.0, 0.6]).unwrap();
-    let n = Vector3::from(wall.normal());
-    let a = 0.4;
-    // A point at height h, displaced along the wall from the wall point.
-    let along = Vector3::new(-0.6, 0.0, 0.3);
-    let along = along - n * along.dot(&n);
-    let at = |h: f64| -> [f64; 3] { (Vector3::from(wall.point()) + along + n * h).into() };
-    // Touching the wall (h = a): exactly F_R along +n.
-    let f = Vector3::from(wall_repulsion_force(&rep, &wall, &at(a), a).unwrap());
-    assert!((f - n * rep.strength).norm() <= 1e-14 * rep.strength, "{f}");
-    // Within the cutoff: along +n, nonzero; beyond it (h ≥ c a): none, and a zero Jacobian.
-    for h in [0.3 * a, 0.9 * a, 1.05 * a, 1.099 * a] {
-        let f = Vector3::from(wall_repulsion_force(&rep, &wall, &at(h), a).unwrap());
-        assert!(
-            f.dot(&n) > 0.0 && (f - n * f.dot(&n)).norm() <= 1e-14 * f.norm(),
-            "h = {h}"
-        );
-    }
-    for h in [1.1001 * a, 1.2 * a, 10.0 * a] {
-        assert!(
-            wall_repulsion_force(&rep, &wall, &at(h), a).is_none(),
-            "h = {h}"
-        );
-        assert_eq!(
-            wall_repulsion_jacobian(&rep, &wall, &at(h), a),
-            Matrix3::zeros()
-        );
-    }
-    // Jacobian against central differences: the force is polynomial in r (degree 9), so the
-    // O(step²) truncation with step 1e-6 a dominates round-off only below ~1e-8 relative.
-    for h in [0.5 * a, 0.95 * a, 1.05 * a] {
-        let r = at(h);
-        let jac = wall_repulsion_jacobian(&rep, &wall, &r, a);
-        let step = 1e-6 * a;
-        let scale = jac.abs().max();
-        for b in 0..3 {
-            let (mut rp, mut rm) = (r, r);
-            rp[b] += step;
-            rm[b] -= step;
-            let fp = Vector3::from(wall_repulsion_force(&rep, &wall, &rp, a).unwrap());
-            let fm = Vector3::from(wall_repulsion_force(&rep, &wall, &rm, a).unwrap());
-            let col = (fp - fm) / (2.0 * step);
-            for c in 0..3 {
-                assert!(
-                    (jac[(c, b)] - col[c]).abs() <= 1e-7 * scale,
-                    "h = {h}: ∂F_{c}/∂r_{b} = {} vs {}",
-                    jac[(c, b)],
-                    col[c]
-                );
-            }
-        }
-        assert!((jac - jac.transpose()).abs().max() <= 1e-15 * scale);
-    }
 }

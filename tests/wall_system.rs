@@ -65,11 +65,21 @@ fn wall_contact_force_is_minus_the_gradient_and_its_jacobian_matches_finite_diff
     let (sys, pos) = scene(false, floor());
     let report = sys.contact_report(&pos).unwrap();
     assert!(report.n_pairs >= 4, "beads must touch the wall: {report:?}");
-    // The wall pushes along +n only.
+    // The wall pushes along +n only (no obstacle bead within reach of these beads).
     let b = sys.force_breakdown(&pos).unwrap();
     for i in 0..pos.len() / 3 {
         assert!(b.repulsion[3 * i + 1] >= 0.0);
+        assert_eq!(b.repulsion[3 * i], 0.0);
     }
+    // A bead touching the wall (h = a) is pushed with exactly F_R, as by a touching bead.
+    let mut touch = pos.clone();
+    let mid = 3 * 5;
+    touch[mid + 1] = -0.3 + A;
+    let f = sys.force_breakdown(&touch).unwrap().repulsion[mid + 1];
+    assert!(
+        (f - 4.0).abs() < 1e-12 * 4.0,
+        "force at contact {f}, F_R = 4"
+    );
     let k = sys.force_jacobian(&pos).unwrap().to_dense();
     let dim = pos.len();
     let scale = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
