@@ -9,6 +9,11 @@
 //! whatever forces act on the obstacle beads. `M_OO = L Lᵀ` is factorized once (faer Cholesky);
 //! per call the product is applied matrix-free (`M_FF F − M_FO (M_OO⁻¹ (M_OF F))`), and the dense
 //! `M_eff = M_FF − YᵀY` with `Y = L⁻¹ M_OF` is formed only for the Jacobian.
+//!
+//! Obstacles too large for a dense factorization (SPEC §11.3, [`ObstacleOptions`]) are solved
+//! by block-preconditioned conjugate gradients ([`crate::iterative`]) with the matrix-free
+//! product, and the fiber-induced response may come from the central rings only (a dense
+//! near field), while the flow response `λ∞` always comes from the whole obstacle.
 
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltError};
 use faer::linalg::matmul::triangular::BlockStructure;
@@ -16,8 +21,13 @@ use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
 use faer::{dyn_stack::MemBuffer, dyn_stack::MemStack, Accum, Mat, Par};
+use std::ops::Range;
+use std::sync::Mutex;
 
 use crate::error::{check_memory, FiberError, Result};
+use crate::iterative::{
+    block_partition, conjugate_gradient, BlockJacobi, CgSettings, PRECONDITIONER_BLOCK_BEADS,
+};
 use crate::mobility::{Beads, Mobility};
 use crate::rpy::check_beads;
 
@@ -38,23 +48,122 @@ fn factorization_par() -> Par {
 /// Smallest accepted ratio of a squared Cholesky pivot to its diagonal entry.
 const SINGULAR_PIVOT: f64 = 1e-10;
 
-/// The fixed obstacle: bead positions and radii, and the Cholesky factor of `M_OO`.
-#[derive(Clone, Debug)]
-pub struct ObstacleConstraint {
-    positions: Vec<f64>,
-    radii: Vec<f64>,
-    mobility: Mobility,
-    /// The obstacle beads prepared for products (forces set per call on a copy).
-    beads: Beads,
-    /// Lower Cholesky factor `L` of `M_OO` (3N_O square).
-    factor: Mat<f64>,
-    /// `M_OO⁻¹` itself for small obstacles (≤ [`INVERSE_MAX_DIM`] unknowns): one dense product per
-    /// call is faster than two dependent triangular solves.
-    inverse: Option<Mat<f64>>,
+/// Number of central rings ([`ConstraintRings::Central`]) that [`ConstraintRings::Auto`] takes
+/// with the iterative solver, and that the Jacobian's near-field `M_eff` uses with
+/// [`ConstraintRings::All`] and the iterative solver.
+///
+/// Measured (SPEC §11.3, issue 12): the smallest `K` whose near-field fiber velocities differ
+/// from the full dense solve by less than `1e-3 V⊥` (max over beads of `|U_near − U_dense|/V⊥`)
+/// on Set I obstacles of 31 and 63 rings, quiescent and in a uniform flow of `1 V⊥` along `−y`,
+/// at the release configuration and along a dense run past the obstacle
+/// (`benches/bench_deep.py --rings-table`):
+///
+/// NEAR_FIELD_TABLE
+pub const DEFAULT_CONSTRAINT_RINGS: usize = 15;
+
+/// Which solver holds the obstacle still (SPEC §4.2, §11.3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObstacleSolver {
+    /// [`Self::Dense`] when its factorization ([`dense_solver_bytes`]) fits in
+    /// [`ObstacleOptions::dense_memory_limit`], else [`Self::Iterative`].
+    Auto,
+    /// Dense Cholesky factorization of the whole `M_OO` (memory `72 N_O²` bytes).
+    Dense,
+    /// Block-preconditioned conjugate gradients with the matrix-free product (memory `O(N_O)`
+    /// plus the preconditioner blocks, [`crate::iterative`]).
+    Iterative,
 }
 
-/// Largest obstacle system (unknowns) for which `M_OO⁻¹` is formed explicitly.
-pub const INVERSE_MAX_DIM: usize = 2048;
+/// Which obstacle beads give the fiber-induced response `λ_F` (SPEC §11.3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConstraintRings {
+    /// [`Self::All`] with the dense solver, [`Self::Central`]`(`[`DEFAULT_CONSTRAINT_RINGS`]`)`
+    /// with the iterative one.
+    Auto,
+    /// The whole obstacle (exact): the dense factor, or CG at every right-hand side
+    /// warm-started from the previous solution.
+    All,
+    /// The `K` rings of each obstacle whose centroids are nearest to the plane `z = 0` (the
+    /// fiber's release plane; ties go to the lower ring index), all obstacles' central rings
+    /// in one dense Cholesky factor (so neighbouring obstacles of a lattice couple). An
+    /// approximation: the far rings' response to the fiber is dropped, the flow response `λ∞`
+    /// still comes from the whole obstacle.
+    Central(usize),
+}
+
+/// How the obstacle constraint is solved ([`ObstacleConstraint::with_options`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObstacleOptions {
+    /// The solver; see [`ObstacleSolver`].
+    pub solver: ObstacleSolver,
+    /// The beads of the fiber-induced response; see [`ConstraintRings`].
+    pub constraint_rings: ConstraintRings,
+    /// Beads per ring, rings consecutive in bead order, summing to `N_O`; empty = one ring
+    /// holding every bead.
+    pub rings: Vec<usize>,
+    /// Obstacle index of each ring (same length as `rings`); empty = every ring of obstacle 0.
+    pub ring_obstacle: Vec<usize>,
+    /// Memory budget (bytes) of the obstacle solver's dense parts: the whole factorization for
+    /// [`ObstacleSolver::Dense`] (and what [`ObstacleSolver::Auto`] compares it with), the
+    /// preconditioner blocks and the near-field factor for [`ObstacleSolver::Iterative`].
+    pub dense_memory_limit: u64,
+    /// Relative residual `‖b − M_OO x‖/‖b‖` of the conjugate-gradient solves. The rule: the
+    /// relative error of `λ` is at most `κ(M_OO)` times this, and it must stay below the
+    /// integrator's relative tolerance (1e-6…1e-8) with a margin; `κ` of Set I obstacles is
+    /// 65–170 at 3–9 rings (`tests/deep.rs`) and grows slowly with depth, so the default
+    /// 1e-11 keeps `λ` (and the fiber velocities) within 1e-8 relative for `κ ≤ 10³`.
+    pub tolerance: f64,
+    /// Most conjugate-gradient iterations per solve before
+    /// [`FiberError::SolverNotConverged`].
+    pub max_iterations: usize,
+}
+
+impl Default for ObstacleOptions {
+    /// Auto solver and rings, one ring holding every bead of obstacle 0, a 4 GiB dense budget
+    /// (a 13,000-bead dense factorization; the experiment's 28,000-bead obstacle needs 58 GB),
+    /// CG to a relative residual of 1e-11 in at most 2,000 iterations.
+    fn default() -> Self {
+        ObstacleOptions {
+            solver: ObstacleSolver::Auto,
+            constraint_rings: ConstraintRings::Auto,
+            rings: Vec::new(),
+            ring_obstacle: Vec::new(),
+            dense_memory_limit: 4 << 30,
+            tolerance: 1e-11,
+            max_iterations: 2000,
+        }
+    }
+}
+
+/// Counters of the conjugate-gradient solves of one constraint.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolverStats {
+    /// Solves so far.
+    pub solves: u64,
+    /// Iterations over all solves.
+    pub iterations: u64,
+    /// Iterations of the last solve.
+    pub last_iterations: usize,
+    /// Relative residual of the last solve.
+    pub last_residual: f64,
+}
+
+/// The resolved mode of a constraint ([`ObstacleConstraint::mode`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObstacleMode {
+    /// [`ObstacleSolver::Dense`] or [`ObstacleSolver::Iterative`].
+    pub solver: ObstacleSolver,
+    /// [`ConstraintRings::All`] or [`ConstraintRings::Central`]`(K)`.
+    pub constraint_rings: ConstraintRings,
+    /// Obstacle beads of the fiber-induced response `λ_F`.
+    pub n_near: usize,
+    /// Obstacle beads of the Jacobian's `M_eff`.
+    pub n_jacobian: usize,
+    /// Preconditioner blocks (0 with the dense solver).
+    pub preconditioner_blocks: usize,
+    /// Conjugate-gradient counters.
+    pub stats: SolverStats,
+}
 
 /// Bytes needed to factorize the obstacle mobility of `n_obstacle` beads.
 pub fn factorization_bytes(n_obstacle: usize) -> u64 {
@@ -63,28 +172,50 @@ pub fn factorization_bytes(n_obstacle: usize) -> u64 {
     dim * dim * 8 + dim * 64
 }
 
-impl ObstacleConstraint {
-    /// Assembles `M_OO` (free space or above the wall of `mobility`) and factorizes it. Refuses
-    /// (with the size needed) a matrix that would not fit in memory, a matrix that is not
-    /// positive definite, and obstacle beads on or below the wall.
-    pub fn new(positions: &[f64], radii: &[f64], mobility: Mobility) -> Result<Self> {
-        check_beads("obstacle_positions", positions, "obstacle_radii", radii)?;
-        let mut beads = Beads::default();
-        mobility.set_positions("obstacle_positions", positions, radii, &mut beads)?;
-        let n = radii.len();
-        let dim = 3 * n;
-        check_memory(
-            &format!("factorizing the obstacle mobility of {n} beads ({dim}×{dim} doubles)"),
-            factorization_bytes(n),
-        )?;
-        let mut m = Mat::<f64>::zeros(dim, dim);
-        if n > 0 {
-            let mut buf = vec![0.0; dim * dim];
+/// Bytes of the dense solver of `n_obstacle` beads: the factorization and, up to
+/// [`INVERSE_MAX_DIM`] unknowns, the explicit inverse.
+pub fn dense_solver_bytes(n_obstacle: usize) -> u64 {
+    let dim = 3 * n_obstacle as u64;
+    factorization_bytes(n_obstacle)
+        + if dim as usize <= INVERSE_MAX_DIM {
+            dim * dim * 8
+        } else {
+            0
+        }
+}
+
+/// The Cholesky factor `L` of the mobility of one bead set (and `M⁻¹` for small sets).
+#[derive(Clone, Debug)]
+pub(crate) struct DenseFactor {
+    dim: usize,
+    /// `L`, column-major `dim²` (upper triangle zero).
+    factor: Vec<f64>,
+    /// `M⁻¹` itself for small sets (≤ [`INVERSE_MAX_DIM`] unknowns): one dense product per
+    /// call is faster than two dependent triangular solves.
+    inverse: Option<Mat<f64>>,
+}
+
+impl DenseFactor {
+    /// Bytes of [`Self::new`] for `n` beads ([`dense_solver_bytes`]).
+    pub(crate) fn bytes(n: usize) -> u64 {
+        dense_solver_bytes(n)
+    }
+
+    /// Assembles the mobility of the beads at `positions` (flat 3n, checked against the wall)
+    /// and factorizes it in place with parallelism `par`. Refuses a matrix that is not
+    /// (numerically) positive definite.
+    pub(crate) fn new(
+        mobility: &Mobility,
+        positions: &[f64],
+        radii: &[f64],
+        par: Par,
+    ) -> Result<Self> {
+        let dim = 3 * radii.len();
+        let mut buf = vec![0.0; dim * dim];
+        if dim > 0 {
             mobility.fill_self_block(positions, radii, 3, &mut buf);
-            copy_col_major(&buf, &mut m);
-            drop(buf);
-            let diag: Vec<f64> = (0..dim).map(|i| m[(i, i)]).collect();
-            let par = factorization_par();
+            let diag: Vec<f64> = (0..dim).map(|i| buf[i * dim + i]).collect();
+            let mut m = faer::MatMut::from_column_major_slice_mut(&mut buf, dim, dim);
             let mut mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(
                 dim,
                 par,
@@ -106,8 +237,8 @@ impl ObstacleConstraint {
                     })
                 }
             }
-            // A pivot that lost almost all of its diagonal means a numerically singular M_OO
-            // (coincident equal beads): refuse it rather than amplify round-off.
+            // A pivot that lost almost all of its diagonal means a numerically singular
+            // matrix (coincident equal beads): refuse it rather than amplify round-off.
             if let Some(i) = (0..dim).find(|&i| m[(i, i)] * m[(i, i)] < SINGULAR_PIVOT * diag[i]) {
                 return Err(FiberError::NotPositiveDefinite {
                     pivot: i,
@@ -120,13 +251,349 @@ impl ObstacleConstraint {
                 }
             }
         }
+        let factor = faer::MatRef::from_column_major_slice(&buf, dim, dim);
+        let inverse = explicit_inverse(factor);
+        Ok(DenseFactor {
+            dim,
+            factor: buf,
+            inverse,
+        })
+    }
+
+    fn factor(&self) -> faer::MatRef<'_, f64> {
+        faer::MatRef::from_column_major_slice(&self.factor, self.dim, self.dim)
+    }
+
+    /// Solves `M x = b` in place (`b` of length dim); `scratch` is reused.
+    pub(crate) fn solve_with(&self, b: &mut [f64], scratch: &mut Vec<f64>) {
+        let dim = b.len();
+        match &self.inverse {
+            Some(inv) if dim > 0 => {
+                scratch.clear();
+                scratch.resize(dim, 0.0);
+                gemv(inv, b, scratch);
+                b.copy_from_slice(scratch);
+            }
+            _ => self.solve_in_place(b),
+        }
+    }
+
+    /// Solves `M x = b` in place with the triangular factors.
+    fn solve_in_place(&self, b: &mut [f64]) {
+        let dim = b.len();
+        if dim == 0 {
+            return;
+        }
+        let mut rhs = faer::MatMut::from_column_major_slice_mut(b, dim, 1);
+        solve_lower_triangular_in_place(self.factor(), rhs.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(self.factor().transpose(), rhs.as_mut(), Par::Seq);
+    }
+}
+
+/// The dense near field: a subset of the obstacle beads and the factor of their `M_OO` block.
+#[derive(Debug)]
+struct NearField {
+    /// Obstacle bead indices, ascending.
+    indices: Vec<usize>,
+    positions: Vec<f64>,
+    radii: Vec<f64>,
+    beads: Beads,
+    factor: DenseFactor,
+}
+
+/// The conjugate-gradient parts of the iterative solver.
+#[derive(Debug)]
+struct IterativeSolver {
+    precond: BlockJacobi,
+    settings: CgSettings,
+    /// The last fiber-induced solution (`w = M_OO⁻¹ M_OF F_F`), the next warm start.
+    warm: Mutex<Vec<f64>>,
+}
+
+/// How `λ_F` is computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum FiberResponse {
+    /// The whole obstacle's dense factor.
+    Dense,
+    /// CG on the whole obstacle at every call (warm-started).
+    Iterative,
+    /// The near-field factor.
+    Near,
+}
+
+/// The fixed obstacle: bead positions and radii, and the solver of `M_OO x = b`.
+#[derive(Debug)]
+pub struct ObstacleConstraint {
+    positions: Vec<f64>,
+    radii: Vec<f64>,
+    mobility: Mobility,
+    /// The obstacle beads prepared for products (forces set per call on a copy).
+    beads: Beads,
+    /// The whole obstacle's dense factor (dense solver only).
+    dense: Option<DenseFactor>,
+    /// Conjugate gradients (iterative solver only).
+    iterative: Option<IterativeSolver>,
+    /// The central rings' factor (near-field `λ_F`, and the Jacobian in iterative mode).
+    near: Option<NearField>,
+    response: FiberResponse,
+    constraint_rings: ConstraintRings,
+    stats: Mutex<SolverStats>,
+}
+
+/// Largest obstacle system (unknowns) for which `M_OO⁻¹` is formed explicitly.
+pub const INVERSE_MAX_DIM: usize = 2048;
+
+/// Bead ranges of the rings of `options` over `n` beads, and each ring's obstacle, validated.
+fn resolve_rings(n: usize, options: &ObstacleOptions) -> Result<(Vec<Range<usize>>, Vec<usize>)> {
+    let sizes = if options.rings.is_empty() {
+        if n == 0 {
+            Vec::new()
+        } else {
+            vec![n]
+        }
+    } else {
+        options.rings.clone()
+    };
+    if let Some(k) = sizes.iter().position(|&s| s == 0) {
+        return Err(FiberError::invalid(
+            "obstacle_rings",
+            format!("every ring needs >= 1 bead, got 0 at entry {k}"),
+        ));
+    }
+    let total: usize = sizes.iter().sum();
+    if total != n {
+        return Err(FiberError::invalid(
+            "obstacle_rings",
+            format!(
+                "beads per ring must sum to the number of obstacle beads N_O = {n}, got {total} \
+                 over {} rings",
+                sizes.len()
+            ),
+        ));
+    }
+    let owner = if options.ring_obstacle.is_empty() {
+        vec![0; sizes.len()]
+    } else {
+        options.ring_obstacle.clone()
+    };
+    if owner.len() != sizes.len() {
+        return Err(FiberError::invalid(
+            "obstacle_ring_obstacle",
+            format!(
+                "needs one obstacle index per ring ({} rings), got {} entries",
+                sizes.len(),
+                owner.len()
+            ),
+        ));
+    }
+    let mut ranges = Vec::with_capacity(sizes.len());
+    let mut s = 0;
+    for len in sizes {
+        ranges.push(s..s + len);
+        s += len;
+    }
+    Ok((ranges, owner))
+}
+
+/// The beads of the `k` rings of each obstacle whose centroids are nearest to `z = 0` (ties:
+/// lower ring index first), ascending.
+fn central_beads(
+    positions: &[f64],
+    rings: &[Range<usize>],
+    owner: &[usize],
+    k: usize,
+) -> Vec<usize> {
+    let mut obstacles: Vec<usize> = owner.to_vec();
+    obstacles.sort_unstable();
+    obstacles.dedup();
+    let mut chosen = Vec::new();
+    for o in obstacles {
+        let mut mine: Vec<(f64, usize)> = (0..rings.len())
+            .filter(|&r| owner[r] == o)
+            .map(|r| {
+                let z: f64 = rings[r].clone().map(|i| positions[3 * i + 2]).sum::<f64>()
+                    / rings[r].len() as f64;
+                (z.abs(), r)
+            })
+            .collect();
+        mine.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        chosen.extend(mine.iter().take(k).map(|&(_, r)| r));
+    }
+    chosen.sort_unstable();
+    chosen.into_iter().flat_map(|r| rings[r].clone()).collect()
+}
+
+/// Refuses `needed` bytes of `what` above the budget `limit` (naming both) or above the
+/// available memory.
+fn check_budget(what: &str, needed: u64, limit: u64) -> Result<()> {
+    const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
+    if needed > limit {
+        return Err(FiberError::TooLarge {
+            what: format!("{what} (within dense_memory_limit = {limit} bytes)"),
+            needed_bytes: needed,
+            needed_gib: needed as f64 / GIB,
+            available_bytes: limit,
+            available_gib: limit as f64 / GIB,
+        });
+    }
+    check_memory(what, needed)
+}
+
+impl ObstacleConstraint {
+    /// [`Self::with_options`] with [`ObstacleOptions::default`].
+    pub fn new(positions: &[f64], radii: &[f64], mobility: Mobility) -> Result<Self> {
+        Self::with_options(positions, radii, mobility, &ObstacleOptions::default())
+    }
+
+    /// Prepares the constraint of the obstacle beads at `positions` (flat 3N_O) with `radii`
+    /// in `mobility` (free space or above a wall) with the solver and near field of `options`.
+    /// Refuses bad options (naming them), beads on or below the wall, a mobility that is not
+    /// positive definite, and, before allocating, dense parts that exceed
+    /// `options.dense_memory_limit` or the available memory (with the numbers).
+    pub fn with_options(
+        positions: &[f64],
+        radii: &[f64],
+        mobility: Mobility,
+        options: &ObstacleOptions,
+    ) -> Result<Self> {
+        check_beads("obstacle_positions", positions, "obstacle_radii", radii)?;
+        if !(options.tolerance.is_finite() && options.tolerance > 0.0 && options.tolerance < 1.0) {
+            return Err(FiberError::invalid(
+                "solver_tolerance",
+                format!("must be in (0, 1), got {}", options.tolerance),
+            ));
+        }
+        if options.max_iterations < 1 {
+            return Err(FiberError::invalid(
+                "solver_max_iterations",
+                "must be >= 1, got 0",
+            ));
+        }
+        if options.dense_memory_limit == 0 {
+            return Err(FiberError::invalid(
+                "dense_memory_limit",
+                "must be > 0 bytes, got 0",
+            ));
+        }
+        if options.constraint_rings == ConstraintRings::Central(0) {
+            return Err(FiberError::invalid(
+                "constraint_rings",
+                "must be \"auto\", \"all\" or an integer K >= 1, got 0",
+            ));
+        }
+        let (rings, owner) = resolve_rings(radii.len(), options)?;
+        let mut beads = Beads::default();
+        mobility.set_positions("obstacle_positions", positions, radii, &mut beads)?;
+        let n = radii.len();
+        let limit = options.dense_memory_limit;
+        let solver = match options.solver {
+            ObstacleSolver::Auto if dense_solver_bytes(n) <= limit => ObstacleSolver::Dense,
+            ObstacleSolver::Auto => ObstacleSolver::Iterative,
+            s => s,
+        };
+        let constraint_rings = match (options.constraint_rings, solver) {
+            (ConstraintRings::Auto, ObstacleSolver::Dense) => ConstraintRings::All,
+            (ConstraintRings::Auto, _) => ConstraintRings::Central(DEFAULT_CONSTRAINT_RINGS),
+            (r, _) => r,
+        };
+        let dense_mode = solver == ObstacleSolver::Dense;
+        let near_k = match constraint_rings {
+            ConstraintRings::Central(k) => Some(k),
+            _ if dense_mode => None,
+            _ => Some(DEFAULT_CONSTRAINT_RINGS),
+        };
+        let near_indices = near_k
+            .map(|k| central_beads(positions, &rings, &owner, k))
+            .filter(|idx| !(dense_mode && idx.len() == n));
+        let near_bytes = near_indices
+            .as_ref()
+            .map_or(0, |idx| DenseFactor::bytes(idx.len()));
+        let blocks = if dense_mode {
+            Vec::new()
+        } else {
+            block_partition(&rings, &owner, PRECONDITIONER_BLOCK_BEADS)
+        };
+        if dense_mode {
+            check_budget(
+                &format!(
+                    "the dense obstacle solver of {n} beads ({0}×{0} doubles{1})",
+                    3 * n,
+                    if near_bytes > 0 {
+                        ", and the near-field factor"
+                    } else {
+                        ""
+                    }
+                ),
+                dense_solver_bytes(n) + near_bytes,
+                limit,
+            )?;
+        } else {
+            check_budget(
+                &format!(
+                    "the iterative obstacle solver of {n} beads: {} preconditioner blocks and \
+                     the near-field factor of {} beads (give obstacle_rings so that blocks and \
+                     the near field are rings, or lower constraint_rings)",
+                    blocks.len(),
+                    near_indices.as_ref().map_or(0, Vec::len)
+                ),
+                BlockJacobi::bytes(blocks.iter().map(|b| b.len())) + near_bytes,
+                limit,
+            )?;
+        }
+        let par = factorization_par();
+        let dense = if dense_mode {
+            Some(DenseFactor::new(&mobility, positions, radii, par)?)
+        } else {
+            None
+        };
+        let iterative = if dense_mode {
+            None
+        } else {
+            Some(IterativeSolver {
+                precond: BlockJacobi::new(&mobility, positions, radii, &blocks)?,
+                settings: CgSettings {
+                    tolerance: options.tolerance,
+                    max_iterations: options.max_iterations,
+                },
+                warm: Mutex::new(vec![0.0; 3 * n]),
+            })
+        };
+        let near = match near_indices {
+            None => None,
+            Some(indices) => {
+                let npos: Vec<f64> = indices
+                    .iter()
+                    .flat_map(|&i| positions[3 * i..3 * i + 3].iter().copied())
+                    .collect();
+                let nrad: Vec<f64> = indices.iter().map(|&i| radii[i]).collect();
+                let mut nb = Beads::default();
+                mobility.set_positions("obstacle_positions", &npos, &nrad, &mut nb)?;
+                let factor = DenseFactor::new(&mobility, &npos, &nrad, par)?;
+                Some(NearField {
+                    indices,
+                    positions: npos,
+                    radii: nrad,
+                    beads: nb,
+                    factor,
+                })
+            }
+        };
+        let response = match constraint_rings {
+            ConstraintRings::Central(_) if near.is_some() => FiberResponse::Near,
+            _ if dense_mode => FiberResponse::Dense,
+            _ => FiberResponse::Iterative,
+        };
         Ok(ObstacleConstraint {
             positions: positions.to_vec(),
             radii: radii.to_vec(),
             mobility,
             beads,
-            inverse: explicit_inverse(&m),
-            factor: m,
+            dense,
+            iterative,
+            near,
+            response,
+            constraint_rings,
+            stats: Mutex::new(SolverStats::default()),
         })
     }
 
@@ -150,36 +617,83 @@ impl ObstacleConstraint {
         &self.mobility
     }
 
-    /// Solves `M_OO x = b` in place (`b` of length 3N_O); `scratch` is reused.
-    pub fn solve_with(&self, b: &mut [f64], scratch: &mut Vec<f64>) {
-        let dim = b.len();
-        match &self.inverse {
-            Some(inv) if dim > 0 => {
-                scratch.clear();
-                scratch.resize(dim, 0.0);
-                gemv(inv, b, scratch);
-                b.copy_from_slice(scratch);
-            }
-            _ => self.solve_in_place(b),
+    /// The resolved solver, near field and CG counters.
+    pub fn mode(&self) -> ObstacleMode {
+        let near = self.near.as_ref().map_or(self.n(), |f| f.indices.len());
+        ObstacleMode {
+            solver: if self.dense.is_some() {
+                ObstacleSolver::Dense
+            } else {
+                ObstacleSolver::Iterative
+            },
+            constraint_rings: self.constraint_rings,
+            n_near: if self.response == FiberResponse::Near {
+                near
+            } else {
+                self.n()
+            },
+            n_jacobian: near,
+            preconditioner_blocks: self
+                .iterative
+                .as_ref()
+                .map_or(0, |it| it.precond.n_blocks()),
+            stats: *self.stats.lock().unwrap_or_else(|e| e.into_inner()),
         }
     }
 
-    /// Solves `M_OO x = b` in place with the Cholesky factor (`b` of length 3N_O).
-    pub fn solve_in_place(&self, b: &mut [f64]) {
-        let dim = b.len();
-        if dim == 0 {
-            return;
+    /// Runs CG on the whole obstacle (`x`: initial guess in, solution out) and records it.
+    fn cg(&self, what: &str, b: &[f64], x: &mut [f64]) -> Result<()> {
+        let Some(it) = &self.iterative else {
+            return Err(FiberError::invalid(
+                "obstacle_solver",
+                "internal: conjugate gradients without an iterative solver",
+            ));
+        };
+        let mut beads = self.beads.clone();
+        let out = conjugate_gradient(
+            what,
+            &self.mobility,
+            &mut beads,
+            &it.precond,
+            b,
+            x,
+            it.settings,
+        )?;
+        let mut s = self.stats.lock().unwrap_or_else(|e| e.into_inner());
+        s.solves += 1;
+        s.iterations += out.iterations as u64;
+        s.last_iterations = out.iterations;
+        s.last_residual = out.residual;
+        Ok(())
+    }
+
+    /// `M_OO⁻¹ b` over the whole obstacle with the chosen solver (dense factor, or CG from
+    /// zero to the tolerance).
+    pub fn solve(&self, b: &[f64]) -> Result<Vec<f64>> {
+        if b.len() != 3 * self.n() {
+            return Err(FiberError::invalid(
+                "b",
+                format!("expected length 3 N_O = {}, got {}", 3 * self.n(), b.len()),
+            ));
         }
-        let mut rhs = faer::MatMut::from_column_major_slice_mut(b, dim, 1);
-        solve_lower_triangular_in_place(self.factor.as_ref(), rhs.as_mut(), Par::Seq);
-        solve_upper_triangular_in_place(self.factor.as_ref().transpose(), rhs.as_mut(), Par::Seq);
+        let mut x = b.to_vec();
+        match &self.dense {
+            Some(f) => f.solve_in_place(&mut x),
+            None => {
+                x.iter_mut().for_each(|v| *v = 0.0);
+                self.cg("the obstacle solve M_OO x = b", b, &mut x)?;
+            }
+        }
+        Ok(x)
     }
 
     /// Subtracts the obstacle correction from fiber velocities:
     /// `u_F −= M_FO M_OO⁻¹ M_OF F_F`. `fiber` holds fiber positions and forces; `work` is
-    /// scratch of length 3N_O (reused), `obstacle_work` a second SoA (reused) for the multipliers.
-    /// With `lambda_inf` (the multipliers of an ambient flow, SPEC §11.1, flat 3N_O) the same
-    /// product also adds `M_FO λ∞`: `u_F −= M_FO (M_OO⁻¹ M_OF F_F − λ∞)`.
+    /// scratch (reused), `obstacle_work` a second SoA (reused) for the multipliers. With
+    /// `lambda_inf` (the multipliers of an ambient flow, SPEC §11.1, flat 3N_O) the same
+    /// product also adds `M_FO λ∞`: `u_F −= M_FO (M_OO⁻¹ M_OF F_F − λ∞)`. In the near-field
+    /// mode `M_OO⁻¹ M_OF` is over the central rings only (SPEC §11.3) and `λ∞` over the whole
+    /// obstacle. Fails when a conjugate-gradient solve does not converge.
     pub fn subtract_correction(
         &self,
         fiber: &Beads,
@@ -188,19 +702,47 @@ impl ObstacleConstraint {
         obstacle_work: &mut Beads,
         fiber_work: &mut Vec<f64>,
         lambda_inf: Option<&[f64]>,
-    ) {
+    ) -> Result<()> {
         let no = self.n();
         if no == 0 || fiber.n() == 0 {
-            return;
+            return Ok(());
         }
-        self.constraint_response(fiber, work, fiber_work);
-        if let Some(l) = lambda_inf {
-            for (w, l) in work.iter_mut().zip(l) {
-                *w -= l;
+        let near = self
+            .near
+            .as_ref()
+            .filter(|_| self.response == FiberResponse::Near);
+        let template = match (near, lambda_inf) {
+            (Some(f), None) => &f.beads,
+            _ => &self.beads,
+        };
+        match near {
+            Some(f) => {
+                self.near_response(f, fiber, fiber_work)?;
+                match lambda_inf {
+                    None => std::mem::swap(work, fiber_work),
+                    Some(l) => {
+                        work.clear();
+                        work.extend(l.iter().map(|v| -v));
+                        for (k, &i) in f.indices.iter().enumerate() {
+                            for c in 0..3 {
+                                work[3 * i + c] += fiber_work[3 * k + c];
+                            }
+                        }
+                    }
+                }
+            }
+            None => {
+                self.constraint_response(fiber, work, fiber_work)?;
+                if let Some(l) = lambda_inf {
+                    for (w, l) in work.iter_mut().zip(l) {
+                        *w -= l;
+                    }
+                }
             }
         }
-        if obstacle_work.n() != no {
-            *obstacle_work = self.beads.clone();
+        // The near field is an ascending subset of the obstacle: equal sizes mean equal sets.
+        if obstacle_work.n() != template.n() {
+            *obstacle_work = template.clone();
         }
         self.mobility.set_forces(obstacle_work, work);
         fiber_work.resize(3 * fiber.n(), 0.0);
@@ -209,31 +751,90 @@ impl ObstacleConstraint {
         for (u, c) in u_fiber.iter_mut().zip(fiber_work.iter()) {
             *u -= c;
         }
+        Ok(())
+    }
+
+    /// `w_near = M_nn⁻¹ M_nF F_F` over the near-field beads, into `out` (length 3 n_near).
+    fn near_response(&self, f: &NearField, fiber: &Beads, out: &mut Vec<f64>) -> Result<()> {
+        out.clear();
+        out.resize(3 * f.indices.len(), 0.0);
+        self.mobility.rect_matvec(&f.beads, fiber, out);
+        let mut scratch = Vec::new();
+        f.factor.solve_with(out, &mut scratch);
+        Ok(())
     }
 
     /// `w = M_OO⁻¹ M_OF F_F` into `work` (length 3N_O), for fiber positions and forces in `fiber`:
     /// minus the total force `F'_O + λ_F` the obstacle beads exert on the fluid to stay still
-    /// (SPEC §4.1). `scratch` is reused.
-    pub fn constraint_response(&self, fiber: &Beads, work: &mut Vec<f64>, scratch: &mut Vec<f64>) {
-        if self.n() == 0 || fiber.n() == 0 {
-            work.clear();
-            work.resize(3 * self.n(), 0.0);
-            return;
-        }
-        // v_O = M_OF F_F (overwrites every entry)
+    /// (SPEC §4.1). In the near-field mode, over the central rings (zero on the others). With
+    /// the iterative solver and all rings, CG warm-started from the previous call's solution.
+    /// `scratch` is reused.
+    pub fn constraint_response(
+        &self,
+        fiber: &Beads,
+        work: &mut Vec<f64>,
+        scratch: &mut Vec<f64>,
+    ) -> Result<()> {
+        work.clear();
         work.resize(3 * self.n(), 0.0);
-        self.mobility.rect_matvec(&self.beads, fiber, work);
-        // w = M_OO⁻¹ v_O: the (negated) obstacle force that keeps U_O = 0.
-        self.solve_with(work, scratch);
+        if self.n() == 0 || fiber.n() == 0 {
+            return Ok(());
+        }
+        match (self.response, &self.near, &self.dense) {
+            (FiberResponse::Near, Some(f), _) => {
+                self.near_response(f, fiber, scratch)?;
+                for (k, &i) in f.indices.iter().enumerate() {
+                    work[3 * i..3 * i + 3].copy_from_slice(&scratch[3 * k..3 * k + 3]);
+                }
+            }
+            (FiberResponse::Dense, _, Some(d)) => {
+                // v_O = M_OF F_F, then w = M_OO⁻¹ v_O.
+                self.mobility.rect_matvec(&self.beads, fiber, work);
+                d.solve_with(work, scratch);
+            }
+            _ => {
+                let mut b = vec![0.0; work.len()];
+                self.mobility.rect_matvec(&self.beads, fiber, &mut b);
+                let warm = self.iterative.as_ref().map(|it| &it.warm);
+                let mut guard = warm.map(|w| w.lock().unwrap_or_else(|e| e.into_inner()));
+                if let Some(g) = guard.as_mut() {
+                    work.copy_from_slice(g);
+                }
+                self.cg(
+                    "the obstacle's response to the fiber (M_OO w = M_OF F_F)",
+                    &b,
+                    work,
+                )?;
+                if let Some(g) = guard.as_mut() {
+                    g.copy_from_slice(work);
+                }
+            }
+        }
+        Ok(())
     }
 
-    /// Multipliers `λ∞ = −M_OO⁻¹ ũ_O` that hold the obstacle still in an ambient flow of
-    /// (Faxén) velocity `ũ_O` at its beads (flat 3N_O; SPEC §11.1), with the Cholesky factor.
-    pub fn flow_multipliers(&self, u_obstacle: &[f64]) -> Vec<f64> {
-        let mut x = u_obstacle.to_vec();
-        self.solve_in_place(&mut x);
+    /// Multipliers `λ∞ = −M_OO⁻¹ ũ_O` that hold the whole obstacle still in an ambient flow of
+    /// (Faxén) velocity `ũ_O` at its beads (flat 3N_O; SPEC §11.1), with the dense factor or
+    /// CG (from zero; one solve per run).
+    pub fn flow_multipliers(&self, u_obstacle: &[f64]) -> Result<Vec<f64>> {
+        let mut x = match &self.dense {
+            Some(d) => {
+                let mut x = u_obstacle.to_vec();
+                d.solve_in_place(&mut x);
+                x
+            }
+            None => {
+                let mut x = vec![0.0; u_obstacle.len()];
+                self.cg(
+                    "the obstacle flow response λ∞ (M_OO λ∞ = −ũ_O)",
+                    u_obstacle,
+                    &mut x,
+                )?;
+                x
+            }
+        };
         x.iter_mut().for_each(|v| *v = -*v);
-        x
+        Ok(x)
     }
 
     /// Velocities `M_TO F_O` of `targets` due to forces `forces` (flat 3N_O) on the obstacle
@@ -249,16 +850,24 @@ impl ObstacleConstraint {
     }
 
     /// Dense effective mobility `M_eff = M_FF − YᵀY`, `Y = L⁻¹ M_OF`, over `d` ∈ {2, 3}
-    /// components per fiber bead; column-major `(d·N_F)²`.
+    /// components per fiber bead; column-major `(d·N_F)²`. With a near field (the near-field
+    /// or the iterative mode) `M_OO` and `M_OF` are over the near-field beads only, so the cost
+    /// does not grow with the obstacle (SPEC §4.4: the Jacobian steers Newton's iteration, it
+    /// does not change the solution).
     pub fn effective_mobility(
         &self,
         fiber_positions: &[f64],
         fiber_radii: &[f64],
         d: usize,
     ) -> Result<Mat<f64>> {
+        let (opos, orad, factor) = match (&self.near, &self.dense) {
+            (Some(f), _) => (&f.positions[..], &f.radii[..], Some(&f.factor)),
+            (None, Some(df)) => (&self.positions[..], &self.radii[..], Some(df)),
+            (None, None) => (&self.positions[..], &self.radii[..], None),
+        };
         let nf = fiber_radii.len();
         let m = d * nf;
-        let no = self.n();
+        let no = orad.len();
         check_memory(
             "the dense effective mobility for the Jacobian",
             ((m * m + 3 * no * m) * 8) as u64,
@@ -270,12 +879,12 @@ impl ObstacleConstraint {
                 .fill_self_block(fiber_positions, fiber_radii, d, &mut buf);
             copy_col_major(&buf, &mut meff);
         }
-        if no > 0 && nf > 0 {
+        if let (Some(factor), true) = (factor, no > 0 && nf > 0) {
             let rows = 3 * no;
             let mut buf = vec![0.0; rows * m];
             self.mobility.fill_block(
-                &self.positions,
-                &self.radii,
+                opos,
+                orad,
                 3,
                 fiber_positions,
                 fiber_radii,
@@ -285,7 +894,7 @@ impl ObstacleConstraint {
             );
             let mut y = Mat::<f64>::zeros(rows, m);
             copy_col_major(&buf, &mut y);
-            solve_lower_triangular_in_place(self.factor.as_ref(), y.as_mut(), Par::Seq);
+            solve_lower_triangular_in_place(factor.factor(), y.as_mut(), Par::Seq);
             // M_eff −= YᵀY on the lower triangle only (a symmetric rank-k update), then mirror.
             faer::linalg::matmul::triangular::matmul(
                 meff.as_mut(),
@@ -355,14 +964,14 @@ fn gemv(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
 }
 
 /// `M_OO⁻¹ = L⁻ᵀ L⁻¹` from the lower Cholesky factor, for small systems (else `None`).
-fn explicit_inverse(factor: &Mat<f64>) -> Option<Mat<f64>> {
+fn explicit_inverse(factor: faer::MatRef<'_, f64>) -> Option<Mat<f64>> {
     let dim = factor.nrows();
     if dim == 0 || dim > INVERSE_MAX_DIM {
         return None;
     }
     let mut inv = Mat::<f64>::identity(dim, dim);
-    solve_lower_triangular_in_place(factor.as_ref(), inv.as_mut(), Par::Seq);
-    solve_upper_triangular_in_place(factor.as_ref().transpose(), inv.as_mut(), Par::Seq);
+    solve_lower_triangular_in_place(factor, inv.as_mut(), Par::Seq);
+    solve_upper_triangular_in_place(factor.transpose(), inv.as_mut(), Par::Seq);
     // Exactly symmetric, so that the product does not depend on which triangle is used.
     for j in 0..dim {
         for i in 0..j {

@@ -1,7 +1,7 @@
 //! Errors of the numerical core. Every fallible entry point returns [`FiberError`]; the Python
 //! bindings map each variant to its own exception class (`fiberrs._core.InvalidArgumentError`,
-//! `NonFiniteError`, `SingularMobilityError` — all `ValueError`s — and `TooLargeError`, a
-//! `MemoryError`), all subclasses of `fiberrs.FiberrsError`.
+//! `NonFiniteError`, `SingularMobilityError` — all `ValueError`s —, `TooLargeError`, a
+//! `MemoryError`, and `SolverConvergenceError`, a `RuntimeError`), all subclasses of `fiberrs.FiberrsError`.
 
 use thiserror::Error;
 
@@ -45,6 +45,24 @@ pub enum FiberError {
         available_bytes: u64,
         /// The same in GiB.
         available_gib: f64,
+    },
+
+    /// An iterative solve stopped before reaching its tolerance (the result is discarded, never
+    /// returned as a velocity).
+    #[error(
+        "{what} did not converge: relative residual {residual:.3e} after {iterations} \
+         iterations, tolerance {tolerance:.3e}; raise solver_max_iterations or \
+         solver_tolerance, or use obstacle_solver = \"dense\" if it fits"
+    )]
+    SolverNotConverged {
+        /// The solve (e.g. `the obstacle flow response λ∞`).
+        what: String,
+        /// Iterations taken.
+        iterations: usize,
+        /// Relative residual `‖b − M x‖/‖b‖` reached.
+        residual: f64,
+        /// Relative residual asked for.
+        tolerance: f64,
     },
 
     /// A state vector or a computed quantity is not finite.

@@ -6,6 +6,7 @@
 //! * [`contact`] — steric repulsion and the neighbour grid (SPEC §3);
 //! * [`constraint`] — obstacle factorization and effective fiber mobility (SPEC §4);
 //! * [`flow`] — steady ambient flows past the obstacle (SPEC §11.1);
+//! * [`iterative`] — block-preconditioned conjugate gradients for large obstacles (SPEC §11.3);
 //! * [`system`] — a scene: right-hand side, Jacobian, force breakdown;
 //! * [`wall`] — a plane no-slip wall: the Rotne–Prager–Blake mobility (SPEC §11.2);
 //! * [`mobility`] — the mobility of a scene: free space or above a wall, one interface;
@@ -21,6 +22,7 @@ pub mod contact;
 pub mod elastic;
 pub mod error;
 pub mod flow;
+pub mod iterative;
 pub mod linalg;
 pub mod mobility;
 pub mod rpy;

@@ -3,11 +3,12 @@
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyMemoryError, PyValueError};
+use pyo3::exceptions::{PyException, PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyTuple, PyType};
 
+use crate::constraint::{ConstraintRings, ObstacleOptions, ObstacleSolver};
 use crate::contact::{ContactOptions, Repulsion};
 use crate::elastic::FiberElasticity;
 use crate::error::FiberError;
@@ -97,6 +98,13 @@ static TOO_LARGE: DomainError = DomainError::new(
     "A dense matrix or the state would not fit in the available memory (a MemoryError).",
 );
 
+static SOLVER_CONVERGENCE: DomainError = DomainError::new(
+    "SolverConvergenceError",
+    |py| py.get_type::<PyRuntimeError>(),
+    "An iterative obstacle solve (conjugate gradients) stopped before its tolerance; the \
+     message gives the iterations and the residual reached (a RuntimeError).",
+);
+
 impl From<FiberError> for PyErr {
     /// The one mapping of core errors to Python exceptions.
     fn from(e: FiberError) -> PyErr {
@@ -105,6 +113,7 @@ impl From<FiberError> for PyErr {
             FiberError::NonFinite { .. } => &NON_FINITE,
             FiberError::NotPositiveDefinite { .. } => &SINGULAR_MOBILITY,
             FiberError::TooLarge { .. } => &TOO_LARGE,
+            FiberError::SolverNotConverged { .. } => &SOLVER_CONVERGENCE,
         };
         class.err(e.to_string())
     }
@@ -386,6 +395,103 @@ fn flow_mirror_symmetric(flow: &Bound<'_, PyAny>) -> PyResult<bool> {
     Ok(read_flow(flow)?.mirror_symmetric())
 }
 
+/// The Python name of a solver (`"auto" | "dense" | "iterative"`).
+const fn obstacle_solver_name(s: ObstacleSolver) -> &'static str {
+    match s {
+        ObstacleSolver::Auto => "auto",
+        ObstacleSolver::Dense => "dense",
+        ObstacleSolver::Iterative => "iterative",
+    }
+}
+
+/// Non-negative integers from Python (naming `name` and the entry on a negative one).
+fn indices(name: &str, v: Option<Vec<i64>>, minimum: i64) -> PyResult<Vec<usize>> {
+    let v = v.unwrap_or_default();
+    if let Some(k) = v.iter().position(|&x| x < minimum) {
+        return Err(invalid(
+            name,
+            format!("entry {k} must be >= {minimum}, got {}", v[k]),
+        ));
+    }
+    Ok(v.into_iter().map(|x| x as usize).collect())
+}
+
+/// The obstacle-solver keywords of `System` as [`ObstacleOptions`] (defaults from
+/// [`ObstacleOptions::default`]; the core checks the ranges it owns).
+fn obstacle_options(
+    solver: &str,
+    constraint_rings: Option<&Bound<'_, PyAny>>,
+    rings: Option<Vec<i64>>,
+    ring_obstacle: Option<Vec<i64>>,
+    dense_memory_limit: Option<f64>,
+    tolerance: f64,
+    max_iterations: i64,
+) -> PyResult<ObstacleOptions> {
+    let d = ObstacleOptions::default();
+    let solver = [
+        ObstacleSolver::Auto,
+        ObstacleSolver::Dense,
+        ObstacleSolver::Iterative,
+    ]
+    .into_iter()
+    .find(|&s| obstacle_solver_name(s) == solver)
+    .ok_or_else(|| {
+        invalid(
+            "obstacle_solver",
+            format!("must be \"auto\", \"dense\" or \"iterative\", got {solver:?}"),
+        )
+    })?;
+    let rule = "must be \"auto\", \"all\" or an integer K >= 1";
+    let constraint_rings = match constraint_rings.filter(|c| !c.is_none()) {
+        None => d.constraint_rings,
+        Some(c) => {
+            if let Ok(name) = c.extract::<String>() {
+                match name.as_str() {
+                    "auto" => ConstraintRings::Auto,
+                    "all" => ConstraintRings::All,
+                    _ => return Err(invalid("constraint_rings", format!("{rule}, got {name:?}"))),
+                }
+            } else if c.is_instance_of::<pyo3::types::PyBool>() {
+                return Err(invalid("constraint_rings", format!("{rule}, got {c}")));
+            } else if let Ok(k) = c.extract::<i64>() {
+                if k < 1 {
+                    return Err(invalid("constraint_rings", format!("{rule}, got {k}")));
+                }
+                ConstraintRings::Central(k as usize)
+            } else {
+                return Err(invalid("constraint_rings", format!("{rule}, got {c}")));
+            }
+        }
+    };
+    let dense_memory_limit = match dense_memory_limit {
+        None => d.dense_memory_limit,
+        Some(g) if g.is_finite() && g > 0.0 && g * 1073741824.0 < u64::MAX as f64 => {
+            ((g * 1073741824.0) as u64).max(1)
+        }
+        Some(g) => {
+            return Err(invalid(
+                "dense_memory_limit",
+                format!("must be finite and > 0 (GiB), got {g}"),
+            ))
+        }
+    };
+    if max_iterations < 1 {
+        return Err(invalid(
+            "solver_max_iterations",
+            format!("must be >= 1, got {max_iterations}"),
+        ));
+    }
+    Ok(ObstacleOptions {
+        solver,
+        constraint_rings,
+        rings: indices("obstacle_rings", rings, 1)?,
+        ring_obstacle: indices("obstacle_ring_obstacle", ring_obstacle, 0)?,
+        dense_memory_limit,
+        tolerance,
+        max_iterations: max_iterations as usize,
+    })
+}
+
 /// A scene for the integrator (see `fiberrs/_core.pyi` for the documentation).
 #[pyclass(name = "System", module = "fiberrs._core", frozen)]
 struct PySystem {
@@ -450,7 +556,14 @@ impl PySystem {
         mobility_reuse_distance = SystemConfig::default().mobility_reuse_distance,
         flow = None,
         wall = None,
-        fiber_fiber = None
+        fiber_fiber = None,
+        obstacle_solver = obstacle_solver_name(ObstacleOptions::default().solver),
+        constraint_rings = None,
+        obstacle_rings = None,
+        obstacle_ring_obstacle = None,
+        dense_memory_limit = None,
+        solver_tolerance = ObstacleOptions::default().tolerance,
+        solver_max_iterations = ObstacleOptions::default().max_iterations as i64
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -473,7 +586,23 @@ impl PySystem {
         flow: Option<&Bound<'_, PyAny>>,
         wall: Option<&Bound<'_, PyAny>>,
         fiber_fiber: Option<bool>,
+        obstacle_solver: &str,
+        constraint_rings: Option<&Bound<'_, PyAny>>,
+        obstacle_rings: Option<Vec<i64>>,
+        obstacle_ring_obstacle: Option<Vec<i64>>,
+        dense_memory_limit: Option<f64>,
+        solver_tolerance: f64,
+        solver_max_iterations: i64,
     ) -> PyResult<Self> {
+        let obstacle = obstacle_options(
+            obstacle_solver,
+            constraint_rings,
+            obstacle_rings,
+            obstacle_ring_obstacle,
+            dense_memory_limit,
+            solver_tolerance,
+            solver_max_iterations,
+        )?;
         let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
         let fiber_fiber = fiber_fiber_repulsion_arg(py, fiber_fiber_repulsion, fiber_fiber)?;
         let flow = match flow {
@@ -537,6 +666,7 @@ impl PySystem {
             mobility_reuse_distance,
             flow,
             wall,
+            obstacle,
         };
         let inner = py.detach(|| System::new(cfg))?;
         Ok(PySystem { inner })
@@ -806,6 +936,25 @@ impl PySystem {
     fn counters(&self) -> (u64, u64) {
         self.inner.counters()
     }
+    /// The obstacle solver as resolved (see `fiberrs/_core.pyi`).
+    #[getter]
+    fn obstacle_mode<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let m = self.inner.obstacle().mode();
+        let d = PyDict::new(py);
+        d.set_item("solver", obstacle_solver_name(m.solver))?;
+        match m.constraint_rings {
+            ConstraintRings::Central(k) => d.set_item("constraint_rings", k)?,
+            _ => d.set_item("constraint_rings", "all")?,
+        }
+        d.set_item("n_near", m.n_near)?;
+        d.set_item("n_jacobian", m.n_jacobian)?;
+        d.set_item("preconditioner_blocks", m.preconditioner_blocks)?;
+        d.set_item("cg_solves", m.stats.solves)?;
+        d.set_item("cg_iterations", m.stats.iterations)?;
+        d.set_item("last_cg_iterations", m.stats.last_iterations)?;
+        d.set_item("last_cg_residual", m.stats.last_residual)?;
+        Ok(d)
+    }
 
     /// Returns the system itself: `Result.system` was a method and is now a property, so the
     /// old spelling `result.system()` keeps working (deprecated).
@@ -935,6 +1084,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         &NON_FINITE,
         &SINGULAR_MOBILITY,
         &TOO_LARGE,
+        &SOLVER_CONVERGENCE,
     ] {
         m.add(e.name, e.class(m.py())?)?;
     }

@@ -11,7 +11,7 @@ use std::sync::Mutex;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use crate::constraint::ObstacleConstraint;
+use crate::constraint::{ObstacleConstraint, ObstacleOptions};
 use crate::contact::CellGrid;
 pub use crate::contact::ContactOptions;
 use crate::elastic::{
@@ -62,11 +62,14 @@ pub struct SystemConfig {
     pub flow: Option<FlowField>,
     /// A plane no-slip wall (SPEC §11.2); `None` for unbounded fluid.
     pub wall: Option<Wall>,
+    /// How the obstacle constraint is solved: dense or iterative, near field (SPEC §11.3).
+    pub obstacle: ObstacleOptions,
 }
 
 impl Default for SystemConfig {
     /// No fibers, no obstacle, `η = 1` ([`rpy::DEFAULT_VISCOSITY`]), [`ContactOptions::default`],
-    /// 3D state, the Jacobian's `M_eff` recomputed at every call, no ambient flow, no wall.
+    /// 3D state, the Jacobian's `M_eff` recomputed at every call, no ambient flow, no wall,
+    /// [`ObstacleOptions::default`].
     fn default() -> Self {
         SystemConfig {
             fibers: Vec::new(),
@@ -78,6 +81,7 @@ impl Default for SystemConfig {
             mobility_reuse_distance: 0.0,
             flow: None,
             wall: None,
+            obstacle: ObstacleOptions::default(),
         }
     }
 }
@@ -155,8 +159,12 @@ impl System {
         check_scalars(&cfg)?;
         let tables = FiberTables::new(&cfg.fibers, cfg.planar)?;
         let mobility = Mobility::new(cfg.viscosity, cfg.wall)?;
-        let obstacle =
-            ObstacleConstraint::new(&cfg.obstacle_positions, &cfg.obstacle_radii, mobility)?;
+        let obstacle = ObstacleConstraint::with_options(
+            &cfg.obstacle_positions,
+            &cfg.obstacle_radii,
+            mobility,
+            &cfg.obstacle,
+        )?;
         let max_fiber_radius = tables.radii.iter().cloned().fold(0.0, f64::max);
         let max_obstacle_radius = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
         let grid = CellGrid::new(
@@ -566,7 +574,7 @@ impl System {
             &mut ws.obstacle,
             &mut ws.fiber_work,
             flow.map(|_| &self.lambda_inf[..]),
-        );
+        )?;
         if let Some(flow) = flow {
             self.add_faxen_velocity(flow, positions, &mut ws.velocities);
         }
@@ -857,7 +865,7 @@ impl System {
                 .beads("positions", p, &self.fiber_radii, &forces)?;
             let (mut w, mut scratch) = (Vec::new(), Vec::new());
             self.obstacle
-                .constraint_response(&fiber, &mut w, &mut scratch);
+                .constraint_response(&fiber, &mut w, &mut scratch)?;
             for (f, w) in obstacle_forces.iter_mut().zip(&w) {
                 *f -= w;
             }
@@ -918,7 +926,7 @@ fn flow_multipliers(
             .flat_map(|o| flow.faxen_velocity(&pos[3 * o..3 * o + 3], rad[o]))
             .collect(),
     };
-    Ok(obstacle.flow_multipliers(&u))
+    obstacle.flow_multipliers(&u)
 }
 
 /// Checks the scalar parameters of a configuration (viscosity, contact law, reuse distance)

@@ -319,6 +319,7 @@ fn test_system(planar: bool, with_obstacle: bool) -> (System, Vec<f64>) {
         mobility_reuse_distance: 0.0,
         flow: None,
         wall: None,
+        ..SystemConfig::default()
     };
     let sys = System::new(cfg).unwrap();
     // A bent fiber resting on the top of the obstacle: several contacts within the cutoff.
@@ -473,6 +474,7 @@ fn bad_configurations_are_errors() {
         mobility_reuse_distance: 0.0,
         flow: None,
         wall: None,
+        ..SystemConfig::default()
     };
     let e = System::new(cfg).unwrap_err();
     assert!(e.to_string().contains("planar"), "{e}");

@@ -3,8 +3,9 @@
 Arrays are float64. Positions ``(N, 3)``, radii ``(N,)``, forces ``(N, 3)``; any consistent units
 (``Case`` runs use ``L``, ``T``, ``F^G``). Every function raises ``ValueError`` naming the argument
 for a wrong shape, a non-finite entry or an out-of-range value (:class:`InvalidArgumentError`,
-:class:`NonFiniteError`, :class:`SingularMobilityError`), and ``MemoryError``
-(:class:`TooLargeError`) when a dense matrix would not fit in memory.
+:class:`NonFiniteError`, :class:`SingularMobilityError`), ``MemoryError``
+(:class:`TooLargeError`) when a dense matrix would not fit in memory, and ``RuntimeError``
+(:class:`SolverConvergenceError`) when an iterative solve does not converge.
 
 Defaults written ``= ...`` are those of the Rust core, returned by :func:`defaults`.
 """
@@ -31,6 +32,7 @@ __all__ = [
     "NonFiniteError",
     "SingularMobilityError",
     "TooLargeError",
+    "SolverConvergenceError",
     "build_info",
     "__version__",
 ]
@@ -54,6 +56,10 @@ class SingularMobilityError(FiberrsError, ValueError):
 
 class TooLargeError(FiberrsError, MemoryError):
     """A dense matrix or the state would not fit in the available memory."""
+
+class SolverConvergenceError(FiberrsError, RuntimeError):
+    """An iterative obstacle solve (conjugate gradients) stopped before its tolerance; the
+    message gives the iterations and the relative residual reached."""
 
 class _Defaults(TypedDict):
     """The core's parameter defaults (``SystemConfig::default()`` in src/system.rs)."""
@@ -174,7 +180,32 @@ class System:
     Jacobian, the flow response, ``flow_at``) then uses the Rotne–Prager–Blake mobility with the
     near-wall regularisation; bead centres (obstacle, fiber, probes) on or below the wall are
     refused, naming ``obstacle_positions``, ``positions`` or ``points``. A planar system needs a
-    normal in the xy plane."""
+    normal in the xy plane.
+
+    Obstacles past dense memory (SPEC §11.3), keyword-only:
+
+    * ``obstacle_solver``: ``"auto"`` (default: ``"dense"`` when the dense factorization of
+      ``M_OO``, ``72 N_O^2`` bytes, fits in ``dense_memory_limit``, else ``"iterative"``),
+      ``"dense"`` (Cholesky of the whole ``M_OO``) or ``"iterative"`` (block-Jacobi
+      preconditioned conjugate gradients with the matrix-free product).
+    * ``constraint_rings``: ``"auto"`` (``None``; ``"all"`` with the dense solver, the core's
+      default K with the iterative one), ``"all"`` (exact: the whole obstacle; iterative: CG at
+      every call, warm-started) or an integer ``K >= 1``: the fiber-induced response from the
+      K rings of each obstacle whose centroids are nearest to ``z = 0``, one dense factor (an
+      approximation; ``lambda_inf`` of a flow always uses the whole obstacle). In the iterative
+      and near-field modes the Jacobian's ``M_eff`` uses the near field.
+    * ``obstacle_rings``: beads per ring (consecutive in bead order, summing to ``N_O``;
+      ``None``: one ring of every bead); ``obstacle_ring_obstacle``: the obstacle index of each
+      ring (``None``: all of obstacle 0). Preconditioner blocks are consecutive rings of one
+      obstacle.
+    * ``dense_memory_limit``: budget in GiB of the dense parts (``None``: the core's 4 GiB);
+      what would exceed it (or the available memory) is refused with ``TooLargeError`` giving
+      the numbers, before allocating.
+    * ``solver_tolerance``: CG relative residual (default ``1e-11``: the error of ``lambda`` is at most
+      ``kappa(M_OO)`` times it);
+      ``solver_max_iterations``: iterations per solve before ``SolverConvergenceError``.
+
+    Bad values raise ``InvalidArgumentError`` naming the keyword and the allowed values."""
 
     def __new__(
         cls,
@@ -197,6 +228,13 @@ class System:
         flow: Mapping[str, Any] | None = None,
         wall: Mapping[str, Any] | None = None,
         fiber_fiber: bool | None = None,
+        obstacle_solver: str = ...,
+        constraint_rings: int | str | None = None,
+        obstacle_rings: Sequence[int] | None = None,
+        obstacle_ring_obstacle: Sequence[int] | None = None,
+        dense_memory_limit: float | None = None,
+        solver_tolerance: float = ...,
+        solver_max_iterations: int = ...,
     ) -> System: ...
     def rhs(self, t: float, y: ArrayLike) -> _FloatArray:
         """``dy/dt = M_eff F'``, with a flow ``u~(R_F) + M_FO lambda_inf + M_eff F'`` (the
@@ -265,3 +303,11 @@ class System:
     @property
     def counters(self) -> tuple[int, int]:
         """``(rhs calls, jacobian calls)`` so far."""
+    @property
+    def obstacle_mode(self) -> dict[str, Any]:
+        """The obstacle solver as resolved: ``solver`` (``"dense"`` or ``"iterative"``),
+        ``constraint_rings`` (``"all"`` or the number K of central rings of the fiber-induced
+        response), ``n_near`` (obstacle beads of that response), ``n_jacobian`` (obstacle beads
+        of the Jacobian's ``M_eff``), ``preconditioner_blocks`` (0 when dense), and the
+        conjugate-gradient counters ``cg_solves``, ``cg_iterations`` (all solves),
+        ``last_cg_iterations``, ``last_cg_residual`` (relative)."""

@@ -17,7 +17,9 @@ written before these classes existed keep working.
 The Rust core (``fiberrs._core``) raises, where it detects them, :class:`InvalidArgumentError`
 (``ValueError``; a core argument out of range), :class:`NonFiniteError` (``ValueError``),
 :class:`SingularMobilityError` (``ValueError``; the obstacle mobility is not positive
-definite: coincident or nested obstacle beads) and :class:`TooLargeError` (``MemoryError``).
+definite: coincident or nested obstacle beads), :class:`TooLargeError` (``MemoryError``) and
+:class:`SolverConvergenceError` (``RuntimeError``; an iterative obstacle solve did not reach
+its tolerance: the message gives iterations and residual).
 :class:`FiberrsError` itself is created by the core, so all of these share it.
 :class:`NonFiniteStateError` and :class:`SolverMemoryError` also derive from the core's
 :class:`NonFiniteError` and :class:`TooLargeError`, so one ``except`` catches both the core's
@@ -38,6 +40,7 @@ from ._core import (
     InvalidArgumentError,
     NonFiniteError,
     SingularMobilityError,
+    SolverConvergenceError,
     TooLargeError,
 )
 
@@ -56,6 +59,7 @@ __all__ = [
     "RunFileError",
     "SimulationError",
     "SingularMobilityError",
+    "SolverConvergenceError",
     "SolverMemoryError",
     "StepSizeError",
     "TooLargeError",
