@@ -201,8 +201,8 @@ class System:
     * ``dense_memory_limit``: budget in GiB of the dense parts (``None``: the core's 4 GiB);
       what would exceed it (or the available memory) is refused with ``TooLargeError`` giving
       the numbers, before allocating.
-    * ``solver_tolerance``: CG relative residual (default ``1e-11``: the error of ``lambda`` is at most
-      ``kappa(M_OO)`` times it);
+    * ``solver_tolerance``: CG relative residual (default ``1e-11``: the error of ``lambda``
+      is at most ``kappa(M_OO)`` times it);
       ``solver_max_iterations``: iterations per solve before ``SolverConvergenceError``.
 
     Bad values raise ``InvalidArgumentError`` naming the keyword and the allowed values."""
