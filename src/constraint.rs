@@ -58,8 +58,23 @@ const SINGULAR_PIVOT: f64 = 1e-10;
 /// at the release configuration and along a dense run past the obstacle
 /// (`benches/bench_deep.py --rings-table`):
 ///
-/// NEAR_FIELD_TABLE
-pub const DEFAULT_CONSTRAINT_RINGS: usize = 15;
+/// | Set I, flow | config. | K = 1 | 5 | 15 | 21 | 29 | 31 | 41 | 51 | 57 | 61 | all |
+/// |---|---|---|---|---|---|---|---|---|---|---|---|---|
+/// | 31 rings, quiescent or flow | release | 5.0e-3 | 3.9e-3 | 2.2e-3 | 1.3e-3 | 2.5e-4 | — | | | | | 0 |
+/// | 31 rings, quiescent or flow | near (max) | 2.5e-1 | 1.2e-1 | 3.9e-2 | 1.9e-2 | 2.9e-3 | — | | | | | 7e-12 |
+/// | 63 rings, quiescent or flow | release | 8.6e-3 | 7.6e-3 | 5.8e-3 | 4.9e-3 | 3.9e-3 | 3.6e-3 | 2.4e-3 | 1.3e-3 | 6.3e-4 | 2.1e-4 | 0 |
+/// | 63 rings, quiescent or flow | near (max) | 2.6e-1 | 1.3e-1 | 5.8e-2 | 4.0e-2 | 2.5e-2 | 2.3e-2 | 1.3e-2 | 5.7e-3 | 2.6e-3 | 8.2e-4 | 0 |
+///
+/// ("near": the straight release fiber moved to surface gaps of 2a and a/2 above the obstacle,
+/// centred and at the release offset; the flow rows equal the quiescent ones to 1e-11, since
+/// `λ∞` is exact in both modes.) The error is an end effect of the truncated near field
+/// (dropping only the two outermost rings costs 3e-3 at 31 rings, 8e-4 at 63), not the `1/r`
+/// decay: no `K` short of the whole obstacle meets `1e-3 V⊥` at 31 rings, and at 63 rings the
+/// smallest is 61 (of the odd K tried). So the default is 61: the whole obstacle up to 61
+/// rings, and a 61-ring near field beyond, where its error has **not** been measured (deeper
+/// obstacles need the full dense reference, which does not fit): use
+/// [`ConstraintRings::All`] for exact velocities at any depth.
+pub const DEFAULT_CONSTRAINT_RINGS: usize = 61;
 
 /// Which solver holds the obstacle still (SPEC §4.2, §11.3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

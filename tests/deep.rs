@@ -400,15 +400,20 @@ fn memory_refusal_comes_before_allocation_and_auto_falls_back_to_iterative() {
     );
     // Refused before the 4650² factorization (which takes seconds): well under one.
     assert!(t0.elapsed().as_secs_f64() < 0.5, "{:?}", t0.elapsed());
-    let auto =
-        ObstacleConstraint::with_options(&obs.0, &obs.1, free(), &tight(ObstacleSolver::Auto))
-            .unwrap();
+    let auto = ObstacleConstraint::with_options(
+        &obs.0,
+        &obs.1,
+        free(),
+        &ObstacleOptions {
+            constraint_rings: ConstraintRings::Central(3),
+            ..tight(ObstacleSolver::Auto)
+        },
+    )
+    .unwrap();
     let mode = auto.mode();
     assert_eq!(mode.solver, ObstacleSolver::Iterative);
-    assert_eq!(
-        mode.constraint_rings,
-        ConstraintRings::Central(fiberrs::constraint::DEFAULT_CONSTRAINT_RINGS)
-    );
+    assert_eq!(mode.constraint_rings, ConstraintRings::Central(3));
+    assert_eq!(mode.n_near, 150);
     assert!(mode.preconditioner_blocks >= 2);
     // The iterative parts refused too when even they do not fit.
     let e = ObstacleConstraint::with_options(

@@ -109,7 +109,7 @@ def test_memory_refusal_names_the_numbers_and_auto_falls_back() -> None:
         system(31, obstacle_solver="dense", dense_memory_limit=tiny)
     assert isinstance(exc.value, MemoryError) and isinstance(exc.value, FiberrsError)
     assert str(int(tiny * 2**30)) in str(exc.value)
-    auto = system(31, dense_memory_limit=0.15)
+    auto = system(31, dense_memory_limit=0.15, constraint_rings=3)
     assert auto.obstacle_mode["solver"] == "iterative"
 
 
