@@ -13,7 +13,7 @@ iterative (conjugate-gradient) solver on Set I obstacles, as ratios measured in 
 * ``--rings-table``: ``max_i |U_K − U_dense| / V⊥`` for K central rings on 31- and 63-ring
   obstacles, quiescent and in a uniform flow of ``1 V⊥`` along ``−y``, at the release
   configuration and at fibers moved close to the obstacle (gaps of 2 a and a/2, centred and
-  off-centre): the measurement behind ``DEFAULT_CONSTRAINT_RINGS``.
+  off-centre): the measurement documented at ``JACOBIAN_RINGS`` (src/constraint.rs).
 * ``--lambda-inf N``: builds the N-ring Set I system in a uniform flow with the iterative solver
   and prints the λ∞ solve's iterations, time and residual.
 
@@ -101,7 +101,7 @@ def near_configurations(sim: simulation.Simulation) -> dict[str, np.ndarray]:
 
 
 def rings_table() -> None:
-    """Near-field error against the dense solve (the DEFAULT_CONSTRAINT_RINGS measurement)."""
+    """Near-field error against the dense solve (the table at JACOBIAN_RINGS in src/constraint.rs)."""
     print("max_i |U_K - U_dense| / V_perp  (Set I, N_F = 75, rings of 50 beads)")
     for n_rings in (31, 63):
         for flow in (False, True):

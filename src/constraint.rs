@@ -48,15 +48,13 @@ fn factorization_par() -> Par {
 /// Smallest accepted ratio of a squared Cholesky pivot to its diagonal entry.
 const SINGULAR_PIVOT: f64 = 1e-10;
 
-/// Number of central rings ([`ConstraintRings::Central`]) that [`ConstraintRings::Auto`] takes
-/// with the iterative solver, and that the Jacobian's near-field `M_eff` uses with
-/// [`ConstraintRings::All`] and the iterative solver.
+/// Central rings of the Jacobian's near-field `M_eff` in the iterative mode with
+/// [`ConstraintRings::All`] (the Jacobian only steers Newton's iteration, SPEC §4.4).
 ///
-/// Measured (SPEC §11.3, issue 12): the smallest `K` whose near-field fiber velocities differ
-/// from the full dense solve by less than `1e-3 V⊥` (max over beads of `|U_near − U_dense|/V⊥`)
-/// on Set I obstacles of 31 and 63 rings, quiescent and in a uniform flow of `1 V⊥` along `−y`,
-/// at the release configuration and along a dense run past the obstacle
-/// (`benches/bench_deep.py --rings-table`):
+/// Why the velocities themselves have no near-field default (SPEC §11.3, issue 12): the error
+/// of a `K`-ring near field against the full dense solve (max over beads of
+/// `|U_near − U_dense|/V⊥`) on Set I obstacles of 31 and 63 rings, quiescent and in a uniform
+/// flow of `1 V⊥` along `−y` (`benches/bench_deep.py --rings-table`):
 ///
 /// | Set I, flow | config. | K = 1 | 5 | 15 | 21 | 29 | 31 | 41 | 51 | 57 | 61 | all |
 /// |---|---|---|---|---|---|---|---|---|---|---|---|---|
@@ -70,11 +68,15 @@ const SINGULAR_PIVOT: f64 = 1e-10;
 /// `λ∞` is exact in both modes.) The error is an end effect of the truncated near field
 /// (dropping only the two outermost rings costs 3e-3 at 31 rings, 8e-4 at 63), not the `1/r`
 /// decay: no `K` short of the whole obstacle meets `1e-3 V⊥` at 31 rings, and at 63 rings the
-/// smallest is 61 (of the odd K tried). So the default is 61: the whole obstacle up to 61
-/// rings, and a 61-ring near field beyond, where its error has **not** been measured (deeper
-/// obstacles need the full dense reference, which does not fit): use
-/// [`ConstraintRings::All`] for exact velocities at any depth.
-pub const DEFAULT_CONSTRAINT_RINGS: usize = 61;
+/// smallest is 61 (of the odd K tried): the issue's rule for a default K ("the smallest with
+/// error below 1e-3 V⊥ at 31 and 63 rings") gives the whole obstacle at both depths. So the
+/// default ([`ConstraintRings::Auto`]) is exact, [`ConstraintRings::All`], with either solver,
+/// and the near field is an approximation the caller asks for by its `K` (its error unmeasured
+/// beyond 63 rings, where no dense reference fits).
+///
+/// The Jacobian needs no accuracy (SPEC §4.4): in the iterative mode its `M_eff` uses the
+/// central `K` rings when they are given, else [`JACOBIAN_RINGS`].
+pub const JACOBIAN_RINGS: usize = 15;
 
 /// Which solver holds the obstacle still (SPEC §4.2, §11.3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -92,8 +94,8 @@ pub enum ObstacleSolver {
 /// Which obstacle beads give the fiber-induced response `λ_F` (SPEC §11.3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConstraintRings {
-    /// [`Self::All`] with the dense solver, [`Self::Central`]`(`[`DEFAULT_CONSTRAINT_RINGS`]`)`
-    /// with the iterative one.
+    /// [`Self::All`] with either solver (exact; see [`JACOBIAN_RINGS`] for why no near field
+    /// is the default).
     Auto,
     /// The whole obstacle (exact): the dense factor, or CG at every right-hand side
     /// warm-started from the previous solution.
@@ -507,15 +509,14 @@ impl ObstacleConstraint {
             s => s,
         };
         let constraint_rings = match (options.constraint_rings, solver) {
-            (ConstraintRings::Auto, ObstacleSolver::Dense) => ConstraintRings::All,
-            (ConstraintRings::Auto, _) => ConstraintRings::Central(DEFAULT_CONSTRAINT_RINGS),
+            (ConstraintRings::Auto, _) => ConstraintRings::All,
             (r, _) => r,
         };
         let dense_mode = solver == ObstacleSolver::Dense;
         let near_k = match constraint_rings {
             ConstraintRings::Central(k) => Some(k),
             _ if dense_mode => None,
-            _ => Some(DEFAULT_CONSTRAINT_RINGS),
+            _ => Some(JACOBIAN_RINGS),
         };
         let near_indices = near_k
             .map(|k| central_beads(positions, &rings, &owner, k))
