@@ -955,10 +955,7 @@ impl PySystem {
         let m = self.inner.obstacle().mode();
         let d = PyDict::new(py);
         d.set_item("solver", obstacle_solver_name(m.solver))?;
-        match m.constraint_rings {
-            ConstraintRings::Central(k) => d.set_item("constraint_rings", k)?,
-            _ => d.set_item("constraint_rings", "all")?,
-        }
+        set_constraint_rings(&d, m.constraint_rings)?;
         d.set_item("n_near", m.n_near)?;
         d.set_item("n_jacobian", m.n_jacobian)?;
         d.set_item("preconditioner_blocks", m.preconditioner_blocks)?;
@@ -1048,10 +1045,21 @@ fn lu_factor(a: &Bound<'_, PyAny>) -> PyResult<PyLuFactor> {
     })
 }
 
+/// `d["constraint_rings"]` as Python names it: `"auto"`, `"all"` or the integer `K`.
+fn set_constraint_rings(d: &Bound<'_, PyDict>, c: ConstraintRings) -> PyResult<()> {
+    match c {
+        ConstraintRings::Auto => d.set_item("constraint_rings", "auto"),
+        ConstraintRings::All => d.set_item("constraint_rings", "all"),
+        ConstraintRings::Central(k) => d.set_item("constraint_rings", k),
+    }
+}
+
 /// The defaults of the core's parameters, as plain Python values (the one source of the
 /// Python parameter model's defaults): `viscosity`, `repulsion_strength`, `cutoff_factor`,
 /// `fiber_obstacle`, `fiber_fiber_repulsion`, `min_index_gap`, `planar`,
-/// `mobility_reuse_distance` (see [`SystemConfig::default`]).
+/// `mobility_reuse_distance` (see [`SystemConfig::default`]), and the obstacle solver's
+/// `obstacle_solver`, `constraint_rings`, `dense_memory_limit` (GiB), `solver_tolerance`,
+/// `solver_max_iterations` (see [`ObstacleOptions::default`]).
 #[pyfunction]
 fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let cfg = SystemConfig::default();
@@ -1065,6 +1073,15 @@ fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("min_index_gap", c.min_index_gap)?;
     d.set_item("planar", cfg.planar)?;
     d.set_item("mobility_reuse_distance", cfg.mobility_reuse_distance)?;
+    let o = &cfg.obstacle;
+    d.set_item("obstacle_solver", obstacle_solver_name(o.solver))?;
+    set_constraint_rings(&d, o.constraint_rings)?;
+    d.set_item(
+        "dense_memory_limit",
+        o.dense_memory_limit as f64 / (1u64 << 30) as f64,
+    )?;
+    d.set_item("solver_tolerance", o.tolerance)?;
+    d.set_item("solver_max_iterations", o.max_iterations)?;
     Ok(d)
 }
 

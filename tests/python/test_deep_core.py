@@ -73,9 +73,10 @@ def test_central_rings_take_the_middle_rings() -> None:
     s = system(7, obstacle_solver="dense", constraint_rings=3)
     m = s.obstacle_mode
     assert m["constraint_rings"] == 3 and m["n_near"] == 150 and m["n_jacobian"] == 150
+    # "auto" is exact with the iterative solver too; its Jacobian uses a near field (at most
+    # JACOBIAN_RINGS = 15 rings: here the whole 7-ring obstacle).
     auto = system(7, obstacle_solver="iterative").obstacle_mode
-    k = auto["constraint_rings"]
-    assert isinstance(k, int) and auto["n_near"] == 50 * min(7, k)
+    assert auto["constraint_rings"] == "all" and auto["n_jacobian"] == 50 * 7
 
 
 @pytest.mark.parametrize(
