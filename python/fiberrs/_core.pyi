@@ -72,6 +72,11 @@ class _Defaults(TypedDict):
     min_index_gap: int
     planar: bool
     mobility_reuse_distance: float
+    obstacle_solver: str
+    constraint_rings: str | int
+    dense_memory_limit: float
+    solver_tolerance: float
+    solver_max_iterations: int
 
 def mirror_symmetric(positions: ArrayLike, radii: ArrayLike) -> bool:
     """Whether the beads are mirror-symmetric about ``z = 0`` (each has an image of the same
@@ -95,7 +100,9 @@ def defaults() -> _Defaults:
     ``repulsion_strength`` ``F_R`` (force at contact), ``cutoff_factor`` ``R_c/(a_i + a_j)``,
     ``fiber_obstacle`` and ``fiber_fiber_repulsion`` (which pairs repel), ``min_index_gap``
     (smallest ``|i - j|`` of repelling same-fiber pairs), ``planar`` and
-    ``mobility_reuse_distance`` (length units; 0 recomputes ``M_eff`` at every Jacobian)."""
+    ``mobility_reuse_distance`` (length units; 0 recomputes ``M_eff`` at every Jacobian), and
+    the obstacle solver's ``obstacle_solver``, ``constraint_rings``, ``dense_memory_limit``
+    (GiB), ``solver_tolerance`` and ``solver_max_iterations`` (see :class:`System`)."""
 
 def build_info() -> _BuildInfo:
     """``commit``: the git commit the extension was compiled from (``"unknown"`` outside a git
