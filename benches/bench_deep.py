@@ -100,11 +100,11 @@ def near_configurations(sim: simulation.Simulation) -> dict[str, np.ndarray]:
     return out
 
 
-def rings_table() -> None:
-    """Near-field error against the dense solve (the table at JACOBIAN_RINGS in src/constraint.rs)."""
+def rings_table(depths: tuple[int, ...], ks: tuple[int, ...], flows: tuple[bool, ...]) -> None:
+    """Near-field error against the dense solve (the table at JACOBIAN_RINGS, constraint.rs)."""
     print("max_i |U_K - U_dense| / V_perp  (Set I, N_F = 75, rings of 50 beads)")
-    for n_rings in (31, 63):
-        for flow in (False, True):
+    for n_rings in depths:
+        for flow in flows:
             case = set1(n_rings, flow)
             t0 = time.perf_counter()
             dense, sim = build(case, obstacle_solver="dense", constraint_rings="all")
@@ -118,7 +118,7 @@ def rings_table() -> None:
                 f"{t_dense:.1f} s"
             )
             print("   K  " + "  ".join(f"{k:>18s}" for k in configs) + "     max")
-            for k in [k for k in RINGS_K if k <= n_rings]:
+            for k in [k for k in ks if k <= n_rings]:
                 near, _ = build(case, obstacle_solver="iterative", constraint_rings=k)
                 errs = [
                     float(np.linalg.norm(np.asarray(near.velocities(p)) - ref[c], axis=1).max()) / v
@@ -193,11 +193,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rings-table", action="store_true", help="near-field error table")
     ap.add_argument("--lambda-inf", type=int, metavar="N_RINGS", help="the λ∞ solve at depth N")
+    ap.add_argument("--depths", default="31,63", help="obstacle rings of the table (comma list)")
+    ap.add_argument("--ks", default=None, help="central rings of the table (comma list)")
+    ap.add_argument(
+        "--quiescent-only", action="store_true", help="table without the flow rows (equal)"
+    )
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--k", type=int, default=None, help="central rings of the rhs bench")
     args = ap.parse_args()
     if args.rings_table:
-        rings_table()
+        depths = tuple(int(d) for d in args.depths.split(","))
+        ks = RINGS_K if args.ks is None else tuple(int(k) for k in args.ks.split(","))
+        rings_table(depths, ks, (False,) if args.quiescent_only else (False, True))
     elif args.lambda_inf:
         lambda_inf(args.lambda_inf)
     else:

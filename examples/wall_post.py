@@ -16,6 +16,9 @@ lateral offsets y0 = 0, 0.1, 0.2, 0.35 L from the post's axis, and is followed f
 runs without the wall in a uniform flow of 1 L/T (the model that ignores the wall; an unbounded
 linear shear would reverse below the wall's plane) show what the wall changes.
 
+(a') The release speed of the free Set I fiber beside such a wall (parallel to gravity) at
+distances d = 0.05 … 10 L, against free space (wall_post_side_wall.csv).
+
 Figure: (a) V/V_perp(t); (b) the midpoint trajectories (x, y) with the post's contour. Tables:
 wall_post_settling.csv and wall_post_shear.csv.
 
@@ -115,6 +118,26 @@ def settling(args, out) -> None:  # noqa: ANN001
     )
 
 
+def side_wall(out) -> None:  # noqa: ANN001
+    """Release speed of the free Set I fiber (no obstacle) beside a wall parallel to gravity,
+    the wall ``z = -d`` (the experiment's obstacle is held against such a wall, D_O/2 = 2 L
+    from the fiber's plane), against free space: one velocity evaluation per distance."""
+    base = catalog.case("set1-gliding").replace(with_obstacle=False)
+    v_free = float(
+        np.mean(Simulation(base).system.velocities(Simulation(base).initial_positions)[:, 1])
+    )
+    rows = []
+    for d in (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0):
+        sim = Simulation(base.replace(wall=Wall(point=(0.0, 0.0, -d), normal=(0.0, 0.0, 1.0))))
+        u = np.asarray(sim.system.velocities(sim.initial_positions))
+        rows.append([d, float(np.mean(u[:, 1])) / v_free, float(np.abs(u[:, 2]).max() / -v_free)])
+        print(
+            f"(a') side wall at {d:5.2f} L: V0/V_free {rows[-1][1]:.4f}, max |u_z|/V_free", end=""
+        )
+        print(f" {rows[-1][2]:.1e}")
+    write_table(out / "wall_post_side_wall.csv", ["d/L", "V0/V_free", "max |u_z|/V_free"], rows)
+
+
 def shear(args, out) -> None:  # noqa: ANN001
     base = catalog.case("set1-gliding").replace(n_beads=31, n_rings=15, weight=0.0)
     d_o = depth(base)
@@ -190,6 +213,7 @@ def shear(args, out) -> None:  # noqa: ANN001
 def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "wall_post")
+    side_wall(out)
     settling(args, out)
     shear(args, out)
 
