@@ -819,6 +819,7 @@ def sorting_lattice(
     ds_over_C: float = 0.02,
     center: ArrayLike = (0.0, 0.0),
     spacing: float | None = None,
+    n_rings: int = 1,
 ) -> list[Obstacle]:
     """Centred-square unit cell of obstacles (SPEC §5.4, Fig. 8), lengths in ``L``.
 
@@ -827,8 +828,9 @@ def sorting_lattice(
     paper's circles; Fig. 8d uses ``K = -0.3``) sit at the centre and at
     ``(+-d/sqrt 2, +-d/sqrt 2)`` with the centre-to-corner distance ``d = center_distance``
     (default ``1.5 * width``; ``spacing`` is its deprecated old name). Order: centre, top-left,
-    top-right, bottom-left, bottom-right. One slice per obstacle. ``ValueError`` if the
-    obstacles would overlap.
+    top-right, bottom-left, bottom-right. ``n_rings`` (odd) HCP-stacked slices per obstacle
+    (SPEC §5.3; one, as in the paper, by default): deep posts, each preconditioned on its own by
+    the iterative obstacle solver (SPEC §11.3). ``ValueError`` if the obstacles would overlap.
     """
     if spacing is not None:
         warnings.warn(
@@ -851,7 +853,9 @@ def sorting_lattice(
     h = d / _SQRT2
     offsets = [(0.0, 0.0), (-h, h), (h, h), (-h, -h), (h, -h)]
     names = ["centre", "top-left", "top-right", "bottom-left", "bottom-right"]
-    base = conformal_obstacle(K, width, bead_radius, ds_over_C=ds_over_C, center=ctr, Y=Y)
+    base = conformal_obstacle(
+        K, width, bead_radius, ds_over_C=ds_over_C, center=ctr, Y=Y, n_rings=n_rings
+    )
     cell = [
         replace(base.translated(off), name=f"lattice {nm}")
         for off, nm in zip(offsets, names, strict=True)

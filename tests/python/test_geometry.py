@@ -449,3 +449,16 @@ def test_obstacle_shape_checks() -> None:
             perimeter=4.0,
             width=1.0,
         )
+
+
+def test_sorting_lattice_of_deep_posts() -> None:
+    """``n_rings`` stacks every post of the cell (SPEC §5.3): each obstacle is the one-ring
+    cell's obstacle with ``n_rings`` slices, the middle slice at the one-ring positions."""
+    flat = sorting_lattice(0.5, 0.01)
+    deep = sorting_lattice(0.5, 0.01, n_rings=5)
+    for f, d in zip(flat, deep, strict=True):
+        assert d.n_rings == 5 and d.n_per_slice == f.n_per_slice
+        np.testing.assert_allclose(d.ring(2), f.ring(0), atol=1e-15)
+        assert d.depth > f.depth
+    with pytest.raises(ValueError, match="n_rings"):
+        sorting_lattice(0.5, 0.01, n_rings=4)
