@@ -131,6 +131,7 @@ Fiber = _build(Fiber, prefix="fiber")  # type: ignore[misc]
     P.FLOW,
     P.WALL,
     P.OBSTACLE_BELOW_WALL,
+    *P.OBSTACLE_SOLVER_PARAMS,
 )
 class Scene:
     """A hand-built scene: fibers and obstacles with physical parameters (consistent units).
@@ -149,7 +150,19 @@ class Scene:
     the wall does nothing physical, the wall replaces it. A flow that does not vanish on the
     wall is allowed with a :class:`~fiberrs.wall.WallSlipWarning` (:meth:`Wall.shear
     <fiberrs.Wall.shear>` is the no-slip shear). These wall checks run whatever
-    ``check_geometry`` says (the core refuses such beads anyway). Ranges and defaults:
+    ``check_geometry`` says (the core refuses such beads anyway).
+
+    How the obstacle constraint is solved (SPEC §11.3; the defaults are the core's):
+    ``obstacle_solver`` ``"auto"`` (the dense Cholesky factorization of ``M_OO`` when it fits
+    in ``dense_memory_limit`` GiB, else iterative), ``"dense"`` or
+    ``"iterative"`` (block-preconditioned conjugate gradients, warm-started, to the relative
+    residual ``solver_tolerance`` in at most ``solver_max_iterations`` iterations; a solve that
+    does not converge ends the run with :class:`~fiberrs.errors.ObstacleSolveError`);
+    ``constraint_rings`` ``"auto"`` or ``"all"`` (exact) or an integer ``K``: the fiber-induced
+    response from the ``K`` rings of each obstacle nearest to ``z = 0`` (an approximation; the
+    flow response always uses the whole obstacle). What would not fit in ``dense_memory_limit``
+    is refused before allocating (:class:`~fiberrs.errors.TooLargeError` with the numbers).
+    The rings are those of the obstacles (:attr:`obstacle_ring_layout`). Ranges and defaults:
     :mod:`fiberrs.params`.
     """
 
@@ -234,6 +247,27 @@ class Scene:
         rad = np.concatenate([o.radii for o in self.obstacles])
         keep = self._obstacle_keep()
         return rad if keep is None else rad[keep]
+
+    @property
+    def obstacle_ring_layout(self) -> tuple[list[int], list[int]]:
+        """``(beads per ring, obstacle index of each ring)`` of :attr:`obstacle_positions`, the
+        core's ``obstacle_rings`` and ``obstacle_ring_obstacle``: each obstacle's ``n_rings``
+        rings of ``n_per_slice`` consecutive beads (one ring of every bead for
+        :meth:`Obstacle.from_beads <fiberrs.Obstacle.from_beads>`), counting only the beads
+        kept above the wall; rings left empty are omitted."""
+        keep = self._obstacle_keep()
+        sizes: list[int] = []
+        owners: list[int] = []
+        start = 0
+        for j, o in enumerate(self.obstacles):
+            for _ in range(int(o.n_rings)):
+                n = int(o.n_per_slice)
+                kept = n if keep is None else int(np.count_nonzero(keep[start : start + n]))
+                start += n
+                if kept:
+                    sizes.append(kept)
+                    owners.append(j)
+        return sizes, owners
 
     @property
     def n_dropped_obstacle_beads(self) -> int:
@@ -322,6 +356,7 @@ def _replace(obj: Any, changes: dict[str, Any]) -> Any:
     P.FLOW,
     P.WALL,
     P.OBSTACLE_BELOW_WALL,
+    *P.OBSTACLE_SOLVER_PARAMS,
 )
 class Case:
     """One simulation of the paper in its dimensionless groups (SPEC §6.1), validated on
@@ -366,6 +401,12 @@ class Case:
         :func:`~fiberrs.schema.check_case_geometry` and when the scene is built.
     obstacle_below_wall : ``"refuse"`` (default) or ``"drop"`` the obstacle beads whose
         centres are on or below the wall (see :class:`Scene`).
+    obstacle_solver, constraint_rings, dense_memory_limit : how the obstacle constraint is
+        solved: dense or iterative, exact or from the central rings, memory budget in GiB
+        (SPEC §11.3, see :class:`Scene`). Deep obstacles (large ``n_rings``) past the budget
+        need ``"iterative"``, which ``"auto"`` picks.
+    solver_tolerance, solver_max_iterations : the iterative solver's stopping rule (relative
+        residual, iterations per solve).
 
     The model parameters derived from the groups (SPEC §6.1) are listed in
     :mod:`fiberrs.case` and returned by the properties below.
@@ -521,6 +562,7 @@ class Case:
                 flow=self.flow,
                 wall=self.wall,
                 obstacle_below_wall=self.obstacle_below_wall,
+                **{p.name: getattr(self, p.name) for p in P.OBSTACLE_SOLVER_PARAMS},
             )
 
 

@@ -12,7 +12,8 @@ written before these classes existed keep working.
   of its subclasses: :class:`NonFiniteStateError` (the state or a velocity became NaN/inf),
   :class:`StepSizeError` (the BDF step size collapsed), :class:`ContactPenetrationError`
   (beads were pushed past the maximum of the contact law), :class:`SolverMemoryError` (out of
-  memory; also a ``MemoryError``).
+  memory; also a ``MemoryError``), :class:`ObstacleSolveError` (an iterative obstacle solve did
+  not converge; also a :class:`SolverConvergenceError`).
 
 The Rust core (``fiberrs._core``) raises, where it detects them, :class:`InvalidArgumentError`
 (``ValueError``; a core argument out of range), :class:`NonFiniteError` (``ValueError``),
@@ -21,9 +22,11 @@ definite: coincident or nested obstacle beads), :class:`TooLargeError` (``Memory
 :class:`SolverConvergenceError` (``RuntimeError``; an iterative obstacle solve did not reach
 its tolerance: the message gives iterations and residual).
 :class:`FiberrsError` itself is created by the core, so all of these share it.
-:class:`NonFiniteStateError` and :class:`SolverMemoryError` also derive from the core's
-:class:`NonFiniteError` and :class:`TooLargeError`, so one ``except`` catches both the core's
-error and the run failure it caused.
+:class:`NonFiniteStateError`, :class:`SolverMemoryError` and :class:`ObstacleSolveError` also
+derive from the core's :class:`NonFiniteError`, :class:`TooLargeError` and
+:class:`SolverConvergenceError`, so one ``except`` catches both the core's error and the run
+failure it caused. A :class:`TooLargeError` raised while a system is built (a dense part over
+``dense_memory_limit``, before allocating) is not a run failure: the input asks for too much.
 
 ``KeyboardInterrupt`` is not wrapped: it propagates out of :meth:`Simulation.run` with the
 frames computed so far attached as ``exc.result`` (see :func:`attach_result`).
@@ -56,6 +59,7 @@ __all__ = [
     "InvalidArgumentError",
     "NonFiniteError",
     "NonFiniteStateError",
+    "ObstacleSolveError",
     "RunFileError",
     "SimulationError",
     "SingularMobilityError",
@@ -187,6 +191,12 @@ class ContactPenetrationError(SimulationError):
 
 class SolverMemoryError(SimulationError, TooLargeError):
     """A run ran out of memory (also a ``MemoryError``)."""
+
+
+class ObstacleSolveError(SimulationError, SolverConvergenceError):
+    """An iterative obstacle solve (conjugate gradients, SPEC §11.3) did not reach
+    ``solver_tolerance`` within ``solver_max_iterations`` during a run; the message gives the
+    iterations and the residual reached (the velocity was discarded, never used)."""
 
 
 #: Exceptions that mean bad input (shown as one line by the command-line interface); any other

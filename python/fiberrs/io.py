@@ -18,13 +18,18 @@ Layout (lengths in ``L`` and times in ``T`` for a Case; the scene's own units ot
                                 of the build (:func:`build_commit`), start time, command line,
                                 resume times
     /parameters/run             attrs status ("running", "completed", "interrupted", "failed"),
-                                message, summary_json, finished_at
+                                message, summary_json, finished_at, obstacle_mode_json
     /parameters/run summary_json  :func:`fiberrs.analysis.summary` as JSON: one object for a
                                 one-fiber run, a list of one object per fiber (each with its
                                 ``fiber`` index) for several; "" when there is none. Files of
                                 fiberrs before per-fiber analysis hold one object also for
                                 several fibers, computed as if they were one fiber: reading
                                 ignores it (:attr:`RunFile.summary` is ``None``).
+    /parameters/run obstacle_mode_json  the obstacle solver of the run as JSON
+                                (``System.obstacle_mode``: solver, constraint_rings, n_near,
+                                n_jacobian, preconditioner_blocks, CG counters), written when
+                                the run starts and updated when it closes (the last segment's
+                                counters); absent in files of fiberrs before it
     /parameters/solver_stats    attrs n_steps, n_rhs, n_jacobian, n_lu, wall_time (all segments)
 
 Crash safety: frames are written in HDF5 SWMR mode (single writer, multiple readers) and flushed
@@ -174,6 +179,7 @@ class RunFile:
     stats: dict[str, float] = field(default_factory=dict)
     summary: dict[str, Any] | list[dict[str, Any]] | None = None
     provenance: dict[str, str] = field(default_factory=dict)
+    obstacle_mode: dict[str, Any] | None = None
 
     @property
     def n_frames(self) -> int:
@@ -253,6 +259,9 @@ def read_run(path: str | Path) -> RunFile:
             stats=_attrs(params["solver_stats"]),
             summary=summary,
             provenance={k: str(v) for k, v in _attrs(params["provenance"]).items()},
+            obstacle_mode=json.loads(run["obstacle_mode_json"])
+            if run.get("obstacle_mode_json")
+            else None,
         )
 
 
@@ -306,6 +315,7 @@ def load(path: str | Path) -> Result:
         stats=stats,
         status=rf.status,
         message=message,
+        obstacle_mode=rf.obstacle_mode,
     )
 
 
@@ -345,6 +355,7 @@ class RunWriter:
             stamps = [s for s in prov.get("resumed_at", "").split(",") if s]
             prov["resumed_at"] = ",".join([*stamps, _now()])
         self._stats0 = dict(previous.stats) if previous is not None else {}
+        self._system = sim.system
         self._file: h5py.File | None = None
         try:
             with h5py.File(tmp, "w", libver="latest") as f:
@@ -431,6 +442,7 @@ class RunWriter:
         run.attrs["message"] = ""
         run.attrs["summary_json"] = ""
         run.attrs["finished_at"] = ""
+        run.attrs["obstacle_mode_json"] = json.dumps(dict(sim.system.obstacle_mode))
         st = params.create_group("solver_stats")
         for k in ("n_steps", "n_rhs", "n_jacobian", "n_lu", "wall_time"):
             st.attrs[k] = 0
@@ -459,8 +471,8 @@ class RunWriter:
         summary: dict[str, Any] | list[dict[str, Any]] | None = None,
     ) -> None:
         """Leave SWMR mode and record the final status, statistics (added to those of earlier
-        segments) and analysis summary (:func:`fiberrs.analysis.summary`: a dict, or a list of
-        one per fiber)."""
+        segments), analysis summary (:func:`fiberrs.analysis.summary`: a dict, or a list of
+        one per fiber) and the obstacle solver's mode with its counters (this segment's)."""
         import h5py
 
         if self._file is not None:
@@ -471,6 +483,7 @@ class RunWriter:
             "message": message,
             "finished_at": _now(),
             "summary_json": json.dumps(summary) if summary is not None else "",
+            "obstacle_mode_json": json.dumps(dict(self._system.obstacle_mode)),
         }
         totals = {k: type(v)(self._stats0.get(k, 0)) + v for k, v in (stats or {}).items()}
         overrides = {"parameters/run": run, "parameters/solver_stats": totals}

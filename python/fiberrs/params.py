@@ -85,6 +85,7 @@ INT_GE1 = Rule(lambda v: v >= 1, "must be an integer >= 1")
 INT_GE2 = Rule(lambda v: v >= 2, "must be an integer >= 2")
 INT_GE3 = Rule(lambda v: v >= 3, "must be an integer >= 3")
 ODD = Rule(_odd, "must be an odd integer >= 1 (1, 3, 5, ...)")
+OPEN_01 = Rule(lambda v: 0 < v < 1, "must be in (0, 1)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -200,7 +201,8 @@ _TYPES: dict[str, Any] = {"float": float, "int": int, "bool": bool, "str": str}
 @dataclass(frozen=True)
 class Param:
     """One parameter: ``name``, ``kind`` (``float``, ``int``, ``bool``, ``str``, ``rows2``,
-    ``rows3``, ``vec2``, ``vec3``, ``matrix3``, ``any``), ``default`` (``...`` when required),
+    ``rows3``, ``vec2``, ``vec3``, ``matrix3``, ``int_or_choice`` (one of ``choices`` or an
+    integer inside ``rule``), ``any``), ``default`` (``...`` when required),
     ``unit`` (``1`` for dimensionless, ``L``, ``T``, ``F^G``, ...), ``doc`` (one line),
     ``rule`` (the allowed range), ``choices`` (allowed strings), ``optional`` (``None``
     allowed: "not given"), ``allow_inf`` (``inf`` is a value, e.g. ``max_step``)."""
@@ -223,7 +225,10 @@ class Param:
     def range_text(self) -> str:
         """The allowed range in words (empty when any value of the type is allowed)."""
         if self.choices:
-            return "one of " + ", ".join(f'"{c}"' for c in self.choices)
+            names = ", ".join(f'"{c}"' for c in self.choices)
+            if self.kind == "int_or_choice" and self.rule is not None:
+                return f"{names} or {self.rule.text.removeprefix('must be ')}"
+            return "one of " + names
         return self.rule.text.removeprefix("must be ") if self.rule else ""
 
     def description(self) -> str:
@@ -275,6 +280,9 @@ class Param:
             else:
                 base = Any
                 meta.append(BeforeValidator(_vector(width)))
+        elif self.kind == "int_or_choice":
+            base = Any
+            meta.append(BeforeValidator(_int_or_choice(self.choices or (), self.rule)))
         else:
             base = Any
         tp: Any = Annotated[(base, *meta)] if meta else base
@@ -347,6 +355,24 @@ def _choice(choices: tuple[str, ...]) -> Callable[[Any], Any]:
                 "choice", "must be one of {allowed}", {"allowed": ", ".join(map(repr, choices))}
             )
         return v
+
+    return check
+
+
+def _int_or_choice(choices: tuple[str, ...], rule: Rule | None) -> Callable[[Any], Any]:
+    """One of the strings ``choices`` or an integer inside ``rule`` (numpy integers become
+    ``int``; bools, floats and other strings are refused with both alternatives named)."""
+    names = ", ".join(f'"{c}"' for c in choices)
+    text = f"must be {names} or {rule.text.removeprefix('must be ') if rule else 'an integer'}"
+
+    def check(v: Any) -> Any:
+        if isinstance(v, np.integer):
+            v = int(v)
+        if isinstance(v, str) and v in choices:
+            return v
+        if isinstance(v, int) and not isinstance(v, bool) and (rule is None or rule.check(v)):
+            return v
+        raise PydanticCustomError("rule", text)
 
     return check
 
@@ -582,6 +608,61 @@ OBSTACLE_BELOW_WALL = Param(
     "obstacle beads with centres on or below the wall: refuse, or drop them (the wall replaces "
     "them)",
     choices=OBSTACLE_BELOW_WALL_CHOICES,
+)
+
+# Obstacles past dense memory (SPEC §11.3); the defaults are the Rust core's ObstacleOptions
+OBSTACLE_SOLVERS = ("auto", "dense", "iterative")
+OBSTACLE_SOLVER = Param(
+    "obstacle_solver",
+    "str",
+    RUST_DEFAULTS["obstacle_solver"],
+    "",
+    "obstacle constraint solver: auto (dense if it fits in dense_memory_limit), dense "
+    "(Cholesky of M_OO) or iterative (conjugate gradients)",
+    choices=OBSTACLE_SOLVERS,
+)
+CONSTRAINT_RING_NAMES = ("auto", "all")
+CONSTRAINT_RINGS = Param(
+    "constraint_rings",
+    "int_or_choice",
+    RUST_DEFAULTS["constraint_rings"],
+    "1",
+    "obstacle rings of the fiber-induced response: all (exact), auto (= all) or the K central "
+    "rings of each obstacle (approximate; a flow's response uses every ring)",
+    INT_GE1,
+    choices=CONSTRAINT_RING_NAMES,
+)
+DENSE_MEMORY_LIMIT = Param(
+    "dense_memory_limit",
+    "float",
+    RUST_DEFAULTS["dense_memory_limit"],
+    "GiB",
+    "memory budget of the obstacle solver's dense parts (more is refused before allocating)",
+    GT0,
+)
+SOLVER_TOLERANCE = Param(
+    "solver_tolerance",
+    "float",
+    RUST_DEFAULTS["solver_tolerance"],
+    "1",
+    "relative residual of the iterative obstacle solves",
+    OPEN_01,
+)
+SOLVER_MAX_ITERATIONS = Param(
+    "solver_max_iterations",
+    "int",
+    RUST_DEFAULTS["solver_max_iterations"],
+    "1",
+    "iterations per iterative obstacle solve before the run fails",
+    INT_GE1,
+)
+#: The obstacle-solver parameters, in the order of the ``System`` keywords.
+OBSTACLE_SOLVER_PARAMS = (
+    OBSTACLE_SOLVER,
+    CONSTRAINT_RINGS,
+    DENSE_MEMORY_LIMIT,
+    SOLVER_TOLERANCE,
+    SOLVER_MAX_ITERATIONS,
 )
 
 # Interactions (SPEC §3); the contact-law defaults are the Rust core's

@@ -6,6 +6,9 @@ A case file describes either a paper :class:`~fiberrs.Case` (tables ``[fiber]``,
 :class:`~fiberrs.Scene` (``[scene]``, ``[[fibers]]``, ``[[obstacles]]``), plus ``[meta]``,
 ``[solver]`` and ``[run]``, and for both the optional ``[flow]`` (an ambient flow) and
 ``[wall]`` (a plane no-slip wall: ``point``, ``normal``, ``obstacle_below_wall``; one at most).
+How the obstacle constraint is solved (SPEC §11.3): ``obstacle_solver``, ``constraint_rings``
+and ``dense_memory_limit`` in ``[obstacle]`` (a Case) or ``[scene]`` (a Scene), the
+iterative solver's ``solver_tolerance`` and ``solver_max_iterations`` in ``[solver]`` (both).
 Units are those of the objects: ``L`` and ``T = L eta / W`` for a case, the scene's own
 consistent units for a scene.
 
@@ -94,7 +97,19 @@ def _table(
 #: Table -> the Case parameters it holds (the only place the grouping is written).
 CASE_TABLES: dict[str, tuple[Param, ...]] = {
     "fiber": (P.N_BEADS, P.BE, P.DX, P.DY, P.INITIAL_SHAPE, P.WEIGHT_RATIO),
-    "obstacle": (P.WITH_OBSTACLE, P.XI, P.K, P.Y, P.ALPHA, P.DS_OVER_C_P, P.TOUCHING, P.N_RINGS),
+    "obstacle": (
+        P.WITH_OBSTACLE,
+        P.XI,
+        P.K,
+        P.Y,
+        P.ALPHA,
+        P.DS_OVER_C_P,
+        P.TOUCHING,
+        P.N_RINGS,
+        P.OBSTACLE_SOLVER,
+        P.CONSTRAINT_RINGS,
+        P.DENSE_MEMORY_LIMIT,
+    ),
     "interactions": (P.REPULSION_RATIO, P.CUTOFF_FACTOR, P.FIBER_FIBER, P.MIN_INDEX_GAP),
 }
 
@@ -104,11 +119,15 @@ CASE_KEYS: dict[str, tuple[str, str]] = {
     for table, ps in CASE_TABLES.items()
     for p in ps
 }
+#: The obstacle solver's stopping rule, in ``[solver]`` with the BDF tolerances (Case and Scene).
+SOLVER_SHARED_PARAMS: tuple[Param, ...] = (P.SOLVER_TOLERANCE, P.SOLVER_MAX_ITERATIONS)
+
 #: Case keyword -> the table it is read from that a Scene shares (not a Case table).
 CASE_SHARED_KEYS: dict[str, tuple[str, str]] = {
     "flow": ("flow", ""),  # the whole [flow] table
     "wall": ("wall", ""),  # [wall] point, normal
     "obstacle_below_wall": ("wall", "obstacle_below_wall"),
+    **{p.name: ("solver", p.name) for p in SOLVER_SHARED_PARAMS},
 }
 _missing = set(P.model_params(Case)) - set(CASE_KEYS) - set(CASE_SHARED_KEYS)
 if _missing:  # pragma: no cover - a Case field without a table is a programming error
@@ -169,7 +188,8 @@ FiberTable = _table(
 )
 ObstacleTable = _table(
     "ObstacleTable",
-    "``[obstacle]`` of a Case: the conformal-map obstacle (SPEC §5).",
+    "``[obstacle]`` of a Case: the conformal-map obstacle (SPEC §5) and how its constraint is "
+    "solved (SPEC §11.3).",
     CASE_TABLES["obstacle"],
 )
 InteractionsTable = _table(
@@ -184,8 +204,18 @@ InteractionsTable = _table(
 
 SceneTable = _table(
     "SceneTable",
-    "``[scene]``: physical parameters of a hand-built scene (consistent units).",
-    (P.VISCOSITY, P.REPULSION, P.CUTOFF_FACTOR, P.FIBER_FIBER, P.MIN_INDEX_GAP),
+    "``[scene]``: physical parameters of a hand-built scene (consistent units) and how the "
+    "obstacle constraint is solved (SPEC §11.3).",
+    (
+        P.VISCOSITY,
+        P.REPULSION,
+        P.CUTOFF_FACTOR,
+        P.FIBER_FIBER,
+        P.MIN_INDEX_GAP,
+        P.OBSTACLE_SOLVER,
+        P.CONSTRAINT_RINGS,
+        P.DENSE_MEMORY_LIMIT,
+    ),
 )
 
 
@@ -528,8 +558,9 @@ WallTable = _table(
 
 SolverTable = _table(
     "SolverTable",
-    "``[solver]``: BDF tolerances (``atol``, ``max_step`` in length / time units).",
-    (P.RTOL_P, P.ATOL_P, P.MAX_STEP_P, P.PLANAR),
+    "``[solver]``: BDF tolerances (``atol``, ``max_step`` in length / time units) and the "
+    "stopping rule of the iterative obstacle solves.",
+    (P.RTOL_P, P.ATOL_P, P.MAX_STEP_P, P.PLANAR, *SOLVER_SHARED_PARAMS),
 )
 
 
@@ -653,12 +684,18 @@ class CaseFile(_Model):
         """``wall`` and ``obstacle_below_wall`` of the ``[wall]`` table (empty without one)."""
         return {} if self.wall is None else self.wall.case_parameters()
 
+    def obstacle_solve_parameters(self) -> dict[str, Any]:
+        """``solver_tolerance`` and ``solver_max_iterations`` of the ``[solver]`` table (the
+        ``Case`` / ``Scene`` keywords)."""
+        return {p.name: getattr(self.solver, p.name) for p in SOLVER_SHARED_PARAMS}
+
     def to_case(self) -> Case:
         """The :class:`~fiberrs.Case` (no geometry checks; see :meth:`build`)."""
         params = {
             **self.case_parameters(),
             "flow": self.flow_object(),
             **self.wall_parameters(),
+            **self.obstacle_solve_parameters(),
         }
         try:
             return Case(**params)
@@ -701,12 +738,11 @@ class CaseFile(_Model):
                 check_geometry=False,
                 flow=self.flow_object(),
                 **self.wall_parameters(),
+                **self.obstacle_solve_parameters(),
                 **kwargs,
             )
         except ConfigError as exc:
-            raise ConfigError(
-                [r if r.key.startswith("wall") else r.prefixed("scene") for r in exc.records]
-            ) from None
+            raise ConfigError([_scene_key(r) for r in exc.records]) from None
 
     def _check_scene_geometry(self, fibers: list[Fiber], obstacles: list[Obstacle]) -> None:
         a_min = min(f.radius for f in fibers)
@@ -779,14 +815,26 @@ _CASE_TABLE_MODELS: dict[str, Any] = {
 
 
 def _case_key(r: Any) -> Any:
-    """A Case-keyword record as a case-file record (``Be`` -> ``fiber.Be``)."""
+    """A Case-keyword record as a case-file record (``Be`` -> ``fiber.Be``,
+    ``solver_tolerance`` -> ``solver.solver_tolerance``)."""
     head, _, rest = r.key.partition(".")
-    if head in CASE_KEYS:
-        table, key = CASE_KEYS[head]
+    table, key = CASE_KEYS.get(head) or CASE_SHARED_KEYS.get(head) or ("", "")
+    if key:
         return type(r)(
             f"{table}.{key}" + (f".{rest}" if rest else ""), r.rule, r.value, r.has_value
         )
     return r
+
+
+def _scene_key(r: Any) -> Any:
+    """A Scene-keyword record as a case-file record (``viscosity`` -> ``scene.viscosity``; the
+    keys of ``[wall]`` and ``[solver]`` under their tables)."""
+    head = r.key.partition(".")[0]
+    if head.startswith("wall"):
+        return r
+    if head in {p.name for p in SOLVER_SHARED_PARAMS}:
+        return r.prefixed("solver")
+    return r.prefixed("scene")
 
 
 def _unprefix(records: Sequence[Any], prefix: str) -> list[Any]:
@@ -900,6 +948,7 @@ def config_from_objects(
             "rtol": P.RTOL_P.default if rtol is None else rtol,
             "atol": P.ATOL_P.default if atol is None else atol,
             "max_step": max_step,
+            **{p.name: getattr(obj, p.name, None) for p in SOLVER_SHARED_PARAMS},
         },
         "run": {"t_end": t_end},
     }

@@ -34,7 +34,9 @@ from .errors import (
     ContactPenetrationError,
     NonFiniteError,
     NonFiniteStateError,
+    ObstacleSolveError,
     SimulationError,
+    SolverConvergenceError,
     SolverMemoryError,
     StepSizeError,
     attach_result,
@@ -82,7 +84,12 @@ class Result:
     ``fiber_offsets``); ``obstacle_positions (N_O, 3)``, ``obstacle_radii (N_O,)``;
     ``fiber_radius`` (``a`` of the first fiber); ``v_perp`` the rigid broadside speed of the
     first fiber (SPEC §6.4); ``status`` is ``"completed"``, ``"running"``, ``"failed"`` or
-    ``"interrupted"`` with ``message``.
+    ``"interrupted"`` with ``message``; ``obstacle_mode`` the obstacle solver the run used
+    (``System.obstacle_mode``: ``solver``, ``constraint_rings``, ``n_near``, ``n_jacobian``,
+    ``preconditioner_blocks``, and the conjugate-gradient counters ``cg_solves``,
+    ``cg_iterations``, ``last_cg_iterations``, ``last_cg_residual`` since the system was built,
+    the flow response included), a JSON-serialisable dict; ``None`` for a file written before
+    it was recorded.
     """
 
     times: FloatArray
@@ -98,6 +105,7 @@ class Result:
     stats: SolverStats = field(default_factory=SolverStats)
     status: str = "completed"
     message: str = ""
+    obstacle_mode: dict[str, Any] | None = None
     _system: Any = field(default=None, repr=False)
 
     @property
@@ -142,7 +150,12 @@ def build_system(
     (SPEC §4.2) when every fiber lies in ``z = 0`` and the obstacles, the flow and the wall
     (normal with no ``z`` component) are mirror-symmetric. A wall (``scene.wall``) reaches the
     core as ``wall={"point", "normal"}`` (SPEC §11.2). ``mobility_reuse`` is the Jacobian's
-    ``M_eff`` reuse distance in fiber bead radii. With a :class:`~fiberrs.flow.CallableFlow`,
+    ``M_eff`` reuse distance in fiber bead radii. The obstacle solver's options (SPEC §11.3)
+    are the scene's (``obstacle_solver``, ``constraint_rings``, ``dense_memory_limit``,
+    ``solver_tolerance``, ``solver_max_iterations``), with the rings of its obstacles
+    (:attr:`Scene.obstacle_ring_layout <fiberrs.Scene.obstacle_ring_layout>`: beads kept above
+    a wall only); a dense part over ``dense_memory_limit`` raises
+    :class:`~fiberrs.errors.TooLargeError` here. With a :class:`~fiberrs.flow.CallableFlow`,
     the returned object wraps the Rust system and adds the Python flow at the fiber beads
     (:class:`CallableFlowSystem`)."""
     fibers = scene.fibers
@@ -163,6 +176,7 @@ def build_system(
         core_flow: dict[str, Any] | None = flow.core_given(opos)
     else:
         core_flow = None if flow is None else flow.core()
+    rings, ring_obstacle = scene.obstacle_ring_layout
     system = _core.System(
         fiber_n_beads=[f.n_beads for f in fibers],
         fiber_radius=[f.radius for f in fibers],
@@ -180,6 +194,13 @@ def build_system(
         mobility_reuse_distance=mobility_reuse * min(f.radius for f in fibers),
         **({} if core_flow is None else {"flow": core_flow}),
         **({} if scene.wall is None else {"wall": scene.wall.core()}),
+        obstacle_solver=scene.obstacle_solver,
+        constraint_rings=scene.constraint_rings,
+        obstacle_rings=rings if rings else None,
+        obstacle_ring_obstacle=ring_obstacle if rings else None,
+        dense_memory_limit=scene.dense_memory_limit,
+        solver_tolerance=scene.solver_tolerance,
+        solver_max_iterations=scene.solver_max_iterations,
     )
     if isinstance(flow, CallableFlow):
         return CallableFlowSystem(system, flow)
@@ -368,7 +389,8 @@ class Simulation:
         ``status="failed"``; it is raised inside a :class:`~fiberrs.errors.SimulationError`
         subclass (:class:`~fiberrs.errors.NonFiniteStateError`,
         :class:`~fiberrs.errors.StepSizeError`, :class:`~fiberrs.errors.ContactPenetrationError`,
-        :class:`~fiberrs.errors.SolverMemoryError`) with ``.time`` and ``.result``, unless
+        :class:`~fiberrs.errors.SolverMemoryError`, :class:`~fiberrs.errors.ObstacleSolveError`)
+        with ``.time`` and ``.result``, unless
         ``raise_on_failure=False``. An exception raised by ``on_frame``/``on_step`` propagates
         unchanged. ``KeyboardInterrupt`` propagates with the frames so far as ``exc.result``
         (``status="interrupted"``); only the runner and the CLI turn it into a stopped run.
@@ -427,7 +449,8 @@ def _frame_times(
 
 def _evaluation_failure(exc: BaseException, t: float) -> SimulationError:
     """The run failure caused by an exception of the core (or scipy) during a solver call
-    near time ``t``: non-finite state, out of memory, or another evaluation error."""
+    near time ``t``: non-finite state, out of memory, an iterative obstacle solve that did not
+    converge, or another evaluation error."""
     t = float(t)
     if isinstance(exc, NonFiniteError):
         failure: SimulationError = NonFiniteStateError(
@@ -435,6 +458,10 @@ def _evaluation_failure(exc: BaseException, t: float) -> SimulationError:
         )
     elif isinstance(exc, MemoryError):
         failure = SolverMemoryError(f"out of memory near t = {t:.6g}: {exc}", time=t)
+    elif isinstance(exc, SolverConvergenceError):
+        failure = ObstacleSolveError(
+            f"the iterative obstacle solve failed near t = {t:.6g}: {exc}", time=t
+        )
     else:
         failure = SimulationError(
             f"the solver's rhs/Jacobian evaluation failed near t = {t:.6g}: {exc}", time=t
@@ -445,7 +472,7 @@ def _evaluation_failure(exc: BaseException, t: float) -> SimulationError:
 
 #: Exceptions of solver calls that end a run as a failure; anything else is a bug (or comes
 #: from a user callback) and propagates.
-_SOLVER_ERRORS = (ValueError, MemoryError)
+_SOLVER_ERRORS = (ValueError, MemoryError, SolverConvergenceError)
 
 
 class _Recorder:
@@ -548,6 +575,7 @@ class _Recorder:
         else:
             res.positions = np.zeros((0, self.system.n_fiber_beads, 3))
         res.status, res.message = status, message
+        res.obstacle_mode = dict(self.system.obstacle_mode)
         return res
 
 

@@ -37,7 +37,8 @@ def test_case_fields_are_the_parameters() -> None:
         table, key = CASE_KEYS.get(name) or CASE_SHARED_KEYS[name]
         if not key:  # a whole table shared with scenes ([flow], [wall]): the object itself
             continue
-        model = CaseFile.model_fields[table].annotation.__args__[0]
+        ann = CaseFile.model_fields[table].annotation  # ``X | None``, or ``X`` for [solver]
+        model = getattr(ann, "__args__", (ann,))[0]
         assert model.model_fields[key].default == p.default, name
         assert model.model_fields[key].description == p.description()
 
