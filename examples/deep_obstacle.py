@@ -3,9 +3,8 @@
 The paper's Set I (catalog ``set1-gliding``: N_F = 75, Be = 200, xi = 7.71, circle, D = (0.25,
 1.75) L, 0 -> 12 T) with the obstacle 1, 5, 15, 31 and 63 rings deep (dense ``M_OO``
 factorization, exact) and at the experiment's depth D_O/L = 4 (569 rings, N_O = 28,450 beads:
-``obstacle_solver = "iterative"``, the fiber-induced response from the central
-``constraint_rings`` rings, the flow response from the whole obstacle by conjugate gradients),
-in two conditions:
+``obstacle_solver = "iterative"``, the fiber-induced response from the central 31 or 63
+rings, the flow response from the whole obstacle by conjugate gradients), in two conditions:
 
 * ``settling``: quiescent fluid (the paper's Fig. 2 case; "weak dependence on depth");
 * ``settling+flow``: the same fiber in a uniform flow ``u = -V_perp e_y`` (the paper's
@@ -16,9 +15,11 @@ Each run is a subprocess (so its peak memory, ``ru_maxrss``, is its own) whose r
 under ``examples/output/.cache/deep_obstacle`` (delete it to rerun). Figure: V/V_perp(t) per
 depth, one panel per condition. Table (deep_obstacle.csv): per run the V/V_perp extremes, first
 contact, midpoint shift at t_end, the largest deviation of V(t)/V_perp from the 63-ring dense
-history, wall time, peak memory, BDF steps, rhs, Jacobian and LU counts.
+history, wall time, peak memory, BDF steps, rhs, Jacobian and LU counts. The 31-ring
+quiescent case is also run exactly by conjugate gradients at every rhs (mode "exact"), to
+compare the solver's work (steps, Jacobians, LU factorizations) with the dense mode.
 
-    python examples/deep_obstacle.py [--quick]     (quick: 1, 5, 15 rings and 63 near-field)
+    python examples/deep_obstacle.py [--quick]     (quick: 1, 5, 15 rings, 8 T)
 """
 
 from __future__ import annotations
@@ -42,13 +43,17 @@ CACHE = HERE / "output" / ".cache" / "deep_obstacle"
 
 def case_for(condition: str, n_rings: int, mode: str) -> Case:
     """The Set I case of a condition at a depth; ``mode`` "dense" (exact, one dense
-    factorization) or "near" (iterative solver, central rings for the fiber's response)."""
+    factorization), "exact" (exact, conjugate gradients at every rhs, the Jacobian from the
+    central 15 rings) or "nearK" (iterative solver, the fiber-induced response from the central
+    K rings, the flow response from the whole obstacle)."""
     base = catalog.case("set1-gliding").replace(n_rings=n_rings)
     if condition == "settling+flow":
         base = base.replace(flow=UniformFlow((0.0, -base.v_perp, 0.0)))
     if mode == "dense":
-        return base  # "auto": dense below the memory budget (every depth up to 63 rings)
-    return base.replace(obstacle_solver="iterative")
+        return base.replace(obstacle_solver="dense")
+    if mode == "exact":
+        return base.replace(obstacle_solver="iterative", constraint_rings="all")
+    return base.replace(obstacle_solver="iterative", constraint_rings=int(mode[4:]))
 
 
 def run_one(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int) -> None:
@@ -102,21 +107,29 @@ def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "deep_obstacle")
     if args.quick:
-        runs = [(1, "dense"), (5, "dense"), (15, "dense"), (63, "near")]
+        dense = [(1, "dense"), (5, "dense"), (15, "dense")]
+        runs = {"settling": [*dense, (15, "exact"), (63, "near5")], "settling+flow": dense}
         t_end, n_frames = 8.0, 81
     else:
-        runs = [(n, "dense") for n in (1, 5, 15, 31, 63)] + [(FULL_DEPTH_RINGS, "near")]
+        dense = [(n, "dense") for n in (1, 5, 15, 31, 63)]
+        deep = (FULL_DEPTH_RINGS, "near31")
+        runs = {
+            "settling": [*dense, (31, "exact"), deep],
+            "settling+flow": [*dense, deep, (FULL_DEPTH_RINGS, "near63")],
+        }
         t_end, n_frames = T_END, N_FRAMES
     conditions = ["settling", "settling+flow"]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=True)
     rows = []
     for ax, cond in zip(axes, conditions, strict=True):
-        infos = [cached(cond, n, mode, t_end, n_frames) for n, mode in runs]
+        infos = [cached(cond, n, mode, t_end, n_frames) for n, mode in runs[cond]]
         ref = max((i for i in infos if i["mode"] == "dense"), key=lambda i: i["n_rings"])
         for info in infos:
             dev = float(np.max(np.abs(info["v"] - ref["v"])))
             label = f"{info['n_rings']} rings ({info['N_O']} beads, {info['mode']})"
-            style = "--" if info["mode"] == "near" else "-"
+            style = (
+                "--" if info["mode"].startswith("near") else ":" if info["mode"] == "exact" else "-"
+            )
             ax.plot(info["t"], info["v"], style, lw=1.2, label=label)
             rows.append(
                 [

@@ -84,7 +84,8 @@ pub enum ObstacleSolver {
     /// [`Self::Dense`] when its factorization ([`dense_solver_bytes`]) fits in
     /// [`ObstacleOptions::dense_memory_limit`], else [`Self::Iterative`].
     Auto,
-    /// Dense Cholesky factorization of the whole `M_OO` (memory `72 N_O²` bytes).
+    /// Dense Cholesky factorization of the whole `M_OO` (memory `72 N_O²` bytes, twice that up
+    /// to [`INVERSE_MAX_DIM`] unknowns where `M_OO⁻¹` is formed too; [`dense_solver_bytes`]).
     Dense,
     /// Block-preconditioned conjugate gradients with the matrix-free product (memory `O(N_O)`
     /// plus the preconditioner blocks, [`crate::iterative`]).

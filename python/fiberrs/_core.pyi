@@ -205,15 +205,16 @@ class System:
     Obstacles past dense memory (SPEC §11.3), keyword-only:
 
     * ``obstacle_solver``: ``"auto"`` (default: ``"dense"`` when the dense factorization of
-      ``M_OO``, ``72 N_O^2`` bytes, fits in ``dense_memory_limit``, else ``"iterative"``),
+      ``M_OO`` (``72 N_O^2`` bytes, twice that up to 682 beads where ``M_OO^-1`` is also
+      formed) fits in ``dense_memory_limit``, else ``"iterative"``),
       ``"dense"`` (Cholesky of the whole ``M_OO``) or ``"iterative"`` (block-Jacobi
       preconditioned conjugate gradients with the matrix-free product).
-    * ``constraint_rings``: ``"auto"`` (``None``; ``"all"`` with the dense solver, the core's
-      default K with the iterative one), ``"all"`` (exact: the whole obstacle; iterative: CG at
+    * ``constraint_rings``: ``"auto"`` (``None``; ``"all"`` with either solver), ``"all"`` (exact: the whole obstacle; iterative: CG at
       every call, warm-started) or an integer ``K >= 1``: the fiber-induced response from the
       K rings of each obstacle whose centroids are nearest to ``z = 0``, one dense factor (an
       approximation; ``lambda_inf`` of a flow always uses the whole obstacle). In the iterative
-      and near-field modes the Jacobian's ``M_eff`` uses the near field.
+      and near-field modes the Jacobian's ``M_eff`` uses the near field (the K rings, else the
+      central 15).
     * ``obstacle_rings``: beads per ring (consecutive in bead order, summing to ``N_O``;
       ``None``: one ring of every bead); ``obstacle_ring_obstacle``: the obstacle index of each
       ring (``None``: all of obstacle 0). Preconditioner blocks are consecutive rings of one
