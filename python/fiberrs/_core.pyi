@@ -210,9 +210,9 @@ class System:
       ``"dense"`` (Cholesky of the whole ``M_OO``) or ``"iterative"`` (block-Jacobi
       preconditioned conjugate gradients with the matrix-free product).
     * ``constraint_rings``: ``"auto"`` (``None``; ``"all"`` with either solver), ``"all"``
-      (exact: the whole obstacle; iterative: CG at every call, warm-started) or an integer ``K >= 1``: the fiber-induced response from the
-      K rings of each obstacle whose centroids are nearest to ``z = 0``, one dense factor (an
-      approximation; ``lambda_inf`` of a flow always uses the whole obstacle). In the iterative
+      (exact: the whole obstacle; iterative: CG at every call, warm-started) or an integer
+      ``K >= 1``: the fiber-induced response from the K rings of each obstacle whose
+      centroids are nearest to ``z = 0``, one dense factor (an approximation; ``lambda_inf`` of a flow always uses the whole obstacle). In the iterative
       and near-field modes the Jacobian's ``M_eff`` uses the near field (the K rings, else the
       central 15).
     * ``obstacle_rings``: beads per ring (consecutive in bead order, summing to ``N_O``;
