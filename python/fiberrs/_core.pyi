@@ -212,9 +212,9 @@ class System:
     * ``constraint_rings``: ``"auto"`` (``None``; ``"all"`` with either solver), ``"all"``
       (exact: the whole obstacle; iterative: CG at every call, warm-started) or an integer
       ``K >= 1``: the fiber-induced response from the K rings of each obstacle whose
-      centroids are nearest to ``z = 0``, one dense factor (an approximation; ``lambda_inf`` of a flow always uses the whole obstacle). In the iterative
-      and near-field modes the Jacobian's ``M_eff`` uses the near field (the K rings, else the
-      central 15).
+      centroids are nearest to ``z = 0``, one dense factor (an approximation; ``lambda_inf``
+      of a flow always uses the whole obstacle). In the iterative and near-field modes the
+      Jacobian's ``M_eff`` uses the near field (the K rings, else the central 15).
     * ``obstacle_rings``: beads per ring (consecutive in bead order, summing to ``N_O``;
       ``None``: one ring of every bead); ``obstacle_ring_obstacle``: the obstacle index of each
       ring (``None``: all of obstacle 0). Preconditioner blocks are consecutive rings of one
