@@ -326,6 +326,7 @@ def info(runfile: Path, as_json: bool) -> None:
         "n_obstacle_beads": int(rf.obstacle_radii.size),
         "provenance": rf.provenance,
         "solver_stats": rf.stats,
+        "obstacle_mode": rf.obstacle_mode,
         "summary": summary,
         "case_toml": rf.case_toml,
     }
@@ -348,6 +349,10 @@ def info(runfile: Path, as_json: bool) -> None:
     click.echo("\n[solver statistics]")
     for k, v in rf.stats.items():
         click.echo(f"  {k:16s} {v:.4g}" if isinstance(v, float) else f"  {k:16s} {v}")
+    if rf.obstacle_mode:
+        click.echo("\n[obstacle solver]")
+        for k, v in rf.obstacle_mode.items():
+            click.echo(f"  {k:22s} {v:.4g}" if isinstance(v, float) else f"  {k:22s} {v}")
     for k, one in enumerate(summaries):
         title = "analysis summary" + (f", fiber {k}" if len(summaries) > 1 else "")
         click.echo(f"\n[{title}]")

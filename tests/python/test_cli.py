@@ -432,8 +432,10 @@ def test_info(fast_run: Path, env: dict[str, str]) -> None:
     assert proc.returncode == 0
     for text in ("completed", "[solver statistics]", "n_steps", "[analysis summary]", "Be = 50.0"):
         assert text in proc.stdout
+    assert "[obstacle solver]" in proc.stdout and "dense" in proc.stdout
     data = json.loads(fiberrs("info", fast_run, "--json", env=env).stdout)
     assert data["status"] == "completed" and data["summary"]["n_frames"] == 21
+    assert data["obstacle_mode"]["solver"] == "dense"
     missing = fiberrs("info", fast_run.with_name("nope.h5"), env=env)
     assert missing.returncode == 2 and "no such file" in missing.stderr
     no_traceback(missing)
