@@ -12,7 +12,8 @@ rings, the flow response from the whole obstacle by conjugate gradients), in two
   depth").
 
 Each run is a subprocess (so its peak memory, ``ru_maxrss``, is its own) whose result is cached
-under ``examples/output/.cache/deep_obstacle`` (delete it to rerun). Figure: V/V_perp(t) per
+under ``$FIBERRS_CACHE_DIR/deep_obstacle`` (``examples/output/.cache`` by default; delete it
+to rerun). Figure: V/V_perp(t) per
 depth, one panel per condition. Table (deep_obstacle.csv): per run the V/V_perp extremes, first
 contact, midpoint shift at t_end, the largest deviation of V(t)/V_perp from the 63-ring dense
 history, wall time, peak memory, BDF steps, rhs, Jacobian and LU counts. The 31-ring
@@ -25,9 +26,11 @@ compare the solver's work (steps, Jacobians, LU factorizations) with the dense m
 from __future__ import annotations
 
 import json
+import os
 import resource
 import subprocess
 import sys
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -38,7 +41,12 @@ T_END = 12.0  # T: the catalog's Set I duration
 N_FRAMES = 121
 #: Rings of Set I at D_O/L = 4: D_O = sqrt(3) a_O (n - 1) + 2 a_O (SPEC §11.3).
 FULL_DEPTH_RINGS = 569
-CACHE = HERE / "output" / ".cache" / "deep_obstacle"
+
+
+def cache_dir() -> Path:
+    """Where the runs are cached: ``$FIBERRS_CACHE_DIR/deep_obstacle`` (the examples' cache,
+    ``examples/output/.cache`` by default)."""
+    return Path(os.environ.get("FIBERRS_CACHE_DIR", HERE / "output" / ".cache")) / "deep_obstacle"
 
 
 def case_for(condition: str, n_rings: int, mode: str) -> Case:
@@ -62,12 +70,13 @@ def run_one(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int
     sim = Simulation(case)
     res = sim.run(t_end, n_frames=n_frames)
     tag = f"{condition}-{n_rings}-{mode}-{t_end:g}"
-    CACHE.mkdir(parents=True, exist_ok=True)
+    cache = cache_dir()
+    cache.mkdir(parents=True, exist_ok=True)
     v = analysis.speed(res) / case.v_perp
     contact = analysis.contact_mask(res)
     t_c = analysis.first_contact_time(res)
     x_cm = analysis.center_of_mass(res)[:, 0]
-    np.savez(CACHE / f"{tag}.npz", t=res.times, v=v)
+    np.savez(cache / f"{tag}.npz", t=res.times, v=v)
     info = {
         "condition": condition,
         "n_rings": n_rings,
@@ -85,20 +94,20 @@ def run_one(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int
         },
         **res.stats.as_dict(),
     }
-    (CACHE / f"{tag}.json").write_text(json.dumps(info, indent=1))
+    (cache / f"{tag}.json").write_text(json.dumps(info, indent=1))
 
 
 def cached(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int) -> dict:
     """The cached run, running it in a subprocess first if needed."""
     tag = f"{condition}-{n_rings}-{mode}-{t_end:g}"
-    path = CACHE / f"{tag}.json"
+    path = cache_dir() / f"{tag}.json"
     if not path.exists():
         cmd = [sys.executable, __file__, "--one", condition, str(n_rings), mode]
         cmd += [str(t_end), str(n_frames)]
         print("running", " ".join(cmd[2:]), flush=True)
         subprocess.run(cmd, check=True)
     info = json.loads(path.read_text())
-    with np.load(CACHE / f"{tag}.npz") as z:
+    with np.load(cache_dir() / f"{tag}.npz") as z:
         info["t"], info["v"] = z["t"], z["v"]
     return info
 

@@ -29,6 +29,9 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
         "flow_streamlines.py",
         "flow_map.py",
         "jeffery.py",
+        "wall_floor.py",
+        "wall_post.py",
+        "deep_obstacle.py",
     ],
 )
 def test_example_quick_mode_writes_its_figure_and_table(script: str, tmp_path: Path) -> None:
