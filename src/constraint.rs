@@ -447,7 +447,11 @@ fn check_budget(what: &str, needed: u64, limit: u64) -> Result<()> {
     const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
     if needed > limit {
         return Err(FiberError::TooLarge {
-            what: format!("{what} (within dense_memory_limit = {limit} bytes)"),
+            what: format!(
+                "{what} (over dense_memory_limit = {:.2} GiB: raise it, or choose another \
+                 obstacle_solver or fewer constraint_rings)",
+                limit as f64 / GIB
+            ),
             needed_bytes: needed,
             needed_gib: needed as f64 / GIB,
             available_bytes: limit,

@@ -264,7 +264,8 @@ def test_defaults_are_plain_values_and_are_the_system_defaults() -> None:
         "fiber_fiber_repulsion",
         "min_index_gap",
     }
-    assert all(type(v) in (bool, int, float) for v in d.values())
+    assert all(type(v) in (bool, int, float, str) for v in d.values())
+    assert d["obstacle_solver"] == "auto" and d["constraint_rings"] == "auto"
     a = 0.05
     # Beads 0.9 sigma apart (inside the cutoff), so the repulsion law enters the forces.
     fiber = np.column_stack([np.arange(6) * 1.8 * a, np.zeros(6), np.zeros(6)])

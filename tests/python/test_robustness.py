@@ -801,7 +801,7 @@ def test_cli_refuses_too_big_problem(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr
     line = proc.stderr.strip()
     assert line.startswith("error: the problem is too big for this machine: ")
-    assert "obstacle mobility" in line and "needs" in line and "available" in line
+    assert "obstacle solver" in line and "needs" in line and "available" in line
     assert not out.exists()
 
 
@@ -819,8 +819,13 @@ def test_dense_mobility_refused() -> None:
 def test_obstacle_factorization_refused() -> None:
     n = 60_000
     pos = np.random.default_rng(1).random((n, 3)) * 1e3
-    with pytest.raises(MemoryError, match=r"obstacle mobility of 60000 beads .* available"):
-        _system(obstacle_positions=pos, obstacle_radii=np.full(n, 0.1))
+    beads = {"obstacle_positions": pos, "obstacle_radii": np.full(n, 0.1)}
+    with pytest.raises(MemoryError, match=r"dense obstacle solver of 60000 beads .* available"):
+        _system(**beads, obstacle_solver="dense")
+    # "auto" falls back to the iterative solver, whose near field (one ring of every bead
+    # here: no ring layout) does not fit either.
+    with pytest.raises(MemoryError, match=r"iterative obstacle solver of 60000 beads: .* available"):
+        _system(**beads)
 
 
 def test_dense_jacobian_refused() -> None:
