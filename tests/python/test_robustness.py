@@ -824,7 +824,7 @@ def test_obstacle_factorization_refused() -> None:
         _system(**beads, obstacle_solver="dense")
     # "auto" falls back to the iterative solver, whose near field (one ring of every bead
     # here: no ring layout) does not fit either.
-    with pytest.raises(MemoryError, match=r"iterative obstacle solver of 60000 beads: .* available"):
+    with pytest.raises(MemoryError, match=r"iterative obstacle solver of 60000 beads: .* avail"):
         _system(**beads)
 
 
