@@ -186,3 +186,68 @@ fn bad_wall_scenes_are_refused_naming_the_field() {
     let r = sys.contact_report(&below).unwrap();
     assert!(r.min_distance_ratio < 0.0, "{r:?}");
 }
+
+#[test]
+fn flow_jacobian_blocks_above_a_wall_match_finite_differences() {
+    use fiberrs::flow::FlowField;
+    // Shear along a tilted wall through the origin: u = γ̇ (n·r) t, zero on the wall.
+    let wall = Wall::new([0.0, 0.0, 0.0], [0.2, 1.0, 0.1]).unwrap();
+    let n = wall.normal();
+    let t = {
+        let v = [1.0, -n[0] / n[1], 0.0];
+        let s = (v[0] * v[0] + v[1] * v[1]).sqrt();
+        [v[0] / s, v[1] / s, 0.0]
+    };
+    let rate = 2.0;
+    let g: Vec<f64> = (0..9).map(|k| rate * t[k / 3] * n[k % 3]).collect();
+    let flow = FlowField::linear(&[0.0; 3], &g, &[0.0; 3]).unwrap();
+    let cfg = SystemConfig {
+        fibers: vec![FiberSpec {
+            n_beads: 5,
+            elasticity: FiberElasticity {
+                radius: A,
+                bending_modulus: 0.01,
+                stretching_modulus: 4.0,
+            },
+            bead_force: [0.0; 3],
+        }],
+        obstacle_positions: vec![0.0, 0.3, 0.0, 0.1, 0.35, 0.02, -0.1, 0.04, 0.0],
+        obstacle_radii: vec![0.05, 0.04, 0.03],
+        flow: Some(flow),
+        wall: Some(wall),
+        ..SystemConfig::default()
+    };
+    let sys = System::new(cfg).unwrap();
+    // Beads near the wall (two closer than their radius) and near the obstacle beads.
+    let pos = vec![
+        -0.2, 0.08, 0.0, -0.1, 0.05, 0.01, 0.0, 0.2, 0.0, 0.12, 0.26, 0.0, 0.2, 0.045, -0.01,
+    ];
+    let blocks = sys.flow_jacobian_blocks(&pos).unwrap();
+    let u0 = sys.flow_velocity(&pos).unwrap();
+    let scale = u0.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    // Central differences with a step 1e-5 of the smallest length (0.04): truncation and
+    // round-off stay below 1e-6 of the velocity scale over that length (the wall's own
+    // derivative is itself a central difference with steps 1e-6 |d|).
+    let (len, h) = (0.04, 1e-5 * 0.04);
+    for (j, blk) in blocks.iter().enumerate() {
+        for beta in 0..3 {
+            let (mut pp, mut pm) = (pos.clone(), pos.clone());
+            pp[3 * j + beta] += h;
+            pm[3 * j + beta] -= h;
+            let (up, um) = (
+                sys.flow_velocity(&pp).unwrap(),
+                sys.flow_velocity(&pm).unwrap(),
+            );
+            for i in 0..5 {
+                for alpha in 0..3 {
+                    let fd = (up[3 * i + alpha] - um[3 * i + alpha]) / (2.0 * h);
+                    let exact = if i == j { blk[(alpha, beta)] } else { 0.0 };
+                    assert!(
+                        (fd - exact).abs() <= 1e-6 * scale / len,
+                        "bead {i} comp {alpha} / bead {j} comp {beta}: {exact} vs FD {fd}"
+                    );
+                }
+            }
+        }
+    }
+}
