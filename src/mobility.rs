@@ -263,18 +263,19 @@ impl Mobility {
             );
             return;
         }
-        for (j, &aj) in source_radii.iter().enumerate() {
-            let rj = bead(sources, j);
-            for (i, &ai) in target_radii.iter().enumerate() {
-                let m = self.block(&bead(targets, i), ai, &rj, aj, false);
-                for b in 0..ds {
-                    let col = (ds * j + b) * ld;
-                    for a in 0..dt {
-                        out[col + dt * i + a] = m[(a, b)];
-                    }
-                }
-            }
-        }
+        let block =
+            |ri: &[f64; 3], ai: f64, rj: &[f64; 3], aj: f64| self.block(ri, ai, rj, aj, false);
+        rpy::fill_block_by(
+            targets,
+            target_radii,
+            dt,
+            sources,
+            source_radii,
+            ds,
+            out,
+            ld,
+            block,
+        );
     }
 
     /// Dense symmetric self block of one bead set with `d` ∈ {2, 3} components per bead,
@@ -284,19 +285,9 @@ impl Mobility {
             rpy::fill_self_block(positions, radii, d, self.viscosity, out);
             return;
         }
-        let n = radii.len();
-        let ld = d * n;
-        for j in 0..n {
-            let rj = bead(positions, j);
-            for i in 0..n {
-                let m = self.block(&bead(positions, i), radii[i], &rj, radii[j], i == j);
-                for b in 0..d {
-                    for a in 0..d {
-                        out[(d * j + b) * ld + d * i + a] = m[(a, b)];
-                    }
-                }
-            }
-        }
+        rpy::fill_self_block_by(positions, radii, d, out, |ri, ai, rj, aj, same| {
+            self.block(ri, ai, rj, aj, same)
+        });
     }
 }
 

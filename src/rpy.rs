@@ -1229,10 +1229,38 @@ pub fn fill_block(
     out: &mut [f64],
     ld: usize,
 ) {
+    let block =
+        |ri: &[f64; 3], ai: f64, rj: &[f64; 3], aj: f64| rpy_block(ri, rj, ai, aj, viscosity);
+    fill_block_by(
+        targets,
+        target_radii,
+        dt,
+        sources,
+        source_radii,
+        ds,
+        out,
+        ld,
+        block,
+    );
+}
+
+/// [`fill_block`] with any pair block `block(r_i, a_i, r_j, a_j)` (the layout, once).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn fill_block_by(
+    targets: &[f64],
+    target_radii: &[f64],
+    dt: usize,
+    sources: &[f64],
+    source_radii: &[f64],
+    ds: usize,
+    out: &mut [f64],
+    ld: usize,
+    block: impl Fn(&[f64; 3], f64, &[f64; 3], f64) -> Matrix3<f64>,
+) {
     for (j, &aj) in source_radii.iter().enumerate() {
         let rj = bead(sources, j);
         for (i, &ai) in target_radii.iter().enumerate() {
-            let m = rpy_block(&bead(targets, i), &rj, ai, aj, viscosity);
+            let m = block(&bead(targets, i), ai, &rj, aj);
             for b in 0..ds {
                 let col = (ds * j + b) * ld;
                 for a in 0..dt {
@@ -1252,16 +1280,29 @@ pub fn fill_self_block(
     viscosity: f64,
     out: &mut [f64],
 ) {
+    fill_self_block_by(positions, radii, d, out, |ri, ai, rj, aj, same| {
+        if same {
+            Matrix3::identity() * self_mobility(ai, viscosity)
+        } else {
+            rpy_block(ri, rj, ai, aj, viscosity)
+        }
+    });
+}
+
+/// [`fill_self_block`] with any block `block(r_i, a_i, r_j, a_j, i == j)` (the layout, once).
+pub(crate) fn fill_self_block_by(
+    positions: &[f64],
+    radii: &[f64],
+    d: usize,
+    out: &mut [f64],
+    block: impl Fn(&[f64; 3], f64, &[f64; 3], f64, bool) -> Matrix3<f64>,
+) {
     let n = radii.len();
     let ld = d * n;
     for j in 0..n {
         let rj = bead(positions, j);
         for i in 0..n {
-            let m = if i == j {
-                Matrix3::identity() * self_mobility(radii[i], viscosity)
-            } else {
-                rpy_block(&bead(positions, i), &rj, radii[i], radii[j], viscosity)
-            };
+            let m = block(&bead(positions, i), radii[i], &rj, radii[j], i == j);
             for b in 0..d {
                 for a in 0..d {
                     out[(d * j + b) * ld + d * i + a] = m[(a, b)];
@@ -1272,11 +1313,12 @@ pub fn fill_self_block(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    /// Deterministic pseudo-random numbers in [0, 1) (no dev-dependency needed here).
-    fn lcg(state: &mut u64) -> f64 {
+    /// Deterministic pseudo-random numbers in [0, 1) (no dev-dependency needed here; the
+    /// kernel tests of `wall` use it too).
+    pub(crate) fn lcg(state: &mut u64) -> f64 {
         *state = state
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
