@@ -4,6 +4,7 @@ iterative (conjugate-gradient) solver on Set I obstacles, as ratios measured in 
     python benches/bench_deep.py                # rhs costs (15 rings vs 1), dense vs iterative
     python benches/bench_deep.py --rings-table  # near-field error against the dense solve
     python benches/bench_deep.py --lambda-inf 569   # the λ∞ CG solve at the experiment's depth
+    python benches/bench_deep.py --exact-rhs 569    # exact rhs (CG, every ring) at that depth
 
 * ``rhs``: one ``System.rhs`` of Set I (N_F = 75, planar) with a 15-ring obstacle in the
   near-field mode (``constraint_rings = K``) against the same scene with 1 ring (dense), with
@@ -142,6 +143,27 @@ def lambda_inf(n_rings: int) -> None:
     )
 
 
+def exact_rhs(n_rings: int, repeat: int) -> None:
+    """Seconds and CG iterations of exact rhs (``constraint_rings = "all"``, iterative) of the
+    quiescent ``n_rings`` Set I case, along nearby states (warm starts, as in a run)."""
+    case = set1(n_rings)
+    system, sim = build(case, obstacle_solver="iterative", constraint_rings="all")
+    y = np.asarray(system.state_from_positions(sim.initial_positions))
+    rng = np.random.default_rng(0)
+    a = float(system.fiber_radii[0])
+    for k in range(repeat):
+        yk = y + 1e-4 * a * rng.standard_normal(y.shape)
+        m0 = system.obstacle_mode
+        t0 = time.perf_counter()
+        system.rhs(0.0, yk)
+        dt = time.perf_counter() - t0
+        its = system.obstacle_mode["cg_iterations"] - m0["cg_iterations"]
+        print(
+            f"exact rhs {k}, Set I {n_rings} rings (N_O = {system.n_obstacle_beads}): "
+            f"{dt:.2f} s, {its} CG iterations"
+        )
+
+
 def bench_rhs(repeat: int, k: int | None) -> None:
     """rhs of the 15-ring obstacle: near field vs 1 ring, dense vs iterative."""
     one, sim1 = build(set1(1), obstacle_solver="dense")
@@ -193,6 +215,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rings-table", action="store_true", help="near-field error table")
     ap.add_argument("--lambda-inf", type=int, metavar="N_RINGS", help="the λ∞ solve at depth N")
+    ap.add_argument(
+        "--exact-rhs", type=int, metavar="N_RINGS", help="exact (all-rings CG) rhs at depth N"
+    )
     ap.add_argument("--depths", default="31,63", help="obstacle rings of the table (comma list)")
     ap.add_argument("--ks", default=None, help="central rings of the table (comma list)")
     ap.add_argument(
@@ -207,6 +232,8 @@ def main() -> None:
         rings_table(depths, ks, (False,) if args.quiescent_only else (False, True))
     elif args.lambda_inf:
         lambda_inf(args.lambda_inf)
+    elif args.exact_rhs:
+        exact_rhs(args.exact_rhs, min(args.repeat, 4))
     else:
         bench_rhs(args.repeat, args.k)
 
