@@ -24,17 +24,14 @@ Nothing is asserted (timings depend on the machine and its load; best of several
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 import time
-import types
-from collections.abc import Iterator
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fiberrs import _core, catalog, simulation
+from fiberrs import catalog, simulation
 from fiberrs.flow import UniformFlow
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -42,20 +39,6 @@ import bench_core  # noqa: E402  (the timer of the core benchmark)
 
 RINGS_K = (1, 3, 5, 9, 15, 21, 25, 29, 31, 41, 51, 57, 61, 63)
 """Central rings tried (odd: the near field stays mirror-symmetric about the fiber plane)."""
-
-
-@contextlib.contextmanager
-def core_options(**kw: Any) -> Iterator[None]:
-    """Makes :func:`fiberrs.simulation.build_system` pass the obstacle keywords ``kw`` to the
-    core ``System``, so that every mode is built from the very same scene."""
-    real = simulation._core
-    shim = types.SimpleNamespace(**{k: getattr(_core, k) for k in dir(_core)})
-    shim.System = partial(_core.System, **kw)
-    simulation._core = shim  # type: ignore[assignment]
-    try:
-        yield
-    finally:
-        simulation._core = real
 
 
 def set1(n_rings: int, flow: bool = False) -> Any:
@@ -69,9 +52,9 @@ def set1(n_rings: int, flow: bool = False) -> Any:
 
 
 def build(case: Any, **kw: Any) -> tuple[Any, simulation.Simulation]:
-    """The core system of ``case`` with the obstacle keywords ``kw`` (rings of 50 beads)."""
-    with core_options(obstacle_rings=[50] * case.n_rings, **kw):
-        sim = simulation.Simulation(case)
+    """The core system of ``case`` with the obstacle options ``kw`` (``obstacle_solver``,
+    ``constraint_rings``; the Case passes its rings of 50 beads)."""
+    sim = simulation.Simulation(case.replace(**kw))
     return sim.system, sim
 
 
