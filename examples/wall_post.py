@@ -148,7 +148,7 @@ def shear(args, out) -> None:  # noqa: ANN001
     line = np.column_stack([np.zeros(n), (np.arange(n) - (n - 1) / 2) * 2 * a, np.zeros(n)])
     offsets = [0.0, 0.2] if args.quick else [0.0, 0.1, 0.2, 0.35]
     t_end = 4.0
-    fig, ax = plt.subplots(figsize=(7.5, 4.4))
+    fig, ax = plt.subplots(figsize=(9.0, 4.4))
     rows = []
     for y0 in offsets:
         for label, case in [
@@ -187,8 +187,8 @@ def shear(args, out) -> None:  # noqa: ANN001
     theta = np.linspace(0, 2 * np.pi, 200)
     r = 0.5 / base.xi
     ax.fill(r * np.cos(theta), r * np.sin(theta), color="0.7")
-    ax.set(xlabel="x / L", ylabel="y / L", title="shear along the wall past a post", aspect="equal")
-    ax.legend(fontsize=7, ncol=2)
+    ax.set(xlabel="x / L", ylabel="midpoint y / L", title="shear along the wall past a post")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     fig.savefig(out / "wall_post_shear.png", dpi=110)
     print(f"wrote {out / 'wall_post_shear.png'}")
