@@ -17,6 +17,7 @@ from typing import Any
 from .case import Case
 from .errors import ConfigError, record
 from .schema import CaseFile, case_file_from_dict, config_from_objects
+from .wall import Wall
 
 __all__ = ["CASES", "NAMES", "NamedCase", "case", "case_file", "paper_n_beads"]
 
@@ -112,6 +113,43 @@ _ENTRIES = [
             "K": 0.0,
             "Dx_over_L": 0.25,
             "Dy_over_L": 1.75,
+        },
+    ),
+    NamedCase(
+        "set1-floor",
+        "Set I fiber (no obstacle) settling onto a floor 2 L below (SPEC §11.2), ~1 s",
+        "The Set I fiber settles onto a no-slip floor 2 L below its midpoint and comes to rest",
+        20.0,
+        201,
+        {
+            "n_beads": 75,
+            "Be": 200.0,
+            "xi": 7.71,
+            "with_obstacle": False,
+            "Dx_over_L": 0.0,
+            "Dy_over_L": 0.0,
+            "wall": Wall(point=(0.0, -2.0, 0.0), normal=(0.0, 1.0, 0.0)),
+        },
+    ),
+    NamedCase(
+        "set1-full-depth",
+        "Set I at the experiment's obstacle depth D_O/L = 4 (569 rings, iterative, K = 31)",
+        "Paper Set I with the obstacle 569 rings (28,450 beads) deep (SPEC §11.3): iterative "
+        "solver, the fiber's response from the central 31 rings",
+        12.0,
+        121,
+        {
+            "n_beads": 75,
+            "Be": 200.0,
+            "xi": 7.71,
+            "alpha": 0.61,
+            "ds_over_C": 0.02,
+            "K": 0.0,
+            "Dx_over_L": 0.25,
+            "Dy_over_L": 1.75,
+            "n_rings": 569,
+            "obstacle_solver": "iterative",
+            "constraint_rings": 31,
         },
     ),
     NamedCase(

@@ -241,7 +241,9 @@ class Wall:
         return keep
 
 
-Wall = dataclass(frozen=True, eq=False, config=_CONFIG)(Wall)
+# Value equality and hashing (the fields are tuples of floats): two walls through the same point
+# with the same normal are the same wall (case comparisons, sweep grids).
+Wall = dataclass(frozen=True, eq=True, config=_CONFIG)(Wall)
 Wall = raising_config_errors(Wall, prefix="wall")  # type: ignore[misc]
 
 

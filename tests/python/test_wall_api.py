@@ -57,6 +57,9 @@ def test_wall_defaults_and_normalisation() -> None:
     np.testing.assert_allclose(Wall(normal=(0, 1e-300, 0)).normal, [0, 1, 0], rtol=1e-15)
     np.testing.assert_allclose(Wall(normal=(1e300, 1e300, 0)).normal, tilted.normal, rtol=1e-15)
     assert fiberrs.Wall is Wall and "Wall" in fiberrs.__all__
+    # value equality: the same plane written the same way is the same wall
+    assert Wall(normal=(0, 0, 3)) == Wall() and hash(Wall(normal=(0, 0, 3))) == hash(Wall())
+    assert Wall(point=(0, 0, 1)) != Wall()
 
 
 def test_wall_height_is_signed() -> None:
