@@ -541,7 +541,7 @@ multiversion! {
 /// reciprocal velocities); columns are blocked so that a block's sources and reciprocal
 /// velocities stay in L1.
 #[cfg(target_arch = "x86_64")]
-mod avx512 {
+pub(crate) mod avx512 {
     use std::arch::x86_64::*;
 
     use super::{pair_exact, BeadSoa, Recip, LANES, PI};
@@ -637,6 +637,22 @@ mod avx512 {
         near: u8,
     }
 
+    /// `1/√x` per lane: the 14-bit estimate `y₀ = vrsqrt14pd(x)` (relative error < 2⁻¹⁴), then
+    /// with `e = 1 − x y₀²`, `y₀ (1 + e/2 + 3e²/8 + 5e³/16)` (truncation `35e⁴/128 < 1e-16`: a
+    /// few ulp). Shared with the wall kernels ([`crate::wall`]).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(crate) fn inv_sqrt(x: __m512d) -> __m512d {
+        let y0 = _mm512_rsqrt14_pd(x);
+        let e = _mm512_fnmadd_pd(x, _mm512_mul_pd(y0, y0), _mm512_set1_pd(1.0));
+        let poly = _mm512_fmadd_pd(
+            _mm512_fmadd_pd(e, _mm512_set1_pd(5.0 / 16.0), _mm512_set1_pd(3.0 / 8.0)),
+            e,
+            _mm512_set1_pd(0.5),
+        );
+        _mm512_fmadd_pd(_mm512_mul_pd(y0, e), poly, y0)
+    }
+
     /// The far-field kernel for target `r` and the sources `s`.
     #[inline]
     #[target_feature(enable = "avx512f,avx2,fma")]
@@ -647,16 +663,7 @@ mod avx512 {
         let r2 = _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
         let sa = _mm512_add_pd(_mm512_set1_pd(r.a), s.a);
         let near = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(valid, r2, _mm512_mul_pd(sa, sa));
-        // 1/r: 14-bit estimate y₀ (relative error < 2⁻¹⁴), then with e = 1 − r² y₀²,
-        // y = y₀ (1 + e/2 + 3e²/8 + 5e³/16) (truncation error 35e⁴/128 < 1e-16).
-        let y0 = _mm512_rsqrt14_pd(r2);
-        let e = _mm512_fnmadd_pd(r2, _mm512_mul_pd(y0, y0), _mm512_set1_pd(1.0));
-        let poly = _mm512_fmadd_pd(
-            _mm512_fmadd_pd(e, _mm512_set1_pd(5.0 / 16.0), _mm512_set1_pd(3.0 / 8.0)),
-            e,
-            _mm512_set1_pd(0.5),
-        );
-        let y = _mm512_fmadd_pd(_mm512_mul_pd(y0, e), poly, y0);
+        let y = inv_sqrt(r2);
         // f = c (1 + q/3), g/r² = c (1 − q)/r², c = 1/(8πη r), q = (a_i² + a_j²)/r².
         let far = valid & !near;
         let inv_r2 = _mm512_mul_pd(y, y);

@@ -437,10 +437,8 @@ impl Arith for Fused {
     }
 }
 
-/// AVX-512F: `1/√x` from the `vrsqrt14pd` estimate `y₀` (relative error < 2⁻¹⁴) and, with
-/// `e = 1 − x y₀²`, the series `y₀ (1 + e/2 + 3e²/8 + 5e³/16)` of `(1 − e)^(−1/2)` (truncation
-/// `35e⁴/128 < 2e-17`: a few ulp, as in the free-space AVX-512 kernel of `rpy`); `a b + c`
-/// fused.
+/// AVX-512F: `1/√x` of the free-space AVX-512 kernel (`rpy::avx512::inv_sqrt`: the
+/// `vrsqrt14pd` estimate refined to a few ulp); `a b + c` fused.
 #[cfg(target_arch = "x86_64")]
 struct Rsqrt14;
 
@@ -452,17 +450,10 @@ impl Arith for Rsqrt14 {
     unsafe fn inv_sqrt(x: &[f64; LANES]) -> [f64; LANES] {
         use std::arch::x86_64::*;
         let mut out = [0.0; LANES];
-        // SAFETY: AVX-512F is available (the caller's contract); both arrays hold 8 f64.
+        // SAFETY: AVX-512F (with AVX2 and FMA, which every AVX-512F CPU has) is available
+        // (the caller's contract); both arrays hold 8 f64.
         unsafe {
-            let r2 = _mm512_loadu_pd(x.as_ptr());
-            let y0 = _mm512_rsqrt14_pd(r2);
-            let e = _mm512_fnmadd_pd(r2, _mm512_mul_pd(y0, y0), _mm512_set1_pd(1.0));
-            let poly = _mm512_fmadd_pd(
-                _mm512_fmadd_pd(e, _mm512_set1_pd(5.0 / 16.0), _mm512_set1_pd(3.0 / 8.0)),
-                e,
-                _mm512_set1_pd(0.5),
-            );
-            let y = _mm512_fmadd_pd(_mm512_mul_pd(y0, e), poly, y0);
+            let y = crate::rpy::avx512::inv_sqrt(_mm512_loadu_pd(x.as_ptr()));
             _mm512_storeu_pd(out.as_mut_ptr(), y);
         }
         out
