@@ -87,22 +87,21 @@ impl Mobility {
     pub fn set_positions_continued(&self, positions: &[f64], radii: &[f64], beads: &mut Beads) {
         beads.damping.clear();
         beads.heights.clear();
+        beads.soa.set_positions(positions, radii);
         let Some(w) = &self.wall else {
-            beads.soa.set_positions(positions, radii);
             return;
         };
         let nv = w.normal();
-        let mut lifted = positions.to_vec();
+        // Lift in place in the SoA (no allocation on the integrator's hot path).
         for (i, &a) in radii.iter().enumerate() {
             let hi = w.height(&bead(positions, i));
             let lift = (a - hi).max(0.0);
-            for c in 0..3 {
-                lifted[3 * i + c] += lift * nv[c];
-            }
+            beads.soa.x[i] += lift * nv[0];
+            beads.soa.y[i] += lift * nv[1];
+            beads.soa.z[i] += lift * nv[2];
             beads.damping.push((hi / a).min(1.0));
             beads.heights.push(hi.max(a));
         }
-        beads.soa.set_positions(&lifted, radii);
     }
 
     /// A prepared bead set (see [`Self::set_positions`]) with `forces` (flat 3N).
