@@ -97,6 +97,18 @@ def _contour_scene() -> dict[str, Any]:
     }
 
 
+#: The paper's Set I (SPEC §7): the fiber, the circular obstacle and the release point.
+SET1: dict[str, Any] = {
+    "n_beads": 75,
+    "Be": 200.0,
+    "xi": 7.71,
+    "alpha": 0.61,
+    "ds_over_C": 0.02,
+    "K": 0.0,
+    "Dx_over_L": 0.25,
+    "Dy_over_L": 1.75,
+}
+
 _ENTRIES = [
     NamedCase(
         "set1-gliding",
@@ -104,16 +116,7 @@ _ENTRIES = [
         "Paper Set I (Fig. 2a,c): a fiber glides around a circular obstacle and leaves it",
         12.0,
         121,
-        {
-            "n_beads": 75,
-            "Be": 200.0,
-            "xi": 7.71,
-            "alpha": 0.61,
-            "ds_over_C": 0.02,
-            "K": 0.0,
-            "Dx_over_L": 0.25,
-            "Dy_over_L": 1.75,
-        },
+        SET1,
     ),
     NamedCase(
         "set1-floor",
@@ -122,9 +125,7 @@ _ENTRIES = [
         20.0,
         201,
         {
-            "n_beads": 75,
-            "Be": 200.0,
-            "xi": 7.71,
+            **SET1,
             "with_obstacle": False,
             "Dx_over_L": 0.0,
             "Dy_over_L": 0.0,
@@ -139,14 +140,7 @@ _ENTRIES = [
         12.0,
         121,
         {
-            "n_beads": 75,
-            "Be": 200.0,
-            "xi": 7.71,
-            "alpha": 0.61,
-            "ds_over_C": 0.02,
-            "K": 0.0,
-            "Dx_over_L": 0.25,
-            "Dy_over_L": 1.75,
+            **SET1,
             "n_rings": 569,
             "obstacle_solver": "iterative",
             "constraint_rings": 31,
