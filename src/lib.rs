@@ -10,7 +10,8 @@
 //! * [`system`] — a scene: right-hand side, Jacobian, force breakdown;
 //! * [`wall`] — a plane no-slip wall: the Rotne–Prager–Blake mobility (SPEC §11.2);
 //! * [`mobility`] — the mobility of a scene: free space or above a wall, one interface;
-//! * [`linalg`] — the dense LU of the integrator's Newton iterations.
+//! * [`linalg`] — the dense LU of scipy's Newton iterations;
+//! * [`integrator`] — the Rust-native BDF integrator (diffsol), beside scipy's.
 //!
 //! The numerical core uses plain slices, nalgebra and faer; the Python bindings live in
 //! `python.rs` behind the `python` feature.
@@ -22,6 +23,7 @@ pub mod contact;
 pub mod elastic;
 pub mod error;
 pub mod flow;
+pub mod integrator;
 pub mod iterative;
 pub mod linalg;
 pub mod mobility;

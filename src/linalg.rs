@@ -34,7 +34,15 @@ impl DenseLu {
             ));
         }
         check_finite("a", a)?;
-        let mut lu = Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
+        Ok(Self::factor_mat(Mat::<f64>::from_fn(n, n, |i, j| {
+            a[i * n + j]
+        })))
+    }
+
+    /// Factorizes a square faer matrix (taken over as the storage of the factors). No checks:
+    /// a non-finite or singular matrix gives non-finite solutions, never a panic.
+    pub fn factor_mat(mut lu: Mat<f64>) -> Self {
+        let n = lu.nrows();
         let mut perm = vec![0usize; n];
         let mut perm_inv = vec![0usize; n];
         let mut mem = MemBuffer::new(lu_in_place_scratch::<usize, f64>(
@@ -51,7 +59,7 @@ impl DenseLu {
             MemStack::new(&mut mem),
             Default::default(),
         );
-        Ok(DenseLu { lu, perm })
+        DenseLu { lu, perm }
     }
 
     /// Order of the matrix.
@@ -68,10 +76,21 @@ impl DenseLu {
                 format!("has length {}; expected {n}", b.len()),
             ));
         }
-        let mut x: Vec<f64> = self.perm.iter().map(|&p| b[p]).collect();
-        let mut rhs = MatMut::from_column_major_slice_mut(&mut x, n, 1);
+        let mut x = b.to_vec();
+        let mut work = vec![0.0; n];
+        self.solve_in_place(&mut x, &mut work);
+        Ok(x)
+    }
+
+    /// Solves `A x = b` in place (`x` holds `b` on entry; `work` is scratch of the same length).
+    pub fn solve_in_place(&self, x: &mut [f64], work: &mut [f64]) {
+        let n = self.n();
+        for (w, &p) in work.iter_mut().zip(&self.perm) {
+            *w = x[p];
+        }
+        x[..n].copy_from_slice(&work[..n]);
+        let mut rhs = MatMut::from_column_major_slice_mut(x, n, 1);
         solve_unit_lower_triangular_in_place(self.lu.as_ref(), rhs.as_mut(), Par::Seq);
         solve_upper_triangular_in_place(self.lu.as_ref(), rhs.as_mut(), Par::Seq);
-        Ok(x)
     }
 }

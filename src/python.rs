@@ -7,12 +7,14 @@ use pyo3::exceptions::{PyException, PyMemoryError, PyRuntimeError, PyValueError}
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyTuple, PyType};
+use std::ops::ControlFlow;
 
 use crate::constraint::{ConstraintRings, ObstacleOptions, ObstacleSolver};
 use crate::contact::{ContactOptions, Repulsion};
 use crate::elastic::FiberElasticity;
 use crate::error::FiberError;
 use crate::flow::FlowField;
+use crate::integrator::{self, BdfOptions, Failure, Observer, Outcome, StepInfo};
 use crate::linalg::DenseLu;
 use crate::system::{FiberSpec, System, SystemConfig};
 use crate::wall::{self, Wall};
@@ -104,6 +106,51 @@ static SOLVER_CONVERGENCE: DomainError = DomainError::new(
     "An iterative obstacle solve (conjugate gradients) stopped before its tolerance; the \
      message gives the iterations and the residual reached (a RuntimeError).",
 );
+
+/// The Python side of [`integrator::integrate`]: calls the callbacks with the GIL held and
+/// keeps the first exception (a callback's, or `KeyboardInterrupt` from a signal) to raise once
+/// the integration has returned.
+struct PyObserver {
+    on_frame: Py<PyAny>,
+    on_step: Option<Py<PyAny>>,
+    error: Option<PyErr>,
+}
+
+impl Observer for PyObserver {
+    fn frame(&mut self, k: usize, t: f64, y: &[f64]) -> ControlFlow<()> {
+        Python::attach(|py| {
+            let arr = PyArray1::from_slice(py, y);
+            match self
+                .on_frame
+                .call1(py, (k, t, arr))
+                .and_then(|v| v.is_truthy(py))
+            {
+                Ok(false) => ControlFlow::Continue(()),
+                Ok(true) => ControlFlow::Break(()),
+                Err(e) => {
+                    self.error = Some(e);
+                    ControlFlow::Break(())
+                }
+            }
+        })
+    }
+
+    fn step(&mut self, info: &StepInfo) -> ControlFlow<()> {
+        Python::attach(|py| {
+            let r = py.check_signals().and_then(|()| match &self.on_step {
+                Some(f) => f.call1(py, (info.t, info.h.abs(), info.order)).map(|_| ()),
+                None => Ok(()),
+            });
+            match r {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => {
+                    self.error = Some(e);
+                    ControlFlow::Break(())
+                }
+            }
+        })
+    }
+}
 
 impl From<FiberError> for PyErr {
     /// The one mapping of core errors to Python exceptions.
@@ -943,6 +990,78 @@ impl PySystem {
     #[getter]
     fn breach_ratio(&self) -> f64 {
         self.inner.breach_ratio()
+    }
+    /// Integrates from state `y0` at `t_start` to `t_end` with the Rust BDF integrator
+    /// ([`integrator::integrate`]), the GIL released between callbacks. `on_frame(k, t, y)` gets
+    /// each frame (a true return value stops the run); `on_step(t, h, order)` each accepted
+    /// step; signals are checked after every step (a `KeyboardInterrupt` stops the run and is
+    /// raised here, as is any exception of a callback). Returns the outcome as a dict (see
+    /// `fiberrs/_core.pyi`).
+    #[pyo3(signature = (y0, t_start, t_end, frame_times, *, rtol, atol, max_step, on_frame, on_step=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn integrate_bdf<'py>(
+        &self,
+        py: Python<'py>,
+        y0: &Bound<'py, PyAny>,
+        t_start: f64,
+        t_end: f64,
+        frame_times: &Bound<'py, PyAny>,
+        rtol: f64,
+        atol: f64,
+        max_step: f64,
+        on_frame: Py<PyAny>,
+        on_step: Option<Py<PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let n = self.inner.n_dof();
+        let (y, _) = read_array(y0, "y0", &[Some(n)])?;
+        let (frames, _) = read_array(frame_times, "frame_times", &[None])?;
+        let options = BdfOptions {
+            rtol,
+            atol,
+            max_step,
+        };
+        let mut observer = PyObserver {
+            on_frame,
+            on_step,
+            error: None,
+        };
+        let inner = &self.inner;
+        let run = py.detach(|| {
+            integrator::integrate(inner, &y, t_start, t_end, &frames, &options, &mut observer)
+        })?;
+        if let Some(err) = observer.error {
+            return Err(err);
+        }
+        let d = PyDict::new(py);
+        let (status, kind, message, error): (&str, Option<&str>, String, Option<PyErr>) =
+            match run.outcome {
+                Outcome::Completed => ("completed", None, String::new(), None),
+                Outcome::Stopped => ("stopped", None, String::new(), None),
+                Outcome::Failed(Failure::Evaluation(e)) => {
+                    ("failed", Some("evaluation"), e.to_string(), Some(e.into()))
+                }
+                Outcome::Failed(Failure::Solver { kind, message }) => {
+                    ("failed", Some(kind), message, None)
+                }
+            };
+        d.set_item("status", status)?;
+        d.set_item("failure", kind)?;
+        d.set_item("message", message)?;
+        d.set_item("error", error.map(|e| e.into_value(py)))?;
+        d.set_item("time", run.t)?;
+        d.set_item("n_frames", run.n_frames)?;
+        let s = run.stats;
+        d.set_item("n_steps", s.n_steps)?;
+        d.set_item("n_rhs", s.n_rhs)?;
+        d.set_item("n_jacobian", s.n_jacobian)?;
+        d.set_item("n_lu", s.n_lu)?;
+        d.set_item("n_newton_iterations", s.n_newton_iterations)?;
+        d.set_item("n_newton_failures", s.n_newton_failures)?;
+        d.set_item("n_error_test_failures", s.n_error_test_failures)?;
+        d.set_item("seconds_rhs", s.seconds_rhs)?;
+        d.set_item("seconds_jacobian", s.seconds_jacobian)?;
+        d.set_item("seconds_total", s.seconds_total)?;
+        Ok(d)
     }
     /// `(n_rhs, n_jacobian)` evaluations so far.
     #[getter]

@@ -759,6 +759,20 @@ impl System {
     /// ambient flow the exact block-diagonal terms of [`Self::flow_jacobian_blocks`] (SPEC §11.1);
     /// row-major `n_dof × n_dof`.
     pub fn jacobian(&self, y: &[f64]) -> Result<Vec<f64>> {
+        let jt = self.jacobian_col_major(y)?;
+        let m = self.n_dof();
+        let mut out = vec![0.0; m * m];
+        for c in 0..m {
+            for r in 0..m {
+                out[r * m + c] = jt[c * m + r];
+            }
+        }
+        Ok(out)
+    }
+
+    /// [`Self::jacobian`] in column-major order (`out[c * n_dof + r] = J[r][c]`), the layout
+    /// of faer matrices (the Rust integrator's Newton matrix).
+    pub fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>> {
         self.n_jac.fetch_add(1, Ordering::Relaxed);
         let mut pos = Vec::new();
         self.positions_from_state(y, &mut pos)?;
@@ -793,7 +807,8 @@ impl System {
         let k = self.force_jacobian(&pos)?;
         let d = self.dof_per_bead();
         let m = self.n_dof();
-        // J (column-major in `jt`, i.e. jt[c*m + r] = J[r][c]).
+        // J column-major: jt[c*m + r] = J[r][c]; column d*j+b of M_eff K is
+        // Σ_{i,a} K_ij[a][b] M_eff[:, d*i+a].
         let mut jt = vec![0.0; m * m];
         for (i, j, blk) in k.blocks() {
             for b in 0..d {
@@ -803,35 +818,28 @@ impl System {
                     if kab == 0.0 {
                         continue;
                     }
-                    let src = meff.col(d * i + a);
-                    for (r, v) in dst.iter_mut().enumerate() {
-                        *v += src[r] * kab;
+                    for (v, &s) in dst.iter_mut().zip(meff.col_as_slice(d * i + a)) {
+                        *v += s * kab;
                     }
                 }
-            }
-        }
-        let mut out = vec![0.0; m * m];
-        for c in 0..m {
-            for r in 0..m {
-                out[r * m + c] = jt[c * m + r];
             }
         }
         if self.flow.is_some() {
             for (i, blk) in self.flow_jacobian_blocks(&pos)?.iter().enumerate() {
                 for a in 0..d {
                     for b in 0..d {
-                        out[(d * i + a) * m + d * i + b] += blk[(a, b)];
+                        jt[(d * i + b) * m + d * i + a] += blk[(a, b)];
                     }
                 }
             }
         }
-        if out.iter().any(|v| !v.is_finite()) {
+        if jt.iter().any(|v| !v.is_finite()) {
             return Err(FiberError::NonFinite {
                 what: "Jacobian".into(),
                 detail: String::new(),
             });
         }
-        Ok(out)
+        Ok(jt)
     }
 }
 

@@ -105,7 +105,7 @@ def cli(verbose: int, quiet: bool) -> None:
 def _describe(cf: Any) -> str:
     run = cf.run
     unit = "" if cf.is_scene else " T"
-    cadence = f"t_end = {run.t_end:g}{unit}, {run.frame_count} frames"
+    cadence = f"t_end = {run.t_end:g}{unit}, {run.frame_count} frames, {cf.solver.integrator} BDF"
     if cf.is_scene:
         n_obs = len(cf.obstacles or [])
         return f"scene with {len(cf.fibers or [])} fiber(s), {n_obs} obstacle entr(ies); {cadence}"
@@ -126,6 +126,16 @@ def _finish_run(res: Any, out: Path) -> None:
     if res.status == "interrupted":
         click.echo(f"{res.message}; continue with --resume", err=True)
         sys.exit(EXIT_INTERRUPTED)
+
+
+def _integrator_option(func: F) -> F:
+    return click.option(
+        "--integrator",
+        type=click.Choice(["scipy", "rust"]),
+        default=None,
+        help="Time integrator (default: the file's [solver] integrator): scipy's BDF, the "
+        "reference, or the Rust-native BDF (faster, same method).",
+    )(func)
 
 
 def _progress_option(func: F) -> F:
@@ -271,10 +281,16 @@ def schema(as_json: bool) -> None:
 )
 @click.option("--resume", is_flag=True, help="Continue OUT from its last complete frame.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing OUT.")
+@_integrator_option
 @_progress_option
 @_user_errors
 def run(
-    case: Path, output: Path | None, resume: bool, overwrite: bool, progress: bool | None
+    case: Path,
+    output: Path | None,
+    resume: bool,
+    overwrite: bool,
+    integrator: str | None,
+    progress: bool | None,
 ) -> None:
     """Run a case file and write its trajectory to an HDF5 run file.
 
@@ -288,6 +304,8 @@ def run(
         raise click.UsageError("--resume and --overwrite are mutually exclusive")
     out = output if output is not None else case.with_suffix(".h5")
     cf = load_case_toml(case)
+    if integrator is not None:
+        cf = cf.with_integrator(integrator)
     log.info("case %s: %s", case, _describe(cf))
     res = run_to_file(cf, out, resume=resume, overwrite=overwrite, progress=progress)
     _finish_run(res, out)
@@ -479,6 +497,7 @@ def export(runfile: Path, xdmf: bool, output: Path | None) -> None:
     default=None,
     help="Also write the table here (.parquet or .csv).",
 )
+@_integrator_option
 @_progress_option
 @_user_errors
 def sweep(
@@ -488,6 +507,7 @@ def sweep(
     scheduler: str | None,
     rerun_failed: bool,
     table: Path | None,
+    integrator: str | None,
     progress: bool | None,
 ) -> None:
     """Run a parameter sweep file (a case file plus [grid] or [[points]]) into a store.
@@ -507,6 +527,7 @@ def sweep(
         workers=workers,
         rerun_failed=rerun_failed,
         progress=progress,
+        integrator=integrator,
     )
     counts = res.counts
     done = ", ".join(f"{counts[k]} {k}" for k in sorted(counts))

@@ -733,6 +733,16 @@ MAX_STEP_P = Param(
     MAX_STEP,
     allow_inf=True,
 )
+INTEGRATORS = ("scipy", "rust")
+INTEGRATOR_P = Param(
+    "integrator",
+    "str",
+    "scipy",
+    "",
+    "time integrator: scipy (scipy's BDF driven from Python, the reference) or rust "
+    "(diffsol's BDF inside the core, the GIL released; same method, faster)",
+    choices=INTEGRATORS,
+)
 PLANAR = Param(
     "planar",
     "bool",

@@ -560,7 +560,7 @@ SolverTable = _table(
     "SolverTable",
     "``[solver]``: BDF tolerances (``atol``, ``max_step`` in length / time units) and the "
     "stopping rule of the iterative obstacle solves.",
-    (P.RTOL_P, P.ATOL_P, P.MAX_STEP_P, P.PLANAR, *SOLVER_SHARED_PARAMS),
+    (P.RTOL_P, P.ATOL_P, P.MAX_STEP_P, P.PLANAR, P.INTEGRATOR_P, *SOLVER_SHARED_PARAMS),
 )
 
 
@@ -784,10 +784,18 @@ class CaseFile(_Model):
             "max_step": self.solver.max_step,
         }
 
+    def with_integrator(self, integrator: str) -> CaseFile:
+        """This file with ``[solver] integrator`` set to ``integrator`` (``"scipy"`` or
+        ``"rust"``; :class:`~fiberrs.errors.ConfigError` otherwise)."""
+        P.INTEGRATOR_P.validate(integrator)
+        solver = self.solver.model_copy(update={"integrator": integrator})
+        return self.model_copy(update={"solver": solver})
+
     def solver_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`~fiberrs.Simulation` for this file (``rtol``, ``atol``,
-        ``planar``)."""
-        return {"rtol": self.solver.rtol, "atol": self.solver.atol, "planar": self.solver.planar}
+        ``planar``, ``integrator``)."""
+        s = self.solver
+        return {"rtol": s.rtol, "atol": s.atol, "planar": s.planar, "integrator": s.integrator}
 
     # --- serialisation -------------------------------------------------------------------------
     def to_toml(self, comments: bool = True, header: str | None = None) -> str:
@@ -798,12 +806,15 @@ class CaseFile(_Model):
         return write_case_file(self, comments, header)
 
     def canonical(self) -> dict[str, Any]:
-        """Plain dict of everything that affects the trajectory (``meta`` left out), used to
-        check that a resumed file belongs to this case and to hash sweep runs."""
+        """Plain dict of everything that affects the trajectory, used to check that a resumed
+        file belongs to this case and to hash sweep runs. Left out: ``meta``, and
+        ``[solver] integrator``, which picks how the same BDF method is executed (the two agree
+        to the tolerances, docs/integrators.md): a run may be resumed, and a sweep store
+        completed, with the other integrator."""
         from .toml_writer import parse_toml
 
         normal = case_file_from_dict(parse_toml(self.to_toml(comments=False)))
-        d = normal.model_dump(exclude_none=True, exclude={"meta"})
+        d = normal.model_dump(exclude_none=True, exclude={"meta": True, "solver": {"integrator"}})
         return json.loads(json.dumps(d, default=str))
 
 
@@ -928,6 +939,7 @@ def config_from_objects(
     atol: float | None = None,
     max_step: float = math.inf,
     planar: bool | None = None,
+    integrator: str | None = None,
     name: str = "",
     description: str = "",
 ) -> CaseFile:
@@ -941,6 +953,7 @@ def config_from_objects(
         # a Simulation (not imported here: the simulation layer sits above this one)
         rtol = obj.rtol if rtol is None else rtol
         atol = obj.atol if atol is None else atol
+        integrator = getattr(obj, "integrator", None) if integrator is None else integrator
         obj = obj.case
     data: dict[str, Any] = {
         "meta": {"name": name, "description": description},
@@ -948,6 +961,7 @@ def config_from_objects(
             "rtol": P.RTOL_P.default if rtol is None else rtol,
             "atol": P.ATOL_P.default if atol is None else atol,
             "max_step": max_step,
+            "integrator": P.INTEGRATOR_P.default if integrator is None else integrator,
             **{p.name: getattr(obj, p.name, None) for p in SOLVER_SHARED_PARAMS},
         },
         "run": {"t_end": t_end},

@@ -1,11 +1,18 @@
-"""Time integration of a scene: ``dR/dt = M_eff(R) F'(R)`` with scipy's BDF, the Rust
-right-hand side and the Rust Jacobian ``M_eff K`` (SPEC §4.4), and the initial equilibrium
+"""Time integration of a scene: ``dR/dt = M_eff(R) F'(R)`` with a stiff BDF integrator, the
+Rust right-hand side and the Rust Jacobian ``M_eff K`` (SPEC §4.4), and the initial equilibrium
 shape (SPEC §6.6).
 
-The integrator is :class:`scipy.integrate.BDF` (the method behind
-``solve_ivp(method="BDF")``), stepped here so that frames are delivered as soon as they are
-computed (``on_frame``), which is what crash-safe output needs. Frames at the requested times are
-interpolated from the BDF dense output, as ``solve_ivp``'s ``t_eval`` does.
+Two integrators run the same method (variable-order, variable-step BDF in NDF form):
+
+* ``integrator="scipy"`` (the default and the reference): :class:`scipy.integrate.BDF` (the
+  method behind ``solve_ivp(method="BDF")``), stepped here from Python;
+* ``integrator="rust"``: diffsol's BDF inside the core (``System.integrate_bdf``), the GIL
+  released, with CVODE's reuse of the Jacobian and of the Newton matrix's LU across steps.
+
+Either way frames are delivered as soon as they are computed (``on_frame``), which is what
+crash-safe output needs, and frames at the requested times are interpolated from the BDF
+interpolant (as ``solve_ivp``'s ``t_eval`` does), never stepped to. docs/integrators.md compares
+the two.
 """
 
 from __future__ import annotations
@@ -74,6 +81,17 @@ class SolverStats:
             "n_lu": self.n_lu,
             "wall_time": self.wall_time,
         }
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """One accepted step of the Rust integrator, as ``on_step`` receives it: the time reached
+    ``t``, the size of the next step ``h_abs`` (time units) and the BDF ``order`` (1–5); the
+    attributes of scipy's ``BDF`` that :class:`~fiberrs.progress.RunProgress` reads."""
+
+    t: float
+    h_abs: float
+    order: int
 
 
 @dataclass
@@ -261,7 +279,9 @@ class Simulation:
     """A simulation of a :class:`Case` (paper units ``L``, ``T``) or a hand-built :class:`Scene`.
 
     ``rtol``/``atol`` are the BDF tolerances (``atol`` in length units); ``planar=None`` uses the
-    exact 2D reduction when the scene allows it.
+    exact 2D reduction when the scene allows it; ``integrator`` is ``"scipy"`` (scipy's BDF, the
+    default and the reference) or ``"rust"`` (diffsol's BDF in the core: the same method, faster;
+    not with a :class:`~fiberrs.flow.CallableFlow`, whose velocities are Python).
     """
 
     def __init__(
@@ -271,10 +291,24 @@ class Simulation:
         rtol: float = DEFAULT_RTOL,
         atol: float = DEFAULT_ATOL,
         planar: bool | None = None,
+        integrator: str = P.INTEGRATOR_P.default,
     ) -> None:
         if not isinstance(case, (Case, Scene)):
             raise ValueError(f"case: must be a fiberrs.Case or fiberrs.Scene, got {type(case)}")
         _check_tolerances(rtol, atol)
+        P.INTEGRATOR_P.validate(integrator)
+        scene_flow = case.flow
+        if integrator == "rust" and isinstance(scene_flow, CallableFlow):
+            raise ConfigError(
+                record(
+                    "integrator",
+                    "must be 'scipy' with a CallableFlow (its velocities are evaluated in "
+                    "Python, which the Rust integrator cannot call between its steps)",
+                    integrator,
+                )
+            )
+        #: The time integrator: ``"scipy"`` or ``"rust"``.
+        self.integrator = str(integrator)
         self.case = case
         #: Run settings (``t_end``, ``n_frames``, ``max_step``) of the TOML file this simulation
         #: was read from (:meth:`from_toml`); empty otherwise.
@@ -382,8 +416,9 @@ class Simulation:
 
         Frames are at ``n_frames`` equally spaced times in ``[t_start, t_end]`` (or at the given
         ``frame_times``). ``on_frame(k, t, positions)`` is called for each frame as soon as it is
-        computed; ``on_step(solver)`` after each BDF step. ``start_positions`` restarts from a
-        given configuration (resume).
+        computed; ``on_step(solver)`` after each BDF step (scipy's ``BDF`` object, or with the
+        Rust integrator a :class:`StepInfo` with the same ``t``, ``h_abs`` and ``order``).
+        ``start_positions`` restarts from a given configuration (resume).
 
         On a numerical failure the result holds every frame computed so far with
         ``status="failed"``; it is raised inside a :class:`~fiberrs.errors.SimulationError`
@@ -404,9 +439,10 @@ class Simulation:
         x0 = self.initial_positions if start_positions is None else start_positions
         y0 = np.asarray(self.system.state_from_positions(x0), dtype=float)
         rec = _Recorder(self.system, self._empty_result(), on_frame)
+        integrate = rec.integrate if self.integrator == "scipy" else rec.integrate_rust
         try:
             with _single_threaded_blas():
-                failure = rec.integrate(
+                failure = integrate(
                     frames,
                     y0,
                     t_start,
@@ -490,6 +526,8 @@ class _Recorder:
         self.counters0 = system.counters
         self.wall0 = time.perf_counter()
         self.solver: BDF | None = None
+        #: The outcome dict of ``System.integrate_bdf`` (Rust integrator only).
+        self.rust_stats: dict[str, Any] | None = None
 
     def emit(self, t: float, y: FloatArray) -> SimulationError | None:
         """Record the frame at ``t`` (state ``y``) unless the beads penetrated past the
@@ -560,12 +598,57 @@ class _Recorder:
                 k += 1
         return None
 
+    def integrate_rust(
+        self,
+        frames: FloatArray,
+        y0: FloatArray,
+        t_start: float,
+        t_end: float,
+        on_step: Callable[[Any], None] | None,
+        options: dict[str, float],
+    ) -> SimulationError | None:
+        """:meth:`integrate` with the core's BDF (``System.integrate_bdf``): the same frames,
+        checks and callbacks; the failure, or ``None``."""
+        failures: list[SimulationError] = []
+
+        def frame(k: int, t: float, y: FloatArray) -> bool:
+            failure = self.emit(t, y)
+            if failure is not None:
+                failures.append(failure)
+                return True
+            return False
+
+        step = None
+        if on_step is not None:
+            hook = on_step
+
+            def step(t: float, h: float, order: int) -> None:
+                hook(StepInfo(t, h, order))
+
+        out = self.system.integrate_bdf(
+            y0, t_start, t_end, frames, on_frame=frame, on_step=step, **options
+        )
+        self.rust_stats = out
+        self.result.stats.n_steps = int(out["n_steps"])
+        if failures:
+            return failures[0]
+        if out["status"] != "failed":
+            return None
+        t = float(out["time"])
+        if out["failure"] == "evaluation":
+            return _evaluation_failure(out["error"], t)
+        text = f"BDF step failed at t = {t:.6g}: {out['message']}"
+        kind = StepSizeError if out["failure"] == "step_size" else SimulationError
+        return kind(text, time=t)
+
     def finish(self, status: str, message: str) -> Result:
         """Store the frames, the solver statistics and ``status`` in the result."""
         res, stats = self.result, self.result.stats
         stats.wall_time = time.perf_counter() - self.wall0
         if self.solver is not None:
             stats.n_lu = self.solver.nlu
+        if self.rust_stats is not None:
+            stats.n_lu = int(self.rust_stats["n_lu"])
         rhs1, jac1 = self.system.counters
         stats.n_rhs = rhs1 - self.counters0[0]
         stats.n_jacobian = jac1 - self.counters0[1]

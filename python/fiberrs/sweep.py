@@ -258,6 +258,7 @@ def sweep(
     atol: float | None = None,
     max_step: float | None = None,
     planar: bool | None = None,
+    integrator: str | None = None,
     executor: Any = None,
     workers: int | None = None,
     rerun_failed: bool = False,
@@ -270,7 +271,9 @@ def sweep(
     ``base`` is a :class:`~fiberrs.Case` (then ``t_end``, in ``T = L eta / W``, is required;
     ``n_frames`` defaults to 201) or a case-mode :class:`~fiberrs.config.CaseFile` whose run and
     solver settings are used unless given here. ``rtol``/``atol`` (length ``L``)/``max_step``
-    (``T``) are the BDF settings. ``executor``: ``None`` (a local dask cluster with ``workers``
+    (``T``) are the BDF settings, ``integrator`` (``"scipy"`` or ``"rust"``) the integrator of
+    every run (it is not part of a run's identity: a store may be completed with the other
+    one). ``executor``: ``None`` (a local dask cluster with ``workers``
     single-threaded processes, default one per core), a scheduler address or scheduler-file
     path, a ``distributed.Client``, any ``concurrent.futures.Executor``, ``"processes"`` or
     ``"serial"`` (docs/sweeps.md). Finished runs are skipped, killed ones resumed, failed ones
@@ -278,7 +281,9 @@ def sweep(
     terminal. The table is also written to ``STORE/table.parquet``.
     """
     check_not_bootstrapping()
-    cfg = base_config(base, t_end, n_frames, frame_interval, rtol, atol, max_step, planar, name)
+    cfg = base_config(
+        base, t_end, n_frames, frame_interval, rtol, atol, max_step, planar, name, integrator
+    )
     axes, runs = SweepSpec(cfg, grid, name).runs()
     return _run_all(
         runs,
@@ -305,6 +310,7 @@ def run_cases(
     atol: float | None = None,
     max_step: float | None = None,
     planar: bool | None = None,
+    integrator: str | None = None,
     executor: Any = None,
     workers: int | None = None,
     rerun_failed: bool = False,
@@ -334,6 +340,7 @@ def run_cases(
         atol=atol,
         max_step=max_step,
         planar=planar,
+        integrator=integrator,
         name=name,
     )
     return _run_all(

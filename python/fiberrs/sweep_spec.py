@@ -160,6 +160,7 @@ def _settings(cfg: CaseFile) -> dict[str, Any]:
         "atol": cfg.solver.atol,
         "max_step": cfg.solver.max_step,
         "planar": cfg.solver.planar,
+        "integrator": cfg.solver.integrator,
     }
     if cfg.run.frame_interval is not None:
         settings["frame_interval"] = cfg.run.frame_interval
@@ -221,6 +222,7 @@ def base_config(
     max_step: float | None,
     planar: bool | None,
     name: str,
+    integrator: str | None = None,
 ) -> CaseFile:
     """The base case file of :func:`fiberrs.sweep.sweep`: a case-mode ``base`` CaseFile with
     its run and solver settings where these are ``None`` (its frames unless ``n_frames`` or
@@ -235,7 +237,7 @@ def base_config(
             settings.pop("n_frames", None)
             settings.pop("frame_interval", None)
         given = {"t_end": t_end, "n_frames": n_frames, "frame_interval": frame_interval}
-        given.update(rtol=rtol, atol=atol, max_step=max_step, planar=planar)
+        given.update(rtol=rtol, atol=atol, max_step=max_step, planar=planar, integrator=integrator)
         settings.update({k: v for k, v in given.items() if v is not None})
         return config_from_objects(
             base.to_case(),
@@ -256,6 +258,7 @@ def base_config(
         atol=atol,
         max_step=math.inf if max_step is None else max_step,
         planar=planar,
+        integrator=integrator,
         name=name,
     )
 

@@ -1,0 +1,637 @@
+//! The Rust-native time integrator (SPEC §4.4): `dy/dt = M_eff(R) F'(R)` integrated with
+//! diffsol's adaptive-order (1–5), variable-step BDF in its NDF form (Shampine & Reichelt, the
+//! method of scipy's `BDF`), Newton iterations on `I − c J` with faer's dense partial-pivoting
+//! LU, the analytic Jacobian `M_eff K` of [`System::jacobian_col_major`] (with its `M_eff`
+//! reuse), and CVODE's reuse rules: the Newton matrix is refactorized when `c = h/α` changed by
+//! more than 30 % or after 20 steps, `J` itself is re-evaluated after 50 steps or when Newton
+//! fails to converge.
+//!
+//! [`integrate`] runs between `t_start` and `t_end` without returning: frames at the requested
+//! times come from the BDF interpolant (never by stepping to them) and go to an [`Observer`],
+//! which also sees every accepted step and can stop the run. The scipy path (Python) stays the
+//! reference; `fiberrs.Simulation(..., integrator="rust")` selects this one.
+//!
+//! Failures are reported, not panicked: an rhs or Jacobian evaluation error (non-finite state,
+//! iterative solve not converged, ...) is kept and ends the run as
+//! [`Failure::Evaluation`] with the time of the last accepted step; the solver's own failures
+//! (step size below `10 ε |t|`, repeated Newton or error-test failures) as [`Failure::Solver`].
+
+use std::cell::{Cell, RefCell};
+use std::ops::ControlFlow;
+use std::time::{Duration, Instant};
+
+use diffsol::{
+    ConstantOp, FaerContext, FaerMat, FaerVec, Matrix, NonLinearOp, NonLinearOpJacobian,
+    OdeBuilder, OdeEquations, OdeEquationsRef, OdeSolverMethod, OdeSolverStopReason, Op,
+    ParameterisedOp, UnitCallable, Vector,
+};
+
+use diffsol::error::OdeSolverError;
+use diffsol::ode_solver::OdeSolverStatistics;
+use diffsol::{LaError, LaLinearOp as LinearOp, MatrixCommon};
+use diffsol_la::LinearSolver;
+
+use crate::error::{check_finite, FiberError, Result};
+use crate::linalg::DenseLu;
+use crate::system::System;
+
+type M = FaerMat<f64>;
+type V = FaerVec<f64>;
+
+/// Tolerances and limits of one integration (the defaults live in Python's parameter model:
+/// `fiberrs.params.RTOL_P`, `ATOL_P`, `MAX_STEP_P`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BdfOptions {
+    /// Relative tolerance, in `[1e-13, 0.1]`.
+    pub rtol: f64,
+    /// Absolute tolerance (state units, i.e. length), `> 0`.
+    pub atol: f64,
+    /// Largest step (time units), `> 0`; `f64::INFINITY` for no limit.
+    pub max_step: f64,
+}
+
+impl BdfOptions {
+    /// Checks the options: every violation names the option and its range.
+    pub fn check(&self) -> Result<()> {
+        if !(self.rtol.is_finite() && (1e-13..=0.1).contains(&self.rtol)) {
+            return Err(FiberError::invalid(
+                "rtol",
+                format!("must be in [1e-13, 0.1], got {}", self.rtol),
+            ));
+        }
+        if !(self.atol.is_finite() && self.atol > 0.0) {
+            return Err(FiberError::invalid(
+                "atol",
+                format!("must be finite and > 0, got {}", self.atol),
+            ));
+        }
+        if self.max_step.is_nan() || self.max_step <= 0.0 {
+            return Err(FiberError::invalid(
+                "max_step",
+                format!("must be > 0 (inf for no limit), got {}", self.max_step),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One accepted step, as an [`Observer`] sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepInfo {
+    /// Time reached.
+    pub t: f64,
+    /// Size of the next step (time units).
+    pub h: f64,
+    /// BDF order of the next step (1–5).
+    pub order: usize,
+    /// Accepted steps so far.
+    pub n_steps: usize,
+}
+
+/// Receives the frames and the steps of [`integrate`]; `ControlFlow::Break` stops the run
+/// (reported as [`Outcome::Stopped`]).
+pub trait Observer {
+    /// Frame `k` at time `t` with state `y`.
+    fn frame(&mut self, k: usize, t: f64, y: &[f64]) -> ControlFlow<()>;
+    /// After every accepted step.
+    fn step(&mut self, info: &StepInfo) -> ControlFlow<()>;
+}
+
+/// Why a run ended before its last frame.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Failure {
+    /// The right-hand side or the Jacobian could not be evaluated (the core's error).
+    Evaluation(FiberError),
+    /// The BDF solver gave up.
+    Solver {
+        /// `"step_size"` (step below the minimum), `"newton"` (repeated Newton convergence
+        /// failures), `"error_test"` (repeated error-test failures) or `"other"`.
+        kind: &'static str,
+        /// The solver's message.
+        message: String,
+    },
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outcome {
+    /// Every frame was delivered.
+    Completed,
+    /// The observer stopped the run.
+    Stopped,
+    /// A failure (the frames delivered before it stand).
+    Failed(Failure),
+}
+
+/// Work done by one integration. `seconds_*` are wall-clock times measured around the rhs and
+/// Jacobian evaluations; the rest of `seconds_total` is the LU factorizations, the Newton
+/// solves, interpolation and the integrator's bookkeeping.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BdfStats {
+    /// Accepted steps.
+    pub n_steps: usize,
+    /// Right-hand side evaluations (the initial-step estimate included).
+    pub n_rhs: usize,
+    /// Jacobian evaluations.
+    pub n_jacobian: usize,
+    /// LU factorizations of the Newton matrix (CVODE's `nsetups`).
+    pub n_lu: usize,
+    /// Newton iterations.
+    pub n_newton_iterations: usize,
+    /// Newton convergence failures.
+    pub n_newton_failures: usize,
+    /// Rejected steps (local error test).
+    pub n_error_test_failures: usize,
+    /// Seconds in rhs evaluations.
+    pub seconds_rhs: f64,
+    /// Seconds in Jacobian evaluations.
+    pub seconds_jacobian: f64,
+    /// Seconds of the whole integration.
+    pub seconds_total: f64,
+}
+
+/// The result of [`integrate`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct BdfRun {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Time of the last accepted step (the failure's time for a failed run).
+    pub t: f64,
+    /// Frames delivered.
+    pub n_frames: usize,
+    /// Solver statistics.
+    pub stats: BdfStats,
+}
+
+/// The ODE of a [`System`] as diffsol sees it. diffsol's operators cannot fail, so the first
+/// evaluation error is kept in `error` and every later evaluation returns NaN, which makes the
+/// current step fail fast; [`integrate`] reports the kept error.
+struct FiberOde<'s> {
+    system: &'s System,
+    y0: Vec<f64>,
+    ctx: FaerContext,
+    p: V,
+    error: RefCell<Option<FiberError>>,
+    buf: RefCell<Vec<f64>>,
+    n_rhs: Cell<usize>,
+    n_jac: Cell<usize>,
+    t_rhs: Cell<Duration>,
+    t_jac: Cell<Duration>,
+}
+
+impl FiberOde<'_> {
+    fn failed(&self) -> bool {
+        self.error.borrow().is_some()
+    }
+
+    fn keep(&self, e: FiberError) {
+        let mut slot = self.error.borrow_mut();
+        if slot.is_none() {
+            *slot = Some(e);
+        }
+    }
+}
+
+impl Op for FiberOde<'_> {
+    type T = f64;
+    type V = V;
+    type M = M;
+    type C = FaerContext;
+    fn context(&self) -> &FaerContext {
+        &self.ctx
+    }
+    fn nstates(&self) -> usize {
+        self.y0.len()
+    }
+    fn nout(&self) -> usize {
+        self.y0.len()
+    }
+    fn nparams(&self) -> usize {
+        0
+    }
+}
+
+/// The right-hand side operator (and its Jacobian).
+struct FiberRhs<'a, 's> {
+    ode: &'a FiberOde<'s>,
+}
+
+/// The initial state operator.
+struct FiberInit<'a, 's> {
+    ode: &'a FiberOde<'s>,
+}
+
+macro_rules! delegate_op {
+    ($name:ident) => {
+        impl Op for $name<'_, '_> {
+            type T = f64;
+            type V = V;
+            type M = M;
+            type C = FaerContext;
+            fn context(&self) -> &FaerContext {
+                &self.ode.ctx
+            }
+            fn nstates(&self) -> usize {
+                self.ode.y0.len()
+            }
+            fn nout(&self) -> usize {
+                self.ode.y0.len()
+            }
+            fn nparams(&self) -> usize {
+                0
+            }
+        }
+    };
+}
+delegate_op!(FiberRhs);
+delegate_op!(FiberInit);
+
+impl NonLinearOp for FiberRhs<'_, '_> {
+    fn call_inplace(&self, x: &V, _t: f64, y: &mut V) {
+        let ode = self.ode;
+        ode.n_rhs.set(ode.n_rhs.get() + 1);
+        let start = Instant::now();
+        y.for_each_batch_host([x], |out, [x], _| {
+            if ode.failed() {
+                out.fill(f64::NAN);
+            } else if let Err(e) = ode.system.rhs(x, out) {
+                out.fill(f64::NAN);
+                ode.keep(e);
+            }
+        });
+        ode.t_rhs.set(ode.t_rhs.get() + start.elapsed());
+    }
+}
+
+impl NonLinearOpJacobian for FiberRhs<'_, '_> {
+    /// `J v` with the dense Jacobian (not used by the BDF's Newton iterations, which factorize
+    /// the matrix of [`Self::jacobian_inplace`]).
+    fn jac_mul_inplace(&self, x: &V, _t: f64, v: &V, y: &mut V) {
+        let ode = self.ode;
+        let n = ode.y0.len();
+        y.for_each_batch_host([x, v], |out, [x, v], _| {
+            match ode.system.jacobian_col_major(x) {
+                Ok(j) => {
+                    out.fill(0.0);
+                    for (c, &vc) in v.iter().enumerate() {
+                        for (o, &jr) in out.iter_mut().zip(&j[c * n..(c + 1) * n]) {
+                            *o += jr * vc;
+                        }
+                    }
+                }
+                Err(e) => {
+                    out.fill(f64::NAN);
+                    ode.keep(e);
+                }
+            }
+        });
+    }
+
+    fn jacobian_inplace(&self, x: &V, _t: f64, y: &mut M) {
+        let ode = self.ode;
+        ode.n_jac.set(ode.n_jac.get() + 1);
+        let start = Instant::now();
+        let n = ode.y0.len();
+        let mut xs = ode.buf.borrow_mut();
+        xs.clear();
+        xs.extend((0..n).map(|i| x.get_index(i)));
+        let j = if ode.failed() {
+            Err(FiberError::invalid("y", "earlier evaluation failed"))
+        } else {
+            ode.system.jacobian_col_major(&xs)
+        };
+        let mat = y.inner_mut();
+        match j {
+            Ok(j) => {
+                for c in 0..n {
+                    mat.col_as_slice_mut(c)
+                        .copy_from_slice(&j[c * n..(c + 1) * n]);
+                }
+            }
+            Err(e) => {
+                for c in 0..n {
+                    mat.col_as_slice_mut(c).fill(f64::NAN);
+                }
+                if !ode.failed() {
+                    ode.keep(e);
+                }
+            }
+        }
+        ode.t_jac.set(ode.t_jac.get() + start.elapsed());
+    }
+}
+
+impl ConstantOp for FiberInit<'_, '_> {
+    fn call_inplace(&self, _t: f64, y: &mut V) {
+        y.for_each_batch_host([], |out, [], _| out.copy_from_slice(&self.ode.y0));
+    }
+}
+
+impl<'a, 's> OdeEquationsRef<'a> for FiberOde<'s> {
+    type Mass = ParameterisedOp<'a, UnitCallable<M>>;
+    type Rhs = FiberRhs<'a, 's>;
+    type Root = ParameterisedOp<'a, UnitCallable<M>>;
+    type Init = FiberInit<'a, 's>;
+    type Out = ParameterisedOp<'a, UnitCallable<M>>;
+    type Reset = ParameterisedOp<'a, UnitCallable<M>>;
+}
+
+impl<'s> OdeEquations for FiberOde<'s> {
+    fn rhs(&self) -> FiberRhs<'_, 's> {
+        FiberRhs { ode: self }
+    }
+    fn mass(&self) -> Option<ParameterisedOp<'_, UnitCallable<M>>> {
+        None
+    }
+    fn init(&self) -> FiberInit<'_, 's> {
+        FiberInit { ode: self }
+    }
+    fn set_params(&mut self, p: &V) {
+        self.p.copy_from(p);
+    }
+    fn get_params(&self, p: &mut V) {
+        p.copy_from(&self.p);
+    }
+}
+
+/// The Newton matrix's factorization: the partial-pivoting LU of [`DenseLu`] (LAPACK's
+/// `getrf`, as in the scipy path), sequential. diffsol's own `FaerLU` pivots fully, which costs
+/// about twice as much for the same solves.
+#[derive(Default)]
+struct NewtonLu {
+    matrix: Option<M>,
+    lu: Option<DenseLu>,
+    work: RefCell<Vec<f64>>,
+}
+
+impl LinearSolver<M> for NewtonLu {
+    fn set_linearisation<C: LinearOp<V = V, T = f64, M = M, C = FaerContext>>(&mut self, op: &C) {
+        let Some(matrix) = self.matrix.as_mut() else {
+            return;
+        };
+        op.matrix_inplace(matrix);
+        let a = matrix.inner().clone();
+        self.lu = Some(DenseLu::factor_mat(a));
+    }
+
+    fn set_sparsity<C: LinearOp<V = V, T = f64, M = M, C = FaerContext>>(&mut self, op: &C) {
+        self.matrix = Some(M::new_from_sparsity(
+            op.nrows(),
+            op.ncols(),
+            op.sparsity(),
+            *op.context(),
+        ));
+        self.lu = None;
+    }
+
+    fn solve_in_place(&self, b: &mut V) -> std::result::Result<(), LaError> {
+        let Some(lu) = self.lu.as_ref() else {
+            return Err(LaError::Other("the Newton matrix is not factorized".into()));
+        };
+        let mut work = self.work.borrow_mut();
+        work.resize(lu.n(), 0.0);
+        b.for_each_batch_host([], |x, [], _| lu.solve_in_place(x, &mut work));
+        Ok(())
+    }
+
+    fn solve_transpose_in_place(&self, _b: &mut V) -> std::result::Result<(), LaError> {
+        Err(LaError::Other(
+            "transposed solves (adjoint sensitivities) are not used".into(),
+        ))
+    }
+}
+
+fn solver_failure(e: diffsol::DiffsolError) -> Failure {
+    let message = e.to_string();
+    let kind = match &e {
+        diffsol::DiffsolError::OdeSolverError(o) => match o {
+            OdeSolverError::StepSizeTooSmall { .. } => "step_size",
+            OdeSolverError::TooManyNonlinearSolverFailures { .. } => "newton",
+            OdeSolverError::TooManyErrorTestFailures { .. } => "error_test",
+            _ => "other",
+        },
+        _ => "other",
+    };
+    Failure::Solver { kind, message }
+}
+
+/// Checks the frame times: non-empty, strictly increasing, inside `[t_start, t_end]`.
+fn check_frames(t_start: f64, t_end: f64, frames: &[f64]) -> Result<()> {
+    if !(t_start.is_finite() && t_end.is_finite() && t_end > t_start) {
+        return Err(FiberError::invalid(
+            "t_end",
+            format!("must be finite and > t_start = {t_start}, got {t_end}"),
+        ));
+    }
+    check_finite("frame_times", frames)?;
+    if frames.is_empty() || frames.windows(2).any(|w| w[1] <= w[0]) {
+        return Err(FiberError::invalid(
+            "frame_times",
+            "must be a non-empty increasing array",
+        ));
+    }
+    if frames[0] < t_start || frames[frames.len() - 1] > t_end {
+        return Err(FiberError::invalid(
+            "frame_times",
+            format!("must lie in [{t_start}, {t_end}]"),
+        ));
+    }
+    Ok(())
+}
+
+/// Integrates `system` from state `y0` at `t_start` to `t_end`, delivering the state at each of
+/// `frames` (increasing, inside `[t_start, t_end]`) to `observer`.
+///
+/// Bad arguments are an `Err`; everything that happens during the run (a failure, a stop by the
+/// observer) is in the returned [`BdfRun`].
+pub fn integrate(
+    system: &System,
+    y0: &[f64],
+    t_start: f64,
+    t_end: f64,
+    frames: &[f64],
+    options: &BdfOptions,
+    observer: &mut impl Observer,
+) -> Result<BdfRun> {
+    options.check()?;
+    check_frames(t_start, t_end, frames)?;
+    if y0.len() != system.n_dof() {
+        return Err(FiberError::invalid(
+            "y0",
+            format!(
+                "has {} entries; expected n_dof = {}",
+                y0.len(),
+                system.n_dof()
+            ),
+        ));
+    }
+    check_finite("y0", y0)?;
+    let start = Instant::now();
+    let ctx = FaerContext::default();
+    let ode = FiberOde {
+        system,
+        y0: y0.to_vec(),
+        p: V::zeros(0, ctx),
+        ctx,
+        error: RefCell::new(None),
+        buf: RefCell::new(Vec::with_capacity(y0.len())),
+        n_rhs: Cell::new(0),
+        n_jac: Cell::new(0),
+        t_rhs: Cell::new(Duration::ZERO),
+        t_jac: Cell::new(Duration::ZERO),
+    };
+    let mut run = BdfRun {
+        outcome: Outcome::Completed,
+        t: t_start,
+        n_frames: 0,
+        stats: BdfStats::default(),
+    };
+    let mut k = 0;
+    // A frame at the start is the initial state itself.
+    if frames[0] == t_start {
+        if observer.frame(0, t_start, y0).is_break() {
+            run.outcome = Outcome::Stopped;
+            return Ok(finish(run, &ode, None, start));
+        }
+        k = 1;
+        run.n_frames = 1;
+    }
+    if k == frames.len() {
+        return Ok(finish(run, &ode, None, start));
+    }
+    let mut problem = match OdeBuilder::<M>::new()
+        .t0(t_start)
+        .rtol(options.rtol)
+        .atol([options.atol])
+        .build_from_eqn(ode)
+    {
+        Ok(p) => p,
+        Err(e) => {
+            // build_from_eqn consumed the equations: nothing was evaluated yet.
+            run.outcome = Outcome::Failed(solver_failure(e));
+            run.stats.seconds_total = start.elapsed().as_secs_f64();
+            return Ok(run);
+        }
+    };
+    problem.ode_options.max_number_timesteps = usize::MAX;
+    let problem = problem;
+    let ode = &problem.eqn;
+    let mut solver = match problem.bdf::<NewtonLu>() {
+        Ok(s) => s,
+        Err(e) => {
+            let failure = match ode.error.borrow_mut().take() {
+                Some(err) => Failure::Evaluation(err),
+                None => solver_failure(e),
+            };
+            run.outcome = Outcome::Failed(failure);
+            return Ok(finish(run, ode, None, start));
+        }
+    };
+    let mut frame = V::zeros(y0.len(), ode.ctx);
+    let mut out = vec![0.0; y0.len()];
+    // With a finite max_step, each stop time is one max_step ahead (diffsol has no step
+    // bound; a stop time shortens the step that would pass it). A stop within roundoff of
+    // t_end is t_end itself, so the last one is never a zero-length step.
+    let stop_at = |t: f64| -> f64 {
+        let next = t + options.max_step;
+        if next >= t_end - 1e-9 * options.max_step.min(t_end - t_start) {
+            t_end
+        } else {
+            next
+        }
+    };
+    let mut tstop = stop_at(t_start);
+    let mut stop_set = solver.set_stop_time(tstop);
+    loop {
+        if let Err(e) = stop_set {
+            run.outcome = Outcome::Failed(solver_failure(e));
+            break;
+        }
+        let step = solver.step();
+        if let Some(err) = ode.error.borrow_mut().take() {
+            run.outcome = Outcome::Failed(Failure::Evaluation(err));
+            break;
+        }
+        let reason = match step {
+            Ok(r) => r,
+            Err(e) => {
+                run.outcome = Outcome::Failed(solver_failure(e));
+                break;
+            }
+        };
+        let (t, h) = {
+            let st = solver.state();
+            (st.t, st.h)
+        };
+        run.t = t;
+        let info = StepInfo {
+            t,
+            h,
+            order: solver.order(),
+            n_steps: solver.get_statistics().number_of_steps,
+        };
+        if observer.step(&info).is_break() {
+            run.outcome = Outcome::Stopped;
+            break;
+        }
+        let at_end = matches!(reason, OdeSolverStopReason::TstopReached) && tstop >= t_end;
+        let mut stopped = false;
+        while k < frames.len() && (frames[k] <= t || at_end) {
+            let tf = frames[k].min(t);
+            if tf == t {
+                let y = solver.state().y;
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = y.get_index(i);
+                }
+            } else {
+                if let Err(e) = solver.interpolate_inplace(tf, &mut frame) {
+                    run.outcome = Outcome::Failed(solver_failure(e));
+                    stopped = true;
+                    break;
+                }
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = frame.get_index(i);
+                }
+            }
+            if observer.frame(k, frames[k], &out).is_break() {
+                run.outcome = Outcome::Stopped;
+                stopped = true;
+                break;
+            }
+            k += 1;
+        }
+        run.n_frames = k;
+        if stopped || k == frames.len() {
+            break;
+        }
+        if matches!(reason, OdeSolverStopReason::TstopReached) {
+            tstop = stop_at(t);
+            stop_set = solver.set_stop_time(tstop);
+        }
+    }
+    let stats = solver.get_statistics().clone();
+    drop(solver);
+    Ok(finish(run, ode, Some(stats), start))
+}
+
+fn finish(
+    mut run: BdfRun,
+    ode: &FiberOde<'_>,
+    solver: Option<OdeSolverStatistics>,
+    start: Instant,
+) -> BdfRun {
+    let s = &mut run.stats;
+    if let Some(st) = solver {
+        s.n_steps = st.number_of_steps;
+        s.n_lu = st.number_of_linear_solver_setups;
+        s.n_newton_iterations = st.number_of_nonlinear_solver_iterations;
+        s.n_newton_failures = st.number_of_nonlinear_solver_fails;
+        s.n_error_test_failures = st.number_of_error_test_failures;
+    }
+    s.n_rhs = ode.n_rhs.get();
+    s.n_jacobian = ode.n_jac.get();
+    s.seconds_rhs = ode.t_rhs.get().as_secs_f64();
+    s.seconds_jacobian = ode.t_jac.get().as_secs_f64();
+    s.seconds_total = start.elapsed().as_secs_f64();
+    run
+}
