@@ -38,6 +38,29 @@ use crate::system::System;
 type M = FaerMat<f64>;
 type V = FaerVec<f64>;
 
+/// An autonomous stiff ODE `dy/dt = f(y)` with its Jacobian, as [`integrate`] needs it.
+/// [`System`] is one; tests use small analytic ones.
+pub trait StiffOde {
+    /// Length of the state.
+    fn n_dof(&self) -> usize;
+    /// `f(y)` into `out` (length `n_dof`).
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()>;
+    /// `∂f/∂y` at `y`, column-major (`J[r][c]` at `c * n_dof + r`).
+    fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>>;
+}
+
+impl StiffOde for System {
+    fn n_dof(&self) -> usize {
+        System::n_dof(self)
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()> {
+        System::rhs(self, y, out)
+    }
+    fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>> {
+        System::jacobian_col_major(self, y)
+    }
+}
+
 /// Tolerances and limits of one integration (the defaults live in Python's parameter model:
 /// `fiberrs.params.RTOL_P`, `ATOL_P`, `MAX_STEP_P`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -163,11 +186,11 @@ pub struct BdfRun {
     pub stats: BdfStats,
 }
 
-/// The ODE of a [`System`] as diffsol sees it. diffsol's operators cannot fail, so the first
+/// A [`StiffOde`] as diffsol sees it. diffsol's operators cannot fail, so the first
 /// evaluation error is kept in `error` and every later evaluation returns NaN, which makes the
 /// current step fail fast; [`integrate`] reports the kept error.
-struct FiberOde<'s> {
-    system: &'s System,
+struct Equations<'s, S: StiffOde> {
+    system: &'s S,
     y0: Vec<f64>,
     ctx: FaerContext,
     p: V,
@@ -179,7 +202,7 @@ struct FiberOde<'s> {
     t_jac: Cell<Duration>,
 }
 
-impl FiberOde<'_> {
+impl<S: StiffOde> Equations<'_, S> {
     fn failed(&self) -> bool {
         self.error.borrow().is_some()
     }
@@ -192,7 +215,7 @@ impl FiberOde<'_> {
     }
 }
 
-impl Op for FiberOde<'_> {
+impl<S: StiffOde> Op for Equations<'_, S> {
     type T = f64;
     type V = V;
     type M = M;
@@ -212,18 +235,18 @@ impl Op for FiberOde<'_> {
 }
 
 /// The right-hand side operator (and its Jacobian).
-struct FiberRhs<'a, 's> {
-    ode: &'a FiberOde<'s>,
+struct RhsOp<'a, 's, S: StiffOde> {
+    ode: &'a Equations<'s, S>,
 }
 
 /// The initial state operator.
-struct FiberInit<'a, 's> {
-    ode: &'a FiberOde<'s>,
+struct InitOp<'a, 's, S: StiffOde> {
+    ode: &'a Equations<'s, S>,
 }
 
 macro_rules! delegate_op {
     ($name:ident) => {
-        impl Op for $name<'_, '_> {
+        impl<S: StiffOde> Op for $name<'_, '_, S> {
             type T = f64;
             type V = V;
             type M = M;
@@ -243,10 +266,10 @@ macro_rules! delegate_op {
         }
     };
 }
-delegate_op!(FiberRhs);
-delegate_op!(FiberInit);
+delegate_op!(RhsOp);
+delegate_op!(InitOp);
 
-impl NonLinearOp for FiberRhs<'_, '_> {
+impl<S: StiffOde> NonLinearOp for RhsOp<'_, '_, S> {
     fn call_inplace(&self, x: &V, _t: f64, y: &mut V) {
         let ode = self.ode;
         ode.n_rhs.set(ode.n_rhs.get() + 1);
@@ -263,7 +286,7 @@ impl NonLinearOp for FiberRhs<'_, '_> {
     }
 }
 
-impl NonLinearOpJacobian for FiberRhs<'_, '_> {
+impl<S: StiffOde> NonLinearOpJacobian for RhsOp<'_, '_, S> {
     /// `J v` with the dense Jacobian (not used by the BDF's Newton iterations, which factorize
     /// the matrix of [`Self::jacobian_inplace`]).
     fn jac_mul_inplace(&self, x: &V, _t: f64, v: &V, y: &mut V) {
@@ -321,30 +344,30 @@ impl NonLinearOpJacobian for FiberRhs<'_, '_> {
     }
 }
 
-impl ConstantOp for FiberInit<'_, '_> {
+impl<S: StiffOde> ConstantOp for InitOp<'_, '_, S> {
     fn call_inplace(&self, _t: f64, y: &mut V) {
         y.for_each_batch_host([], |out, [], _| out.copy_from_slice(&self.ode.y0));
     }
 }
 
-impl<'a, 's> OdeEquationsRef<'a> for FiberOde<'s> {
+impl<'a, 's, S: StiffOde> OdeEquationsRef<'a> for Equations<'s, S> {
     type Mass = ParameterisedOp<'a, UnitCallable<M>>;
-    type Rhs = FiberRhs<'a, 's>;
+    type Rhs = RhsOp<'a, 's, S>;
     type Root = ParameterisedOp<'a, UnitCallable<M>>;
-    type Init = FiberInit<'a, 's>;
+    type Init = InitOp<'a, 's, S>;
     type Out = ParameterisedOp<'a, UnitCallable<M>>;
     type Reset = ParameterisedOp<'a, UnitCallable<M>>;
 }
 
-impl<'s> OdeEquations for FiberOde<'s> {
-    fn rhs(&self) -> FiberRhs<'_, 's> {
-        FiberRhs { ode: self }
+impl<'s, S: StiffOde> OdeEquations for Equations<'s, S> {
+    fn rhs(&self) -> RhsOp<'_, 's, S> {
+        RhsOp { ode: self }
     }
     fn mass(&self) -> Option<ParameterisedOp<'_, UnitCallable<M>>> {
         None
     }
-    fn init(&self) -> FiberInit<'_, 's> {
-        FiberInit { ode: self }
+    fn init(&self) -> InitOp<'_, 's, S> {
+        InitOp { ode: self }
     }
     fn set_params(&mut self, p: &V) {
         self.p.copy_from(p);
@@ -439,13 +462,13 @@ fn check_frames(t_start: f64, t_end: f64, frames: &[f64]) -> Result<()> {
     Ok(())
 }
 
-/// Integrates `system` from state `y0` at `t_start` to `t_end`, delivering the state at each of
+/// Integrates `system` (a [`System`], or any [`StiffOde`]) from state `y0` at `t_start` to `t_end`, delivering the state at each of
 /// `frames` (increasing, inside `[t_start, t_end]`) to `observer`.
 ///
 /// Bad arguments are an `Err`; everything that happens during the run (a failure, a stop by the
 /// observer) is in the returned [`BdfRun`].
-pub fn integrate(
-    system: &System,
+pub fn integrate<S: StiffOde>(
+    system: &S,
     y0: &[f64],
     t_start: f64,
     t_end: f64,
@@ -468,7 +491,7 @@ pub fn integrate(
     check_finite("y0", y0)?;
     let start = Instant::now();
     let ctx = FaerContext::default();
-    let ode = FiberOde {
+    let ode = Equations {
         system,
         y0: y0.to_vec(),
         p: V::zeros(0, ctx),
@@ -614,9 +637,9 @@ pub fn integrate(
     Ok(finish(run, ode, Some(stats), start))
 }
 
-fn finish(
+fn finish<S: StiffOde>(
     mut run: BdfRun,
-    ode: &FiberOde<'_>,
+    ode: &Equations<'_, S>,
     solver: Option<OdeSolverStatistics>,
     start: Instant,
 ) -> BdfRun {

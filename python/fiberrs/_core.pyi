@@ -10,7 +10,7 @@ for a wrong shape, a non-finite entry or an out-of-range value (:class:`InvalidA
 Defaults written ``= ...`` are those of the Rust core, returned by :func:`defaults`.
 """
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NoReturn, TypedDict, final
 
 import numpy as np
@@ -264,6 +264,33 @@ class System:
         """``≈ M_eff K`` ``(n_dof, n_dof)`` with the analytic force Jacobian ``K`` (SPEC §4.4);
         with a flow plus the exact blocks ``grad u~(r_i) + d/dr_i [sum_o M(r_i, r_o)
         lambda_inf_o]`` on the diagonal (SPEC §11.1)."""
+    def integrate_bdf(
+        self,
+        y0: ArrayLike,
+        t_start: float,
+        t_end: float,
+        frame_times: ArrayLike,
+        *,
+        rtol: float,
+        atol: float,
+        max_step: float,
+        on_frame: Callable[[int, float, _FloatArray], object],
+        on_step: Callable[[float, float, int], object] | None = None,
+    ) -> dict[str, Any]:
+        """Integrate from state ``y0`` at ``t_start`` to ``t_end`` with the Rust BDF
+        (diffsol: variable order 1-5, NDF, CVODE-style reuse of the Jacobian and of the LU of
+        ``I - c J``), the GIL released between callbacks. ``on_frame(k, t, y)`` receives the
+        state at each of ``frame_times`` (interpolated; a true return value stops the run);
+        ``on_step(t, h, order)`` each accepted step. Signals are checked after every step: a
+        ``KeyboardInterrupt`` (or any exception of a callback) ends the run and is raised.
+
+        Returns ``status`` (``"completed"``, ``"stopped"``, ``"failed"``), ``failure``
+        (``None``, ``"evaluation"``, ``"step_size"``, ``"newton"``, ``"error_test"``,
+        ``"other"``), ``message``, ``error`` (the core's exception for an evaluation failure),
+        ``time`` (last accepted step), ``n_frames``, and the statistics ``n_steps``, ``n_rhs``,
+        ``n_jacobian``, ``n_lu``, ``n_newton_iterations``, ``n_newton_failures``,
+        ``n_error_test_failures``, ``seconds_rhs``, ``seconds_jacobian``, ``seconds_total``.
+        Bad arguments raise :class:`InvalidArgumentError` naming them."""
     def velocities(self, positions: ArrayLike) -> _FloatArray:
         """Constrained fiber velocities ``(N_F, 3)`` (with the flow, as :meth:`rhs`)."""
     def flow_at(self, points: ArrayLike, positions: ArrayLike | None = None) -> _FloatArray:

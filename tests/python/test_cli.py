@@ -298,9 +298,17 @@ def start_and_wait(case: Path, out: Path, env: dict[str, str], n: int) -> subpro
     raise AssertionError("the run never wrote its frames")
 
 
-def test_sigkill_then_resume_matches_uninterrupted(tmp_path: Path, env: dict[str, str]) -> None:
+def slow_case(integrator: str) -> dict[str, Any]:
+    """:data:`SLOW_CASE` run by ``integrator``."""
+    return {**SLOW_CASE, "solver": {"integrator": integrator}}
+
+
+@pytest.mark.parametrize("integrator", ["scipy", "rust"])
+def test_sigkill_then_resume_matches_uninterrupted(
+    tmp_path: Path, env: dict[str, str], integrator: str
+) -> None:
     case = tmp_path / "slow.toml"
-    case.write_text(dumps(SLOW_CASE))
+    case.write_text(dumps(slow_case(integrator)))
     out = tmp_path / "slow.h5"
     proc = start_and_wait(case, out, env, 25)
     proc.send_signal(signal.SIGKILL)
@@ -324,10 +332,13 @@ def test_sigkill_then_resume_matches_uninterrupted(tmp_path: Path, env: dict[str
     np.testing.assert_allclose(a.positions, b.positions, atol=1e-4)  # integrator tolerance
 
 
+@pytest.mark.parametrize("integrator", ["scipy", "rust"])
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_signal_stops_cleanly(tmp_path: Path, env: dict[str, str], sig: signal.Signals) -> None:
+def test_signal_stops_cleanly(
+    tmp_path: Path, env: dict[str, str], sig: signal.Signals, integrator: str
+) -> None:
     case = tmp_path / "slow.toml"
-    case.write_text(dumps(SLOW_CASE))
+    case.write_text(dumps(slow_case(integrator)))
     out = tmp_path / "slow.h5"
     proc = start_and_wait(case, out, env, 10)
     proc.send_signal(sig)

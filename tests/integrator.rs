@@ -1,0 +1,417 @@
+//! The Rust-native BDF integrator (`fiberrs::integrator`): accuracy against exact solutions,
+//! frames by interpolation, the step bound, stops, failures and argument checks; and on a
+//! fiber [`System`], self-convergence and the evaluation failures of the core.
+
+use std::ops::ControlFlow;
+
+use fiberrs::constraint::{ObstacleOptions, ObstacleSolver};
+use fiberrs::elastic::FiberElasticity;
+use fiberrs::integrator::{
+    integrate, BdfOptions, BdfRun, Failure, Observer, Outcome, StepInfo, StiffOde,
+};
+use fiberrs::system::{FiberSpec, System, SystemConfig};
+use fiberrs::{FiberError, Result};
+
+/// `dy/dt = −λ ∘ y`: stiff (rates 1 to 1e6 per unit time), exact solution `y0 e^{−λt}`.
+struct Decay {
+    rates: Vec<f64>,
+    /// `f` fails with a non-finite error once `y[0]` falls below this.
+    fail_below: f64,
+}
+
+impl StiffOde for Decay {
+    fn n_dof(&self) -> usize {
+        self.rates.len()
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()> {
+        if y[0] < self.fail_below {
+            return Err(FiberError::NonFinite {
+                what: "injected".into(),
+                detail: String::new(),
+            });
+        }
+        for ((o, &v), &l) in out.iter_mut().zip(y).zip(&self.rates) {
+            *o = -l * v;
+        }
+        Ok(())
+    }
+    fn jacobian_col_major(&self, _y: &[f64]) -> Result<Vec<f64>> {
+        let n = self.rates.len();
+        let mut j = vec![0.0; n * n];
+        for (i, &l) in self.rates.iter().enumerate() {
+            j[i * n + i] = -l;
+        }
+        Ok(j)
+    }
+}
+
+/// `dy/dt = y²`, `y(0) = 1`: `y = 1/(1 − t)` blows up at `t = 1`.
+struct BlowUp;
+
+impl StiffOde for BlowUp {
+    fn n_dof(&self) -> usize {
+        1
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()> {
+        out[0] = y[0] * y[0];
+        Ok(())
+    }
+    fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>> {
+        Ok(vec![2.0 * y[0]])
+    }
+}
+
+/// Records frames and step times; stops at frame `stop_at`.
+#[derive(Default)]
+struct Recorder {
+    frames: Vec<(usize, f64, Vec<f64>)>,
+    steps: Vec<StepInfo>,
+    stop_at: Option<usize>,
+}
+
+impl Observer for Recorder {
+    fn frame(&mut self, k: usize, t: f64, y: &[f64]) -> ControlFlow<()> {
+        self.frames.push((k, t, y.to_vec()));
+        if self.stop_at == Some(k) {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+    fn step(&mut self, info: &StepInfo) -> ControlFlow<()> {
+        self.steps.push(*info);
+        ControlFlow::Continue(())
+    }
+}
+
+fn options(rtol: f64, atol: f64) -> BdfOptions {
+    BdfOptions {
+        rtol,
+        atol,
+        max_step: f64::INFINITY,
+    }
+}
+
+fn decay() -> Decay {
+    Decay {
+        rates: vec![1.0, 1e3, 1e6],
+        fail_below: f64::NEG_INFINITY,
+    }
+}
+
+fn run(
+    ode: &impl StiffOde,
+    y0: &[f64],
+    t_end: f64,
+    frames: &[f64],
+    opts: &BdfOptions,
+) -> (BdfRun, Recorder) {
+    let mut rec = Recorder::default();
+    let out = integrate(ode, y0, 0.0, t_end, frames, opts, &mut rec).unwrap();
+    (out, rec)
+}
+
+/// Largest error of the recorded frames against `y0 e^{−λt}`, relative to the scale the
+/// error control uses, `rtol |y0| + atol`.
+fn decay_error(rec: &Recorder, ode: &Decay, y0: &[f64], opts: &BdfOptions) -> f64 {
+    let mut worst = 0.0f64;
+    for (_, t, y) in &rec.frames {
+        for ((v, &l), &v0) in y.iter().zip(&ode.rates).zip(y0) {
+            let exact = v0 * (-l * t).exp();
+            worst = worst.max((v - exact).abs() / (opts.rtol * v0.abs() + opts.atol));
+        }
+    }
+    worst
+}
+
+#[test]
+fn stiff_decay_is_accurate_to_the_tolerance() {
+    let ode = decay();
+    let y0 = [1.0, 2.0, 3.0];
+    let frames: Vec<f64> = (0..=20).map(|k| 0.25 * k as f64).collect();
+    for rtol in [1e-4, 1e-6, 1e-8] {
+        let opts = options(rtol, 1e-12);
+        let (out, rec) = run(&ode, &y0, 5.0, &frames, &opts);
+        assert_eq!(out.outcome, Outcome::Completed);
+        assert_eq!(rec.frames.len(), frames.len());
+        // The error per step is held to rtol |y| + atol; on a dissipative linear problem the
+        // global error stays within a few of those (no growth mode amplifies it).
+        let err = decay_error(&rec, &ode, &y0, &opts);
+        assert!(err < 10.0, "rtol {rtol}: error {err} tolerances");
+        // Stiffness handled implicitly: nowhere near 1e6 × 5 steps.
+        assert!(out.stats.n_steps < 2000, "{} steps", out.stats.n_steps);
+    }
+}
+
+#[test]
+fn the_error_falls_with_the_tolerance() {
+    let ode = decay();
+    let y0 = [1.0, 2.0, 3.0];
+    let frames = [1.0, 2.0, 4.0];
+    let abs_error = |rtol: f64| {
+        let opts = options(rtol, 1e-14);
+        let (_, rec) = run(&ode, &y0, 4.0, &frames, &opts);
+        decay_error(&rec, &ode, &y0, &opts) * rtol
+    };
+    let (coarse, fine) = (abs_error(1e-5), abs_error(1e-8));
+    assert!(
+        fine < coarse / 30.0,
+        "error {coarse} at rtol 1e-5, {fine} at 1e-8"
+    );
+}
+
+#[test]
+fn frames_are_interpolated_and_do_not_change_the_steps() {
+    let ode = decay();
+    let y0 = [1.0, 2.0, 3.0];
+    let opts = options(1e-6, 1e-10);
+    let many: Vec<f64> = (0..=100).map(|k| 0.03 * k as f64).collect();
+    let (a, ra) = run(&ode, &y0, 3.0, &many, &opts);
+    let (b, rb) = run(&ode, &y0, 3.0, &[3.0], &opts);
+    assert_eq!(a.stats.n_steps, b.stats.n_steps);
+    assert_eq!(a.stats.n_rhs, b.stats.n_rhs);
+    assert_eq!(ra.frames.last().unwrap().2, rb.frames[0].2);
+    // Frame 0 at the start is the initial state itself; times are the requested ones.
+    assert_eq!(ra.frames[0].2, y0.to_vec());
+    for (k, (i, t, _)) in ra.frames.iter().enumerate() {
+        assert_eq!((*i, *t), (k, many[k]));
+    }
+}
+
+#[test]
+fn steps_never_exceed_max_step() {
+    let ode = decay();
+    let y0 = [1.0, 2.0, 3.0];
+    let opts = BdfOptions {
+        max_step: 0.07,
+        ..options(1e-6, 1e-10)
+    };
+    let (out, rec) = run(&ode, &y0, 2.0, &[0.5, 2.0], &opts);
+    assert_eq!(out.outcome, Outcome::Completed);
+    let mut t0 = 0.0;
+    for s in &rec.steps {
+        assert!(s.t - t0 <= 0.07 * (1.0 + 1e-9), "step {t0} -> {}", s.t);
+        t0 = s.t;
+    }
+    assert_eq!(t0, 2.0);
+    assert!(rec.steps.len() >= (2.0f64 / 0.07).ceil() as usize);
+}
+
+#[test]
+fn an_observer_stops_the_run() {
+    let ode = decay();
+    let mut rec = Recorder {
+        stop_at: Some(2),
+        ..Recorder::default()
+    };
+    let frames = [0.0, 0.1, 0.2, 0.3];
+    let out = integrate(
+        &ode,
+        &[1.0, 1.0, 1.0],
+        0.0,
+        1.0,
+        &frames,
+        &options(1e-6, 1e-10),
+        &mut rec,
+    )
+    .unwrap();
+    assert_eq!(out.outcome, Outcome::Stopped);
+    assert_eq!(rec.frames.len(), 3);
+    assert!(out.t >= 0.2 && out.t < 1.0);
+}
+
+#[test]
+fn a_blow_up_is_a_solver_failure_at_its_time() {
+    let (out, rec) = run(&BlowUp, &[1.0], 2.0, &[0.5, 0.9, 1.5], &options(1e-6, 1e-9));
+    let Outcome::Failed(Failure::Solver { kind, message }) = &out.outcome else {
+        panic!("expected a solver failure, got {:?}", out.outcome);
+    };
+    assert!(
+        ["step_size", "newton", "error_test"].contains(kind),
+        "{kind}: {message}"
+    );
+    assert_eq!(
+        rec.frames.len(),
+        2,
+        "the frames before the singularity stand"
+    );
+    assert!((rec.frames[1].2[0] - 10.0).abs() < 1e-3 * 10.0);
+    assert!(out.t > 0.9 && out.t < 1.0, "failed at t = {}", out.t);
+}
+
+#[test]
+fn an_evaluation_error_ends_the_run_with_the_core_error() {
+    // y0 = 1 decays as e^{-t}; the rhs fails once y < 0.5, i.e. after t = ln 2.
+    let ode = Decay {
+        rates: vec![1.0],
+        fail_below: 0.5,
+    };
+    let (out, rec) = run(
+        &ode,
+        &[1.0],
+        3.0,
+        &[0.25, 0.5, 1.0, 2.0],
+        &options(1e-6, 1e-10),
+    );
+    match &out.outcome {
+        Outcome::Failed(Failure::Evaluation(FiberError::NonFinite { what, .. })) => {
+            assert_eq!(what, "injected")
+        }
+        other => panic!("expected the injected error, got {other:?}"),
+    }
+    assert_eq!(rec.frames.len(), 2);
+    assert!(out.t < 2f64.ln() + 0.1, "last good step at {}", out.t);
+}
+
+/// Options, `y0`, frame times, `t_end` and the parameter the error must name.
+type BadCase = (BdfOptions, Vec<f64>, Vec<f64>, f64, &'static str);
+
+#[test]
+fn bad_arguments_name_the_parameter() {
+    let ode = decay();
+    let y0 = [1.0, 1.0, 1.0];
+    let ok = options(1e-6, 1e-10);
+    let cases: Vec<BadCase> = vec![
+        (options(0.0, 1e-10), y0.to_vec(), vec![1.0], 1.0, "rtol"),
+        (options(0.5, 1e-10), y0.to_vec(), vec![1.0], 1.0, "rtol"),
+        (
+            options(f64::NAN, 1e-10),
+            y0.to_vec(),
+            vec![1.0],
+            1.0,
+            "rtol",
+        ),
+        (options(1e-6, 0.0), y0.to_vec(), vec![1.0], 1.0, "atol"),
+        (
+            options(1e-6, f64::INFINITY),
+            y0.to_vec(),
+            vec![1.0],
+            1.0,
+            "atol",
+        ),
+        (
+            BdfOptions {
+                max_step: 0.0,
+                ..ok
+            },
+            y0.to_vec(),
+            vec![1.0],
+            1.0,
+            "max_step",
+        ),
+        (
+            BdfOptions {
+                max_step: f64::NAN,
+                ..ok
+            },
+            y0.to_vec(),
+            vec![1.0],
+            1.0,
+            "max_step",
+        ),
+        (ok, y0.to_vec(), vec![], 1.0, "frame_times"),
+        (ok, y0.to_vec(), vec![0.5, 0.2], 1.0, "frame_times"),
+        (ok, y0.to_vec(), vec![0.5, 2.0], 1.0, "frame_times"),
+        (ok, y0.to_vec(), vec![0.5], 0.0, "t_end"),
+        (ok, vec![1.0, 1.0], vec![0.5], 1.0, "y0"),
+        (ok, vec![1.0, f64::NAN, 1.0], vec![0.5], 1.0, "y0"),
+    ];
+    for (opts, y, frames, t_end, name) in cases {
+        let mut rec = Recorder::default();
+        match integrate(&ode, &y, 0.0, t_end, &frames, &opts, &mut rec) {
+            Err(FiberError::InvalidArgument { name: got, message }) => {
+                assert_eq!(got, name, "{message}")
+            }
+            other => panic!("{name}: expected an InvalidArgument error, got {other:?}"),
+        }
+        assert!(rec.frames.is_empty());
+    }
+}
+
+const A: f64 = 1.0 / (2.0 * 16.0);
+
+fn fiber_config() -> SystemConfig {
+    SystemConfig {
+        fibers: vec![FiberSpec {
+            n_beads: 16,
+            elasticity: FiberElasticity {
+                radius: A,
+                bending_modulus: 1.0 / 50.0,
+                stretching_modulus: 200.0,
+            },
+            bead_force: [0.0, -1.0 / 16.0, 0.0],
+        }],
+        obstacle_positions: vec![0.0, -0.3, 0.0, 0.1, -0.3, 0.0, -0.1, -0.3, 0.0],
+        obstacle_radii: vec![0.05, 0.05, 0.05],
+        ..SystemConfig::default()
+    }
+}
+
+fn straight(n: usize) -> Vec<f64> {
+    let x0 = -(n as f64 - 1.0) * A;
+    (0..n)
+        .flat_map(|i| [x0 + 2.0 * A * i as f64, 0.0, 0.02])
+        .collect()
+}
+
+#[test]
+fn a_settling_fiber_converges_with_the_tolerance() {
+    let sys = System::new(fiber_config()).unwrap();
+    let y0 = sys.state_from_positions(&straight(16)).unwrap();
+    let frames = [0.5, 1.0, 2.0];
+    let last = |rtol: f64| {
+        let (rhs0, jac0) = sys.counters();
+        let (out, rec) = run(&sys, &y0, 2.0, &frames, &options(rtol, 1e-3 * rtol));
+        assert_eq!(out.outcome, Outcome::Completed);
+        // The statistics count the system's own evaluations.
+        let (rhs1, jac1) = sys.counters();
+        assert_eq!(out.stats.n_rhs as u64, rhs1 - rhs0);
+        assert_eq!(out.stats.n_jacobian as u64, jac1 - jac0);
+        assert!(out.stats.n_jacobian > 0 && out.stats.n_lu >= out.stats.n_jacobian);
+        rec.frames.last().unwrap().2.clone()
+    };
+    let reference = last(1e-10);
+    let error = |rtol: f64| {
+        last(rtol)
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+    };
+    let (e4, e7) = (error(1e-4), error(1e-7));
+    // Lengths are O(1) (fiber length 1) and the settling is dissipative: the global error
+    // stays within ten local tolerances, and falls at least thirtyfold over three decades of
+    // rtol (it is proportional to rtol).
+    assert!(
+        e4 < 1e-3 && e7 < 1e-6,
+        "errors {e4} (rtol 1e-4), {e7} (1e-7)"
+    );
+    assert!(e7 < e4 / 30.0);
+}
+
+#[test]
+fn an_unconverged_obstacle_solve_is_an_evaluation_failure() {
+    // 200 obstacle beads: two preconditioner blocks, so one iteration cannot be exact.
+    let mut cfg = fiber_config();
+    cfg.obstacle_positions = (0..200)
+        .flat_map(|k| [-1.0 + 0.01 * k as f64, -0.3, 0.0])
+        .collect();
+    cfg.obstacle_radii = vec![0.005; 200];
+    cfg.obstacle = ObstacleOptions {
+        solver: ObstacleSolver::Iterative,
+        max_iterations: 1,
+        ..ObstacleOptions::default()
+    };
+    let sys = System::new(cfg).unwrap();
+    let y0 = sys.state_from_positions(&straight(16)).unwrap();
+    let (out, rec) = run(&sys, &y0, 1.0, &[0.0, 1.0], &options(1e-6, 1e-9));
+    assert!(
+        matches!(
+            out.outcome,
+            Outcome::Failed(Failure::Evaluation(FiberError::SolverNotConverged { .. }))
+        ),
+        "{:?}",
+        out.outcome
+    );
+    assert_eq!(rec.frames.len(), 1, "frame 0 is the initial state");
+}
