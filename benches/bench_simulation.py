@@ -1,7 +1,14 @@
-"""Benchmark of a whole simulation: the "paper-like" run of the simulation issue.
+"""Benchmark of a whole simulation: the "paper-like" run of the simulation issue, with both
+integrators (scipy's BDF, the reference, and the Rust-native BDF), measured side by side in
+one run, with the profile of each.
 
 N_F = 64, xi = 1, one slice of 100 beads (ds/C = 0.01), alpha = 2, K = 0, Be = 100,
 D_x/L = 0.05, D_y/L = 5, from the equilibrium shape to t = 60 T, rtol 1e-6.
+
+Integrators: the runs alternate (scipy, rust, scipy, ...) and the best of ``--repeat`` of each
+is reported with the ratio. Profiles (separate, instrumented runs): the scipy path with timers
+around the rhs, Jacobian, LU and solve calls (the rest is scipy's Python step loop); the Rust
+path from the integrator's own timers (``System.integrate_bdf``'s ``seconds_*``).
 
 The baseline, measured in the same run, is a plain vectorised numpy/scipy implementation of the
 same method (dense RPY blocks per call, the obstacle mobility Cholesky-factored once with
@@ -10,17 +17,20 @@ baseline's per-call costs are measured and multiplied by the call counts of the 
 (plus the measured scipy overhead); ``--full-baseline`` integrates the baseline for real
 (about a minute or more).
 
-    python benches/bench_simulation.py [--full-baseline] [--repeat 3]
+    python benches/bench_simulation.py [--full-baseline] [--repeat 3] [--integrators-only]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
+from typing import Any
 
 import fiberrs
 import numpy as np
-from fiberrs import Simulation
+from fiberrs import Simulation, _core
+from fiberrs.params import INTEGRATORS
 from scipy.integrate import BDF
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
@@ -133,26 +143,147 @@ def per_call(fun, *args, repeat: int = 50) -> float:
     return (time.perf_counter() - t0) / repeat
 
 
+class _Timed:
+    """A wrapper that accumulates the wall time of calls to ``fn``."""
+
+    def __init__(self, fn: Any) -> None:
+        self.fn, self.seconds, self.calls = fn, 0.0, 0
+
+    def __call__(self, *args: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.fn(*args)
+        finally:
+            self.seconds += time.perf_counter() - t0
+            self.calls += 1
+
+
+class _TimedSystem:
+    """A Rust system whose ``rhs`` and ``jacobian`` are timed (every other attribute is the
+    system's)."""
+
+    def __init__(self, system: Any) -> None:
+        self._system = system
+        self.rhs = _Timed(system.rhs)
+        self.jacobian = _Timed(system.jacobian)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._system, name)
+
+
+class _TimedLu:
+    """``_core.lu_factor`` with its factorizations and the factors' solves timed."""
+
+    def __init__(self) -> None:
+        self.factor = _Timed(_core.lu_factor)
+        self.solve_seconds = 0.0
+
+    def __call__(self, a: np.ndarray) -> Any:
+        lu = self.factor(a)
+        outer = self
+
+        class Factor:
+            def solve(self, b: np.ndarray) -> np.ndarray:
+                t0 = time.perf_counter()
+                try:
+                    return lu.solve(b)
+                finally:
+                    outer.solve_seconds += time.perf_counter() - t0
+
+        return Factor()
+
+
+def profile_scipy(case: Any) -> dict[str, float]:
+    """Seconds in rhs, Jacobian, LU, solves and the rest (scipy's Python loop) of one
+    instrumented scipy run."""
+    sim = Simulation(case, rtol=1e-6, integrator="scipy")
+    timed = _TimedSystem(sim.system)
+    sim.system = timed
+    lu = _TimedLu()
+    real = fiberrs.simulation._core.lu_factor
+    fiberrs.simulation._core.lu_factor = lu  # type: ignore[attr-defined]
+    try:
+        res = sim.run(60.0, n_frames=121)
+    finally:
+        fiberrs.simulation._core.lu_factor = real  # type: ignore[attr-defined]
+    total = res.stats.wall_time
+    parts = {
+        "rhs": timed.rhs.seconds,
+        "jacobian": timed.jacobian.seconds,
+        "LU": lu.factor.seconds,
+        "solves": lu.solve_seconds,
+    }
+    parts["integrator (Python)"] = total - sum(parts.values())
+    parts["total"] = total
+    return parts
+
+
+def profile_rust(sim: Simulation) -> dict[str, float]:
+    """The Rust integrator's own timers over one run (no frames recorded)."""
+    y0 = np.asarray(sim.system.state_from_positions(sim.initial_positions))
+    frames = np.linspace(0.0, 60.0, 121)
+    out = sim.system.integrate_bdf(
+        y0, 0.0, 60.0, frames, rtol=1e-6, atol=1e-8, max_step=math.inf, on_frame=lambda *a: False
+    )
+    parts = {
+        "rhs": out["seconds_rhs"],
+        "jacobian": out["seconds_jacobian"],
+        "LU": out["seconds_lu"],
+        "solves": out["seconds_solve"],
+    }
+    parts["integrator (Rust)"] = out["seconds_total"] - sum(parts.values())
+    parts["total"] = out["seconds_total"]
+    return parts
+
+
+def compare_integrators(repeat: int) -> dict[str, Any]:
+    """Best-of-``repeat`` runs of both integrators (alternating), their ratio and profiles."""
+    sims = {name: Simulation(PAPER_LIKE, rtol=1e-6, integrator=name) for name in INTEGRATORS}
+    best: dict[str, Any] = {}
+    for _ in range(repeat):
+        for name, sim in sims.items():
+            res = sim.run(60.0, n_frames=121)
+            if name not in best or res.stats.wall_time < best[name].stats.wall_time:
+                best[name] = res
+    print(f"  integrators, best of {repeat} (alternating runs):")
+    for name, res in best.items():
+        st = res.stats
+        shift = fiberrs.analysis.lateral_shift(res, theta_tol=2e-3)
+        print(
+            f"    {name:5s} {st.wall_time:6.3f} s: steps {st.n_steps}, rhs {st.n_rhs}, jacobian "
+            f"{st.n_jacobian}, LU {st.n_lu}; {fiberrs.analysis.classify(res)}, "
+            f"delta x/L {shift.delta_x:.5f}"
+        )
+    ratio = best["scipy"].stats.wall_time / best["rust"].stats.wall_time
+    gap = float(np.max(np.abs(best["scipy"].positions - best["rust"].positions)))
+    print(f"    ratio scipy / rust: x{ratio:.2f}; largest position difference {gap:.2e} L")
+    profiles = {"scipy": profile_scipy(PAPER_LIKE), "rust": profile_rust(sims["rust"])}
+    print("  profile (seconds, one instrumented run each):")
+    keys = ["rhs", "jacobian", "LU", "solves"]
+    print("    " + " ".join(f"{k:>10s}" for k in ["", *keys, "integrator", "total"]))
+    for name, p in profiles.items():
+        rest = p["total"] - sum(p[k] for k in keys)
+        row = [p[k] for k in keys] + [rest, p["total"]]
+        print(f"    {name:>10s} " + " ".join(f"{v:10.3f}" for v in row))
+    return {"best": best, "ratio": ratio, "profiles": profiles}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--full-baseline", action="store_true", help="integrate the numpy baseline")
-    ap.add_argument("--repeat", type=int, default=3, help="fiberrs runs (best is reported)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each integrator (best reported)")
+    ap.add_argument(
+        "--integrators-only", action="store_true", help="only the scipy / Rust comparison"
+    )
     args = ap.parse_args()
 
     fiberrs.equilibrium_shape(PAPER_LIKE.n_beads, PAPER_LIKE.Be)  # cached, not timed
-    sim = Simulation(PAPER_LIKE, rtol=1e-6)
-    best = None
-    for _ in range(args.repeat):
-        res = sim.run(60.0, n_frames=121)
-        if best is None or res.stats.wall_time < best.stats.wall_time:
-            best = res
-    assert best is not None
-    st = best.stats
     print(f"fiberrs {fiberrs.__version__}: paper-like run, N_F=64, N_O=100, 0 -> 60 T, rtol 1e-6")
-    print(
-        f"  wall {st.wall_time:.3f} s (best of {args.repeat}); steps {st.n_steps}, rhs {st.n_rhs}, "
-        f"jacobian {st.n_jacobian}, LU {st.n_lu}; outcome {fiberrs.analysis.classify(best)}"
-    )
+    best = compare_integrators(args.repeat)["best"]["scipy"]
+    if args.integrators_only:
+        return
+    sim = Simulation(PAPER_LIKE, rtol=1e-6)
+    st = best.stats
     y = np.asarray(sim.system.state_from_positions(best.positions[60]))
     t_rhs = per_call(sim.system.rhs, 0.0, y, repeat=2000)
     # Per-call Jacobian cost without the M_eff reuse (every call rebuilds M_eff).
@@ -171,9 +302,9 @@ def main() -> None:
     est_fd = st.n_rhs * r_rhs + st.n_jacobian * r_jac + st.n_steps * 100e-6
     est_an = st.n_rhs * r_rhs + st.n_jacobian * r_meff + st.n_steps * 100e-6
     print(
-        "  numpy baseline estimated from its per-call costs x fiberrs's call counts + 100 us/step"
-        f" of scipy: {est_an:.0f} s with an analytic K (M_eff cost only), {est_fd:.0f} s with the"
-        f" finite-difference K -> fiberrs is x{est_an / st.wall_time:.0f}"
+        "  numpy baseline estimated from its per-call costs x the scipy path's call counts + "
+        f"100 us/step of scipy: {est_an:.0f} s with an analytic K (M_eff cost only), {est_fd:.0f}"
+        f" s with the finite-difference K -> fiberrs (scipy path) is x{est_an / st.wall_time:.0f}"
         f" (x{est_fd / st.wall_time:.0f}) faster"
     )
     if args.full_baseline:
@@ -187,7 +318,7 @@ def main() -> None:
         wall = time.perf_counter() - t0
         print(
             f"  numpy baseline, integrated: {wall:.1f} s, {steps} steps, {solver.nfev} rhs, "
-            f"{solver.njev} jacobian -> fiberrs is x{wall / st.wall_time:.0f} faster"
+            f"{solver.njev} jacobian -> fiberrs (scipy path) is x{wall / st.wall_time:.0f} faster"
         )
 
 

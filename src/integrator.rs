@@ -169,6 +169,11 @@ pub struct BdfStats {
     pub seconds_rhs: f64,
     /// Seconds in Jacobian evaluations.
     pub seconds_jacobian: f64,
+    /// Seconds forming and factorizing the Newton matrix `I − c J` (Jacobian evaluations that
+    /// happen there excluded).
+    pub seconds_lu: f64,
+    /// Seconds in the Newton solves with the factors.
+    pub seconds_solve: f64,
     /// Seconds of the whole integration.
     pub seconds_total: f64,
 }
@@ -377,6 +382,12 @@ impl<'s, S: StiffOde> OdeEquations for Equations<'s, S> {
     }
 }
 
+thread_local! {
+    /// Time in [`NewtonLu`]'s factorizations and solves on this thread (diffsol constructs the
+    /// linear solver itself, so it cannot be handed a counter); [`integrate`] resets and reads it.
+    static LU_SECONDS: Cell<(Duration, Duration)> = const { Cell::new((Duration::ZERO, Duration::ZERO)) };
+}
+
 /// The Newton matrix's factorization: the partial-pivoting LU of [`DenseLu`] (LAPACK's
 /// `getrf`, as in the scipy path), sequential. diffsol's own `FaerLU` pivots fully, which costs
 /// about twice as much for the same solves.
@@ -392,9 +403,15 @@ impl LinearSolver<M> for NewtonLu {
         let Some(matrix) = self.matrix.as_mut() else {
             return;
         };
+        let start = Instant::now();
         op.matrix_inplace(matrix);
         let a = matrix.inner().clone();
         self.lu = Some(DenseLu::factor_mat(a));
+        let spent = start.elapsed();
+        LU_SECONDS.with(|c| {
+            let (lu, solve) = c.get();
+            c.set((lu + spent, solve));
+        });
     }
 
     fn set_sparsity<C: LinearOp<V = V, T = f64, M = M, C = FaerContext>>(&mut self, op: &C) {
@@ -411,9 +428,15 @@ impl LinearSolver<M> for NewtonLu {
         let Some(lu) = self.lu.as_ref() else {
             return Err(LaError::Other("the Newton matrix is not factorized".into()));
         };
+        let start = Instant::now();
         let mut work = self.work.borrow_mut();
         work.resize(lu.n(), 0.0);
         b.for_each_batch_host([], |x, [], _| lu.solve_in_place(x, &mut work));
+        let spent = start.elapsed();
+        LU_SECONDS.with(|c| {
+            let (lu, solve) = c.get();
+            c.set((lu, solve + spent));
+        });
         Ok(())
     }
 
@@ -490,6 +513,7 @@ pub fn integrate<S: StiffOde>(
     }
     check_finite("y0", y0)?;
     let start = Instant::now();
+    LU_SECONDS.with(|c| c.set((Duration::ZERO, Duration::ZERO)));
     let ctx = FaerContext::default();
     let ode = Equations {
         system,
@@ -655,6 +679,10 @@ fn finish<S: StiffOde>(
     s.n_jacobian = ode.n_jac.get();
     s.seconds_rhs = ode.t_rhs.get().as_secs_f64();
     s.seconds_jacobian = ode.t_jac.get().as_secs_f64();
+    let (lu, solve) = LU_SECONDS.with(Cell::get);
+    // The Jacobian evaluations diffsol asks for happen while it forms the Newton matrix.
+    s.seconds_lu = (lu.as_secs_f64() - s.seconds_jacobian).max(0.0);
+    s.seconds_solve = solve.as_secs_f64();
     s.seconds_total = start.elapsed().as_secs_f64();
     run
 }

@@ -7,10 +7,7 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::lu::partial_pivoting::factor::{lu_in_place, lu_in_place_scratch};
-use faer::linalg::triangular_solve::{
-    solve_unit_lower_triangular_in_place, solve_upper_triangular_in_place,
-};
-use faer::{Mat, MatMut, Par};
+use faer::{Mat, Par};
 
 use crate::error::{check_finite, FiberError, Result};
 
@@ -89,8 +86,46 @@ impl DenseLu {
             *w = x[p];
         }
         x[..n].copy_from_slice(&work[..n]);
-        let mut rhs = MatMut::from_column_major_slice_mut(x, n, 1);
-        solve_unit_lower_triangular_in_place(self.lu.as_ref(), rhs.as_mut(), Par::Seq);
-        solve_upper_triangular_in_place(self.lu.as_ref(), rhs.as_mut(), Par::Seq);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the enabled features (checked at run time).
+            unsafe { substitute_avx2(&self.lu, &mut x[..n]) };
+            return;
+        }
+        substitute(&self.lu, &mut x[..n]);
     }
+}
+
+/// `x ← U⁻¹ L⁻¹ x` with the packed factors (`L` unit lower, `U` upper), by columns: each
+/// column of a factor is contiguous, so the updates are vectorizable axpys. For the small
+/// systems of the integrator (n ≈ 10²) this is about twice as fast as faer's blocked
+/// triangular solves, which are built for many right-hand sides.
+#[inline(always)]
+fn substitute(lu: &Mat<f64>, x: &mut [f64]) {
+    let n = x.len();
+    for j in 0..n {
+        let xj = x[j];
+        if xj != 0.0 {
+            let col = &lu.col_as_slice(j)[j + 1..n];
+            for (v, &l) in x[j + 1..].iter_mut().zip(col) {
+                *v -= l * xj;
+            }
+        }
+    }
+    for j in (0..n).rev() {
+        let col = lu.col_as_slice(j);
+        x[j] /= col[j];
+        let xj = x[j];
+        if xj != 0.0 {
+            for (v, &u) in x[..j].iter_mut().zip(&col[..j]) {
+                *v -= u * xj;
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn substitute_avx2(lu: &Mat<f64>, x: &mut [f64]) {
+    substitute(lu, x)
 }

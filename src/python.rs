@@ -1060,6 +1060,8 @@ impl PySystem {
         d.set_item("n_error_test_failures", s.n_error_test_failures)?;
         d.set_item("seconds_rhs", s.seconds_rhs)?;
         d.set_item("seconds_jacobian", s.seconds_jacobian)?;
+        d.set_item("seconds_lu", s.seconds_lu)?;
+        d.set_item("seconds_solve", s.seconds_solve)?;
         d.set_item("seconds_total", s.seconds_total)?;
         Ok(d)
     }
