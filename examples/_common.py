@@ -20,7 +20,8 @@ HERE = Path(__file__).resolve().parent
 
 
 def parse_args(doc: str | None) -> argparse.Namespace:
-    """``--quick`` (coarse, minutes) and ``--out DIR`` (default ``examples/output/NAME``)."""
+    """``--quick`` (coarse, minutes), ``--out DIR`` (default ``examples/output/NAME``),
+    ``--store DIR`` and ``--integrator`` (``scipy``, the default, or ``rust``)."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="coarser and fewer runs (minutes)")
     ap.add_argument("--out", type=Path, default=None, help="output folder")
@@ -30,6 +31,13 @@ def parse_args(doc: str | None) -> argparse.Namespace:
         default=None,
         help="keep the runs in this fiberrs.sweep store (reused by the next call; default: a "
         "temporary store, deleted at the end)",
+    )
+    ap.add_argument(
+        "--integrator",
+        choices=["scipy", "rust"],
+        default="scipy",
+        help="time integrator of the runs (default scipy, the reference; rust: the same BDF "
+        "method in the core, faster)",
     )
     return ap.parse_args()
 

@@ -10,7 +10,7 @@ Paper: at Be = 10 the trapping events fall from K = -0.6 to 0.6; at Be = 1000 tr
 on K = +-0.6; at Be = 100 and 200 trapping is reduced on -0.6, increased on -0.3, and more likely
 on 0.6 than on 0.3.
 
-    python examples/fig6_trapping.py [--quick]
+    python examples/fig6_trapping.py [--quick] [--integrator rust]
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ def main() -> None:
         "Be": [10.0, 100.0, 200.0, 1000.0],
         "Dx_over_L": list(np.round(np.linspace(0.0, 0.5, n_dx), 12)),
     }
-    res = fiberrs.sweep(base, grid, out / "store", t_end=40.0, n_frames=161)
+    res = fiberrs.sweep(
+        base, grid, out / "store", t_end=40.0, n_frames=161, integrator=args.integrator
+    )
     table = res.table
     table.to_csv(out / "fig6_runs.csv", index=False)
     counts = trapping_counts(res)

@@ -3,10 +3,9 @@ reference: the same trajectory to the tolerance, the same callbacks, failures an
 and the integrator as a parameter of files, sweeps and the command line.
 
 The agreement band is derived from the method: each integrator's global error at the default
-``rtol = 1e-6`` is bounded by the change of the trajectory between ``rtol = 1e-5`` and
+``rtol = 1e-6`` is bounded by its own change of the trajectory between ``rtol = 1e-5`` and
 ``rtol = 1e-8`` (the error falls with rtol, so the looser run's deviation bounds the default
-one's); two trajectories that each lie within that bound of the truth differ by at most twice
-it.
+one's); the two trajectories differ by at most the sum of the two bounds.
 """
 
 from __future__ import annotations
@@ -41,9 +40,8 @@ def _deviation(a: fiberrs.Result, b: fiberrs.Result) -> float:
 
 @pytest.fixture(scope="module")
 def band() -> float:
-    """Twice the integration-error bound at rtol = 1e-6 (module docstring), in L."""
-    loose, tight = _run("scipy", 1e-5), _run("scipy", 1e-8)
-    return 2.0 * _deviation(loose, tight)
+    """The sum of the two integrators' error bounds at rtol = 1e-6 (module docstring), in L."""
+    return sum(_deviation(_run(i, 1e-5), _run(i, 1e-8)) for i in ("scipy", "rust"))
 
 
 def test_same_trajectory_to_the_tolerance(band: float) -> None:
