@@ -14,7 +14,12 @@ the full grid would take at that rate, and where the workers' time went: solver 
 Rust), in-task overhead (building the case, HDF5 writes, compaction, analysis summary, store
 files) and scheduling (dask, idle workers at the end of the sample, Python start-up).
 
+``--integrators scipy,rust`` runs the same sample with each integrator in turn (each in its own
+store, on the same cluster) and prints the ratio of their sweep wall times and whether the
+outcomes (trapped / glided / ...) agree run by run.
+
     python benches/bench_sweep.py --sample 8 [--workers 2] [--t-end 40] [--seed 0]
+        [--integrators scipy,rust]
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import argparse
 import os
 import tempfile
 import time
+from typing import Any
 
 import fiberrs
 import numpy as np
@@ -43,6 +49,9 @@ def main() -> None:
     ap.add_argument("--n-frames", type=int, default=161)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--store", default=None, help="store directory (default: a temporary one)")
+    ap.add_argument(
+        "--integrators", default="scipy", help="comma-separated: scipy, rust or scipy,rust"
+    )
     args = ap.parse_args()
 
     grid = [
@@ -63,38 +72,64 @@ def main() -> None:
     t0 = time.perf_counter()
     cluster, client = local_cluster(args.workers)
     t_start = time.perf_counter() - t0
-    store = args.store or tempfile.mkdtemp(prefix="fiberrs-bench-sweep-")
+    print(f"fiberrs {fiberrs.__version__}; {args.workers} workers")
+    print(
+        f"sample: {len(points)} of {len(grid)} Fig. 6 runs (seed {args.seed}), "
+        f"t_end = {args.t_end:g} T"
+    )
+    print(f"equilibrium shapes (one-off, cached): {t_eq:.1f} s; cluster start-up {t_start:.1f} s")
+    walls: dict[str, float] = {}
+    outcomes: dict[str, list[str]] = {}
     try:
-        t0 = time.perf_counter()
-        res = fiberrs.sweep(
-            BASE, points, store, t_end=args.t_end, n_frames=args.n_frames, executor=client
-        )
-        wall = time.perf_counter() - t0
+        for integrator in args.integrators.split(","):
+            store = (
+                os.path.join(args.store, integrator)
+                if args.store
+                else tempfile.mkdtemp(prefix=f"fiberrs-bench-sweep-{integrator}-")
+            )
+            t0 = time.perf_counter()
+            res = fiberrs.sweep(
+                BASE,
+                points,
+                store,
+                t_end=args.t_end,
+                n_frames=args.n_frames,
+                integrator=integrator,
+                executor=client,
+            )
+            walls[integrator] = time.perf_counter() - t0
+            outcomes[integrator] = [str(v) for v in res.table["outcome"]]
+            report(integrator, res, walls[integrator], args.workers, len(grid), store)
     finally:
         client.close()
         cluster.close()
+    if len(walls) == 2:
+        (a, wa), (b, wb) = walls.items()
+        same = sum(x == y for x, y in zip(*outcomes.values(), strict=True))
+        print(f"ratio {a} / {b}: x{wa / wb:.2f}; outcomes agree on {same} of {len(points)} runs")
 
+
+def report(integrator: str, res: Any, wall: float, workers: int, n_grid: int, store: str) -> None:
+    """Rate, projected grid time and where the workers' time went, for one sweep."""
     t = res.table
     ran = t[t["attempts"] > 0]
-    capacity = args.workers * wall
+    capacity = workers * wall
     solver = float(ran["wall_time"].sum())
     task = float(ran["elapsed"].sum())
     n = len(ran)
     rate = n / wall * 3600.0
-    print(f"fiberrs {fiberrs.__version__}; {args.workers} workers; store {store}")
-    print(f"sample: {n} of {len(grid)} Fig. 6 runs (seed {args.seed}), t_end = {args.t_end:g} T")
-    print(f"equilibrium shapes (one-off, cached): {t_eq:.1f} s; cluster start-up {t_start:.1f} s")
+    print(f"[{integrator}] store {store}")
     outcomes = {str(k): int(v) for k, v in t["outcome"].value_counts().items()}
-    print(f"outcomes: {outcomes}; status: {res.counts}")
-    print(f"per run: solver {ran['wall_time'].mean():.2f} s, task {ran['elapsed'].mean():.2f} s")
-    print(f"sweep wall time {wall:.1f} s -> {rate:.0f} runs/hour")
-    print(f"full grid ({len(grid)} runs) at this rate: {len(grid) / rate:.2f} h")
+    print(f"  outcomes: {outcomes}; status: {res.counts}")
+    print(f"  per run: solver {ran['wall_time'].mean():.2f} s, task {ran['elapsed'].mean():.2f} s")
+    print(f"  sweep wall time {wall:.1f} s -> {rate:.0f} runs/hour")
+    print(f"  full grid ({n_grid} runs) at this rate: {n_grid / rate * 60:.1f} min")
     overhead, idle = (task - solver) / capacity, 1.0 - task / capacity
     print(
-        f"worker time: solver {solver / capacity:.1%}, in-task overhead (setup, HDF5, "
+        f"  worker time: solver {solver / capacity:.1%}, in-task overhead (setup, HDF5, "
         f"summary) {overhead:.1%}, scheduling and idle {idle:.1%}"
     )
-    print(f"lost to scheduling and I/O: {1.0 - solver / capacity:.1%}")
+    print(f"  lost to scheduling and I/O: {1.0 - solver / capacity:.1%}")
 
 
 if __name__ == "__main__":
