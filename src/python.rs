@@ -1051,18 +1051,26 @@ impl PySystem {
         d.set_item("time", run.t)?;
         d.set_item("n_frames", run.n_frames)?;
         let s = run.stats;
-        d.set_item("n_steps", s.n_steps)?;
-        d.set_item("n_rhs", s.n_rhs)?;
-        d.set_item("n_jacobian", s.n_jacobian)?;
-        d.set_item("n_lu", s.n_lu)?;
-        d.set_item("n_newton_iterations", s.n_newton_iterations)?;
-        d.set_item("n_newton_failures", s.n_newton_failures)?;
-        d.set_item("n_error_test_failures", s.n_error_test_failures)?;
-        d.set_item("seconds_rhs", s.seconds_rhs)?;
-        d.set_item("seconds_jacobian", s.seconds_jacobian)?;
-        d.set_item("seconds_lu", s.seconds_lu)?;
-        d.set_item("seconds_solve", s.seconds_solve)?;
-        d.set_item("seconds_total", s.seconds_total)?;
+        for (key, count) in [
+            ("n_steps", s.n_steps),
+            ("n_rhs", s.n_rhs),
+            ("n_jacobian", s.n_jacobian),
+            ("n_lu", s.n_lu),
+            ("n_newton_iterations", s.n_newton_iterations),
+            ("n_newton_failures", s.n_newton_failures),
+            ("n_error_test_failures", s.n_error_test_failures),
+        ] {
+            d.set_item(key, count)?;
+        }
+        for (key, seconds) in [
+            ("seconds_rhs", s.seconds_rhs),
+            ("seconds_jacobian", s.seconds_jacobian),
+            ("seconds_lu", s.seconds_lu),
+            ("seconds_solve", s.seconds_solve),
+            ("seconds_total", s.seconds_total),
+        ] {
+            d.set_item(key, seconds)?;
+        }
         Ok(d)
     }
     /// `(n_rhs, n_jacobian)` evaluations so far.

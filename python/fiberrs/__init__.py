@@ -36,6 +36,7 @@ from .simulation import (
     Result,
     Simulation,
     SolverStats,
+    StepInfo,
     build_system,
     equilibrium_shape,
 )
@@ -71,6 +72,7 @@ __all__ = [
     "SolverConvergenceError",
     "SolverMemoryError",
     "SolverStats",
+    "StepInfo",
     "StepSizeError",
     "System",
     "__version__",

@@ -506,6 +506,14 @@ def _evaluation_failure(exc: BaseException, t: float) -> SimulationError:
     return failure
 
 
+def _step_failure(t: float, message: str, step_size: bool) -> SimulationError:
+    """The run failure of a BDF step the integrator gave up on at time ``t``: a
+    :class:`~fiberrs.errors.StepSizeError` when the step size collapsed, else a
+    :class:`~fiberrs.errors.SimulationError` with the integrator's ``message``."""
+    kind = StepSizeError if step_size else SimulationError
+    return kind(f"BDF step failed at t = {t:.6g}: {message}", time=t)
+
+
 #: Exceptions of solver calls that end a run as a failure; anything else is a bug (or comes
 #: from a user callback) and propagates.
 _SOLVER_ERRORS = (ValueError, MemoryError, SolverConvergenceError)
@@ -578,10 +586,7 @@ class _Recorder:
             except _SOLVER_ERRORS as exc:
                 return _evaluation_failure(exc, t_good)
             if solver.status == "failed":
-                text = f"BDF step failed at t = {solver.t:.6g}: {message}"
-                step_size = "step size" in str(message)
-                kind = StepSizeError if step_size else SimulationError
-                return kind(text, time=float(solver.t))
+                return _step_failure(float(solver.t), str(message), "step size" in str(message))
             self.result.stats.n_steps += 1
             t_good = solver.t
             if on_step is not None:
@@ -637,9 +642,7 @@ class _Recorder:
         t = float(out["time"])
         if out["failure"] == "evaluation":
             return _evaluation_failure(out["error"], t)
-        text = f"BDF step failed at t = {t:.6g}: {out['message']}"
-        kind = StepSizeError if out["failure"] == "step_size" else SimulationError
-        return kind(text, time=t)
+        return _step_failure(t, str(out["message"]), out["failure"] == "step_size")
 
     def finish(self, status: str, message: str) -> Result:
         """Store the frames, the solver statistics and ``status`` in the result."""
