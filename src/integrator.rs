@@ -28,7 +28,7 @@ use diffsol::{
 
 use diffsol::error::OdeSolverError;
 use diffsol::ode_solver::OdeSolverStatistics;
-use diffsol::{LaError, LaLinearOp as LinearOp, MatrixCommon};
+use diffsol::{LaError, LaLinearOp as LinearOp, MatrixCommon, VectorCommon};
 use diffsol_la::LinearSolver;
 
 use crate::error::{check_finite, FiberError, Result};
@@ -200,7 +200,6 @@ struct Equations<'s, S: StiffOde> {
     ctx: FaerContext,
     p: V,
     error: RefCell<Option<FiberError>>,
-    buf: RefCell<Vec<f64>>,
     n_rhs: Cell<usize>,
     n_jac: Cell<usize>,
     t_rhs: Cell<Duration>,
@@ -220,23 +219,36 @@ impl<S: StiffOde> Equations<'_, S> {
     }
 }
 
-impl<S: StiffOde> Op for Equations<'_, S> {
-    type T = f64;
-    type V = V;
-    type M = M;
-    type C = FaerContext;
-    fn context(&self) -> &FaerContext {
-        &self.ctx
-    }
-    fn nstates(&self) -> usize {
-        self.y0.len()
-    }
-    fn nout(&self) -> usize {
-        self.y0.len()
-    }
-    fn nparams(&self) -> usize {
-        0
-    }
+/// The operators' shared dimensions: `n_dof` states and outputs, no parameters.
+macro_rules! impl_op {
+    ($name:ident<$($lt:lifetime),*>, |$s:ident| $eqs:expr) => {
+        impl<S: StiffOde> Op for $name<$($lt,)* S> {
+            type T = f64;
+            type V = V;
+            type M = M;
+            type C = FaerContext;
+            fn context(&self) -> &FaerContext {
+                let $s = self;
+                &$eqs.ctx
+            }
+            fn nstates(&self) -> usize {
+                let $s = self;
+                $eqs.y0.len()
+            }
+            fn nout(&self) -> usize {
+                self.nstates()
+            }
+            fn nparams(&self) -> usize {
+                0
+            }
+        }
+    };
+}
+impl_op!(Equations<'_>, |s| s);
+
+/// The entries of a (single-batch) diffsol vector.
+fn values(v: &V) -> &[f64] {
+    v.inner().col_as_slice(0)
 }
 
 /// The right-hand side operator (and its Jacobian).
@@ -249,30 +261,8 @@ struct InitOp<'a, 's, S: StiffOde> {
     ode: &'a Equations<'s, S>,
 }
 
-macro_rules! delegate_op {
-    ($name:ident) => {
-        impl<S: StiffOde> Op for $name<'_, '_, S> {
-            type T = f64;
-            type V = V;
-            type M = M;
-            type C = FaerContext;
-            fn context(&self) -> &FaerContext {
-                &self.ode.ctx
-            }
-            fn nstates(&self) -> usize {
-                self.ode.y0.len()
-            }
-            fn nout(&self) -> usize {
-                self.ode.y0.len()
-            }
-            fn nparams(&self) -> usize {
-                0
-            }
-        }
-    };
-}
-delegate_op!(RhsOp);
-delegate_op!(InitOp);
+impl_op!(RhsOp<'_, '_>, |s| s.ode);
+impl_op!(InitOp<'_, '_>, |s| s.ode);
 
 impl<S: StiffOde> NonLinearOp for RhsOp<'_, '_, S> {
     fn call_inplace(&self, x: &V, _t: f64, y: &mut V) {
@@ -320,13 +310,10 @@ impl<S: StiffOde> NonLinearOpJacobian for RhsOp<'_, '_, S> {
         ode.n_jac.set(ode.n_jac.get() + 1);
         let start = Instant::now();
         let n = ode.y0.len();
-        let mut xs = ode.buf.borrow_mut();
-        xs.clear();
-        xs.extend((0..n).map(|i| x.get_index(i)));
         let j = if ode.failed() {
             Err(FiberError::invalid("y", "earlier evaluation failed"))
         } else {
-            ode.system.jacobian_col_major(&xs)
+            ode.system.jacobian_col_major(values(x))
         };
         let mat = y.inner_mut();
         match j {
@@ -405,7 +392,14 @@ impl LinearSolver<M> for NewtonLu {
         };
         let start = Instant::now();
         op.matrix_inplace(matrix);
-        let a = matrix.inner().clone();
+        // The previous factors' storage takes the new matrix (no allocation per LU).
+        let a = match self.lu.take().map(DenseLu::into_storage) {
+            Some(mut m) if m.shape() == matrix.inner().shape() => {
+                m.copy_from(matrix.inner());
+                m
+            }
+            _ => matrix.inner().clone(),
+        };
         self.lu = Some(DenseLu::factor_mat(a));
         let spent = start.elapsed();
         LU_SECONDS.with(|c| {
@@ -521,7 +515,6 @@ pub fn integrate<S: StiffOde>(
         p: V::zeros(0, ctx),
         ctx,
         error: RefCell::new(None),
-        buf: RefCell::new(Vec::with_capacity(y0.len())),
         n_rhs: Cell::new(0),
         n_jac: Cell::new(0),
         t_rhs: Cell::new(Duration::ZERO),
@@ -575,7 +568,6 @@ pub fn integrate<S: StiffOde>(
         }
     };
     let mut frame = V::zeros(y0.len(), ode.ctx);
-    let mut out = vec![0.0; y0.len()];
     // With a finite max_step, each stop time is one max_step ahead (diffsol has no step
     // bound; a stop time shortens the step that would pass it). A stop within roundoff of
     // t_end is t_end itself, so the last one is never a zero-length step.
@@ -625,22 +617,17 @@ pub fn integrate<S: StiffOde>(
         let mut stopped = false;
         while k < frames.len() && (frames[k] <= t || at_end) {
             let tf = frames[k].min(t);
-            if tf == t {
-                let y = solver.state().y;
-                for (i, o) in out.iter_mut().enumerate() {
-                    *o = y.get_index(i);
-                }
+            let y = if tf == t {
+                solver.state().y
             } else {
                 if let Err(e) = solver.interpolate_inplace(tf, &mut frame) {
                     run.outcome = Outcome::Failed(solver_failure(e));
                     stopped = true;
                     break;
                 }
-                for (i, o) in out.iter_mut().enumerate() {
-                    *o = frame.get_index(i);
-                }
-            }
-            if observer.frame(k, frames[k], &out).is_break() {
+                &frame
+            };
+            if observer.frame(k, frames[k], values(y)).is_break() {
                 run.outcome = Outcome::Stopped;
                 stopped = true;
                 break;

@@ -59,6 +59,11 @@ impl DenseLu {
         DenseLu { lu, perm }
     }
 
+    /// The factors' storage, for reuse as the next matrix to factorize.
+    pub fn into_storage(self) -> Mat<f64> {
+        self.lu
+    }
+
     /// Order of the matrix.
     pub fn n(&self) -> usize {
         self.perm.len()
