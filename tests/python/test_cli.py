@@ -299,8 +299,13 @@ def start_and_wait(case: Path, out: Path, env: dict[str, str], n: int) -> subpro
 
 
 def slow_case(integrator: str) -> dict[str, Any]:
-    """:data:`SLOW_CASE` run by ``integrator``."""
-    return {**SLOW_CASE, "solver": {"integrator": integrator}}
+    """:data:`SLOW_CASE` run by ``integrator``; the Rust integrator, about twice as fast, at a
+    tighter rtol, so that its run too lasts a few seconds and is caught mid-run on a busy
+    machine."""
+    solver: dict[str, Any] = {"integrator": integrator}
+    if integrator == "rust":
+        solver["rtol"] = 1e-8
+    return {**SLOW_CASE, "solver": solver}
 
 
 @pytest.mark.parametrize("integrator", ["scipy", "rust"])
