@@ -886,6 +886,79 @@ impl ObstacleConstraint {
             (None, Some(df)) => (&self.positions[..], &self.radii[..], Some(df)),
             (None, None) => (&self.positions[..], &self.radii[..], None),
         };
+        self.schur_mobility(fiber_positions, fiber_radii, d, opos, orad, factor)
+    }
+
+    /// [`Self::effective_mobility`] with the fiber beads held only by the obstacle beads (of
+    /// the near field, when there is one) within `range` (length units) of their bounding box:
+    /// `M_FF − M_FO' M_O'O'⁻¹ M_O'F`,
+    /// the exact effective mobility if the other obstacle beads were absent, with `M_O'O'`
+    /// factorized here (the free mobility `M_FF` when no obstacle bead is in range). An
+    /// approximation for the block Jacobian of a suspension (SPEC §11.4): the near obstacle
+    /// beads make the stiff part of the contact dynamics, the far ones a weak `1/r` coupling.
+    pub fn effective_mobility_local(
+        &self,
+        fiber_positions: &[f64],
+        fiber_radii: &[f64],
+        d: usize,
+        range: f64,
+    ) -> Result<Mat<f64>> {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in fiber_positions.chunks_exact(3) {
+            for c in 0..3 {
+                lo[c] = lo[c].min(p[c]);
+                hi[c] = hi[c].max(p[c]);
+            }
+        }
+        // The beads `effective_mobility` would use (the near field when there is one).
+        let (all_pos, all_rad) = match &self.near {
+            Some(f) => (&f.positions[..], &f.radii[..]),
+            None => (&self.positions[..], &self.radii[..]),
+        };
+        let near: Vec<usize> = (0..all_rad.len())
+            .filter(|&j| {
+                let p = &all_pos[3 * j..3 * j + 3];
+                let d2: f64 = (0..3)
+                    .map(|c| (lo[c] - p[c]).max(p[c] - hi[c]).max(0.0).powi(2))
+                    .sum();
+                d2 < range * range
+            })
+            .collect();
+        if near.len() == all_rad.len() {
+            return self.effective_mobility(fiber_positions, fiber_radii, d);
+        }
+        let opos: Vec<f64> = near
+            .iter()
+            .flat_map(|&j| all_pos[3 * j..3 * j + 3].to_vec())
+            .collect();
+        let orad: Vec<f64> = near.iter().map(|&j| all_rad[j]).collect();
+        let factor = if near.is_empty() {
+            None
+        } else {
+            Some(DenseFactor::new(&self.mobility, &opos, &orad, Par::Seq)?)
+        };
+        self.schur_mobility(
+            fiber_positions,
+            fiber_radii,
+            d,
+            &opos,
+            &orad,
+            factor.as_ref(),
+        )
+    }
+
+    /// `M_FF − YᵀY`, `Y = L⁻¹ M_OF` with `L` the Cholesky factor of the given obstacle beads'
+    /// mobility (`M_FF` alone without a factor).
+    fn schur_mobility(
+        &self,
+        fiber_positions: &[f64],
+        fiber_radii: &[f64],
+        d: usize,
+        opos: &[f64],
+        orad: &[f64],
+        factor: Option<&DenseFactor>,
+    ) -> Result<Mat<f64>> {
         let nf = fiber_radii.len();
         let m = d * nf;
         let no = orad.len();

@@ -33,6 +33,7 @@ use diffsol_la::LinearSolver;
 
 use crate::error::{check_finite, FiberError, Result};
 use crate::linalg::DenseLu;
+use crate::suspension::JacobianBlocks;
 use crate::system::System;
 
 type M = FaerMat<f64>;
@@ -47,6 +48,16 @@ pub trait StiffOde {
     fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()>;
     /// `∂f/∂y` at `y`, column-major (`J[r][c]` at `c * n_dof + r`).
     fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>>;
+    /// `∂f/∂y` by diagonal blocks (zero outside them); the Newton matrix is then factorized
+    /// block by block. By default one block: [`Self::jacobian_col_major`].
+    fn jacobian_blocks(&self, y: &[f64]) -> Result<JacobianBlocks> {
+        let n = self.n_dof();
+        Ok(JacobianBlocks {
+            n,
+            groups: vec![(0..n).collect()],
+            values: vec![self.jacobian_col_major(y)?],
+        })
+    }
 }
 
 impl StiffOde for System {
@@ -58,6 +69,9 @@ impl StiffOde for System {
     }
     fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>> {
         System::jacobian_col_major(self, y)
+    }
+    fn jacobian_blocks(&self, y: &[f64]) -> Result<JacobianBlocks> {
+        System::jacobian_blocks(self, y)
     }
 }
 
@@ -313,15 +327,24 @@ impl<S: StiffOde> NonLinearOpJacobian for RhsOp<'_, '_, S> {
         let j = if ode.failed() {
             Err(FiberError::invalid("y", "earlier evaluation failed"))
         } else {
-            ode.system.jacobian_col_major(values(x))
+            ode.system.jacobian_blocks(values(x))
         };
         let mat = y.inner_mut();
         match j {
             Ok(j) => {
-                for c in 0..n {
-                    mat.col_as_slice_mut(c)
-                        .copy_from_slice(&j[c * n..(c + 1) * n]);
+                let whole = j.groups.len() == 1;
+                if whole {
+                    for c in 0..n {
+                        mat.col_as_slice_mut(c)
+                            .copy_from_slice(&j.values[0][c * n..(c + 1) * n]);
+                    }
+                } else {
+                    for c in 0..n {
+                        mat.col_as_slice_mut(c).fill(0.0);
+                    }
+                    j.scatter(|r, c, v| mat[(r, c)] = v);
                 }
+                NEWTON_BLOCKS.with(|b| *b.borrow_mut() = (!whole).then_some(j.groups));
             }
             Err(e) => {
                 for c in 0..n {
@@ -373,16 +396,25 @@ thread_local! {
     /// Time in [`NewtonLu`]'s factorizations and solves on this thread (diffsol constructs the
     /// linear solver itself, so it cannot be handed a counter); [`integrate`] resets and reads it.
     static LU_SECONDS: Cell<(Duration, Duration)> = const { Cell::new((Duration::ZERO, Duration::ZERO)) };
+    /// The diagonal blocks of the last Jacobian on this thread (`None`: dense), set where the
+    /// Jacobian is evaluated and read where the Newton matrix `I − c J` (same blocks) is
+    /// factorized; [`integrate`] resets it.
+    static NEWTON_BLOCKS: RefCell<Option<Vec<Vec<usize>>>> = const { RefCell::new(None) };
 }
 
 /// The Newton matrix's factorization: the partial-pivoting LU of [`DenseLu`] (LAPACK's
 /// `getrf`, as in the scipy path), sequential. diffsol's own `FaerLU` pivots fully, which costs
 /// about twice as much for the same solves.
+///
+/// With a block Jacobian ([`StiffOde::jacobian_blocks`] of more than one block) the Newton
+/// matrix has the same blocks, and each is factorized and solved on its own.
 #[derive(Default)]
 struct NewtonLu {
     matrix: Option<M>,
     lu: Option<DenseLu>,
+    blocks: Vec<(Vec<usize>, DenseLu)>,
     work: RefCell<Vec<f64>>,
+    gathered: RefCell<Vec<f64>>,
 }
 
 impl LinearSolver<M> for NewtonLu {
@@ -392,6 +424,21 @@ impl LinearSolver<M> for NewtonLu {
         };
         let start = Instant::now();
         op.matrix_inplace(matrix);
+        self.blocks.clear();
+        if let Some(groups) = NEWTON_BLOCKS.with(|b| b.borrow().clone()) {
+            let full = matrix.inner();
+            self.lu = None;
+            for g in groups {
+                let sub = faer::Mat::<f64>::from_fn(g.len(), g.len(), |r, c| full[(g[r], g[c])]);
+                self.blocks.push((g, DenseLu::factor_mat(sub)));
+            }
+            let spent = start.elapsed();
+            LU_SECONDS.with(|c| {
+                let (lu, solve) = c.get();
+                c.set((lu + spent, solve));
+            });
+            return;
+        }
         // The previous factors' storage takes the new matrix (no allocation per LU).
         let a = match self.lu.take().map(DenseLu::into_storage) {
             Some(mut m) if m.shape() == matrix.inner().shape() => {
@@ -419,13 +466,28 @@ impl LinearSolver<M> for NewtonLu {
     }
 
     fn solve_in_place(&self, b: &mut V) -> std::result::Result<(), LaError> {
-        let Some(lu) = self.lu.as_ref() else {
-            return Err(LaError::Other("the Newton matrix is not factorized".into()));
-        };
         let start = Instant::now();
         let mut work = self.work.borrow_mut();
-        work.resize(lu.n(), 0.0);
-        b.for_each_batch_host([], |x, [], _| lu.solve_in_place(x, &mut work));
+        if !self.blocks.is_empty() {
+            let mut buf = self.gathered.borrow_mut();
+            b.for_each_batch_host([], |x, [], _| {
+                for (g, lu) in &self.blocks {
+                    buf.clear();
+                    buf.extend(g.iter().map(|&i| x[i]));
+                    work.resize(lu.n(), 0.0);
+                    lu.solve_in_place(&mut buf, &mut work);
+                    for (&i, &v) in g.iter().zip(buf.iter()) {
+                        x[i] = v;
+                    }
+                }
+            });
+        } else {
+            let Some(lu) = self.lu.as_ref() else {
+                return Err(LaError::Other("the Newton matrix is not factorized".into()));
+            };
+            work.resize(lu.n(), 0.0);
+            b.for_each_batch_host([], |x, [], _| lu.solve_in_place(x, &mut work));
+        }
         let spent = start.elapsed();
         LU_SECONDS.with(|c| {
             let (lu, solve) = c.get();
@@ -508,6 +570,7 @@ pub fn integrate<S: StiffOde>(
     check_finite("y0", y0)?;
     let start = Instant::now();
     LU_SECONDS.with(|c| c.set((Duration::ZERO, Duration::ZERO)));
+    NEWTON_BLOCKS.with(|b| *b.borrow_mut() = None);
     let ctx = FaerContext::default();
     let ode = Equations {
         system,

@@ -11,7 +11,8 @@
 //! * [`wall`] — a plane no-slip wall: the Rotne–Prager–Blake mobility (SPEC §11.2);
 //! * [`mobility`] — the mobility of a scene: free space or above a wall, one interface;
 //! * [`linalg`] — the dense LU of scipy's Newton iterations;
-//! * [`integrator`] — the Rust-native BDF integrator (diffsol), beside scipy's.
+//! * [`integrator`] — the Rust-native BDF integrator (diffsol), beside scipy's;
+//! * [`suspension`] — several fibers: touching fibers, clusters, the block Jacobian (SPEC §11.4).
 //!
 //! The numerical core uses plain slices, nalgebra and faer; the Python bindings live in
 //! `python.rs` behind the `python` feature.
@@ -28,6 +29,7 @@ pub mod iterative;
 pub mod linalg;
 pub mod mobility;
 pub mod rpy;
+pub mod suspension;
 pub mod system;
 pub mod wall;
 

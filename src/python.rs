@@ -16,6 +16,7 @@ use crate::error::FiberError;
 use crate::flow::FlowField;
 use crate::integrator::{self, BdfOptions, Failure, Observer, Outcome, StepInfo};
 use crate::linalg::DenseLu;
+use crate::suspension::JacobianCoupling;
 use crate::system::{FiberSpec, System, SystemConfig};
 use crate::wall::{self, Wall};
 use crate::{rpy, system};
@@ -623,7 +624,8 @@ impl PySystem {
         obstacle_ring_obstacle = None,
         dense_memory_limit = None,
         solver_tolerance = ObstacleOptions::default().tolerance,
-        solver_max_iterations = ObstacleOptions::default().max_iterations as i64
+        solver_max_iterations = ObstacleOptions::default().max_iterations as i64,
+        jacobian = JacobianCoupling::default().name()
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -653,7 +655,14 @@ impl PySystem {
         dense_memory_limit: Option<f64>,
         solver_tolerance: f64,
         solver_max_iterations: i64,
+        jacobian: &str,
     ) -> PyResult<Self> {
+        let jacobian = JacobianCoupling::from_name(jacobian).ok_or_else(|| {
+            invalid(
+                "jacobian",
+                format!("must be 'auto', 'dense' or 'blocks', got {jacobian:?}"),
+            )
+        })?;
         let obstacle = obstacle_options(
             obstacle_solver,
             constraint_rings,
@@ -727,6 +736,8 @@ impl PySystem {
             flow,
             wall,
             obstacle,
+            jacobian,
+            block_obstacle_range: SystemConfig::default().block_obstacle_range,
         };
         let inner = py.detach(|| System::new(cfg))?;
         Ok(PySystem { inner })
@@ -768,6 +779,84 @@ impl PySystem {
         let inner = &self.inner;
         let j = py.detach(|| inner.jacobian(&v))?;
         to_square(py, j, n)
+    }
+
+    /// The Jacobian of [`Self::jacobian`] as compressed sparse columns `(data, indices,
+    /// indptr)` (scipy's `csc_matrix((data, indices, indptr), shape=(n_dof, n_dof))`): its
+    /// diagonal blocks, one per cluster of touching fibers with `jacobian = "blocks"` (one
+    /// over the whole state for `"dense"`), SPEC §11.4.
+    #[allow(clippy::type_complexity)]
+    fn jacobian_sparse<'py>(
+        &self,
+        py: Python<'py>,
+        t: f64,
+        y: &Bound<'py, PyAny>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray1<i64>>,
+    )> {
+        let _ = t;
+        let n = self.inner.n_dof();
+        let (v, _) = read_array(y, "y", &[Some(n)])?;
+        let inner = &self.inner;
+        let (data, rows, ptr) = py.detach(|| inner.jacobian_blocks(&v).map(|j| j.to_csc()))?;
+        let as_i64 = |v: Vec<usize>| v.into_iter().map(|x| x as i64).collect::<Vec<_>>();
+        Ok((
+            PyArray1::from_vec(py, data),
+            PyArray1::from_vec(py, as_i64(rows)),
+            PyArray1::from_vec(py, as_i64(ptr)),
+        ))
+    }
+
+    /// How the Jacobian couples the fibers: `"dense"` or `"blocks"` (`"auto"` resolved).
+    #[getter]
+    fn jacobian_coupling(&self) -> &'static str {
+        self.inner.jacobian_coupling().name()
+    }
+
+    /// The fiber clusters of the Jacobian at positions `(N_F, 3)`: lists of fiber indices
+    /// (all fibers in one for `"dense"`; touching fibers grouped for `"blocks"`).
+    fn jacobian_clusters(&self, positions: &Bound<'_, PyAny>) -> PyResult<Vec<Vec<usize>>> {
+        let p = self.read_positions(positions)?;
+        Ok(self.inner.jacobian_clusters(&p)?)
+    }
+
+    /// Fibers in contact: bead pairs of two fibers within the repulsion cutoff
+    /// `R_c = c (a_i + a_j)`. `(n_fibers, n_fibers)` bool (symmetric, `False` on the diagonal)
+    /// for positions `(N_F, 3)`; `(n, n_fibers, n_fibers)` for frames `(n, N_F, 3)` (the frames
+    /// in parallel, without the GIL).
+    fn fiber_contacts_frames<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let nb = self.inner.n_fiber_beads();
+        let nf = self.inner.fiber_offsets().len() - 1;
+        let ndim: usize = py
+            .import("numpy")?
+            .call_method1("ndim", (positions,))?
+            .extract()?;
+        let (p, n) = match ndim {
+            2 => (self.read_positions(positions)?, None),
+            3 => {
+                let (p, dims) = read_array(positions, "positions", &[None, Some(nb), Some(3)])?;
+                (p, Some(dims[0]))
+            }
+            _ => {
+                return Err(invalid(
+                    "positions",
+                    format!("expected shape ({nb}, 3) or (n, {nb}, 3), got {ndim} dimensions"),
+                ))
+            }
+        };
+        let inner = &self.inner;
+        let m = py.detach(|| inner.fiber_contacts_frames(&p))?;
+        let arr = PyArray1::from_vec(py, m);
+        Ok(match n {
+            None => arr.reshape([nf, nf])?.into_any(),
+            Some(k) => arr.reshape([k, nf, nf])?.into_any(),
+        })
     }
 
     /// Constrained fiber velocities `(N_F, 3)` at fiber positions `(N_F, 3)`.
@@ -873,6 +962,39 @@ impl PySystem {
         let p = self.read_positions(positions)?;
         let r = self.inner.contact_report(&p)?;
         Ok((r.n_pairs, r.min_distance_ratio))
+    }
+
+    /// The closest repelling pair, or `None` when no pair is within the cutoff: a dict with
+    /// `ratio` (`r/σ`; `h/a` for the wall), `kind` (`"obstacle"`, `"fiber"` or `"wall"`),
+    /// `bead` and `fiber` (the fiber bead, global index, and its fiber) and for `"fiber"` also
+    /// `other_bead` and `other_fiber`.
+    fn closest_contact<'py>(
+        &self,
+        py: Python<'py>,
+        positions: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let p = self.read_positions(positions)?;
+        let r = self.inner.contact_report(&p)?;
+        let Some((i, pair)) = r.closest else {
+            return Ok(None);
+        };
+        let offsets = self.inner.fiber_offsets();
+        let fiber_of = |b: usize| offsets.partition_point(|&o| o <= b).saturating_sub(1);
+        let d = PyDict::new(py);
+        d.set_item("ratio", r.min_distance_ratio)?;
+        d.set_item("bead", i)?;
+        d.set_item("fiber", fiber_of(i))?;
+        let kind = match pair {
+            system::Pair::Obstacle => "obstacle",
+            system::Pair::Wall => "wall",
+            system::Pair::Fiber(j) => {
+                d.set_item("other_bead", j)?;
+                d.set_item("other_fiber", fiber_of(j))?;
+                "fiber"
+            }
+        };
+        d.set_item("kind", kind)?;
+        Ok(Some(d))
     }
 
     /// Fiber beads within the repulsion cutoff `R_c = c (a_i + a_O)` of an obstacle bead:
@@ -1211,6 +1333,7 @@ fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     )?;
     d.set_item("solver_tolerance", o.tolerance)?;
     d.set_item("solver_max_iterations", o.max_iterations)?;
+    d.set_item("jacobian", cfg.jacobian.name())?;
     Ok(d)
 }
 

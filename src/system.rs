@@ -22,6 +22,7 @@ use crate::error::{check_finite, check_memory, check_positive_scalar, FiberError
 use crate::flow::FlowField;
 use crate::mobility::{Beads, Mobility};
 use crate::rpy::{self, bead};
+use crate::suspension::{self, JacobianBlocks, JacobianCoupling};
 use crate::wall::Wall;
 
 /// Fiber–obstacle pairs below which the flow's Jacobian blocks are summed on the calling thread.
@@ -64,12 +65,21 @@ pub struct SystemConfig {
     pub wall: Option<Wall>,
     /// How the obstacle constraint is solved: dense or iterative, near field (SPEC §11.3).
     pub obstacle: ObstacleOptions,
+    /// How the Jacobian couples the fibers: dense, or blocks of touching fibers (SPEC §11.4,
+    /// [`crate::suspension`]).
+    pub jacobian: JacobianCoupling,
+    /// With block coupling, each cluster's `M_eff` block is held by the obstacle beads within
+    /// this many times the cluster's longest fiber length only
+    /// ([`ObstacleConstraint::effective_mobility_local`]); `f64::INFINITY` for the whole
+    /// obstacle (then a block is exactly the dense Jacobian's). `> 0`.
+    pub block_obstacle_range: f64,
 }
 
 impl Default for SystemConfig {
     /// No fibers, no obstacle, `η = 1` ([`rpy::DEFAULT_VISCOSITY`]), [`ContactOptions::default`],
     /// 3D state, the Jacobian's `M_eff` recomputed at every call, no ambient flow, no wall,
-    /// [`ObstacleOptions::default`].
+    /// [`ObstacleOptions::default`], [`JacobianCoupling::default`], blocks held by the obstacle
+    /// beads within half a fiber length.
     fn default() -> Self {
         SystemConfig {
             fibers: Vec::new(),
@@ -82,6 +92,8 @@ impl Default for SystemConfig {
             flow: None,
             wall: None,
             obstacle: ObstacleOptions::default(),
+            jacobian: JacobianCoupling::default(),
+            block_obstacle_range: 0.5,
         }
     }
 }
@@ -108,6 +120,8 @@ pub struct ContactReport {
     pub n_pairs: usize,
     /// Smallest `r/σ` over all repelling pairs (infinity when none).
     pub min_distance_ratio: f64,
+    /// The fiber bead of the closest pair and what it touches (`None` when no pair).
+    pub closest: Option<(usize, Pair)>,
 }
 
 #[derive(Default)]
@@ -121,10 +135,16 @@ struct Workspace {
     fiber_work: Vec<f64>,
 }
 
+/// The `M_eff` blocks of the last Jacobian, one per fiber cluster (one over all fibers for the
+/// dense Jacobian): the cluster, its beads' positions when the block was computed, the block.
+type MobilityCache = Vec<(Vec<usize>, Vec<f64>, faer::Mat<f64>)>;
+
 /// The fixed state of a simulation.
 pub struct System {
     fibers: Vec<FiberSpec>,
     offsets: Vec<usize>,
+    /// The fiber of each fiber bead.
+    bead_fiber: Vec<usize>,
     n_fiber: usize,
     fiber_radii: Vec<f64>,
     bead_forces: Vec<f64>,
@@ -135,7 +155,9 @@ pub struct System {
     planar: bool,
     workspace: Mutex<Workspace>,
     mobility_reuse_distance: f64,
-    mobility_cache: Mutex<Option<(Vec<f64>, faer::Mat<f64>)>>,
+    mobility_cache: Mutex<MobilityCache>,
+    jacobian: JacobianCoupling,
+    block_obstacle_range: f64,
     flow: Option<FlowField>,
     /// `λ∞ = −M_OO⁻¹ ũ(R_O)` (flat 3N_O; zeros without a flow).
     lambda_inf: Vec<f64>,
@@ -190,8 +212,13 @@ impl System {
             None => vec![0.0; cfg.obstacle_positions.len()],
             Some(flow) => flow_multipliers(flow, &obstacle, cfg.planar)?,
         };
+        let jacobian = cfg.jacobian.resolve(
+            cfg.fibers.len(),
+            tables.radii.len() * if cfg.planar { 2 } else { 3 },
+        );
         Ok(System {
             fibers: cfg.fibers,
+            bead_fiber: suspension::fiber_of_bead(&tables.offsets),
             offsets: tables.offsets,
             n_fiber: tables.radii.len(),
             fiber_radii: tables.radii,
@@ -203,7 +230,9 @@ impl System {
             planar: cfg.planar,
             workspace: Mutex::new(Workspace::default()),
             mobility_reuse_distance: cfg.mobility_reuse_distance,
-            mobility_cache: Mutex::new(None),
+            mobility_cache: Mutex::new(Vec::new()),
+            block_obstacle_range: cfg.block_obstacle_range,
+            jacobian,
             flow: cfg.flow,
             lambda_inf,
             n_rhs: AtomicU64::new(0),
@@ -438,22 +467,35 @@ impl System {
                 visit(i, Pair::Obstacle, d, ai, aj)
             });
         }
-        if self.contact.fiber_fiber {
+        if self.contact.fiber_fiber && self.n_fiber > 0 {
+            // Pairs (i, j > i) of different fibers, or of one fiber at least `min_index_gap`
+            // apart along it, found through a grid over the fiber beads (O(N), so that
+            // suspensions of thousands of beads stay cheap) and visited in increasing `j` for
+            // each `i`: the order, and so the sums, of a plain double loop.
             let gap = self.contact.min_index_gap;
-            for w in self.offsets.windows(2) {
-                for i in w[0]..w[1] {
-                    let pi = bead(positions, i);
-                    let ai = self.fiber_radii[i];
-                    for j in (i + gap).min(w[1])..self.n_fiber {
-                        let d = Vector3::new(
-                            pi[0] - positions[3 * j],
-                            pi[1] - positions[3 * j + 1],
-                            pi[2] - positions[3 * j + 2],
-                        );
-                        let rc = rep.cutoff(ai, self.fiber_radii[j]);
-                        if d.norm_squared() < rc * rc {
-                            visit(i, Pair::Fiber(j), &d, ai, self.fiber_radii[j]);
-                        }
+            let a_max = self.fiber_radii.iter().cloned().fold(0.0, f64::max);
+            let grid = CellGrid::new(&positions[..3 * self.n_fiber], rep.cutoff(a_max, a_max));
+            let mut near = Vec::new();
+            for i in 0..self.n_fiber {
+                let pi = bead(positions, i);
+                let ai = self.fiber_radii[i];
+                let fi = self.bead_fiber[i];
+                near.clear();
+                grid.for_each_near(&pi, |j| {
+                    if j > i && (self.bead_fiber[j] != fi || j >= i + gap) {
+                        near.push(j);
+                    }
+                });
+                near.sort_unstable();
+                for &j in &near {
+                    let d = Vector3::new(
+                        pi[0] - positions[3 * j],
+                        pi[1] - positions[3 * j + 1],
+                        pi[2] - positions[3 * j + 2],
+                    );
+                    let rc = rep.cutoff(ai, self.fiber_radii[j]);
+                    if d.norm_squared() < rc * rc {
+                        visit(i, Pair::Fiber(j), &d, ai, self.fiber_radii[j]);
                     }
                 }
             }
@@ -476,12 +518,13 @@ impl System {
         });
     }
 
-    /// Number of repelling pairs and the closest approach `min r/σ`.
+    /// Number of repelling pairs, the closest approach `min r/σ` and the pair that has it.
     pub fn contact_report(&self, positions: &[f64]) -> Result<ContactReport> {
         self.check_shape(positions)?;
         let mut rep = ContactReport {
             n_pairs: 0,
             min_distance_ratio: f64::INFINITY,
+            closest: None,
         };
         self.for_each_contact(positions, |i, pair, d, ai, aj| {
             rep.n_pairs += 1;
@@ -490,7 +533,10 @@ impl System {
                 (Pair::Wall, Some(w)) => w.height(&bead(positions, i)) / ai,
                 _ => d.norm() / (ai + aj),
             };
-            rep.min_distance_ratio = rep.min_distance_ratio.min(ratio);
+            if ratio < rep.min_distance_ratio || rep.closest.is_none() {
+                rep.min_distance_ratio = ratio;
+                rep.closest = Some((i, pair));
+            }
         });
         Ok(rep)
     }
@@ -771,75 +817,210 @@ impl System {
     }
 
     /// [`Self::jacobian`] in column-major order (`out[c * n_dof + r] = J[r][c]`), the layout
-    /// of faer matrices (the Rust integrator's Newton matrix).
+    /// of faer matrices (the Rust integrator's Newton matrix): [`Self::jacobian_blocks`]
+    /// scattered into the dense matrix (zeros outside the blocks).
     pub fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>> {
+        Ok(self.jacobian_blocks(y)?.into_dense_col_major())
+    }
+
+    /// How this system's Jacobian couples the fibers ([`JacobianCoupling::Auto`] resolved).
+    pub fn jacobian_coupling(&self) -> JacobianCoupling {
+        self.jacobian
+    }
+
+    /// The pairs of fibers `(k, l)`, `k < l`, with a bead pair within the repulsion cutoff
+    /// `R_c = c (a_i + a_j)` (SPEC §3.1), sorted, each once; geometric (whether fiber–fiber
+    /// repulsion is on does not matter).
+    pub fn touching_fibers(&self, positions: &[f64]) -> Result<Vec<(usize, usize)>> {
+        self.check_positions(positions)?;
+        Ok(self.touching_pairs(positions))
+    }
+
+    fn touching_pairs(&self, positions: &[f64]) -> Vec<(usize, usize)> {
+        suspension::touching_fibers(
+            positions,
+            &self.fiber_radii,
+            &self.offsets,
+            self.contact.repulsion.cutoff_factor,
+        )
+    }
+
+    /// [`Self::touching_fibers`] of `n` configurations stored back to back (`frames` of length
+    /// `3 N_F n`), as `n` symmetric `n_fibers × n_fibers` flag matrices (row-major, frame by
+    /// frame, `false` on the diagonal). The frames run in parallel (rayon).
+    pub fn fiber_contacts_frames(&self, frames: &[f64]) -> Result<Vec<bool>> {
+        let m = 3 * self.n_fiber;
+        if !frames.len().is_multiple_of(m) {
+            return Err(FiberError::invalid(
+                "positions",
+                format!(
+                    "has {} coordinates, not a whole number of frames of shape ({}, 3)",
+                    frames.len(),
+                    self.n_fiber
+                ),
+            ));
+        }
+        check_finite("positions", frames)?;
+        let nf = self.fibers.len();
+        let mut out = vec![false; frames.len() / m * nf * nf];
+        if nf > 1 {
+            out.par_chunks_mut(nf * nf)
+                .zip(frames.par_chunks(m))
+                .for_each(|(o, p)| {
+                    for (k, l) in self.touching_pairs(p) {
+                        o[k * nf + l] = true;
+                        o[l * nf + k] = true;
+                    }
+                });
+        }
+        Ok(out)
+    }
+
+    /// The fiber clusters of the Jacobian at `positions`: every fiber together for the dense
+    /// coupling, the connected groups of touching fibers for blocks ([`crate::suspension`]).
+    pub fn jacobian_clusters(&self, positions: &[f64]) -> Result<Vec<Vec<usize>>> {
+        self.check_positions(positions)?;
+        Ok(self.clusters_at(positions))
+    }
+
+    fn clusters_at(&self, positions: &[f64]) -> Vec<Vec<usize>> {
+        let nf = self.fibers.len();
+        match self.jacobian {
+            JacobianCoupling::Blocks => suspension::clusters(nf, &self.touching_pairs(positions)),
+            _ => vec![(0..nf).collect()],
+        }
+    }
+
+    /// The fiber beads of a cluster of fibers, increasing.
+    fn cluster_beads(&self, cluster: &[usize]) -> Vec<usize> {
+        cluster
+            .iter()
+            .flat_map(|&k| self.offsets[k]..self.offsets[k + 1])
+            .collect()
+    }
+
+    /// The Jacobian `∂(dy/dt)/∂y ≈ M_eff K` (plus the flow's terms) by diagonal blocks, one per
+    /// fiber cluster of [`Self::jacobian_clusters`]: a single block over the whole state for
+    /// the dense coupling; for blocks, `M_eff[C, C] K[C, C]` per cluster `C`, where `K` is
+    /// exactly block-diagonal and only the hydrodynamic coupling between clusters is left out
+    /// (SPEC §11.4). `M_eff` blocks are reused while the clusters are unchanged and no bead has
+    /// moved farther than the reuse distance.
+    pub fn jacobian_blocks(&self, y: &[f64]) -> Result<JacobianBlocks> {
         self.n_jac.fetch_add(1, Ordering::Relaxed);
         let mut pos = Vec::new();
         self.positions_from_state(y, &mut pos)?;
+        let d = self.dof_per_bead();
+        let clusters = self.clusters_at(&pos);
+        let beads: Vec<Vec<usize>> = clusters.iter().map(|c| self.cluster_beads(c)).collect();
         let mut cache = self
             .mobility_cache
             .lock()
             .unwrap_or_else(|e| e.into_inner());
-        let fresh = match cache.as_ref() {
-            Some((p0, _)) if self.mobility_reuse_distance > 0.0 => {
-                let moved = p0
-                    .iter()
-                    .zip(&pos)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f64::max);
-                moved > self.mobility_reuse_distance
-            }
-            _ => true,
-        };
-        if fresh {
-            *cache = Some((
-                pos.clone(),
-                self.obstacle
-                    .effective_mobility(&pos, &self.fiber_radii, self.dof_per_bead())?,
-            ));
+        let mut old = std::mem::take(&mut *cache);
+        for (cluster, b) in clusters.iter().zip(&beads) {
+            let sub_pos: Vec<f64> = b.iter().flat_map(|&i| bead(&pos, i)).collect();
+            let kept = old.iter().position(|(c, p0, _)| {
+                self.mobility_reuse_distance > 0.0
+                    && c == cluster
+                    && p0
+                        .iter()
+                        .zip(&sub_pos)
+                        .all(|(a, b)| (a - b).abs() <= self.mobility_reuse_distance)
+            });
+            let block = match kept {
+                Some(k) => old.swap_remove(k).2,
+                None => {
+                    let sub_rad: Vec<f64> = b.iter().map(|&i| self.fiber_radii[i]).collect();
+                    match self.jacobian {
+                        JacobianCoupling::Blocks => {
+                            let length = cluster
+                                .iter()
+                                .map(|&k| {
+                                    let f = &self.fibers[k];
+                                    2.0 * f.elasticity.radius * f.n_beads as f64
+                                })
+                                .fold(0.0, f64::max);
+                            self.obstacle.effective_mobility_local(
+                                &sub_pos,
+                                &sub_rad,
+                                d,
+                                self.block_obstacle_range * length,
+                            )?
+                        }
+                        _ => self.obstacle.effective_mobility(&sub_pos, &sub_rad, d)?,
+                    }
+                }
+            };
+            cache.push((cluster.clone(), sub_pos, block));
         }
-        let Some((_, meff)) = cache.as_ref() else {
-            return Err(FiberError::invalid(
-                "jacobian",
-                "internal: mobility cache is empty",
-            ));
-        };
+        drop(old);
+        let meff: Vec<&faer::Mat<f64>> = cache.iter().map(|(_, _, m)| m).collect();
+        // Block and local index of every fiber bead.
+        let mut place = vec![(0usize, 0usize); self.n_fiber];
+        for (c, b) in beads.iter().enumerate() {
+            for (local, &i) in b.iter().enumerate() {
+                place[i] = (c, local);
+            }
+        }
+        let mut values: Vec<Vec<f64>> = beads
+            .iter()
+            .map(|b| vec![0.0; (d * b.len()).pow(2)])
+            .collect();
+        // Column d*lj+b of block c of M_eff K is Σ_{i,a} K_ij[a][b] M_eff_c[:, d*li+a].
         let k = self.force_jacobian(&pos)?;
-        let d = self.dof_per_bead();
-        let m = self.n_dof();
-        // J column-major: jt[c*m + r] = J[r][c]; column d*j+b of M_eff K is
-        // Σ_{i,a} K_ij[a][b] M_eff[:, d*i+a].
-        let mut jt = vec![0.0; m * m];
         for (i, j, blk) in k.blocks() {
+            let ((ci, li), (cj, lj)) = (place[i], place[j]);
+            if ci != cj {
+                // Cannot happen: K couples beads within the cutoff, which share a cluster.
+                continue;
+            }
+            let m = d * beads[ci].len();
+            let jt = &mut values[ci];
             for b in 0..d {
-                let dst = &mut jt[(d * j + b) * m..(d * j + b + 1) * m];
+                let dst = &mut jt[(d * lj + b) * m..(d * lj + b + 1) * m];
                 for a in 0..d {
                     let kab = blk[(a, b)];
                     if kab == 0.0 {
                         continue;
                     }
-                    for (v, &s) in dst.iter_mut().zip(meff.col_as_slice(d * i + a)) {
+                    for (v, &s) in dst.iter_mut().zip(meff[ci].col_as_slice(d * li + a)) {
                         *v += s * kab;
                     }
                 }
             }
         }
+        drop(meff);
+        drop(cache);
         if self.flow.is_some() {
             for (i, blk) in self.flow_jacobian_blocks(&pos)?.iter().enumerate() {
+                let (c, l) = place[i];
+                let m = d * beads[c].len();
                 for a in 0..d {
                     for b in 0..d {
-                        jt[(d * i + b) * m + d * i + a] += blk[(a, b)];
+                        values[c][(d * l + b) * m + d * l + a] += blk[(a, b)];
                     }
                 }
             }
         }
-        if jt.iter().any(|v| !v.is_finite()) {
+        if values.iter().flatten().any(|v| !v.is_finite()) {
             return Err(FiberError::NonFinite {
                 what: "Jacobian".into(),
                 detail: String::new(),
             });
         }
-        Ok(jt)
+        let groups = beads
+            .iter()
+            .map(|b| {
+                b.iter()
+                    .flat_map(|&i| (0..d).map(move |c| d * i + c))
+                    .collect()
+            })
+            .collect();
+        Ok(JacobianBlocks {
+            n: self.n_dof(),
+            groups,
+            values,
+        })
     }
 }
 
@@ -1037,6 +1218,13 @@ fn check_scalars(cfg: &SystemConfig) -> Result<()> {
     if cfg.contact.min_index_gap < 1 {
         return Err(FiberError::invalid("min_index_gap", "must be >= 1, got 0"));
     }
+    let range = cfg.block_obstacle_range;
+    if range.is_nan() || range <= 0.0 {
+        return Err(FiberError::invalid(
+            "block_obstacle_range",
+            format!("must be > 0 (inf for the whole obstacle), got {range}"),
+        ));
+    }
     Ok(())
 }
 
@@ -1111,9 +1299,11 @@ fn check_fiber(k: usize, f: &FiberSpec, planar: bool) -> Result<()> {
 }
 
 /// The partner of a fiber bead in a repelling pair.
-#[derive(Clone, Copy, Debug)]
-enum Pair {
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pair {
+    /// A fiber bead and an obstacle bead.
     Obstacle,
+    /// Two fiber beads (the other bead's index; of the same or another fiber).
     Fiber(usize),
     /// The bead and its mirror image in the wall (`d = 2h n`, both of the bead's radius).
     Wall,

@@ -16,6 +16,7 @@ from .errors import (
     ConfigError,
     ContactPenetrationError,
     ErrorRecord,
+    FiberPenetrationError,
     FiberrsError,
     InvalidArgumentError,
     NonFiniteError,
@@ -40,6 +41,7 @@ from .simulation import (
     build_system,
     equilibrium_shape,
 )
+from .suspension import suspension
 from .wall import Wall
 
 try:
@@ -52,6 +54,7 @@ __all__ = [
     "Case",
     "ConfigError",
     "ContactPenetrationError",
+    "FiberPenetrationError",
     "ErrorRecord",
     "Fiber",
     "FiberrsError",
@@ -92,6 +95,7 @@ __all__ = [
     "rpy_matvec",
     "rpy_matvec_rect",
     "sorting_lattice",
+    "suspension",
     "theory",
     "wall",
     "TooLargeError",

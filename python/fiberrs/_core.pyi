@@ -226,6 +226,11 @@ class System:
       is at most ``kappa(M_OO)`` times it);
       ``solver_max_iterations``: iterations per solve before ``SolverConvergenceError``.
 
+    ``jacobian`` (SPEC §11.4): ``"dense"`` (the full ``M_eff K``), ``"blocks"`` (one diagonal
+    block ``M_eff[C, C] K[C, C]`` per cluster ``C`` of fibers linked by bead pairs within the
+    repulsion cutoff: ``K`` is exact, the hydrodynamic coupling between clusters is left out)
+    or ``"auto"`` (default: blocks for at least 4 fibers and 1024 state entries).
+
     Bad values raise ``InvalidArgumentError`` naming the keyword and the allowed values."""
 
     def __new__(
@@ -256,6 +261,7 @@ class System:
         dense_memory_limit: float | None = None,
         solver_tolerance: float = ...,
         solver_max_iterations: int = ...,
+        jacobian: str = ...,
     ) -> System: ...
     def rhs(self, t: float, y: ArrayLike) -> _FloatArray:
         """``dy/dt = M_eff F'``, with a flow ``u~(R_F) + M_FO lambda_inf + M_eff F'`` (the
@@ -264,6 +270,22 @@ class System:
         """``≈ M_eff K`` ``(n_dof, n_dof)`` with the analytic force Jacobian ``K`` (SPEC §4.4);
         with a flow plus the exact blocks ``grad u~(r_i) + d/dr_i [sum_o M(r_i, r_o)
         lambda_inf_o]`` on the diagonal (SPEC §11.1)."""
+    def jacobian_sparse(
+        self, t: float, y: ArrayLike
+    ) -> tuple[_FloatArray, NDArray[np.int64], NDArray[np.int64]]:
+        """The Jacobian's diagonal blocks as CSC parts ``(data, indices, indptr)`` (one block
+        per fiber cluster with ``jacobian_coupling == "blocks"``, one over the state for
+        ``"dense"``)."""
+    @property
+    def jacobian_coupling(self) -> str:
+        """``"dense"`` or ``"blocks"``: the ``jacobian`` option with ``"auto"`` resolved."""
+    def jacobian_clusters(self, positions: ArrayLike) -> list[list[int]]:
+        """The Jacobian's fiber clusters at positions ``(N_F, 3)`` (all fibers in one when
+        dense)."""
+    def fiber_contacts_frames(self, positions: ArrayLike) -> NDArray[np.bool_]:
+        """Fibers in contact (a bead pair within the repulsion cutoff ``R_c = cutoff_factor
+        (a_i + a_j)``): ``(n_fibers, n_fibers)`` for positions ``(N_F, 3)``, ``(n, n_fibers,
+        n_fibers)`` for frames ``(n, N_F, 3)``; symmetric, ``False`` on the diagonal."""
     def integrate_bdf(
         self,
         y0: ArrayLike,
@@ -315,6 +337,11 @@ class System:
         """Total potential ``Phi`` (elastic + repulsion + gravity, SPEC §4.3)."""
     def contact_report(self, positions: ArrayLike) -> tuple[int, float]:
         """``(number of repelling pairs, min r/(a_i + a_j))``."""
+    def closest_contact(self, positions: ArrayLike) -> dict[str, Any] | None:
+        """The closest repelling pair at positions ``(N_F, 3)``, ``None`` if none: ``ratio``
+        (``r/(a_i + a_j)``, ``h/a`` for the wall), ``kind`` (``"obstacle"``, ``"fiber"``,
+        ``"wall"``), ``bead``, ``fiber``, and for two fiber beads ``other_bead`` and
+        ``other_fiber``."""
     def obstacle_contacts(self, positions: ArrayLike) -> NDArray[np.bool_]:
         """Which fiber beads touch an obstacle: bead ``i`` is in contact when it is closer than
         the repulsion cutoff ``R_c = cutoff_factor (a_i + a_O)`` to some obstacle bead (SPEC

@@ -21,15 +21,22 @@ so one-fiber code is unchanged; for a result with several fibers it raises
 meaningful "all fibers" default for a centre of mass, a tilt or a contact time). Only
 :func:`summary` covers every fiber by default: one summary per fiber.
 
+Contacts are the costly part: every contact function evaluates the Rust query over all frames.
+Inside ``with cached_contacts(res):`` it runs once for ``res`` and every call in the block reuses
+its flags (:func:`summary` and :mod:`fiberrs.collective` do this for themselves); outside such a
+block nothing is kept, so a result whose frames change is always seen as it is.
+
 Velocities are in ``L/T``, angles in radians, forces in ``F^G``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +51,7 @@ __all__ = [
     "LateralShift",
     "ResultLike",
     "SagWidth",
+    "cached_contacts",
     "center_of_mass",
     "center_of_mass_velocity",
     "classify",
@@ -68,6 +76,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+_T = TypeVar("_T")
 
 
 class ResultLike(Protocol):
@@ -265,6 +274,70 @@ def tilt_angle(res: ResultLike, fiber: int | None = None) -> FloatArray:
 # ----------------------------------------------------------------------------------------------
 
 
+class _Scopes(threading.local):
+    """The results inside a :func:`cached_contacts` block of this thread: ``id(res)`` to
+    ``(res, memo)``. The entry holds ``res`` itself, so its ``id`` cannot be reused while the
+    block lasts."""
+
+    def __init__(self) -> None:
+        self.open: dict[int, tuple[Any, dict[str, Any]]] = {}
+
+
+_SCOPES = _Scopes()
+
+
+@contextmanager
+def cached_contacts(res: ResultLike) -> Iterator[None]:
+    """Within the block, the contact queries of ``res`` run once and are reused.
+
+    The Rust ``res.system.obstacle_contacts`` over all frames (and other per-result quantities
+    of :mod:`fiberrs.collective`, e.g. the fiber-fiber contacts) is computed on first use inside
+    the block and kept until the block ends; every :func:`contact_mask`, :func:`classify`,
+    :func:`residence_time`, :func:`lateral_shift` ... of ``res`` in the block reads it. Results
+    are unchanged (the same flags); the frames of ``res`` must not change inside the block.
+    Blocks nest (an inner block of the same result shares the outer one's flags); the cache is
+    per thread. Outside any block nothing is cached.
+    """
+    key = id(res)
+    entry = _SCOPES.open.get(key)
+    if entry is not None and entry[0] is res:
+        yield
+        return
+    _SCOPES.open[key] = (res, {})
+    try:
+        yield
+    finally:
+        _SCOPES.open.pop(key, None)
+
+
+def _memo(res: ResultLike, name: str, compute: Callable[[], _T]) -> _T:
+    """``compute()``, kept under ``name`` while ``res`` is inside a :func:`cached_contacts`
+    block (computed every time otherwise)."""
+    entry = _SCOPES.open.get(id(res))
+    if entry is None or entry[0] is not res:
+        return compute()
+    memo = entry[1]
+    if name not in memo:
+        memo[name] = compute()
+    return cast(_T, memo[name])
+
+
+def _bead_contacts(res: ResultLike) -> BoolArray:
+    """``(n, N_F)`` per-bead obstacle contact flags of every frame (one Rust call; cached inside
+    :func:`cached_contacts`)."""
+
+    def compute() -> BoolArray:
+        r = _all_positions(res)
+        flags = np.asarray(res.system.obstacle_contacts(r), dtype=bool)
+        if flags.shape != r.shape[:2]:
+            raise ValueError(
+                f"res.system.obstacle_contacts: expected shape {r.shape[:2]}, got {flags.shape}"
+            )
+        return flags
+
+    return _memo(res, "obstacle_contacts", compute)
+
+
 def contact_mask(res: ResultLike, fiber: int | None = None) -> BoolArray:
     """Per-frame contact flag ``(n,)``: any bead of the fiber closer than ``R_c`` to an obstacle
     bead.
@@ -272,11 +345,10 @@ def contact_mask(res: ResultLike, fiber: int | None = None) -> BoolArray:
     ``R_c = cutoff_factor (a_i + a_O)`` with the fiber's own bead radius ``a_i`` (SPEC §3.1),
     i.e. exactly the frames where an obstacle pushes on the fiber: the per-bead flags are the
     Rust ``res.system.obstacle_contacts`` over all frames at once (the repulsion's own pair
-    search, frames in parallel).
+    search, frames in parallel), evaluated once per :func:`cached_contacts` block.
     """
     sl = fiber_slice(res, fiber)
-    touching = np.asarray(res.system.obstacle_contacts(_all_positions(res)), dtype=bool)
-    return touching[:, sl].any(axis=1)
+    return _bead_contacts(res)[:, sl].any(axis=1)
 
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
@@ -585,7 +657,8 @@ def summary(
     shift is defined; ``shift_delta_x = 0`` for a trapped fiber, SPEC §6.6), speed ratios
     ``V/V_perp`` (initial, final, min, max; the fiber's own ``V_perp``), final centre of mass
     and tilt, final sag and width, and with ``friction=True`` the contact frame with the
-    largest ``sum |F^R_tau|/F^G``.
+    largest ``sum |F^R_tau|/F^G``. The obstacle contacts are computed once for all fibers
+    (:func:`cached_contacts`).
     """
     options = {
         "theta_tol": theta_tol,
@@ -595,9 +668,10 @@ def summary(
         "friction": friction,
     }
     n = n_fibers(res)
-    if fiber is not None or n == 1:
-        return _fiber_summary(res, fiber, **options)
-    return [{"fiber": k, **_fiber_summary(res, k, **options)} for k in range(n)]
+    with cached_contacts(res):
+        if fiber is not None or n == 1:
+            return _fiber_summary(res, fiber, **options)
+        return [{"fiber": k, **_fiber_summary(res, k, **options)} for k in range(n)]
 
 
 def _fiber_summary(

@@ -92,9 +92,39 @@ def save_case_toml(path: str | Path, obj: Any, *, comments: bool = True, **run: 
 # ----------------------------------------------------------------------------------------------
 
 
+def _suspension_template() -> CaseFile:
+    """16 fibers of 32 beads at Be = 200, placed at random (seed 1) in a 2 L x 4 L box above
+    the Fig. 8 sorting cell of the ``sorting-lattice`` template (SPEC §11.4; units of L)."""
+    lattice = CASES["sorting-lattice"].scene
+    assert lattice is not None
+    return case_file_from_dict(
+        {
+            "meta": {
+                "name": "suspension",
+                "description": "16 fibers (32 beads, Be = 200) placed at random above the "
+                "Fig. 8 sorting cell settle onto it",
+            },
+            "scene": {},
+            "obstacles": lattice()["obstacles"],
+            "suspension": {
+                "n_fibers": 16,
+                "n_beads": 32,
+                "Be": 200.0,
+                "region": [-1.0, 1.0, 1.5, 5.5],
+                "seed": 1,
+            },
+            "run": {"t_end": 40.0, "n_frames": 161},
+        }
+    )
+
+
 #: Named templates: name -> (one-line description, factory of the CaseFile).
 TEMPLATES: dict[str, tuple[str, Callable[[], CaseFile]]] = {
-    name: (entry.summary, entry.case_file) for name, entry in CASES.items()
+    **{name: (entry.summary, entry.case_file) for name, entry in CASES.items()},
+    "suspension": (
+        "hand-built scene: 16 fibers placed at random above the Fig. 8 sorting cell",
+        _suspension_template,
+    ),
 }
 
 #: The case ``fiberrs demo`` runs.

@@ -11,7 +11,8 @@ written before these classes existed keep working.
   frame computed before the failure and ``time`` the time reached. A numerical failure is one
   of its subclasses: :class:`NonFiniteStateError` (the state or a velocity became NaN/inf),
   :class:`StepSizeError` (the BDF step size collapsed), :class:`ContactPenetrationError`
-  (beads were pushed past the maximum of the contact law), :class:`SolverMemoryError` (out of
+  (beads were pushed past the maximum of the contact law; :class:`FiberPenetrationError` when
+  the beads belong to fibers, naming them), :class:`SolverMemoryError` (out of
   memory; also a ``MemoryError``), :class:`ObstacleSolveError` (an iterative obstacle solve did
   not converge; also a :class:`SolverConvergenceError`).
 
@@ -54,6 +55,7 @@ __all__ = [
     "INPUT_ERRORS",
     "ConfigError",
     "ContactPenetrationError",
+    "FiberPenetrationError",
     "ErrorRecord",
     "FiberrsError",
     "InvalidArgumentError",
@@ -187,6 +189,20 @@ class ContactPenetrationError(SimulationError):
     """Beads were pushed closer than the maximum of the contact law, ``r/(a_i + a_j) <
     R_c/(3 sigma)``: past it the repulsion weakens as beads approach and cannot hold them
     apart."""
+
+
+class FiberPenetrationError(ContactPenetrationError):
+    """A :class:`ContactPenetrationError` between two fibers (or two parts of one fiber):
+    their beads were pushed past the maximum of the contact law, so one could pass through the
+    other. ``fibers`` holds the two fiber indices and ``beads`` the two bead indices, each
+    numbered within its own fiber."""
+
+    def __init__(
+        self, message: str, *, time: float | None, fibers: tuple[int, int], beads: tuple[int, int]
+    ) -> None:
+        super().__init__(message, time=time)
+        self.fibers = fibers
+        self.beads = beads
 
 
 class SolverMemoryError(SimulationError, TooLargeError):

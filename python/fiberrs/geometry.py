@@ -391,10 +391,39 @@ def points_in_polygon(points: ArrayLike, polygon: ArrayLike) -> NDArray[np.bool_
     """Even-odd (ray casting) point-in-polygon test, vectorised; boundary points are ambiguous.
 
     ``points`` has shape ``(n, 2)`` (extra columns ignored) and ``polygon`` ``(m, 2)``; the polygon
-    may or may not repeat its first vertex.
+    may or may not repeat its first vertex. Any units, the same for both.
+
+    Only the points inside the polygon's bounding box (widened by ``1e-9`` of its largest
+    coordinate, far beyond rounding) are tested against its edges: a point outside it crosses
+    either no edge or an even number of them, so it is outside, as the full test finds too.
     """
     p = np.asarray(points, dtype=float)[:, :2]
     poly = np.asarray(polygon, dtype=float)[:, :2]
+    inside = np.zeros(p.shape[0], dtype=bool)
+    if poly.shape[0] == 0 or p.shape[0] == 0:
+        return inside
+    rows = _points_in_box(p, poly)
+    if rows.size == 0:
+        return inside
+    inside[rows] = _ray_cast(p[rows], poly)
+    return inside
+
+
+def _points_in_box(p: FloatArray, poly: FloatArray) -> NDArray[np.intp]:
+    """Indices of the points of ``p`` inside the bounding box of ``poly`` (widened by ``1e-9``
+    of its largest coordinate); every index when ``poly`` has a non-finite vertex."""
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return np.arange(p.shape[0])
+    m = 1e-9 * float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
+    keep = (p[:, 0] >= lo[0] - m) & (p[:, 0] <= hi[0] + m)
+    keep &= (p[:, 1] >= lo[1] - m) & (p[:, 1] <= hi[1] + m)
+    return np.flatnonzero(keep)
+
+
+def _ray_cast(p: FloatArray, poly: FloatArray) -> NDArray[np.bool_]:
+    """Even-odd count of the edges of ``poly`` (closed by wrap-around) crossed by a ray from
+    each point of ``p`` towards ``+x``; True where odd."""
     x1, y1 = poly[:, 0], poly[:, 1]
     x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
     inside = np.zeros(p.shape[0], dtype=bool)
@@ -445,13 +474,31 @@ def _polygon_self_intersects(p: FloatArray) -> bool:
 
 
 def _polygons_cross(p: FloatArray, q: FloatArray) -> bool:
+    """Whether an edge of the closed polygon ``p`` properly crosses one of ``q``. Only the
+    edges that reach into the other polygon's bounding box (widened by ``1e-9`` of the largest
+    coordinate, far beyond rounding) can cross it, so only they are compared."""
     a0, a1 = p, np.roll(p, -1, axis=0)
     b0, b1 = q, np.roll(q, -1, axis=0)
-    block = max(1, 2_000_000 // q.shape[0])
-    for i in range(0, p.shape[0], block):
+    ea, eb = _edges_in_box(a0, a1, q), _edges_in_box(b0, b1, p)
+    if ea.size == 0 or eb.size == 0:
+        return False
+    a0, a1, b0, b1 = a0[ea], a1[ea], b0[eb], b1[eb]
+    block = max(1, 2_000_000 // b0.shape[0])
+    for i in range(0, a0.shape[0], block):
         if np.any(_segments_cross(a0[i : i + block], a1[i : i + block], b0, b1)):
             return True
     return False
+
+
+def _edges_in_box(e0: FloatArray, e1: FloatArray, poly: FloatArray) -> NDArray[np.intp]:
+    """Indices of the edges ``e0 e1`` whose bounding boxes meet that of ``poly`` (widened by
+    ``1e-9`` of the largest coordinate); every index when a coordinate is not finite."""
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    elo, ehi = np.minimum(e0, e1), np.maximum(e0, e1)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return np.arange(e0.shape[0])
+    m = 1e-9 * float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
+    return np.flatnonzero(np.all((elo <= hi + m) & (ehi >= lo - m), axis=1))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -820,8 +867,10 @@ def sorting_lattice(
     center: ArrayLike = (0.0, 0.0),
     spacing: float | None = None,
     n_rings: int = 1,
+    cells: tuple[int, int] = (1, 1),
 ) -> list[Obstacle]:
-    """Centred-square unit cell of obstacles (SPEC §5.4, Fig. 8), lengths in ``L``.
+    """Centred-square unit cell of obstacles (SPEC §5.4, Fig. 8), or an array of such cells,
+    lengths in ``L``.
 
     Five equal conformal obstacles of width ``width`` and shape ``K``, ``Y`` (as
     :func:`conformal_obstacle`: ``-1 < K < 1``, no cusp; the default ``K = Y = 0`` is the
@@ -831,6 +880,11 @@ def sorting_lattice(
     top-right, bottom-left, bottom-right. ``n_rings`` (odd) HCP-stacked slices per obstacle
     (SPEC §5.3; one, as in the paper, by default): deep posts, each preconditioned on its own by
     the iterative obstacle solver (SPEC §11.3). ``ValueError`` if the obstacles would overlap.
+
+    ``cells = (n_x, n_y)`` (default one cell) tiles ``n_x`` by ``n_y`` cells of side
+    ``s = sqrt 2 d`` centred on ``center``, corners shared: ``n_x n_y`` cell centres and
+    ``(n_x + 1)(n_y + 1)`` corners (a 3 x 3 array has 25 posts), ordered row by row from the
+    top, left to right (the cell centres' rows between the corners' rows).
     """
     if spacing is not None:
         warnings.warn(
@@ -851,8 +905,19 @@ def sorting_lattice(
             f"center_distance={d} must exceed the obstacle width {width} (obstacles would overlap)"
         )
     h = d / _SQRT2
-    offsets = [(0.0, 0.0), (-h, h), (h, h), (-h, -h), (h, -h)]
-    names = ["centre", "top-left", "top-right", "bottom-left", "bottom-right"]
+    nx, ny = _cells(cells)
+    if (nx, ny) == (1, 1):
+        offsets = [(0.0, 0.0), (-h, h), (h, h), (-h, -h), (h, -h)]
+        names = ["centre", "top-left", "top-right", "bottom-left", "bottom-right"]
+    else:
+        offsets, names = [], []
+        for row in range(2 * ny + 1):  # corner rows (even) and centre rows (odd), from the top
+            y = (ny - row) * h
+            count = nx + 1 if row % 2 == 0 else nx
+            for col in range(count):
+                x = (2 * col - count + 1) * h
+                offsets.append((x, y))
+                names.append(f"{'corner' if row % 2 == 0 else 'centre'} r{row} c{col}")
     base = conformal_obstacle(
         K, width, bead_radius, ds_over_C=ds_over_C, center=ctr, Y=Y, n_rings=n_rings
     )
@@ -862,6 +927,18 @@ def sorting_lattice(
     ]
     check_obstacles_disjoint(cell)  # beads of radius a_O reach past the contours
     return cell
+
+
+def _cells(cells: Any) -> tuple[int, int]:
+    """``(n_x, n_y)`` of :func:`sorting_lattice`, two integers >= 1 (``ValueError`` otherwise)."""
+    try:
+        nx, ny = (int(c) for c in cells)
+        ok = all(float(c) == int(c) for c in cells) and nx >= 1 and ny >= 1
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"cells={cells!r} must be two integers >= 1 (n_x, n_y)")
+    return nx, ny
 
 
 def max_penetration(alpha: float) -> float:
@@ -928,7 +1005,13 @@ def check_fiber_clear(
     """Refuse an initial fiber that starts inside or overlapping an obstacle.
 
     A fiber bead centre inside an obstacle's bead-centre contour (point in polygon, fiber plane) or
-    closer than ``a + a_O`` to an obstacle bead raises ``ValueError``. Lengths in units of ``L``.
+    closer than ``a + a_O`` to an obstacle bead (3D centre distance) raises ``ValueError``.
+    Lengths in units of ``L``. The obstacles are checked in order, each first for a bead inside
+    and then for an overlap; the message names the first bead (and obstacle bead) that fails.
+
+    Cost: only the fiber beads inside an obstacle's bounding box are tested against its contour,
+    and only those within ``a + max a_O`` of the box of its beads against its beads, so an
+    obstacle far from the fiber costs a few comparisons.
     """
     r = np.asarray(fiber_positions, dtype=float)
     if r.ndim != 2 or r.shape[1] not in (2, 3):
@@ -939,43 +1022,83 @@ def check_fiber_clear(
         r = np.column_stack([r, np.zeros(r.shape[0])])
     a = _positive("fiber_radius", fiber_radius)
     for j, obs in enumerate(_as_list(obstacles)):
-        inside = (
-            points_in_polygon(r[:, :2], obs.contour)
-            if obs.has_contour
-            else np.zeros(r.shape[0], dtype=bool)
-        )
-        if np.any(inside):
-            i = int(np.argmax(inside))
-            raise ValueError(
-                f"fiber bead {i} at ({r[i, 0]:.4g}, {r[i, 1]:.4g}) lies inside obstacle {j} "
-                f"({obs.name!r}); start the fiber elsewhere (larger D_y or a different D_x)."
-            )
-        tree = cKDTree(obs.positions)
-        reach = a + float(np.max(obs.radii))
-        for i, near in enumerate(tree.query_ball_point(r, reach)):
-            if not near:
-                continue
-            near_arr = np.asarray(near)
-            dist = np.linalg.norm(obs.positions[near_arr] - r[i], axis=1)
-            bad = dist < a + obs.radii[near_arr]
-            if np.any(bad):
-                k = int(near_arr[np.argmax(bad)])
-                d = float(np.linalg.norm(obs.positions[k] - r[i]))
+        if obs.has_contour:
+            inside = points_in_polygon(r[:, :2], obs.contour)
+            if np.any(inside):
+                i = int(np.argmax(inside))
                 raise ValueError(
-                    f"fiber bead {i} overlaps bead {k} of obstacle {j} ({obs.name!r}): distance "
-                    f"{d:.4g} < a + a_O = {a + obs.radii[k]:.4g}; start the fiber further from "
-                    "the obstacle (larger D_y or a different D_x)."
+                    f"fiber bead {i} at ({r[i, 0]:.4g}, {r[i, 1]:.4g}) lies inside obstacle {j} "
+                    f"({obs.name!r}); start the fiber elsewhere (larger D_y or a different D_x)."
                 )
+        hit = _first_overlap(r, a, obs.positions, obs.radii)
+        if hit is not None:
+            i, k = hit
+            d = float(np.linalg.norm(obs.positions[k] - r[i]))
+            raise ValueError(
+                f"fiber bead {i} overlaps bead {k} of obstacle {j} ({obs.name!r}): distance "
+                f"{d:.4g} < a + a_O = {a + obs.radii[k]:.4g}; start the fiber further from "
+                "the obstacle (larger D_y or a different D_x)."
+            )
+
+
+#: Above this many (fiber bead, obstacle bead) pairs, :func:`_first_overlap` uses a k-d tree.
+_BRUTE_FORCE_PAIRS = 250_000
+
+
+def _first_overlap(
+    r: FloatArray, a: float, positions: FloatArray, radii: FloatArray
+) -> tuple[int, int] | None:
+    """``(i, k)``: the first fiber bead ``i`` (of ``r``, ``(N_F, 3)``, radius ``a``) closer than
+    ``a + radii[k]`` to an obstacle bead ``k`` (centres ``positions``, ``(N_O, 3)``), with the
+    lowest such ``k``; None when every pair is clear. Lengths in any one unit.
+
+    Only the fiber beads within ``reach = a + max(radii)`` (widened by ``1e-9`` of the largest
+    coordinate, far beyond rounding) of the obstacle beads' bounding box can overlap, so only
+    they are measured: against every obstacle bead when there are few pairs, else against the
+    beads a k-d tree finds within ``reach``. Distances are ``|positions[k] - r[i]|``.
+    """
+    if positions.shape[0] == 0:
+        return None
+    reach = a + float(np.max(radii))
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    m = 1e-9 * float(max(np.max(np.abs(lo)), np.max(np.abs(hi)), reach))
+    near_box = np.all((r >= lo - (reach + m)) & (r <= hi + (reach + m)), axis=1)
+    rows = np.flatnonzero(near_box)
+    if rows.size == 0:
+        return None
+    limit = a + radii
+    if rows.size * positions.shape[0] <= _BRUTE_FORCE_PAIRS:
+        dist = np.linalg.norm(positions[None, :, :] - r[rows, None, :], axis=2)
+        bad = dist < limit[None, :]
+        first = np.flatnonzero(np.any(bad, axis=1))
+        if first.size == 0:
+            return None
+        return int(rows[first[0]]), int(np.argmax(bad[first[0]]))
+    tree = cKDTree(positions)
+    for i, near in zip(rows, tree.query_ball_point(r[rows], reach + m), strict=True):
+        if not near:
+            continue
+        idx = np.sort(np.asarray(near, dtype=np.intp))
+        bad = np.linalg.norm(positions[idx] - r[i], axis=1) < limit[idx]
+        if np.any(bad):
+            return int(i), int(idx[np.argmax(bad)])
+    return None
 
 
 def check_obstacles_disjoint(obstacles: Sequence[Obstacle]) -> None:
     """Refuse obstacles whose beads overlap or whose contours intersect (or nest).
 
-    Raises ``ValueError`` naming the two obstacles; lengths in units of ``L``.
+    Raises ``ValueError`` naming the two obstacles; lengths in units of ``L``. A pair whose
+    bounding boxes (contour and beads, widened by the largest bead radius) are apart can
+    neither cross, nest nor overlap, and is skipped.
     """
     obs = _as_list(obstacles)
+    boxes = [_obstacle_box(o) for o in obs]
     for i in range(len(obs)):
         for j in range(i + 1, len(obs)):
+            (alo, ahi), (blo, bhi) = boxes[i], boxes[j]
+            if np.any(alo > bhi) or np.any(blo > ahi):
+                continue
             A, B = obs[i], obs[j]
             pa = np.asarray(A.contour)[:-1]
             pb = np.asarray(B.contour)[:-1]
@@ -1000,3 +1123,12 @@ def check_obstacles_disjoint(obstacles: Sequence[Obstacle]) -> None:
                         f"beads of obstacles {i} ({A.name!r}) and {j} ({B.name!r}) overlap "
                         f"(bead {ka} of obstacle {i}); move the obstacles apart."
                     )
+
+
+def _obstacle_box(o: Obstacle) -> tuple[FloatArray, FloatArray]:
+    """``(lo, hi)`` in the fiber plane: the box of the contour and the bead centres, widened by
+    the largest bead radius and by ``1e-9`` of the largest coordinate (far beyond rounding)."""
+    pts = np.vstack([np.asarray(o.contour)[:, :2], np.asarray(o.positions)[:, :2]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = float(np.max(o.radii)) + 1e-9 * float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
+    return lo - pad, hi + pad

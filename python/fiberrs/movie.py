@@ -32,7 +32,16 @@ PLOT_KINDS = {
     "velocity": "plot_velocity",
     "tilt": "plot_tilt",
     "flow": "plot_flow",
+    "suspension": "plot_suspension",
 }
+
+#: Above this many fibers a movie colours fibers by outcome by default (per-fiber colours of
+#: :data:`fiberrs.plotting.FIBER_COLORS` would repeat).
+MAX_FIBER_COLORED = 9
+
+#: Fiber beads of a movie are outlined in black up to this many (beyond, the outline would hide
+#: the colours: they are outlined in their own colour).
+MAX_OUTLINED_BEADS = 400
 
 
 def ffmpeg_path() -> str | None:
@@ -69,8 +78,15 @@ def _title(res: Result) -> str:
 
 def plot_figure(res: Result, kinds: str | list[str] = "chrono", title: str | None = None) -> Figure:
     """A figure with one panel per plot kind (:data:`PLOT_KINDS`), side by side (2x2 for four).
-    Returns the matplotlib ``Figure`` (Agg canvas); save it with ``fig.savefig(path)``."""
+    Returns the matplotlib ``Figure`` (Agg canvas); save it with ``fig.savefig(path)``.
+
+    Any number of fibers: the obstacle contacts are computed once for all panels
+    (:func:`fiberrs.analysis.cached_contacts`); beyond
+    :data:`fiberrs.plotting.MAX_LEGEND_FIBERS` fibers the panels have no per-fiber legend, and
+    ``"suspension"`` draws the last frame coloured by outcome (:func:`~fiberrs.plotting.
+    plot_suspension`)."""
     from . import plotting
+    from .analysis import cached_contacts
 
     ks = [kinds] if isinstance(kinds, str) else list(kinds)
     for k in ks:
@@ -81,10 +97,11 @@ def plot_figure(res: Result, kinds: str | list[str] = "chrono", title: str | Non
     n = len(ks)
     rows, cols = (2, 2) if n == 4 else (1, n)
     fig = _new_figure((5.5 * cols, 4.6 * rows))
-    for i, k in enumerate(ks):
-        ax = fig.add_subplot(rows, cols, i + 1)
-        getattr(plotting, PLOT_KINDS[k])(res, ax=ax)
-        ax.set_title(k)
+    with cached_contacts(res):
+        for i, k in enumerate(ks):
+            ax = fig.add_subplot(rows, cols, i + 1)
+            getattr(plotting, PLOT_KINDS[k])(res, ax=ax)
+            ax.set_title(k)
     status = "" if res.status == "completed" else f" [{res.status}]"
     fig.suptitle((title or _title(res)) + status, fontsize=10)
     fig.tight_layout()
@@ -100,21 +117,30 @@ def make_movie(
     max_frames: int = 300,
     trail: bool = True,
     figsize: tuple[float, float] | None = None,
+    color_by: str | None = None,
 ) -> Path:
     """Write a movie of the fiber(s) settling past the obstacle(s) and return its path.
 
     ``res`` is a :class:`~fiberrs.Result` or a run file. ``output`` ending in ``.gif`` uses
     Pillow; anything else (``.mp4``) uses ffmpeg, or falls back to ``output.with_suffix('.gif')``
     when ffmpeg is missing. At most ``max_frames`` frames (evenly subsampled) at ``fps``; beads
-    are drawn to scale, each fiber in its own colour (:data:`fiberrs.plotting.FIBER_COLORS`);
-    ``trail`` draws each fiber's centre-of-mass path so far; ``figsize`` (inches) defaults to the
-    aspect ratio of the region the fibers visit.
+    are drawn to scale; ``trail`` draws each fiber's centre-of-mass path so far; ``figsize``
+    (inches) defaults to the aspect ratio of the region the fibers visit.
+
+    ``color_by``: ``"fiber"`` gives each fiber its own colour
+    (:data:`fiberrs.plotting.FIBER_COLORS`); ``"outcome"`` colours each fiber by its outcome at
+    the end of the run (:func:`fiberrs.analysis.classify`,
+    :data:`fiberrs.plotting.OUTCOME_COLORS`, with a legend of the counts); ``None`` (default)
+    is ``"fiber"`` up to :data:`MAX_FIBER_COLORED` fibers and ``"outcome"`` beyond (a
+    suspension).
     """
     from matplotlib import animation
     from matplotlib.collections import EllipseCollection
+    from matplotlib.lines import Line2D
 
     from .analysis import center_of_mass, fiber_slice, n_fibers
-    from .plotting import FIBER_COLORS, plot_obstacles
+    from .errors import ConfigError, record
+    from .plotting import FIBER_COLORS, OUTCOME_COLORS, plot_obstacles
 
     if not isinstance(res, (str, Path)):
         result = res
@@ -127,6 +153,8 @@ def make_movie(
         raise ValueError("the run has no frames to animate")
     if int(fps) < 1 or int(max_frames) < 1:
         raise ValueError("fps and max_frames must be >= 1")
+    if color_by not in (None, "fiber", "outcome"):
+        raise ConfigError(record("color_by", 'must be "fiber", "outcome" or None', color_by))
     if out.suffix.lower() == ".gif":
         writer: Any = animation.PillowWriter(fps=int(fps))
     else:
@@ -147,7 +175,20 @@ def make_movie(
     r = np.asarray(result.positions, dtype=float)
     idx = np.unique(np.round(np.linspace(0, t.size - 1, min(int(max_frames), t.size))).astype(int))
     fibers: list[int | None] = [None] if n_fibers(result) == 1 else list(range(n_fibers(result)))
-    colors = [FIBER_COLORS[i % len(FIBER_COLORS)] for i in range(len(fibers))]
+    outcomes: list[str] = []
+    if color_by == "outcome" or (color_by is None and len(fibers) > MAX_FIBER_COLORED):
+        from .collective import fiber_table
+
+        try:
+            outcomes = [str(o) for o in fiber_table(result)["outcome"]]
+        except ValueError as exc:
+            if color_by == "outcome":
+                raise
+            log.warning("movie: fibers coloured one by one (no outcomes: %s)", exc)
+    if outcomes:
+        colors = [OUTCOME_COLORS[o] for o in outcomes]
+    else:
+        colors = [FIBER_COLORS[i % len(FIBER_COLORS)] for i in range(len(fibers))]
     coms = [center_of_mass(result, f) for f in fibers]
     bead_color = np.empty(r.shape[1], dtype=object)
     for f, c in zip(fibers, colors, strict=True):
@@ -182,11 +223,19 @@ def make_movie(
         offsets=r[0, :, :2],
         offset_transform=ax.transData,
         facecolor=list(bead_color),
-        edgecolor="black",
+        # thin black outlines would hide the colours of many small beads
+        edgecolor="black" if r.shape[1] <= MAX_OUTLINED_BEADS else "face",
         linewidth=0.3,
     )
     ax.add_collection(beads)
     trails = [ax.plot([], [], color=c, linewidth=0.8, linestyle="--")[0] for c in colors]
+    if outcomes:
+        handles = [
+            Line2D([], [], color=c, linewidth=3, label=f"{o} ({outcomes.count(o)})")
+            for o, c in OUTCOME_COLORS.items()
+            if o in outcomes
+        ]
+        ax.legend(handles=handles, fontsize="small", loc="lower right")
     label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", ha="left")
     ax.set_title(_title(result), fontsize=9)
     fig.tight_layout()

@@ -86,6 +86,11 @@ INT_GE2 = Rule(lambda v: v >= 2, "must be an integer >= 2")
 INT_GE3 = Rule(lambda v: v >= 3, "must be an integer >= 3")
 ODD = Rule(_odd, "must be an odd integer >= 1 (1, 3, 5, ...)")
 OPEN_01 = Rule(lambda v: 0 < v < 1, "must be in (0, 1)")
+INT_GE0 = Rule(lambda v: v >= 0, "must be an integer >= 0")
+BOX = Rule(
+    lambda v: v[0] < v[1] and v[2] < v[3],
+    "must be [x_min, x_max, y_min, y_max] with x_min < x_max and y_min < y_max",
+)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -201,8 +206,8 @@ _TYPES: dict[str, Any] = {"float": float, "int": int, "bool": bool, "str": str}
 @dataclass(frozen=True)
 class Param:
     """One parameter: ``name``, ``kind`` (``float``, ``int``, ``bool``, ``str``, ``rows2``,
-    ``rows3``, ``vec2``, ``vec3``, ``matrix3``, ``int_or_choice`` (one of ``choices`` or an
-    integer inside ``rule``), ``any``), ``default`` (``...`` when required),
+    ``rows3``, ``vec2``, ``vec3``, ``vec4``, ``matrix3``, ``int_or_choice`` (one of
+    ``choices`` or an integer inside ``rule``), ``any``), ``default`` (``...`` when required),
     ``unit`` (``1`` for dimensionless, ``L``, ``T``, ``F^G``, ...), ``doc`` (one line),
     ``rule`` (the allowed range), ``choices`` (allowed strings), ``optional`` (``None``
     allowed: "not given"), ``allow_inf`` (``inf`` is a value, e.g. ``max_step``)."""
@@ -272,7 +277,7 @@ class Param:
             else:
                 base = Any
                 meta.append(BeforeValidator(_matrix3))
-        elif self.kind in ("vec2", "vec3"):
+        elif self.kind in ("vec2", "vec3", "vec4"):
             width = int(self.kind[-1])
             if strict:
                 base = list[float]
@@ -280,6 +285,8 @@ class Param:
             else:
                 base = Any
                 meta.append(BeforeValidator(_vector(width)))
+            if self.rule is not None:
+                meta.append(AfterValidator(self.rule))
         elif self.kind == "int_or_choice":
             base = Any
             meta.append(BeforeValidator(_int_or_choice(self.choices or (), self.rule)))
@@ -498,6 +505,68 @@ FIBER_BE = BE.with_(
     default=None,
     optional=True,
     doc="W L^3 / B with W = weight / length (instead of bending_modulus)",
+)
+
+# A suspension of fibers (SPEC §11.4; fiberrs.suspension, the [suspension] table of a scene).
+# Units of L, as a Case: length 1, a = 1 / (2 N_F), B = 1 / Be, weight in W L. The other keys
+# of the table are N_BEADS, BE and WEIGHT_RATIO (SUSPENSION_PARAMS below).
+N_FIBERS = Param("n_fibers", "int", ..., "1", "number of fibers placed", INT_GE1)
+REGION = Param(
+    "region",
+    "vec4",
+    ...,
+    "L",
+    "box of the plane z = 0 holding every bead centre",
+    BOX,
+)
+SEED = Param(
+    "seed",
+    "int",
+    ...,
+    "1",
+    "seed of numpy.random.default_rng for the placement (same seed: the same fibers, bit for bit)",
+    INT_GE0,
+)
+SUSPENSION_SHAPE = Param(
+    "shape",
+    "str",
+    INITIAL_SHAPE.default,
+    "",
+    "shape of every fiber: equilibrium (the free-settling shape at Be, a horizontal U) or straight",
+    choices=INITIAL_SHAPES,
+)
+ORIENTATIONS = ("random", "horizontal")
+ORIENTATION = Param(
+    "orientation",
+    "str",
+    "random",
+    "",
+    "random (each fiber turned about z through its midpoint by an angle uniform in [0, pi)) or "
+    "horizontal (the shape as is)",
+    choices=ORIENTATIONS,
+)
+MIN_GAP = Param(
+    "min_gap",
+    "float",
+    0.05,
+    "L",
+    "smallest surface gap at placement between beads of different fibers, and to obstacle "
+    "beads (0.05 L: beyond the default repulsion range (cutoff_factor - 1)(a_i + a_j) <= "
+    f"{(RUST_DEFAULTS['cutoff_factor'] - 1.0) / 3.0:.2g} L of fibers with n_beads >= 3, so "
+    "no fiber starts in contact)",
+    GE0,
+)
+#: The keys of ``[suspension]``, in order (also the arguments of ``fiberrs.suspension``).
+SUSPENSION_PARAMS = (
+    N_FIBERS,
+    N_BEADS,
+    BE,
+    REGION,
+    SEED,
+    SUSPENSION_SHAPE,
+    ORIENTATION,
+    MIN_GAP,
+    WEIGHT_RATIO,
 )
 
 # Obstacles of a scene ([[obstacles]]; geometry.conformal_obstacle, contour_obstacle,
@@ -742,6 +811,18 @@ INTEGRATOR_P = Param(
     "time integrator: scipy (scipy's BDF driven from Python, the reference) or rust "
     "(diffsol's BDF inside the core, the GIL released; same method, faster)",
     choices=INTEGRATORS,
+)
+JACOBIANS = ("auto", "dense", "blocks")
+JACOBIAN_P = Param(
+    "jacobian",
+    "str",
+    RUST_DEFAULTS["jacobian"],
+    "",
+    "Newton Jacobian of the BDF step (SPEC §11.4): dense (the full M_eff K), blocks (one block "
+    "per cluster of touching fibers, the hydrodynamic coupling between clusters left out: "
+    "cheaper for many fibers, same accuracy) or auto (blocks for >= 4 fibers and >= 1024 "
+    "state entries, dense otherwise)",
+    choices=JACOBIANS,
 )
 PLANAR = Param(
     "planar",

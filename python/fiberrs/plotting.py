@@ -9,12 +9,15 @@ Axes units: lengths in ``L``, time in ``T = L eta / W``, speed in ``V_perp`` (ea
 rigid broadside speed), angles in radians. Text uses plain strings (no LaTeX).
 
 A result with several fibers is drawn one fiber at a time: each fiber is its own line (its own
-polyline per frame in a chronophotography), labelled ``fiber k`` in a legend.
+polyline per frame in a chronophotography), labelled ``fiber k`` in a legend (up to
+:data:`MAX_LEGEND_FIBERS` fibers; a suspension of more has no per-fiber legend). For a suspension
+(many fibers, :mod:`fiberrs.collective`) :func:`plot_suspension` colours the fibers by outcome
+and :func:`plot_shift_histogram` draws the distribution of their lateral displacements.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -22,6 +25,7 @@ from numpy.typing import NDArray
 
 from .analysis import (
     ResultLike,
+    cached_contacts,
     center_of_mass,
     contact_intervals,
     fiber_slice,
@@ -34,6 +38,7 @@ from .errors import ConfigError, record
 from .geometry import Obstacle, points_in_polygon
 
 if TYPE_CHECKING:
+    import pandas as pd
     from matplotlib.artist import Artist
     from matplotlib.axes import Axes
 
@@ -41,6 +46,8 @@ __all__ = [
     "plot_chronophotography",
     "plot_flow",
     "plot_obstacles",
+    "plot_shift_histogram",
+    "plot_suspension",
     "plot_tilt",
     "plot_trajectory",
     "plot_velocity",
@@ -92,9 +99,15 @@ def _fibers(
     return [(k, colors[k], f"{prefix}fiber {k}") for k in range(n)]
 
 
+#: The most fibers a per-fiber legend (``fiber k``) names; a result with more fibers (a
+#: suspension, whose colours repeat anyway) is drawn without one.
+MAX_LEGEND_FIBERS = 10
+
+
 def _legend(res: ResultLike, ax: Axes, artists: list[Artist]) -> None:
-    """A legend naming the fibers, when there are several."""
-    if n_fibers(res) > 1:
+    """A legend naming the fibers, when there are several (and at most
+    :data:`MAX_LEGEND_FIBERS`)."""
+    if 1 < n_fibers(res) <= MAX_LEGEND_FIBERS:
         artists.append(ax.legend(fontsize="small"))
 
 
@@ -425,12 +438,13 @@ def _time_series(
     several = n_fibers(res) > 1
     artists: list[Artist] = []
     lines: list[Artist] = []
-    for fiber, c, lab in _fibers(res, color, label):
-        if shade_contact:
-            artists += _shade_contacts(res, ax, fiber, c if several else "tab:red")
-        kw = {"color": c} if several or color is not None else {}
-        (line,) = ax.plot(t, values(res, fiber), label=lab, **kw)
-        lines.append(line)
+    with cached_contacts(res):  # one contact query for all fibers' shading
+        for fiber, c, lab in _fibers(res, color, label):
+            if shade_contact:
+                artists += _shade_contacts(res, ax, fiber, c if several else "tab:red")
+            kw = {"color": c} if several or color is not None else {}
+            (line,) = ax.plot(t, values(res, fiber), label=lab, **kw)
+            lines.append(line)
     artists += lines
     _legend(res, ax, artists)
     return artists
@@ -482,6 +496,233 @@ def plot_tilt(
 
 
 # ----------------------------------------------------------------------------------------------
+# Suspensions: many fibers of one run (fiberrs.collective)
+# ----------------------------------------------------------------------------------------------
+
+#: Colour of each outcome of :func:`fiberrs.analysis.classify` in suspension plots and movies
+#: (trapped in purple, as in :func:`plot_phase_diagram`).
+OUTCOME_COLORS = {
+    "glided": "tab:blue",
+    "trapped": "tab:purple",
+    "no_contact": "tab:green",
+    "undecided": "0.45",
+}
+
+
+def _outcome_table(res: ResultLike, table: Any) -> pd.DataFrame:
+    """``table`` (a :func:`fiberrs.collective.fiber_table` of ``res``) checked, or computed."""
+    from .collective import fiber_table
+
+    if table is None:
+        return fiber_table(res)
+    n = n_fibers(res)
+    if not hasattr(table, "columns") or "outcome" not in table.columns or len(table) != n:
+        raise ConfigError(
+            record(
+                "table",
+                f"must be the fiber_table of this result: one row per fiber ({n}) with an "
+                "outcome column",
+                type(table).__name__,
+            )
+        )
+    return table
+
+
+def _frame_index(res: ResultLike, k: Any) -> int:
+    n = int(np.asarray(res.times).shape[0])
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not -n <= int(k) < n:
+        raise ConfigError(record("k", f"must be a frame index in [{-n}, {n - 1}]", k))
+    return int(k) % n
+
+
+def _outcome_colors(outcomes: Iterable[str]) -> list[str]:
+    """The :data:`OUTCOME_COLORS` colour of each outcome (``ConfigError`` for an unknown one)."""
+    out = []
+    for o in outcomes:
+        if o not in OUTCOME_COLORS:
+            raise ConfigError(record("outcome", f"must be one of {', '.join(OUTCOME_COLORS)}", o))
+        out.append(OUTCOME_COLORS[o])
+    return out
+
+
+def plot_suspension(
+    res: ResultLike,
+    k: int = -1,
+    ax: Axes | None = None,
+    table: pd.DataFrame | None = None,
+    *,
+    obstacles: Any = None,
+    trajectory: bool = True,
+    linewidth: float = 1.8,
+) -> list[Artist]:
+    """A suspension at frame ``k``: the obstacles, every fiber's centre line at frame ``k`` and
+    (``trajectory``) its centre-of-mass path from the first frame up to ``k`` (dashed), all
+    coloured by outcome (:data:`OUTCOME_COLORS`), with a legend ``outcome (count)``; lengths in
+    ``L``, equal aspect, the frame time in the title (``t / T``).
+
+    ``table`` is the result's :func:`fiberrs.collective.fiber_table` (computed when ``None``;
+    its ``outcome`` column is used). Returns the artists: those of :func:`plot_obstacles`, then
+    per outcome present (in the order of :data:`fiberrs.collective.OUTCOMES`) one
+    ``LineCollection`` of the fiber shapes and, with ``trajectory``, one of the paths, and the
+    legend last.
+    """
+    from matplotlib.collections import LineCollection
+
+    from .collective import OUTCOMES
+
+    kk = _frame_index(res, k)
+    tab = _outcome_table(res, table)
+    ax = _axes(ax, (6.5, 6.0))
+    artists = plot_obstacles(res if obstacles is None else obstacles, ax)
+    r = np.asarray(res.positions, dtype=float)
+    t = np.asarray(res.times, dtype=float)
+    outcome = tab["outcome"].to_numpy(dtype=object)
+    _outcome_colors(set(outcome))  # refuses unknown outcomes
+    n = n_fibers(res)
+    fibers: list[int | None] = [None] if n == 1 else list(range(n))
+    for o in OUTCOMES:
+        members = [f for i, f in enumerate(fibers) if outcome[i] == o]
+        if not members:
+            continue
+        c = OUTCOME_COLORS[o]
+        shapes = LineCollection(
+            [r[kk, fiber_slice(res, f), :2] for f in members],
+            colors=c,
+            linewidths=float(linewidth),
+            label=f"{o} ({len(members)})",
+            zorder=3,
+        )
+        ax.add_collection(shapes)
+        artists.append(shapes)
+        if trajectory:
+            paths = LineCollection(
+                [center_of_mass(res, f)[: kk + 1, :2] for f in members],
+                colors=c,
+                linewidths=0.7,
+                linestyles="dashed",
+                alpha=0.7,
+                zorder=2,
+            )
+            ax.add_collection(paths)
+            artists.append(paths)
+    shown = r[: kk + 1] if trajectory else r[kk : kk + 1]
+    ax.update_datalim(shown[..., :2].reshape(-1, 2))
+    artists.append(ax.legend(fontsize="small", title=f"{n} fibers"))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    ax.set_title(f"t / T = {t[kk]:.3g}")
+    return artists
+
+
+def _shift_values(item: Any, column: str, exited_only: bool) -> NDArray[np.float64]:
+    """The finite ``column`` values of a fiber table, or of a result's fiber table."""
+    if not hasattr(item, "columns"):
+        if not hasattr(item, "positions"):
+            raise ConfigError(
+                record(
+                    "data",
+                    "must be a fiber table (pandas DataFrame), a Result, or a list or dict of them",
+                    type(item).__name__,
+                )
+            )
+        from .collective import fiber_table
+
+        item = fiber_table(item)
+    if column not in item.columns:
+        raise ConfigError(
+            record(
+                "column", f"must be a column of the fiber table ({', '.join(item.columns)})", column
+            )
+        )
+    sel = item["exited"].to_numpy(dtype=bool) if exited_only else np.ones(len(item), bool)
+    v = item[column].to_numpy(dtype=float)[sel]
+    return v[np.isfinite(v)]
+
+
+def plot_shift_histogram(
+    data: Any,
+    ax: Axes | None = None,
+    bins: int | Sequence[float] = 20,
+    *,
+    labels: Sequence[str] | None = None,
+    column: str = "delta_x",
+    exited_only: bool = False,
+    density: bool = False,
+) -> list[Artist]:
+    """Histogram of the fibers' lateral displacement ``delta_x`` (``L``; another
+    :func:`fiberrs.collective.fiber_table` column with ``column``, e.g. ``shift_delta_x``).
+
+    ``data``: a fiber table, a :class:`~fiberrs.Result` (its fiber table is computed), or
+    several of either (a list, one histogram each, labelled by ``labels``, default ``0, 1,
+    ...``; or a dict ``{label: table or result}``, e.g. one per concentration), drawn as step
+    outlines over common bin edges so they compare. ``bins``: a number of equal bins over the
+    range of all values, or the bin edges (increasing). ``exited_only`` keeps the fibers that
+    left the array; NaN values are left out. ``density`` normalises each histogram to unit area
+    (``1/L``), otherwise the axis counts fibers. Returns one ``Polygon`` per histogram, then
+    the legend (for several histograms or when ``labels`` is given).
+    """
+    if isinstance(data, Mapping):
+        if labels is not None:
+            raise ConfigError(record("labels", "must be omitted when data is a dict (its keys)"))
+        names = [str(k) for k in data]
+        items = list(data.values())
+    elif isinstance(data, (list, tuple)):
+        items = list(data)
+        names = [str(i) for i in range(len(items))] if labels is None else [str(x) for x in labels]
+    else:
+        items = [data]
+        names = [str(labels[0])] if labels is not None and len(labels) == 1 else [""]
+        if labels is not None and len(labels) != 1:
+            raise ConfigError(record("labels", "must hold one label for one data set", labels))
+    if not items:
+        raise ConfigError(record("data", "must hold at least one fiber table or result", data))
+    if len(names) != len(items):
+        raise ConfigError(
+            record("labels", f"must hold one label per data set ({len(items)})", labels)
+        )
+    values = [_shift_values(it, column, exited_only) for it in items]
+    if isinstance(bins, bool) or isinstance(bins, (int, np.integer)):
+        if int(bins) < 1:
+            raise ConfigError(
+                record("bins", "must be an integer >= 1 or increasing bin edges", bins)
+            )
+        both = np.concatenate(values)
+        lo, hi = (float(both.min()), float(both.max())) if both.size else (0.0, 1.0)
+        if hi <= lo:
+            lo, hi = lo - 0.5, hi + 0.5
+        edges = np.linspace(lo, hi, int(bins) + 1)
+    else:
+        try:
+            edges = np.asarray(bins, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            edges = np.zeros(0)
+        if edges.size < 2 or not np.all(np.isfinite(edges)) or np.any(np.diff(edges) <= 0):
+            raise ConfigError(
+                record("bins", "must be an integer >= 1 or increasing bin edges", bins)
+            )
+    ax = _axes(ax, (6.0, 4.0))
+    artists: list[Artist] = []
+    for i, (v, name) in enumerate(zip(values, names, strict=True)):
+        _, _, patches = ax.hist(
+            v,
+            bins=edges,
+            density=density and v.size > 0,
+            histtype="step",
+            linewidth=1.5,
+            color=FIBER_COLORS[i % len(FIBER_COLORS)],
+            label=f"{name} ({v.size})" if name else None,
+        )
+        artists += list(patches)
+    if len(items) > 1 or labels is not None:
+        artists.append(ax.legend(fontsize="small"))
+    ax.set_xlabel(_sweep_label(column))
+    ax.set_ylabel("probability density (1/L)" if density else "fibers")
+    return artists
+
+
+# ----------------------------------------------------------------------------------------------
 # Sweep plots (Figs. 5 and 6): tables of fiberrs.sweep runs
 # ----------------------------------------------------------------------------------------------
 
@@ -493,6 +734,7 @@ SWEEP_LABELS = {
     "Dx_over_L": r"$D_x/L$",
     "Dy_over_L": r"$D_y/L$",
     "shift_delta_x": r"$\delta x/L$",
+    "delta_x": r"$\Delta x/L$",
     "shift_theta0": r"$\theta_0$ (rad)",
     "trapping_probability": "trapping probability",
 }

@@ -3,7 +3,8 @@
 
 A case file describes either a paper :class:`~fiberrs.Case` (tables ``[fiber]``, ``[obstacle]``,
 ``[interactions]``: exactly the ``Case`` fields, grouped) or a hand-built
-:class:`~fiberrs.Scene` (``[scene]``, ``[[fibers]]``, ``[[obstacles]]``), plus ``[meta]``,
+:class:`~fiberrs.Scene` (``[scene]``, ``[[fibers]]``, ``[[obstacles]]``, and ``[suspension]``:
+fibers placed at random from a seed, :func:`~fiberrs.suspension.suspension`), plus ``[meta]``,
 ``[solver]`` and ``[run]``, and for both the optional ``[flow]`` (an ambient flow) and
 ``[wall]`` (a plane no-slip wall: ``point``, ``normal``, ``obstacle_below_wall``; one at most).
 How the obstacle constraint is solved (SPEC §11.3): ``obstacle_solver``, ``constraint_rings``
@@ -43,6 +44,7 @@ from .geometry import (
     sorting_lattice,
 )
 from .params import Param, key_error, records_from
+from .suspension import suspension
 from .wall import Wall
 
 __all__ = [
@@ -291,6 +293,36 @@ SceneFiber = _table(
         P.STRETCHING,
     ),
     _SceneFiberBase,
+)
+
+
+class _SuspensionBase(_Model):
+    def build(self, obstacles: Sequence[Obstacle] = ()) -> list[Fiber]:
+        """The fibers (:func:`~fiberrs.suspension.suspension`, placed clear of ``obstacles``;
+        ``ConfigError`` keyed by the table's keys)."""
+        s: Any = self
+        return suspension(
+            s.n_fibers,
+            s.n_beads,
+            s.Be,
+            tuple(s.region),
+            s.seed,
+            shape=s.shape,
+            orientation=s.orientation,
+            min_gap=s.min_gap,
+            obstacles=obstacles,
+            weight=s.weight,
+        )
+
+
+SuspensionTable = _table(
+    "SuspensionTable",
+    "``[suspension]`` of a scene: ``n_fibers`` fibers placed at random in ``region`` without "
+    "overlap (:func:`~fiberrs.suspension.suspension`; units of L: length 1, a = 1 / (2 n_beads), "
+    "B = 1 / Be, weight in W L), after the ``[[fibers]]`` entries and clear of them and of the "
+    "``[[obstacles]]`` by ``min_gap``; the seed makes them the same on every build.",
+    P.SUSPENSION_PARAMS,
+    _SuspensionBase,
 )
 
 
@@ -560,7 +592,15 @@ SolverTable = _table(
     "SolverTable",
     "``[solver]``: BDF tolerances (``atol``, ``max_step`` in length / time units) and the "
     "stopping rule of the iterative obstacle solves.",
-    (P.RTOL_P, P.ATOL_P, P.MAX_STEP_P, P.PLANAR, P.INTEGRATOR_P, *SOLVER_SHARED_PARAMS),
+    (
+        P.RTOL_P,
+        P.ATOL_P,
+        P.MAX_STEP_P,
+        P.PLANAR,
+        P.INTEGRATOR_P,
+        P.JACOBIAN_P,
+        *SOLVER_SHARED_PARAMS,
+    ),
 )
 
 
@@ -605,7 +645,7 @@ RunTable = _table(
 # The whole file
 # ----------------------------------------------------------------------------------------------
 
-_SCENE_TABLES = ("scene", "fibers", "obstacles")
+_SCENE_TABLES = ("scene", "fibers", "obstacles", "suspension")
 
 
 class CaseFile(_Model):
@@ -620,6 +660,7 @@ class CaseFile(_Model):
     scene: SceneTable | None = None  # type: ignore[valid-type]
     fibers: list[SceneFiber] | None = None  # type: ignore[valid-type]
     obstacles: list[ObstacleSpec] | None = None
+    suspension: SuspensionTable | None = None  # type: ignore[valid-type]
     flow: FlowSpec | None = None  # type: ignore[valid-type]
     wall: WallTable | None = None  # type: ignore[valid-type]
     solver: SolverTable = Field(default_factory=SolverTable)  # type: ignore[valid-type]
@@ -646,17 +687,20 @@ class CaseFile(_Model):
             raise key_error(
                 scene_t[0],
                 "a file describes either a Case ([fiber], [obstacle], [interactions]) or a "
-                f"Scene ([scene], [[fibers]], [[obstacles]]), not both (found [{case_t[0]}])",
+                "Scene ([scene], [[fibers]], [[obstacles]], [suspension]), not both (found "
+                f"[{case_t[0]}])",
             )
-        if scene_t and not self.fibers:
-            raise key_error("fibers", "a scene needs at least one [[fibers]] entry")
+        if scene_t and not self.fibers and self.suspension is None:
+            raise key_error(
+                "fibers", "a scene needs at least one [[fibers]] entry or a [suspension] table"
+            )
         return self
 
     # --- mode and objects ---------------------------------------------------------------------
     @property
     def is_scene(self) -> bool:
         """True for a hand-built scene, False for a paper Case."""
-        return self.fibers is not None
+        return self.fibers is not None or self.suspension is not None
 
     def table(self, name: str) -> Any:
         """A Case table, filled with defaults when the file leaves it out."""
@@ -727,6 +771,7 @@ class CaseFile(_Model):
                     [r.prefixed(f"fibers[{i}]") for r in _unprefix(exc.records, "fiber")]
                 ) from None
         obstacles = self.obstacle_list()
+        fibers += self._suspension_fibers(fibers, obstacles)
         if check_geometry and obstacles:
             self._check_scene_geometry(fibers, obstacles)
         sc = self.scene or SceneTable()
@@ -744,6 +789,24 @@ class CaseFile(_Model):
         except ConfigError as exc:
             raise ConfigError([_scene_key(r) for r in exc.records]) from None
 
+    def _suspension_fibers(
+        self, fibers: Sequence[Fiber], obstacles: Sequence[Obstacle]
+    ) -> list[Fiber]:
+        """The fibers of ``[suspension]`` (none without one), placed clear of the obstacles and
+        of the explicit ``fibers`` (as bead obstacles); ``ConfigError`` keyed
+        ``suspension.<key>``."""
+        if self.suspension is None:
+            return []
+        avoid = list(obstacles)
+        if fibers:
+            beads = np.vstack([f.positions for f in fibers])
+            radii = np.concatenate([np.full(f.n_beads, f.radius) for f in fibers])
+            avoid.append(Obstacle.from_beads(beads, radii, name="[[fibers]]"))
+        try:
+            return self.suspension.build(avoid)
+        except ConfigError as exc:
+            raise exc.prefixed("suspension") from None
+
     def _check_scene_geometry(self, fibers: list[Fiber], obstacles: list[Obstacle]) -> None:
         a_min = min(f.radius for f in fibers)
         for i, obs in _obstacle_owners(self.obstacles or [], obstacles):
@@ -755,13 +818,21 @@ class CaseFile(_Model):
             check_obstacles_disjoint(obstacles)
         except ValueError as exc:
             raise ConfigError(record("obstacles", str(exc))) from None
-        for i, (spec, f) in enumerate(zip(self.fibers or [], fibers, strict=True)):
+        n_explicit = len(self.fibers or [])
+        for i, (spec, f) in enumerate(zip(self.fibers or [], fibers, strict=False)):
             try:
                 check_fiber_clear(f.positions, f.radius, obstacles)
             except ValueError as exc:
                 key = "positions" if spec.positions is not None else "center"
                 raise ConfigError(
                     record(f"fibers[{i}].{key}", f"the fiber overlaps an obstacle: {exc}")
+                ) from None
+        for f in fibers[n_explicit:]:  # placed clear of them: a safeguard
+            try:
+                check_fiber_clear(f.positions, f.radius, obstacles)
+            except ValueError as exc:
+                raise ConfigError(
+                    record("suspension.region", f"a fiber overlaps an obstacle: {exc}")
                 ) from None
 
     def build(self, check_geometry: bool = True) -> Case | Scene:
@@ -793,9 +864,15 @@ class CaseFile(_Model):
 
     def solver_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`~fiberrs.Simulation` for this file (``rtol``, ``atol``,
-        ``planar``, ``integrator``)."""
+        ``planar``, ``integrator``, ``jacobian``)."""
         s = self.solver
-        return {"rtol": s.rtol, "atol": s.atol, "planar": s.planar, "integrator": s.integrator}
+        return {
+            "rtol": s.rtol,
+            "atol": s.atol,
+            "planar": s.planar,
+            "integrator": s.integrator,
+            "jacobian": s.jacobian,
+        }
 
     # --- serialisation -------------------------------------------------------------------------
     def to_toml(self, comments: bool = True, header: str | None = None) -> str:
@@ -809,12 +886,15 @@ class CaseFile(_Model):
         """Plain dict of everything that affects the trajectory, used to check that a resumed
         file belongs to this case and to hash sweep runs. Left out: ``meta``, and
         ``[solver] integrator``, which picks how the same BDF method is executed (the two agree
-        to the tolerances, docs/integrators.md): a run may be resumed, and a sweep store
-        completed, with the other integrator."""
+        to the tolerances, docs/integrators.md), and ``[solver] jacobian``, which only steers
+        Newton's iteration (SPEC §4.4, §11.4): a run may be resumed, and a sweep store
+        completed, with the other integrator or Jacobian."""
         from .toml_writer import parse_toml
 
         normal = case_file_from_dict(parse_toml(self.to_toml(comments=False)))
-        d = normal.model_dump(exclude_none=True, exclude={"meta": True, "solver": {"integrator"}})
+        d = normal.model_dump(
+            exclude_none=True, exclude={"meta": True, "solver": {"integrator", "jacobian"}}
+        )
         return json.loads(json.dumps(d, default=str))
 
 
@@ -940,6 +1020,7 @@ def config_from_objects(
     max_step: float = math.inf,
     planar: bool | None = None,
     integrator: str | None = None,
+    jacobian: str | None = None,
     name: str = "",
     description: str = "",
 ) -> CaseFile:
@@ -954,6 +1035,7 @@ def config_from_objects(
         rtol = obj.rtol if rtol is None else rtol
         atol = obj.atol if atol is None else atol
         integrator = getattr(obj, "integrator", None) if integrator is None else integrator
+        jacobian = getattr(obj, "jacobian", None) if jacobian is None else jacobian
         obj = obj.case
     data: dict[str, Any] = {
         "meta": {"name": name, "description": description},
@@ -962,6 +1044,7 @@ def config_from_objects(
             "atol": P.ATOL_P.default if atol is None else atol,
             "max_step": max_step,
             "integrator": P.INTEGRATOR_P.default if integrator is None else integrator,
+            "jacobian": P.JACOBIAN_P.default if jacobian is None else jacobian,
             **{p.name: getattr(obj, p.name, None) for p in SOLVER_SHARED_PARAMS},
         },
         "run": {"t_end": t_end},
@@ -1053,6 +1136,7 @@ def reference_rows() -> dict[str, list[tuple[str, str, str, str, str]]]:
         **_CASE_TABLE_MODELS,
         "scene": SceneTable,
         "fibers": SceneFiber,
+        "suspension": SuspensionTable,
         **{f"obstacles (type = {k!r})": v for k, v in OBSTACLE_KINDS.items()},
         **{f"flow (kind = {k!r})": v for k, v in FLOW_TABLES.items()},
         "wall": WallTable,

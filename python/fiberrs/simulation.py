@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import BDF
+from scipy.sparse import block_diag, csc_matrix
 from threadpoolctl import threadpool_limits
 
 from . import _core
@@ -39,6 +40,7 @@ from .config import load_case_toml, save_case_toml
 from .errors import (
     ConfigError,
     ContactPenetrationError,
+    FiberPenetrationError,
     NonFiniteError,
     NonFiniteStateError,
     ObstacleSolveError,
@@ -162,7 +164,10 @@ MOBILITY_REUSE_FRACTION = 1.0
 
 
 def build_system(
-    scene: Scene, planar: bool | None = None, mobility_reuse: float = MOBILITY_REUSE_FRACTION
+    scene: Scene,
+    planar: bool | None = None,
+    mobility_reuse: float = MOBILITY_REUSE_FRACTION,
+    jacobian: str = P.JACOBIAN_P.default,
 ) -> Any:
     """The Rust ``System`` for a scene. ``planar=None`` picks the exact 2D reduction
     (SPEC §4.2) when every fiber lies in ``z = 0`` and the obstacles, the flow and the wall
@@ -173,9 +178,10 @@ def build_system(
     ``solver_tolerance``, ``solver_max_iterations``), with the rings of its obstacles
     (:attr:`Scene.obstacle_ring_layout <fiberrs.Scene.obstacle_ring_layout>`: beads kept above
     a wall only); a dense part over ``dense_memory_limit`` raises
-    :class:`~fiberrs.errors.TooLargeError` here. With a :class:`~fiberrs.flow.CallableFlow`,
-    the returned object wraps the Rust system and adds the Python flow at the fiber beads
-    (:class:`CallableFlowSystem`)."""
+    :class:`~fiberrs.errors.TooLargeError` here. ``jacobian`` is the Newton Jacobian's fiber
+    coupling (``"auto"``, ``"dense"``, ``"blocks"``; SPEC §11.4, ``fiberrs.params.JACOBIAN_P``).
+    With a :class:`~fiberrs.flow.CallableFlow`, the returned object wraps the Rust system and
+    adds the Python flow at the fiber beads (:class:`CallableFlowSystem`)."""
     fibers = scene.fibers
     opos, orad = scene.obstacle_positions, scene.obstacle_radii
     flow = scene.flow
@@ -219,6 +225,7 @@ def build_system(
         dense_memory_limit=scene.dense_memory_limit,
         solver_tolerance=scene.solver_tolerance,
         solver_max_iterations=scene.solver_max_iterations,
+        jacobian=P.JACOBIAN_P.validate(jacobian),
     )
     if isinstance(flow, CallableFlow):
         return CallableFlowSystem(system, flow)
@@ -252,6 +259,15 @@ class CallableFlowSystem:
             jac[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] += g[i]
         return jac
 
+    def jacobian_sparse(self, t: float, y: ArrayLike) -> tuple[FloatArray, Any, Any]:
+        """The Rust system's block Jacobian (CSC parts) plus ``blockdiag grad u(r_i)``."""
+        yy = np.asarray(y, dtype=float)
+        n = yy.size
+        jac = csc_matrix(self._system.jacobian_sparse(t, yy), shape=(n, n))
+        jac = (jac + block_diag(self.flow.gradient_at(yy.reshape(-1, 3)), format="csc")).tocsc()
+        jac.sort_indices()
+        return jac.data, jac.indices, jac.indptr
+
     def velocities(self, positions: ArrayLike) -> FloatArray:
         pos = np.asarray(positions, dtype=float)
         return np.asarray(self._system.velocities(pos)) + self.flow.velocity_at(pos)
@@ -281,7 +297,11 @@ class Simulation:
     ``rtol``/``atol`` are the BDF tolerances (``atol`` in length units); ``planar=None`` uses the
     exact 2D reduction when the scene allows it; ``integrator`` is ``"scipy"`` (scipy's BDF, the
     default and the reference) or ``"rust"`` (diffsol's BDF in the core: the same method, faster;
-    not with a :class:`~fiberrs.flow.CallableFlow`, whose velocities are Python).
+    not with a :class:`~fiberrs.flow.CallableFlow`, whose velocities are Python); ``jacobian``
+    the Newton Jacobian's coupling of the fibers: ``"dense"``, ``"blocks"`` (one block per
+    cluster of touching fibers, for suspensions; SPEC §11.4) or ``"auto"`` (the default: blocks
+    for many fibers). The Jacobian only steers Newton's iteration: every choice gives the same
+    trajectory to the tolerances.
     """
 
     def __init__(
@@ -292,11 +312,13 @@ class Simulation:
         atol: float = DEFAULT_ATOL,
         planar: bool | None = None,
         integrator: str = P.INTEGRATOR_P.default,
+        jacobian: str = P.JACOBIAN_P.default,
     ) -> None:
         if not isinstance(case, (Case, Scene)):
             raise ValueError(f"case: must be a fiberrs.Case or fiberrs.Scene, got {type(case)}")
         _check_tolerances(rtol, atol)
         P.INTEGRATOR_P.validate(integrator)
+        P.JACOBIAN_P.validate(jacobian)
         scene_flow = case.flow
         if integrator == "rust" and isinstance(scene_flow, CallableFlow):
             raise ConfigError(
@@ -319,7 +341,10 @@ class Simulation:
             self.scene = case.scene(initial_positions(case))
         else:
             self.scene = case
-        self.system = build_system(self.scene, planar)
+        self.system = build_system(self.scene, planar, jacobian=jacobian)
+        #: The Newton Jacobian's coupling as asked (``"auto"``, ``"dense"``, ``"blocks"``);
+        #: ``system.jacobian_coupling`` is the one used.
+        self.jacobian = str(jacobian)
         #: Reference speed of the results (``V_perp``, :func:`reference_speed`; a Case's
         #: ``V_perp`` of weight ``W L`` even for a neutrally buoyant fiber).
         self.v_perp = case.v_perp if isinstance(case, Case) else reference_speed(self.scene)
@@ -519,6 +544,40 @@ def _step_failure(t: float, message: str, step_size: bool) -> SimulationError:
 _SOLVER_ERRORS = (ValueError, MemoryError, SolverConvergenceError)
 
 
+def _penetration(
+    closest: dict[str, Any], offsets: list[int], t: float, breach: float
+) -> ContactPenetrationError:
+    """The failure of a frame whose closest repelling pair (``System.closest_contact``) is past
+    the maximum of the contact law: :class:`~fiberrs.errors.FiberPenetrationError` naming the
+    fibers and beads for two fiber beads, else :class:`~fiberrs.errors.ContactPenetrationError`
+    naming the bead and what it touches. Beads are numbered within their fiber (``offsets``:
+    the first bead of each fiber in the concatenated arrays)."""
+    ratio, kind = float(closest["ratio"]), str(closest["kind"])
+    fiber = int(closest["fiber"])
+    bead = int(closest["bead"]) - offsets[fiber]
+    what = "h/a" if kind == "wall" else "r/(a_i+a_j)"
+    if kind == "fiber":
+        other = int(closest["other_fiber"])
+        other_bead = int(closest["other_bead"]) - offsets[other]
+        which = (
+            f"fiber {fiber} bead {bead} and fiber {other} bead {other_bead}"
+            if other != fiber
+            else f"beads {bead} and {other_bead} of fiber {fiber}"
+        )
+    else:
+        which = f"fiber {fiber} bead {bead} and the {kind}"
+    message = (
+        f"beads penetrated to {what} = {ratio:.3f} at t = {t:.6g} ({which}), past the maximum "
+        f"of the contact law at {breach:.3f}: the repulsion cannot hold them apart (increase "
+        "repulsion_ratio, or reduce Be or the time step tolerance)"
+    )
+    if kind == "fiber":
+        return FiberPenetrationError(
+            message, time=t, fibers=(fiber, other), beads=(bead, other_bead)
+        )
+    return ContactPenetrationError(message, time=t)
+
+
 class _Recorder:
     """One integration: steps scipy's BDF, records the frames into ``result`` and calls the
     user's ``on_frame``. Solver and core calls are guarded (their failures become a
@@ -546,12 +605,8 @@ class _Recorder:
         except _SOLVER_ERRORS as exc:
             return _evaluation_failure(exc, t)
         if n_pairs and ratio < self.breach:
-            return ContactPenetrationError(
-                f"beads penetrated to r/(a_i+a_j) = {ratio:.3f} at t = {t:.6g}, past the "
-                f"maximum of the contact law at {self.breach:.3f}: the repulsion cannot hold "
-                "them apart (increase repulsion_ratio, or reduce Be or the time step tolerance)",
-                time=t,
-            )
+            closest = self.system.closest_contact(pos)
+            return _penetration(closest, list(self.system.fiber_offsets), t, self.breach)
         self.times.append(t)
         self.shapes.append(pos)
         if self.on_frame is not None:
@@ -573,11 +628,14 @@ class _Recorder:
             if (failure := self.emit(t_start, y0)) is not None:
                 return failure
             k = 1
+        blocks = self.system.jacobian_coupling == "blocks"
+        jac = self._sparse_jacobian if blocks else self.system.jacobian
         try:
-            solver = BDF(self.system.rhs, t_start, y0, t_end, jac=self.system.jacobian, **options)
+            solver = BDF(self.system.rhs, t_start, y0, t_end, jac=jac, **options)
         except _SOLVER_ERRORS as exc:
             return _evaluation_failure(exc, t_start)
-        _use_rust_lu(solver)
+        if not blocks:  # a sparse block Jacobian is factorized by scipy's splu
+            _use_rust_lu(solver)
         self.solver = solver
         t_good = t_start
         while k < len(frames):
@@ -602,6 +660,11 @@ class _Recorder:
                     return failure
                 k += 1
         return None
+
+    def _sparse_jacobian(self, t: float, y: FloatArray) -> csc_matrix:
+        """The block Jacobian as a scipy CSC matrix (SPEC §11.4)."""
+        n = y.size
+        return csc_matrix(self.system.jacobian_sparse(t, y), shape=(n, n))
 
     def integrate_rust(
         self,

@@ -161,6 +161,7 @@ def _settings(cfg: CaseFile) -> dict[str, Any]:
         "max_step": cfg.solver.max_step,
         "planar": cfg.solver.planar,
         "integrator": cfg.solver.integrator,
+        "jacobian": cfg.solver.jacobian,
     }
     if cfg.run.frame_interval is not None:
         settings["frame_interval"] = cfg.run.frame_interval
