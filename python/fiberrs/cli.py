@@ -108,7 +108,7 @@ def _describe(cf: Any) -> str:
     cadence = f"t_end = {run.t_end:g}{unit}, {run.frame_count} frames, {cf.solver.integrator} BDF"
     if cf.is_scene:
         n_obs = len(cf.obstacles or [])
-        return f"scene with {len(cf.fibers or [])} fiber(s), {n_obs} obstacle entr(ies); {cadence}"
+        return f"scene with {cf.n_fibers} fiber(s), {n_obs} obstacle entr(ies); {cadence}"
     p = cf.case_parameters()
     return (
         f"Case N_F = {p['n_beads']}, Be = {p['Be']:g}, xi = {p['xi']:g}, K = {p['K']:g}, "
@@ -386,11 +386,12 @@ def info(runfile: Path, as_json: bool) -> None:
 @click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "--kind",
-    type=click.Choice(["trajectory", "chrono", "velocity", "tilt", "flow", "all"]),
+    type=click.Choice(["trajectory", "chrono", "velocity", "tilt", "flow", "suspension", "all"]),
     default="chrono",
     show_default=True,
     help="What to draw (all: a 2x2 figure of the first four; flow: streamlines of the "
-    "disturbed ambient flow around the obstacle with the trajectory).",
+    "disturbed ambient flow around the obstacle with the trajectory; suspension: every fiber "
+    "and its path coloured by outcome).",
 )
 @click.option(
     "-o",

@@ -556,6 +556,16 @@ MIN_GAP = Param(
     "no fiber starts in contact)",
     GE0,
 )
+SUSPENSION_LENGTH = Param(
+    "length",
+    "float",
+    1.0,
+    "L",
+    "length of every fiber (1: the length unit; another value for the second species of a "
+    "mixture): a = length / (2 n_beads), B = length^3 / Be (Be = W length^3 / B for the "
+    "reference line weight W = 1; pass weight = length for fibers of the same material)",
+    GT0,
+)
 #: The keys of ``[suspension]``, in order (also the arguments of ``fiberrs.suspension``).
 SUSPENSION_PARAMS = (
     N_FIBERS,
@@ -567,6 +577,7 @@ SUSPENSION_PARAMS = (
     ORIENTATION,
     MIN_GAP,
     WEIGHT_RATIO,
+    SUSPENSION_LENGTH,
 )
 
 # Obstacles of a scene ([[obstacles]]; geometry.conformal_obstacle, contour_obstacle,
@@ -608,6 +619,18 @@ CENTER_DISTANCE = Param(
     optional=True,
 )
 LATTICE_DS = DS_OVER_C_P.with_(default=0.02)
+LATTICE_CELLS = Param(
+    "cells",
+    "vec2",
+    (1, 1),
+    "1",
+    "[n_x, n_y] cells of the centred square lattice, corners shared ([1, 1]: the five-circle "
+    "cell; [3, 3]: 25 circles)",
+    Rule(
+        lambda v: all(x >= 1 and float(x).is_integer() for x in np.ravel(v)),
+        "entries must be whole numbers >= 1",
+    ),
+)
 BEAD_POSITIONS = POSITIONS.with_(doc="obstacle bead centres [[x, y, z], ...]")
 BEAD_RADII = Param("radii", "floats", ..., "length", "obstacle bead radii, one per bead", GT0)
 

@@ -86,7 +86,9 @@ def _table(
         fields[tag_key] = (Literal[tag], Field(..., description=what))
     for p in params:
         key = p.extra.get("toml_key", p.name)
-        fields[key] = (p.annotation(strict=True), p.field())
+        # A tuple default as validated (and parsed back from TOML): a list.
+        default = list(p.default) if isinstance(p.default, tuple) else p.default
+        fields[key] = (p.annotation(strict=True), p.field(default=default))
     model = create_model(name, __base__=base, __doc__=doc, **fields)
     model.__params__ = {p.extra.get("toml_key", p.name): p for p in params}
     return model
@@ -453,13 +455,14 @@ class _LatticeBase(_Model):
             center_distance=s.center_distance,
             ds_over_C=s.ds_over_C,
             center=tuple(s.center),
+            cells=(int(s.cells[0]), int(s.cells[1])),
         )
 
 
 LatticeSpec = _table(
     "LatticeSpec",
-    '``type = "lattice"``: the five-circle sorting cell of Fig. 8 '
-    "(:func:`~fiberrs.sorting_lattice`).",
+    '``type = "lattice"``: the five-circle sorting cell of Fig. 8, or an array of ``cells`` '
+    "such cells (:func:`~fiberrs.sorting_lattice`).",
     (
         P.K,
         P.Y,
@@ -468,6 +471,7 @@ LatticeSpec = _table(
         P.CENTER_DISTANCE,
         P.LATTICE_DS,
         P.OBS_CENTER.with_(doc="centre of the middle circle [x, y]"),
+        P.LATTICE_CELLS,
     ),
     _LatticeBase,
     tag="lattice",
@@ -697,6 +701,15 @@ class CaseFile(_Model):
         return self
 
     # --- mode and objects ---------------------------------------------------------------------
+    @property
+    def n_fibers(self) -> int:
+        """Number of fibers the file describes: one for a Case; for a scene its ``[[fibers]]``
+        and the ``[suspension]``'s ``n_fibers``."""
+        if not self.is_scene:
+            return 1
+        extra = 0 if self.suspension is None else int(self.suspension.n_fibers)
+        return len(self.fibers or []) + extra
+
     @property
     def is_scene(self) -> bool:
         """True for a hand-built scene, False for a paper Case."""

@@ -53,6 +53,7 @@ def suspension(
     min_gap: float = P.MIN_GAP.default,
     obstacles: Obstacle | Iterable[Obstacle] = (),
     weight: float = P.WEIGHT_RATIO.default,
+    length: float = P.SUSPENSION_LENGTH.default,
 ) -> list[Fiber]:
     """``n_fibers`` fibers of ``n_beads`` beads at ``Be``, placed at random in ``region``
     without overlapping one another or ``obstacles`` (units of ``L``, see the module).
@@ -74,6 +75,11 @@ def suspension(
         another fiber or of an obstacle.
     obstacles : :class:`~fiberrs.Obstacle` s (one or several) the fibers must clear.
     weight : fiber weight ``F^G`` in ``W L`` (>= 0).
+    length : fiber length ``l`` in ``L`` (> 0; default 1): bead radius ``a = l / (2 N_F)``,
+        bending modulus ``B = l^3 / Be`` (``Be = W l^3 / B`` with the line weight ``W = 1``),
+        the shape scaled by ``l``. A mixture is two calls, the second clear of the first
+        (``obstacles=[..., Obstacle.from_beads(first positions, radii)]``); fibers of the same
+        material as the unit-length ones have ``weight = length``.
 
     Algorithm (random sequential addition, one generator ``default_rng(seed)``): each attempt
     draws the angle (``orientation = "random"`` only) and then the midpoint uniformly in
@@ -107,17 +113,19 @@ def suspension(
         orientation=orientation,
         min_gap=min_gap,
         weight=weight,
+        length=length,
     )
     obs = _obstacle_list(obstacles)
     n, nb = int(values["n_fibers"]), int(values["n_beads"])
     be, gap = float(values["Be"]), float(values["min_gap"])
     box = tuple(float(v) for v in values["region"])
-    radius = 1.0 / (2.0 * nb)
-    base = _shape(values["shape"], nb, be, radius)
+    ell = float(values["length"])
+    radius = ell / (2.0 * nb)
+    base = ell * _shape(values["shape"], nb, be, 1.0 / (2.0 * nb))
     random = values["orientation"] == "random"
     _check_fits(n, radius, gap, box, base, random, values["shape"])
     placed = _place(n, radius, gap, box, base, random, obs, int(values["seed"]))
-    bend = 1.0 / be
+    bend = ell**3 / be
     return [
         Fiber(positions=r, radius=radius, bending_modulus=bend, weight=float(values["weight"]))
         for r in placed
@@ -196,14 +204,16 @@ def _check_fits(
     x0, x1, y0, y1 = box
     width, height = x1 - x0, y1 - y0
     area = width * height
-    need = n * 1.0 * (2.0 * radius + gap)
+    ell = 2.0 * radius * offsets.shape[0]  # the fiber length, L = 2 a N_F
+    need = n * ell * (2.0 * radius + gap)
     fix = "give a larger region, fewer n_fibers or a smaller min_gap"
     if need > area:
         raise ConfigError(
             record(
                 "region",
                 f"is {width:.4g} L x {height:.4g} L = {area:.4g} L^2, less than the fibers' own "
-                f"area n_fibers L (2a + min_gap) = {n} x 1 x ({2.0 * radius:.4g} + {gap:.4g}) = "
+                f"area n_fibers L (2a + min_gap) = {n} x {ell:.4g} x ({2.0 * radius:.4g} + "
+                f"{gap:.4g}) = "
                 f"{need:.4g} L^2; {fix}",
                 list(box),
             )

@@ -134,6 +134,21 @@ def _frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
     return df
 
 
+def _parquet_safe(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` with every column that mixes per-fiber lists (runs of several fibers) and scalars
+    (one-fiber runs) written as JSON text, the one type Parquet accepts for such a column."""
+    import json
+
+    out = df
+    for col in df.columns:
+        lists = df[col].map(lambda v: isinstance(v, list)) if df[col].dtype == object else None
+        if lists is not None and lists.any() and not (lists | df[col].isna()).all():
+            if out is df:
+                out = df.copy()
+            out[col] = df[col].map(lambda v: None if v is None else json.dumps(v))
+    return out
+
+
 @dataclasses.dataclass
 class SweepResult:
     """The outcome of :func:`sweep`: ``table`` (one row per run, grid order), the ``store``
@@ -178,7 +193,7 @@ class SweepResult:
         """Write the table as Parquet (default ``STORE/table.parquet``), atomically."""
         out = Path(path) if path is not None else self.store / run_store.TABLE
         with run_store.replacing(out) as tmp:
-            self.table.to_parquet(tmp, index=False)
+            _parquet_safe(self.table).to_parquet(tmp, index=False)
         return out
 
     def to_xarray(self) -> xr.Dataset:

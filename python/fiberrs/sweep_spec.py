@@ -143,7 +143,7 @@ class RunSpec:
             params = self.case.parameters()
         else:
             cfg = self.config
-            params = {"n_fibers": len(cfg.fibers or []), "n_obstacles": len(cfg.obstacle_list())}
+            params = {"n_fibers": cfg.n_fibers, "n_obstacles": len(cfg.obstacle_list())}
         for k, v in params.items():
             if k in ("flow", "wall"):
                 out.update(v.columns() if v is not None else {k: None})

@@ -32,6 +32,7 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
         "wall_floor.py",
         "wall_post.py",
         "deep_obstacle.py",
+        "suspension_sorting.py",
     ],
 )
 def test_example_quick_mode_writes_its_figure_and_table(script: str, tmp_path: Path) -> None:

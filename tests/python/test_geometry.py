@@ -462,3 +462,26 @@ def test_sorting_lattice_of_deep_posts() -> None:
         assert d.depth > f.depth
     with pytest.raises(ValueError, match="n_rings"):
         sorting_lattice(0.5, 0.01, n_rings=4)
+
+
+def test_sorting_lattice_array_of_cells() -> None:
+    """``cells = (n_x, n_y)``: cell centres on a square grid of side s = sqrt(2) d and the
+    corners between them, shared (3 x 3: 9 + 16 = 25 posts), each the unit cell's circle."""
+    d = 1.5
+    lat = sorting_lattice(1.0, 0.01, cells=(3, 3))
+    assert len(lat) == 25
+    centres = np.array([o.positions[:, :2].mean(axis=0) for o in lat])
+    h = d / np.sqrt(2.0)
+    expected = {(i * h, j * h) for i in (-2, 0, 2) for j in (-2, 0, 2)}
+    expected |= {(i * h, j * h) for i in (-3, -1, 1, 3) for j in (-3, -1, 1, 3)}
+    got = {(round(x / h), round(y / h)) for x, y in centres}
+    assert got == {(round(x / h), round(y / h)) for x, y in expected}
+    np.testing.assert_allclose(np.sort(centres[:, 1])[[0, -1]], [-3 * h, 3 * h], atol=1e-9)
+    one = sorting_lattice(1.0, 0.01)
+    np.testing.assert_array_equal(
+        sorting_lattice(1.0, 0.01, cells=(1, 1))[1].positions, one[1].positions
+    )
+    assert len(sorting_lattice(1.0, 0.01, cells=(2, 1))) == 2 + 6
+    for bad in [(0, 1), (1.5, 1), (1,), "3x3"]:
+        with pytest.raises(ValueError, match="cells"):
+            sorting_lattice(1.0, 0.01, cells=bad)  # type: ignore[arg-type]

@@ -306,6 +306,7 @@ def test_toml_round_trip_and_the_same_fibers_as_python(lattice: list[Any]) -> No
         "orientation": "horizontal",
         "min_gap": 0.1,
         "weight": 0.5,
+        "length": 1.0,
     }
     other = case_file_from_dict(scene_data(orientation="horizontal", min_gap=0.1, seed=5))
     assert other.canonical() != cf.canonical()
@@ -402,3 +403,59 @@ def test_suspension_table_in_the_reference_and_schema() -> None:
     assert rows["min_gap"][2] == "0.05"
     props = json_schema()["$defs"]["SuspensionTable"]["properties"]
     assert props["seed"]["range"] == "an integer >= 0" and props["min_gap"]["unit"] == "L"
+
+
+def test_a_second_species_of_another_length_is_placed_clear_of_the_first() -> None:
+    """``length`` scales the fiber (``a = l / (2 N_F)``, ``B = l^3 / Be``, the shape by ``l``);
+    a mixture is two calls, the second clear of the first as bead obstacles."""
+    from fiberrs import Obstacle
+
+    region = (-2.0, 2.0, 0.0, 3.0)
+    long = suspension(6, 16, 200.0, region, 3)
+    pos = np.vstack([f.positions for f in long])
+    rad = np.concatenate([np.full(f.n_beads, f.radius) for f in long])
+    short = suspension(
+        6, 8, 200.0, region, 4, length=0.5, weight=0.5, obstacles=[Obstacle.from_beads(pos, rad)]
+    )
+    for f in short:
+        assert f.radius == pytest.approx(0.5 / 16) and f.length == pytest.approx(0.5)
+        assert f.bending_modulus == pytest.approx(0.125 / 200.0) and f.weight == 0.5
+        bonds = np.linalg.norm(np.diff(f.positions, axis=0), axis=1)
+        np.testing.assert_allclose(bonds, 2 * f.radius, rtol=0.02)  # the shape scaled by l
+        d = np.linalg.norm(f.positions[:, None, :] - pos[None, :, :], axis=2)
+        assert d.min() >= f.radius + long[0].radius + 0.05 - 1e-12
+        assert np.all((f.positions[:, 0] >= -2) & (f.positions[:, 0] <= 2))
+    with pytest.raises(ConfigError) as info:
+        suspension(2, 8, 200.0, region, 4, length=0.0)
+    assert info.value.records[0].key == "length"
+
+
+def test_a_lattice_of_cells_in_the_case_file() -> None:
+    """``cells = [3, 3]`` in a ``type = "lattice"`` entry builds the 25-post array; a bad entry
+    is refused naming ``obstacles[0].cells``."""
+    data = {
+        "obstacles": [
+            {
+                "type": "lattice",
+                "width": 0.5,
+                "bead_radius": 1 / 32,
+                "ds_over_C": 0.04,
+                "cells": [3, 3],
+            }
+        ],
+        "suspension": {
+            "n_fibers": 2,
+            "n_beads": 16,
+            "Be": 100.0,
+            "region": [-1.0, 1.0, 2.1, 3.1],
+            "seed": 1,
+        },
+        "run": {"t_end": 1.0},
+    }
+    cf = case_file_from_dict(data)
+    assert len(cf.obstacle_list()) == 25 and cf.n_fibers == 2
+    assert parse_case_toml(cf.to_toml()) == cf
+    data["obstacles"][0]["cells"] = [3, 0]
+    with pytest.raises(ConfigError) as info:
+        case_file_from_dict(data)
+    assert info.value.records[0].key == "obstacles[0].cells"
