@@ -7,7 +7,8 @@ y in [2.1, 8.1] above a 3 x 3 sorting lattice (``geometry.sorting_lattice(cells=
 circular posts of width 0.5 L, i.e. xi = 2 as in Fig. 8a, alpha = 2, touching beads, one ring
 each, 625 obstacle beads). Modes (each measures its baseline in the same run):
 
-* ``--compare 8,16``: for each count, the dense and the block Jacobian with both integrators
+* ``--compare 8,16``: for each count, the dense and the block Jacobian with each integrator of
+  ``--integrators`` (default both)
   over ``--t-compare`` T (default 8: the first fibers reach the lattice): steps, rhs, Jacobians,
   LUs, Newton and error-test failures (Rust integrator), wall time, its ratio to the dense run,
   and the largest bead-position difference from the dense run of the same integrator;
@@ -82,11 +83,13 @@ def run_scipy(sim: Simulation, t_end: float, n_frames: int) -> tuple[dict[str, A
     return out, res.positions[-1]
 
 
-def compare(counts: list[int], t_end: float, seed: int) -> list[dict[str, Any]]:
+def compare(
+    counts: list[int], t_end: float, seed: int, integrators: list[str]
+) -> list[dict[str, Any]]:
     rows = []
     for n in counts:
         sc = scene(n, seed)
-        for integrator in ("scipy", "rust"):
+        for integrator in integrators:
             ref = None
             for jac in ("dense", "blocks"):
                 sim = Simulation(sc, integrator=integrator, jacobian=jac)
@@ -170,6 +173,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--compare", default="")
     ap.add_argument("--t-compare", type=float, default=8.0)
+    ap.add_argument("--integrators", default="scipy,rust", help="of --compare")
     ap.add_argument("--scaling", default="")
     ap.add_argument("--t-scaling", type=float, default=4.0)
     ap.add_argument("--target", action="store_true")
@@ -178,7 +182,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("benches/output"))
     args = ap.parse_args()
     if args.compare:
-        compare([int(c) for c in args.compare.split(",")], args.t_compare, args.seed)
+        counts = [int(c) for c in args.compare.split(",")]
+        compare(counts, args.t_compare, args.seed, args.integrators.split(","))
     if args.scaling:
         scaling([int(c) for c in args.scaling.split(",")], args.t_scaling, args.seed, args.out)
     if args.target:

@@ -1,8 +1,8 @@
 //! The Rust-native time integrator (SPEC §4.4): `dy/dt = M_eff(R) F'(R)` integrated with
 //! diffsol's adaptive-order (1–5), variable-step BDF in its NDF form (Shampine & Reichelt, the
 //! method of scipy's `BDF`), Newton iterations on `I − c J` with faer's dense partial-pivoting
-//! LU, the analytic Jacobian `M_eff K` of [`System::jacobian_col_major`] (with its `M_eff`
-//! reuse), and CVODE's reuse rules: the Newton matrix is refactorized when `c = h/α` changed by
+//! LU (block by block when the Jacobian is block-diagonal, SPEC §11.4), the analytic Jacobian
+//! `M_eff K` of [`System::jacobian_blocks`] (with its `M_eff` reuse), and CVODE's reuse rules: the Newton matrix is refactorized when `c = h/α` changed by
 //! more than 30 % or after 20 steps, `J` itself is re-evaluated after 50 steps or when Newton
 //! fails to converge.
 //!

@@ -311,15 +311,48 @@ def run(
     _finish_run(res, out)
 
 
+def _suspension_info(runfile: Path, as_json: bool) -> None:
+    """``fiberrs info --suspension``: the collective analysis of a run file."""
+    from .collective import fiber_table, suspension_summary
+    from .io import load
+
+    res = load(runfile)
+    if res.n_frames < 2:
+        raise click.ClickException(f"{runfile}: needs at least 2 frames, has {res.n_frames}")
+    table = fiber_table(res)
+    summ = suspension_summary(res, table=table)
+    if as_json:
+        rows = json.loads(table.to_json(orient="records"))
+        click.echo(json.dumps({"summary": summ, "fibers": rows}, indent=2, default=str))
+        return
+    click.echo("[suspension summary]")
+    for key, v in summ.items():
+        if v is not None:
+            click.echo(f"  {key:32s} {v:.6g}" if isinstance(v, float) else f"  {key:32s} {v}")
+    click.echo("\n[fibers]")
+    click.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+
+
 @cli.command()
 @click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+@click.option(
+    "--suspension",
+    "suspension_view",
+    is_flag=True,
+    help="Analyse the run as a suspension (fiberrs.collective): its summary (outcome fractions, "
+    "lateral displacement statistics, settling speed, encounters) and one row per fiber, in "
+    "place of the per-fiber summaries.",
+)
 @_user_errors
-def info(runfile: Path, as_json: bool) -> None:
+def info(runfile: Path, as_json: bool, suspension_view: bool) -> None:
     """Show a run file: case, status, provenance, solver statistics and analysis summary."""
     from .io import read_run
 
     rf = read_run(runfile)
+    if suspension_view:
+        _suspension_info(runfile, as_json)
+        return
     summaries = list(rf.fiber_summaries or [])
     if not summaries and rf.n_frames >= 2:
         from .analysis import summary as make_summary

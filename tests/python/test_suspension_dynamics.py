@@ -217,3 +217,34 @@ def test_a_collision_too_strong_for_the_contact_law_is_a_named_failure() -> None
     assert err.result is not None and err.result.status == "failed"
     assert err.result.n_frames >= 1  # the frames before the failure are kept
     assert isinstance(err, fiberrs.ContactPenetrationError)
+
+
+def test_a_suspension_from_toml_runs_and_is_analysed_from_the_command_line(tmp_path) -> None:
+    """``[suspension]`` → ``fiberrs run`` → ``fiberrs info --suspension`` (summary and one row
+    per fiber) and ``fiberrs plot --kind suspension``."""
+    import json
+
+    from click.testing import CliRunner
+    from fiberrs.cli import cli
+
+    case = tmp_path / "susp.toml"
+    case.write_text(
+        '[[obstacles]]\ntype = "conformal"\nK = 0.0\nwidth = 0.5\nbead_radius = 0.0625\n'
+        "ds_over_C = 0.05\n\n[suspension]\nn_fibers = 3\nn_beads = 16\nBe = 100.0\n"
+        'region = [-1.0, 1.0, 0.6, 2.0]\nseed = 2\n\n[solver]\nintegrator = "rust"\n\n'
+        "[run]\nt_end = 1.0\nn_frames = 5\n"
+    )
+    run = CliRunner().invoke(cli, ["run", str(case), "-o", str(tmp_path / "s.h5")])
+    assert run.exit_code == 0, run.output
+    info = CliRunner().invoke(cli, ["info", str(tmp_path / "s.h5"), "--suspension", "--json"])
+    assert info.exit_code == 0, info.output
+    data = json.loads(info.output)
+    assert data["summary"]["n_fibers"] == 3 and len(data["fibers"]) == 3
+    assert {r["fiber"] for r in data["fibers"]} == {0, 1, 2}
+    text = CliRunner().invoke(cli, ["info", str(tmp_path / "s.h5"), "--suspension"])
+    assert "[suspension summary]" in text.output and "[fibers]" in text.output
+    plot = CliRunner().invoke(
+        cli, ["plot", str(tmp_path / "s.h5"), "--kind", "suspension", "-o", str(tmp_path / "p.png")]
+    )
+    assert plot.exit_code == 0, plot.output
+    assert (tmp_path / "p.png").stat().st_size > 10_000
