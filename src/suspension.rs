@@ -35,10 +35,11 @@ pub enum JacobianCoupling {
 
 /// Fewest fibers for which [`JacobianCoupling::Auto`] uses blocks.
 pub const AUTO_BLOCKS_MIN_FIBERS: usize = 4;
-/// Smallest state (entries) for which [`JacobianCoupling::Auto`] uses blocks. Below it the dense
-/// LU costs less than the extra Newton iterations of the approximate Jacobian (measured with
-/// `benches/bench_suspension.py`, see docs/suspensions.md).
-pub const AUTO_BLOCKS_MIN_DOF: usize = 1024;
+/// Smallest state (entries) for which [`JacobianCoupling::Auto`] uses blocks: 8 planar fibers of
+/// 32 beads, where blocks took 0.64 times the dense Jacobian's time despite 35 % more steps
+/// (`benches/bench_suspension.py --compare 8,16`, docs/suspensions.md); smaller systems keep
+/// the exact Jacobian, whose Newton iterations converge best.
+pub const AUTO_BLOCKS_MIN_DOF: usize = 512;
 
 impl JacobianCoupling {
     /// The coupling actually used: `Auto` becomes `Blocks` for at least

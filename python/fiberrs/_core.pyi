@@ -229,7 +229,7 @@ class System:
     ``jacobian`` (SPEC §11.4): ``"dense"`` (the full ``M_eff K``), ``"blocks"`` (one diagonal
     block ``M_eff[C, C] K[C, C]`` per cluster ``C`` of fibers linked by bead pairs within the
     repulsion cutoff: ``K`` is exact, the hydrodynamic coupling between clusters is left out)
-    or ``"auto"`` (default: blocks for at least 4 fibers and 1024 state entries).
+    or ``"auto"`` (default: blocks for at least 4 fibers and 512 state entries).
 
     Bad values raise ``InvalidArgumentError`` naming the keyword and the allowed values."""
 

@@ -843,7 +843,7 @@ JACOBIAN_P = Param(
     "",
     "Newton Jacobian of the BDF step (SPEC §11.4): dense (the full M_eff K), blocks (one block "
     "per cluster of touching fibers, the hydrodynamic coupling between clusters left out: "
-    "cheaper for many fibers, same accuracy) or auto (blocks for >= 4 fibers and >= 1024 "
+    "cheaper for many fibers, same accuracy) or auto (blocks for >= 4 fibers and >= 512 "
     "state entries, dense otherwise)",
     choices=JACOBIANS,
 )
