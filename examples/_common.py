@@ -8,7 +8,7 @@ import csv
 import os
 import tempfile
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,10 +19,15 @@ matplotlib.use("Agg")
 HERE = Path(__file__).resolve().parent
 
 
-def parse_args(doc: str | None) -> argparse.Namespace:
+def parse_args(
+    doc: str | None, extra: Callable[[argparse.ArgumentParser], None] | None = None
+) -> argparse.Namespace:
     """``--quick`` (coarse, minutes), ``--out DIR`` (default ``examples/output/NAME``),
-    ``--store DIR`` and ``--integrator`` (``scipy``, the default, or ``rust``)."""
+    ``--store DIR`` and ``--integrator`` (``scipy``, the default, or ``rust``); ``extra`` adds
+    an example's own options."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
+    if extra is not None:
+        extra(ap)
     ap.add_argument("--quick", action="store_true", help="coarser and fewer runs (minutes)")
     ap.add_argument("--out", type=Path, default=None, help="output folder")
     ap.add_argument(

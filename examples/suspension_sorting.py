@@ -9,13 +9,13 @@ a = L/64 = omega/32 (the paper's Fig. 8 fibers have N_F = round(200 xi / pi), a 
 this is a quarter of its resolution, what 64-fiber runs afford), weight in proportion to
 length (the same material) and each its own Be = 200.
 
-* Single fibers: each length alone, released horizontal (equilibrium shape) at ``N_SINGLE``
-  offsets spread over one cell width above the array: the single-fiber distribution of the
-  lateral displacement.
-* Suspensions: an equal mixture of the two lengths, ``n`` fibers in all (4 and 16, and 64 when
-  ``--full``), placed at random (``fiberrs.suspension``, random orientations, min_gap 0.05 L)
+* Single fibers: each length alone, released horizontal (equilibrium shape) at six offsets
+  (two in ``--quick``) spread over one L about the array's centre line: the single-fiber
+  distribution of the lateral displacement.
+* Suspensions: an equal mixture of the two lengths, ``n`` fibers in all (``--runs``: 4 and 16
+  by default), placed at random (``fiberrs.suspension``, random orientations, min_gap 0.05 L)
   in the region x in [-1, 1] L, y in [2.1, 5.1] L above the array (6 L^2 = 5.3 cell areas),
-  for ``SEEDS`` seeds each (``fiberrs.sweep.run_cases``, the runs in parallel).
+  for seeds 1, 2, 3 (``fiberrs.sweep.run_cases``, the runs in parallel).
 
 For every fiber: its outcome, its lateral displacement dx from release to where its centre of
 mass leaves the array (the lowest post bottom), per cell row crossed (three rows; in omega), and
@@ -25,11 +25,12 @@ two lengths' means and the separation over the pooled spread. Written: ``sorting
 (every fiber), ``sorting_summary.csv``, ``sorting_suspension.png`` (histograms and the
 separation against concentration) and ``sorting_snapshot.png`` (the densest suspension).
 
-    python examples/suspension_sorting.py [--quick] [--full] [--seeds 3]
+    python examples/suspension_sorting.py [--quick] [--runs 4:1,2,3/16:1,2,3]
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import matplotlib.pyplot as plt
@@ -82,12 +83,30 @@ def mixture(n: int, seed: int, posts: list[Obstacle]) -> Scene:
     return Scene(fibers=long + short, obstacles=posts)
 
 
+def _options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument(
+        "--runs",
+        default=None,
+        help="suspensions to run: COUNT:SEED,SEED,.../COUNT:... (default 4:1,2,3/16:1,2,3; "
+        "--quick 4:1)",
+    )
+
+
+def _plan(text: str) -> dict[int, list[int]]:
+    """``{count: seeds}`` of ``--runs``."""
+    plan: dict[int, list[int]] = {}
+    for group in text.split("/"):
+        count, _, seeds = group.partition(":")
+        plan[int(count)] = [int(s) for s in seeds.split(",")]
+    return plan
+
+
 def main() -> None:
-    args = parse_args(__doc__)
+    args = parse_args(__doc__, _options)
     out = output_dir(args, "suspension_sorting")
     quick = args.quick
-    counts = [4] if quick else [4, 16]
-    seeds = [1] if quick else [1, 2, 3]
+    plan = _plan(args.runs or ("4:1" if quick else "4:1,2,3/16:1,2,3"))
+    counts = sorted(plan)
     n_single = 2 if quick else 6
     t_end = 8.0 if quick else 30.0
     posts = lattice()
@@ -98,7 +117,7 @@ def main() -> None:
             scenes.append(single(length, float(x0), posts))
             labels.append(f"single-L{length:g}-x{x0:+.3f}")
     for n in counts:
-        for seed in seeds:
+        for seed in plan[n]:
             scenes.append(mixture(n, seed, posts))
             labels.append(f"n{n}-seed{seed}")
     with sweep_store(args, "suspension_sorting") as store:
@@ -149,6 +168,7 @@ def main() -> None:
             decided = sel[sel.outcome.isin(["glided", "trapped", "no_contact"])]
             ex = sel[sel.exited]
             per_seed = ex.groupby("run").dx_per_row_omega.mean()
+            trap_seed = decided.groupby("run").outcome.apply(lambda o: (o == "trapped").mean())
             by_len[length] = ex.dx_per_row_omega
             summary.append(
                 [
@@ -157,6 +177,9 @@ def main() -> None:
                     len(sel),
                     int((sel.outcome == "trapped").sum()),
                     float((decided.outcome == "trapped").mean()) if len(decided) else math.nan,
+                    float(trap_seed.std() / math.sqrt(len(trap_seed)))
+                    if len(trap_seed) > 1
+                    else math.nan,
                     float(ex.dx_per_row_omega.mean()) if len(ex) else math.nan,
                     float(ex.dx_per_row_omega.std()) if len(ex) > 1 else math.nan,
                     float(per_seed.std() / math.sqrt(len(per_seed)))
@@ -168,7 +191,7 @@ def main() -> None:
         a, b = by_len[1.0], by_len[0.5]
         sep = abs(a.mean() - b.mean()) if len(a) and len(b) else math.nan
         pooled = math.sqrt(0.5 * (a.var() + b.var())) if len(a) > 1 and len(b) > 1 else math.nan
-        summary.append([n, "separation", "", "", "", sep, pooled, sep / pooled, ""])
+        summary.append([n, "separation", "", "", "", "", sep, pooled, sep / pooled, ""])
     write_table(
         out / "sorting_summary.csv",
         [
@@ -177,6 +200,7 @@ def main() -> None:
             "fibers",
             "trapped",
             "trapping_fraction",
+            "trapping_fraction_sem_seeds",
             "dx_per_row_mean_omega",
             "dx_per_row_std_omega",
             "dx_per_row_sem_seeds_omega",
@@ -201,13 +225,21 @@ def main() -> None:
     axes[0].set_xlabel("lateral displacement per cell row / omega")
     axes[0].set_ylabel("fibers")
     axes[0].legend(fontsize=7)
-    seps = [r for r in summary if r[1] == "separation" and np.isfinite(r[7])]
-    axes[1].plot([r[0] for r in seps], [r[7] for r in seps], "o-")
-    axes[1].axhline(1.0, color="gray", ls=":")
-    if len(seps) > 1:
-        axes[1].set_xscale("log")
-    axes[1].set_xlabel("fibers in the release region (6 L^2)")
-    axes[1].set_ylabel("separation / pooled spread")
+    for length, marker in ((1.0, "o-"), (0.5, "s--")):
+        rows_l = [r for r in summary if r[1] == length]
+        axes[1].errorbar(
+            [r[0] for r in rows_l],
+            [r[4] for r in rows_l],
+            yerr=[0.0 if not np.isfinite(r[5]) else r[5] for r in rows_l],
+            fmt=marker,
+            capsize=3,
+            label=f"L = {length:g} (xi = {2 * length:g})",
+        )
+    axes[1].set_xscale("log")
+    axes[1].set_ylim(-0.05, 1.05)
+    axes[1].set_xlabel("fibers in the release region (6 L^2); 1 = single fibers")
+    axes[1].set_ylabel("trapping fraction (error: s.e.m. over seeds)")
+    axes[1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "sorting_suspension.png", dpi=110)
     print(f"wrote {out / 'sorting_suspension.png'}")
