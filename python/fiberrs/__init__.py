@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import analysis, catalog, flow, geometry, params, theory, wall
+from . import analysis, catalog, collective, flow, geometry, params, theory, wall
 from ._core import System, rpy_coefficients, rpy_matrix, rpy_matvec, rpy_matvec_rect
 from .case import Case, Fiber, Scene
 from .errors import (
@@ -82,6 +82,7 @@ __all__ = [
     "analysis",
     "build_system",
     "catalog",
+    "collective",
     "conformal_obstacle",
     "contour_obstacle",
     "equilibrium_shape",
