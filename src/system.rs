@@ -553,9 +553,9 @@ impl System {
         Ok(out)
     }
 
-    /// [`Self::obstacle_contacts`] of `n` configurations stored back to back (`frames` of length
-    /// `3 N_F n`): `n N_F` flags, frame by frame. The frames run in parallel (rayon).
-    pub fn obstacle_contacts_frames(&self, frames: &[f64]) -> Result<Vec<bool>> {
+    /// Checks `n` configurations stored back to back (a whole number of frames of `3 N_F`
+    /// finite coordinates); returns the length of one frame, `3 N_F`.
+    fn check_frames(&self, frames: &[f64]) -> Result<usize> {
         let m = 3 * self.n_fiber;
         if !frames.len().is_multiple_of(m) {
             return Err(FiberError::invalid(
@@ -568,6 +568,13 @@ impl System {
             ));
         }
         check_finite("positions", frames)?;
+        Ok(m)
+    }
+
+    /// [`Self::obstacle_contacts`] of `n` configurations stored back to back (`frames` of length
+    /// `3 N_F n`): `n N_F` flags, frame by frame. The frames run in parallel (rayon).
+    pub fn obstacle_contacts_frames(&self, frames: &[f64]) -> Result<Vec<bool>> {
+        let m = self.check_frames(frames)?;
         let mut out = vec![false; frames.len() / 3];
         out.par_chunks_mut(self.n_fiber)
             .zip(frames.par_chunks(m))
@@ -849,18 +856,7 @@ impl System {
     /// `3 N_F n`), as `n` symmetric `n_fibers × n_fibers` flag matrices (row-major, frame by
     /// frame, `false` on the diagonal). The frames run in parallel (rayon).
     pub fn fiber_contacts_frames(&self, frames: &[f64]) -> Result<Vec<bool>> {
-        let m = 3 * self.n_fiber;
-        if !frames.len().is_multiple_of(m) {
-            return Err(FiberError::invalid(
-                "positions",
-                format!(
-                    "has {} coordinates, not a whole number of frames of shape ({}, 3)",
-                    frames.len(),
-                    self.n_fiber
-                ),
-            ));
-        }
-        check_finite("positions", frames)?;
+        let m = self.check_frames(frames)?;
         let nf = self.fibers.len();
         let mut out = vec![false; frames.len() / m * nf * nf];
         if nf > 1 {
