@@ -1,4 +1,7 @@
-"""Convergence study (not in the paper): how the lateral shift and the outcome change with the
+"""Convergence with N_F, ds/C and rtol
+===================================
+
+Convergence study (not in the paper): how the lateral shift and the outcome change with the
 fiber resolution N_F, the obstacle resolution ds/C and the solver tolerance rtol.
 
 Base: the paper-like case (xi = 1, K = 0, alpha = 2, Be = 100, D = (0.05, 5) L, one slice,

@@ -1,4 +1,7 @@
-"""Fig. 2 at the experiment's obstacle depth (issue: obstacles past dense memory, SPEC §11.3).
+"""Fig. 2 at the experiment's obstacle depth
+=========================================
+
+Fig. 2 at the experiment's obstacle depth (issue: obstacles past dense memory, SPEC §11.3).
 
 The paper's Set I (catalog ``set1-gliding``: N_F = 75, Be = 200, xi = 7.71, circle, D = (0.25,
 1.75) L, 0 -> 12 T) with the obstacle 1, 5, 15, 31 and 63 rings deep (dense ``M_OO``

@@ -1,4 +1,7 @@
-"""Fig. 2 of the paper: the two validation events against the experiment.
+"""Fig. 2: the validation events against the experiment
+====================================================
+
+Fig. 2 of the paper: the two validation events against the experiment.
 
 Set I (gliding: N_F = 75, Be = 200, xi = 7.71, alpha = 0.61, ds/C = 0.02, D = (0.25, 1.75) L) and
 Set II (trapping: N_F = 91, Be = 210, xi = 9.35, D = (0.03, 1.45) L) on a circular obstacle.

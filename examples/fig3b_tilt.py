@@ -1,4 +1,7 @@
-"""Fig. 3b of the paper: tilt after leaving the obstacle and the lateral shift, against Li et al.
+"""Fig. 3b: tilt and lateral shift against Li et al.
+=================================================
+
+Fig. 3b of the paper: tilt after leaving the obstacle and the lateral shift, against Li et al.
 
 Be = 10, xi = 2, K = 0.6, ds/C = 0.01, alpha = 2, one slice, D = (0.05, 5) L (D_x assumed,
 SPEC A24), N_F = round(200 xi / pi) = 127. The fiber leaves the obstacle tilted by theta(0)

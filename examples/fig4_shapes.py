@@ -1,4 +1,7 @@
-"""Fig. 4 of the paper: the obstacle shape changes the trajectory.
+"""Fig. 4: the obstacle shape changes the trajectory
+=================================================
+
+Fig. 4 of the paper: the obstacle shape changes the trajectory.
 
 xi = 1 (N_F = 64), D = (0.05, 5) L, ds/C = 0.01, alpha = 2, one slice; K = 0, 0.3, 0.6 at
 Be = 100 and Be = 1000. Paper: at Be = 100 the shift is largest for K = 0 and 0.3 and smallest for

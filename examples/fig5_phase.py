@@ -1,4 +1,7 @@
-"""Figs. 5 and 3c of the paper, from one sweep: the phase diagram of the lateral shift over
+"""Figs. 5 and 3c: the phase diagram of the lateral shift
+======================================================
+
+Figs. 5 and 3c of the paper, from one sweep: the phase diagram of the lateral shift over
 (K, xi) for Be = 10, 100, 200, 1000 with trapped states marked, the four trapped conformations
 the paper shows, and the lateral shift against beta0/Be with the Li et al. lines (Fig. 3c uses
 the Be = 10, 100, 200 runs of the same grid).

@@ -1,4 +1,7 @@
-"""Fig. 6 of the paper: trapping maps.
+"""Fig. 6: trapping maps
+=====================
+
+Fig. 6 of the paper: trapping maps.
 
 xi = 2 (N_F = 127), one slice of 100 beads (ds/C = 0.01), alpha = 2, D_y/L = 5; K in
 {-0.6, -0.3, 0, 0.3, 0.6}, Be in {10, 100, 200, 1000}; the number of trapping events over the

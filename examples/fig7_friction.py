@@ -1,13 +1,16 @@
-"""Fig. 7a of the paper: the tangential ("friction") part of the repulsion against xi.
+"""Fig. 7: the friction part of the repulsion
+==========================================
+
+Fig. 7a of the paper: the tangential ("friction") part of the repulsion against xi.
 
 K = -0.6 (concave top, sharp bottom vertex), D = (0.05, 5) L, ds/C = 0.01, alpha = 2, one slice,
 N_F = round(200 xi / pi); Be = 10 and 1000; xi = 0.5, 1, 2, 5. For each run the total
-tangential repulsion sum_i |F^R_i . tau_i| / F^G is taken at its maximum over the contact
+tangential repulsion ``sum_i |F^R_i . tau_i| / F^G`` is taken at its maximum over the contact
 (the paper's "total tangential component of the resultant steric force" is not defined more
 precisely, SPEC A22), together with the signed total at that moment; the profile along the
 fiber at that moment is plotted for xi = 2. Other readings are tabulated too: the maximum of the
 signed total, the contact-time means of the absolute and signed totals, and the impulse (the time
-integral of |signed total|). Paper: small for xi <= 1; at Be = 1000 a jump by a
+integral of ``|signed total|``). Paper: small for xi <= 1; at Be = 1000 a jump by a
 factor 24 between xi = 1 and 2, at least twice the rigid (Be = 10) value; saturation at xi = 5.
 
 Fig. 7b (fig7b.png, fig7b.csv): the trapped states on K = 0.6 of the paper's panels iii

@@ -1,4 +1,7 @@
-"""Fig. 8 of the paper: sorting fibers in a lattice of obstacles.
+"""Fig. 8: sorting fibers in a lattice of obstacles
+================================================
+
+Fig. 8 of the paper: sorting fibers in a lattice of obstacles.
 
 The unit cell of a centred square lattice of circles of width omega (SPEC §5.4, A25): obstacles at
 (0, 0) and (+-1.0607, +-1.0607) omega, one slice each, alpha = 2, ds/C = 0.01 (touching beads;

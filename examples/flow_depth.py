@@ -1,4 +1,7 @@
-"""The paper's conjecture on obstacle depth with an ambient flow (seed, discussion of Fig. 2).
+"""Obstacle depth in an ambient flow
+=================================
+
+The paper's conjecture on obstacle depth with an ambient flow (seed, discussion of Fig. 2).
 
 "In the case of a fiber transported by a convective ... flow, the fiber velocity would be
 strongly correlated to the obstacle depth." The Set I case (catalog ``set1-gliding``: N_F = 75,

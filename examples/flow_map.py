@@ -1,4 +1,7 @@
-"""A flow-driven gliding/trapping map: the Fig. 6 sweep with the fiber carried by a flow.
+"""A flow-driven trapping map
+==========================
+
+A flow-driven gliding/trapping map: the Fig. 6 sweep with the fiber carried by a flow.
 
 The Fig. 6 geometry (catalog ``fig6-trapping``: xi = 2, alpha = 2, one slice of 100 beads) at
 N_F = 64, a neutrally buoyant fiber (weight 0), straight and horizontal at release (a free fiber

@@ -1,4 +1,7 @@
-"""Streamlines of the disturbed flow around a K = 0.6 obstacle with a fiber carried past it.
+"""Streamlines of the disturbed flow
+=================================
+
+Streamlines of the disturbed flow around a K = 0.6 obstacle with a fiber carried past it.
 
 The paper-like setup (catalog ``paper-like``: N_F = 64, Be = 100, xi = 1, alpha = 2, one slice
 of 100 beads) on the K = 0.6 shape, a neutrally buoyant fiber (weight 0), straight and

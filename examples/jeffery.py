@@ -1,4 +1,7 @@
-"""Jeffery orbit of a straight, very stiff, neutrally buoyant free fiber in simple shear.
+"""Jeffery orbit of a stiff fiber in shear
+=======================================
+
+Jeffery orbit of a straight, very stiff, neutrally buoyant free fiber in simple shear.
 
 A free fiber (``with_obstacle=False``, weight 0) of N_F beads, straight, in the flow-gradient
 plane at the angle phi_0 = pi/2 + 0.3 to the flow, centred on the zero-velocity plane of the

@@ -1,4 +1,7 @@
-"""Does the Fig. 8 sorting survive a suspension? (issue 15; the paper's closing open question)
+"""Sorting a suspension of fibers
+==============================
+
+Does the Fig. 8 sorting survive a suspension? (issue 15; the paper's closing open question)
 
 The paper's Fig. 8c sorts two fiber lengths at the same Be = 200 in a centred square lattice of
 circles of width omega: xi = L/omega = 2 (long) and xi = 1 (short). Here the lattice is a

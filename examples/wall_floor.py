@@ -1,4 +1,7 @@
-"""A free fiber settling onto a floor (issue: a no-slip wall, SPEC §11.2).
+"""A fiber settling onto a floor
+=============================
+
+A free fiber settling onto a floor (issue: a no-slip wall, SPEC §11.2).
 
 The paper ignores the tank's walls because its "dimensions [are] approximately one order of
 magnitude larger than the fiber length". Here the Set I fiber (N_F = 75, Be = 200, no

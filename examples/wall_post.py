@@ -1,4 +1,7 @@
-"""Obstacles standing on a wall (issue: a no-slip wall, SPEC §11.2).
+"""Obstacles standing on a wall
+============================
+
+Obstacles standing on a wall (issue: a no-slip wall, SPEC §11.2).
 
 (a) The Set I case (catalog ``set1-gliding``: N_F = 75, Be = 200, xi = 7.71, circle, D = (0.25,
 1.75) L, 0 -> 12 T) with its obstacle standing on a wall, as the experiment's obstacle is held

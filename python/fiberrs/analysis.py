@@ -89,9 +89,13 @@ class ResultLike(Protocol):
     v_perp: float
 
     @property
-    def system(self) -> System: ...
+    def system(self) -> System:
+        """The Rust system of the run (contacts and forces are computed with it)."""
+        ...
 
-    def forces(self, k: int) -> Mapping[str, FloatArray]: ...
+    def forces(self, k: int) -> Mapping[str, FloatArray]:
+        """The force breakdown at frame ``k`` (see :meth:`fiberrs.Result.forces`)."""
+        ...
 
 
 # ----------------------------------------------------------------------------------------------

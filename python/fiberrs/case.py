@@ -362,35 +362,53 @@ class Case:
     """One simulation of the paper in its dimensionless groups (SPEC §6.1), validated on
     construction. Results are in units of ``L`` and ``T = L eta / W``.
 
-    Parameters (ranges, defaults and units: :mod:`fiberrs.params`, ``fiberrs schema``)
+    Ranges, defaults and units: :mod:`fiberrs.params`, ``fiberrs schema``.
+
+    Parameters
     ----------
-    n_beads : ``N_F = 1/epsilon``, fiber beads (>= 3).
-    Be : elasto-gravitational number ``W L^3 / EI`` (> 0).
-    xi : relative length ``L / omega`` (> 0).
-    K : conformal-map shape parameter in (-1, 1) (``K > 0`` points up); ``Y`` likewise.
-    alpha : obstacle-to-fiber bead radius ratio ``a_O / a`` (> 0).
-    ds_over_C : obstacle resolution ``Delta s / C`` in (0, 1/3]; ``N_s = round(1/(ds/C))``.
-    touching_beads : use ``N_s = round(C / 2 a_O)`` instead (SPEC A12).
-    Dx_over_L, Dy_over_L : initial midpoint position relative to the obstacle centre.
-    n_rings : odd number of HCP-stacked obstacle slices (SPEC §5.3).
-    initial_shape : ``"equilibrium"`` (free-settling shape at ``Be``, SPEC §6.6), ``"straight"``
+    n_beads
+        ``N_F = 1/epsilon``, fiber beads (>= 3).
+    Be
+        elasto-gravitational number ``W L^3 / EI`` (> 0).
+    xi
+        relative length ``L / omega`` (> 0).
+    K
+        conformal-map shape parameter in (-1, 1) (``K > 0`` points up); ``Y`` likewise.
+    alpha
+        obstacle-to-fiber bead radius ratio ``a_O / a`` (> 0).
+    ds_over_C
+        obstacle resolution ``Delta s / C`` in (0, 1/3]; ``N_s = round(1/(ds/C))``.
+    touching_beads
+        use ``N_s = round(C / 2 a_O)`` instead (SPEC A12).
+    Dx_over_L, Dy_over_L
+        initial midpoint position relative to the obstacle centre.
+    n_rings
+        odd number of HCP-stacked obstacle slices (SPEC §5.3).
+    initial_shape
+        ``"equilibrium"`` (free-settling shape at ``Be``, SPEC §6.6), ``"straight"``
         (straight and horizontal), or an ``(N_F, 3)`` array (translated so its midpoint sits at
         ``(D_x, D_y, 0)``).
-    repulsion_ratio : ``F_R / (W L)`` (4 in the paper, where ``F^G = W L``); ``cutoff_factor``
+    repulsion_ratio
+        ``F_R / (W L)`` (4 in the paper, where ``F^G = W L``); ``cutoff_factor``
         ``R_c/(a_i+a_j)``.
-    fiber_fiber_repulsion, min_index_gap : self-contact of the fiber (SPEC §3.2).
-    with_obstacle : ``True`` for the conformal obstacle, ``False`` for a free fiber (the old
+    fiber_fiber_repulsion, min_index_gap
+        self-contact of the fiber (SPEC §3.2).
+    with_obstacle
+        ``True`` for the conformal obstacle, ``False`` for a free fiber (the old
         keyword ``obstacle=`` still works, with a ``DeprecationWarning``).
-    flow : an ambient flow (:mod:`fiberrs.flow`) with velocities in ``L / T = W / eta`` and
+    flow
+        an ambient flow (:mod:`fiberrs.flow`) with velocities in ``L / T = W / eta`` and
         rates in ``1 / T``, or ``None``. Its dimensionless groups: :attr:`flow_speed_ratio`
         ``U / V_perp`` (flow against settling) and :attr:`elastoviscous_number`
         ``mu = 8 pi eta U L^3 / B = 8 pi U Be`` for a uniform or Poiseuille flow of speed ``U``,
         ``8 pi eta gamma L^4 / B = 8 pi gamma Be`` for a linear flow of rate ``gamma``
         (SPEC §11.1; the number that matters for a neutrally buoyant fiber,
         ``repulsion_ratio`` and ``weight`` aside).
-    weight : ``F^G`` in units of ``W L`` (1: the fiber settles; 0: neutrally buoyant, carried
+    weight
+        ``F^G`` in units of ``W L`` (1: the fiber settles; 0: neutrally buoyant, carried
         by the flow only).
-    wall : a plane no-slip wall (:class:`~fiberrs.Wall`, SPEC §11.2) in units of ``L``, or
+    wall
+        a plane no-slip wall (:class:`~fiberrs.Wall`, SPEC §11.2) in units of ``L``, or
         ``None``. Gravity is along ``-y`` and the obstacle centre at the origin, so a floor a
         distance ``h`` below the obstacle centre is ``Wall(point=(0, -h, 0), normal=(0, 1,
         0))`` (planar runs stay possible: its normal has no ``z`` component); a wall at one end
@@ -399,15 +417,20 @@ class Case:
         :class:`~fiberrs.wall.WallSlipWarning` (:meth:`Wall.shear <fiberrs.Wall.shear>` is the
         no-slip shear). The geometry against the wall is checked by
         :func:`~fiberrs.schema.check_case_geometry` and when the scene is built.
-    obstacle_below_wall : ``"refuse"`` (default) or ``"drop"`` the obstacle beads whose
+    obstacle_below_wall
+        ``"refuse"`` (default) or ``"drop"`` the obstacle beads whose
         centres are on or below the wall (see :class:`Scene`).
-    obstacle_solver, constraint_rings, dense_memory_limit : how the obstacle constraint is
+    obstacle_solver, constraint_rings, dense_memory_limit
+        how the obstacle constraint is
         solved: dense or iterative, exact or from the central rings, memory budget in GiB
         (SPEC §11.3, see :class:`Scene`). Deep obstacles (large ``n_rings``) past the budget
         need ``"iterative"``, which ``"auto"`` picks.
-    solver_tolerance, solver_max_iterations : the iterative solver's stopping rule (relative
+    solver_tolerance, solver_max_iterations
+        the iterative solver's stopping rule (relative
         residual, iterations per solve).
 
+    Notes
+    -----
     The model parameters derived from the groups (SPEC §6.1) are listed in
     :mod:`fiberrs.case` and returned by the properties below.
     """

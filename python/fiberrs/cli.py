@@ -37,6 +37,7 @@ class UserError(click.ClickException):
     exit_code = EXIT_USER_ERROR
 
     def show(self, file: Any = None) -> None:
+        """Print the message as one line, ``error: ...``, on standard error."""
         click.echo(f"error: {self.format_message()}", err=True)
 
 
@@ -265,8 +266,8 @@ def schema(as_json: bool) -> None:
         return
     for table, rows in reference_rows().items():
         click.echo(f"[{table}]")
-        for key, kind, default, unit, description in rows:
-            click.echo(f"  {key:22s} {kind:8s} {default:>14s} {unit:>14s}  {description}")
+        for r in rows:
+            click.echo(f"  {r.key:22s} {r.type:8s} {r.default:>14s} {r.unit:>14s}  {r.description}")
         click.echo("")
 
 

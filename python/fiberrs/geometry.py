@@ -512,18 +512,28 @@ class Obstacle:
 
     Attributes
     ----------
-    positions : (N_O, 3) bead centres, ordered ring by ring (``n_per_slice`` beads per ring, rings
+    positions
+        (N_O, 3) bead centres, ordered ring by ring (``n_per_slice`` beads per ring, rings
         from ``z < 0`` to ``z > 0``); ``N_O = n_rings * n_per_slice``.
-    radii : (N_O,) bead radii (all equal to ``bead_radius = a_O = alpha a``).
-    center : (2,) area centroid of the bead-centre contour in the fiber plane.
-    contour : (M, 2) bead-centre contour, closed (last point equals the first), clockwise.
-    bead_radius, n_rings, n_per_slice : discretisation (SPEC §5.2-5.3).
-    spacing : arc-length spacing ``ds = C / N_s`` between consecutive beads of a slice.
-    perimeter : contour length ``C``.
-    width : horizontal extent of the contour (``omega``).
-    kind : ``"conformal"``, ``"contour"`` or ``"beads"`` (:meth:`from_beads`: any bead set, no
+    radii
+        (N_O,) bead radii (all equal to ``bead_radius = a_O = alpha a``).
+    center
+        (2,) area centroid of the bead-centre contour in the fiber plane.
+    contour
+        (M, 2) bead-centre contour, closed (last point equals the first), clockwise.
+    bead_radius, n_rings, n_per_slice
+        discretisation (SPEC §5.2-5.3).
+    spacing
+        arc-length spacing ``ds = C / N_s`` between consecutive beads of a slice.
+    perimeter
+        contour length ``C``.
+    width
+        horizontal extent of the contour (``omega``).
+    kind
+        ``"conformal"``, ``"contour"`` or ``"beads"`` (:meth:`from_beads`: any bead set, no
         contour, no slice structure); ``K``, ``Y`` are set for conformal obstacles.
-    name : free-form label used in error messages.
+    name
+        free-form label used in error messages.
     """
 
     positions: FloatArray

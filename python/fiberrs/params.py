@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import inspect
 import math
 import typing
 import warnings
@@ -225,6 +226,7 @@ class Param:
 
     @property
     def required(self) -> bool:
+        """``True`` when the parameter has no default (it must be given)."""
         return self.default is ...
 
     def range_text(self) -> str:
@@ -941,7 +943,29 @@ def raising_config_errors(
             raise ConfigError(records_from(exc, prefix, model=cls)) from None
 
     cls.__init__ = __init__  # type: ignore[method-assign]
+    cls.__signature__ = _field_signature(cls)  # type: ignore[attr-defined]
     return cls
+
+
+def _field_signature(cls: type) -> inspect.Signature:
+    """The call signature of a pydantic dataclass built by :func:`declare`: its fields in
+    order, with their defaults. Fields may be passed by position in that order, but a required
+    field after one with a default (``PoiseuilleFlow.half_width``) cannot be written so in a
+    Python signature; it and the fields after it are shown keyword-only."""
+    fields = getattr(cls, "__pydantic_fields__", {})
+    out = []
+    kind = inspect.Parameter.POSITIONAL_OR_KEYWORD
+    seen_default = False
+    for name, info in fields.items():
+        required = info.is_required()
+        if required and seen_default:
+            kind = inspect.Parameter.KEYWORD_ONLY
+        seen_default = seen_default or not required
+        default = (
+            inspect.Parameter.empty if required else info.get_default(call_default_factory=True)
+        )
+        out.append(inspect.Parameter(name, kind, default=default))
+    return inspect.Signature(out)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, NamedTuple, Union
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
@@ -56,6 +56,7 @@ __all__ = [
     "check_case_geometry",
     "config_from_objects",
     "json_schema",
+    "ReferenceRow",
     "reference_rows",
 ]
 
@@ -1141,9 +1142,27 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def reference_rows() -> dict[str, list[tuple[str, str, str, str, str]]]:
-    """The case-file reference, one row per key: ``(key, type, default, unit, description)``
-    for each table (``fiberrs schema``; the documentation's TOML reference)."""
+class ReferenceRow(NamedTuple):
+    """One key of the case-file reference (``fiberrs schema``, the site's TOML reference)."""
+
+    key: str
+    #: The parameter kind (``float``, ``int``, ``str``, ``vec3``, ...; see :class:`params.Param`).
+    type: str
+    #: ``repr`` of the default, or ``"required"``.
+    default: str
+    #: The unit (``L``, ``T``, ``F^G``, ``GiB``, ...), ``-`` for a dimensionless or text value.
+    unit: str
+    #: ``doc [unit]; range``, as in the TOML comments and the JSON schema.
+    description: str
+    #: The allowed range in words (``> 0``, ``one of "a", "b"``), empty when any value is allowed.
+    range: str = ""
+    #: The one-line description alone.
+    doc: str = ""
+
+
+def reference_rows() -> dict[str, list[ReferenceRow]]:
+    """The case-file reference, one :class:`ReferenceRow` per key, for each table (``fiberrs
+    schema``; the documentation's TOML reference)."""
     tables: dict[str, Any] = {
         "meta": MetaTable,
         **_CASE_TABLE_MODELS,
@@ -1156,7 +1175,7 @@ def reference_rows() -> dict[str, list[tuple[str, str, str, str, str]]]:
         "solver": SolverTable,
         "run": RunTable,
     }
-    out: dict[str, list[tuple[str, str, str, str, str]]] = {}
+    out: dict[str, list[ReferenceRow]] = {}
     for name, model in tables.items():
         ps = getattr(model, "__params__", {})
         rows = []
@@ -1167,7 +1186,10 @@ def reference_rows() -> dict[str, list[tuple[str, str, str, str, str]]]:
                 kind = "str"
             default = "required" if info.is_required() else repr(info.default)
             unit = p.unit if p is not None and p.unit not in ("", "1") else "-"
-            rows.append((key, kind, default, unit, info.description or ""))
+            description = info.description or ""
+            rng = p.range_text() if p is not None else ""
+            doc = p.doc if p is not None else description
+            rows.append(ReferenceRow(key, kind, default, unit, description, rng, doc))
         out[name] = rows
     return out
 

@@ -76,6 +76,7 @@ class SolverStats:
     wall_time: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
+        """The counters as a plain mapping (the run file's ``/parameters/solver_stats``)."""
         return {
             "n_steps": self.n_steps,
             "n_rhs": self.n_rhs,
@@ -130,6 +131,7 @@ class Result:
 
     @property
     def n_frames(self) -> int:
+        """Number of frames computed (``len(times)``)."""
         return int(self.times.shape[0])
 
     @property
@@ -247,11 +249,13 @@ class CallableFlowSystem:
         return getattr(self._system, name)
 
     def rhs(self, t: float, y: ArrayLike) -> FloatArray:
+        """``dR/dt``: the Rust system's right-hand side plus ``u(R_F)``, flattened ``(3 N_F,)``."""
         yy = np.asarray(y, dtype=float)
         u = self.flow.velocity_at(yy.reshape(-1, 3))
         return np.asarray(self._system.rhs(t, yy)) + u.reshape(-1)
 
     def jacobian(self, t: float, y: ArrayLike) -> FloatArray:
+        """The Rust system's dense Jacobian plus ``blockdiag grad u(r_i)``, ``(3 N_F, 3 N_F)``."""
         yy = np.asarray(y, dtype=float)
         g = self.flow.gradient_at(yy.reshape(-1, 3))
         jac = np.array(self._system.jacobian(t, yy), dtype=float)
@@ -269,10 +273,12 @@ class CallableFlowSystem:
         return jac.data, jac.indices, jac.indptr
 
     def velocities(self, positions: ArrayLike) -> FloatArray:
+        """Bead velocities ``(N_F, 3)`` of the configuration ``positions``, the flow included."""
         pos = np.asarray(positions, dtype=float)
         return np.asarray(self._system.velocities(pos)) + self.flow.velocity_at(pos)
 
     def flow_at(self, points: ArrayLike, positions: ArrayLike | None = None) -> FloatArray:
+        """The disturbed fluid velocity ``(M, 3)`` at ``points``, the Python flow included."""
         pts = np.asarray(points, dtype=float)
         return np.asarray(self._system.flow_at(pts, positions)) + self.flow.velocity_at(pts)
 

@@ -58,29 +58,44 @@ def suspension(
     """``n_fibers`` fibers of ``n_beads`` beads at ``Be``, placed at random in ``region``
     without overlapping one another or ``obstacles`` (units of ``L``, see the module).
 
-    Parameters (ranges and defaults: :mod:`fiberrs.params`)
+    Ranges and defaults: :mod:`fiberrs.params`.
+
+    Parameters
     ----------
-    n_fibers : number of fibers (>= 1).
-    n_beads : beads per fiber ``N_F`` (>= 3); bead radius ``a = 1 / (2 N_F)`` L.
-    Be : elasto-gravitational number ``W L^3 / B`` (> 0); ``B = 1 / Be`` in ``W L^3``.
-    region : ``(x_min, x_max, y_min, y_max)`` in ``L``: every bead centre lies inside.
-    seed : seed of :func:`numpy.random.default_rng` (>= 0). The same arguments and seed give
+    n_fibers
+        number of fibers (>= 1).
+    n_beads
+        beads per fiber ``N_F`` (>= 3); bead radius ``a = 1 / (2 N_F)`` L.
+    Be
+        elasto-gravitational number ``W L^3 / B`` (> 0); ``B = 1 / Be`` in ``W L^3``.
+    region
+        ``(x_min, x_max, y_min, y_max)`` in ``L``: every bead centre lies inside.
+    seed
+        seed of :func:`numpy.random.default_rng` (>= 0). The same arguments and seed give
         the same fibers, bit for bit.
-    shape : ``"equilibrium"`` (the free-settling shape at ``Be``,
+    shape
+        ``"equilibrium"`` (the free-settling shape at ``Be``,
         :func:`fiberrs.simulation.equilibrium_shape`: horizontal, U-shaped) or ``"straight"``
         (:func:`fiberrs.case.straight_fiber`: touching beads along ``x``).
-    orientation : ``"random"`` (each fiber turned about ``z`` through its midpoint by an angle
+    orientation
+        ``"random"`` (each fiber turned about ``z`` through its midpoint by an angle
         uniform in ``[0, pi)``) or ``"horizontal"`` (the shape as is).
-    min_gap : smallest surface gap in ``L`` (>= 0) between a bead of one fiber and a bead of
+    min_gap
+        smallest surface gap in ``L`` (>= 0) between a bead of one fiber and a bead of
         another fiber or of an obstacle.
-    obstacles : :class:`~fiberrs.Obstacle` s (one or several) the fibers must clear.
-    weight : fiber weight ``F^G`` in ``W L`` (>= 0).
-    length : fiber length ``l`` in ``L`` (> 0; default 1): bead radius ``a = l / (2 N_F)``,
+    obstacles
+        :class:`~fiberrs.Obstacle` s (one or several) the fibers must clear.
+    weight
+        fiber weight ``F^G`` in ``W L`` (>= 0).
+    length
+        fiber length ``l`` in ``L`` (> 0; default 1): bead radius ``a = l / (2 N_F)``,
         bending modulus ``B = l^3 / Be`` (``Be = W l^3 / B`` with the line weight ``W = 1``),
         the shape scaled by ``l``. A mixture is two calls, the second clear of the first
         (``obstacles=[..., Obstacle.from_beads(first positions, radii)]``); fibers of the same
         material as the unit-length ones have ``weight = length``.
 
+    Notes
+    -----
     Algorithm (random sequential addition, one generator ``default_rng(seed)``): each attempt
     draws the angle (``orientation = "random"`` only) and then the midpoint uniformly in
     ``region``; it is rejected when a bead centre leaves the region, when a bead comes closer

@@ -1,0 +1,320 @@
+"""Sphinx extension: the reference pages generated from the installed package.
+
+At ``builder-inited`` it writes, under ``docs/_generated/`` (not committed):
+
+- ``api/fiberrs.md``: every class and function of ``fiberrs.__all__``, documented under the
+  name users type (``fiberrs.Case``), grouped by the module that defines it;
+- ``api/<module>.md``: each public submodule (every module of the package whose name does not
+  start with ``_``): its docstring, then its own public names (``__all__`` when it has one)
+  except those already documented at the top level, which are linked instead;
+- ``toml_tables.md``: every case-file table and key (type, default, unit, allowed range,
+  description), from :func:`fiberrs.schema.reference_rows`, the same rows ``fiberrs schema``
+  prints; the rows come from the one parameter model (:mod:`fiberrs.params`).
+
+A new module, public name or parameter therefore appears in the site without editing a page.
+
+It also completes the gallery: an example that this build did not run (``-D plot_gallery=0``,
+or one left out of ``sphinx_gallery_conf["filename_pattern"]`` because its quick mode takes
+longer than a minute) gets the figures of its full run, committed under
+``examples/output/<name>/``, with a caption that says so.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import pkgutil
+import re
+from pathlib import Path
+from typing import Any
+
+from sphinx.application import Sphinx
+
+#: Headings of the top-level page, by the module that defines the objects (in this order).
+TOP_LEVEL_GROUPS = {
+    "fiberrs.case": "Cases, scenes and fibers",
+    "fiberrs.simulation": "Simulation and results",
+    "fiberrs.geometry": "Obstacles",
+    "fiberrs.flow": "Ambient flows",
+    "fiberrs.wall": "The wall",
+    "fiberrs.suspension": "Suspensions",
+    "fiberrs.rigid": "Reference velocities",
+    "fiberrs.io": "Run files",
+    "fiberrs.sweep": "Sweeps",
+    "fiberrs.errors": "Errors",
+    "fiberrs._core": "The Rust core",
+}
+
+
+def public_modules() -> list[str]:
+    """The public submodules of the installed package, by name."""
+    import fiberrs
+
+    return sorted(
+        f"fiberrs.{m.name}"
+        for m in pkgutil.iter_modules(fiberrs.__path__)
+        if not m.name.startswith("_")
+    )
+
+
+def public_names(mod: Any) -> list[str]:
+    """``mod.__all__``, else the classes and functions ``mod`` defines without a leading ``_``."""
+    names = getattr(mod, "__all__", None)
+    if names is not None:
+        return list(names)
+    return [
+        n
+        for n, v in vars(mod).items()
+        if not n.startswith("_")
+        and (inspect.isclass(v) or inspect.isfunction(v))
+        and getattr(v, "__module__", None) == mod.__name__
+    ]
+
+
+def module_short_names() -> set[str]:
+    """``{"analysis", "sweep", ...}``: a top-level function of the same name as a submodule
+    (``fiberrs.sweep``, ``fiberrs.suspension``) is documented on the submodule's page, since
+    the two would share one name in the index."""
+    return {m.removeprefix("fiberrs.") for m in public_modules()}
+
+
+def attr_docs(modname: str) -> set[str]:
+    """The module-level names that carry a ``#:`` doc comment in ``modname``'s source."""
+    from sphinx.pycode import ModuleAnalyzer
+
+    try:
+        docs = ModuleAnalyzer.for_module(modname).find_attr_docs()
+    except Exception:  # a compiled module has no source to read
+        return set()
+    return {name for scope, name in docs if scope == ""}
+
+
+def _data_home(name: str) -> str | None:
+    """The public module whose source documents the constant ``name`` (``#:``)."""
+    for m in public_modules():
+        if name in attr_docs(m):
+            return m
+    return None
+
+
+def _directive(obj: Any) -> str:
+    if inspect.isclass(obj):
+        return "autoexception" if issubclass(obj, BaseException) else "autoclass"
+    if callable(obj):
+        return "autofunction"
+    return "autodata"
+
+
+def _rst_block(lines: list[str]) -> str:
+    return "```{eval-rst}\n" + "\n".join(lines) + "\n```\n"
+
+
+def top_level_page() -> str:
+    """``api/fiberrs.md``: the names users import from ``fiberrs``."""
+    import fiberrs
+
+    groups: dict[str, list[str]] = {}
+    clash = module_short_names()
+    for name in fiberrs.__all__:
+        obj = getattr(fiberrs, name)
+        if inspect.ismodule(obj) or name.startswith("__") or name in clash:
+            continue
+        home = getattr(obj, "__module__", "") or ""
+        groups.setdefault(TOP_LEVEL_GROUPS.get(home, "Other"), []).append(name)
+    order = [*TOP_LEVEL_GROUPS.values(), "Other"]
+    out = [
+        "# `fiberrs`\n",
+        _rst_block([".. automodule:: fiberrs", "   :no-members:", "   :no-index:"]),
+        "The classes and functions below are imported from `fiberrs` itself; each is defined in "
+        "the submodule named beside its group, whose page documents the rest of that module.\n",
+    ]
+    for heading in sorted(groups, key=order.index):
+        names = groups[heading]
+        home = getattr(getattr(fiberrs, names[0]), "__module__", "")
+        where = f" (`{home}`)" if home and not home.startswith("fiberrs._") else ""
+        out.append(f"## {heading}{where}\n")
+        lines = []
+        for name in names:
+            obj = getattr(fiberrs, name)
+            lines.append(f".. {_directive(obj)}:: fiberrs.{name}")
+            if inspect.isclass(obj) and not issubclass(obj, BaseException):
+                lines += ["   :members:", "   :show-inheritance:"]
+            lines.append("")
+        out.append(_rst_block(lines))
+    return "\n".join(out)
+
+
+def module_page(modname: str) -> str:
+    """``api/<modname>.md``: one public submodule."""
+    import fiberrs
+
+    mod = importlib.import_module(modname)
+    clash = module_short_names()
+    top = {id(getattr(fiberrs, n)) for n in fiberrs.__all__ if n not in clash}
+    documented = attr_docs(modname)
+    own: list[str] = []
+    linked: list[str] = []
+    elsewhere: list[tuple[str, str]] = []
+    for name in public_names(mod):
+        obj = getattr(mod, name)
+        if inspect.ismodule(obj):
+            continue
+        is_code = inspect.isclass(obj) or callable(obj)
+        home = getattr(obj, "__module__", None) if is_code else None
+        if not is_code and name not in documented:
+            home = _data_home(name)
+        defined_here = home == modname or (not is_code and name in documented)
+        if id(obj) in top and is_code:
+            linked.append(name)
+        elif defined_here:
+            own.append(name)
+        else:
+            elsewhere.append((name, str(home)))
+    out = [
+        f"# `{modname}`\n",
+        _rst_block([f".. automodule:: {modname}", "   :no-members:"]),
+    ]
+    if linked:
+        refs = ", ".join(
+            f"{{py:{'class' if inspect.isclass(getattr(mod, n)) else 'func'}}}`fiberrs.{n}`"
+            for n in linked
+        )
+        out.append(f"Documented with the top-level names: {refs}.\n")
+    if elsewhere:
+        refs = ", ".join(
+            f"{{py:obj}}`{n} <{h}.{n}>`" if h != "None" else f"`{n}`" for n, h in elsewhere
+        )
+        out.append(f"Also importable from here: {refs}.\n")
+    if own:
+        lines = []
+        for name in own:
+            obj = getattr(mod, name)
+            lines.append(f".. {_directive(obj)}:: {modname}.{name}")
+            if inspect.isclass(obj) and not issubclass(obj, BaseException):
+                lines += ["   :members:", "   :show-inheritance:"]
+            lines.append("")
+        out.append(_rst_block(lines))
+    return "\n".join(out)
+
+
+def toml_tables() -> str:
+    """``toml_tables.md``: the case-file reference, one table per TOML table."""
+    from fiberrs.schema import reference_rows
+
+    out = []
+    for table, rows in reference_rows().items():
+        out.append(f"## `[{table}]`\n")
+        out.append("| key | type | default | unit | allowed | description |")
+        out.append("|---|---|---|---|---|---|")
+        for r in rows:
+            cells = [f"`{r.key}`", r.type, f"`{r.default}`", r.unit, r.range or "any", r.doc]
+            out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.exists() or path.read_text() != text:  # unchanged files keep Sphinx's cache
+        path.write_text(text)
+
+
+def generate(app: Sphinx) -> None:
+    gen = Path(app.srcdir) / "_generated"
+    api = gen / "api"
+    pages = {"fiberrs": top_level_page()}
+    pages.update({m: module_page(m) for m in public_modules()})
+    for stale in api.glob("*.md") if api.exists() else []:
+        if stale.stem not in pages:
+            stale.unlink()
+    for name, text in pages.items():
+        _write(api / f"{name}.md", text)
+    _write(gen / "toml_tables.md", toml_tables())
+
+
+def _output_name(example: Path) -> str | None:
+    """The ``examples/output/<name>`` folder an example writes (its ``output_dir(args, name)``)."""
+    m = re.search(r"output_dir\(args, \"([^\"]+)\"\)", example.read_text())
+    return m.group(1) if m else None
+
+
+def committed_figures(app: Sphinx, docname: str, source: list[str]) -> None:
+    """``source-read``: append the committed full-run figures to a gallery page without
+    figures of its own."""
+    if not docname.startswith("gallery/") or docname == "gallery/index":
+        return
+    if "image-sg::" in source[0] or "image::" in source[0]:
+        return
+    examples = Path(app.srcdir).parent / "examples"
+    example = examples / (docname.removeprefix("gallery/") + ".py")
+    name = _output_name(example) if example.exists() else None
+    figures = sorted((examples / "output" / name).glob("*.png")) if name else []
+    if not figures:
+        return
+    lines = [
+        "",
+        ".. rubric:: Figures of the full run",
+        "",
+        f"This build did not run the example; these are the figures of its full run (``python "
+        f"examples/{example.name}``), committed in ``examples/output/{name}/``. "
+        f":doc:`../reproduction` compares them with the paper.",
+        "",
+    ]
+    for fig in figures:
+        rel = Path("..", "..", "examples", "output", name, fig.name).as_posix()
+        lines += [f".. image:: {rel}", f"   :alt: {fig.stem}", "   :width: 90%", ""]
+    text = "\n".join(lines) + "\n"
+    cut = source[0].find("\n.. _sphx_glr_download_")  # before the download links, if any
+    source[0] = source[0] + text if cut < 0 else source[0][:cut] + text + source[0][cut:]
+
+
+def _strip_annotated(text: str) -> str:
+    """``Annotated[float, BeforeValidator(...), ...]`` -> ``float``, wherever it occurs: the
+    parameter classes' fields carry pydantic validators in their annotations, which say nothing
+    to a reader (the ranges are in the docstrings and :mod:`fiberrs.params`)."""
+    for head in ("typing.Annotated[", "Annotated["):
+        while head in text:
+            start = text.index(head)
+            i, depth, first_end = start + len(head), 1, None
+            while i < len(text) and depth:
+                c = text[i]
+                if c in "[(":
+                    depth += 1
+                elif c in "])":
+                    depth -= 1
+                elif c == "," and depth == 1 and first_end is None:
+                    first_end = i
+                i += 1
+            inner = text[start + len(head) : first_end if first_end is not None else i - 1]
+            text = text[:start] + inner.strip() + text[i:]
+    return re.sub(r"~(?=[A-Za-z_])", "", text)  # the short-name marker of the repr
+
+
+def clean_annotations(app: Sphinx, domain: str, objtype: str, contentnode: Any) -> None:
+    """``object-description-transform``, before autodoc merges the type hints into the
+    description: strip ``Annotated[...]`` metadata (:func:`_strip_annotated`)."""
+    doc = getattr(app.env, "current_document", None)
+    annotations = getattr(doc, "autodoc_annotations", None)
+    if annotations is None:  # Sphinx 8
+        annotations = app.env.temp_data.get("annotations", {})
+    for hints in annotations.values():
+        for key, value in hints.items():
+            if "Annotated[" in value:
+                hints[key] = _strip_annotated(value)
+    from docutils import nodes
+    from sphinx import addnodes
+
+    signature = contentnode.parent[0] if len(contentnode.parent) else None
+    if isinstance(signature, addnodes.desc_signature):  # an attribute's ``: type`` annotation
+        for node in signature.findall(addnodes.desc_annotation):
+            text = node.astext()
+            if "Annotated[" in text:
+                node.children = []
+                node += nodes.Text(_strip_annotated(text))
+
+
+def setup(app: Sphinx) -> dict[str, Any]:
+    app.connect("object-description-transform", clean_annotations, priority=400)
+    app.connect("builder-inited", generate)
+    app.connect("source-read", committed_figures)
+    return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -1,0 +1,56 @@
+"""sphinx-gallery hooks: run each example in its ``--quick`` mode and show the figures it writes.
+
+The examples are command-line programs (``python examples/NAME.py [--quick] [--out DIR]``) that
+save their figures and tables into an output folder rather than leaving matplotlib figures
+open, so the gallery gives each one ``--quick --out docs/_build/gallery-output/NAME`` and takes
+as its figures the PNG files that appear in that folder.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Any
+
+OUTPUT = Path(__file__).resolve().parents[1] / "_build" / "gallery-output"
+
+
+def output_folder(src_file: str | Path) -> Path:
+    """Where the example ``src_file`` writes its figures and tables during the build."""
+    return OUTPUT / Path(src_file).stem
+
+
+def reset_argv(gallery_conf: dict[str, Any], script_vars: dict[str, Any]) -> list[str]:
+    """The example's command line: its quick mode, writing into :func:`output_folder`."""
+    out = output_folder(script_vars["src_file"])
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    return ["--quick", "--out", str(out)]
+
+
+class OutputFigures:
+    """Image scraper: the PNG files the example wrote into its output folder, in name order,
+    copied to the places sphinx-gallery reserves for the example's images."""
+
+    def __repr__(self) -> str:  # sphinx-gallery compares scrapers by repr between builds
+        return "OutputFigures"
+
+    def __call__(self, block: Any, block_vars: dict[str, Any], gallery_conf: dict[str, Any]) -> str:
+        from sphinx_gallery.scrapers import figure_rst
+
+        out = output_folder(block_vars["src_file"])
+        shown = block_vars.setdefault("fiberrs_shown", set())
+        images = []
+        for png in sorted(out.glob("*.png")):
+            if png.name in shown:
+                continue
+            shown.add(png.name)
+            dest = Path(next(block_vars["image_path_iterator"]))
+            shutil.copyfile(png, dest)
+            images.append(str(dest))
+        return figure_rst(images, gallery_conf["src_dir"])
+
+
+#: The scraper instance ``conf.py`` names (sphinx-gallery wants an instance, given by name).
+output_figures = OutputFigures()

@@ -1,0 +1,168 @@
+"""The documentation site (issue 16): every public name has a docstring, the site builds with
+Sphinx warnings as errors, and its internal links resolve.
+
+The build without the gallery's examples (about a minute) is in the default suite; the whole
+build, which runs the examples' quick modes, is marked ``slow``. Both build a copy of ``docs/``
+and ``examples/`` in a temporary folder, so the source tree is not written to.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import os
+import pkgutil
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import fiberrs
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "scripts"))
+
+from check_links import broken_links  # noqa: E402
+
+
+def public_modules() -> list[str]:
+    return ["fiberrs"] + sorted(
+        f"fiberrs.{m.name}" for m in pkgutil.iter_modules(fiberrs.__path__) if m.name[0] != "_"
+    )
+
+
+def public_objects() -> list[tuple[str, object]]:
+    """``(qualified name, object)`` of every public class, function, method and property: the
+    names in each public module's ``__all__`` (or, without one, the classes and functions it
+    defines), and the public members of each such class."""
+    out: list[tuple[str, object]] = []
+    for modname in public_modules():
+        mod = importlib.import_module(modname)
+        out.append((modname, mod))
+        names = getattr(mod, "__all__", None)
+        if names is None:
+            names = [
+                n
+                for n, v in vars(mod).items()
+                if n[0] != "_"
+                and (inspect.isclass(v) or inspect.isfunction(v))
+                and v.__module__ == modname
+            ]
+        for name in names:
+            obj = getattr(mod, name)
+            if inspect.ismodule(obj) or not (inspect.isclass(obj) or callable(obj)):
+                continue
+            out.append((f"{modname}.{name}", obj))
+            if inspect.isclass(obj):
+                for member, value in vars(obj).items():
+                    if member[0] == "_":
+                        continue
+                    if isinstance(value, property) or callable(getattr(obj, member)):
+                        out.append((f"{modname}.{name}.{member}", getattr(obj, member)))
+    return out
+
+
+def test_every_public_name_has_a_docstring() -> None:
+    objs = public_objects()
+    assert len(objs) > 400, len(objs)  # the walk reaches the classes' members
+    missing = [name for name, obj in objs if not (inspect.getdoc(obj) or "").strip()]
+    assert not missing, "no docstring: " + ", ".join(missing)
+
+
+def test_the_walk_sees_the_rust_core_and_a_missing_docstring(monkeypatch) -> None:
+    names = {name for name, _ in public_objects()}
+    assert {"fiberrs.System", "fiberrs.System.rhs", "fiberrs.Simulation.run"} <= names
+
+    def undocumented() -> None:
+        pass
+
+    monkeypatch.setattr(fiberrs.analysis, "undocumented", undocumented, raising=False)
+    monkeypatch.setattr(fiberrs.analysis, "__all__", [*fiberrs.analysis.__all__, "undocumented"])
+    found = [n for n, o in public_objects() if not (inspect.getdoc(o) or "").strip()]
+    assert found == ["fiberrs.analysis.undocumented"]
+
+
+def test_link_checker_reports_missing_pages_and_anchors(tmp_path: Path) -> None:
+    (tmp_path / "index.html").write_text(
+        '<a href="a.html#here">ok</a> <a href="a.html#gone">anchor</a> <a href="b.html">page</a>'
+        ' <a href="#top">self</a> <img src="img/x.png"> <a href="https://example.org">ext</a>'
+        ' <h1 id="top">t</h1> <a href="../outside.html">out</a>'
+    )
+    (tmp_path / "a.html").write_text('<h2 id="here">h</h2>')
+    problems, checked = broken_links(tmp_path)
+    assert checked == 6
+    assert sorted(p.split(" (")[1] for p in problems) == [
+        "no anchor #gone)",
+        "no such file)",
+        "no such file)",
+        "outside the site)",
+    ]
+
+
+def build_site(tmp_path: Path, gallery: bool) -> Path:
+    """Build a copy of the site (``docs/`` and ``examples/``) into ``tmp_path/html``."""
+    for folder in ("docs", "examples"):
+        shutil.copytree(
+            REPO / folder,
+            tmp_path / folder,
+            ignore=shutil.ignore_patterns("_build", "_generated", "gallery", ".cache", "*-quick"),
+        )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    if (REPO / "python") in Path(fiberrs.__file__).resolve().parents:
+        env["FIBERRS_DOCS_FROM_SOURCE"] = "1"  # a development install (CI tests the wheel)
+    html = tmp_path / "html"
+    cmd = [sys.executable, "-m", "sphinx", "-E", "-W", "--keep-going", "-q", "-b", "html"]
+    cmd += ["-D", f"plot_gallery={int(gallery)}", str(tmp_path / "docs"), str(html)]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-8000:]
+    problems, checked = broken_links(html)
+    assert not problems, problems
+    assert checked > 1000
+    return html
+
+
+def test_site_builds_without_warnings_and_its_links_resolve(tmp_path: Path) -> None:
+    html = build_site(tmp_path, gallery=False)
+    pages = {p.relative_to(html).as_posix() for p in html.rglob("*.html")}
+    for page in (
+        "index.html",
+        "getting-started.html",
+        "guide.html",
+        "sweeps.html",
+        "reproduction.html",
+        "reference/toml.html",
+        "reference/cli.html",
+        "reference/spec.html",
+        "_generated/api/fiberrs.html",
+        "_generated/api/fiberrs.analysis.html",
+        "gallery/index.html",
+        "gallery/fig2_validation.html",
+    ):
+        assert page in pages, page
+    # every module has its page; the reference tables come from the parameter model
+    for mod in public_modules()[1:]:
+        assert f"_generated/api/{mod}.html" in pages, mod
+    toml = (html / "reference" / "toml.html").read_text()
+    for p in (fiberrs.params.BE, fiberrs.params.JACOBIAN_P):
+        assert f'<code class="docutils literal notranslate"><span class="pre">{p.name}' in toml
+    api = (html / "_generated" / "api" / "fiberrs.html").read_text()
+    assert 'id="fiberrs.Simulation.run"' in api and 'id="fiberrs.Case"' in api
+    cli = (html / "reference" / "cli.html").read_text()
+    assert "--resume" in cli and "--integrator" in cli
+
+
+def test_spec_page_is_the_project_spec() -> None:
+    spec = REPO.parent / "shared" / "SPEC.md"
+    if not spec.exists():
+        pytest.skip("the project's shared/SPEC.md is not beside this checkout")
+    page = (REPO / "docs" / "reference" / "spec.md").read_text()
+    body = "\n".join(spec.read_text().splitlines()[1:])
+    assert page.rstrip().endswith(body.rstrip())
+
+
+@pytest.mark.slow
+def test_site_builds_with_the_gallery_run(tmp_path: Path) -> None:
+    html = build_site(tmp_path, gallery=True)
+    page = (html / "gallery" / "fig2_validation.html").read_text()
+    assert "sphx-glr-single-img" in page or "sphx-glr-multi-img" in page
