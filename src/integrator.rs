@@ -21,9 +21,9 @@ use std::ops::ControlFlow;
 use std::time::{Duration, Instant};
 
 use diffsol::{
-    ConstantOp, FaerContext, FaerMat, FaerVec, Matrix, NonLinearOp, NonLinearOpJacobian,
-    OdeBuilder, OdeEquations, OdeEquationsRef, OdeSolverMethod, OdeSolverStopReason, Op,
-    ParameterisedOp, UnitCallable, Vector,
+    ConstantOp, FaerContext, FaerVec, Matrix, NonLinearOp, NonLinearOpJacobian, OdeBuilder,
+    OdeEquations, OdeEquationsRef, OdeSolverMethod, OdeSolverStopReason, Op, ParameterisedOp,
+    UnitCallable, Vector,
 };
 
 use diffsol::error::OdeSolverError;
@@ -31,12 +31,14 @@ use diffsol::ode_solver::OdeSolverStatistics;
 use diffsol::{LaError, LaLinearOp as LinearOp, MatrixCommon, VectorCommon};
 use diffsol_la::LinearSolver;
 
+use crate::block_matrix::{is_partition, BlockData, BlockMat};
 use crate::error::{check_finite, FiberError, Result};
 use crate::linalg::DenseLu;
 use crate::suspension::JacobianBlocks;
 use crate::system::System;
 
-type M = FaerMat<f64>;
+/// The Newton matrices are block-diagonal where the Jacobian is ([`BlockMat`]).
+type M = BlockMat;
 type V = FaerVec<f64>;
 
 /// An autonomous stiff ODE `dy/dt = f(y)` with its Jacobian, as [`integrate`] needs it.
@@ -48,8 +50,10 @@ pub trait StiffOde {
     fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()>;
     /// `∂f/∂y` at `y`, column-major (`J[r][c]` at `c * n_dof + r`).
     fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>>;
-    /// `∂f/∂y` by diagonal blocks (zero outside them); the Newton matrix is then factorized
-    /// block by block. By default one block: [`Self::jacobian_col_major`].
+    /// `∂f/∂y` by diagonal blocks (zero outside them), whose groups must partition the state
+    /// (anything else is an evaluation error); the Newton matrix is then formed and
+    /// factorized block by block, with no `n × n` array. By default one block:
+    /// [`Self::jacobian_col_major`].
     fn jacobian_blocks(&self, y: &[f64]) -> Result<JacobianBlocks> {
         let n = self.n_dof();
         Ok(JacobianBlocks {
@@ -296,20 +300,15 @@ impl<S: StiffOde> NonLinearOp for RhsOp<'_, '_, S> {
 }
 
 impl<S: StiffOde> NonLinearOpJacobian for RhsOp<'_, '_, S> {
-    /// `J v` with the dense Jacobian (not used by the BDF's Newton iterations, which factorize
-    /// the matrix of [`Self::jacobian_inplace`]).
+    /// `J v` with the Jacobian's blocks (not used by the BDF's Newton iterations, which
+    /// factorize the matrix of [`Self::jacobian_inplace`]).
     fn jac_mul_inplace(&self, x: &V, _t: f64, v: &V, y: &mut V) {
         let ode = self.ode;
-        let n = ode.y0.len();
         y.for_each_batch_host([x, v], |out, [x, v], _| {
-            match ode.system.jacobian_col_major(x) {
+            match ode.system.jacobian_blocks(x) {
                 Ok(j) => {
                     out.fill(0.0);
-                    for (c, &vc) in v.iter().enumerate() {
-                        for (o, &jr) in out.iter_mut().zip(&j[c * n..(c + 1) * n]) {
-                            *o += jr * vc;
-                        }
-                    }
+                    j.scatter(|r, c, jrc| out[r] += jrc * v[c]);
                 }
                 Err(e) => {
                     out.fill(f64::NAN);
@@ -319,6 +318,8 @@ impl<S: StiffOde> NonLinearOpJacobian for RhsOp<'_, '_, S> {
         });
     }
 
+    /// The Jacobian's blocks, kept as blocks (no `n × n` matrix): the BDF forms `I − c J` from
+    /// them block by block ([`BlockMat`]), and [`NewtonLu`] factorizes each block.
     fn jacobian_inplace(&self, x: &V, _t: f64, y: &mut M) {
         let ode = self.ode;
         ode.n_jac.set(ode.n_jac.get() + 1);
@@ -327,29 +328,31 @@ impl<S: StiffOde> NonLinearOpJacobian for RhsOp<'_, '_, S> {
         let j = if ode.failed() {
             Err(FiberError::invalid("y", "earlier evaluation failed"))
         } else {
-            ode.system.jacobian_blocks(values(x))
-        };
-        let mat = y.inner_mut();
-        match j {
-            Ok(j) => {
-                let whole = j.groups.len() == 1;
-                if whole {
-                    for c in 0..n {
-                        mat.col_as_slice_mut(c)
-                            .copy_from_slice(&j.values[0][c * n..(c + 1) * n]);
-                    }
+            ode.system.jacobian_blocks(values(x)).and_then(|j| {
+                let sizes_ok = j
+                    .groups
+                    .iter()
+                    .zip(&j.values)
+                    .all(|(g, v)| v.len() == g.len() * g.len());
+                if j.n == n
+                    && j.groups.len() == j.values.len()
+                    && sizes_ok
+                    && is_partition(n, &j.groups)
+                {
+                    Ok(j)
                 } else {
-                    for c in 0..n {
-                        mat.col_as_slice_mut(c).fill(0.0);
-                    }
-                    j.scatter(|r, c, v| mat[(r, c)] = v);
+                    Err(FiberError::invalid(
+                        "jacobian_blocks",
+                        "the blocks must partition the state, each with |group|² values",
+                    ))
                 }
-                NEWTON_BLOCKS.with(|b| *b.borrow_mut() = (!whole).then_some(j.groups));
-            }
+            })
+        };
+        match j {
+            Ok(j) => y.set_blocks(j.groups, j.values),
             Err(e) => {
-                for c in 0..n {
-                    mat.col_as_slice_mut(c).fill(f64::NAN);
-                }
+                // A NaN Newton matrix (diagonal: no n × n storage) makes the step fail fast.
+                y.set_diagonal(vec![f64::NAN; n]);
                 if !ode.failed() {
                     ode.keep(e);
                 }
@@ -396,10 +399,6 @@ thread_local! {
     /// Time in [`NewtonLu`]'s factorizations and solves on this thread (diffsol constructs the
     /// linear solver itself, so it cannot be handed a counter); [`integrate`] resets and reads it.
     static LU_SECONDS: Cell<(Duration, Duration)> = const { Cell::new((Duration::ZERO, Duration::ZERO)) };
-    /// The diagonal blocks of the last Jacobian on this thread (`None`: dense), set where the
-    /// Jacobian is evaluated and read where the Newton matrix `I − c J` (same blocks) is
-    /// factorized; [`integrate`] resets it.
-    static NEWTON_BLOCKS: RefCell<Option<Vec<Vec<usize>>>> = const { RefCell::new(None) };
 }
 
 /// The Newton matrix's factorization: the partial-pivoting LU of [`DenseLu`] (LAPACK's
@@ -407,14 +406,28 @@ thread_local! {
 /// about twice as much for the same solves.
 ///
 /// With a block Jacobian ([`StiffOde::jacobian_blocks`] of more than one block) the Newton
-/// matrix has the same blocks, and each is factorized and solved on its own.
+/// matrix `I − c J` has the same blocks ([`BlockMat`], formed block by block by diffsol), and
+/// each is factorized and solved on its own: no `n × n` array anywhere.
 #[derive(Default)]
 struct NewtonLu {
     matrix: Option<M>,
-    lu: Option<DenseLu>,
-    blocks: Vec<(Vec<usize>, DenseLu)>,
+    factors: Factors,
     work: RefCell<Vec<f64>>,
     gathered: RefCell<Vec<f64>>,
+}
+
+/// [`NewtonLu`]'s factors.
+#[derive(Default)]
+enum Factors {
+    /// Not factorized yet.
+    #[default]
+    None,
+    /// One block over the whole state (the dense coupling).
+    Whole(DenseLu),
+    /// Each block's entries and factors.
+    Blocks(Vec<(Vec<usize>, DenseLu)>),
+    /// A diagonal matrix (a failed Jacobian evaluation: NaN).
+    Diagonal(Vec<f64>),
 }
 
 impl LinearSolver<M> for NewtonLu {
@@ -424,30 +437,39 @@ impl LinearSolver<M> for NewtonLu {
         };
         let start = Instant::now();
         op.matrix_inplace(matrix);
-        self.blocks.clear();
-        if let Some(groups) = NEWTON_BLOCKS.with(|b| b.borrow().clone()) {
-            let full = matrix.inner();
-            self.lu = None;
-            for g in groups {
-                let sub = faer::Mat::<f64>::from_fn(g.len(), g.len(), |r, c| full[(g[r], g[c])]);
-                self.blocks.push((g, DenseLu::factor_mat(sub)));
+        let previous = std::mem::take(&mut self.factors);
+        self.factors = match matrix.data() {
+            BlockData::Blocks { groups, values } if groups.len() == 1 => {
+                let n = groups[0].len();
+                let a = faer::MatRef::from_column_major_slice(&values[0], n, n);
+                // The previous factors' storage takes the new matrix (no allocation per LU).
+                let storage = match previous {
+                    Factors::Whole(lu) => Some(lu.into_storage()),
+                    _ => None,
+                };
+                let m = match storage {
+                    Some(mut m) if m.shape() == (n, n) => {
+                        m.copy_from(a);
+                        m
+                    }
+                    _ => a.to_owned(),
+                };
+                Factors::Whole(DenseLu::factor_mat(m))
             }
-            let spent = start.elapsed();
-            LU_SECONDS.with(|c| {
-                let (lu, solve) = c.get();
-                c.set((lu + spent, solve));
-            });
-            return;
-        }
-        // The previous factors' storage takes the new matrix (no allocation per LU).
-        let a = match self.lu.take().map(DenseLu::into_storage) {
-            Some(mut m) if m.shape() == matrix.inner().shape() => {
-                m.copy_from(matrix.inner());
-                m
-            }
-            _ => matrix.inner().clone(),
+            BlockData::Blocks { groups, values } => Factors::Blocks(
+                groups
+                    .iter()
+                    .zip(values)
+                    .map(|(g, v)| {
+                        let m = g.len();
+                        let sub = faer::Mat::<f64>::from_fn(m, m, |r, c| v[c * m + r]);
+                        (g.clone(), DenseLu::factor_mat(sub))
+                    })
+                    .collect(),
+            ),
+            BlockData::Diagonal(d) => Factors::Diagonal(d.clone()),
+            BlockData::Dense(a) => Factors::Whole(DenseLu::factor_mat(a.inner().to_owned())),
         };
-        self.lu = Some(DenseLu::factor_mat(a));
         let spent = start.elapsed();
         LU_SECONDS.with(|c| {
             let (lu, solve) = c.get();
@@ -462,31 +484,39 @@ impl LinearSolver<M> for NewtonLu {
             op.sparsity(),
             *op.context(),
         ));
-        self.lu = None;
+        self.factors = Factors::None;
     }
 
     fn solve_in_place(&self, b: &mut V) -> std::result::Result<(), LaError> {
         let start = Instant::now();
         let mut work = self.work.borrow_mut();
-        if !self.blocks.is_empty() {
-            let mut buf = self.gathered.borrow_mut();
-            b.for_each_batch_host([], |x, [], _| {
-                for (g, lu) in &self.blocks {
-                    buf.clear();
-                    buf.extend(g.iter().map(|&i| x[i]));
-                    work.resize(lu.n(), 0.0);
-                    lu.solve_in_place(&mut buf, &mut work);
-                    for (&i, &v) in g.iter().zip(buf.iter()) {
-                        x[i] = v;
-                    }
-                }
-            });
-        } else {
-            let Some(lu) = self.lu.as_ref() else {
+        match &self.factors {
+            Factors::None => {
                 return Err(LaError::Other("the Newton matrix is not factorized".into()));
-            };
-            work.resize(lu.n(), 0.0);
-            b.for_each_batch_host([], |x, [], _| lu.solve_in_place(x, &mut work));
+            }
+            Factors::Whole(lu) => {
+                work.resize(lu.n(), 0.0);
+                b.for_each_batch_host([], |x, [], _| lu.solve_in_place(x, &mut work));
+            }
+            Factors::Blocks(blocks) => {
+                let mut buf = self.gathered.borrow_mut();
+                b.for_each_batch_host([], |x, [], _| {
+                    for (g, lu) in blocks {
+                        buf.clear();
+                        buf.extend(g.iter().map(|&i| x[i]));
+                        work.resize(lu.n(), 0.0);
+                        lu.solve_in_place(&mut buf, &mut work);
+                        for (&i, &v) in g.iter().zip(buf.iter()) {
+                            x[i] = v;
+                        }
+                    }
+                });
+            }
+            Factors::Diagonal(d) => {
+                b.for_each_batch_host([], |x, [], _| {
+                    x.iter_mut().zip(d).for_each(|(xi, di)| *xi /= di);
+                });
+            }
         }
         let spent = start.elapsed();
         LU_SECONDS.with(|c| {
@@ -570,7 +600,6 @@ pub fn integrate<S: StiffOde>(
     check_finite("y0", y0)?;
     let start = Instant::now();
     LU_SECONDS.with(|c| c.set((Duration::ZERO, Duration::ZERO)));
-    NEWTON_BLOCKS.with(|b| *b.borrow_mut() = None);
     let ctx = FaerContext::default();
     let ode = Equations {
         system,

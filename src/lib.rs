@@ -19,6 +19,7 @@
 
 #![warn(missing_docs)]
 
+mod block_matrix;
 pub mod constraint;
 pub mod contact;
 pub mod elastic;

@@ -5,7 +5,7 @@ use std::f64::consts::PI;
 use std::ops::ControlFlow;
 
 use fiberrs::elastic::FiberElasticity;
-use fiberrs::integrator::{integrate, BdfOptions, Observer, Outcome, StepInfo};
+use fiberrs::integrator::{integrate, BdfOptions, Observer, Outcome, StepInfo, StiffOde};
 use fiberrs::suspension::{JacobianCoupling, AUTO_BLOCKS_MIN_DOF, AUTO_BLOCKS_MIN_FIBERS};
 use fiberrs::system::{FiberSpec, Pair, System, SystemConfig};
 
@@ -253,4 +253,56 @@ fn block_newton_gives_the_dense_trajectory_to_the_tolerance() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     assert!(diff < 100.0 * rtol, "max |dense - blocks| = {diff}");
+}
+
+/// The system with its block Jacobian handed to the integrator as one dense block (zeros
+/// outside the clusters): the same Newton matrix, formed and factorized whole.
+struct DenseOfBlocks<'a>(&'a System);
+
+impl StiffOde for DenseOfBlocks<'_> {
+    fn n_dof(&self) -> usize {
+        self.0.n_dof()
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> fiberrs::Result<()> {
+        self.0.rhs(y, out)
+    }
+    fn jacobian_col_major(&self, y: &[f64]) -> fiberrs::Result<Vec<f64>> {
+        self.0.jacobian_col_major(y)
+    }
+}
+
+#[test]
+fn block_newton_solves_the_dense_newton_system_of_the_blocks() {
+    // Same system, same (block-diagonal) Jacobian: factorized block by block, or as one
+    // dense matrix. The Newton iterates then agree to round-off, and so do the trajectories.
+    let rtol = 1e-7;
+    let opts = BdfOptions {
+        rtol,
+        atol: 1e-9,
+        max_step: f64::INFINITY,
+    };
+    let (sys, pos) = scene(JacobianCoupling::Blocks, true);
+    assert_eq!(sys.jacobian_clusters(&pos).unwrap().len(), 3);
+    let y0 = sys.state_from_positions(&pos).unwrap();
+    let mut block = Last(Vec::new());
+    let rb = integrate(&sys, &y0, 0.0, 1.5, &[1.5], &opts, &mut block).unwrap();
+    let mut dense = Last(Vec::new());
+    let whole = DenseOfBlocks(&sys);
+    let rd = integrate(&whole, &y0, 0.0, 1.5, &[1.5], &opts, &mut dense).unwrap();
+    assert_eq!(rb.outcome, Outcome::Completed);
+    assert_eq!(rd.outcome, Outcome::Completed);
+    let diff = block
+        .0
+        .iter()
+        .zip(&dense.0)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "steps {} vs {}, LUs {} vs {}, max diff {diff:e}",
+        rb.stats.n_steps, rd.stats.n_steps, rb.stats.n_lu, rd.stats.n_lu
+    );
+    assert!(
+        diff < 1e-3 * rtol,
+        "max |blocks - dense of blocks| = {diff}"
+    );
 }
