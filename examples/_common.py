@@ -22,13 +22,20 @@ HERE = Path(__file__).resolve().parent
 def parse_args(
     doc: str | None, extra: Callable[[argparse.ArgumentParser], None] | None = None
 ) -> argparse.Namespace:
-    """``--quick`` (coarse, minutes), ``--out DIR`` (default ``examples/output/NAME``),
+    """``--quick`` (coarse, minutes), ``--gallery`` (smaller still, about a minute; implies
+    ``--quick``), ``--out DIR`` (default ``examples/output/NAME``),
     ``--store DIR`` and ``--integrator`` (``scipy``, the default, or ``rust``); ``extra`` adds
     an example's own options."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     if extra is not None:
         extra(ap)
     ap.add_argument("--quick", action="store_true", help="coarser and fewer runs (minutes)")
+    ap.add_argument(
+        "--gallery",
+        action="store_true",
+        help="the smallest version that still draws the figure (about a minute on 2 cores; the "
+        "documentation's gallery runs this); implies --quick",
+    )
     ap.add_argument("--out", type=Path, default=None, help="output folder")
     ap.add_argument(
         "--store",
@@ -40,11 +47,14 @@ def parse_args(
     ap.add_argument(
         "--integrator",
         choices=["scipy", "rust"],
-        default="scipy",
-        help="time integrator of the runs (default scipy, the reference; rust: the same BDF "
-        "method in the core, faster)",
+        default=None,
+        help="time integrator of the runs (default scipy, the reference, and rust with --gallery; "
+        "rust: the same BDF method in the core, faster)",
     )
-    return ap.parse_args()
+    args = ap.parse_args()
+    args.quick = args.quick or args.gallery
+    args.integrator = args.integrator or ("rust" if args.gallery else "scipy")
+    return args
 
 
 @contextlib.contextmanager

@@ -105,7 +105,9 @@ def cached(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int)
     tag = f"{condition}-{n_rings}-{mode}-{t_end:g}"
     path = cache_dir() / f"{tag}.json"
     if not path.exists():
-        cmd = [sys.executable, __file__, "--one", condition, str(n_rings), mode]
+        # This script again, in a child process (``sys.argv[0]``: sphinx-gallery, which runs
+        # the examples for the documentation, sets it but not ``__file__``).
+        cmd = [sys.executable, sys.argv[0], "--one", condition, str(n_rings), mode]
         cmd += [str(t_end), str(n_frames)]
         print("running", " ".join(cmd[2:]), flush=True)
         subprocess.run(cmd, check=True)
@@ -118,7 +120,11 @@ def cached(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int)
 def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "deep_obstacle")
-    if args.quick:
+    if args.gallery:
+        dense = [(1, "dense"), (3, "dense")]
+        runs = {"settling": [*dense, (3, "near1")], "settling+flow": dense}
+        t_end, n_frames = 6.0, 61
+    elif args.quick:
         dense = [(1, "dense"), (5, "dense"), (15, "dense")]
         runs = {"settling": [*dense, (15, "exact"), (63, "near5")], "settling+flow": dense}
         t_end, n_frames = 8.0, 81

@@ -35,7 +35,7 @@ SETS = {
 def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig2")
-    depths = [1, 5] if args.quick else [1, 5, 15, 31]
+    depths = [1] if args.gallery else [1, 5] if args.quick else [1, 5, 15, 31]
     fig, axes = plt.subplots(2, 2, figsize=(12, 9))
     rows = []
     for col, (name, spec) in enumerate(SETS.items()):

@@ -23,10 +23,10 @@ from fiberrs import Simulation, analysis, catalog, plotting, theory
 def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig3b")
-    n_beads = 64 if args.quick else 127
-    xi = 1.0 if args.quick else 2.0
+    n_beads = 32 if args.gallery else 64 if args.quick else 127
+    xi = 0.5 if args.gallery else 1.0 if args.quick else 2.0
     case = catalog.case("fig3b-tilt", n_beads=n_beads, xi=xi)
-    t_end = 250.0 if args.quick else 700.0
+    t_end = 120.0 if args.gallery else 250.0 if args.quick else 700.0
     with Timer() as tm:
         res = Simulation(case).run(t_end, n_frames=int(t_end * 4) + 1)
     shift = analysis.lateral_shift(res)

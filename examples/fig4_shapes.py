@@ -72,17 +72,23 @@ def readings(res: Result, params: tuple[float, float, float, float]) -> dict:
 def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig4")
-    t_end = 60.0 if args.quick else 150.0
-    jobs = [(Be, K, 0.01, 2.0) for Be in (100.0, 1000.0) for K in (0.0, 0.3, 0.6)]
+    t_end = 25.0 if args.gallery else 60.0 if args.quick else 150.0
+    ks = (0.6,) if args.gallery else (0.0, 0.3, 0.6)  # gallery: K = 0 at Be = 100 takes minutes
+    jobs = [(Be, K, 0.01, 2.0) for Be in (100.0, 1000.0) for K in ks]
     # Obstacle-resolution check of the Be = 1000 panel (touching beads: alpha follows ds/C).
-    res_ks = (0.6,) if args.quick else (0.0, 0.3, 0.6)
+    res_ks = () if args.gallery else (0.6,) if args.quick else (0.0, 0.3, 0.6)
     res_ds = (
         ((0.02, 4.0), (0.005, 1.0)) if args.quick else ((0.02, 4.0), (0.005, 1.0), (0.0025, 0.5))
     )
     res_jobs = [(1000.0, K, ds, a) for K in res_ks for ds, a in res_ds]
     with sweep_store(args, "fig4") as store:
         sw = run_cases(
-            [case(*p) for p in jobs + res_jobs], store, t_end, int(t_end * 4) + 1, name="fig4"
+            [case(*p) for p in jobs + res_jobs],
+            store,
+            t_end,
+            int(t_end * 4) + 1,
+            name="fig4",
+            integrator=args.integrator,
         )
         if sw.counts.get("completed", 0) != len(sw.table):
             raise SystemExit(f"runs did not complete:\n{sw.table[['status', 'message']]}")
@@ -95,7 +101,10 @@ def main() -> None:
         [
             [r["Be"], r["K"], r["ds_over_C"], r["alpha"], r["outcome"], r["theta0"], r["dx"]]
             + [r["residence"]]
-            for r in sorted(resolution + results[3:], key=lambda r: (r["K"], -r["ds_over_C"]))
+            for r in sorted(
+                resolution + [r for r in results if r["Be"] == 1000.0],
+                key=lambda r: (r["K"], -r["ds_over_C"]),
+            )
         ],
     )
     fig, axes = plt.subplots(1, 2, figsize=(12, 6), sharey=True)

@@ -163,5 +163,8 @@ def main() -> None:
     plot_fig3c(table, out)
 
 
+# The gallery does not run this example (docs/conf.py, NOT_RUN): its thumbnail is the full run's.
+# sphinx_gallery_thumbnail_path = "../examples/output/fig5/fig5.png"
+
 if __name__ == "__main__":
     main()

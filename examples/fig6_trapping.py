@@ -32,15 +32,21 @@ from fiberrs.sweep import plot_trapping_map, trapping_counts
 def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig6")
-    n_dx = 11 if args.quick else 51
+    n_dx = 2 if args.gallery else 11 if args.quick else 51
     base = catalog.case("fig6-trapping")
     grid = {
-        "K": [-0.6, -0.3, 0.0, 0.3, 0.6],
-        "Be": [10.0, 100.0, 200.0, 1000.0],
+        "K": [-0.6, 0.6] if args.gallery else [-0.6, -0.3, 0.0, 0.3, 0.6],
+        "Be": [100.0, 1000.0] if args.gallery else [10.0, 100.0, 200.0, 1000.0],
         "Dx_over_L": list(np.round(np.linspace(0.0, 0.5, n_dx), 12)),
     }
+    t_end = 25.0 if args.gallery else 40.0
     res = fiberrs.sweep(
-        base, grid, out / "store", t_end=40.0, n_frames=161, integrator=args.integrator
+        base,
+        grid,
+        out / "store",
+        t_end=t_end,
+        n_frames=int(t_end * 4) + 1,
+        integrator=args.integrator,
     )
     table = res.table
     table.to_csv(out / "fig6_runs.csv", index=False)

@@ -177,5 +177,8 @@ def main() -> None:
     print(f"wrote {out / 'fig8.png'}")
 
 
+# The gallery does not run this example (docs/conf.py, NOT_RUN): its thumbnail is the full run's.
+# sphinx_gallery_thumbnail_path = "../examples/output/fig8/fig8.png"
+
 if __name__ == "__main__":
     main()

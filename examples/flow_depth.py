@@ -44,8 +44,8 @@ def conditions(base: Case) -> dict[str, Case]:
 def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "flow_depth")
-    depths = [1, 5] if args.quick else [1, 5, 15, 31]
-    t_end = 8.0 if args.quick else T_END
+    depths = [1, 3] if args.gallery else [1, 5] if args.quick else [1, 5, 15, 31]
+    t_end = 6.0 if args.gallery else 8.0 if args.quick else T_END
     n_frames = 81 if args.quick else N_FRAMES
     base = catalog.case("set1-gliding")
     conds = conditions(base)
@@ -55,7 +55,8 @@ def main() -> None:
         v_ref = None
         for n_rings in depths:
             with Timer() as tm:
-                res = Simulation(case.replace(n_rings=n_rings)).run(t_end, n_frames=n_frames)
+                sim = Simulation(case.replace(n_rings=n_rings), integrator=args.integrator)
+                res = sim.run(t_end, n_frames=n_frames)
             v = analysis.speed(res) / case.v_perp
             v_ref = v if v_ref is None else v_ref
             contact = analysis.contact_mask(res)

@@ -56,7 +56,9 @@ def main() -> None:
     out = output_dir(args, "flow_map")
     base = base_case()
     u = base.flow.speed
-    if args.quick:
+    if args.gallery:
+        grid = {"K": [-0.6, 0.6], "Be": [10.0, 1000.0], "Dx_over_L": [0.0]}
+    elif args.quick:
         grid = {"K": [-0.6, 0.0, 0.6], "Be": [10.0, 1000.0], "Dx_over_L": [0.0, 0.25, 0.5]}
     else:
         grid = {

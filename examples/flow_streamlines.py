@@ -50,7 +50,7 @@ def main() -> None:
     if t_l is not None:
         marks["after leaving"] = t_l + 1.5
     frames = {name: int(np.argmin(np.abs(t - tk))) for name, tk in marks.items()}
-    resolution = 60 if args.quick else 140
+    resolution = 30 if args.gallery else 60 if args.quick else 140
     fig, axes = plt.subplots(1, len(frames), figsize=(6.0 * len(frames), 5.2))
     rows = []
     for ax, (name, k) in zip(np.atleast_1d(axes), frames.items(), strict=True):

@@ -91,11 +91,13 @@ def main() -> None:
     sizes = [16] if args.quick else [16, 32, 64]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     rows = []
-    t_end = 20.0 if args.quick else 40.0  # rate t: phi falls from 1.87 to ~1 / (rate t)
+    t_end = (
+        5.0 if args.gallery else 20.0 if args.quick else 40.0
+    )  # rate t: phi falls from 1.87 to ~1 / (rate t)
     for n in sizes:
         case = fiber_case(n)
         with Timer() as tm:
-            res = Simulation(case).run(t_end / RATE, n_frames=801)
+            res = Simulation(case, integrator=args.integrator).run(t_end / RATE, n_frames=801)
         pos = np.asarray(res.positions)
         t = np.asarray(res.times)
         e = pos[:, -1, :] - pos[:, 0, :]

@@ -110,8 +110,8 @@ def main() -> None:
     quick = args.quick
     plan = _plan(args.runs or ("4:1" if quick else "4:1,2,3/16:1,2,3"))
     counts = sorted(plan)
-    n_single = 2 if quick else 6
-    t_end = 8.0 if quick else 30.0
+    n_single = 1 if args.gallery else 2 if quick else 6
+    t_end = 4.0 if args.gallery else 8.0 if quick else 30.0
     posts = lattice()
     offsets = np.linspace(-0.5, 0.5, n_single + 1)[:-1] + 0.5 / n_single
     scenes, labels = [], []

@@ -54,7 +54,7 @@ def settling(args, out) -> None:  # noqa: ANN001
     base = catalog.case("set1-gliding")
     fig, ax = plt.subplots(figsize=(6.5, 4.4))
     rows = []
-    for n_rings in [15] if args.quick else [15, 31]:
+    for n_rings in [5] if args.gallery else [15] if args.quick else [15, 31]:
         case0 = base.replace(n_rings=n_rings)
         d_o = depth(case0)
         for label, case in [
@@ -63,7 +63,8 @@ def settling(args, out) -> None:  # noqa: ANN001
         ]:
             with Timer() as tm:
                 res = Simulation(case).run(
-                    8.0 if args.quick else 12.0, n_frames=81 if args.quick else 121
+                    6.0 if args.gallery else 8.0 if args.quick else 12.0,
+                    n_frames=81 if args.quick else 121,
                 )
             v = analysis.speed(res) / case.v_perp
             contact = analysis.contact_mask(res)
@@ -149,7 +150,7 @@ def shear(args, out) -> None:  # noqa: ANN001
     n = base.n_beads
     a = base.fiber_radius
     line = np.column_stack([np.zeros(n), (np.arange(n) - (n - 1) / 2) * 2 * a, np.zeros(n)])
-    offsets = [0.0, 0.2] if args.quick else [0.0, 0.1, 0.2, 0.35]
+    offsets = [0.0] if args.gallery else [0.0, 0.2] if args.quick else [0.0, 0.1, 0.2, 0.35]
     t_end = 4.0
     fig, ax = plt.subplots(figsize=(9.0, 4.4))
     rows = []

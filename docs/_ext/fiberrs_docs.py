@@ -192,9 +192,28 @@ def module_page(modname: str) -> str:
             lines.append(f".. {_directive(obj)}:: {modname}.{name}")
             if inspect.isclass(obj) and not issubclass(obj, BaseException):
                 lines += ["   :members:", "   :show-inheritance:"]
+            elif _directive(obj) == "autodata" and len(repr(obj)) > 120:
+                lines.append("   :no-value:")  # a long table: its doc comment says what it holds
             lines.append("")
         out.append(_rst_block(lines))
     return "\n".join(out)
+
+
+def _toml_default(text: str) -> str:
+    """A default of :func:`~fiberrs.schema.reference_rows` (a Python ``repr``) as TOML:
+    ``True`` -> ``true``, ``'auto'`` -> ``"auto"``; *required* or *not set* (``None``) in words."""
+    import ast
+    import math
+
+    from fiberrs.toml_writer import toml_value
+
+    if text == "required":
+        return "*required*"
+    try:
+        value = ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        value = math.inf if text == "inf" else text
+    return "*not set*" if value is None else f"`{toml_value(value)}`"
 
 
 def toml_tables() -> str:
@@ -207,7 +226,14 @@ def toml_tables() -> str:
         out.append("| key | type | default | unit | allowed | description |")
         out.append("|---|---|---|---|---|---|")
         for r in rows:
-            cells = [f"`{r.key}`", r.type, f"`{r.default}`", r.unit, r.range or "any", r.doc]
+            cells = [
+                f"`{r.key}`",
+                r.type,
+                _toml_default(r.default),
+                r.unit,
+                r.range or "any",
+                r.doc,
+            ]
             out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
         out.append("")
     return "\n".join(out)
@@ -313,7 +339,33 @@ def clean_annotations(app: Sphinx, domain: str, objtype: str, contentnode: Any) 
                 node += nodes.Text(_strip_annotated(text))
 
 
+def core_defaults(
+    app: Sphinx,
+    what: str,
+    name: str,
+    obj: Any,
+    options: Any,
+    signature: str | None,
+    ret: str | None,
+) -> tuple[str | None, str | None] | None:
+    """``autodoc-process-signature``: the Rust core's signatures show their defaults as ``...``
+    (PyO3 cannot print a Rust constant); put in the values of ``fiberrs._core.defaults()``, the
+    core's one copy of them."""
+    if not signature or not re.search(r"=\s*(?:\.\.\.|Ellipsis)", signature):
+        return None
+    from fiberrs._core import defaults
+
+    values = defaults()
+
+    def value(m: re.Match[str]) -> str:
+        key = m.group(1)
+        return f"{key}={values[key]!r}" if key in values else m.group(0)
+
+    return re.sub(r"(\w+)\s*=\s*(?:\.\.\.|Ellipsis)", value, signature), ret
+
+
 def setup(app: Sphinx) -> dict[str, Any]:
+    app.connect("autodoc-process-signature", core_defaults)
     app.connect("object-description-transform", clean_annotations, priority=400)
     app.connect("builder-inited", generate)
     app.connect("source-read", committed_figures)

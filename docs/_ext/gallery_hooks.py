@@ -1,9 +1,10 @@
-"""sphinx-gallery hooks: run each example in its ``--quick`` mode and show the figures it writes.
+"""sphinx-gallery hooks: run each example in its ``--gallery`` mode and show the figures it writes.
 
-The examples are command-line programs (``python examples/NAME.py [--quick] [--out DIR]``) that
-save their figures and tables into an output folder rather than leaving matplotlib figures
-open, so the gallery gives each one ``--quick --out docs/_build/gallery-output/NAME`` and takes
-as its figures the PNG files that appear in that folder.
+The examples are command-line programs (``python examples/NAME.py [--gallery | --quick] [--out
+DIR]``) that save their figures and tables into an output folder rather than leaving matplotlib
+figures open, so the gallery gives each one ``--gallery --out docs/_build/gallery-output/NAME``
+(the smallest version that draws the figure: about a minute on 2 cores) and takes as its figures
+the PNG files that appear in that folder.
 """
 
 from __future__ import annotations
@@ -21,12 +22,12 @@ def output_folder(src_file: str | Path) -> Path:
 
 
 def reset_argv(gallery_conf: dict[str, Any], script_vars: dict[str, Any]) -> list[str]:
-    """The example's command line: its quick mode, writing into :func:`output_folder`."""
+    """The example's command line: its gallery mode, writing into :func:`output_folder`."""
     out = output_folder(script_vars["src_file"])
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
-    return ["--quick", "--out", str(out)]
+    return ["--gallery", "--out", str(out)]
 
 
 class OutputFigures:

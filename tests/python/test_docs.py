@@ -8,6 +8,7 @@ and ``examples/`` in a temporary folder, so the source tree is not written to.
 
 from __future__ import annotations
 
+import ast
 import importlib
 import inspect
 import os
@@ -150,6 +151,9 @@ def test_site_builds_without_warnings_and_its_links_resolve(tmp_path: Path) -> N
     assert 'id="fiberrs.Simulation.run"' in api and 'id="fiberrs.Case"' in api
     cli = (html / "reference" / "cli.html").read_text()
     assert "--resume" in cli and "--integrator" in cli
+    # without the gallery run, every example page shows its committed full-run figures
+    fig5 = (html / "gallery" / "fig5_phase.html").read_text()
+    assert "Figures of the full run" in fig5 and "fig5.png" in fig5
 
 
 def test_spec_page_is_the_project_spec() -> None:
@@ -164,5 +168,18 @@ def test_spec_page_is_the_project_spec() -> None:
 @pytest.mark.slow
 def test_site_builds_with_the_gallery_run(tmp_path: Path) -> None:
     html = build_site(tmp_path, gallery=True)
-    page = (html / "gallery" / "fig2_validation.html").read_text()
-    assert "sphx-glr-single-img" in page or "sphx-glr-multi-img" in page
+    conf = ast.parse((REPO / "docs" / "conf.py").read_text())
+    (NOT_RUN,) = [
+        ast.literal_eval(node.value)
+        for node in conf.body
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "NOT_RUN"
+    ]
+
+    examples = sorted(p.stem for p in (REPO / "examples").glob("[a-z]*.py"))
+    for name in examples:
+        page = (html / "gallery" / f"{name}.html").read_text()
+        if name in NOT_RUN:
+            assert "Figures of the full run" in page, name
+        else:  # run by this build: its own figures, not the committed ones
+            assert "sphx-glr-single-img" in page or "sphx-glr-multi-img" in page, name
+            assert "Figures of the full run" not in page, name
