@@ -923,11 +923,16 @@ impl System {
                         .zip(&sub_pos)
                         .all(|(a, b)| (a - b).abs() <= self.mobility_reuse_distance)
             });
-            let block = match kept {
-                Some(k) => old.swap_remove(k).2,
+            // A reused block keeps the positions it was computed at: the reuse distance is
+            // measured from there, not from the previous Jacobian's (else M_eff drifts).
+            let (reference, block) = match kept {
+                Some(k) => {
+                    let (_, p0, m) = old.swap_remove(k);
+                    (p0, m)
+                }
                 None => {
                     let sub_rad: Vec<f64> = b.iter().map(|&i| self.fiber_radii[i]).collect();
-                    match self.jacobian {
+                    let m = match self.jacobian {
                         JacobianCoupling::Blocks => {
                             let length = cluster
                                 .iter()
@@ -944,10 +949,11 @@ impl System {
                             )?
                         }
                         _ => self.obstacle.effective_mobility(&sub_pos, &sub_rad, d)?,
-                    }
+                    };
+                    (sub_pos, m)
                 }
             };
-            cache.push((cluster.clone(), sub_pos, block));
+            cache.push((cluster.clone(), reference, block));
         }
         drop(old);
         let meff: Vec<&faer::Mat<f64>> = cache.iter().map(|(_, _, m)| m).collect();

@@ -306,3 +306,30 @@ fn block_newton_solves_the_dense_newton_system_of_the_blocks() {
         "max |blocks - dense of blocks| = {diff}"
     );
 }
+
+/// The Jacobian's `M_eff` is reused while every bead stays within the reuse distance of the
+/// positions it was computed at, and recomputed once one leaves it, however small each step in
+/// between. (Regression: the reference positions moved with every reuse, so `M_eff` was never
+/// refreshed while the Jacobian was evaluated often enough; the paper-like run took 53,844 BDF
+/// steps instead of 3,212.)
+#[test]
+fn reused_mobility_is_measured_from_where_it_was_computed() {
+    for jacobian in [JacobianCoupling::Dense, JacobianCoupling::Blocks] {
+        let (mut cfg, y0) = scene_config(jacobian, false, f64::INFINITY);
+        let r = 0.01;
+        cfg.mobility_reuse_distance = r;
+        let cached = System::new(cfg.clone()).unwrap();
+        let fresh_at = |y: &[f64]| {
+            let mut c = cfg.clone();
+            c.mobility_reuse_distance = 0.0;
+            System::new(c).unwrap().jacobian_col_major(y).unwrap()
+        };
+        let shifted =
+            |dx: f64| -> Vec<f64> { y0.chunks(3).flat_map(|p| [p[0] + dx, p[1], p[2]]).collect() };
+        assert_eq!(cached.jacobian_col_major(&y0).unwrap(), fresh_at(&y0));
+        let y1 = shifted(0.6 * r); // within r of y0: M_eff(y0) reused
+        assert_ne!(cached.jacobian_col_major(&y1).unwrap(), fresh_at(&y1));
+        let y2 = shifted(1.2 * r); // 0.6 r from y1 but 1.2 r from y0: recomputed
+        assert_eq!(cached.jacobian_col_major(&y2).unwrap(), fresh_at(&y2));
+    }
+}
