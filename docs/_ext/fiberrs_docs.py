@@ -105,6 +105,17 @@ def _directive(obj: Any) -> str:
     return "autodata"
 
 
+def _object_lines(modname: str, name: str, mod: Any) -> list[str]:
+    """The autodoc directive of ``mod.name``, documented as ``modname.name``."""
+    obj = getattr(mod, name)
+    lines = [f".. {_directive(obj)}:: {modname}.{name}"]
+    if inspect.isclass(obj) and not issubclass(obj, BaseException):
+        lines += ["   :members:", "   :show-inheritance:"]
+    elif _directive(obj) == "autodata" and len(repr(obj)) > 120:
+        lines.append("   :no-value:")  # a long table: its doc comment says what it holds
+    return [*lines, ""]
+
+
 def _rst_block(lines: list[str]) -> str:
     return "```{eval-rst}\n" + "\n".join(lines) + "\n```\n"
 
@@ -133,13 +144,7 @@ def top_level_page() -> str:
         home = getattr(getattr(fiberrs, names[0]), "__module__", "")
         where = f" (`{home}`)" if home and not home.startswith("fiberrs._") else ""
         out.append(f"## {heading}{where}\n")
-        lines = []
-        for name in names:
-            obj = getattr(fiberrs, name)
-            lines.append(f".. {_directive(obj)}:: fiberrs.{name}")
-            if inspect.isclass(obj) and not issubclass(obj, BaseException):
-                lines += ["   :members:", "   :show-inheritance:"]
-            lines.append("")
+        lines = [ln for name in names for ln in _object_lines("fiberrs", name, fiberrs)]
         out.append(_rst_block(lines))
     return "\n".join(out)
 
@@ -186,15 +191,7 @@ def module_page(modname: str) -> str:
         )
         out.append(f"Also importable from here: {refs}.\n")
     if own:
-        lines = []
-        for name in own:
-            obj = getattr(mod, name)
-            lines.append(f".. {_directive(obj)}:: {modname}.{name}")
-            if inspect.isclass(obj) and not issubclass(obj, BaseException):
-                lines += ["   :members:", "   :show-inheritance:"]
-            elif _directive(obj) == "autodata" and len(repr(obj)) > 120:
-                lines.append("   :no-value:")  # a long table: its doc comment says what it holds
-            lines.append("")
+        lines = [ln for name in own for ln in _object_lines(modname, name, mod)]
         out.append(_rst_block(lines))
     return "\n".join(out)
 
