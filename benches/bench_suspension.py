@@ -55,14 +55,19 @@ def scene(n: int, seed: int) -> Scene:
     return Scene(fibers=fibers, obstacles=posts)
 
 
-def run_rust(sim: Simulation, t_end: float, n_frames: int) -> tuple[dict[str, Any], np.ndarray]:
-    """One Rust-integrator run through ``System.integrate_bdf`` (all its statistics)."""
+def run_rust(
+    sim: Simulation, t_end: float, n_frames: int, progress: bool = False
+) -> tuple[dict[str, Any], np.ndarray]:
+    """One Rust-integrator run through ``System.integrate_bdf`` (all its statistics); with
+    ``progress``, a line per whole T reached (simulated time, wall seconds)."""
     frames = np.linspace(0.0, t_end, n_frames)
     y0 = np.asarray(sim.system.state_from_positions(sim.initial_positions))
     last: list[np.ndarray] = []
 
     def frame(k: int, t: float, y: np.ndarray) -> bool:
         last[:] = [np.asarray(y)]
+        if progress and abs(t - round(t)) < 1e-9:
+            print(f"  t = {t:g} T after {time.perf_counter() - t0:.0f} s", flush=True)
         return False
 
     t0, c0 = time.perf_counter(), time.process_time()
@@ -163,7 +168,7 @@ def scaling(counts: list[int], t_end: float, seed: int, out: Path) -> list[dict[
 
 def target(t_end: float, seed: int) -> dict[str, Any]:
     sim = Simulation(scene(64, seed), integrator="rust")
-    stats, _ = run_rust(sim, t_end, int(t_end * 5) + 1)
+    stats, _ = run_rust(sim, t_end, int(t_end * 5) + 1, progress=True)
     row = {"n_fibers": 64, "t_end": t_end, "jacobian": sim.system.jacobian_coupling, **stats}
     print(json.dumps({k: v for k, v in row.items() if k != "error"}, default=str), flush=True)
     return row

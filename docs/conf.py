@@ -80,17 +80,15 @@ napoleon_numpy_docstring = True
 napoleon_use_ivar = True
 
 # The gallery: the examples of examples/ in their --gallery mode (the smallest version that
-# draws the figure, about a minute each on 2 cores), their figures picked up from the folder they
-# write (docs/_ext/gallery_hooks.py). NOT_RUN: examples with no such version: fig5_phase and
-# convergence need 60-700 T per run before the fiber has left the obstacle and its shift can be
-# measured; fig7_friction and fig8_sorting compare fixed sets of runs (six and five, N_F up to
-# 318) that took over 3 minutes even at half their quick times. Their pages show the committed
-# full-run figures.
-NOT_RUN = ("convergence", "fig5_phase", "fig7_friction", "fig8_sorting")
+# draws the figure, under a minute each on 2 cores: docs/development.md gives the measured
+# times), their figures picked up from the folder they write (docs/_ext/gallery_hooks.py).
+# NOT_RUN names examples the build leaves out (their pages show the committed full-run
+# figures); today every example is run.
+NOT_RUN: tuple[str, ...] = ()
 sphinx_gallery_conf = {
     "examples_dirs": "../examples",
     "gallery_dirs": "gallery",
-    "filename_pattern": r"/(?!_|" + "|".join(NOT_RUN) + r")[a-z0-9_]+\.py$",
+    "filename_pattern": r"/(?!_" + "".join("|" + n for n in NOT_RUN) + r")[a-z0-9_]+\.py$",
     "ignore_pattern": r"(^|/)_[a-z]+\.py$",
     "reset_argv": "gallery_hooks.reset_argv",
     "image_scrapers": ("gallery_hooks.output_figures",),

@@ -144,8 +144,5 @@ def plot(rows: list[list], out: Path) -> None:
     print(f"wrote {out / 'convergence.png'}")
 
 
-# The gallery does not run this example (docs/conf.py, NOT_RUN): its thumbnail is the full run's.
-# sphinx_gallery_thumbnail_path = "../examples/output/convergence/convergence.png"
-
 if __name__ == "__main__":
     main()

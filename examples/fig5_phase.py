@@ -10,7 +10,7 @@ D = (0.05, 5) L, ds/C = 0.01, alpha = 2, one slice, N_F = round(200 xi / pi). Ru
 `fiberrs.sweep` into a resumable store (re-running skips finished runs). The shift needs the
 fiber to turn back to horizontal after leaving the obstacle, which takes ~1/(Be C) in Li's time
 unit: t_end = 700 T at Be = 10, 150 T otherwise. Full mode: xi in {0.5, 1, 2, 5} (80 runs);
---quick: xi in {0.5, 1, 2} (60 runs).
+--quick: xi in {0.5, 1, 2} (60 runs); --gallery: xi in {0.5, 1} (40 runs, Rust integrator).
 Paper (SPEC 8.7.4, 8.7.6): the maximum shift saturates in 1/Be for Be >= 200; at Be = 1000 the
 shift decreases with xi (the opposite for 10 <= Be <= 200); for Be >= 100 trapping in the
 short-fiber/K < 0 and long-fiber/K > 0 corners; at Be = 10 trapping only for K <= 0; trapped
@@ -58,8 +58,10 @@ COLS = [
 n_beads = catalog.paper_n_beads
 
 
-def run_grid(quick: bool, out: Path) -> tuple[pd.DataFrame, dict[float, SweepResult]]:
-    xis = [0.5, 1.0, 2.0] if quick else [0.5, 1.0, 2.0, 5.0]
+def run_grid(
+    xis: list[float], out: Path, integrator: str
+) -> tuple[pd.DataFrame, dict[float, SweepResult]]:
+    """The sweep over K x ``xis`` for every Be of BES, one store per Be under ``out``."""
     points = [{"K": K, "xi": xi, "n_beads": n_beads(xi)} for K in KS for xi in xis]
     base = fiberrs.Case(**catalog.PAPER_STUDY)
     tables, results = [], {}
@@ -70,6 +72,7 @@ def run_grid(quick: bool, out: Path) -> tuple[pd.DataFrame, dict[float, SweepRes
             out / f"store-Be{Be:g}",
             t_end=t_end,
             n_frames=int(t_end * 2) + 1,
+            integrator=integrator,
         )
         results[Be] = res
         tables.append(res.table)
@@ -149,7 +152,8 @@ def plot_fig3c(table: pd.DataFrame, out: Path) -> None:
 def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig5")
-    table, results = run_grid(args.quick, out)
+    xis = [0.5, 1.0] if args.gallery else [0.5, 1.0, 2.0] if args.quick else [0.5, 1.0, 2.0, 5.0]
+    table, results = run_grid(xis, out, args.integrator)
     table["li_delta_x"] = [
         li2013_lateral_shift(n, Be, th) if np.isfinite(th) else np.nan
         for n, Be, th in zip(table.n_beads, table.Be, table.shift_theta0, strict=True)
@@ -162,9 +166,6 @@ def main() -> None:
     plot_trapped(table, results, out)
     plot_fig3c(table, out)
 
-
-# The gallery does not run this example (docs/conf.py, NOT_RUN): its thumbnail is the full run's.
-# sphinx_gallery_thumbnail_path = "../examples/output/fig5/fig5.png"
 
 if __name__ == "__main__":
     main()

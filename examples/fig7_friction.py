@@ -187,8 +187,5 @@ def main() -> None:
             )
 
 
-# The gallery does not run this example (docs/conf.py, NOT_RUN): its thumbnail is the full run's.
-# sphinx_gallery_thumbnail_path = "../examples/output/fig7/fig7.png"
-
 if __name__ == "__main__":
     main()

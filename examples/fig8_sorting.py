@@ -15,7 +15,9 @@ Lateral positions are reported in units of omega (shared by all fibers) and of e
 "after one cell" (where the centre of mass crosses the bottom of the lower obstacles,
 y = -(1.0607 + 0.5) omega) and at t = 30 T and 60 T (the ends of the quick and full modes); the
 paper does not say where it measures (SPEC A25), so fig8_scenarios.csv gives all three. The
-five runs go through fiberrs.sweep.run_cases (two worker processes by default).
+five runs go through fiberrs.sweep.run_cases (two worker processes by default). --gallery is
+--quick with the Rust integrator (the five runs over the five-post cell take about 100 s on 2
+cores: 1,500 obstacle unknowns in every solve).
 
     python examples/fig8_sorting.py [--quick]
 """
@@ -92,6 +94,7 @@ def main() -> None:
             n_frames=int(t_end * 5) + 1,
             labels=[lab for lab, *_ in RUNS],
             name="fig8",
+            integrator=args.integrator,
         )
         if sw.counts.get("completed", 0) != len(RUNS):
             raise SystemExit(f"runs did not complete:\n{sw.table[['label', 'status', 'message']]}")
@@ -176,9 +179,6 @@ def main() -> None:
     fig.savefig(out / "fig8.png", dpi=110)
     print(f"wrote {out / 'fig8.png'}")
 
-
-# The gallery does not run this example (docs/conf.py, NOT_RUN): its thumbnail is the full run's.
-# sphinx_gallery_thumbnail_path = "../examples/output/fig8/fig8.png"
 
 if __name__ == "__main__":
     main()

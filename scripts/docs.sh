@@ -21,7 +21,9 @@ for arg in "$@"; do
 done
 [ "$INSTALL" = 1 ] && bash scripts/install.sh dev,movie
 OUT=docs/_build/html
-rm -rf "$OUT" docs/_build/doctrees
+# every build runs every example from scratch on the installed wheel: no pages kept by
+# sphinx-gallery from an earlier build (docs/gallery), no caches (docs/_ext/gallery_hooks.py)
+rm -rf "$OUT" docs/_build/doctrees docs/_build/gallery-output docs/_build/gallery-cache docs/gallery
 echo "== sphinx-build (warnings are errors; gallery: $([ "$GALLERY" = 1 ] && echo run || echo not run)) =="
 .venv/bin/python -m sphinx -E -W --keep-going -b html -d docs/_build/doctrees \
     -D plot_gallery="$GALLERY" docs "$OUT"

@@ -14,9 +14,8 @@ At ``builder-inited`` it writes, under ``docs/_generated/`` (not committed):
 A new module, public name or parameter therefore appears in the site without editing a page.
 
 It also completes the gallery: an example that this build did not run (``-D plot_gallery=0``,
-or one left out of ``sphinx_gallery_conf["filename_pattern"]`` because its quick mode takes
-longer than a minute) gets the figures of its full run, committed under
-``examples/output/<name>/``, with a caption that says so.
+or one named in ``conf.py``'s ``NOT_RUN``, none today) gets the figures of its full run,
+committed under ``examples/output/<name>/``, with a caption that says so.
 """
 
 from __future__ import annotations

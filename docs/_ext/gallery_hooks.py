@@ -5,15 +5,24 @@ DIR]``) that save their figures and tables into an output folder rather than lea
 figures open, so the gallery gives each one ``--gallery --out docs/_build/gallery-output/NAME``
 (the smallest version that draws the figure: about a minute on 2 cores) and takes as its figures
 the PNG files that appear in that folder.
+
+The examples' caches (the equilibrium shapes, ``deep_obstacle``'s runs) go to
+``docs/_build/gallery-cache`` (:data:`CACHE`, set as ``$FIBERRS_CACHE_DIR`` when this module is
+imported), which ``scripts/docs.sh`` empties before each build: every build runs the examples
+from scratch, as a fresh clone does, not from the caches of earlier runs in ``examples/output``.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 from typing import Any
 
 OUTPUT = Path(__file__).resolve().parents[1] / "_build" / "gallery-output"
+#: The examples' cache folder during the build.
+CACHE = OUTPUT.parent / "gallery-cache"
+os.environ["FIBERRS_CACHE_DIR"] = str(CACHE)
 
 
 def output_folder(src_file: str | Path) -> Path:
