@@ -16,7 +16,7 @@ each, 625 obstacle beads). Modes (each measures its baseline in the same run):
   ``--t-scaling`` T (default 4), written with a log-log plot to ``--out``;
 * ``--target``: 64 fibers from 0 to ``--t-target`` T (default 40) with the Rust integrator:
   steps, rhs, Jacobians, LUs, failures and the seconds per part (the issue's target: < 30 min
-  on 2 cores).
+  on 2 cores); ``--deadline 1800`` stops it at 30 minutes and reports the time reached.
 
     python benches/bench_suspension.py --compare 8,16 --scaling 1,4,16,64 --target
 
@@ -56,10 +56,16 @@ def scene(n: int, seed: int) -> Scene:
 
 
 def run_rust(
-    sim: Simulation, t_end: float, n_frames: int, progress: bool = False
+    sim: Simulation,
+    t_end: float,
+    n_frames: int,
+    progress: bool = False,
+    deadline: float = np.inf,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """One Rust-integrator run through ``System.integrate_bdf`` (all its statistics); with
-    ``progress``, a line per whole T reached (simulated time, wall seconds)."""
+    ``progress``, a line per whole T reached (simulated time, wall seconds). The run stops at
+    the first frame after ``deadline`` wall seconds (status ``"stopped"``, ``time`` the
+    simulated time reached)."""
     frames = np.linspace(0.0, t_end, n_frames)
     y0 = np.asarray(sim.system.state_from_positions(sim.initial_positions))
     last: list[np.ndarray] = []
@@ -68,7 +74,7 @@ def run_rust(
         last[:] = [np.asarray(y)]
         if progress and abs(t - round(t)) < 1e-9:
             print(f"  t = {t:g} T after {time.perf_counter() - t0:.0f} s", flush=True)
-        return False
+        return time.perf_counter() - t0 > deadline
 
     t0, c0 = time.perf_counter(), time.process_time()
     out = sim.system.integrate_bdf(
@@ -166,9 +172,9 @@ def scaling(counts: list[int], t_end: float, seed: int, out: Path) -> list[dict[
     return rows
 
 
-def target(t_end: float, seed: int) -> dict[str, Any]:
+def target(t_end: float, seed: int, deadline: float) -> dict[str, Any]:
     sim = Simulation(scene(64, seed), integrator="rust")
-    stats, _ = run_rust(sim, t_end, int(t_end * 5) + 1, progress=True)
+    stats, _ = run_rust(sim, t_end, int(t_end * 5) + 1, progress=True, deadline=deadline)
     row = {"n_fibers": 64, "t_end": t_end, "jacobian": sim.system.jacobian_coupling, **stats}
     print(json.dumps({k: v for k, v in row.items() if k != "error"}, default=str), flush=True)
     return row
@@ -183,6 +189,13 @@ def main() -> None:
     ap.add_argument("--t-scaling", type=float, default=4.0)
     ap.add_argument("--target", action="store_true")
     ap.add_argument("--t-target", type=float, default=40.0)
+    ap.add_argument(
+        "--deadline",
+        type=float,
+        default=float("inf"),
+        help="of --target: stop after this many wall seconds (1800: the issue's 30 minutes) "
+        "and report how far the run got",
+    )
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("benches/output"))
     args = ap.parse_args()
@@ -192,7 +205,7 @@ def main() -> None:
     if args.scaling:
         scaling([int(c) for c in args.scaling.split(",")], args.t_scaling, args.seed, args.out)
     if args.target:
-        target(args.t_target, args.seed)
+        target(args.t_target, args.seed, args.deadline)
 
 
 if __name__ == "__main__":

@@ -28,22 +28,9 @@ use crate::error::{check_memory, FiberError, Result};
 use crate::iterative::{
     block_partition, conjugate_gradient, BlockJacobi, CgSettings, PRECONDITIONER_BLOCK_BEADS,
 };
+use crate::linalg::{factor_par, fixed_par};
 use crate::mobility::{Beads, Mobility};
 use crate::rpy::check_beads;
-
-/// Parallelism of the one-time factorization: a fixed number of tasks (the hardware thread
-/// count, not the rayon pool size), so that the factor is bit-identical for any
-/// `RAYON_NUM_THREADS`.
-fn factorization_par() -> Par {
-    let n = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1);
-    if n > 1 {
-        Par::rayon(n)
-    } else {
-        Par::Seq
-    }
-}
 
 /// Smallest accepted ratio of a squared Cholesky pivot to its diagonal entry.
 const SINGULAR_PIVOT: f64 = 1e-10;
@@ -561,7 +548,7 @@ impl ObstacleConstraint {
                 limit,
             )?;
         }
-        let par = factorization_par();
+        let par = fixed_par();
         let dense = if dense_mode {
             Some(DenseFactor::new(&mobility, positions, radii, par)?)
         } else {
@@ -936,7 +923,12 @@ impl ObstacleConstraint {
         let factor = if near.is_empty() {
             None
         } else {
-            Some(DenseFactor::new(&self.mobility, &opos, &orad, Par::Seq)?)
+            Some(DenseFactor::new(
+                &self.mobility,
+                &opos,
+                &orad,
+                factor_par(3 * orad.len()),
+            )?)
         };
         self.schur_mobility(
             fiber_positions,
@@ -988,7 +980,8 @@ impl ObstacleConstraint {
             );
             let mut y = Mat::<f64>::zeros(rows, m);
             copy_col_major(&buf, &mut y);
-            solve_lower_triangular_in_place(factor.factor(), y.as_mut(), Par::Seq);
+            let par = factor_par(rows.max(m));
+            solve_lower_triangular_in_place(factor.factor(), y.as_mut(), par);
             // M_eff −= YᵀY on the lower triangle only (a symmetric rank-k update), then mirror.
             faer::linalg::matmul::triangular::matmul(
                 meff.as_mut(),
@@ -999,7 +992,7 @@ impl ObstacleConstraint {
                 y.as_ref(),
                 BlockStructure::Rectangular,
                 -1.0,
-                Par::Seq,
+                par,
             );
             for j in 0..m {
                 for i in 0..j {

@@ -36,6 +36,7 @@ use crate::error::{check_finite, FiberError, Result};
 use crate::linalg::DenseLu;
 use crate::suspension::JacobianBlocks;
 use crate::system::System;
+use rayon::prelude::*;
 
 /// The Newton matrices are block-diagonal where the Jacobian is ([`BlockMat`]).
 type M = BlockMat;
@@ -407,7 +408,9 @@ thread_local! {
 ///
 /// With a block Jacobian ([`StiffOde::jacobian_blocks`] of more than one block) the Newton
 /// matrix `I − c J` has the same blocks ([`BlockMat`], formed block by block by diffsol), and
-/// each is factorized and solved on its own: no `n × n` array anywhere.
+/// each is factorized and solved on its own: no `n × n` array anywhere. The blocks are
+/// factorized in parallel, and a block of order [`crate::linalg::PARALLEL_FACTOR_MIN`] or more
+/// with faer's parallel LU (a fixed task count: the same bits for any thread count).
 #[derive(Default)]
 struct NewtonLu {
     matrix: Option<M>,
@@ -456,10 +459,12 @@ impl LinearSolver<M> for NewtonLu {
                 };
                 Factors::Whole(DenseLu::factor_mat(m))
             }
+            // The blocks in parallel (each block's factors do not depend on the others, nor
+            // on the thread count: the order of the result is the blocks' order).
             BlockData::Blocks { groups, values } => Factors::Blocks(
                 groups
-                    .iter()
-                    .zip(values)
+                    .par_iter()
+                    .zip(values.par_iter())
                     .map(|(g, v)| {
                         let m = g.len();
                         let sub = faer::Mat::<f64>::from_fn(m, m, |r, c| v[c * m + r]);

@@ -1,15 +1,45 @@
 //! Dense LU factorization for the implicit integrator's Newton iterations.
 //!
 //! scipy's BDF factorizes `I − c J` whenever the step size or the Jacobian changes and solves
-//! with the factor on every Newton iteration. This is the same partial-pivoting LU (faer,
-//! sequential, so the result does not depend on the thread count), without Python-side
-//! wrapping.
+//! with the factor on every Newton iteration. This is the same partial-pivoting LU (faer),
+//! without Python-side wrapping: sequential below [`PARALLEL_FACTOR_MIN`] (the integrator's
+//! one-fiber systems), and above it split into a fixed number of tasks ([`fixed_par`]), so
+//! that the factors are bit-identical for any rayon pool size.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::lu::partial_pivoting::factor::{lu_in_place, lu_in_place_scratch};
 use faer::{Mat, Par};
 
 use crate::error::{check_finite, FiberError, Result};
+
+/// Smallest order of a matrix that [`factor_par`] factorizes in parallel: below it faer's
+/// parallel blocking costs more than it saves (the LU of `n = 128`, the paper-like run's
+/// Newton matrix, stays sequential); above it, a suspension's cluster blocks of thousands of
+/// unknowns use both cores.
+pub(crate) const PARALLEL_FACTOR_MIN: usize = 384;
+
+/// Parallelism of a dense factorization or triangular solve: a fixed number of tasks, the
+/// hardware thread count (not the rayon pool's size), so that the result is bit-identical for
+/// any `RAYON_NUM_THREADS`; sequential on one hardware thread.
+pub(crate) fn fixed_par() -> Par {
+    let n = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    if n > 1 {
+        Par::rayon(n)
+    } else {
+        Par::Seq
+    }
+}
+
+/// [`fixed_par`] for a matrix of order `n` of at least [`PARALLEL_FACTOR_MIN`], else sequential.
+pub(crate) fn factor_par(n: usize) -> Par {
+    if n >= PARALLEL_FACTOR_MIN {
+        fixed_par()
+    } else {
+        Par::Seq
+    }
+}
 
 /// `P A = L U` of a square matrix.
 #[derive(Clone, Debug)]
@@ -36,23 +66,25 @@ impl DenseLu {
         })))
     }
 
-    /// Factorizes a square faer matrix (taken over as the storage of the factors). No checks:
-    /// a non-finite or singular matrix gives non-finite solutions, never a panic.
+    /// Factorizes a square faer matrix (taken over as the storage of the factors), in
+    /// parallel from order [`PARALLEL_FACTOR_MIN`] ([`factor_par`]). No checks: a non-finite
+    /// or singular matrix gives non-finite solutions, never a panic.
     pub fn factor_mat(mut lu: Mat<f64>) -> Self {
         let n = lu.nrows();
+        let par = factor_par(n);
         let mut perm = vec![0usize; n];
         let mut perm_inv = vec![0usize; n];
         let mut mem = MemBuffer::new(lu_in_place_scratch::<usize, f64>(
             n,
             n,
-            Par::Seq,
+            par,
             Default::default(),
         ));
         lu_in_place(
             lu.as_mut(),
             &mut perm,
             &mut perm_inv,
-            Par::Seq,
+            par,
             MemStack::new(&mut mem),
             Default::default(),
         );

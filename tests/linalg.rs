@@ -35,3 +35,45 @@ fn lu_rejects_bad_input() {
     assert!(lu.solve(&[1.0]).is_err());
     assert_eq!(lu.solve(&[2.0, 4.0]).unwrap(), vec![1.0, 1.0]);
 }
+
+/// A random diagonally dominant-ish system of order `n` and its exact solution.
+fn system(n: usize, seed: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let mut rng = SmallRng::seed_from_u64(seed);
+    let mut a: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    for i in 0..n {
+        a[i * n + i] += 4.0;
+    }
+    let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let b = (0..n)
+        .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
+        .collect();
+    (a, x, b)
+}
+
+/// From `PARALLEL_FACTOR_MIN` (384) the LU runs in parallel with a fixed task count: it must
+/// solve as accurately as the sequential one, and give the same bits whatever the size of the
+/// rayon pool it runs in (1 thread or 3), as every result of the core does.
+#[test]
+fn parallel_lu_is_accurate_and_bit_identical_for_any_pool_size() {
+    let n = 700;
+    let (a, x, b) = system(n, 11);
+    let solve_in = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| DenseLu::factor(&a, n).unwrap().solve(&b).unwrap())
+    };
+    let one = solve_in(1);
+    let three = solve_in(3);
+    assert!(
+        one.iter().zip(&three).all(|(p, q)| p.to_bits() == q.to_bits()),
+        "the parallel LU's solution depends on the pool size"
+    );
+    let err = one
+        .iter()
+        .zip(&x)
+        .map(|(g, e)| (g - e).abs())
+        .fold(0.0, f64::max);
+    assert!(err < 1e-10, "error {err}");
+}
