@@ -67,7 +67,9 @@ fn parallel_lu_is_accurate_and_bit_identical_for_any_pool_size() {
     let one = solve_in(1);
     let three = solve_in(3);
     assert!(
-        one.iter().zip(&three).all(|(p, q)| p.to_bits() == q.to_bits()),
+        one.iter()
+            .zip(&three)
+            .all(|(p, q)| p.to_bits() == q.to_bits()),
         "the parallel LU's solution depends on the pool size"
     );
     let err = one
