@@ -4,6 +4,14 @@ use fiberrs::linalg::DenseLu;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
+/// Largest entry-wise difference between a solution and the exact one.
+fn max_error(got: &[f64], exact: &[f64]) -> f64 {
+    got.iter()
+        .zip(exact)
+        .map(|(g, e)| (g - e).abs())
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn lu_solves_random_systems_including_ones_that_need_pivoting() {
     let mut rng = SmallRng::seed_from_u64(9);
@@ -18,11 +26,7 @@ fn lu_solves_random_systems_including_ones_that_need_pivoting() {
             .collect();
         let lu = DenseLu::factor(&a, n).unwrap();
         let got = lu.solve(&b).unwrap();
-        let err = got
-            .iter()
-            .zip(&x)
-            .map(|(g, e)| (g - e).abs())
-            .fold(0.0, f64::max);
+        let err = max_error(&got, &x);
         assert!(err < 1e-9, "n = {n}: error {err}");
     }
 }
@@ -72,10 +76,6 @@ fn parallel_lu_is_accurate_and_bit_identical_for_any_pool_size() {
             .all(|(p, q)| p.to_bits() == q.to_bits()),
         "the parallel LU's solution depends on the pool size"
     );
-    let err = one
-        .iter()
-        .zip(&x)
-        .map(|(g, e)| (g - e).abs())
-        .fold(0.0, f64::max);
+    let err = max_error(&one, &x);
     assert!(err < 1e-10, "error {err}");
 }
