@@ -80,11 +80,11 @@ napoleon_numpy_docstring = True
 napoleon_use_ivar = True
 
 # The gallery: the examples of examples/ in their --gallery mode (the smallest version that
-# draws the figure, under a minute each on 2 cores: docs/development.md gives the measured
-# times), their figures picked up from the folder they write (docs/_ext/gallery_hooks.py).
-# NOT_RUN names examples the build leaves out (their pages show the committed full-run
-# figures); today every example is run.
-NOT_RUN: tuple[str, ...] = ()
+# draws the figure: under a minute each on 2 cores but fig8_sorting's ~100 s;
+# docs/development.md gives the measured times), their figures picked up from the folder they
+# write (docs/_ext/gallery_hooks.py). NOT_RUN names examples the build leaves out (their pages
+# show the committed full-run figures); today every example is run.
+NOT_RUN = ()
 sphinx_gallery_conf = {
     "examples_dirs": "../examples",
     "gallery_dirs": "gallery",

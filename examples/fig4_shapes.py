@@ -73,7 +73,7 @@ def main() -> None:
     args = parse_args(__doc__)
     out = output_dir(args, "fig4")
     t_end = 25.0 if args.gallery else 60.0 if args.quick else 150.0
-    ks = (0.6,) if args.gallery else (0.0, 0.3, 0.6)  # gallery: K = 0 at Be = 100 takes minutes
+    ks = (0.6,) if args.gallery else (0.0, 0.3, 0.6)  # gallery: one obstacle shape per panel
     jobs = [(Be, K, 0.01, 2.0) for Be in (100.0, 1000.0) for K in ks]
     # Obstacle-resolution check of the Be = 1000 panel (touching beads: alpha follows ds/C).
     res_ks = () if args.gallery else (0.6,) if args.quick else (0.0, 0.3, 0.6)

@@ -91,9 +91,8 @@ def main() -> None:
     sizes = [16] if args.quick else [16, 32, 64]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     rows = []
-    t_end = (
-        5.0 if args.gallery else 20.0 if args.quick else 40.0
-    )  # rate t: phi falls from 1.87 to ~1 / (rate t)
+    # rate t: phi falls from 1.87 to ~1 / (rate t)
+    t_end = 5.0 if args.gallery else 20.0 if args.quick else 40.0
     for n in sizes:
         case = fiber_case(n)
         with Timer() as tm:

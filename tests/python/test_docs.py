@@ -172,8 +172,7 @@ def test_site_builds_with_the_gallery_run(tmp_path: Path) -> None:
     (NOT_RUN,) = [
         ast.literal_eval(node.value)
         for node in conf.body
-        if isinstance(node, ast.AnnAssign | ast.Assign)
-        and getattr(getattr(node, "target", None) or node.targets[0], "id", "") == "NOT_RUN"
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "NOT_RUN"
     ]
 
     examples = sorted(p.stem for p in (REPO / "examples").glob("[a-z]*.py"))
