@@ -6,6 +6,23 @@
 //! more than 30 % or after 20 steps, `J` itself is re-evaluated after 50 steps or when Newton
 //! fails to converge.
 //!
+//! **Co-rotated Newton solves.** Between two evaluations of `J` the fibers turn, and `J`'s
+//! stiff directions (stretching along each segment, bending across it) turn with them: a
+//! reused `I − c J` then treats part of a stiff mode as a soft one, and Newton slows by a factor
+//! that grows with the stiffness, not with the rotation alone. Each solve with a reused matrix
+//! is therefore co-rotated, bead by bead: `x = R (I − c J_ref)⁻¹ Rᵀ b`, where `R_i` is the
+//! smallest rotation taking bead `i`'s unit tangent at the state `J` was evaluated at to its
+//! tangent at the current Newton iterate ([`StiffOde::tangents`]; identity where a tangent is
+//! undefined). For a rigidly turning fiber in free space this is exactly the Newton matrix at
+//! the new state; in general it is a better approximation of it. Only the Newton iteration's
+//! convergence changes (the iteration still solves the same corrector equation to the same
+//! test), never the accuracy of the steps.
+//!
+//! **Jacobian refresh on slow convergence.** Besides CVODE's rules, a step whose Newton
+//! iterations reached [`REFRESH_AFTER_ITERATIONS`] re-evaluates `J` before the next step: with
+//! contacts sliding over the obstacle beads the contact stiffness changes within a few steps,
+//! and waiting for the Newton failure costs the failed iterations and a cut step.
+//!
 //! [`integrate`] runs between `t_start` and `t_end` without returning: frames at the requested
 //! times come from the BDF interpolant (never by stepping to them) and go to an [`Observer`],
 //! which also sees every accepted step and can stop the run. The scipy path (Python) stays the
@@ -63,6 +80,13 @@ pub trait StiffOde {
             values: vec![self.jacobian_col_major(y)?],
         })
     }
+    /// The unit tangent of every point the state describes, 3 entries per point, into `out`,
+    /// and the number of state components per point (2 for a planar state, 3 in 3D); `None`
+    /// (the default) when the state has no such frames, and then the Newton solves are not
+    /// co-rotated (see the module documentation).
+    fn tangents(&self, _y: &[f64], _out: &mut Vec<f64>) -> Option<usize> {
+        None
+    }
 }
 
 impl StiffOde for System {
@@ -77,6 +101,11 @@ impl StiffOde for System {
     }
     fn jacobian_blocks(&self, y: &[f64]) -> Result<JacobianBlocks> {
         System::jacobian_blocks(self, y)
+    }
+    /// Each fiber bead's local tangent ([`crate::elastic::bead_tangents`], fiber by fiber).
+    fn tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Option<usize> {
+        System::bead_tangents(self, y, out).ok()?;
+        Some(self.dof_per_bead())
     }
 }
 
@@ -236,6 +265,26 @@ impl<S: StiffOde> Equations<'_, S> {
             *slot = Some(e);
         }
     }
+
+    /// Records the tangents at `y` as the co-rotation's `reference` (a `J` evaluation) or
+    /// `current` frame (an rhs evaluation, i.e. a Newton iterate).
+    fn record_tangents(&self, y: &[f64], reference: bool) {
+        CO_ROTATION.with(|c| {
+            let c = &mut *c.borrow_mut();
+            let frame = if reference {
+                &mut c.reference
+            } else {
+                &mut c.current
+            };
+            match self.system.tangents(y, frame) {
+                Some(d) => c.dim = d,
+                None => {
+                    c.dim = 0;
+                    frame.clear();
+                }
+            }
+        });
+    }
 }
 
 /// The operators' shared dimensions: `n_dof` states and outputs, no parameters.
@@ -295,6 +344,7 @@ impl<S: StiffOde> NonLinearOp for RhsOp<'_, '_, S> {
                 out.fill(f64::NAN);
                 ode.keep(e);
             }
+            ode.record_tangents(x, false);
         });
         ode.t_rhs.set(ode.t_rhs.get() + start.elapsed());
     }
@@ -326,6 +376,7 @@ impl<S: StiffOde> NonLinearOpJacobian for RhsOp<'_, '_, S> {
         ode.n_jac.set(ode.n_jac.get() + 1);
         let start = Instant::now();
         let n = ode.y0.len();
+        ode.record_tangents(values(x), true);
         let j = if ode.failed() {
             Err(FiberError::invalid("y", "earlier evaluation failed"))
         } else {
@@ -394,6 +445,96 @@ impl<'s, S: StiffOde> OdeEquations for Equations<'s, S> {
     fn get_params(&self, p: &mut V) {
         p.copy_from(&self.p);
     }
+}
+
+/// Newton iterations (over all attempts of one step) from which `J` counts as stale and is
+/// re-evaluated before the next step, rather than after the Newton failure it would cause
+/// (CVODE and diffsol wait for the failure, which also cuts the step). With a fresh `J` one or
+/// two iterations converge; a third means the contacts or the shape have changed `K` since
+/// `J` was evaluated (the mobility's own change slows Newton far less). Measured on the
+/// paper-like run (docs/integrators.md): 2 refreshes too often, 4 and 5 gain less than 3.
+const REFRESH_AFTER_ITERATIONS: usize = 3;
+
+/// The frames of the co-rotated Newton solves (module documentation): the points' tangents
+/// at the state of the last `J` evaluation and at the last rhs evaluation (the current Newton
+/// iterate), and the state components per point (0: no co-rotation).
+#[derive(Default)]
+struct CoRotation {
+    dim: usize,
+    reference: Vec<f64>,
+    current: Vec<f64>,
+}
+
+impl CoRotation {
+    /// Applies `R` (or `Rᵀ` with `transpose`) point by point to `x` (`dim` components per
+    /// point); nothing without both frames.
+    fn rotate(&self, x: &mut [f64], transpose: bool) {
+        let d = self.dim;
+        if d == 0
+            || self.reference.len() != self.current.len()
+            || x.len() * 3 != d * self.current.len()
+        {
+            return;
+        }
+        for ((xi, t0), t1) in x
+            .chunks_exact_mut(d)
+            .zip(self.reference.chunks_exact(3))
+            .zip(self.current.chunks_exact(3))
+        {
+            let Some(r) = smallest_rotation(t0, t1) else {
+                continue;
+            };
+            let mut v = [0.0; 3];
+            v[..d].copy_from_slice(xi);
+            for (a, out) in xi.iter_mut().enumerate() {
+                *out = (0..d)
+                    .map(|b| if transpose { r[b][a] } else { r[a][b] } * v[b])
+                    .sum();
+            }
+        }
+    }
+}
+
+/// The smallest rotation taking the unit vector `t0` to `t1` (Rodrigues: `I + [v]× +
+/// [v]×² / (1 + c)` with `v = t0 × t1`, `c = t0 · t1`); `None` when either is not a unit
+/// vector or they are opposite (no unique smallest rotation). For vectors in the x–y plane it
+/// is a rotation about z, so its upper-left 2×2 block rotates planar states exactly.
+fn smallest_rotation(t0: &[f64], t1: &[f64]) -> Option<[[f64; 3]; 3]> {
+    let dot = |a: &[f64], b: &[f64]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let unit = |a: &[f64]| (dot(a, a) - 1.0).abs() < 1e-6;
+    let c = dot(t0, t1);
+    if !(unit(t0) && unit(t1)) || 1.0 + c < 1e-9 {
+        return None;
+    }
+    let v = [
+        t0[1] * t1[2] - t0[2] * t1[1],
+        t0[2] * t1[0] - t0[0] * t1[2],
+        t0[0] * t1[1] - t0[1] * t1[0],
+    ];
+    let k = 1.0 / (1.0 + c);
+    Some([
+        [
+            1.0 - k * (v[1] * v[1] + v[2] * v[2]),
+            -v[2] + k * v[0] * v[1],
+            v[1] + k * v[0] * v[2],
+        ],
+        [
+            v[2] + k * v[0] * v[1],
+            1.0 - k * (v[0] * v[0] + v[2] * v[2]),
+            -v[0] + k * v[1] * v[2],
+        ],
+        [
+            -v[1] + k * v[0] * v[2],
+            v[0] + k * v[1] * v[2],
+            1.0 - k * (v[0] * v[0] + v[1] * v[1]),
+        ],
+    ])
+}
+
+thread_local! {
+    /// This thread's [`CoRotation`] (diffsol constructs the linear solver itself, so the
+    /// frames reach it this way); [`integrate`] resets it.
+    static CO_ROTATION: RefCell<CoRotation> = RefCell::new(CoRotation::default());
 }
 
 thread_local! {
@@ -494,6 +635,11 @@ impl LinearSolver<M> for NewtonLu {
 
     fn solve_in_place(&self, b: &mut V) -> std::result::Result<(), LaError> {
         let start = Instant::now();
+        // x = R (I − c J_ref)⁻¹ Rᵀ b (the co-rotated solve, module documentation).
+        CO_ROTATION.with(|c| {
+            let c = c.borrow();
+            b.for_each_batch_host([], |x, [], _| c.rotate(x, true));
+        });
         let mut work = self.work.borrow_mut();
         match &self.factors {
             Factors::None => {
@@ -523,6 +669,10 @@ impl LinearSolver<M> for NewtonLu {
                 });
             }
         }
+        CO_ROTATION.with(|c| {
+            let c = c.borrow();
+            b.for_each_batch_host([], |x, [], _| c.rotate(x, false));
+        });
         let spent = start.elapsed();
         LU_SECONDS.with(|c| {
             let (lu, solve) = c.get();
@@ -605,6 +755,7 @@ pub fn integrate<S: StiffOde>(
     check_finite("y0", y0)?;
     let start = Instant::now();
     LU_SECONDS.with(|c| c.set((Duration::ZERO, Duration::ZERO)));
+    CO_ROTATION.with(|c| *c.borrow_mut() = CoRotation::default());
     let ctx = FaerContext::default();
     let ode = Equations {
         system,
@@ -678,6 +829,7 @@ pub fn integrate<S: StiffOde>(
     };
     let mut tstop = stop_at(t_start);
     let mut stop_set = solver.set_stop_time(tstop);
+    let mut iterations_before = 0;
     loop {
         if let Err(e) = stop_set {
             run.outcome = Outcome::Failed(solver_failure(e));
@@ -699,6 +851,18 @@ pub fn integrate<S: StiffOde>(
             let st = solver.state();
             (st.t, st.h)
         };
+        // A step that needed REFRESH_AFTER_ITERATIONS Newton iterations had a stale J: it is
+        // re-evaluated now, at the accepted state (diffsol's checkpoint refreshes J and the
+        // Newton matrix; the returned copy of the state is not needed).
+        let iterations = solver
+            .get_statistics()
+            .number_of_nonlinear_solver_iterations;
+        if iterations - iterations_before >= REFRESH_AFTER_ITERATIONS {
+            let _ = solver.checkpoint();
+        }
+        iterations_before = solver
+            .get_statistics()
+            .number_of_nonlinear_solver_iterations;
         run.t = t;
         let info = StepInfo {
             t,
@@ -769,4 +933,74 @@ fn finish<S: StiffOde>(
     s.seconds_solve = solve.as_secs_f64();
     s.seconds_total = start.elapsed().as_secs_f64();
     run
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{smallest_rotation, CoRotation};
+
+    fn apply(r: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|a| (0..3).map(|b| r[a][b] * v[b]).sum())
+    }
+
+    /// The smallest rotation takes `t0` to `t1`, is orthogonal with determinant 1, leaves
+    /// `t0 × t1` fixed, and is refused for opposite or non-unit vectors.
+    #[test]
+    fn smallest_rotation_takes_one_tangent_to_the_other() {
+        let n = |v: [f64; 3]| {
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            v.map(|x| x / l)
+        };
+        let t0 = n([1.0, 2.0, -0.5]);
+        let t1 = n([-0.3, 1.0, 0.8]);
+        let r = smallest_rotation(&t0, &t1).expect("a rotation");
+        let moved = apply(&r, t0);
+        for c in 0..3 {
+            assert!((moved[c] - t1[c]).abs() < 1e-14);
+        }
+        for a in 0..3 {
+            for b in 0..3 {
+                let rrt: f64 = (0..3).map(|k| r[a][k] * r[b][k]).sum();
+                assert!((rrt - f64::from(u8::from(a == b))).abs() < 1e-14);
+            }
+        }
+        let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+            - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+            + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
+        assert!((det - 1.0).abs() < 1e-14);
+        let axis = [
+            t0[1] * t1[2] - t0[2] * t1[1],
+            t0[2] * t1[0] - t0[0] * t1[2],
+            t0[0] * t1[1] - t0[1] * t1[0],
+        ];
+        let fixed = apply(&r, axis);
+        for c in 0..3 {
+            assert!((fixed[c] - axis[c]).abs() < 1e-14);
+        }
+        assert!(smallest_rotation(&t0, &t0.map(|x| -x)).is_none());
+        assert!(smallest_rotation(&[2.0, 0.0, 0.0], &t1).is_none());
+    }
+
+    /// In the plane the rotation is about z: `R` on 2-component points turns them by the angle
+    /// between the tangents, `Rᵀ` turns them back, and a point with no frame is left alone.
+    #[test]
+    fn planar_points_are_rotated_by_the_tangent_angle() {
+        let (a, b) = (0.3f64, 1.1f64);
+        let c = CoRotation {
+            dim: 2,
+            reference: vec![a.cos(), a.sin(), 0.0, 1.0, 0.0, 0.0],
+            current: vec![b.cos(), b.sin(), 0.0, 0.0, 0.0, 0.0],
+        };
+        let x0 = [1.0, 0.5, -2.0, 3.0];
+        let mut x = x0;
+        c.rotate(&mut x, false);
+        let (co, si) = ((b - a).cos(), (b - a).sin());
+        assert!((x[0] - (co * x0[0] - si * x0[1])).abs() < 1e-14);
+        assert!((x[1] - (si * x0[0] + co * x0[1])).abs() < 1e-14);
+        assert_eq!(&x[2..], &x0[2..]);
+        c.rotate(&mut x, true);
+        for k in 0..4 {
+            assert!((x[k] - x0[k]).abs() < 1e-14);
+        }
+    }
 }

@@ -333,6 +333,20 @@ impl System {
         Ok(())
     }
 
+    /// The local unit tangent of every fiber bead at state `y` (SPEC §3.3's
+    /// [`bead_tangents`], fiber by fiber), flat `3 N_F`, into `out`.
+    pub fn bead_tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Result<()> {
+        let mut pos = Vec::new();
+        self.positions_from_state(y, &mut pos)?;
+        out.clear();
+        out.resize(pos.len(), 0.0);
+        for w in self.offsets.windows(2) {
+            let (a, b) = (3 * w[0], 3 * w[1]);
+            bead_tangents(&pos[a..b], &mut out[a..b]);
+        }
+        Ok(())
+    }
+
     /// State vector from flat 3D positions (drops z when planar; z must then be 0).
     pub fn state_from_positions(&self, positions: &[f64]) -> Result<Vec<f64>> {
         self.check_positions(positions)?;

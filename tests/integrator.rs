@@ -61,6 +61,51 @@ impl StiffOde for BlowUp {
     }
 }
 
+/// A stiff rotor: `dp/dt = ω ẑ × p − k (|p| − 1) p̂` in the plane. Exact solution in polar
+/// coordinates `r = 1 + (r₀ − 1) e^{−kt}`, `θ = θ₀ + ω t`. Its one stiff direction (radial,
+/// rate `k`) turns with the point, and `f(R p) = R f(p)` for any rotation `R`, so a Jacobian
+/// co-rotated from an earlier state is the exact one at the same radius. With `frames`, it
+/// reports the point's tangent `ẑ × p̂` (co-rotated Newton solves); without, none.
+struct Rotor {
+    omega: f64,
+    k: f64,
+    frames: bool,
+}
+
+impl StiffOde for Rotor {
+    fn n_dof(&self) -> usize {
+        2
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()> {
+        let r = y[0].hypot(y[1]);
+        let s = self.k * (r - 1.0) / r;
+        out[0] = -self.omega * y[1] - s * y[0];
+        out[1] = self.omega * y[0] - s * y[1];
+        Ok(())
+    }
+    fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>> {
+        // ω [ẑ×] − k [(1 − 1/r) I + p̂ p̂ᵀ / r]
+        let r = y[0].hypot(y[1]);
+        let (ux, uy) = (y[0] / r, y[1] / r);
+        let d = 1.0 - 1.0 / r;
+        let j = |a: usize, b: usize| {
+            let u = [ux, uy];
+            let rot = [[0.0, -self.omega], [self.omega, 0.0]][a][b];
+            rot - self.k * (if a == b { d } else { 0.0 } + u[a] * u[b] / r)
+        };
+        Ok(vec![j(0, 0), j(1, 0), j(0, 1), j(1, 1)])
+    }
+    fn tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Option<usize> {
+        if !self.frames {
+            return None;
+        }
+        let r = y[0].hypot(y[1]);
+        out.clear();
+        out.extend_from_slice(&[-y[1] / r, y[0] / r, 0.0]);
+        Some(2)
+    }
+}
+
 /// Records frames and step times; stops at frame `stop_at`.
 #[derive(Default)]
 struct Recorder {
@@ -414,4 +459,51 @@ fn an_unconverged_obstacle_solve_is_an_evaluation_failure() {
         out.outcome
     );
     assert_eq!(rec.frames.len(), 1, "frame 0 is the initial state");
+}
+
+/// The co-rotated Newton solves keep a reused Jacobian valid while the stiff direction turns:
+/// on the rotor (`k = 1e4`, three turns) the run with frames needs fewer Jacobians and Newton
+/// iterations than the one without, and both follow the exact solution to the tolerance.
+#[test]
+fn co_rotated_newton_solves_follow_a_turning_stiff_direction() {
+    let opts = options(1e-6, 1e-9);
+    let y0 = [1.01, 0.0];
+    let t_end = 6.0 * std::f64::consts::PI;
+    let frames: Vec<f64> = (0..=60).map(|k| t_end * k as f64 / 60.0).collect();
+    let mut stats = Vec::new();
+    for with_frames in [true, false] {
+        let ode = Rotor {
+            omega: 1.0,
+            k: 1e4,
+            frames: with_frames,
+        };
+        let (out, rec) = run(&ode, &y0, t_end, &frames, &opts);
+        assert_eq!(out.outcome, Outcome::Completed);
+        let mut worst = 0.0f64;
+        for (_, t, y) in &rec.frames {
+            let r = 1.0 + 0.01 * (-ode.k * t).exp();
+            let exact = [r * t.cos(), r * t.sin()];
+            for c in 0..2 {
+                worst = worst.max((y[c] - exact[c]).abs());
+            }
+        }
+        // Global error over three turns: a few hundred local tolerances (rtol |y| ≈ 1e-6).
+        assert!(worst < 1e-3, "frames {with_frames}: error {worst:.2e}");
+        stats.push(out.stats);
+    }
+    let (with, without) = (&stats[0], &stats[1]);
+    eprintln!(
+        "co-rotated: {} steps, {} Newton iterations, {} Jacobians, {} Newton failures; \
+         plain: {} steps, {} iterations, {} Jacobians, {} failures",
+        with.n_steps,
+        with.n_newton_iterations,
+        with.n_jacobian,
+        with.n_newton_failures,
+        without.n_steps,
+        without.n_newton_iterations,
+        without.n_jacobian,
+        without.n_newton_failures
+    );
+    assert!(with.n_jacobian * 2 <= without.n_jacobian);
+    assert!(with.n_newton_iterations < without.n_newton_iterations);
 }

@@ -256,7 +256,8 @@ fn block_newton_gives_the_dense_trajectory_to_the_tolerance() {
 }
 
 /// The system with its block Jacobian handed to the integrator as one dense block (zeros
-/// outside the clusters): the same Newton matrix, formed and factorized whole.
+/// outside the clusters): the same Newton matrix, formed and factorized whole, and the same
+/// co-rotated solves.
 struct DenseOfBlocks<'a>(&'a System);
 
 impl StiffOde for DenseOfBlocks<'_> {
@@ -268,6 +269,9 @@ impl StiffOde for DenseOfBlocks<'_> {
     }
     fn jacobian_col_major(&self, y: &[f64]) -> fiberrs::Result<Vec<f64>> {
         self.0.jacobian_col_major(y)
+    }
+    fn tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Option<usize> {
+        StiffOde::tangents(self.0, y, out)
     }
 }
 
