@@ -87,6 +87,12 @@ pub trait StiffOde {
     fn tangents(&self, _y: &[f64], _out: &mut Vec<f64>) -> Option<usize> {
         None
     }
+    /// An estimate of one rhs evaluation's work in floating-point operations, the unit of a
+    /// Newton matrix's `2m³/3` (it decides whether a Jacobian refresh pays, see
+    /// [`REFRESH_AFTER_ITERATIONS`]). Default: a dense matrix–vector product, `2 n²`.
+    fn rhs_work(&self) -> f64 {
+        2.0 * (self.n_dof() as f64).powi(2)
+    }
 }
 
 impl StiffOde for System {
@@ -106,6 +112,14 @@ impl StiffOde for System {
     fn tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Option<usize> {
         System::bead_tangents(self, y, out).ok()?;
         Some(self.dof_per_bead())
+    }
+    /// RPY pairs at about 60 operations each (measured: 4 ns a pair on the 2-core
+    /// development machine, where an LU runs at 14 GFLOP/s): fiber–fiber pairs once (the
+    /// symmetric kernel), fiber–obstacle pairs twice (`M_OF F`, then `M_FO w`), and the
+    /// obstacle solve as a dense product `2 (3 N_O)²`.
+    fn rhs_work(&self) -> f64 {
+        let (f, o) = (self.n_fiber_beads() as f64, self.n_obstacle_beads() as f64);
+        60.0 * f * (f - 1.0) / 2.0 + 120.0 * f * o + 2.0 * (3.0 * o).powi(2)
     }
 }
 
@@ -451,9 +465,17 @@ impl<'s, S: StiffOde> OdeEquations for Equations<'s, S> {
 /// re-evaluated before the next step, rather than after the Newton failure it would cause
 /// (CVODE and diffsol wait for the failure, which also cuts the step). With a fresh `J` one or
 /// two iterations converge; a third means the contacts or the shape have changed `K` since
-/// `J` was evaluated (the mobility's own change slows Newton far less). Measured on the
-/// paper-like run (docs/integrators.md): 2 refreshes too often, 4 and 5 gain less than 3.
+/// `J` was evaluated (the mobility's own change slows Newton far less). Made only where it
+/// pays ([`REFRESH_WORTH_RHS`]). Measured (docs/integrators.md): 2 refreshes too often, 4 and
+/// 5 save fewer rhs evaluations than 3.
 const REFRESH_AFTER_ITERATIONS: usize = 3;
+
+/// A refresh after slow convergence ([`REFRESH_AFTER_ITERATIONS`]) is made only when forming
+/// and factorizing the Newton matrix (`Σ 2m³/3 + 10 m²` over its blocks of order `m`) costs at
+/// most this many rhs evaluations ([`StiffOde::rhs_work`]): about what it saves, an iteration
+/// in each of the next steps and the failure it prevents. Larger matrices (a dense Jacobian
+/// of many fibers, the big clusters of a gathered suspension) wait for the failure, as CVODE.
+const REFRESH_WORTH_RHS: f64 = 3.0;
 
 /// The frames of the co-rotated Newton solves (module documentation): the points' tangents
 /// at the state of the last `J` evaluation and at the last rhs evaluation (the current Newton
@@ -538,6 +560,23 @@ thread_local! {
 }
 
 thread_local! {
+    /// The work of forming and factorizing the current Newton matrix (see
+    /// [`REFRESH_WORTH_RHS`]), set by [`NewtonLu`] at each factorization.
+    static NEWTON_WORK: Cell<f64> = const { Cell::new(0.0) };
+}
+
+/// The work of forming `I − c J` (about 10 operations per entry: `M_eff K` with `K`'s few
+/// blocks per column) and factorizing it, for blocks of the given orders.
+fn newton_work(orders: impl Iterator<Item = usize>) -> f64 {
+    orders
+        .map(|m| {
+            let m = m as f64;
+            2.0 * m.powi(3) / 3.0 + 10.0 * m * m
+        })
+        .sum()
+}
+
+thread_local! {
     /// Time in [`NewtonLu`]'s factorizations and solves on this thread (diffsol constructs the
     /// linear solver itself, so it cannot be handed a counter); [`integrate`] resets and reads it.
     static LU_SECONDS: Cell<(Duration, Duration)> = const { Cell::new((Duration::ZERO, Duration::ZERO)) };
@@ -616,6 +655,12 @@ impl LinearSolver<M> for NewtonLu {
             BlockData::Diagonal(d) => Factors::Diagonal(d.clone()),
             BlockData::Dense(a) => Factors::Whole(DenseLu::factor_mat(a.inner().to_owned())),
         };
+        let work = match &self.factors {
+            Factors::Whole(lu) => newton_work(std::iter::once(lu.n())),
+            Factors::Blocks(blocks) => newton_work(blocks.iter().map(|(g, _)| g.len())),
+            Factors::None | Factors::Diagonal(_) => 0.0,
+        };
+        NEWTON_WORK.with(|c| c.set(work));
         let spent = start.elapsed();
         LU_SECONDS.with(|c| {
             let (lu, solve) = c.get();
@@ -755,6 +800,7 @@ pub fn integrate<S: StiffOde>(
     check_finite("y0", y0)?;
     let start = Instant::now();
     LU_SECONDS.with(|c| c.set((Duration::ZERO, Duration::ZERO)));
+    NEWTON_WORK.with(|c| c.set(0.0));
     CO_ROTATION.with(|c| *c.borrow_mut() = CoRotation::default());
     let ctx = FaerContext::default();
     let ode = Equations {
@@ -830,6 +876,7 @@ pub fn integrate<S: StiffOde>(
     let mut tstop = stop_at(t_start);
     let mut stop_set = solver.set_stop_time(tstop);
     let mut iterations_before = 0;
+    let refresh_limit = REFRESH_WORTH_RHS * system.rhs_work();
     loop {
         if let Err(e) = stop_set {
             run.outcome = Outcome::Failed(solver_failure(e));
@@ -851,13 +898,15 @@ pub fn integrate<S: StiffOde>(
             let st = solver.state();
             (st.t, st.h)
         };
-        // A step that needed REFRESH_AFTER_ITERATIONS Newton iterations had a stale J: it is
-        // re-evaluated now, at the accepted state (diffsol's checkpoint refreshes J and the
-        // Newton matrix; the returned copy of the state is not needed).
+        // A step that needed REFRESH_AFTER_ITERATIONS Newton iterations had a stale J: where
+        // that pays, it is re-evaluated now, at the accepted state (diffsol's checkpoint
+        // refreshes J and the Newton matrix; the returned copy of the state is not needed).
         let iterations = solver
             .get_statistics()
             .number_of_nonlinear_solver_iterations;
-        if iterations - iterations_before >= REFRESH_AFTER_ITERATIONS {
+        if iterations - iterations_before >= REFRESH_AFTER_ITERATIONS
+            && NEWTON_WORK.with(Cell::get) <= refresh_limit
+        {
             let _ = solver.checkpoint();
         }
         iterations_before = solver

@@ -507,3 +507,79 @@ fn co_rotated_newton_solves_follow_a_turning_stiff_direction() {
     assert!(with.n_jacobian * 2 <= without.n_jacobian);
     assert!(with.n_newton_iterations < without.n_newton_iterations);
 }
+
+/// `dc/dt = 1`, `dy/dt = −k(c) (y − cos c)` with `k(c) = 1e4 (1 + 0.9 sin 3c)`: the stiffness
+/// changes along the run, so a reused Jacobian goes stale without any rotation. `work` is its
+/// [`StiffOde::rhs_work`]: large, a refresh after slow convergence pays; tiny, it never does.
+struct VaryingStiffness {
+    work: f64,
+}
+
+impl VaryingStiffness {
+    fn k(c: f64) -> (f64, f64) {
+        (1e4 * (1.0 + 0.9 * (3.0 * c).sin()), 2.7e4 * (3.0 * c).cos())
+    }
+}
+
+impl StiffOde for VaryingStiffness {
+    fn n_dof(&self) -> usize {
+        2
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()> {
+        let (k, _) = Self::k(y[0]);
+        out[0] = 1.0;
+        out[1] = -k * (y[1] - y[0].cos());
+        Ok(())
+    }
+    fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>> {
+        let (k, dk) = Self::k(y[0]);
+        let d = y[1] - y[0].cos();
+        Ok(vec![0.0, -dk * d - k * y[0].sin(), 0.0, -k])
+    }
+    fn rhs_work(&self) -> f64 {
+        self.work
+    }
+}
+
+/// Where a refresh pays, a step that needed three Newton iterations re-evaluates the Jacobian
+/// before the next one: more Jacobians, fewer Newton failures and iterations than waiting for
+/// the failure, and the same solution (y follows cos c to the tolerance once the transient
+/// has decayed).
+#[test]
+fn slow_newton_convergence_refreshes_the_jacobian_where_it_pays() {
+    let opts = options(1e-6, 1e-9);
+    let frames: Vec<f64> = (0..=40).map(|k| 0.5 * k as f64).collect();
+    let mut stats = Vec::new();
+    for work in [1e9, 1e-9] {
+        let (out, rec) = run(
+            &VaryingStiffness { work },
+            &[0.0, 1.0],
+            20.0,
+            &frames,
+            &opts,
+        );
+        assert_eq!(out.outcome, Outcome::Completed);
+        for (_, t, y) in rec.frames.iter().filter(|(_, t, _)| *t >= 1.0) {
+            // The quasi-steady solution y = cos c + sin c / k(c) + O(1/k²).
+            let (k, _) = VaryingStiffness::k(*t);
+            let slow = t.cos() + t.sin() / k;
+            assert!((y[1] - slow).abs() < 1e-4, "t = {t}: {} vs {slow}", y[1]);
+        }
+        stats.push(out.stats);
+    }
+    let (refresh, wait) = (&stats[0], &stats[1]);
+    eprintln!(
+        "refresh: {} steps, {} iterations, {} Jacobians, {} failures; \
+         wait: {} steps, {} iterations, {} Jacobians, {} failures",
+        refresh.n_steps,
+        refresh.n_newton_iterations,
+        refresh.n_jacobian,
+        refresh.n_newton_failures,
+        wait.n_steps,
+        wait.n_newton_iterations,
+        wait.n_jacobian,
+        wait.n_newton_failures
+    );
+    assert!(refresh.n_jacobian > wait.n_jacobian);
+    assert!(refresh.n_newton_failures < wait.n_newton_failures);
+}

@@ -6,7 +6,9 @@ use std::ops::ControlFlow;
 
 use fiberrs::elastic::FiberElasticity;
 use fiberrs::integrator::{integrate, BdfOptions, Observer, Outcome, StepInfo, StiffOde};
-use fiberrs::suspension::{JacobianCoupling, AUTO_BLOCKS_MIN_DOF, AUTO_BLOCKS_MIN_FIBERS};
+use fiberrs::suspension::{
+    JacobianBlocks, JacobianCoupling, AUTO_BLOCKS_MIN_DOF, AUTO_BLOCKS_MIN_FIBERS,
+};
 use fiberrs::system::{FiberSpec, Pair, System, SystemConfig};
 
 const N_BEADS: usize = 12;
@@ -273,6 +275,35 @@ impl StiffOde for DenseOfBlocks<'_> {
     fn tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Option<usize> {
         StiffOde::tangents(self.0, y, out)
     }
+    fn rhs_work(&self) -> f64 {
+        f64::INFINITY
+    }
+}
+
+/// The system as it is (block Jacobian), except that a Jacobian refresh after slow
+/// convergence always pays: the same refresh decisions as [`DenseOfBlocks`], whose one big
+/// block would otherwise be judged by its own size.
+struct BlocksAlwaysRefreshed<'a>(&'a System);
+
+impl StiffOde for BlocksAlwaysRefreshed<'_> {
+    fn n_dof(&self) -> usize {
+        self.0.n_dof()
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> fiberrs::Result<()> {
+        self.0.rhs(y, out)
+    }
+    fn jacobian_col_major(&self, y: &[f64]) -> fiberrs::Result<Vec<f64>> {
+        self.0.jacobian_col_major(y)
+    }
+    fn jacobian_blocks(&self, y: &[f64]) -> fiberrs::Result<JacobianBlocks> {
+        self.0.jacobian_blocks(y)
+    }
+    fn tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Option<usize> {
+        StiffOde::tangents(self.0, y, out)
+    }
+    fn rhs_work(&self) -> f64 {
+        f64::INFINITY
+    }
 }
 
 #[test]
@@ -289,7 +320,8 @@ fn block_newton_solves_the_dense_newton_system_of_the_blocks() {
     assert_eq!(sys.jacobian_clusters(&pos).unwrap().len(), 3);
     let y0 = sys.state_from_positions(&pos).unwrap();
     let mut block = Last(Vec::new());
-    let rb = integrate(&sys, &y0, 0.0, 1.5, &[1.5], &opts, &mut block).unwrap();
+    let blocks = BlocksAlwaysRefreshed(&sys);
+    let rb = integrate(&blocks, &y0, 0.0, 1.5, &[1.5], &opts, &mut block).unwrap();
     let mut dense = Last(Vec::new());
     let whole = DenseOfBlocks(&sys);
     let rd = integrate(&whole, &y0, 0.0, 1.5, &[1.5], &opts, &mut dense).unwrap();
