@@ -257,49 +257,39 @@ fn block_newton_gives_the_dense_trajectory_to_the_tolerance() {
     assert!(diff < 100.0 * rtol, "max |dense - blocks| = {diff}");
 }
 
-/// The system with its block Jacobian handed to the integrator as one dense block (zeros
-/// outside the clusters): the same Newton matrix, formed and factorized whole, and the same
-/// co-rotated solves.
-struct DenseOfBlocks<'a>(&'a System);
-
-impl StiffOde for DenseOfBlocks<'_> {
-    fn n_dof(&self) -> usize {
-        self.0.n_dof()
-    }
-    fn rhs(&self, y: &[f64], out: &mut [f64]) -> fiberrs::Result<()> {
-        self.0.rhs(y, out)
-    }
-    fn jacobian_col_major(&self, y: &[f64]) -> fiberrs::Result<Vec<f64>> {
-        self.0.jacobian_col_major(y)
-    }
-    fn tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Option<usize> {
-        StiffOde::tangents(self.0, y, out)
-    }
-    fn rhs_work(&self) -> f64 {
-        f64::INFINITY
-    }
+/// The system with a Jacobian refresh after slow convergence that always pays (so that the
+/// refresh decisions do not depend on the block sizes), its block Jacobian handed to the
+/// integrator as blocks or, with `whole`, as one dense block (zeros outside the clusters):
+/// the same Newton matrix, formed and factorized whole, and the same co-rotated solves.
+struct AlwaysRefreshed<'a> {
+    sys: &'a System,
+    whole: bool,
 }
 
-/// The system as it is (block Jacobian), except that a Jacobian refresh after slow
-/// convergence always pays: the same refresh decisions as [`DenseOfBlocks`], whose one big
-/// block would otherwise be judged by its own size.
-struct BlocksAlwaysRefreshed<'a>(&'a System);
-
-impl StiffOde for BlocksAlwaysRefreshed<'_> {
+impl StiffOde for AlwaysRefreshed<'_> {
     fn n_dof(&self) -> usize {
-        self.0.n_dof()
+        self.sys.n_dof()
     }
     fn rhs(&self, y: &[f64], out: &mut [f64]) -> fiberrs::Result<()> {
-        self.0.rhs(y, out)
+        self.sys.rhs(y, out)
     }
     fn jacobian_col_major(&self, y: &[f64]) -> fiberrs::Result<Vec<f64>> {
-        self.0.jacobian_col_major(y)
+        self.sys.jacobian_col_major(y)
     }
     fn jacobian_blocks(&self, y: &[f64]) -> fiberrs::Result<JacobianBlocks> {
-        self.0.jacobian_blocks(y)
+        if self.whole {
+            let n = self.n_dof();
+            Ok(JacobianBlocks {
+                n,
+                groups: vec![(0..n).collect()],
+                values: vec![self.sys.jacobian_col_major(y)?],
+            })
+        } else {
+            self.sys.jacobian_blocks(y)
+        }
     }
     fn tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Option<usize> {
-        StiffOde::tangents(self.0, y, out)
+        StiffOde::tangents(self.sys, y, out)
     }
     fn rhs_work(&self) -> f64 {
         f64::INFINITY
@@ -320,10 +310,16 @@ fn block_newton_solves_the_dense_newton_system_of_the_blocks() {
     assert_eq!(sys.jacobian_clusters(&pos).unwrap().len(), 3);
     let y0 = sys.state_from_positions(&pos).unwrap();
     let mut block = Last(Vec::new());
-    let blocks = BlocksAlwaysRefreshed(&sys);
+    let blocks = AlwaysRefreshed {
+        sys: &sys,
+        whole: false,
+    };
     let rb = integrate(&blocks, &y0, 0.0, 1.5, &[1.5], &opts, &mut block).unwrap();
     let mut dense = Last(Vec::new());
-    let whole = DenseOfBlocks(&sys);
+    let whole = AlwaysRefreshed {
+        sys: &sys,
+        whole: true,
+    };
     let rd = integrate(&whole, &y0, 0.0, 1.5, &[1.5], &opts, &mut dense).unwrap();
     assert_eq!(rb.outcome, Outcome::Completed);
     assert_eq!(rd.outcome, Outcome::Completed);
