@@ -555,7 +555,7 @@ fn smallest_rotation(t0: &[f64], t1: &[f64]) -> Option<[[f64; 3]; 3]> {
 
 thread_local! {
     /// This thread's [`CoRotation`] (diffsol constructs the linear solver itself, so the
-    /// frames reach it this way); [`integrate`] resets it.
+    /// frames reach it this way); [`integrate`] starts it fresh ([`ThreadState`]).
     static CO_ROTATION: RefCell<CoRotation> = RefCell::new(CoRotation::default());
 }
 
@@ -578,7 +578,8 @@ fn newton_work(orders: impl Iterator<Item = usize>) -> f64 {
 
 thread_local! {
     /// Time in [`NewtonLu`]'s factorizations and solves on this thread (diffsol constructs the
-    /// linear solver itself, so it cannot be handed a counter); [`integrate`] resets and reads it.
+    /// linear solver itself, so it cannot be handed a counter); [`integrate`] starts it fresh and
+    /// reads it ([`ThreadState`]).
     static LU_SECONDS: Cell<(Duration, Duration)> = const { Cell::new((Duration::ZERO, Duration::ZERO)) };
 }
 
@@ -733,6 +734,34 @@ impl LinearSolver<M> for NewtonLu {
     }
 }
 
+/// This thread's integrator state ([`LU_SECONDS`], [`NEWTON_WORK`], [`CO_ROTATION`]): a run
+/// starts it fresh and, when it ends, gives back what was there before, so that a run started
+/// from an observer's callback on the same thread leaves the outer run's state as it was.
+struct ThreadState {
+    lu_seconds: (Duration, Duration),
+    newton_work: f64,
+    co_rotation: CoRotation,
+}
+
+impl ThreadState {
+    /// Takes the current state (to be restored on drop) and starts a fresh one.
+    fn enter() -> Self {
+        ThreadState {
+            lu_seconds: LU_SECONDS.with(|c| c.replace((Duration::ZERO, Duration::ZERO))),
+            newton_work: NEWTON_WORK.with(|c| c.replace(0.0)),
+            co_rotation: CO_ROTATION.with(|c| std::mem::take(&mut *c.borrow_mut())),
+        }
+    }
+}
+
+impl Drop for ThreadState {
+    fn drop(&mut self) {
+        LU_SECONDS.with(|c| c.set(self.lu_seconds));
+        NEWTON_WORK.with(|c| c.set(self.newton_work));
+        CO_ROTATION.with(|c| *c.borrow_mut() = std::mem::take(&mut self.co_rotation));
+    }
+}
+
 fn solver_failure(e: diffsol::DiffsolError) -> Failure {
     let message = e.to_string();
     let kind = match &e {
@@ -799,9 +828,7 @@ pub fn integrate<S: StiffOde>(
     }
     check_finite("y0", y0)?;
     let start = Instant::now();
-    LU_SECONDS.with(|c| c.set((Duration::ZERO, Duration::ZERO)));
-    NEWTON_WORK.with(|c| c.set(0.0));
-    CO_ROTATION.with(|c| *c.borrow_mut() = CoRotation::default());
+    let _outer = ThreadState::enter();
     let ctx = FaerContext::default();
     let ode = Equations {
         system,

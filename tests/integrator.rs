@@ -583,3 +583,62 @@ fn slow_newton_convergence_refreshes_the_jacobian_where_it_pays() {
     assert!(refresh.n_jacobian > wait.n_jacobian);
     assert!(refresh.n_newton_failures < wait.n_newton_failures);
 }
+
+/// Runs the rotor again from inside each frame callback (on the same thread), then records.
+struct Nesting {
+    inner: Rotor,
+    frames: Vec<Vec<f64>>,
+}
+
+impl Observer for Nesting {
+    fn frame(&mut self, _k: usize, _t: f64, y: &[f64]) -> ControlFlow<()> {
+        let mut rec = Recorder::default();
+        let inner = integrate(
+            &self.inner,
+            &[1.02, 0.3],
+            0.0,
+            0.5,
+            &[0.5],
+            &options(1e-6, 1e-9),
+            &mut rec,
+        );
+        assert_eq!(inner.map(|r| r.outcome), Ok(Outcome::Completed));
+        self.frames.push(y.to_vec());
+        ControlFlow::Continue(())
+    }
+    fn step(&mut self, _info: &StepInfo) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
+}
+
+/// A run started from an observer's callback leaves the outer run's solver state (its
+/// co-rotation frames, the Newton matrix's work) as it was: the outer frames and statistics are
+/// the same bits as without the nested runs.
+#[test]
+fn a_run_nested_in_a_callback_leaves_the_outer_run_unchanged() {
+    let outer = Rotor {
+        omega: 1.0,
+        k: 1e4,
+        frames: true,
+    };
+    let opts = options(1e-6, 1e-9);
+    let frames: Vec<f64> = (0..=20).map(|k| 0.3 * k as f64).collect();
+    let (plain, rec) = run(&outer, &[1.01, 0.0], 6.0, &frames, &opts);
+    let mut nesting = Nesting {
+        inner: Rotor {
+            omega: -2.0,
+            k: 3e3,
+            frames: true,
+        },
+        frames: Vec::new(),
+    };
+    let nested = integrate(&outer, &[1.01, 0.0], 0.0, 6.0, &frames, &opts, &mut nesting).unwrap();
+    let plain_frames: Vec<Vec<f64>> = rec.frames.into_iter().map(|(_, _, y)| y).collect();
+    assert_eq!(nesting.frames, plain_frames);
+    assert_eq!(nested.stats.n_steps, plain.stats.n_steps);
+    assert_eq!(nested.stats.n_jacobian, plain.stats.n_jacobian);
+    assert_eq!(
+        nested.stats.n_newton_iterations,
+        plain.stats.n_newton_iterations
+    );
+}
