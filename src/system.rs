@@ -335,16 +335,21 @@ impl System {
 
     /// The local unit tangent of every fiber bead at state `y` (SPEC §3.3's
     /// [`bead_tangents`], fiber by fiber), flat `3 N_F`, into `out`.
+    ///
+    /// The positions go through the rhs workspace (no allocation: the Rust integrator calls
+    /// this after every rhs evaluation).
     pub fn bead_tangents(&self, y: &[f64], out: &mut Vec<f64>) -> Result<()> {
-        let mut pos = Vec::new();
-        self.positions_from_state(y, &mut pos)?;
-        out.clear();
-        out.resize(pos.len(), 0.0);
-        for w in self.offsets.windows(2) {
-            let (a, b) = (3 * w[0], 3 * w[1]);
-            bead_tangents(&pos[a..b], &mut out[a..b]);
-        }
-        Ok(())
+        self.with_workspace(|ws| {
+            let pos = &mut ws.positions;
+            self.positions_from_state(y, pos)?;
+            out.clear();
+            out.resize(pos.len(), 0.0);
+            for w in self.offsets.windows(2) {
+                let (a, b) = (3 * w[0], 3 * w[1]);
+                bead_tangents(&pos[a..b], &mut out[a..b]);
+            }
+            Ok(())
+        })
     }
 
     /// State vector from flat 3D positions (drops z when planar; z must then be 0).
