@@ -566,12 +566,20 @@ thread_local! {
 }
 
 /// The work of forming `I − c J` (about 10 operations per entry: `M_eff K` with `K`'s few
-/// blocks per column) and factorizing it, for blocks of the given orders.
-fn newton_work(orders: impl Iterator<Item = usize>) -> f64 {
-    orders
-        .map(|m| {
-            let m = m as f64;
-            2.0 * m.powi(3) / 3.0 + 10.0 * m * m
+/// blocks per column) and factorizing it (`2m³/3`, half of it for single-precision factors,
+/// [`crate::linalg::SINGLE_PRECISION_MIN`], which are about twice as fast), for the blocks'
+/// factors.
+fn newton_work<'a>(factors: impl Iterator<Item = &'a DenseLu>) -> f64 {
+    factors
+        .map(|lu| {
+            let m = lu.n() as f64;
+            let lu_work = 2.0 * m.powi(3) / 3.0;
+            let lu_work = if lu.is_single() {
+                lu_work / 2.0
+            } else {
+                lu_work
+            };
+            lu_work + 10.0 * m * m
         })
         .sum()
 }
@@ -585,7 +593,11 @@ thread_local! {
 
 /// The Newton matrix's factorization: the partial-pivoting LU of [`DenseLu`] (LAPACK's
 /// `getrf`, as in the scipy path), sequential. diffsol's own `FaerLU` pivots fully, which costs
-/// about twice as much for the same solves.
+/// about twice as much for the same solves. A matrix or block of order
+/// [`crate::linalg::SINGLE_PRECISION_MIN`] or more (the clusters of a gathered suspension) is
+/// factorized in single precision ([`DenseLu::factor_newton`]): the Newton iterations keep
+/// their residuals in double precision, so this changes only how fast they contract, never
+/// what a step converges to.
 ///
 /// With a block Jacobian ([`StiffOde::jacobian_blocks`] of more than one block) the Newton
 /// matrix `I − c J` has the same blocks ([`BlockMat`], formed block by block by diffsol), and
@@ -628,17 +640,10 @@ impl LinearSolver<M> for NewtonLu {
                 let a = faer::MatRef::from_column_major_slice(&values[0], n, n);
                 // The previous factors' storage takes the new matrix (no allocation per LU).
                 let storage = match previous {
-                    Factors::Whole(lu) => Some(lu.into_storage()),
+                    Factors::Whole(lu) => lu.into_storage(),
                     _ => None,
                 };
-                let m = match storage {
-                    Some(mut m) if m.shape() == (n, n) => {
-                        m.copy_from(a);
-                        m
-                    }
-                    _ => a.to_owned(),
-                };
-                Factors::Whole(DenseLu::factor_mat(m))
+                Factors::Whole(DenseLu::factor_newton(a, storage))
             }
             // The blocks in parallel (each block's factors do not depend on the others, nor
             // on the thread count: the order of the result is the blocks' order).
@@ -648,17 +653,17 @@ impl LinearSolver<M> for NewtonLu {
                     .zip(values.par_iter())
                     .map(|(g, v)| {
                         let m = g.len();
-                        let sub = faer::Mat::<f64>::from_fn(m, m, |r, c| v[c * m + r]);
-                        (g.clone(), DenseLu::factor_mat(sub))
+                        let sub = faer::MatRef::from_column_major_slice(v, m, m);
+                        (g.clone(), DenseLu::factor_newton(sub, None))
                     })
                     .collect(),
             ),
             BlockData::Diagonal(d) => Factors::Diagonal(d.clone()),
-            BlockData::Dense(a) => Factors::Whole(DenseLu::factor_mat(a.inner().to_owned())),
+            BlockData::Dense(a) => Factors::Whole(DenseLu::factor_newton(a.inner().as_ref(), None)),
         };
         let work = match &self.factors {
-            Factors::Whole(lu) => newton_work(std::iter::once(lu.n())),
-            Factors::Blocks(blocks) => newton_work(blocks.iter().map(|(g, _)| g.len())),
+            Factors::Whole(lu) => newton_work(std::iter::once(lu)),
+            Factors::Blocks(blocks) => newton_work(blocks.iter().map(|(_, lu)| lu)),
             Factors::None | Factors::Diagonal(_) => 0.0,
         };
         NEWTON_WORK.with(|c| c.set(work));

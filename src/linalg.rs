@@ -41,11 +41,52 @@ pub(crate) fn factor_par(n: usize) -> Par {
     }
 }
 
+/// Smallest order of a Newton matrix (or block) that [`DenseLu::factor_newton`] factorizes in
+/// single precision. The Newton matrix is itself an approximation (an aged `J`, SPEC §4.4),
+/// and the Newton iterations evaluate their residuals in double precision, so the factors'
+/// rounding (relative `≈ 6e-8 κ`) only adds to the contraction factor of the iterations and
+/// never changes what a step converges to. Single precision halves the memory traffic and
+/// doubles the SIMD width: measured with faer's LU on 2 cores (AVX2, no AVX-512), order
+/// 500 / 1,000 / 2,000: 1.3 / 2.2 / 1.7 times faster than double precision. Below this order
+/// (the one-fiber systems, a few fibers in contact) double precision is kept.
+pub(crate) const SINGLE_PRECISION_MIN: usize = 768;
+
+/// The packed factors of [`DenseLu`], in the precision they were computed in.
+#[derive(Clone, Debug)]
+enum Packed {
+    Double(Mat<f64>),
+    Single(Mat<f32>),
+}
+
 /// `P A = L U` of a square matrix.
 #[derive(Clone, Debug)]
 pub struct DenseLu {
-    lu: Mat<f64>,
+    lu: Packed,
     perm: Vec<usize>,
+}
+
+/// Partial-pivoting LU in place (`P A = L U`, `L` unit lower and `U` upper packed in `a`);
+/// returns the row permutation.
+fn factor_in_place<T: faer::traits::ComplexField>(mut a: faer::MatMut<'_, T>) -> Vec<usize> {
+    let n = a.nrows();
+    let par = factor_par(n);
+    let mut perm = vec![0usize; n];
+    let mut perm_inv = vec![0usize; n];
+    let mut mem = MemBuffer::new(lu_in_place_scratch::<usize, T>(
+        n,
+        n,
+        par,
+        Default::default(),
+    ));
+    lu_in_place(
+        a.as_mut(),
+        &mut perm,
+        &mut perm_inv,
+        par,
+        MemStack::new(&mut mem),
+        Default::default(),
+    );
+    perm
 }
 
 impl DenseLu {
@@ -70,30 +111,48 @@ impl DenseLu {
     /// parallel from order [`PARALLEL_FACTOR_MIN`] ([`factor_par`]). No checks: a non-finite
     /// or singular matrix gives non-finite solutions, never a panic.
     pub fn factor_mat(mut lu: Mat<f64>) -> Self {
-        let n = lu.nrows();
-        let par = factor_par(n);
-        let mut perm = vec![0usize; n];
-        let mut perm_inv = vec![0usize; n];
-        let mut mem = MemBuffer::new(lu_in_place_scratch::<usize, f64>(
-            n,
-            n,
-            par,
-            Default::default(),
-        ));
-        lu_in_place(
-            lu.as_mut(),
-            &mut perm,
-            &mut perm_inv,
-            par,
-            MemStack::new(&mut mem),
-            Default::default(),
-        );
-        DenseLu { lu, perm }
+        let perm = factor_in_place(lu.as_mut());
+        DenseLu {
+            lu: Packed::Double(lu),
+            perm,
+        }
     }
 
-    /// The factors' storage, for reuse as the next matrix to factorize.
-    pub fn into_storage(self) -> Mat<f64> {
-        self.lu
+    /// Factorizes a Newton matrix `I − c J` (or one of its blocks): as [`Self::factor_mat`],
+    /// in single precision from order [`SINGLE_PRECISION_MIN`]. `storage` (the previous
+    /// factors' [`Self::into_storage`]) takes a double-precision copy when it has the shape.
+    pub fn factor_newton(a: faer::MatRef<'_, f64>, storage: Option<Mat<f64>>) -> Self {
+        let n = a.nrows();
+        if n < SINGLE_PRECISION_MIN {
+            let m = match storage {
+                Some(mut m) if m.shape() == a.shape() => {
+                    m.copy_from(a);
+                    m
+                }
+                _ => a.to_owned(),
+            };
+            return Self::factor_mat(m);
+        }
+        let mut lu = Mat::<f32>::from_fn(n, n, |i, j| a[(i, j)] as f32);
+        let perm = factor_in_place(lu.as_mut());
+        DenseLu {
+            lu: Packed::Single(lu),
+            perm,
+        }
+    }
+
+    /// Whether the factors are in single precision ([`Self::factor_newton`]).
+    pub fn is_single(&self) -> bool {
+        matches!(self.lu, Packed::Single(_))
+    }
+
+    /// The factors' storage, for reuse as the next matrix to factorize (double-precision
+    /// factors only).
+    pub fn into_storage(self) -> Option<Mat<f64>> {
+        match self.lu {
+            Packed::Double(m) => Some(m),
+            Packed::Single(_) => None,
+        }
     }
 
     /// Order of the matrix.
@@ -122,15 +181,46 @@ impl DenseLu {
         for (w, &p) in work.iter_mut().zip(&self.perm) {
             *w = x[p];
         }
-        x[..n].copy_from_slice(&work[..n]);
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports the enabled features (checked at run time).
-            unsafe { substitute_avx2(&self.lu, &mut x[..n]) };
-            return;
+        match &self.lu {
+            Packed::Double(lu) => {
+                x[..n].copy_from_slice(&work[..n]);
+                substitute_dispatch(lu, &mut x[..n]);
+            }
+            Packed::Single(lu) => {
+                let mut single: Vec<f32> = work[..n].iter().map(|&v| v as f32).collect();
+                substitute_dispatch(lu, &mut single);
+                for (v, s) in x[..n].iter_mut().zip(single) {
+                    *v = f64::from(s);
+                }
+            }
         }
-        substitute(&self.lu, &mut x[..n]);
     }
+}
+
+/// The arithmetic [`substitute`] needs (`f64` and `f32`).
+trait Real:
+    Copy + PartialEq + std::ops::Mul<Output = Self> + std::ops::SubAssign + std::ops::DivAssign
+{
+    const ZERO: Self;
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+}
+
+/// [`substitute`], with AVX2 and FMA where the CPU has them.
+fn substitute_dispatch<T: Real>(lu: &Mat<T>, x: &mut [T]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        unsafe { substitute_avx2(lu, x) };
+        return;
+    }
+    substitute(lu, x);
 }
 
 /// `x ← U⁻¹ L⁻¹ x` with the packed factors (`L` unit lower, `U` upper), by columns: each
@@ -138,11 +228,11 @@ impl DenseLu {
 /// systems of the integrator (n ≈ 10²) this is about twice as fast as faer's blocked
 /// triangular solves, which are built for many right-hand sides.
 #[inline(always)]
-fn substitute(lu: &Mat<f64>, x: &mut [f64]) {
+fn substitute<T: Real>(lu: &Mat<T>, x: &mut [T]) {
     let n = x.len();
     for j in 0..n {
         let xj = x[j];
-        if xj != 0.0 {
+        if xj != T::ZERO {
             let col = &lu.col_as_slice(j)[j + 1..n];
             for (v, &l) in x[j + 1..].iter_mut().zip(col) {
                 *v -= l * xj;
@@ -153,7 +243,7 @@ fn substitute(lu: &Mat<f64>, x: &mut [f64]) {
         let col = lu.col_as_slice(j);
         x[j] /= col[j];
         let xj = x[j];
-        if xj != 0.0 {
+        if xj != T::ZERO {
             for (v, &u) in x[..j].iter_mut().zip(&col[..j]) {
                 *v -= u * xj;
             }
@@ -163,6 +253,6 @@ fn substitute(lu: &Mat<f64>, x: &mut [f64]) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn substitute_avx2(lu: &Mat<f64>, x: &mut [f64]) {
+fn substitute_avx2<T: Real>(lu: &Mat<T>, x: &mut [T]) {
     substitute(lu, x)
 }

@@ -642,3 +642,99 @@ fn a_run_nested_in_a_callback_leaves_the_outer_run_unchanged() {
         plain.stats.n_newton_iterations
     );
 }
+
+/// `dy/dt = −Q Λ Qᵀ y` with `Q = I − 2 v vᵀ` (a Householder reflection, `|v| = 1`, dense)
+/// and rates from 1 to 1e6: a stiff linear system whose Newton matrix is dense, of order
+/// `rates.len()`. Exact solution `Q e^{−Λ t} Qᵀ y0`.
+struct ReflectedDecay {
+    rates: Vec<f64>,
+    v: Vec<f64>,
+}
+
+impl ReflectedDecay {
+    fn new(n: usize) -> Self {
+        let rates = (0..n)
+            .map(|k| 10f64.powf(6.0 * k as f64 / (n - 1) as f64))
+            .collect();
+        let v: Vec<f64> = (0..n).map(|k| 1.0 + (k % 7) as f64).collect();
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        ReflectedDecay {
+            rates,
+            v: v.into_iter().map(|x| x / norm).collect(),
+        }
+    }
+
+    /// `Q x` (`Q` is symmetric and its own inverse).
+    fn reflect(&self, x: &mut [f64]) {
+        let dot: f64 = x.iter().zip(&self.v).map(|(a, b)| a * b).sum();
+        x.iter_mut()
+            .zip(&self.v)
+            .for_each(|(xi, vi)| *xi -= 2.0 * dot * vi);
+    }
+
+    fn exact(&self, y0: &[f64], t: f64) -> Vec<f64> {
+        let mut y = y0.to_vec();
+        self.reflect(&mut y);
+        y.iter_mut()
+            .zip(&self.rates)
+            .for_each(|(yi, l)| *yi *= (-l * t).exp());
+        self.reflect(&mut y);
+        y
+    }
+}
+
+impl StiffOde for ReflectedDecay {
+    fn n_dof(&self) -> usize {
+        self.rates.len()
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()> {
+        out.copy_from_slice(y);
+        self.reflect(out);
+        out.iter_mut().zip(&self.rates).for_each(|(o, l)| *o *= -l);
+        self.reflect(out);
+        Ok(())
+    }
+    fn jacobian_col_major(&self, _y: &[f64]) -> Result<Vec<f64>> {
+        // −(Λ − 2 v (Λv)ᵀ − 2 (Λv) vᵀ + 4 (vᵀΛv) v vᵀ)
+        let n = self.rates.len();
+        let lv: Vec<f64> = self.rates.iter().zip(&self.v).map(|(l, v)| l * v).collect();
+        let vlv: f64 = lv.iter().zip(&self.v).map(|(a, b)| a * b).sum();
+        let mut j = vec![0.0; n * n];
+        for c in 0..n {
+            for r in 0..n {
+                let (vr, vc) = (self.v[r], self.v[c]);
+                let mut q = -2.0 * vr * lv[c] - 2.0 * lv[r] * vc + 4.0 * vlv * vr * vc;
+                if r == c {
+                    q += self.rates[r];
+                }
+                j[c * n + r] = -q;
+            }
+        }
+        Ok(j)
+    }
+}
+
+/// A Newton matrix of order 800 (above `SINGLE_PRECISION_MIN`, 768) is factorized in single
+/// precision: the run is as accurate as the tolerance asks (the Newton iterations' residuals
+/// are double precision), with no Newton failure, as with the double-precision factors of
+/// order 767 just below the threshold.
+#[test]
+fn single_precision_newton_factors_keep_the_run_accurate() {
+    for n in [767usize, 800] {
+        let ode = ReflectedDecay::new(n);
+        let y0: Vec<f64> = (0..n).map(|k| 1.0 + (k % 3) as f64).collect();
+        let frames: Vec<f64> = (0..=10).map(|k| 0.5 * k as f64).collect();
+        let opts = options(1e-6, 1e-10);
+        let (out, rec) = run(&ode, &y0, 5.0, &frames, &opts);
+        assert_eq!(out.outcome, Outcome::Completed, "n = {n}");
+        let mut worst = 0.0f64;
+        for (_, t, y) in &rec.frames {
+            for ((v, e), v0) in y.iter().zip(ode.exact(&y0, *t)).zip(&y0) {
+                worst = worst.max((v - e).abs() / (opts.rtol * v0.abs() + opts.atol));
+            }
+        }
+        // As for the diagonal decay: within a few tolerances of the exact solution.
+        assert!(worst < 10.0, "n = {n}: error {worst} tolerances");
+        assert_eq!(out.stats.n_newton_failures, 0, "n = {n}");
+    }
+}

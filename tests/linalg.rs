@@ -79,3 +79,66 @@ fn parallel_lu_is_accurate_and_bit_identical_for_any_pool_size() {
     let err = max_error(&one, &x);
     assert!(err < 1e-10, "error {err}");
 }
+
+/// The Newton matrix's factorization (`DenseLu::factor_newton`) is double precision below
+/// `SINGLE_PRECISION_MIN` (768) and single precision from it. Single-precision factors solve
+/// to at most about `n ε₃₂ κ` (ε₃₂ = 6e-8; this system's off-diagonal entries are scaled by
+/// `1/√n`, so its eigenvalues lie within about 0.6 of 4 and `κ < 2`): a Newton iteration's
+/// correction, not its residual, so that suffices. The solution is the same bits for any pool
+/// size, and it is refined to double precision by a few iterations of `x += A⁻¹ (b − A x)`
+/// (what the Newton iterations do with their double-precision residuals).
+#[test]
+fn newton_factorization_is_single_precision_for_large_matrices_and_refines_to_double() {
+    use faer::Mat;
+    for (n, single) in [(767usize, false), (768, true)] {
+        let (mut a, x, _) = system(n, 5);
+        let scale = 1.0 / (n as f64).sqrt();
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    a[i * n + j] *= scale;
+                }
+            }
+        }
+        let b: Vec<f64> = (0..n)
+            .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
+            .collect();
+        let mat = Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
+        let solve_in = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let lu = DenseLu::factor_newton(mat.as_ref(), None);
+                (lu.is_single(), lu.solve(&b).unwrap())
+            })
+        };
+        let (is_single, one) = solve_in(1);
+        let (_, three) = solve_in(3);
+        assert_eq!(is_single, single, "n = {n}");
+        assert!(
+            one.iter()
+                .zip(&three)
+                .all(|(p, q)| p.to_bits() == q.to_bits()),
+            "n = {n}: the solution depends on the pool size"
+        );
+        let err = max_error(&one, &x);
+        let bound = if single { 1e-4 } else { 1e-10 };
+        assert!(err < bound, "n = {n}: error {err}");
+        if single {
+            assert!(err > 1e-12, "n = {n}: error {err} is not single precision");
+            let lu = DenseLu::factor_newton(mat.as_ref(), None);
+            let mut xk = one.clone();
+            for _ in 0..4 {
+                let r: Vec<f64> = (0..n)
+                    .map(|i| b[i] - (0..n).map(|j| a[i * n + j] * xk[j]).sum::<f64>())
+                    .collect();
+                let d = lu.solve(&r).unwrap();
+                xk.iter_mut().zip(&d).for_each(|(v, dv)| *v += dv);
+            }
+            let refined = max_error(&xk, &x);
+            assert!(refined < 1e-12, "n = {n}: refined error {refined}");
+        }
+    }
+}
