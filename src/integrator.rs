@@ -51,7 +51,7 @@ use diffsol_la::LinearSolver;
 use crate::block_matrix::{is_partition, BlockData, BlockMat};
 use crate::error::{check_finite, FiberError, Result};
 use crate::linalg::DenseLu;
-use crate::suspension::JacobianBlocks;
+use crate::suspension::{JacobianAction, JacobianBlocks};
 use crate::system::System;
 use rayon::prelude::*;
 
@@ -93,6 +93,13 @@ pub trait StiffOde {
     fn rhs_work(&self) -> f64 {
         2.0 * (self.n_dof() as f64).powi(2)
     }
+    /// The last Jacobian's blocks with their stiffness at the state `y` (the current Newton
+    /// iterate), for the Krylov solves of the large blocks ([`KRYLOV_TOLERANCE`]); `None`
+    /// (the default) when there is no such split of `J`, and then every solve is a plain
+    /// one with the factors.
+    fn jacobian_action(&self, _y: &[f64]) -> Option<JacobianAction> {
+        None
+    }
 }
 
 impl StiffOde for System {
@@ -120,6 +127,10 @@ impl StiffOde for System {
     fn rhs_work(&self) -> f64 {
         let (f, o) = (self.n_fiber_beads() as f64, self.n_obstacle_beads() as f64);
         60.0 * f * (f - 1.0) / 2.0 + 120.0 * f * o + 2.0 * (3.0 * o).powi(2)
+    }
+    /// `M_eff` of the last Jacobian with `K` at `y` ([`System::jacobian_action`]).
+    fn jacobian_action(&self, y: &[f64]) -> Option<JacobianAction> {
+        System::jacobian_action(self, y).ok().flatten()
     }
 }
 
@@ -227,6 +238,8 @@ pub struct BdfStats {
     pub n_newton_failures: usize,
     /// Rejected steps (local error test).
     pub n_error_test_failures: usize,
+    /// Preconditioned GMRES iterations of the Krylov solves ([`KRYLOV_TOLERANCE`]).
+    pub n_krylov_iterations: usize,
     /// Seconds in rhs evaluations.
     pub seconds_rhs: f64,
     /// Seconds in Jacobian evaluations.
@@ -359,6 +372,14 @@ impl<S: StiffOde> NonLinearOp for RhsOp<'_, '_, S> {
                 ode.keep(e);
             }
             ode.record_tangents(x, false);
+            if KRYLOV.with(|k| k.borrow().active) {
+                let action = if ode.failed() {
+                    None
+                } else {
+                    ode.system.jacobian_action(x)
+                };
+                KRYLOV.with(|k| k.borrow_mut().action = action);
+            }
         });
         ode.t_rhs.set(ode.t_rhs.get() + start.elapsed());
     }
@@ -414,6 +435,7 @@ impl<S: StiffOde> NonLinearOpJacobian for RhsOp<'_, '_, S> {
                 }
             })
         };
+        KRYLOV.with(|k| k.borrow_mut().pivot = j.as_ref().ok().and_then(diagonal_pivot));
         match j {
             Ok(j) => y.set_blocks(j.groups, j.values),
             Err(e) => {
@@ -492,27 +514,49 @@ impl CoRotation {
     /// point); nothing without both frames.
     fn rotate(&self, x: &mut [f64], transpose: bool) {
         let d = self.dim;
-        if d == 0
-            || self.reference.len() != self.current.len()
-            || x.len() * 3 != d * self.current.len()
-        {
+        if !self.ready() || x.len() * 3 != d * self.current.len() {
             return;
         }
-        for ((xi, t0), t1) in x
-            .chunks_exact_mut(d)
-            .zip(self.reference.chunks_exact(3))
-            .zip(self.current.chunks_exact(3))
-        {
-            let Some(r) = smallest_rotation(t0, t1) else {
-                continue;
-            };
-            let mut v = [0.0; 3];
-            v[..d].copy_from_slice(xi);
-            for (a, out) in xi.iter_mut().enumerate() {
-                *out = (0..d)
-                    .map(|b| if transpose { r[b][a] } else { r[a][b] } * v[b])
-                    .sum();
+        for (i, xi) in x.chunks_exact_mut(d).enumerate() {
+            self.rotate_point(i, xi, transpose);
+        }
+    }
+
+    /// [`Self::rotate`] for the entries `group` of the state (`x[k]` is entry `group[k]`;
+    /// the group holds whole points, their components consecutive, as a Jacobian block's).
+    fn rotate_group(&self, x: &mut [f64], group: &[usize], transpose: bool) {
+        let d = self.dim;
+        if !self.ready() || x.len() != group.len() {
+            return;
+        }
+        for (xi, g) in x.chunks_exact_mut(d).zip(group.chunks_exact(d)) {
+            let i = g[0] / d;
+            if 3 * i + 3 <= self.current.len() {
+                self.rotate_point(i, xi, transpose);
             }
+        }
+    }
+
+    fn ready(&self) -> bool {
+        self.dim != 0 && self.reference.len() == self.current.len()
+    }
+
+    /// `R_i xi` (or `R_iᵀ xi`) for point `i`.
+    fn rotate_point(&self, i: usize, xi: &mut [f64], transpose: bool) {
+        let d = self.dim;
+        let (t0, t1) = (
+            &self.reference[3 * i..3 * i + 3],
+            &self.current[3 * i..3 * i + 3],
+        );
+        let Some(r) = smallest_rotation(t0, t1) else {
+            return;
+        };
+        let mut v = [0.0; 3];
+        v[..d].copy_from_slice(xi);
+        for (a, out) in xi.iter_mut().enumerate() {
+            *out = (0..d)
+                .map(|b| if transpose { r[b][a] } else { r[a][b] } * v[b])
+                .sum();
         }
     }
 }
@@ -557,6 +601,153 @@ thread_local! {
     /// This thread's [`CoRotation`] (diffsol constructs the linear solver itself, so the
     /// frames reach it this way); [`integrate`] starts it fresh ([`ThreadState`]).
     static CO_ROTATION: RefCell<CoRotation> = RefCell::new(CoRotation::default());
+}
+
+/// Relative residual `‖b − A x‖ ≤ η ‖b‖` to which a large Newton block's solve is carried by
+/// GMRES, `A = I − c M_eff K(y)` with the stiffness of the current Newton iterate `y`
+/// ([`StiffOde::jacobian_action`]) and the factors of the last `I − c J` as the
+/// (right) preconditioner. A reused `J` fails because its stiffness ages, not its mobility:
+/// on a gathered 64-fiber suspension (t = 4 T, a cluster of 55 fibers, order 3,520,
+/// `c = 0.0016`) a `J` 0.01 T old contracts Newton by 3.1 (it diverges), the same `M_eff` with
+/// the current `K` by 0.18. GMRES is therefore needed only where the plain solve's residual
+/// with the current `K` is large (a contact has changed), and a loose tolerance suffices.
+/// Measured on that state, 0 → 0.2 T (`benches/bench_suspension.py` scene, Rust integrator,
+/// 2 cores; wall time, GMRES iterations, Newton failures), against 29.3 s and 34 failures
+/// with the plain solves:
+///
+/// | η | 0.02 | 0.05 | 0.1 | 0.2 | 0.3 | 0.5 | 0.7 | 0.9 |
+/// |---|---|---|---|---|---|---|---|---|
+/// | wall s | 26.1 | 24.1 | 20.6 | 18.6 | 17.7 | 15.3 | 18.3 | 23.5 |
+/// | GMRES iterations | 1,325 | 1,043 | 874 | 610 | 488 | 308 | 253 | 159 |
+/// | Newton failures | 4 | 5 | 2 | 3 | 2 | 1 | 5 | 11 |
+const KRYLOV_TOLERANCE: f64 = 0.5;
+
+/// Most GMRES iterations of one block solve; the best iterate is kept when the tolerance is
+/// not met (the residual never exceeds that of the plain preconditioned solve).
+const KRYLOV_MAX_ITERATIONS: usize = 10;
+
+/// The Krylov solves' state ([`KRYLOV_TOLERANCE`]): whether the current factors have a
+/// block large enough for them (single-precision, [`crate::linalg::SINGLE_PRECISION_MIN`],
+/// where one LU costs what hundreds of products with the block cost), the action at the
+/// current Newton iterate, the Newton matrix's `c`, recovered from a diagonal entry of `J`
+/// (`pivot`: block, local index, value) and the same entry of `I − c J`, and the GMRES
+/// iterations done.
+#[derive(Default)]
+struct Krylov {
+    active: bool,
+    action: Option<JacobianAction>,
+    c: f64,
+    pivot: Option<(usize, usize, f64)>,
+    iterations: usize,
+}
+
+thread_local! {
+    /// This thread's [`Krylov`] state (diffsol constructs the linear solver itself).
+    static KRYLOV: RefCell<Krylov> = RefCell::new(Krylov::default());
+}
+
+/// The diagonal entry of largest magnitude of a block Jacobian: (block, local index, value).
+fn diagonal_pivot(j: &JacobianBlocks) -> Option<(usize, usize, f64)> {
+    let mut best: Option<(usize, usize, f64)> = None;
+    for (b, (g, v)) in j.groups.iter().zip(&j.values).enumerate() {
+        let m = g.len();
+        for l in 0..m {
+            let x = v[l * m + l];
+            if x.is_finite() && x != 0.0 && best.is_none_or(|(_, _, y)| x.abs() > y.abs()) {
+                best = Some((b, l, x));
+            }
+        }
+    }
+    best
+}
+
+/// Sequential dot product (the same bits for any thread count).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Refines `x` (the plain preconditioned solve) towards `A x = b` by right-preconditioned
+/// GMRES from `x`, `A v = v − c J v` (`apply_j`), preconditioner `precond` (in place), to
+/// [`KRYLOV_TOLERANCE`] in at most [`KRYLOV_MAX_ITERATIONS`] iterations; returns the
+/// iterations done.
+fn gmres_refine(
+    b: &[f64],
+    x: &mut [f64],
+    c: f64,
+    mut apply_j: impl FnMut(&[f64], &mut [f64]),
+    mut precond: impl FnMut(&mut [f64]),
+) -> usize {
+    let m = b.len();
+    let kmax = KRYLOV_MAX_ITERATIONS;
+    let eta = KRYLOV_TOLERANCE;
+    let mut jv = vec![0.0; m];
+    let mut apply_a = |v: &[f64], out: &mut [f64], jv: &mut Vec<f64>| {
+        apply_j(v, jv);
+        for ((o, &vi), &ji) in out.iter_mut().zip(v).zip(jv.iter()) {
+            *o = vi - c * ji;
+        }
+    };
+    let norm_b = dot(b, b).sqrt();
+    let mut r = vec![0.0; m];
+    apply_a(x, &mut r, &mut jv);
+    r.iter_mut().zip(b).for_each(|(ri, &bi)| *ri = bi - *ri);
+    let beta = dot(&r, &r).sqrt();
+    if !(beta.is_finite() && norm_b.is_finite()) || beta <= eta * norm_b {
+        return 0;
+    }
+    let mut basis: Vec<Vec<f64>> = vec![r.iter().map(|v| v / beta).collect()];
+    let mut zs: Vec<Vec<f64>> = Vec::with_capacity(kmax);
+    let mut h = vec![vec![0.0; kmax]; kmax + 1];
+    let (mut cs, mut sn) = (vec![0.0; kmax], vec![0.0; kmax]);
+    let mut g = vec![0.0; kmax + 1];
+    g[0] = beta;
+    let mut k = 0;
+    let mut w = vec![0.0; m];
+    while k < kmax {
+        let mut z = basis[k].clone();
+        precond(&mut z);
+        apply_a(&z, &mut w, &mut jv);
+        zs.push(z);
+        for (i, v) in basis.iter().enumerate() {
+            let hij = dot(&w, v);
+            h[i][k] = hij;
+            w.iter_mut().zip(v).for_each(|(wi, vi)| *wi -= hij * vi);
+        }
+        let hnext = dot(&w, &w).sqrt();
+        h[k + 1][k] = hnext;
+        for i in 0..k {
+            let (a, bb) = (h[i][k], h[i + 1][k]);
+            h[i][k] = cs[i] * a + sn[i] * bb;
+            h[i + 1][k] = -sn[i] * a + cs[i] * bb;
+        }
+        let den = h[k][k].hypot(h[k + 1][k]);
+        if !(den.is_finite() && den > 0.0) {
+            break;
+        }
+        cs[k] = h[k][k] / den;
+        sn[k] = h[k + 1][k] / den;
+        h[k][k] = den;
+        h[k + 1][k] = 0.0;
+        g[k + 1] = -sn[k] * g[k];
+        g[k] *= cs[k];
+        k += 1;
+        if g[k].abs() <= eta * norm_b || hnext.is_nan() || hnext <= 0.0 {
+            break;
+        }
+        basis.push(w.iter().map(|v| v / hnext).collect());
+    }
+    // y = H⁻¹ g (upper triangular, k × k); x += Z y.
+    let mut y = vec![0.0; k];
+    for i in (0..k).rev() {
+        let s: f64 = (i + 1..k).map(|j| h[i][j] * y[j]).sum();
+        y[i] = (g[i] - s) / h[i][i];
+    }
+    if y.iter().all(|v| v.is_finite()) {
+        for (yi, z) in y.iter().zip(&zs) {
+            x.iter_mut().zip(z).for_each(|(xi, zi)| *xi += yi * zi);
+        }
+    }
+    k
 }
 
 thread_local! {
@@ -626,6 +817,58 @@ enum Factors {
     Diagonal(Vec<f64>),
 }
 
+impl NewtonLu {
+    /// The Krylov refinement of `x` (the plain solve of `A x = b`) on every single-precision
+    /// block ([`gmres_refine`], preconditioned by the block's co-rotated factors); returns the
+    /// GMRES iterations.
+    fn refine(
+        &self,
+        action: &JacobianAction,
+        rotation: &CoRotation,
+        c: f64,
+        b: &[f64],
+        x: &mut [f64],
+    ) -> usize {
+        let whole: Vec<usize>;
+        let blocks: Vec<(&[usize], &DenseLu)> = match &self.factors {
+            Factors::Whole(lu) => {
+                whole = (0..lu.n()).collect();
+                vec![(&whole[..], lu)]
+            }
+            Factors::Blocks(blocks) => blocks.iter().map(|(g, lu)| (&g[..], lu)).collect(),
+            Factors::None | Factors::Diagonal(_) => return 0,
+        };
+        if blocks.len() != action.blocks.len() {
+            return 0;
+        }
+        let mut iterations = 0;
+        let mut kv = Vec::new();
+        for ((g, lu), act) in blocks.into_iter().zip(&action.blocks) {
+            if !lu.is_single() || act.mobility.nrows() != g.len() {
+                continue;
+            }
+            let bg: Vec<f64> = g.iter().map(|&i| b[i]).collect();
+            let mut xg: Vec<f64> = g.iter().map(|&i| x[i]).collect();
+            let mut work = vec![0.0; g.len()];
+            iterations += gmres_refine(
+                &bg,
+                &mut xg,
+                c,
+                |v, out| act.apply(v, out, &mut kv),
+                |z| {
+                    rotation.rotate_group(z, g, true);
+                    lu.solve_in_place(z, &mut work);
+                    rotation.rotate_group(z, g, false);
+                },
+            );
+            for (&i, &v) in g.iter().zip(&xg) {
+                x[i] = v;
+            }
+        }
+        iterations
+    }
+}
+
 impl LinearSolver<M> for NewtonLu {
     fn set_linearisation<C: LinearOp<V = V, T = f64, M = M, C = FaerContext>>(&mut self, op: &C) {
         let Some(matrix) = self.matrix.as_mut() else {
@@ -661,6 +904,28 @@ impl LinearSolver<M> for NewtonLu {
             BlockData::Diagonal(d) => Factors::Diagonal(d.clone()),
             BlockData::Dense(a) => Factors::Whole(DenseLu::factor_newton(a.inner().as_ref(), None)),
         };
+        // The Krylov solves: on where a block is large (single precision), with the `c` of
+        // this matrix, from the pivot entry of `J` and of `I − c J`.
+        let large = match &self.factors {
+            Factors::Whole(lu) => lu.is_single(),
+            Factors::Blocks(blocks) => blocks.iter().any(|(_, lu)| lu.is_single()),
+            Factors::None | Factors::Diagonal(_) => false,
+        };
+        KRYLOV.with(|k| {
+            let k = &mut *k.borrow_mut();
+            let c = match (k.pivot, matrix.data()) {
+                (Some((b, l, j)), BlockData::Blocks { groups, values }) if b < groups.len() => {
+                    let m = groups[b].len();
+                    values[b].get(l * m + l).map(|a| (1.0 - a) / j)
+                }
+                _ => None,
+            };
+            k.active = large && c.is_some_and(|c| c.is_finite() && c > 0.0);
+            k.c = c.unwrap_or(0.0);
+            if !k.active {
+                k.action = None;
+            }
+        });
         let work = match &self.factors {
             Factors::Whole(lu) => newton_work(std::iter::once(lu)),
             Factors::Blocks(blocks) => newton_work(blocks.iter().map(|(_, lu)| lu)),
@@ -686,6 +951,13 @@ impl LinearSolver<M> for NewtonLu {
 
     fn solve_in_place(&self, b: &mut V) -> std::result::Result<(), LaError> {
         let start = Instant::now();
+        // The right-hand side as given, for the Krylov refinement of the large blocks.
+        let (action, c) = KRYLOV.with(|k| {
+            let k = &mut *k.borrow_mut();
+            let action = if k.active { k.action.take() } else { None };
+            (action, k.c)
+        });
+        let original = action.as_ref().map(|_| values(b).to_vec());
         // x = R (I − c J_ref)⁻¹ Rᵀ b (the co-rotated solve, module documentation).
         CO_ROTATION.with(|c| {
             let c = c.borrow();
@@ -724,6 +996,21 @@ impl LinearSolver<M> for NewtonLu {
             let c = c.borrow();
             b.for_each_batch_host([], |x, [], _| c.rotate(x, false));
         });
+        if let (Some(action), Some(original)) = (action, original) {
+            // The thread-local states are taken out while the products run in parallel (a
+            // job rayon runs on this thread meanwhile may be another integration).
+            let rotation = CO_ROTATION.with(|c| std::mem::take(&mut *c.borrow_mut()));
+            let mut iterations = 0;
+            b.for_each_batch_host([], |x, [], _| {
+                iterations += self.refine(&action, &rotation, c, &original, x);
+            });
+            CO_ROTATION.with(|c| *c.borrow_mut() = rotation);
+            KRYLOV.with(|k| {
+                let k = &mut *k.borrow_mut();
+                k.action = Some(action);
+                k.iterations += iterations;
+            });
+        }
         let spent = start.elapsed();
         LU_SECONDS.with(|c| {
             let (lu, solve) = c.get();
@@ -746,6 +1033,7 @@ struct ThreadState {
     lu_seconds: (Duration, Duration),
     newton_work: f64,
     co_rotation: CoRotation,
+    krylov: Krylov,
 }
 
 impl ThreadState {
@@ -755,6 +1043,7 @@ impl ThreadState {
             lu_seconds: LU_SECONDS.with(|c| c.replace((Duration::ZERO, Duration::ZERO))),
             newton_work: NEWTON_WORK.with(|c| c.replace(0.0)),
             co_rotation: CO_ROTATION.with(|c| std::mem::take(&mut *c.borrow_mut())),
+            krylov: KRYLOV.with(|k| std::mem::take(&mut *k.borrow_mut())),
         }
     }
 }
@@ -764,6 +1053,7 @@ impl Drop for ThreadState {
         LU_SECONDS.with(|c| c.set(self.lu_seconds));
         NEWTON_WORK.with(|c| c.set(self.newton_work));
         CO_ROTATION.with(|c| *c.borrow_mut() = std::mem::take(&mut self.co_rotation));
+        KRYLOV.with(|k| *k.borrow_mut() = std::mem::take(&mut self.krylov));
     }
 }
 
@@ -1006,6 +1296,7 @@ fn finish<S: StiffOde>(
     }
     s.n_rhs = ode.n_rhs.get();
     s.n_jacobian = ode.n_jac.get();
+    s.n_krylov_iterations = KRYLOV.with(|k| k.borrow().iterations);
     s.seconds_rhs = ode.t_rhs.get().as_secs_f64();
     s.seconds_jacobian = ode.t_jac.get().as_secs_f64();
     let (lu, solve) = LU_SECONDS.with(Cell::get);

@@ -1181,6 +1181,7 @@ impl PySystem {
             ("n_newton_iterations", s.n_newton_iterations),
             ("n_newton_failures", s.n_newton_failures),
             ("n_error_test_failures", s.n_error_test_failures),
+            ("n_krylov_iterations", s.n_krylov_iterations),
         ] {
             d.set_item(key, count)?;
         }

@@ -17,6 +17,8 @@
 //!   which decays as `1/r` with their distance and is a small perturbation of a dilute
 //!   suspension, so Newton still converges, a little more slowly.
 
+use rayon::prelude::*;
+
 use crate::contact::CellGrid;
 
 /// How the Jacobian couples the fibers (the `jacobian` option; docs in the Python parameter
@@ -263,4 +265,75 @@ mod tests {
         assert_eq!(rows, vec![0, 2, 1, 0, 2]);
         assert_eq!(data, vec![1.0, 2.0, 5.0, 3.0, 4.0]);
     }
+}
+
+/// The action `v ↦ M_C K_C(y) v` of one block of a Jacobian `M K` at the current state `y`,
+/// with the block's mobility `M_C` from the last Jacobian evaluation and the stiffness
+/// `K_C(y)` evaluated at `y` (see [`JacobianAction`]).
+#[derive(Clone, Debug)]
+pub struct ActionBlock {
+    /// The block's mobility (column-major `m × m`, `m` its state entries), shared with the
+    /// system's cache of the last Jacobian.
+    pub mobility: std::sync::Arc<faer::Mat<f64>>,
+    /// `K_C(y)`'s nonzero `d × d` blocks: (row point, column point, row-major `d × d`
+    /// values), local point indices of the block (`d` state entries per point).
+    pub stiffness: Vec<(usize, usize, [f64; 9])>,
+    /// State entries per point.
+    pub dim: usize,
+}
+
+impl ActionBlock {
+    /// `out = M_C K_C v` (`v`, `out` over the block's state entries, in its order). The
+    /// product with `M_C` runs over a fixed number of column chunks in parallel, their
+    /// partial sums added in chunk order: the same bits for any thread count.
+    pub fn apply(&self, v: &[f64], out: &mut [f64], kv: &mut Vec<f64>) {
+        let m = self.mobility.nrows();
+        let d = self.dim;
+        kv.clear();
+        kv.resize(m, 0.0);
+        for (i, j, blk) in &self.stiffness {
+            for a in 0..d {
+                let mut s = 0.0;
+                for b in 0..d {
+                    s += blk[a * 3 + b] * v[d * j + b];
+                }
+                kv[d * i + a] += s;
+            }
+        }
+        // Fixed column chunks (whole columns: contiguous reads), each summed into its own
+        // partial result in parallel, the partials then added in chunk order.
+        const CHUNKS: usize = 8;
+        let mob = &*self.mobility;
+        let width = m.div_ceil(CHUNKS).max(1);
+        let partials: Vec<Vec<f64>> = (0..m.div_ceil(width))
+            .into_par_iter()
+            .map(|chunk| {
+                let mut part = vec![0.0; m];
+                let first = chunk * width;
+                for (c, &x) in kv.iter().enumerate().skip(first).take(width) {
+                    if x != 0.0 {
+                        part.iter_mut()
+                            .zip(mob.col_as_slice(c))
+                            .for_each(|(p, &mi)| *p += mi * x);
+                    }
+                }
+                part
+            })
+            .collect();
+        out[..m].fill(0.0);
+        for part in &partials {
+            out[..m].iter_mut().zip(part).for_each(|(o, p)| *o += p);
+        }
+    }
+}
+
+/// The Jacobian `M K` of the last evaluation's blocks with the stiffness `K` of the current
+/// Newton iterate: the Rust integrator's large Newton blocks solve with it by preconditioned
+/// GMRES (the factors of the last `I − c J` as the preconditioner), so that the iterations
+/// follow contacts that change between Jacobian evaluations. The blocks are in the order of
+/// the last [`JacobianBlocks`].
+#[derive(Clone, Debug, Default)]
+pub struct JacobianAction {
+    /// One per block of the last Jacobian.
+    pub blocks: Vec<ActionBlock>,
 }

@@ -6,7 +6,7 @@
 //! fiber plane (SPEC §4.2); the constructor checks that symmetry.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -22,7 +22,7 @@ use crate::error::{check_finite, check_memory, check_positive_scalar, FiberError
 use crate::flow::FlowField;
 use crate::mobility::{Beads, Mobility};
 use crate::rpy::{self, bead};
-use crate::suspension::{self, JacobianBlocks, JacobianCoupling};
+use crate::suspension::{self, ActionBlock, JacobianAction, JacobianBlocks, JacobianCoupling};
 use crate::wall::Wall;
 
 /// Fiber–obstacle pairs below which the flow's Jacobian blocks are summed on the calling thread.
@@ -137,7 +137,7 @@ struct Workspace {
 
 /// The `M_eff` blocks of the last Jacobian, one per fiber cluster (one over all fibers for the
 /// dense Jacobian): the cluster, its beads' positions when the block was computed, the block.
-type MobilityCache = Vec<(Vec<usize>, Vec<f64>, faer::Mat<f64>)>;
+type MobilityCache = Vec<(Vec<usize>, Vec<f64>, Arc<faer::Mat<f64>>)>;
 
 /// The fixed state of a simulation.
 pub struct System {
@@ -969,13 +969,13 @@ impl System {
                         }
                         _ => self.obstacle.effective_mobility(&sub_pos, &sub_rad, d)?,
                     };
-                    (sub_pos, m)
+                    (sub_pos, Arc::new(m))
                 }
             };
             cache.push((cluster.clone(), reference, block));
         }
         drop(old);
-        let meff: Vec<&faer::Mat<f64>> = cache.iter().map(|(_, _, m)| m).collect();
+        let meff: Vec<&faer::Mat<f64>> = cache.iter().map(|(_, _, m)| &**m).collect();
         // Block and local index of every fiber bead.
         let mut place = vec![(0usize, 0usize); self.n_fiber];
         for (c, b) in beads.iter().enumerate() {
@@ -1042,6 +1042,60 @@ impl System {
             groups,
             values,
         })
+    }
+}
+
+impl System {
+    /// [`JacobianAction`] at the state `y`: the `M_eff` blocks of the last
+    /// [`Self::jacobian_blocks`] with the force Jacobian `K` evaluated at `y`, restricted to
+    /// each block (a contact formed since then between two blocks is left out, as the blocks
+    /// leave out the coupling between clusters). `None` before any Jacobian, and with an
+    /// ambient flow (whose Jacobian terms are not part of the action).
+    pub fn jacobian_action(&self, y: &[f64]) -> Result<Option<JacobianAction>> {
+        if self.flow.is_some() {
+            return Ok(None);
+        }
+        let cache = self
+            .mobility_cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        if cache.is_empty() {
+            return Ok(None);
+        }
+        let mut pos = Vec::new();
+        self.positions_from_state(y, &mut pos)?;
+        let d = self.dof_per_bead();
+        let mut place = vec![None; self.n_fiber];
+        for (c, (cluster, _, _)) in cache.iter().enumerate() {
+            for (local, i) in self.cluster_beads(cluster).into_iter().enumerate() {
+                place[i] = Some((c, local));
+            }
+        }
+        let mut stiffness: Vec<Vec<(usize, usize, [f64; 9])>> = vec![Vec::new(); cache.len()];
+        for (i, j, blk) in self.force_jacobian(&pos)?.blocks() {
+            if let (Some((ci, li)), Some((cj, lj))) = (place[i], place[j]) {
+                if ci == cj {
+                    let mut v = [0.0; 9];
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            v[a * 3 + b] = blk[(a, b)];
+                        }
+                    }
+                    stiffness[ci].push((li, lj, v));
+                }
+            }
+        }
+        Ok(Some(JacobianAction {
+            blocks: cache
+                .iter()
+                .zip(stiffness)
+                .map(|((_, _, m), k)| ActionBlock {
+                    mobility: Arc::clone(m),
+                    stiffness: k,
+                    dim: d,
+                })
+                .collect(),
+        }))
     }
 }
 

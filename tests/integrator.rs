@@ -9,6 +9,7 @@ use fiberrs::elastic::FiberElasticity;
 use fiberrs::integrator::{
     integrate, BdfOptions, BdfRun, Failure, Observer, Outcome, StepInfo, StiffOde,
 };
+use fiberrs::suspension::{ActionBlock, JacobianAction};
 use fiberrs::system::{FiberSpec, System, SystemConfig};
 use fiberrs::{FiberError, Result};
 
@@ -737,4 +738,104 @@ fn single_precision_newton_factors_keep_the_run_accurate() {
         assert!(worst < 10.0, "n = {n}: error {worst} tolerances");
         assert_eq!(out.stats.n_newton_failures, 0, "n = {n}");
     }
+}
+
+/// `dc/dt = 1`, `dy_i/dt = −k_i(c) (y_i − cos c)` for `i = 1 … 799`, with `k_i(c) = 1e4 (1 +
+/// 0.9 sin(3c + i))`: [`VaryingStiffness`] as one Newton block of order 800, factorized in
+/// single precision, where a refresh never pays (`rhs_work` tiny). With `action`, it gives
+/// the Krylov solves `J ≈ M K(y)` with `M = −I` and `K(y) = diag(0, k_i(c))` at the current
+/// iterate (the `∂k/∂c` column left out, as the suspension's action leaves out `∂M/∂R`).
+struct ManyVaryingStiffnesses {
+    action: bool,
+}
+
+impl ManyVaryingStiffnesses {
+    const N: usize = 800;
+    fn k(i: usize, c: f64) -> (f64, f64) {
+        let phase = 3.0 * c + i as f64;
+        (1e4 * (1.0 + 0.9 * phase.sin()), 2.7e4 * phase.cos())
+    }
+}
+
+impl StiffOde for ManyVaryingStiffnesses {
+    fn n_dof(&self) -> usize {
+        Self::N
+    }
+    fn rhs(&self, y: &[f64], out: &mut [f64]) -> Result<()> {
+        out[0] = 1.0;
+        for i in 1..Self::N {
+            out[i] = -Self::k(i, y[0]).0 * (y[i] - y[0].cos());
+        }
+        Ok(())
+    }
+    fn jacobian_col_major(&self, y: &[f64]) -> Result<Vec<f64>> {
+        let n = Self::N;
+        let mut j = vec![0.0; n * n];
+        for i in 1..n {
+            let (k, dk) = Self::k(i, y[0]);
+            j[i] = -dk * (y[i] - y[0].cos()) - k * y[0].sin();
+            j[i * n + i] = -k;
+        }
+        Ok(j)
+    }
+    fn rhs_work(&self) -> f64 {
+        1e-9
+    }
+    fn jacobian_action(&self, y: &[f64]) -> Option<JacobianAction> {
+        if !self.action {
+            return None;
+        }
+        let n = Self::N;
+        let stiffness = (1..n)
+            .map(|i| {
+                let mut v = [0.0; 9];
+                v[0] = Self::k(i, y[0]).0;
+                (i, i, v)
+            })
+            .collect();
+        Some(JacobianAction {
+            blocks: vec![ActionBlock {
+                mobility: std::sync::Arc::new(faer::Mat::from_fn(n, n, |r, c| {
+                    if r == c {
+                        -1.0
+                    } else {
+                        0.0
+                    }
+                })),
+                stiffness,
+                dim: 1,
+            }],
+        })
+    }
+}
+
+/// The Krylov solves of a large Newton block follow the stiffness of the current iterate:
+/// with the action, GMRES iterations are made, Newton fails less often and needs fewer
+/// Jacobians than with the aged factors alone, and the solution is the same (y follows its
+/// quasi-steady value to the tolerance).
+#[test]
+fn krylov_solves_of_a_large_block_follow_the_current_stiffness() {
+    let opts = options(1e-6, 1e-9);
+    let frames: Vec<f64> = (0..=20).map(|k| 0.25 * k as f64).collect();
+    let n = ManyVaryingStiffnesses::N;
+    let y0: Vec<f64> = (0..n).map(|i| if i == 0 { 0.0 } else { 1.0 }).collect();
+    let mut stats = Vec::new();
+    for action in [true, false] {
+        let (out, rec) = run(&ManyVaryingStiffnesses { action }, &y0, 5.0, &frames, &opts);
+        assert_eq!(out.outcome, Outcome::Completed);
+        for (_, t, y) in rec.frames.iter().filter(|(_, t, _)| *t >= 1.0) {
+            for (i, yi) in y.iter().enumerate().skip(1) {
+                let (k, _) = ManyVaryingStiffnesses::k(i, *t);
+                let slow = t.cos() + t.sin() / k;
+                assert!((yi - slow).abs() < 1e-4, "t = {t}, i = {i}: {yi} vs {slow}");
+            }
+        }
+        stats.push(out.stats);
+    }
+    let (with, without) = (&stats[0], &stats[1]);
+    eprintln!("with the action: {with:?}\nwithout: {without:?}");
+    assert!(with.n_krylov_iterations > 0);
+    assert_eq!(without.n_krylov_iterations, 0);
+    assert!(with.n_newton_failures < without.n_newton_failures);
+    assert!(with.n_jacobian < without.n_jacobian);
 }

@@ -311,9 +311,10 @@ class System:
         ``"other"``), ``message``, ``error`` (the core's exception for an evaluation failure),
         ``time`` (last accepted step), ``n_frames``, and the statistics ``n_steps``, ``n_rhs``,
         ``n_jacobian``, ``n_lu``, ``n_newton_iterations``, ``n_newton_failures``,
-        ``n_error_test_failures``, ``seconds_rhs``, ``seconds_jacobian``, ``seconds_lu``
-        (forming and factorizing ``I - c J``), ``seconds_solve`` (Newton solves),
-        ``seconds_total``.
+        ``n_error_test_failures``, ``n_krylov_iterations`` (GMRES iterations of the Newton
+        solves of blocks of order 768 or more), ``seconds_rhs``, ``seconds_jacobian``,
+        ``seconds_lu`` (forming and factorizing ``I - c J``), ``seconds_solve`` (Newton
+        solves, their GMRES iterations included), ``seconds_total``.
         Bad arguments raise :class:`InvalidArgumentError` naming them."""
     def velocities(self, positions: ArrayLike) -> _FloatArray:
         """Constrained fiber velocities ``(N_F, 3)`` (with the flow, as :meth:`rhs`)."""
