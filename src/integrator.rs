@@ -50,6 +50,7 @@ use diffsol_la::LinearSolver;
 
 use crate::block_matrix::{is_partition, BlockData, BlockMat};
 use crate::error::{check_finite, FiberError, Result};
+use crate::iterative::gmres_refine;
 use crate::linalg::DenseLu;
 use crate::suspension::{JacobianAction, JacobianBlocks};
 use crate::system::System;
@@ -661,95 +662,6 @@ fn diagonal_pivot(j: &JacobianBlocks) -> Option<(usize, usize, f64)> {
     best
 }
 
-/// Sequential dot product (the same bits for any thread count).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-/// Refines `x` (the plain preconditioned solve) towards `A x = b` by right-preconditioned
-/// GMRES from `x`, `A v = v − c J v` (`apply_j`), preconditioner `precond` (in place), to
-/// [`KRYLOV_TOLERANCE`] in at most [`KRYLOV_MAX_ITERATIONS`] iterations; returns the
-/// iterations done.
-fn gmres_refine(
-    b: &[f64],
-    x: &mut [f64],
-    c: f64,
-    mut apply_j: impl FnMut(&[f64], &mut [f64]),
-    mut precond: impl FnMut(&mut [f64]),
-) -> usize {
-    let m = b.len();
-    let kmax = KRYLOV_MAX_ITERATIONS;
-    let eta = KRYLOV_TOLERANCE;
-    let mut jv = vec![0.0; m];
-    let mut apply_a = |v: &[f64], out: &mut [f64], jv: &mut Vec<f64>| {
-        apply_j(v, jv);
-        for ((o, &vi), &ji) in out.iter_mut().zip(v).zip(jv.iter()) {
-            *o = vi - c * ji;
-        }
-    };
-    let norm_b = dot(b, b).sqrt();
-    let mut r = vec![0.0; m];
-    apply_a(x, &mut r, &mut jv);
-    r.iter_mut().zip(b).for_each(|(ri, &bi)| *ri = bi - *ri);
-    let beta = dot(&r, &r).sqrt();
-    if !(beta.is_finite() && norm_b.is_finite()) || beta <= eta * norm_b {
-        return 0;
-    }
-    let mut basis: Vec<Vec<f64>> = vec![r.iter().map(|v| v / beta).collect()];
-    let mut zs: Vec<Vec<f64>> = Vec::with_capacity(kmax);
-    let mut h = vec![vec![0.0; kmax]; kmax + 1];
-    let (mut cs, mut sn) = (vec![0.0; kmax], vec![0.0; kmax]);
-    let mut g = vec![0.0; kmax + 1];
-    g[0] = beta;
-    let mut k = 0;
-    let mut w = vec![0.0; m];
-    while k < kmax {
-        let mut z = basis[k].clone();
-        precond(&mut z);
-        apply_a(&z, &mut w, &mut jv);
-        zs.push(z);
-        for (i, v) in basis.iter().enumerate() {
-            let hij = dot(&w, v);
-            h[i][k] = hij;
-            w.iter_mut().zip(v).for_each(|(wi, vi)| *wi -= hij * vi);
-        }
-        let hnext = dot(&w, &w).sqrt();
-        h[k + 1][k] = hnext;
-        for i in 0..k {
-            let (a, bb) = (h[i][k], h[i + 1][k]);
-            h[i][k] = cs[i] * a + sn[i] * bb;
-            h[i + 1][k] = -sn[i] * a + cs[i] * bb;
-        }
-        let den = h[k][k].hypot(h[k + 1][k]);
-        if !(den.is_finite() && den > 0.0) {
-            break;
-        }
-        cs[k] = h[k][k] / den;
-        sn[k] = h[k + 1][k] / den;
-        h[k][k] = den;
-        h[k + 1][k] = 0.0;
-        g[k + 1] = -sn[k] * g[k];
-        g[k] *= cs[k];
-        k += 1;
-        if g[k].abs() <= eta * norm_b || hnext.is_nan() || hnext <= 0.0 {
-            break;
-        }
-        basis.push(w.iter().map(|v| v / hnext).collect());
-    }
-    // y = H⁻¹ g (upper triangular, k × k); x += Z y.
-    let mut y = vec![0.0; k];
-    for i in (0..k).rev() {
-        let s: f64 = (i + 1..k).map(|j| h[i][j] * y[j]).sum();
-        y[i] = (g[i] - s) / h[i][i];
-    }
-    if y.iter().all(|v| v.is_finite()) {
-        for (yi, z) in y.iter().zip(&zs) {
-            x.iter_mut().zip(z).for_each(|(xi, zi)| *xi += yi * zi);
-        }
-    }
-    k
-}
-
 thread_local! {
     /// The work of forming and factorizing the current Newton matrix (see
     /// [`REFRESH_WORTH_RHS`]), set by [`NewtonLu`] at each factorization.
@@ -819,7 +731,8 @@ enum Factors {
 
 impl NewtonLu {
     /// The Krylov refinement of `x` (the plain solve of `A x = b`) on every single-precision
-    /// block ([`gmres_refine`], preconditioned by the block's co-rotated factors); returns the
+    /// block ([`gmres_refine`] to [`KRYLOV_TOLERANCE`], preconditioned by the block's co-rotated
+    /// factors); returns the
     /// GMRES iterations.
     fn refine(
         &self,
@@ -854,6 +767,8 @@ impl NewtonLu {
                 &bg,
                 &mut xg,
                 c,
+                KRYLOV_TOLERANCE,
+                KRYLOV_MAX_ITERATIONS,
                 |v, out| act.apply(v, out, &mut kv),
                 |z| {
                     rotation.rotate_group(z, g, true);
