@@ -906,6 +906,18 @@ impl System {
         }
     }
 
+    /// The block and local index of every fiber bead, for blocks of fiber beads `beads` that
+    /// partition them (one per cluster, [`Self::cluster_beads`]).
+    fn bead_places(&self, beads: &[Vec<usize>]) -> Vec<(usize, usize)> {
+        let mut place = vec![(0usize, 0usize); self.n_fiber];
+        for (c, b) in beads.iter().enumerate() {
+            for (local, &i) in b.iter().enumerate() {
+                place[i] = (c, local);
+            }
+        }
+        place
+    }
+
     /// The fiber beads of a cluster of fibers, increasing.
     fn cluster_beads(&self, cluster: &[usize]) -> Vec<usize> {
         cluster
@@ -977,12 +989,7 @@ impl System {
         drop(old);
         let meff: Vec<&faer::Mat<f64>> = cache.iter().map(|(_, _, m)| &**m).collect();
         // Block and local index of every fiber bead.
-        let mut place = vec![(0usize, 0usize); self.n_fiber];
-        for (c, b) in beads.iter().enumerate() {
-            for (local, &i) in b.iter().enumerate() {
-                place[i] = (c, local);
-            }
-        }
+        let place = self.bead_places(&beads);
         let mut values: Vec<Vec<f64>> = beads
             .iter()
             .map(|b| vec![0.0; (d * b.len()).pow(2)])
@@ -1065,24 +1072,22 @@ impl System {
         let mut pos = Vec::new();
         self.positions_from_state(y, &mut pos)?;
         let d = self.dof_per_bead();
-        let mut place = vec![None; self.n_fiber];
-        for (c, (cluster, _, _)) in cache.iter().enumerate() {
-            for (local, i) in self.cluster_beads(cluster).into_iter().enumerate() {
-                place[i] = Some((c, local));
-            }
-        }
+        let beads: Vec<Vec<usize>> = cache
+            .iter()
+            .map(|(cluster, _, _)| self.cluster_beads(cluster))
+            .collect();
+        let place = self.bead_places(&beads);
         let mut stiffness: Vec<Vec<(usize, usize, [f64; 9])>> = vec![Vec::new(); cache.len()];
         for (i, j, blk) in self.force_jacobian(&pos)?.blocks() {
-            if let (Some((ci, li)), Some((cj, lj))) = (place[i], place[j]) {
-                if ci == cj {
-                    let mut v = [0.0; 9];
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            v[a * 3 + b] = blk[(a, b)];
-                        }
+            let ((ci, li), (cj, lj)) = (place[i], place[j]);
+            if ci == cj {
+                let mut v = [0.0; 9];
+                for a in 0..3 {
+                    for b in 0..3 {
+                        v[a * 3 + b] = blk[(a, b)];
                     }
-                    stiffness[ci].push((li, lj, v));
                 }
+                stiffness[ci].push((li, lj, v));
             }
         }
         Ok(Some(JacobianAction {

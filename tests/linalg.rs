@@ -21,9 +21,7 @@ fn lu_solves_random_systems_including_ones_that_need_pivoting() {
             a[0] = 0.0; // a zero leading pivot forces a row exchange
         }
         let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let b: Vec<f64> = (0..n)
-            .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
-            .collect();
+        let b = product(&a, &x, n);
         let lu = DenseLu::factor(&a, n).unwrap();
         let got = lu.solve(&b).unwrap();
         let err = max_error(&got, &x);
@@ -40,6 +38,27 @@ fn lu_rejects_bad_input() {
     assert_eq!(lu.solve(&[2.0, 4.0]).unwrap(), vec![1.0, 1.0]);
 }
 
+/// Runs `f` in a rayon pool of `threads` threads.
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+/// Whether two vectors are the same bits.
+fn same_bits(p: &[f64], q: &[f64]) -> bool {
+    p.iter().zip(q).all(|(a, b)| a.to_bits() == b.to_bits())
+}
+
+/// `A x` for the row-major `n × n` matrix `a`.
+fn product(a: &[f64], x: &[f64], n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
+        .collect()
+}
+
 /// A random diagonally dominant-ish system of order `n` and its exact solution.
 fn system(n: usize, seed: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let mut rng = SmallRng::seed_from_u64(seed);
@@ -48,9 +67,7 @@ fn system(n: usize, seed: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         a[i * n + i] += 4.0;
     }
     let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let b = (0..n)
-        .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
-        .collect();
+    let b = product(&a, &x, n);
     (a, x, b)
 }
 
@@ -62,18 +79,14 @@ fn parallel_lu_is_accurate_and_bit_identical_for_any_pool_size() {
     let n = 700;
     let (a, x, b) = system(n, 11);
     let solve_in = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| DenseLu::factor(&a, n).unwrap().solve(&b).unwrap())
+        in_pool(threads, || {
+            DenseLu::factor(&a, n).unwrap().solve(&b).unwrap()
+        })
     };
     let one = solve_in(1);
     let three = solve_in(3);
     assert!(
-        one.iter()
-            .zip(&three)
-            .all(|(p, q)| p.to_bits() == q.to_bits()),
+        same_bits(&one, &three),
         "the parallel LU's solution depends on the pool size"
     );
     let err = max_error(&one, &x);
@@ -100,16 +113,10 @@ fn newton_factorization_is_single_precision_for_large_matrices_and_refines_to_do
                 }
             }
         }
-        let b: Vec<f64> = (0..n)
-            .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
-            .collect();
+        let b = product(&a, &x, n);
         let mat = Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
         let solve_in = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
+            in_pool(threads, || {
                 let lu = DenseLu::factor_newton(mat.as_ref(), None);
                 (lu.is_single(), lu.solve(&b).unwrap())
             })
@@ -118,9 +125,7 @@ fn newton_factorization_is_single_precision_for_large_matrices_and_refines_to_do
         let (_, three) = solve_in(3);
         assert_eq!(is_single, single, "n = {n}");
         assert!(
-            one.iter()
-                .zip(&three)
-                .all(|(p, q)| p.to_bits() == q.to_bits()),
+            same_bits(&one, &three),
             "n = {n}: the solution depends on the pool size"
         );
         let err = max_error(&one, &x);
@@ -131,9 +136,8 @@ fn newton_factorization_is_single_precision_for_large_matrices_and_refines_to_do
             let lu = DenseLu::factor_newton(mat.as_ref(), None);
             let mut xk = one.clone();
             for _ in 0..4 {
-                let r: Vec<f64> = (0..n)
-                    .map(|i| b[i] - (0..n).map(|j| a[i * n + j] * xk[j]).sum::<f64>())
-                    .collect();
+                let ax = product(&a, &xk, n);
+                let r: Vec<f64> = b.iter().zip(&ax).map(|(bi, axi)| bi - axi).collect();
                 let d = lu.solve(&r).unwrap();
                 xk.iter_mut().zip(&d).for_each(|(v, dv)| *v += dv);
             }
