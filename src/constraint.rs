@@ -24,6 +24,7 @@ use faer::{dyn_stack::MemBuffer, dyn_stack::MemStack, Accum, Mat, Par};
 use std::ops::Range;
 use std::sync::Mutex;
 
+use crate::coplanar::{self, PlanarWork, PlaneBeads};
 use crate::error::{check_memory, FiberError, Result};
 use crate::iterative::{
     block_partition, conjugate_gradient, BlockJacobi, CgSettings, PRECONDITIONER_BLOCK_BEADS,
@@ -206,6 +207,19 @@ impl DenseFactor {
         dense_solver_bytes(n)
     }
 
+    /// Bytes of [`Self::with_components`] for `n` beads and `d` components each.
+    pub(crate) fn bytes_components(n: usize, d: usize) -> u64 {
+        let dim = (d * n) as u64;
+        dim * dim
+            * 8
+            * if dim as usize <= INVERSE_MAX_DIM {
+                2
+            } else {
+                1
+            }
+            + dim * 64
+    }
+
     /// Assembles the mobility of the beads at `positions` (flat 3n, checked against the wall)
     /// and factorizes it in place with parallelism `par`. Refuses a matrix that is not
     /// (numerically) positive definite.
@@ -215,10 +229,22 @@ impl DenseFactor {
         radii: &[f64],
         par: Par,
     ) -> Result<Self> {
-        let dim = 3 * radii.len();
+        Self::with_components(mobility, positions, radii, 3, par)
+    }
+
+    /// [`Self::new`] over the first `d` components of each bead (`d = 2`: the `xy` block, the
+    /// whole mobility's for beads in the plane `z = 0`, module [`crate::coplanar`]).
+    pub(crate) fn with_components(
+        mobility: &Mobility,
+        positions: &[f64],
+        radii: &[f64],
+        d: usize,
+        par: Par,
+    ) -> Result<Self> {
+        let dim = d * radii.len();
         let mut buf = vec![0.0; dim * dim];
         if dim > 0 {
-            mobility.fill_self_block(positions, radii, 3, &mut buf);
+            mobility.fill_self_block(positions, radii, d, &mut buf);
             let diag: Vec<f64> = (0..dim).map(|i| buf[i * dim + i]).collect();
             let mut m = faer::MatMut::from_column_major_slice_mut(&mut buf, dim, dim);
             let mut mem = MemBuffer::new(cholesky_in_place_scratch::<f64>(
@@ -295,6 +321,14 @@ impl DenseFactor {
     }
 }
 
+/// The exact in-plane reduction of a single slice (module [`crate::coplanar`]): the obstacle
+/// beads in the plane and the factor of the `xy` block of `M_OO` (`2N_O` unknowns).
+#[derive(Debug)]
+struct PlanarObstacle {
+    beads: PlaneBeads,
+    factor: DenseFactor,
+}
+
 /// The dense near field: a subset of the obstacle beads and the factor of their `M_OO` block.
 #[derive(Debug)]
 struct NearField {
@@ -343,6 +377,8 @@ pub struct ObstacleConstraint {
     response: FiberResponse,
     constraint_rings: ConstraintRings,
     stats: Mutex<SolverStats>,
+    /// The in-plane reduction, when a planar system turned it on ([`Self::enable_planar`]).
+    planar: Option<PlanarObstacle>,
 }
 
 /// Largest obstacle system (unknowns) for which `M_OO⁻¹` is formed explicitly.
@@ -602,7 +638,78 @@ impl ObstacleConstraint {
             response,
             constraint_rings,
             stats: Mutex::new(SolverStats::default()),
+            planar: None,
         })
+    }
+
+    /// Turns on the exact in-plane reduction (module [`crate::coplanar`]) where it applies: the
+    /// dense solver over the whole obstacle, free space (no wall), every obstacle bead at
+    /// `z = 0`. A planar system calls it; the products then use it for fiber beads at `z = 0`
+    /// (the state of a planar system). Returns whether it is on. Fails only when the `xy`
+    /// factor does not fit in memory.
+    pub fn enable_planar(&mut self) -> Result<bool> {
+        let coplanar = self.positions.chunks_exact(3).all(|p| p[2] == 0.0);
+        if self.response != FiberResponse::Dense
+            || self.dense.is_none()
+            || self.mobility.wall().is_some()
+            || !coplanar
+            || self.n() == 0
+        {
+            return Ok(false);
+        }
+        let n = self.n();
+        check_memory(
+            "the in-plane obstacle factor",
+            DenseFactor::bytes_components(n, 2),
+        )?;
+        let factor = DenseFactor::with_components(
+            &self.mobility,
+            &self.positions,
+            &self.radii,
+            2,
+            fixed_par(),
+        )?;
+        self.planar = Some(PlanarObstacle {
+            beads: PlaneBeads::new(&self.positions, &self.radii),
+            factor,
+        });
+        Ok(true)
+    }
+
+    /// Whether the in-plane reduction applies to fiber beads at `fiber_positions` (flat 3N_F):
+    /// it is on and every fiber bead is at `z = 0`.
+    pub fn planar_applies(&self, fiber_positions: &[f64]) -> bool {
+        self.planar.is_some() && fiber_positions.chunks_exact(3).all(|p| p[2] == 0.0)
+    }
+
+    /// [`Self::subtract_correction`] by the in-plane reduction (the caller checked
+    /// [`Self::planar_applies`]): `u_F,xy −= M_FO,xy (M_OO,xy⁻¹ M_OF,xy F_F,xy − λ∞,xy)` for
+    /// fiber beads at `fiber_positions` with `fiber_radii` and `forces` (flat 3N_F); `u_fiber`
+    /// flat 3N_F, its `z` components untouched. Exact: between beads in one plane the `z`
+    /// components decouple.
+    pub fn subtract_correction_planar(
+        &self,
+        fiber_positions: &[f64],
+        fiber_radii: &[f64],
+        forces: &[f64],
+        u_fiber: &mut [f64],
+        work: &mut PlanarWork,
+        lambda_inf: Option<&[f64]>,
+    ) {
+        let Some(p) = &self.planar else {
+            return;
+        };
+        work.fiber.set(fiber_positions, fiber_radii);
+        coplanar::forward(&p.beads, forces, self.mobility.viscosity(), work);
+        work.interleave();
+        let mut b = std::mem::take(&mut work.interleaved);
+        p.factor.solve_with(&mut b, &mut work.scratch);
+        work.interleaved = b;
+        work.deinterleave();
+        if let Some(l) = lambda_inf {
+            coplanar::subtract_multipliers(work, l);
+        }
+        coplanar::backward(&p.beads, work, u_fiber);
     }
 
     /// Number of obstacle beads.
@@ -868,12 +975,24 @@ impl ObstacleConstraint {
         fiber_radii: &[f64],
         d: usize,
     ) -> Result<Mat<f64>> {
+        if let Some(p) = self.planar.as_ref().filter(|_| d == 2) {
+            if self.planar_applies(fiber_positions) {
+                let (opos, orad) = (&self.positions[..], &self.radii[..]);
+                return self.schur_mobility(
+                    fiber_positions,
+                    fiber_radii,
+                    d,
+                    (opos, orad, 2),
+                    Some(&p.factor),
+                );
+            }
+        }
         let (opos, orad, factor) = match (&self.near, &self.dense) {
             (Some(f), _) => (&f.positions[..], &f.radii[..], Some(&f.factor)),
             (None, Some(df)) => (&self.positions[..], &self.radii[..], Some(df)),
             (None, None) => (&self.positions[..], &self.radii[..], None),
         };
-        self.schur_mobility(fiber_positions, fiber_radii, d, opos, orad, factor)
+        self.schur_mobility(fiber_positions, fiber_radii, d, (opos, orad, 3), factor)
     }
 
     /// [`Self::effective_mobility`] with the fiber beads held only by the obstacle beads (of
@@ -920,43 +1039,50 @@ impl ObstacleConstraint {
             .flat_map(|&j| all_pos[3 * j..3 * j + 3].to_vec())
             .collect();
         let orad: Vec<f64> = near.iter().map(|&j| all_rad[j]).collect();
+        // In the plane the obstacle's z components decouple (module `coplanar`).
+        let od = if d == 2 && self.planar_applies(fiber_positions) {
+            2
+        } else {
+            3
+        };
         let factor = if near.is_empty() {
             None
         } else {
-            Some(DenseFactor::new(
+            Some(DenseFactor::with_components(
                 &self.mobility,
                 &opos,
                 &orad,
-                factor_par(3 * orad.len()),
+                od,
+                factor_par(od * orad.len()),
             )?)
         };
         self.schur_mobility(
             fiber_positions,
             fiber_radii,
             d,
-            &opos,
-            &orad,
+            (&opos, &orad, od),
             factor.as_ref(),
         )
     }
 
     /// `M_FF − YᵀY`, `Y = L⁻¹ M_OF` with `L` the Cholesky factor of the given obstacle beads'
-    /// mobility (`M_FF` alone without a factor).
+    /// mobility (`M_FF` alone without a factor); `obstacle` is `(positions, radii, od)` with
+    /// `od` components per obstacle bead (the factor's: 3, or 2 in the plane).
     fn schur_mobility(
         &self,
         fiber_positions: &[f64],
         fiber_radii: &[f64],
         d: usize,
-        opos: &[f64],
-        orad: &[f64],
+        obstacle: (&[f64], &[f64], usize),
         factor: Option<&DenseFactor>,
     ) -> Result<Mat<f64>> {
+        let (opos, orad, od) = obstacle;
         let nf = fiber_radii.len();
         let m = d * nf;
         let no = orad.len();
         check_memory(
             "the dense effective mobility for the Jacobian",
-            ((m * m + 3 * no * m) * 8) as u64,
+            ((m * m + od * no * m) * 8) as u64,
         )?;
         let mut meff = Mat::<f64>::zeros(m, m);
         {
@@ -966,12 +1092,12 @@ impl ObstacleConstraint {
             copy_col_major(&buf, &mut meff);
         }
         if let (Some(factor), true) = (factor, no > 0 && nf > 0) {
-            let rows = 3 * no;
+            let rows = od * no;
             let mut buf = vec![0.0; rows * m];
             self.mobility.fill_block(
                 opos,
                 orad,
-                3,
+                od,
                 fiber_positions,
                 fiber_radii,
                 d,
@@ -1040,12 +1166,25 @@ fn gemv_avx512(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
     gemv_body(a, x, out)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn gemv_avx2(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
+    gemv_body(a, x, out)
+}
+
 fn gemv(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
-        unsafe { gemv_avx512(a, x, out) };
-        return;
+    {
+        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the enabled features (checked at run time).
+            unsafe { gemv_avx512(a, x, out) };
+            return;
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: as above.
+            unsafe { gemv_avx2(a, x, out) };
+            return;
+        }
     }
     gemv_body(a, x, out)
 }

@@ -90,6 +90,9 @@ pub type Result<T> = std::result::Result<T, FiberError>;
 
 /// Checks that every entry of `values` is finite.
 pub fn check_finite(name: &str, values: &[f64]) -> Result<()> {
+    if all_finite(values) {
+        return Ok(());
+    }
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(k) => Err(FiberError::invalid(
@@ -97,6 +100,17 @@ pub fn check_finite(name: &str, values: &[f64]) -> Result<()> {
             format!("entry {k} is {}; all entries must be finite", values[k]),
         )),
     }
+}
+
+/// Whether every entry of `values` is finite: one branch-free pass (vectorized), for the
+/// checks on the integrator's hot path; the offending entry is then found by a second pass.
+pub fn all_finite(values: &[f64]) -> bool {
+    const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
+    // An entry is infinite or NaN when its exponent bits are all ones.
+    !values.chunks(8).any(|c| {
+        c.iter()
+            .fold(false, |bad, v| bad | (v.to_bits() & EXPONENT == EXPONENT))
+    })
 }
 
 /// Checks that every entry of `values` is finite and strictly positive.

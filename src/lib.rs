@@ -5,6 +5,7 @@
 //! * [`elastic`] — stretching and bending forces and their Jacobians (SPEC §2);
 //! * [`contact`] — steric repulsion and the neighbour grid (SPEC §3);
 //! * [`constraint`] — obstacle factorization and effective fiber mobility (SPEC §4);
+//! * [`coplanar`] — the exact in-plane reduction of the obstacle correction for one slice (SPEC §4.2);
 //! * [`flow`] — steady ambient flows past the obstacle (SPEC §11.1);
 //! * [`iterative`] — block-preconditioned conjugate gradients for large obstacles (SPEC §11.3);
 //! * [`system`] — a scene: right-hand side, Jacobian, force breakdown;
@@ -22,6 +23,7 @@
 mod block_matrix;
 pub mod constraint;
 pub mod contact;
+pub mod coplanar;
 pub mod elastic;
 pub mod error;
 pub mod flow;

@@ -14,14 +14,18 @@ use rayon::prelude::*;
 use crate::constraint::{ObstacleConstraint, ObstacleOptions};
 use crate::contact::CellGrid;
 pub use crate::contact::ContactOptions;
+use crate::coplanar::PlanarWork;
 use crate::elastic::{
     add_bending_force, add_elastic_jacobian, add_stretching_force, bead_tangents, bending_energy,
     stretching_energy, BlockJacobian, FiberElasticity,
 };
-use crate::error::{check_finite, check_memory, check_positive_scalar, FiberError, Result};
+use crate::error::{
+    all_finite, check_finite, check_memory, check_positive_scalar, FiberError, Result,
+};
 use crate::flow::FlowField;
 use crate::mobility::{Beads, Mobility};
 use crate::rpy::{self, bead};
+use crate::rpy::{isa, multiversion, Isa};
 use crate::suspension::{self, ActionBlock, JacobianAction, JacobianBlocks, JacobianCoupling};
 use crate::wall::Wall;
 
@@ -133,6 +137,7 @@ struct Workspace {
     obstacle: Beads,
     work: Vec<f64>,
     fiber_work: Vec<f64>,
+    planar: PlanarWork,
 }
 
 /// The `M_eff` blocks of the last Jacobian, one per fiber cluster (one over all fibers for the
@@ -181,12 +186,15 @@ impl System {
         check_scalars(&cfg)?;
         let tables = FiberTables::new(&cfg.fibers, cfg.planar)?;
         let mobility = Mobility::new(cfg.viscosity, cfg.wall)?;
-        let obstacle = ObstacleConstraint::with_options(
+        let mut obstacle = ObstacleConstraint::with_options(
             &cfg.obstacle_positions,
             &cfg.obstacle_radii,
             mobility,
             &cfg.obstacle,
         )?;
+        if cfg.planar {
+            obstacle.enable_planar()?;
+        }
         let max_fiber_radius = tables.radii.iter().cloned().fold(0.0, f64::max);
         let max_obstacle_radius = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
         let grid = CellGrid::new(
@@ -695,14 +703,31 @@ impl System {
         ws.velocities.clear();
         ws.velocities.resize(n3, 0.0);
         self.mobility.sym_matvec(&ws.fiber, &mut ws.velocities);
-        self.obstacle.subtract_correction(
-            &ws.fiber,
-            &mut ws.velocities,
-            &mut ws.work,
-            &mut ws.obstacle,
-            &mut ws.fiber_work,
-            flow.map(|_| &self.lambda_inf[..]),
-        )?;
+        let lambda_inf = flow.map(|_| &self.lambda_inf[..]);
+        // The exact in-plane reduction needs in-plane forces as well (a planar state has them;
+        // `mobility_product` may be given others).
+        let in_plane = self.planar
+            && self.obstacle.planar_applies(positions)
+            && forces.chunks_exact(3).all(|f| f[2] == 0.0);
+        if in_plane {
+            self.obstacle.subtract_correction_planar(
+                positions,
+                &self.fiber_radii,
+                forces,
+                &mut ws.velocities,
+                &mut ws.planar,
+                lambda_inf,
+            );
+        } else {
+            self.obstacle.subtract_correction(
+                &ws.fiber,
+                &mut ws.velocities,
+                &mut ws.work,
+                &mut ws.obstacle,
+                &mut ws.fiber_work,
+                lambda_inf,
+            )?;
+        }
         if let Some(flow) = flow {
             self.add_faxen_velocity(flow, positions, &mut ws.velocities);
         }
@@ -777,6 +802,9 @@ impl System {
                 for c in 0..d {
                     out[d * i + c] = ws.velocities[3 * i + c];
                 }
+            }
+            if all_finite(out) {
+                return Ok(());
             }
             if let Some(k) = out.iter().position(|v| !v.is_finite()) {
                 return Err(FiberError::NonFinite {
@@ -1004,17 +1032,16 @@ impl System {
             }
             let m = d * beads[ci].len();
             let jt = &mut values[ci];
+            let src: [&[f64]; 3] =
+                std::array::from_fn(|a| meff[ci].col_as_slice(d * li + a.min(d - 1)));
             for b in 0..d {
                 let dst = &mut jt[(d * lj + b) * m..(d * lj + b + 1) * m];
-                for a in 0..d {
-                    let kab = blk[(a, b)];
-                    if kab == 0.0 {
-                        continue;
-                    }
-                    for (v, &s) in dst.iter_mut().zip(meff[ci].col_as_slice(d * li + a)) {
-                        *v += s * kab;
-                    }
-                }
+                let k = [
+                    blk[(0, b)],
+                    blk[(1, b)],
+                    if d == 3 { blk[(2, b)] } else { 0.0 },
+                ];
+                add_scaled_columns(dst, &src[..d], &k[..d]);
             }
         }
         drop(meff);
@@ -1030,7 +1057,7 @@ impl System {
                 }
             }
         }
-        if values.iter().flatten().any(|v| !v.is_finite()) {
+        if !values.iter().all(|v| all_finite(v)) {
             return Err(FiberError::NonFinite {
                 what: "Jacobian".into(),
                 detail: String::new(),
@@ -1224,6 +1251,45 @@ impl System {
                 });
         }
         Ok(out)
+    }
+}
+
+/// `dst += Σ_a k_a src_a` over `d ≤ 3` columns of equal length (one pass over `dst`; a zero
+/// coefficient adds nothing, as in a sparse product): the column update of `M_eff K`.
+fn add_scaled_columns(dst: &mut [f64], src: &[&[f64]], k: &[f64]) {
+    match isa() {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => unsafe { scaled_columns_avx2(dst, src, k) },
+        _ => scaled_columns(dst, src, k),
+    }
+}
+
+multiversion! {
+    /// Body of [`add_scaled_columns`].
+    fn scaled_columns / scaled_columns_avx2(dst: &mut [f64], src: &[&[f64]], k: &[f64]) -> () {
+        let m = dst.len();
+        match (src, k) {
+            ([s0, s1], [k0, k1]) => {
+                let (s0, s1) = (&s0[..m], &s1[..m]);
+                for i in 0..m {
+                    dst[i] += s0[i] * k0 + s1[i] * k1;
+                }
+            }
+            ([s0, s1, s2], [k0, k1, k2]) => {
+                let (s0, s1, s2) = (&s0[..m], &s1[..m], &s2[..m]);
+                for i in 0..m {
+                    dst[i] += s0[i] * k0 + s1[i] * k1 + s2[i] * k2;
+                }
+            }
+            _ => {
+                for (s, &c) in src.iter().zip(k) {
+                    for (v, &x) in dst.iter_mut().zip(s.iter()) {
+                        *v += x * c;
+                    }
+                }
+            }
+        }
     }
 }
 

@@ -1,0 +1,498 @@
+//! The exact two-dimensional reduction of the obstacle correction for beads in one plane
+//! (SPEC §4.2: a single slice at `z = 0` and a planar fiber in `z = 0`).
+//!
+//! Between two beads in the plane `z = 0` the separation has `d_z = 0`, so the RPY block
+//! `M_ij = f I + (g/r²) d dᵀ` has no `xz` or `yz` entries: in-plane forces give in-plane
+//! velocities and the `z` components decouple exactly, in `M_OF`, in `M_OO` and therefore in
+//! `M_OO⁻¹`. The in-plane fiber velocities of the obstacle correction are
+//!
+//! `u_F,xy −= M_FO,xy (M_OO,xy⁻¹ (M_OF,xy F_F,xy) − λ∞,xy)`,
+//!
+//! with `2N_O` obstacle unknowns instead of `3N_O` (about 2.25× fewer operations in the solve)
+//! and two components per pair in the products. The pair coefficients `(f, g/r²)` of the
+//! first product (a square root and a division per pair) are kept and reused by the second
+//! (the transpose), which then costs a few multiply-adds per pair.
+//!
+//! Products are split into tiles of [`TILE`] obstacle beads whose size does not depend on the
+//! number of threads, and every sum runs in the same order, so the results are bit-identical
+//! for any number of rayon threads.
+
+use rayon::prelude::*;
+
+use crate::rpy::{isa, rpy_coefficients, Isa};
+
+/// Obstacle beads per tile: the tile's velocities stay in L1 while every fiber bead passes.
+pub const TILE: usize = 64;
+/// Below this many pairs the products run on the calling thread.
+const PARALLEL_PAIRS: usize = 200_000;
+
+/// Beads in the plane `z = 0`: centres `(x, y)` and radii, structure of arrays.
+#[derive(Clone, Debug, Default)]
+pub struct PlaneBeads {
+    /// Centre x coordinates.
+    pub x: Vec<f64>,
+    /// Centre y coordinates.
+    pub y: Vec<f64>,
+    /// Radii `a`.
+    pub a: Vec<f64>,
+    /// Squared radii `a²`.
+    pub a2: Vec<f64>,
+}
+
+impl PlaneBeads {
+    /// From flat 3D positions (their `z` is ignored: the caller checks that it is 0) and radii.
+    pub fn new(positions: &[f64], radii: &[f64]) -> Self {
+        let mut b = PlaneBeads::default();
+        b.set(positions, radii);
+        b
+    }
+
+    /// Refills from flat 3D positions and radii, reusing the allocations.
+    pub fn set(&mut self, positions: &[f64], radii: &[f64]) {
+        self.x.clear();
+        self.y.clear();
+        self.a.clear();
+        self.a2.clear();
+        self.x.extend(positions.chunks_exact(3).map(|p| p[0]));
+        self.y.extend(positions.chunks_exact(3).map(|p| p[1]));
+        self.a.extend_from_slice(radii);
+        self.a2.extend(radii.iter().map(|a| a * a));
+    }
+
+    /// Number of beads.
+    pub fn n(&self) -> usize {
+        self.a.len()
+    }
+}
+
+/// Scratch of one correction: the pair coefficients and the obstacle-side vectors (reused
+/// between calls; sized on use).
+#[derive(Clone, Debug, Default)]
+pub struct PlanarWork {
+    /// Fiber beads of the call.
+    pub fiber: PlaneBeads,
+    /// `f` of each (obstacle, fiber) pair, tile by tile (see [`forward`]).
+    f: Vec<f64>,
+    /// `g/r²` of each pair, same layout.
+    gg: Vec<f64>,
+    /// Obstacle velocities, then multipliers: x components.
+    vx: Vec<f64>,
+    /// y components.
+    vy: Vec<f64>,
+    /// Fiber forces: x components.
+    fx: Vec<f64>,
+    /// y components.
+    fy: Vec<f64>,
+    /// Interleaved `[x0, y0, x1, …]` copy for the dense solve.
+    pub interleaved: Vec<f64>,
+    /// Scratch of the dense solve.
+    pub scratch: Vec<f64>,
+}
+
+impl PlanarWork {
+    /// The obstacle vector `(v_x, v_y)` interleaved into [`Self::interleaved`].
+    pub fn interleave(&mut self) {
+        self.interleaved.clear();
+        for (x, y) in self.vx.iter().zip(&self.vy) {
+            self.interleaved.push(*x);
+            self.interleaved.push(*y);
+        }
+    }
+
+    /// [`Self::interleaved`] back into `(v_x, v_y)`.
+    pub fn deinterleave(&mut self) {
+        for (k, p) in self.interleaved.chunks_exact(2).enumerate() {
+            self.vx[k] = p[0];
+            self.vy[k] = p[1];
+        }
+    }
+}
+
+/// `v_O = M_OF F_F` over the `xy` components (the fiber beads in `work.fiber`, `forces` flat
+/// 3N_F with `z` ignored) into `work`'s obstacle vectors, recording the pair coefficients for
+/// [`backward`]. `viscosity` is `η`.
+pub fn forward(obstacle: &PlaneBeads, forces: &[f64], viscosity: f64, work: &mut PlanarWork) {
+    let (no, nf) = (obstacle.n(), work.fiber.n());
+    work.f.resize(no * nf, 0.0);
+    work.gg.resize(no * nf, 0.0);
+    work.vx.clear();
+    work.vx.resize(no, 0.0);
+    work.vy.clear();
+    work.vy.resize(no, 0.0);
+    if no == 0 || nf == 0 {
+        return;
+    }
+    work.fx.clear();
+    work.fx.extend(forces.chunks_exact(3).map(|f| f[0]));
+    work.fy.clear();
+    work.fy.extend(forces.chunks_exact(3).map(|f| f[1]));
+    let (fiber, fx, fy) = (&work.fiber, &work.fx, &work.fy);
+    let tile = |(k, (((cf, cg), vx), vy)): (usize, TileChunks<'_>)| {
+        let j0 = k * TILE;
+        let t = Tile {
+            x: &obstacle.x[j0..j0 + vx.len()],
+            y: &obstacle.y[j0..j0 + vx.len()],
+            a: &obstacle.a[j0..j0 + vx.len()],
+            a2: &obstacle.a2[j0..j0 + vx.len()],
+        };
+        run_forward_tile(&t, fiber, fx, fy, viscosity, cf, cg, vx, vy);
+    };
+    let chunks = work
+        .f
+        .chunks_mut(TILE * nf)
+        .zip(work.gg.chunks_mut(TILE * nf))
+        .zip(work.vx.chunks_mut(TILE))
+        .zip(work.vy.chunks_mut(TILE));
+    if no * nf < PARALLEL_PAIRS {
+        chunks.enumerate().for_each(tile);
+    } else {
+        work.f
+            .par_chunks_mut(TILE * nf)
+            .zip(work.gg.par_chunks_mut(TILE * nf))
+            .zip(work.vx.par_chunks_mut(TILE))
+            .zip(work.vy.par_chunks_mut(TILE))
+            .enumerate()
+            .for_each(tile);
+    }
+}
+
+/// `u_F −= M_FO w_O` over the `xy` components, with `w_O` in `work`'s obstacle vectors and the
+/// pair coefficients of the last [`forward`] (same obstacle, same fiber beads). `u` is flat
+/// 3N_F (its `z` components are left alone).
+pub fn backward(obstacle: &PlaneBeads, work: &PlanarWork, u: &mut [f64]) {
+    let (no, nf) = (obstacle.n(), work.fiber.n());
+    if no == 0 || nf == 0 {
+        return;
+    }
+    let row = |i: usize| -> [f64; 2] {
+        let mut acc = [0.0; 2];
+        for (k, j0) in (0..no).step_by(TILE).enumerate() {
+            let len = TILE.min(no - j0);
+            let base = k * TILE * nf + i * len;
+            let t = BackTile {
+                x: &obstacle.x[j0..j0 + len],
+                y: &obstacle.y[j0..j0 + len],
+                wx: &work.vx[j0..j0 + len],
+                wy: &work.vy[j0..j0 + len],
+                f: &work.f[base..base + len],
+                gg: &work.gg[base..base + len],
+            };
+            let s = run_backward_row(&t, work.fiber.x[i], work.fiber.y[i]);
+            acc[0] += s[0];
+            acc[1] += s[1];
+        }
+        acc
+    };
+    if no * nf < PARALLEL_PAIRS {
+        for (i, ui) in u.chunks_exact_mut(3).enumerate() {
+            let s = row(i);
+            ui[0] -= s[0];
+            ui[1] -= s[1];
+        }
+    } else {
+        u.par_chunks_exact_mut(3).enumerate().for_each(|(i, ui)| {
+            let s = row(i);
+            ui[0] -= s[0];
+            ui[1] -= s[1];
+        });
+    }
+}
+
+/// The multipliers `w_O` (x and y components) of `work` after the solve, minus `λ∞`'s (flat
+/// 3N_O) when there is a flow.
+pub fn subtract_multipliers(work: &mut PlanarWork, lambda_inf: &[f64]) {
+    for (k, l) in lambda_inf.chunks_exact(3).enumerate() {
+        work.vx[k] -= l[0];
+        work.vy[k] -= l[1];
+    }
+}
+
+/// One tile's coefficients `(f, g/r²)` and velocities `(v_x, v_y)`, as zipped chunks.
+type TileChunks<'a> = (
+    ((&'a mut [f64], &'a mut [f64]), &'a mut [f64]),
+    &'a mut [f64],
+);
+
+/// One tile of obstacle beads (read-only parts).
+struct Tile<'a> {
+    x: &'a [f64],
+    y: &'a [f64],
+    a: &'a [f64],
+    a2: &'a [f64],
+}
+
+/// One tile of the transposed product for one fiber bead.
+struct BackTile<'a> {
+    x: &'a [f64],
+    y: &'a [f64],
+    wx: &'a [f64],
+    wy: &'a [f64],
+    f: &'a [f64],
+    gg: &'a [f64],
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_forward_tile(
+    t: &Tile<'_>,
+    fiber: &PlaneBeads,
+    fx: &[f64],
+    fy: &[f64],
+    viscosity: f64,
+    cf: &mut [f64],
+    cg: &mut [f64],
+    vx: &mut [f64],
+    vy: &mut [f64],
+) {
+    match isa() {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => unsafe {
+            avx2::forward_tile(t, fiber, fx, fy, viscosity, cf, cg, vx, vy)
+        },
+        _ => forward_tile(t, fiber, fx, fy, viscosity, 0, cf, cg, vx, vy),
+    }
+}
+
+fn run_backward_row(t: &BackTile<'_>, xi: f64, yi: f64) -> [f64; 2] {
+    match isa() {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => unsafe { avx2::backward_row(t, xi, yi) },
+        _ => backward_row(t, xi, yi, 0, [0.0; 2]),
+    }
+}
+
+/// The exact coefficients `(f, g/r²)` of a pair at separation `(d_x, d_y)` (all regimes).
+#[inline]
+fn pair_coefficients(dx: f64, dy: f64, ai: f64, aj: f64, viscosity: f64) -> (f64, f64) {
+    let r2 = dx * dx + dy * dy;
+    let r = r2.sqrt();
+    let (f, g) = rpy_coefficients(r, ai, aj, viscosity);
+    (f, if g != 0.0 { g / r2 } else { 0.0 })
+}
+
+/// One tile of [`forward`] from obstacle bead `j0` of the tile on (the kernels' remainder; 0
+/// for the whole tile): for every fiber bead `i` (force `(F_x, F_y)`), the velocities of the
+/// tile's obstacle beads, and the coefficients `f`, `g/r²` of the pairs into `cf[i·len + j]`,
+/// `cg[…]` (`len` the tile's length). Exact in every regime.
+#[allow(clippy::too_many_arguments)]
+fn forward_tile(
+    t: &Tile<'_>,
+    fiber: &PlaneBeads,
+    fx: &[f64],
+    fy: &[f64],
+    viscosity: f64,
+    j0: usize,
+    cf: &mut [f64],
+    cg: &mut [f64],
+    vx: &mut [f64],
+    vy: &mut [f64],
+) {
+    let len = vx.len();
+    for i in 0..fiber.n() {
+        let (xi, yi, ai) = (fiber.x[i], fiber.y[i], fiber.a[i]);
+        for j in j0..len {
+            let (dx, dy) = (t.x[j] - xi, t.y[j] - yi);
+            let (f, gg) = pair_coefficients(dx, dy, t.a[j], ai, viscosity);
+            let df = dx * fx[i] + dy * fy[i];
+            vx[j] += f * fx[i] + gg * df * dx;
+            vy[j] += f * fy[i] + gg * df * dy;
+            cf[i * len + j] = f;
+            cg[i * len + j] = gg;
+        }
+    }
+}
+
+/// One tile of [`backward`] for the fiber bead at `(x_i, y_i)`, from obstacle bead `j0` of the
+/// tile on, added to `acc`: `Σ_j f w_j + (g/r²)(d·w_j) d` over the tile's obstacle beads.
+fn backward_row(t: &BackTile<'_>, xi: f64, yi: f64, j0: usize, acc: [f64; 2]) -> [f64; 2] {
+    let mut out = acc;
+    for k in j0..t.f.len() {
+        let dx = t.x[k] - xi;
+        let dy = t.y[k] - yi;
+        let dw = dx * t.wx[k] + dy * t.wy[k];
+        out[0] += t.f[k] * t.wx[k] + t.gg[k] * dw * dx;
+        out[1] += t.f[k] * t.wy[k] + t.gg[k] * dw * dy;
+    }
+    out
+}
+
+/// AVX2 + FMA kernels (x86_64, selected at run time), four pairs per register.
+///
+/// `1/r` of the far pairs from the single-precision estimate `vrsqrtps` (relative error below
+/// 1.5·2⁻¹²) corrected by the series of `(1 − e)^(−1/2)` through `e⁵`, `e = 1 − r² y₀²`
+/// (truncation error `231 e⁶/1024` < 1e-19): exact to rounding. Pairs whose `r²` lies outside
+/// single precision's normal range take `1/√r²` in double precision. Near pairs
+/// (`r ≤ a_i + a_j`) are masked out of the vector path and redone exactly.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{backward_row as backward_rest, forward_tile as forward_rest};
+    use super::{pair_coefficients, BackTile, PlaneBeads, Tile};
+
+    /// `1/√r²` for four positive `r²` (see the module's comment).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn inv_sqrt(r2: __m256d) -> __m256d {
+        let lo = _mm256_set1_pd(1e-30);
+        let hi = _mm256_set1_pd(1e30);
+        let out_of_range = _mm256_or_pd(
+            _mm256_cmp_pd::<_CMP_LT_OQ>(r2, lo),
+            _mm256_cmp_pd::<_CMP_GT_OQ>(r2, hi),
+        );
+        if _mm256_movemask_pd(out_of_range) != 0 {
+            return _mm256_div_pd(_mm256_set1_pd(1.0), _mm256_sqrt_pd(r2));
+        }
+        let y0 = _mm256_cvtps_pd(_mm_rsqrt_ps(_mm256_cvtpd_ps(r2)));
+        let one = _mm256_set1_pd(1.0);
+        let e = _mm256_fnmadd_pd(_mm256_mul_pd(r2, y0), y0, one);
+        let mut p = _mm256_set1_pd(63.0 / 256.0);
+        p = _mm256_fmadd_pd(p, e, _mm256_set1_pd(35.0 / 128.0));
+        p = _mm256_fmadd_pd(p, e, _mm256_set1_pd(5.0 / 16.0));
+        p = _mm256_fmadd_pd(p, e, _mm256_set1_pd(3.0 / 8.0));
+        p = _mm256_fmadd_pd(p, e, _mm256_set1_pd(0.5));
+        p = _mm256_fmadd_pd(p, e, one);
+        _mm256_mul_pd(y0, p)
+    }
+
+    /// [`super::forward_tile`], four obstacle beads at a time (the remainder by the portable
+    /// code).
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn forward_tile(
+        t: &Tile<'_>,
+        fiber: &PlaneBeads,
+        fx: &[f64],
+        fy: &[f64],
+        viscosity: f64,
+        cf: &mut [f64],
+        cg: &mut [f64],
+        vx: &mut [f64],
+        vy: &mut [f64],
+    ) {
+        let len = vx.len();
+        let len4 = len / 4 * 4;
+        assert!(t.x.len() >= len && t.y.len() >= len && t.a.len() >= len && t.a2.len() >= len);
+        assert!(vy.len() >= len && cf.len() >= fiber.n() * len && cg.len() >= fiber.n() * len);
+        let pref = _mm256_set1_pd(1.0 / (8.0 * std::f64::consts::PI * viscosity));
+        let third = _mm256_set1_pd(1.0 / 3.0);
+        let one = _mm256_set1_pd(1.0);
+        for i in 0..fiber.n() {
+            let (xi, yi, ai, ai2) = (fiber.x[i], fiber.y[i], fiber.a[i], fiber.a2[i]);
+            let (vxi, vyi) = (_mm256_set1_pd(xi), _mm256_set1_pd(yi));
+            let (vai, vai2) = (_mm256_set1_pd(ai), _mm256_set1_pd(ai2));
+            let (vfx, vfy) = (_mm256_set1_pd(fx[i]), _mm256_set1_pd(fy[i]));
+            let row = i * len;
+            let mut near_any = 0;
+            let mut j = 0;
+            while j < len4 {
+                // SAFETY: j + 4 <= len4 <= len, within every slice (asserted above).
+                unsafe {
+                    let dx = _mm256_sub_pd(_mm256_loadu_pd(t.x.as_ptr().add(j)), vxi);
+                    let dy = _mm256_sub_pd(_mm256_loadu_pd(t.y.as_ptr().add(j)), vyi);
+                    let r2 = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
+                    let s = _mm256_add_pd(_mm256_loadu_pd(t.a.as_ptr().add(j)), vai);
+                    let near = _mm256_cmp_pd::<_CMP_LE_OQ>(r2, _mm256_mul_pd(s, s));
+                    near_any |= _mm256_movemask_pd(near);
+                    let inv_r = inv_sqrt(r2);
+                    let inv_r2 = _mm256_mul_pd(inv_r, inv_r);
+                    let q = _mm256_mul_pd(
+                        _mm256_add_pd(_mm256_loadu_pd(t.a2.as_ptr().add(j)), vai2),
+                        inv_r2,
+                    );
+                    let c = _mm256_mul_pd(pref, inv_r);
+                    let f =
+                        _mm256_andnot_pd(near, _mm256_mul_pd(c, _mm256_fmadd_pd(q, third, one)));
+                    let gg = _mm256_andnot_pd(
+                        near,
+                        _mm256_mul_pd(_mm256_mul_pd(c, _mm256_sub_pd(one, q)), inv_r2),
+                    );
+                    let df = _mm256_fmadd_pd(dx, vfx, _mm256_mul_pd(dy, vfy));
+                    let ggdf = _mm256_mul_pd(gg, df);
+                    let px = vx.as_mut_ptr().add(j);
+                    let py = vy.as_mut_ptr().add(j);
+                    let ux = _mm256_fmadd_pd(f, vfx, _mm256_mul_pd(ggdf, dx));
+                    let uy = _mm256_fmadd_pd(f, vfy, _mm256_mul_pd(ggdf, dy));
+                    _mm256_storeu_pd(px, _mm256_add_pd(_mm256_loadu_pd(px), ux));
+                    _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), uy));
+                    _mm256_storeu_pd(cf.as_mut_ptr().add(row + j), f);
+                    _mm256_storeu_pd(cg.as_mut_ptr().add(row + j), gg);
+                }
+                j += 4;
+            }
+            if near_any != 0 {
+                for j in 0..len4 {
+                    let (dx, dy) = (t.x[j] - xi, t.y[j] - yi);
+                    let s = t.a[j] + ai;
+                    if dx * dx + dy * dy > s * s {
+                        continue;
+                    }
+                    let (f, gg) = pair_coefficients(dx, dy, t.a[j], ai, viscosity);
+                    let df = dx * fx[i] + dy * fy[i];
+                    vx[j] += f * fx[i] + gg * df * dx;
+                    vy[j] += f * fy[i] + gg * df * dy;
+                    cf[row + j] = f;
+                    cg[row + j] = gg;
+                }
+            }
+        }
+        if len4 < len {
+            forward_rest(t, fiber, fx, fy, viscosity, len4, cf, cg, vx, vy);
+        }
+    }
+
+    /// Sum of the four lanes, in a fixed order.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn lanes_sum(v: __m256d) -> f64 {
+        let mut a = [0.0; 4];
+        // SAFETY: `a` holds four doubles.
+        unsafe { _mm256_storeu_pd(a.as_mut_ptr(), v) };
+        (a[0] + a[1]) + (a[2] + a[3])
+    }
+
+    /// [`super::backward_row`], eight obstacle beads at a time in two registers (the remainder
+    /// by the portable code).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn backward_row(t: &BackTile<'_>, xi: f64, yi: f64) -> [f64; 2] {
+        let len = t.f.len();
+        let len8 = len / 8 * 8;
+        assert!(
+            t.x.len() >= len
+                && t.y.len() >= len
+                && t.wx.len() >= len
+                && t.wy.len() >= len
+                && t.gg.len() >= len
+        );
+        let (vxi, vyi) = (_mm256_set1_pd(xi), _mm256_set1_pd(yi));
+        let mut ax = [_mm256_setzero_pd(); 2];
+        let mut ay = [_mm256_setzero_pd(); 2];
+        let mut j = 0;
+        while j < len8 {
+            for h in 0..2 {
+                let k = j + 4 * h;
+                // SAFETY: k + 4 <= len8 <= len, within every slice (asserted above).
+                unsafe {
+                    let dx = _mm256_sub_pd(_mm256_loadu_pd(t.x.as_ptr().add(k)), vxi);
+                    let dy = _mm256_sub_pd(_mm256_loadu_pd(t.y.as_ptr().add(k)), vyi);
+                    let wx = _mm256_loadu_pd(t.wx.as_ptr().add(k));
+                    let wy = _mm256_loadu_pd(t.wy.as_ptr().add(k));
+                    let f = _mm256_loadu_pd(t.f.as_ptr().add(k));
+                    let gdw = _mm256_mul_pd(
+                        _mm256_loadu_pd(t.gg.as_ptr().add(k)),
+                        _mm256_fmadd_pd(dx, wx, _mm256_mul_pd(dy, wy)),
+                    );
+                    ax[h] = _mm256_fmadd_pd(gdw, dx, _mm256_fmadd_pd(f, wx, ax[h]));
+                    ay[h] = _mm256_fmadd_pd(gdw, dy, _mm256_fmadd_pd(f, wy, ay[h]));
+                }
+            }
+            j += 8;
+        }
+        let acc = [
+            lanes_sum(_mm256_add_pd(ax[0], ax[1])),
+            lanes_sum(_mm256_add_pd(ay[0], ay[1])),
+        ];
+        backward_rest(t, xi, yi, len8, acc)
+    }
+}
