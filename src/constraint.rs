@@ -676,6 +676,11 @@ impl ObstacleConstraint {
         Ok(true)
     }
 
+    /// Whether the in-plane reduction is on ([`Self::enable_planar`]).
+    pub fn planar_enabled(&self) -> bool {
+        self.planar.is_some()
+    }
+
     /// Whether the in-plane reduction applies to fiber beads at `fiber_positions` (flat 3N_F):
     /// it is on and every fiber bead is at `z = 0`.
     pub fn planar_applies(&self, fiber_positions: &[f64]) -> bool {
@@ -684,13 +689,11 @@ impl ObstacleConstraint {
 
     /// [`Self::subtract_correction`] by the in-plane reduction (the caller checked
     /// [`Self::planar_applies`]): `u_F,xy −= M_FO,xy (M_OO,xy⁻¹ M_OF,xy F_F,xy − λ∞,xy)` for
-    /// fiber beads at `fiber_positions` with `fiber_radii` and `forces` (flat 3N_F); `u_fiber`
-    /// flat 3N_F, its `z` components untouched. Exact: between beads in one plane the `z`
-    /// components decouple.
+    /// the fiber beads in `work.fiber` ([`PlaneBeads::set`]) with `forces` (flat 3N_F);
+    /// `u_fiber` flat 3N_F, its `z` components untouched. Exact: between beads in one plane
+    /// the `z` components decouple.
     pub fn subtract_correction_planar(
         &self,
-        fiber_positions: &[f64],
-        fiber_radii: &[f64],
         forces: &[f64],
         u_fiber: &mut [f64],
         work: &mut PlanarWork,
@@ -699,7 +702,6 @@ impl ObstacleConstraint {
         let Some(p) = &self.planar else {
             return;
         };
-        work.fiber.set(fiber_positions, fiber_radii);
         coplanar::forward(&p.beads, forces, self.mobility.viscosity(), work);
         work.interleave();
         let mut b = std::mem::take(&mut work.interleaved);

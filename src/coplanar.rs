@@ -37,6 +37,8 @@ pub struct PlaneBeads {
     pub a: Vec<f64>,
     /// Squared radii `a²`.
     pub a2: Vec<f64>,
+    /// Reciprocal radii `1/a`.
+    pub inv_a: Vec<f64>,
 }
 
 impl PlaneBeads {
@@ -53,10 +55,12 @@ impl PlaneBeads {
         self.y.clear();
         self.a.clear();
         self.a2.clear();
+        self.inv_a.clear();
         self.x.extend(positions.chunks_exact(3).map(|p| p[0]));
         self.y.extend(positions.chunks_exact(3).map(|p| p[1]));
         self.a.extend_from_slice(radii);
         self.a2.extend(radii.iter().map(|a| a * a));
+        self.inv_a.extend(radii.iter().map(|a| 1.0 / a));
     }
 
     /// Number of beads.
@@ -213,6 +217,79 @@ type TileChunks<'a> = (
     &'a mut [f64],
 );
 
+/// Largest number of pairs of [`sym_matvec`] (it runs on the calling thread; larger sets take
+/// the parallel 3D kernel, [`crate::rpy::sym_matvec_soa`]).
+pub const SYM_MAX_PAIRS: usize = PARALLEL_PAIRS;
+
+/// `u = M F` over the `xy` components for beads in the plane (the self terms included): the
+/// fiber–fiber product of a planar system. `forces` and `u` are flat 3N; `u`'s `z` components
+/// are set to 0 (in-plane forces give in-plane velocities). Each unordered pair is evaluated
+/// once and applied to both beads, in a fixed order. For sets of at most [`SYM_MAX_PAIRS`]
+/// pairs.
+pub fn sym_matvec(beads: &PlaneBeads, forces: &[f64], viscosity: f64, u: &mut [f64]) {
+    let n = beads.n();
+    let mut ux = vec![0.0; n];
+    let mut uy = vec![0.0; n];
+    let fx: Vec<f64> = forces.chunks_exact(3).map(|f| f[0]).collect();
+    let fy: Vec<f64> = forces.chunks_exact(3).map(|f| f[1]).collect();
+    match isa() {
+        // SAFETY: the CPU supports the enabled features (checked at run time).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => unsafe {
+            avx2::sym_pairs(beads, &fx, &fy, viscosity, &mut ux, &mut uy)
+        },
+        _ => sym_pairs(beads, &fx, &fy, viscosity, 0, &mut ux, &mut uy),
+    }
+    for (i, ui) in u.chunks_exact_mut(3).enumerate() {
+        let mu = crate::rpy::self_mobility(beads.a[i], viscosity);
+        ui[0] = mu * fx[i] + ux[i];
+        ui[1] = mu * fy[i] + uy[i];
+        ui[2] = 0.0;
+    }
+}
+
+/// The pairs `(i, j)`, `j > i`, of rows `i ≥ i0` of [`sym_matvec`] into `(u_x, u_y)`, exact in
+/// every regime (the portable kernel, and the AVX2 kernel's remainder).
+#[allow(clippy::too_many_arguments)]
+fn sym_pairs(
+    b: &PlaneBeads,
+    fx: &[f64],
+    fy: &[f64],
+    viscosity: f64,
+    i0: usize,
+    ux: &mut [f64],
+    uy: &mut [f64],
+) {
+    for i in i0..b.n() {
+        for j in i + 1..b.n() {
+            sym_pair(b, fx, fy, viscosity, i, j, ux, uy);
+        }
+    }
+}
+
+/// One unordered pair of [`sym_matvec`], exact.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn sym_pair(
+    b: &PlaneBeads,
+    fx: &[f64],
+    fy: &[f64],
+    viscosity: f64,
+    i: usize,
+    j: usize,
+    ux: &mut [f64],
+    uy: &mut [f64],
+) {
+    let (dx, dy) = (b.x[j] - b.x[i], b.y[j] - b.y[i]);
+    let (f, gg) = pair_coefficients(dx, dy, b.a[i], b.a[j], viscosity);
+    let dfj = dx * fx[j] + dy * fy[j];
+    ux[i] += f * fx[j] + gg * dfj * dx;
+    uy[i] += f * fy[j] + gg * dfj * dy;
+    let dfi = dx * fx[i] + dy * fy[i];
+    ux[j] += f * fx[i] + gg * dfi * dx;
+    uy[j] += f * fy[i] + gg * dfi * dy;
+}
+
 /// One tile of obstacle beads (read-only parts).
 struct Tile<'a> {
     x: &'a [f64],
@@ -329,7 +406,7 @@ mod avx2 {
     use std::arch::x86_64::*;
 
     use super::{backward_row as backward_rest, forward_tile as forward_rest};
-    use super::{pair_coefficients, BackTile, PlaneBeads, Tile};
+    use super::{pair_coefficients, sym_pair, BackTile, PlaneBeads, Tile};
 
     /// `1/√r²` for four positive `r²` (see the module's comment).
     #[inline]
@@ -494,5 +571,125 @@ mod avx2 {
             lanes_sum(_mm256_add_pd(ay[0], ay[1])),
         ];
         backward_rest(t, xi, yi, len8, acc)
+    }
+
+    /// [`super::sym_pairs`] for all rows, four columns `j > i` at a time: regimes I and II in
+    /// the vector path (regime II from `1/r` and the beads' `1/a`, without divisions); regime
+    /// III (`r ≤ |a_i − a_j|`) and `r²` outside single precision's normal range masked out and
+    /// redone exactly; the reciprocal velocities of the columns loaded and stored with them.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn sym_pairs(
+        b: &PlaneBeads,
+        fx: &[f64],
+        fy: &[f64],
+        viscosity: f64,
+        ux: &mut [f64],
+        uy: &mut [f64],
+    ) {
+        let n = b.n();
+        assert!(
+            b.x.len() == n
+                && b.y.len() == n
+                && b.a.len() == n
+                && b.a2.len() == n
+                && b.inv_a.len() == n
+                && fx.len() == n
+                && fy.len() == n
+                && ux.len() == n
+                && uy.len() == n
+        );
+        let pref = _mm256_set1_pd(1.0 / (8.0 * std::f64::consts::PI * viscosity));
+        let k6 = 1.0 / (6.0 * std::f64::consts::PI * viscosity);
+        let (third, one) = (_mm256_set1_pd(1.0 / 3.0), _mm256_set1_pd(1.0));
+        let (lo, hi) = (_mm256_set1_pd(1e-30), _mm256_set1_pd(1e30));
+        let sixteen = _mm256_set1_pd(16.0);
+        let (three, inv32) = (_mm256_set1_pd(3.0), _mm256_set1_pd(1.0 / 32.0));
+        for i in 0..n {
+            let (xi, yi) = (_mm256_set1_pd(b.x[i]), _mm256_set1_pd(b.y[i]));
+            let (ai, ai2) = (_mm256_set1_pd(b.a[i]), _mm256_set1_pd(b.a2[i]));
+            let ki = _mm256_set1_pd(k6 * b.inv_a[i]);
+            let (fxi, fyi) = (_mm256_set1_pd(fx[i]), _mm256_set1_pd(fy[i]));
+            let (mut axi, mut ayi) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+            let mut j = i + 1;
+            while j + 4 <= n {
+                // SAFETY: j + 4 <= n, within every slice (asserted above).
+                let exact = unsafe {
+                    let dx = _mm256_sub_pd(_mm256_loadu_pd(b.x.as_ptr().add(j)), xi);
+                    let dy = _mm256_sub_pd(_mm256_loadu_pd(b.y.as_ptr().add(j)), yi);
+                    let r2 = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
+                    let aj = _mm256_loadu_pd(b.a.as_ptr().add(j));
+                    let s = _mm256_add_pd(ai, aj);
+                    let delta = _mm256_sub_pd(ai, aj);
+                    let d2 = _mm256_mul_pd(delta, delta);
+                    let near = _mm256_cmp_pd::<_CMP_LE_OQ>(r2, _mm256_mul_pd(s, s));
+                    // Regime III, or outside the fast 1/r's range: exact, after the loop.
+                    let exact = _mm256_or_pd(
+                        _mm256_cmp_pd::<_CMP_LE_OQ>(r2, d2),
+                        _mm256_or_pd(
+                            _mm256_cmp_pd::<_CMP_LT_OQ>(r2, lo),
+                            _mm256_cmp_pd::<_CMP_GT_OQ>(r2, hi),
+                        ),
+                    );
+                    let r2s = _mm256_blendv_pd(r2, one, exact);
+                    let inv_r = super::avx2::inv_sqrt(r2s);
+                    let inv_r2 = _mm256_mul_pd(inv_r, inv_r);
+                    // Regime I.
+                    let q = _mm256_mul_pd(
+                        _mm256_add_pd(ai2, _mm256_loadu_pd(b.a2.as_ptr().add(j))),
+                        inv_r2,
+                    );
+                    let c = _mm256_mul_pd(pref, inv_r);
+                    let f1 = _mm256_mul_pd(c, _mm256_fmadd_pd(q, third, one));
+                    let g1 = _mm256_mul_pd(_mm256_mul_pd(c, _mm256_sub_pd(one, q)), inv_r2);
+                    // Regime II: K = 1/(6πη a_i a_j), Q = Δ² + 3r², P = Δ² − r²,
+                    // f = K (16 S − Q²/r³)/32, g/r² = 3K P²/(32 r⁵).
+                    let kk = _mm256_mul_pd(
+                        _mm256_mul_pd(ki, _mm256_loadu_pd(b.inv_a.as_ptr().add(j))),
+                        inv32,
+                    );
+                    let inv_r3 = _mm256_mul_pd(inv_r, inv_r2);
+                    let qq = _mm256_fmadd_pd(three, r2, d2);
+                    let pp = _mm256_sub_pd(d2, r2);
+                    let f2 = _mm256_mul_pd(
+                        kk,
+                        _mm256_fnmadd_pd(_mm256_mul_pd(qq, qq), inv_r3, _mm256_mul_pd(sixteen, s)),
+                    );
+                    let g2 = _mm256_mul_pd(
+                        _mm256_mul_pd(_mm256_mul_pd(three, kk), _mm256_mul_pd(pp, pp)),
+                        _mm256_mul_pd(inv_r3, inv_r2),
+                    );
+                    let f = _mm256_andnot_pd(exact, _mm256_blendv_pd(f1, f2, near));
+                    let gg = _mm256_andnot_pd(exact, _mm256_blendv_pd(g1, g2, near));
+                    // Target i from the forces on j, and j from the force on i.
+                    let fxj = _mm256_loadu_pd(fx.as_ptr().add(j));
+                    let fyj = _mm256_loadu_pd(fy.as_ptr().add(j));
+                    let dfj = _mm256_mul_pd(gg, _mm256_fmadd_pd(dx, fxj, _mm256_mul_pd(dy, fyj)));
+                    axi = _mm256_fmadd_pd(dfj, dx, _mm256_fmadd_pd(f, fxj, axi));
+                    ayi = _mm256_fmadd_pd(dfj, dy, _mm256_fmadd_pd(f, fyj, ayi));
+                    let dfi = _mm256_mul_pd(gg, _mm256_fmadd_pd(dx, fxi, _mm256_mul_pd(dy, fyi)));
+                    let px = ux.as_mut_ptr().add(j);
+                    let py = uy.as_mut_ptr().add(j);
+                    let vx = _mm256_fmadd_pd(dfi, dx, _mm256_mul_pd(f, fxi));
+                    let vy = _mm256_fmadd_pd(dfi, dy, _mm256_mul_pd(f, fyi));
+                    _mm256_storeu_pd(px, _mm256_add_pd(_mm256_loadu_pd(px), vx));
+                    _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), vy));
+                    _mm256_movemask_pd(exact)
+                };
+                if exact != 0 {
+                    for l in 0..4 {
+                        if exact & (1 << l) != 0 {
+                            sym_pair(b, fx, fy, viscosity, i, j + l, ux, uy);
+                        }
+                    }
+                }
+                j += 4;
+            }
+            ux[i] += lanes_sum(axi);
+            uy[i] += lanes_sum(ayi);
+            while j < n {
+                sym_pair(b, fx, fy, viscosity, i, j, ux, uy);
+                j += 1;
+            }
+        }
     }
 }

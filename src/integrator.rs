@@ -94,6 +94,12 @@ pub trait StiffOde {
     fn rhs_work(&self) -> f64 {
         2.0 * (self.n_dof() as f64).powi(2)
     }
+    /// An estimate of one Jacobian evaluation's work, in the units of [`Self::rhs_work`]
+    /// (added to the Newton matrix's when a refresh is weighed, [`REFRESH_WORTH_RHS`]).
+    /// Default: 0 (an analytic Jacobian as cheap as forming the Newton matrix).
+    fn jacobian_work(&self) -> f64 {
+        0.0
+    }
     /// The last Jacobian's blocks with their stiffness at the state `y` (the current Newton
     /// iterate), for the Krylov solves of the large blocks ([`KRYLOV_TOLERANCE`]); `None`
     /// (the default) when there is no such split of `J`, and then every solve is a plain
@@ -121,13 +127,13 @@ impl StiffOde for System {
         System::bead_tangents(self, y, out).ok()?;
         Some(self.dof_per_bead())
     }
-    /// RPY pairs at about 60 operations each (measured: 4 ns a pair on the 2-core
-    /// development machine, where an LU runs at 14 GFLOP/s): fiber–fiber pairs once (the
-    /// symmetric kernel), fiber–obstacle pairs twice (`M_OF F`, then `M_FO w`), and the
-    /// obstacle solve as a dense product `2 (3 N_O)²`.
+    /// [`System::rhs_work`].
     fn rhs_work(&self) -> f64 {
-        let (f, o) = (self.n_fiber_beads() as f64, self.n_obstacle_beads() as f64);
-        60.0 * f * (f - 1.0) / 2.0 + 120.0 * f * o + 2.0 * (3.0 * o).powi(2)
+        System::rhs_work(self)
+    }
+    /// [`System::jacobian_work`].
+    fn jacobian_work(&self) -> f64 {
+        System::jacobian_work(self)
     }
     /// `M_eff` of the last Jacobian with `K` at `y` ([`System::jacobian_action`]).
     fn jacobian_action(&self, y: &[f64]) -> Option<JacobianAction> {
@@ -493,10 +499,11 @@ impl<'s, S: StiffOde> OdeEquations for Equations<'s, S> {
 /// 5 save fewer rhs evaluations than 3.
 const REFRESH_AFTER_ITERATIONS: usize = 3;
 
-/// A refresh after slow convergence ([`REFRESH_AFTER_ITERATIONS`]) is made only when forming
-/// and factorizing the Newton matrix (`Σ 2m³/3 + 10 m²` over its blocks of order `m`) costs at
-/// most this many rhs evaluations ([`StiffOde::rhs_work`]): about what it saves, an iteration
-/// in each of the next steps and the failure it prevents. Larger matrices (a dense Jacobian
+/// A refresh after slow convergence ([`REFRESH_AFTER_ITERATIONS`]) is made only when
+/// evaluating the Jacobian ([`StiffOde::jacobian_work`]) and forming and factorizing the
+/// Newton matrix (`Σ 2m³/3 + 10 m²` over its blocks of order `m`) cost at most this many rhs
+/// evaluations ([`StiffOde::rhs_work`]): about what it saves, an iteration in each of the next
+/// steps and the failure it prevents (measured on the paper-like run: 2.9 rhs per refresh). Larger matrices (a dense Jacobian
 /// of many fibers, the big clusters of a gathered suspension) wait for the failure, as CVODE.
 const REFRESH_WORTH_RHS: f64 = 3.0;
 
@@ -1142,7 +1149,7 @@ pub fn integrate<S: StiffOde>(
             .get_statistics()
             .number_of_nonlinear_solver_iterations;
         if iterations - iterations_before >= REFRESH_AFTER_ITERATIONS
-            && NEWTON_WORK.with(Cell::get) <= refresh_limit
+            && NEWTON_WORK.with(Cell::get) + system.jacobian_work() <= refresh_limit
         {
             let _ = solver.checkpoint();
         }

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use crate::constraint::{ObstacleConstraint, ObstacleOptions};
 use crate::contact::CellGrid;
 pub use crate::contact::ContactOptions;
-use crate::coplanar::PlanarWork;
+use crate::coplanar::{self, PlanarWork};
 use crate::elastic::{
     add_bending_force, add_elastic_jacobian, add_stretching_force, bead_tangents, bending_energy,
     stretching_energy, BlockJacobian, FiberElasticity,
@@ -697,22 +697,34 @@ impl System {
     ) -> Result<()> {
         let flow = self.flow.as_ref().filter(|_| with_flow);
         let n3 = 3 * self.n_fiber;
-        self.mobility
-            .set_positions_continued(positions, &self.fiber_radii, &mut ws.fiber);
-        self.mobility.set_forces(&mut ws.fiber, forces);
         ws.velocities.clear();
         ws.velocities.resize(n3, 0.0);
-        self.mobility.sym_matvec(&ws.fiber, &mut ws.velocities);
         let lambda_inf = flow.map(|_| &self.lambda_inf[..]);
-        // The exact in-plane reduction needs in-plane forces as well (a planar state has them;
-        // `mobility_product` may be given others).
+        // The exact in-plane reduction (module `coplanar`) needs beads and forces in the plane
+        // (a planar state has them; `mobility_product` may be given others) in free space.
         let in_plane = self.planar
-            && self.obstacle.planar_applies(positions)
+            && self.mobility.wall().is_none()
+            && positions.chunks_exact(3).all(|p| p[2] == 0.0)
             && forces.chunks_exact(3).all(|f| f[2] == 0.0);
+        let plane_pairs = in_plane && self.n_fiber * self.n_fiber / 2 <= coplanar::SYM_MAX_PAIRS;
+        let plane_obstacle =
+            in_plane && (self.obstacle.n() == 0 || self.obstacle.planar_applies(positions));
         if in_plane {
+            ws.planar.fiber.set(positions, &self.fiber_radii);
+        }
+        if !(plane_pairs && plane_obstacle) {
+            self.mobility
+                .set_positions_continued(positions, &self.fiber_radii, &mut ws.fiber);
+            self.mobility.set_forces(&mut ws.fiber, forces);
+        }
+        if plane_pairs {
+            let visc = self.mobility.viscosity();
+            coplanar::sym_matvec(&ws.planar.fiber, forces, visc, &mut ws.velocities);
+        } else {
+            self.mobility.sym_matvec(&ws.fiber, &mut ws.velocities);
+        }
+        if plane_obstacle {
             self.obstacle.subtract_correction_planar(
-                positions,
-                &self.fiber_radii,
                 forces,
                 &mut ws.velocities,
                 &mut ws.planar,
@@ -1080,6 +1092,41 @@ impl System {
 }
 
 impl System {
+    /// An estimate of one rhs evaluation's work, in floating-point operations at the speed of
+    /// an LU factorization (the unit in which the Rust integrator weighs a Jacobian refresh,
+    /// [`crate::integrator`]). Measured on the 2-core development machine (AVX2, an LU at
+    /// 14 GFLOP/s, 0.07 ns an operation): the symmetric fiber–fiber kernel about 60 per pair;
+    /// the fiber–obstacle products 120 per pair in 3D (two kernel passes, 4 ns a pair) and 45
+    /// with the in-plane reduction (one pass, 2.5 ns a pair, and the transpose from the kept
+    /// coefficients, 0.6 ns); the obstacle solve a dense product `2 (d N_O)²` with `d` = 3, or
+    /// 2 in the plane.
+    pub fn rhs_work(&self) -> f64 {
+        let (f, o) = (self.n_fiber as f64, self.obstacle.n() as f64);
+        let (pair, d) = if self.planar && self.obstacle.planar_enabled() {
+            (45.0, 2.0)
+        } else {
+            (120.0, 3.0)
+        };
+        60.0 * f * (f - 1.0) / 2.0 + pair * f * o + 2.0 * (d * o).powi(2)
+    }
+
+    /// An estimate of one Jacobian evaluation's work in the units of [`Self::rhs_work`]: the
+    /// product `M_eff K` over the blocks of the last Jacobian, `10 d m²` for a block of order
+    /// `m` (`K` has about five `d × d` blocks per block column: the bending stencil and the
+    /// contacts); the `M_eff` blocks themselves are rebuilt only when the fibers have moved, so
+    /// they do not count. 0 before the first Jacobian.
+    pub fn jacobian_work(&self) -> f64 {
+        let d = self.dof_per_bead() as f64;
+        let cache = self
+            .mobility_cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        cache
+            .iter()
+            .map(|(_, _, m)| 10.0 * d * (m.nrows() as f64).powi(2))
+            .sum()
+    }
+
     /// [`JacobianAction`] at the state `y`: the `M_eff` blocks of the last
     /// [`Self::jacobian_blocks`] with the force Jacobian `K` evaluated at `y`, restricted to
     /// each block (a contact formed since then between two blocks is left out, as the blocks

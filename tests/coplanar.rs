@@ -5,9 +5,10 @@
 use std::f64::consts::PI;
 
 use fiberrs::constraint::{ObstacleConstraint, ObstacleOptions, ObstacleSolver};
-use fiberrs::coplanar::PlanarWork;
+use fiberrs::coplanar::{self, PlanarWork, PlaneBeads};
 use fiberrs::elastic::FiberElasticity;
 use fiberrs::mobility::Mobility;
+use fiberrs::rpy::rpy_matvec;
 use fiberrs::system::{FiberSpec, System, SystemConfig};
 use fiberrs::wall::Wall;
 use rand::rngs::SmallRng;
@@ -87,7 +88,8 @@ fn correction_planar(
     assert!(obs.planar_applies(pos));
     let mut u = vec![0.0; pos.len()];
     let mut work = PlanarWork::default();
-    obs.subtract_correction_planar(pos, radii, forces, &mut u, &mut work, lambda);
+    work.fiber.set(pos, radii);
+    obs.subtract_correction_planar(forces, &mut u, &mut work, lambda);
     u
 }
 
@@ -215,8 +217,7 @@ fn in_plane_reduction_is_off_where_it_does_not_apply() {
         solver: ObstacleSolver::Iterative,
         ..ObstacleOptions::default()
     };
-    let mut obs =
-        ObstacleConstraint::with_options(&opos, &vec![a_o; no], free, &options).unwrap();
+    let mut obs = ObstacleConstraint::with_options(&opos, &vec![a_o; no], free, &options).unwrap();
     assert!(!obs.enable_planar().unwrap());
     // On, but not for fiber beads out of the plane.
     let mut obs = ObstacleConstraint::new(&opos, &vec![a_o; no], free).unwrap();
@@ -292,6 +293,52 @@ fn planar_system_on_a_slice_matches_the_3d_system() {
         for c in 0..n2 {
             let (r3, c3) = (3 * (r / 2) + r % 2, 3 * (c / 2) + c % 2);
             assert!((m2[(r, c)] - m3[(r3, c3)]).abs() < 1e-12 * ms);
+        }
+    }
+}
+
+#[test]
+fn in_plane_symmetric_product_equals_the_3d_one_in_every_regime() {
+    let mut rng = SmallRng::seed_from_u64(14);
+    for &scale in &[1e-20, 1.0, 1e20] {
+        for &n in &[1usize, 2, 5, 37, 64] {
+            let a = 0.05 * scale;
+            // A chain of touching or overlapping beads (regime II), some far ones (regime I),
+            // radii from a/3 to 2a (regime III where a small bead sits inside a large one),
+            // and two beads at the same centre.
+            let mut pos = Vec::new();
+            for i in 0..n {
+                let jitter = rng.random_range(-0.3..0.3) * a;
+                let far = if i % 7 == 3 { 10.0 * a } else { 0.0 };
+                pos.extend([
+                    1.9 * a * i as f64 + jitter + far,
+                    rng.random_range(-a..a),
+                    0.0,
+                ]);
+            }
+            if n > 2 {
+                pos[3] = pos[0];
+                pos[4] = pos[1];
+            }
+            let radii: Vec<f64> = (0..n).map(|_| rng.random_range(a / 3.0..2.0 * a)).collect();
+            let forces: Vec<f64> = (0..n)
+                .flat_map(|_| {
+                    [
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        0.0,
+                    ]
+                })
+                .collect();
+            let u3 = rpy_matvec(&pos, &radii, &forces, 0.7).unwrap();
+            let mut u2 = vec![f64::NAN; 3 * n];
+            coplanar::sym_matvec(&PlaneBeads::new(&pos, &radii), &forces, 0.7, &mut u2);
+            let (diff, z) = compare(&u3, &u2);
+            assert!(
+                diff < 1e-13,
+                "n {n}, scale {scale:e}: relative difference {diff:e}"
+            );
+            assert_eq!(z, 0.0);
         }
     }
 }
