@@ -499,6 +499,20 @@ impl<'s, S: StiffOde> OdeEquations for Equations<'s, S> {
 /// 5 save fewer rhs evaluations than 3.
 const REFRESH_AFTER_ITERATIONS: usize = 3;
 
+/// Proportional gain `k_P` of the step-size controller: the new step is
+/// `h · safety · err^−(k_I + k_P)/k · err_prev^(k_P/k)` for an error estimate of order `k`
+/// (diffsol's PI controller), instead of diffsol's pure integral default (`k_P = 0`,
+/// `k_I = 0.5`). The classical PI gains (0.4, 0.3) damp the oscillating step sizes of the
+/// contact phase. Measured on the paper-like run (0 → 60 T, rtol 1e-6): 8,358 → 8,098 rhs,
+/// 268 → 224 Jacobians, 859 → 733 LUs, 0.63–0.66 → 0.60 s, and a largest deviation from an
+/// rtol = 1e-9 run of 5.6e-5 L against 6.7e-5 L; neutral on the 16-fiber suspension
+/// (0 → 8 T: 23.6/27.0 s against 28.8/26.8 s) and on 16 Fig. 6 runs (2.13 against 2.12 s a
+/// run).
+const STEP_CONTROL_PROPORTIONAL: f64 = 0.4;
+
+/// Integral gain `k_I` of the step-size controller ([`STEP_CONTROL_PROPORTIONAL`]).
+const STEP_CONTROL_INTEGRAL: f64 = 0.3;
+
 /// A refresh after slow convergence ([`REFRESH_AFTER_ITERATIONS`]) is made only when
 /// evaluating the Jacobian ([`StiffOde::jacobian_work`]) and forming and factorizing the
 /// Newton matrix (`Σ 2m³/3 + 10 m²` over its blocks of order `m`) cost at most this many rhs
@@ -1092,6 +1106,8 @@ pub fn integrate<S: StiffOde>(
         }
     };
     problem.ode_options.max_number_timesteps = usize::MAX;
+    problem.ode_options.pi_control_proportional = STEP_CONTROL_PROPORTIONAL;
+    problem.ode_options.pi_control_integral = STEP_CONTROL_INTEGRAL;
     let problem = problem;
     let ode = &problem.eqn;
     let mut solver = match problem.bdf::<NewtonLu>() {
