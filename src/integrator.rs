@@ -317,6 +317,7 @@ impl<S: StiffOde> Equations<'_, S> {
                     frame.clear();
                 }
             }
+            c.refresh();
         });
     }
 }
@@ -529,9 +530,25 @@ struct CoRotation {
     dim: usize,
     reference: Vec<f64>,
     current: Vec<f64>,
+    /// Each point's rotation from `reference` to `current` ([`Self::refresh`]; `None` where
+    /// there is none), computed once per frame change rather than at every solve.
+    rotations: Vec<Option<[[f64; 3]; 3]>>,
 }
 
 impl CoRotation {
+    /// Recomputes [`Self::rotations`] after a frame changed.
+    fn refresh(&mut self) {
+        self.rotations.clear();
+        if self.ready() {
+            let pairs = self
+                .reference
+                .chunks_exact(3)
+                .zip(self.current.chunks_exact(3));
+            self.rotations
+                .extend(pairs.map(|(t0, t1)| smallest_rotation(t0, t1)));
+        }
+    }
+
     /// Applies `R` (or `Rᵀ` with `transpose`) point by point to `x` (`dim` components per
     /// point); nothing without both frames.
     fn rotate(&self, x: &mut [f64], transpose: bool) {
@@ -566,11 +583,7 @@ impl CoRotation {
     /// `R_i xi` (or `R_iᵀ xi`) for point `i`.
     fn rotate_point(&self, i: usize, xi: &mut [f64], transpose: bool) {
         let d = self.dim;
-        let (t0, t1) = (
-            &self.reference[3 * i..3 * i + 3],
-            &self.current[3 * i..3 * i + 3],
-        );
-        let Some(r) = smallest_rotation(t0, t1) else {
+        let Some(Some(r)) = self.rotations.get(i) else {
             return;
         };
         let mut v = [0.0; 3];
@@ -1296,11 +1309,13 @@ mod tests {
     #[test]
     fn planar_points_are_rotated_by_the_tangent_angle() {
         let (a, b) = (0.3f64, 1.1f64);
-        let c = CoRotation {
+        let mut c = CoRotation {
             dim: 2,
             reference: vec![a.cos(), a.sin(), 0.0, 1.0, 0.0, 0.0],
             current: vec![b.cos(), b.sin(), 0.0, 0.0, 0.0, 0.0],
+            rotations: Vec::new(),
         };
+        c.refresh();
         let x0 = [1.0, 0.5, -2.0, 3.0];
         let mut x = x0;
         c.rotate(&mut x, false);
