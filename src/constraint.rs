@@ -10,6 +10,10 @@
 //! per call the product is applied matrix-free (`M_FF F − M_FO (M_OO⁻¹ (M_OF F))`), and the dense
 //! `M_eff = M_FF − YᵀY` with `Y = L⁻¹ M_OF` is formed only for the Jacobian.
 //!
+//! A planar system on a single slice at `z = 0` in free space uses the exact in-plane reduction
+//! ([`crate::coplanar`], [`ObstacleConstraint::enable_planar`]): the `xy` block of `M_OO`
+//! (`2N_O` unknowns) and two-component products.
+//!
 //! Obstacles too large for a dense factorization (SPEC §11.3, [`ObstacleOptions`]) are solved
 //! by block-preconditioned conjugate gradients ([`crate::iterative`]) with the matrix-free
 //! product, and the fiber-induced response may come from the central rings only (a dense

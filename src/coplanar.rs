@@ -83,6 +83,10 @@ pub struct PlanarWork {
     vx: Vec<f64>,
     /// y components.
     vy: Vec<f64>,
+    /// Fiber velocities of the fiber–fiber product: x components.
+    ux: Vec<f64>,
+    /// y components.
+    uy: Vec<f64>,
     /// Fiber forces: x components.
     fx: Vec<f64>,
     /// y components.
@@ -94,6 +98,14 @@ pub struct PlanarWork {
 }
 
 impl PlanarWork {
+    /// The fiber forces' `x` and `y` components from flat 3N_F forces.
+    fn set_forces(&mut self, forces: &[f64]) {
+        self.fx.clear();
+        self.fx.extend(forces.chunks_exact(3).map(|f| f[0]));
+        self.fy.clear();
+        self.fy.extend(forces.chunks_exact(3).map(|f| f[1]));
+    }
+
     /// The obstacle vector `(v_x, v_y)` interleaved into [`Self::interleaved`].
     pub fn interleave(&mut self) {
         self.interleaved.clear();
@@ -126,20 +138,24 @@ pub fn forward(obstacle: &PlaneBeads, forces: &[f64], viscosity: f64, work: &mut
     if no == 0 || nf == 0 {
         return;
     }
-    work.fx.clear();
-    work.fx.extend(forces.chunks_exact(3).map(|f| f[0]));
-    work.fy.clear();
-    work.fy.extend(forces.chunks_exact(3).map(|f| f[1]));
+    work.set_forces(forces);
     let (fiber, fx, fy) = (&work.fiber, &work.fx, &work.fy);
     let tile = |(k, (((cf, cg), vx), vy)): (usize, TileChunks<'_>)| {
         let j0 = k * TILE;
-        let t = Tile {
-            x: &obstacle.x[j0..j0 + vx.len()],
-            y: &obstacle.y[j0..j0 + vx.len()],
-            a: &obstacle.a[j0..j0 + vx.len()],
-            a2: &obstacle.a2[j0..j0 + vx.len()],
+        let len = vx.len();
+        let input = ForwardIn {
+            t: Tile {
+                x: &obstacle.x[j0..j0 + len],
+                y: &obstacle.y[j0..j0 + len],
+                a: &obstacle.a[j0..j0 + len],
+                a2: &obstacle.a2[j0..j0 + len],
+            },
+            fiber,
+            fx,
+            fy,
+            viscosity,
         };
-        run_forward_tile(&t, fiber, fx, fy, viscosity, cf, cg, vx, vy);
+        run_forward_tile(&input, &mut ForwardOut { cf, cg, vx, vy });
     };
     let chunks = work
         .f
@@ -221,24 +237,25 @@ type TileChunks<'a> = (
 /// the parallel 3D kernel, [`crate::rpy::sym_matvec_soa`]).
 pub const SYM_MAX_PAIRS: usize = PARALLEL_PAIRS;
 
-/// `u = M F` over the `xy` components for beads in the plane (the self terms included): the
-/// fiber–fiber product of a planar system. `forces` and `u` are flat 3N; `u`'s `z` components
+/// `u = M F` over the `xy` components for the beads in the plane `work.fiber` (the self terms
+/// included): the fiber–fiber product of a planar system. `forces` and `u` are flat 3N; `u`'s `z` components
 /// are set to 0 (in-plane forces give in-plane velocities). Each unordered pair is evaluated
 /// once and applied to both beads, in a fixed order. For sets of at most [`SYM_MAX_PAIRS`]
 /// pairs.
-pub fn sym_matvec(beads: &PlaneBeads, forces: &[f64], viscosity: f64, u: &mut [f64]) {
-    let n = beads.n();
-    let mut ux = vec![0.0; n];
-    let mut uy = vec![0.0; n];
-    let fx: Vec<f64> = forces.chunks_exact(3).map(|f| f[0]).collect();
-    let fy: Vec<f64> = forces.chunks_exact(3).map(|f| f[1]).collect();
+pub fn sym_matvec(work: &mut PlanarWork, forces: &[f64], viscosity: f64, u: &mut [f64]) {
+    let n = work.fiber.n();
+    work.set_forces(forces);
+    for v in [&mut work.ux, &mut work.uy] {
+        v.clear();
+        v.resize(n, 0.0);
+    }
+    let (beads, fx, fy) = (&work.fiber, &work.fx, &work.fy);
+    let (ux, uy) = (&mut work.ux, &mut work.uy);
     match isa() {
         // SAFETY: the CPU supports the enabled features (checked at run time).
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 | Isa::Avx512 => unsafe {
-            avx2::sym_pairs(beads, &fx, &fy, viscosity, &mut ux, &mut uy)
-        },
-        _ => sym_pairs(beads, &fx, &fy, viscosity, 0, &mut ux, &mut uy),
+        Isa::Avx2 | Isa::Avx512 => unsafe { avx2::sym_pairs(beads, fx, fy, viscosity, ux, uy) },
+        _ => sym_pairs(beads, fx, fy, viscosity, 0, ux, uy),
     }
     for (i, ui) in u.chunks_exact_mut(3).enumerate() {
         let mu = crate::rpy::self_mobility(beads.a[i], viscosity);
@@ -298,6 +315,52 @@ struct Tile<'a> {
     a2: &'a [f64],
 }
 
+/// The inputs of one tile of [`forward`]: the tile's obstacle beads, the fiber beads and
+/// their forces' components, the viscosity.
+struct ForwardIn<'a> {
+    t: Tile<'a>,
+    fiber: &'a PlaneBeads,
+    fx: &'a [f64],
+    fy: &'a [f64],
+    viscosity: f64,
+}
+
+/// The outputs of one tile of [`forward`]: the pair coefficients `f`, `g/r²` (row `i` of the
+/// fiber beads at `i·len`, `len` the tile's length) and the obstacle beads' velocities.
+struct ForwardOut<'a> {
+    cf: &'a mut [f64],
+    cg: &'a mut [f64],
+    vx: &'a mut [f64],
+    vy: &'a mut [f64],
+}
+
+impl ForwardIn<'_> {
+    /// The exact pair (obstacle bead `j` of the tile, fiber bead `i`), any regime: its
+    /// coefficients into `out` and its share of obstacle bead `j`'s velocity.
+    #[inline]
+    fn exact_pair(&self, i: usize, j: usize, out: &mut ForwardOut<'_>) {
+        let (t, len) = (&self.t, out.vx.len());
+        let (dx, dy) = (t.x[j] - self.fiber.x[i], t.y[j] - self.fiber.y[i]);
+        let (f, gg) = pair_coefficients(dx, dy, t.a[j], self.fiber.a[i], self.viscosity);
+        let (fx, fy) = (self.fx[i], self.fy[i]);
+        let df = dx * fx + dy * fy;
+        out.vx[j] += f * fx + gg * df * dx;
+        out.vy[j] += f * fy + gg * df * dy;
+        out.cf[i * len + j] = f;
+        out.cg[i * len + j] = gg;
+    }
+
+    /// Whether the pair (obstacle bead `j`, fiber bead `i`) is near, `r ≤ a_i + a_j`, with `r²`
+    /// rounded as the AVX2 kernel's (`fma(d_x, d_x, d_y²)`), so that the two agree on every
+    /// pair they mask out.
+    #[inline]
+    fn is_near(&self, i: usize, j: usize) -> bool {
+        let (dx, dy) = (self.t.x[j] - self.fiber.x[i], self.t.y[j] - self.fiber.y[i]);
+        let s = self.t.a[j] + self.fiber.a[i];
+        dx.mul_add(dx, dy * dy) <= s * s
+    }
+}
+
 /// One tile of the transposed product for one fiber bead.
 struct BackTile<'a> {
     x: &'a [f64],
@@ -308,25 +371,12 @@ struct BackTile<'a> {
     gg: &'a [f64],
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_forward_tile(
-    t: &Tile<'_>,
-    fiber: &PlaneBeads,
-    fx: &[f64],
-    fy: &[f64],
-    viscosity: f64,
-    cf: &mut [f64],
-    cg: &mut [f64],
-    vx: &mut [f64],
-    vy: &mut [f64],
-) {
+fn run_forward_tile(input: &ForwardIn<'_>, out: &mut ForwardOut<'_>) {
     match isa() {
         // SAFETY: the CPU supports the enabled features (checked at run time).
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 | Isa::Avx512 => unsafe {
-            avx2::forward_tile(t, fiber, fx, fy, viscosity, cf, cg, vx, vy)
-        },
-        _ => forward_tile(t, fiber, fx, fy, viscosity, 0, cf, cg, vx, vy),
+        Isa::Avx2 | Isa::Avx512 => unsafe { avx2::forward_tile(input, out) },
+        _ => forward_tile(input, 0, out),
     }
 }
 
@@ -349,33 +399,11 @@ fn pair_coefficients(dx: f64, dy: f64, ai: f64, aj: f64, viscosity: f64) -> (f64
 }
 
 /// One tile of [`forward`] from obstacle bead `j0` of the tile on (the kernels' remainder; 0
-/// for the whole tile): for every fiber bead `i` (force `(F_x, F_y)`), the velocities of the
-/// tile's obstacle beads, and the coefficients `f`, `g/r²` of the pairs into `cf[i·len + j]`,
-/// `cg[…]` (`len` the tile's length). Exact in every regime.
-#[allow(clippy::too_many_arguments)]
-fn forward_tile(
-    t: &Tile<'_>,
-    fiber: &PlaneBeads,
-    fx: &[f64],
-    fy: &[f64],
-    viscosity: f64,
-    j0: usize,
-    cf: &mut [f64],
-    cg: &mut [f64],
-    vx: &mut [f64],
-    vy: &mut [f64],
-) {
-    let len = vx.len();
-    for i in 0..fiber.n() {
-        let (xi, yi, ai) = (fiber.x[i], fiber.y[i], fiber.a[i]);
-        for j in j0..len {
-            let (dx, dy) = (t.x[j] - xi, t.y[j] - yi);
-            let (f, gg) = pair_coefficients(dx, dy, t.a[j], ai, viscosity);
-            let df = dx * fx[i] + dy * fy[i];
-            vx[j] += f * fx[i] + gg * df * dx;
-            vy[j] += f * fy[i] + gg * df * dy;
-            cf[i * len + j] = f;
-            cg[i * len + j] = gg;
+/// for the whole tile), exact in every regime.
+fn forward_tile(input: &ForwardIn<'_>, j0: usize, out: &mut ForwardOut<'_>) {
+    for i in 0..input.fiber.n() {
+        for j in j0..out.vx.len() {
+            input.exact_pair(i, j, out);
         }
     }
 }
@@ -406,7 +434,7 @@ mod avx2 {
     use std::arch::x86_64::*;
 
     use super::{backward_row as backward_rest, forward_tile as forward_rest};
-    use super::{pair_coefficients, sym_pair, BackTile, PlaneBeads, Tile};
+    use super::{sym_pair, BackTile, ForwardIn, ForwardOut, PlaneBeads};
 
     /// `1/√r²` for four positive `r²` (see the module's comment).
     #[inline]
@@ -435,31 +463,22 @@ mod avx2 {
 
     /// [`super::forward_tile`], four obstacle beads at a time (the remainder by the portable
     /// code).
-    #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn forward_tile(
-        t: &Tile<'_>,
-        fiber: &PlaneBeads,
-        fx: &[f64],
-        fy: &[f64],
-        viscosity: f64,
-        cf: &mut [f64],
-        cg: &mut [f64],
-        vx: &mut [f64],
-        vy: &mut [f64],
-    ) {
-        let len = vx.len();
+    pub(super) fn forward_tile(input: &ForwardIn<'_>, out: &mut ForwardOut<'_>) {
+        let (t, fiber) = (&input.t, input.fiber);
+        let len = out.vx.len();
         let len4 = len / 4 * 4;
         assert!(t.x.len() >= len && t.y.len() >= len && t.a.len() >= len && t.a2.len() >= len);
-        assert!(vy.len() >= len && cf.len() >= fiber.n() * len && cg.len() >= fiber.n() * len);
-        let pref = _mm256_set1_pd(1.0 / (8.0 * std::f64::consts::PI * viscosity));
+        let n = fiber.n();
+        assert!(out.vy.len() >= len && out.cf.len() >= n * len && out.cg.len() >= n * len);
+        assert!(input.fx.len() >= n && input.fy.len() >= n);
+        let pref = _mm256_set1_pd(1.0 / (8.0 * std::f64::consts::PI * input.viscosity));
         let third = _mm256_set1_pd(1.0 / 3.0);
         let one = _mm256_set1_pd(1.0);
-        for i in 0..fiber.n() {
-            let (xi, yi, ai, ai2) = (fiber.x[i], fiber.y[i], fiber.a[i], fiber.a2[i]);
-            let (vxi, vyi) = (_mm256_set1_pd(xi), _mm256_set1_pd(yi));
-            let (vai, vai2) = (_mm256_set1_pd(ai), _mm256_set1_pd(ai2));
-            let (vfx, vfy) = (_mm256_set1_pd(fx[i]), _mm256_set1_pd(fy[i]));
+        for i in 0..n {
+            let (vxi, vyi) = (_mm256_set1_pd(fiber.x[i]), _mm256_set1_pd(fiber.y[i]));
+            let (vai, vai2) = (_mm256_set1_pd(fiber.a[i]), _mm256_set1_pd(fiber.a2[i]));
+            let (vfx, vfy) = (_mm256_set1_pd(input.fx[i]), _mm256_set1_pd(input.fy[i]));
             let row = i * len;
             let mut near_any = 0;
             let mut j = 0;
@@ -487,35 +506,25 @@ mod avx2 {
                     );
                     let df = _mm256_fmadd_pd(dx, vfx, _mm256_mul_pd(dy, vfy));
                     let ggdf = _mm256_mul_pd(gg, df);
-                    let px = vx.as_mut_ptr().add(j);
-                    let py = vy.as_mut_ptr().add(j);
+                    let px = out.vx.as_mut_ptr().add(j);
+                    let py = out.vy.as_mut_ptr().add(j);
                     let ux = _mm256_fmadd_pd(f, vfx, _mm256_mul_pd(ggdf, dx));
                     let uy = _mm256_fmadd_pd(f, vfy, _mm256_mul_pd(ggdf, dy));
                     _mm256_storeu_pd(px, _mm256_add_pd(_mm256_loadu_pd(px), ux));
                     _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), uy));
-                    _mm256_storeu_pd(cf.as_mut_ptr().add(row + j), f);
-                    _mm256_storeu_pd(cg.as_mut_ptr().add(row + j), gg);
+                    _mm256_storeu_pd(out.cf.as_mut_ptr().add(row + j), f);
+                    _mm256_storeu_pd(out.cg.as_mut_ptr().add(row + j), gg);
                 }
                 j += 4;
             }
             if near_any != 0 {
-                for j in 0..len4 {
-                    let (dx, dy) = (t.x[j] - xi, t.y[j] - yi);
-                    let s = t.a[j] + ai;
-                    if dx * dx + dy * dy > s * s {
-                        continue;
-                    }
-                    let (f, gg) = pair_coefficients(dx, dy, t.a[j], ai, viscosity);
-                    let df = dx * fx[i] + dy * fy[i];
-                    vx[j] += f * fx[i] + gg * df * dx;
-                    vy[j] += f * fy[i] + gg * df * dy;
-                    cf[row + j] = f;
-                    cg[row + j] = gg;
+                for j in (0..len4).filter(|&j| input.is_near(i, j)) {
+                    input.exact_pair(i, j, out);
                 }
             }
         }
         if len4 < len {
-            forward_rest(t, fiber, fx, fy, viscosity, len4, cf, cg, vx, vy);
+            forward_rest(input, len4, out);
         }
     }
 

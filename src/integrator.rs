@@ -21,7 +21,12 @@
 //! **Jacobian refresh on slow convergence.** Besides CVODE's rules, a step whose Newton
 //! iterations reached [`REFRESH_AFTER_ITERATIONS`] re-evaluates `J` before the next step: with
 //! contacts sliding over the obstacle beads the contact stiffness changes within a few steps,
-//! and waiting for the Newton failure costs the failed iterations and a cut step.
+//! and waiting for the Newton failure costs the failed iterations and a cut step. Only where
+//! the Jacobian and the Newton matrix cost at most [`REFRESH_WORTH_RHS`] rhs evaluations.
+//!
+//! **Step-size control.** diffsol's PI controller with the classical gains
+//! ([`STEP_CONTROL_PROPORTIONAL`], [`STEP_CONTROL_INTEGRAL`]) rather than its pure integral
+//! default.
 //!
 //! [`integrate`] runs between `t_start` and `t_end` without returning: frames at the requested
 //! times come from the BDF interpolant (never by stepping to them) and go to an [`Observer`],

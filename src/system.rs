@@ -719,7 +719,7 @@ impl System {
         }
         if plane_pairs {
             let visc = self.mobility.viscosity();
-            coplanar::sym_matvec(&ws.planar.fiber, forces, visc, &mut ws.velocities);
+            coplanar::sym_matvec(&mut ws.planar, forces, visc, &mut ws.velocities);
         } else {
             self.mobility.sym_matvec(&ws.fiber, &mut ws.velocities);
         }

@@ -60,6 +60,17 @@ fn fiber_near_ring(
     (pos, radii, forces)
 }
 
+/// A single slice of `no` touching beads of radius `a_o` at `z = 0` in a fluid of viscosity
+/// `eta`, with the in-plane reduction on; its mobility and ring radius.
+fn slice(no: usize, a_o: f64, eta: f64) -> (ObstacleConstraint, Mobility, f64) {
+    let radius = no as f64 * 2.0 * a_o / (2.0 * PI);
+    let mobility = Mobility::new(eta, None).unwrap();
+    let mut obs =
+        ObstacleConstraint::new(&ring(no, radius, 0.0), &vec![a_o; no], mobility).unwrap();
+    assert!(obs.enable_planar().unwrap(), "a single slice at z = 0");
+    (obs, mobility, radius)
+}
+
 /// `u −= M_FO (M_OO⁻¹ M_OF F − λ∞)` by the 3D products.
 fn correction_3d(
     obs: &ObstacleConstraint,
@@ -117,12 +128,7 @@ fn in_plane_correction_equals_the_3d_products_in_every_regime() {
     // 13 fiber beads.
     for &(no, nf) in &[(101usize, 13usize), (100, 64), (7, 3)] {
         let a_o = 0.0314;
-        let radius = no as f64 * 2.0 * a_o / (2.0 * PI);
-        let opos = ring(no, radius, 0.0);
-        let orad = vec![a_o; no];
-        let mobility = Mobility::new(1.3, None).unwrap();
-        let mut obs = ObstacleConstraint::new(&opos, &orad, mobility).unwrap();
-        assert!(obs.enable_planar().unwrap(), "a single slice at z = 0");
+        let (obs, mobility, radius) = slice(no, a_o, 1.3);
         let (pos, radii, forces) = fiber_near_ring(nf, radius, a_o, &mut rng);
         let u3 = correction_3d(&obs, &mobility, &pos, &radii, &forces, None);
         let u2 = correction_planar(&obs, &pos, &radii, &forces, None);
@@ -154,12 +160,7 @@ fn in_plane_correction_holds_at_any_length_scale() {
     for &scale in &[1e-20, 1.0, 1e20] {
         let (no, nf) = (50, 9);
         let a_o = 0.05 * scale;
-        let radius = no as f64 * 2.0 * a_o / (2.0 * PI);
-        let opos = ring(no, radius, 0.0);
-        let orad = vec![a_o; no];
-        let mobility = Mobility::new(1.0, None).unwrap();
-        let mut obs = ObstacleConstraint::new(&opos, &orad, mobility).unwrap();
-        assert!(obs.enable_planar().unwrap());
+        let (obs, mobility, radius) = slice(no, a_o, 1.0);
         let (pos, radii, forces) = fiber_near_ring(nf, radius, a_o, &mut rng);
         let u3 = correction_3d(&obs, &mobility, &pos, &radii, &forces, None);
         let u2 = correction_planar(&obs, &pos, &radii, &forces, None);
@@ -178,12 +179,7 @@ fn in_plane_correction_does_not_depend_on_the_number_of_threads() {
     let mut rng = SmallRng::seed_from_u64(13);
     let (no, nf) = (1000, 250);
     let a_o = 0.01;
-    let radius = no as f64 * 2.0 * a_o / (2.0 * PI);
-    let opos = ring(no, radius, 0.0);
-    let orad = vec![a_o; no];
-    let mobility = Mobility::new(1.0, None).unwrap();
-    let mut obs = ObstacleConstraint::new(&opos, &orad, mobility).unwrap();
-    assert!(obs.enable_planar().unwrap());
+    let (obs, _, radius) = slice(no, a_o, 1.0);
     let (pos, radii, forces) = fiber_near_ring(nf, radius, a_o, &mut rng);
     let run = |threads: usize| {
         rayon::ThreadPoolBuilder::new()
@@ -332,7 +328,9 @@ fn in_plane_symmetric_product_equals_the_3d_one_in_every_regime() {
                 .collect();
             let u3 = rpy_matvec(&pos, &radii, &forces, 0.7).unwrap();
             let mut u2 = vec![f64::NAN; 3 * n];
-            coplanar::sym_matvec(&PlaneBeads::new(&pos, &radii), &forces, 0.7, &mut u2);
+            let mut work = PlanarWork::default();
+            work.fiber = PlaneBeads::new(&pos, &radii);
+            coplanar::sym_matvec(&mut work, &forces, 0.7, &mut u2);
             let (diff, z) = compare(&u3, &u2);
             assert!(
                 diff < 1e-13,
