@@ -10,8 +10,9 @@
 //!
 //! with `2N_O` obstacle unknowns instead of `3N_O` (about 2.25× fewer operations in the solve)
 //! and two components per pair in the products. The pair coefficients `(f, g/r²)` of the
-//! first product (a square root and a division per pair) are kept and reused by the second
-//! (the transpose), which then costs a few multiply-adds per pair.
+//! first product (each needs the pair's `1/r`) are kept and reused by the second (the
+//! transpose), which then costs a few multiply-adds per pair. The fiber–fiber product of a
+//! planar system has the same two-component form ([`sym_matvec`]).
 //!
 //! Products are split into tiles of [`TILE`] obstacle beads whose size does not depend on the
 //! number of threads, and every sum runs in the same order, so the results are bit-identical
