@@ -175,23 +175,10 @@ pub struct ObstacleMode {
     pub stats: SolverStats,
 }
 
-/// Bytes needed to factorize the obstacle mobility of `n_obstacle` beads.
-pub fn factorization_bytes(n_obstacle: usize) -> u64 {
-    let dim = 3 * n_obstacle as u64;
-    // The matrix, factorized in place, plus faer's scratch (one column).
-    dim * dim * 8 + dim * 64
-}
-
 /// Bytes of the dense solver of `n_obstacle` beads: the factorization and, up to
 /// [`INVERSE_MAX_DIM`] unknowns, the explicit inverse.
 pub fn dense_solver_bytes(n_obstacle: usize) -> u64 {
-    let dim = 3 * n_obstacle as u64;
-    factorization_bytes(n_obstacle)
-        + if dim as usize <= INVERSE_MAX_DIM {
-            dim * dim * 8
-        } else {
-            0
-        }
+    DenseFactor::bytes_components(n_obstacle, 3)
 }
 
 /// The Cholesky factor `L` of the mobility of one bead set (and `M⁻¹` for small sets).
@@ -211,17 +198,17 @@ impl DenseFactor {
         dense_solver_bytes(n)
     }
 
-    /// Bytes of [`Self::with_components`] for `n` beads and `d` components each.
+    /// Bytes of [`Self::with_components`] for `n` beads and `d` components each: the matrix,
+    /// factorized in place, faer's scratch (one column) and, up to [`INVERSE_MAX_DIM`]
+    /// unknowns, the explicit inverse.
     pub(crate) fn bytes_components(n: usize, d: usize) -> u64 {
         let dim = (d * n) as u64;
-        dim * dim
-            * 8
-            * if dim as usize <= INVERSE_MAX_DIM {
-                2
-            } else {
-                1
-            }
-            + dim * 64
+        let inverse = if dim as usize <= INVERSE_MAX_DIM {
+            dim * dim * 8
+        } else {
+            0
+        };
+        dim * dim * 8 + dim * 64 + inverse
     }
 
     /// Assembles the mobility of the beads at `positions` (flat 3n, checked against the wall)

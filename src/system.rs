@@ -707,8 +707,7 @@ impl System {
             && positions.chunks_exact(3).all(|p| p[2] == 0.0)
             && forces.chunks_exact(3).all(|f| f[2] == 0.0);
         let plane_pairs = in_plane && self.n_fiber * self.n_fiber / 2 <= coplanar::SYM_MAX_PAIRS;
-        let plane_obstacle =
-            in_plane && (self.obstacle.n() == 0 || self.obstacle.planar_applies(positions));
+        let plane_obstacle = in_plane && (self.obstacle.n() == 0 || self.obstacle.planar_enabled());
         if in_plane {
             ws.planar.fiber.set(positions, &self.fiber_radii);
         }
