@@ -1,5 +1,5 @@
-//! Short-range steric repulsion between beads (SPEC §3), and the neighbour grid that finds the
-//! pairs within the cutoff.
+//! Short-range steric repulsion between beads (SPEC §3), and the neighbour grid and Verlet
+//! lists that find the pairs within the cutoff.
 //!
 //! With `σ = a_i + a_j`, `R_c = c σ` (c = 1.1 in the paper), `d = r_i − r_j`, `q = R_c² − r²`
 //! and `Q = R_c² − σ²`, the force on bead i is `F = (F_R/σ)(q/Q)⁴ d` for `r < R_c`, zero beyond.
@@ -209,5 +209,60 @@ impl CellGrid {
                 }
             }
         }
+    }
+}
+
+/// The Verlet lists' skin `s` as a fraction of the largest fiber–fiber cutoff `R_c`
+/// ([`VerletLists`]): the lists hold the pairs closer than `R_c + s`, and last while no bead has
+/// moved by [`VERLET_MOVE_LIMIT`]` s`.
+pub const VERLET_SKIN: f64 = 0.5;
+
+/// How far (as a fraction of the skin) a bead may move before the lists are rebuilt: less than
+/// the `s/2` that the triangle inequality allows, so that a pair at the edge is never lost to
+/// rounding.
+pub const VERLET_MOVE_LIMIT: f64 = 0.45;
+
+/// Verlet (neighbour) lists of the contact search: the candidate fiber–obstacle and fiber–fiber
+/// pairs closer than the cutoff plus a skin `s` at some reference positions of the fiber beads.
+///
+/// While every bead is within `s/2` of its reference position, every pair closer than the
+/// cutoff now was closer than the cutoff plus `s` then (`|d| ≤ |d_ref| + |Δr_i| + |Δr_j|`; the
+/// obstacle beads do not move), so it is on the lists: a search costs a displacement check and
+/// a pass over the candidates, each checked against the cutoff exactly. Beyond that the lists
+/// are rebuilt from a full search. The pairs found are exactly those of a full search, in the
+/// order the search gives them, so the forces do not depend on when the lists were built.
+#[derive(Clone, Debug, Default)]
+pub struct VerletLists {
+    /// The fiber-bead positions of the last build (flat, 3 per bead; empty before the first).
+    reference: Vec<f64>,
+    /// Fiber–obstacle candidates `(fiber bead, obstacle bead)`, in search order.
+    pub obstacle: Vec<(usize, usize)>,
+    /// Fiber–fiber candidates `(i, j)`, `i < j`, in increasing order.
+    pub fiber: Vec<(usize, usize)>,
+}
+
+impl VerletLists {
+    /// Whether the lists, built with skin `skin`, still hold every pair within the cutoff at
+    /// `positions`: no bead has moved by [`VERLET_MOVE_LIMIT`]` skin` or more since the build (a
+    /// non-finite position never passes).
+    pub fn holds(&self, positions: &[f64], skin: f64) -> bool {
+        let limit = (VERLET_MOVE_LIMIT * skin).powi(2);
+        self.reference.len() == positions.len()
+            && positions
+                .chunks_exact(3)
+                .zip(self.reference.chunks_exact(3))
+                .all(|(p, q)| {
+                    let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                    d2 < limit
+                })
+    }
+
+    /// Empties the lists and takes `positions` as their reference (the caller then adds the
+    /// pairs closer than the cutoff plus the skin).
+    pub fn reset(&mut self, positions: &[f64]) {
+        self.reference.clear();
+        self.reference.extend_from_slice(positions);
+        self.obstacle.clear();
+        self.fiber.clear();
     }
 }

@@ -12,8 +12,8 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::constraint::{ObstacleConstraint, ObstacleOptions};
-use crate::contact::CellGrid;
 pub use crate::contact::ContactOptions;
+use crate::contact::{CellGrid, VerletLists, VERLET_SKIN};
 use crate::coplanar::{self, PlanarWork};
 use crate::elastic::{
     add_bending_force, add_elastic_jacobian, add_stretching_force, bead_tangents, bending_energy,
@@ -154,8 +154,13 @@ pub struct System {
     fiber_radii: Vec<f64>,
     bead_forces: Vec<f64>,
     obstacle: ObstacleConstraint,
+    /// The grid over the obstacle beads, with cells of the largest fiber–obstacle cutoff plus
+    /// the Verlet skin.
     grid: CellGrid,
     contact: ContactOptions,
+    /// The Verlet lists' skin `s` ([`VERLET_SKIN`] of the largest fiber–fiber cutoff).
+    contact_skin: f64,
+    contact_lists: Mutex<VerletLists>,
     mobility: Mobility,
     planar: bool,
     workspace: Mutex<Workspace>,
@@ -197,9 +202,17 @@ impl System {
         }
         let max_fiber_radius = tables.radii.iter().cloned().fold(0.0, f64::max);
         let max_obstacle_radius = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
+        let contact_skin = VERLET_SKIN
+            * cfg
+                .contact
+                .repulsion
+                .cutoff(max_fiber_radius, max_fiber_radius);
         let grid = CellGrid::new(
             &cfg.obstacle_positions,
-            cfg.contact.repulsion.cutoff_factor * (max_fiber_radius + max_obstacle_radius),
+            cfg.contact
+                .repulsion
+                .cutoff(max_fiber_radius, max_obstacle_radius)
+                + contact_skin,
         );
         if cfg.planar {
             check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, &grid)?;
@@ -234,6 +247,8 @@ impl System {
             obstacle,
             grid,
             contact: cfg.contact,
+            contact_skin,
+            contact_lists: Mutex::new(VerletLists::default()),
             mobility,
             planar: cfg.planar,
             workspace: Mutex::new(Workspace::default()),
@@ -412,37 +427,116 @@ impl System {
         &positions[3 * self.offsets[k]..3 * self.offsets[k + 1]]
     }
 
-    /// Calls `visit(i, j, d, a_i, a_j)` for every fiber bead `i` and obstacle bead `j` closer
-    /// than the repulsion cutoff `R_c = c (a_i + a_j)` (`d = r_i − r_j`), found through the
-    /// neighbour grid, in a fixed order (by `i`, then grid order). These are the fiber–obstacle
-    /// pairs of [`Self::for_each_contact`] when that pair kind repels, and the contacts of
-    /// [`Self::obstacle_contacts`] whether or not it does.
-    fn for_each_obstacle_pair(
+    /// `(d, a_i, a_j)` of fiber bead `i` and obstacle bead `j` when they are closer than the
+    /// repulsion cutoff `R_c = c (a_i + a_j)` plus `extra` (`d = r_i − r_j`).
+    #[inline]
+    fn obstacle_pair(
         &self,
         positions: &[f64],
+        i: usize,
+        j: usize,
+        extra: f64,
+    ) -> Option<(Vector3<f64>, f64, f64)> {
+        let opos = self.obstacle.positions();
+        let (ai, aj) = (self.fiber_radii[i], self.obstacle.radii()[j]);
+        let d = Vector3::new(
+            positions[3 * i] - opos[3 * j],
+            positions[3 * i + 1] - opos[3 * j + 1],
+            positions[3 * i + 2] - opos[3 * j + 2],
+        );
+        let rc = self.contact.repulsion.cutoff(ai, aj) + extra;
+        (d.norm_squared() < rc * rc).then_some((d, ai, aj))
+    }
+
+    /// `(d, a_i, a_j)` of fiber beads `i` and `j` when they are closer than the repulsion cutoff
+    /// plus `extra`.
+    #[inline]
+    fn fiber_pair(
+        &self,
+        positions: &[f64],
+        i: usize,
+        j: usize,
+        extra: f64,
+    ) -> Option<(Vector3<f64>, f64, f64)> {
+        let (ai, aj) = (self.fiber_radii[i], self.fiber_radii[j]);
+        let d = Vector3::new(
+            positions[3 * i] - positions[3 * j],
+            positions[3 * i + 1] - positions[3 * j + 1],
+            positions[3 * i + 2] - positions[3 * j + 2],
+        );
+        let rc = self.contact.repulsion.cutoff(ai, aj) + extra;
+        (d.norm_squared() < rc * rc).then_some((d, ai, aj))
+    }
+
+    /// Calls `visit(i, j, d, a_i, a_j)` for every fiber bead `i` and obstacle bead `j` closer
+    /// than the repulsion cutoff `R_c = c (a_i + a_j)` plus `extra` (`0 ≤ extra ≤` the skin the
+    /// grid was built for), found through the neighbour grid, in a fixed order (by `i`, then
+    /// grid order).
+    fn scan_obstacle_pairs(
+        &self,
+        positions: &[f64],
+        extra: f64,
         mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
     ) {
         if self.obstacle.n() == 0 {
             return;
         }
-        let rep = &self.contact.repulsion;
-        let opos = self.obstacle.positions();
-        let orad = self.obstacle.radii();
         for i in 0..self.n_fiber {
-            let p = &positions[3 * i..3 * i + 3];
-            let ai = self.fiber_radii[i];
-            self.grid.for_each_near(p, |j| {
-                let d = Vector3::new(
-                    p[0] - opos[3 * j],
-                    p[1] - opos[3 * j + 1],
-                    p[2] - opos[3 * j + 2],
-                );
-                let rc = rep.cutoff(ai, orad[j]);
-                if d.norm_squared() < rc * rc {
-                    visit(i, j, &d, ai, orad[j]);
+            self.grid.for_each_near(&positions[3 * i..3 * i + 3], |j| {
+                if let Some((d, ai, aj)) = self.obstacle_pair(positions, i, j, extra) {
+                    visit(i, j, &d, ai, aj);
                 }
             });
         }
+    }
+
+    /// Calls `visit(i, j, d, a_i, a_j)` for the fiber–fiber pairs that can repel (`i < j`, of
+    /// different fibers, or of one fiber at least `min_index_gap` apart along it) closer than
+    /// the cutoff plus `extra`, in increasing `(i, j)`: the order, and so the sums, of a plain
+    /// double loop. The pairs are found through a grid over the fiber beads (O(N), so that
+    /// suspensions of thousands of beads stay cheap).
+    fn scan_fiber_pairs(
+        &self,
+        positions: &[f64],
+        extra: f64,
+        mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
+    ) {
+        if self.n_fiber == 0 {
+            return;
+        }
+        let gap = self.contact.min_index_gap;
+        let a_max = self.fiber_radii.iter().cloned().fold(0.0, f64::max);
+        let grid = CellGrid::new(
+            &positions[..3 * self.n_fiber],
+            self.contact.repulsion.cutoff(a_max, a_max) + extra,
+        );
+        let mut near = Vec::new();
+        for i in 0..self.n_fiber {
+            let fi = self.bead_fiber[i];
+            near.clear();
+            grid.for_each_near(&positions[3 * i..3 * i + 3], |j| {
+                if j > i && (self.bead_fiber[j] != fi || j >= i + gap) {
+                    near.push(j);
+                }
+            });
+            near.sort_unstable();
+            for &j in &near {
+                if let Some((d, ai, aj)) = self.fiber_pair(positions, i, j, extra) {
+                    visit(i, j, &d, ai, aj);
+                }
+            }
+        }
+    }
+
+    /// Calls `visit(i, j, d, a_i, a_j)` for every fiber bead `i` and obstacle bead `j` closer
+    /// than the repulsion cutoff (a full search, [`Self::scan_obstacle_pairs`]). These are the
+    /// contacts of [`Self::obstacle_contacts`] whether or not that pair kind repels.
+    fn for_each_obstacle_pair(
+        &self,
+        positions: &[f64],
+        visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
+    ) {
+        self.scan_obstacle_pairs(positions, 0.0, visit);
     }
 
     /// Calls `visit(i, j_or_obstacle, d, a_i, a_j)` for every repelling pair, in a fixed order:
@@ -482,49 +576,57 @@ impl System {
         }
     }
 
-    /// The fiber–obstacle and fiber–fiber pairs of [`Self::for_each_contact`].
+    /// The fiber–obstacle and fiber–fiber pairs of [`Self::for_each_contact`] that repel: those
+    /// of a full search ([`Self::scan_obstacle_pairs`], [`Self::scan_fiber_pairs`]), in its
+    /// order, taken from the Verlet lists ([`VerletLists`]) while they hold and rebuilt when
+    /// they do not. A search that finds the lists in use elsewhere (another thread) makes the
+    /// full search itself.
     fn visit_pairs(
         &self,
         positions: &[f64],
         visit: &mut impl FnMut(usize, Pair, &Vector3<f64>, f64, f64),
     ) {
-        let rep = &self.contact.repulsion;
-        if self.contact.fiber_obstacle {
-            self.for_each_obstacle_pair(positions, |i, _, d, ai, aj| {
-                visit(i, Pair::Obstacle, d, ai, aj)
-            });
+        let (obstacle, fiber) = (
+            self.contact.fiber_obstacle && self.obstacle.n() > 0,
+            self.contact.fiber_fiber && self.n_fiber > 0,
+        );
+        if !obstacle && !fiber {
+            return;
         }
-        if self.contact.fiber_fiber && self.n_fiber > 0 {
-            // Pairs (i, j > i) of different fibers, or of one fiber at least `min_index_gap`
-            // apart along it, found through a grid over the fiber beads (O(N), so that
-            // suspensions of thousands of beads stay cheap) and visited in increasing `j` for
-            // each `i`: the order, and so the sums, of a plain double loop.
-            let gap = self.contact.min_index_gap;
-            let a_max = self.fiber_radii.iter().cloned().fold(0.0, f64::max);
-            let grid = CellGrid::new(&positions[..3 * self.n_fiber], rep.cutoff(a_max, a_max));
-            let mut near = Vec::new();
-            for i in 0..self.n_fiber {
-                let pi = bead(positions, i);
-                let ai = self.fiber_radii[i];
-                let fi = self.bead_fiber[i];
-                near.clear();
-                grid.for_each_near(&pi, |j| {
-                    if j > i && (self.bead_fiber[j] != fi || j >= i + gap) {
-                        near.push(j);
-                    }
+        let Ok(mut lists) = self.contact_lists.try_lock() else {
+            if obstacle {
+                self.scan_obstacle_pairs(positions, 0.0, |i, _, d, ai, aj| {
+                    visit(i, Pair::Obstacle, d, ai, aj)
                 });
-                near.sort_unstable();
-                for &j in &near {
-                    let d = Vector3::new(
-                        pi[0] - positions[3 * j],
-                        pi[1] - positions[3 * j + 1],
-                        pi[2] - positions[3 * j + 2],
-                    );
-                    let rc = rep.cutoff(ai, self.fiber_radii[j]);
-                    if d.norm_squared() < rc * rc {
-                        visit(i, Pair::Fiber(j), &d, ai, self.fiber_radii[j]);
-                    }
-                }
+            }
+            if fiber {
+                self.scan_fiber_pairs(positions, 0.0, |i, j, d, ai, aj| {
+                    visit(i, Pair::Fiber(j), d, ai, aj)
+                });
+            }
+            return;
+        };
+        let skin = self.contact_skin;
+        if !lists.holds(positions, skin) {
+            let lists = &mut *lists;
+            lists.reset(positions);
+            if obstacle {
+                self.scan_obstacle_pairs(positions, skin, |i, j, _, _, _| {
+                    lists.obstacle.push((i, j))
+                });
+            }
+            if fiber {
+                self.scan_fiber_pairs(positions, skin, |i, j, _, _, _| lists.fiber.push((i, j)));
+            }
+        }
+        for &(i, j) in &lists.obstacle {
+            if let Some((d, ai, aj)) = self.obstacle_pair(positions, i, j, 0.0) {
+                visit(i, Pair::Obstacle, &d, ai, aj);
+            }
+        }
+        for &(i, j) in &lists.fiber {
+            if let Some((d, ai, aj)) = self.fiber_pair(positions, i, j, 0.0) {
+                visit(i, Pair::Fiber(j), &d, ai, aj);
             }
         }
     }

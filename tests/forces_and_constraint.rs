@@ -479,3 +479,96 @@ fn bad_configurations_are_errors() {
     let e = System::new(cfg).unwrap_err();
     assert!(e.to_string().contains("planar"), "{e}");
 }
+
+/// A hairpin: the fiber of [`test_system`] folded back on itself, its two legs `2.1 a` apart
+/// (within the fiber–fiber cutoff `2.2 a`) and the lower leg within the cutoff of the obstacle.
+fn hairpin(nf: usize) -> Vec<f64> {
+    let a = 1.0 / (2.0 * nf as f64);
+    let ao = 2.0 * a;
+    let half = nf / 2;
+    let y0 = 0.4 + ao + a + 0.02 * a;
+    (0..nf)
+        .flat_map(|i| {
+            let (k, y) = if i < half {
+                (i as f64, y0)
+            } else {
+                ((nf - 1 - i) as f64, y0 + 2.1 * a)
+            };
+            [(k - half as f64 / 2.0) * 2.0 * a * 0.99, y, 0.0]
+        })
+        .collect()
+}
+
+/// The repulsion on every fiber bead by a plain double loop over all pairs (SPEC §3.2).
+fn brute_force_repulsion(sys: &System, rep: &Repulsion, gap: usize, pos: &[f64]) -> Vec<f64> {
+    let n = pos.len() / 3;
+    let a = sys.fiber_radii();
+    let opos = sys.obstacle().positions();
+    let orad = sys.obstacle().radii();
+    let at = |p: &[f64], i: usize| Vector3::new(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+    let mut out = vec![0.0; 3 * n];
+    for i in 0..n {
+        for (j, &aj) in orad.iter().enumerate() {
+            let f = rep.force(&(at(pos, i) - at(opos, j)), a[i], aj);
+            (0..3).for_each(|c| out[3 * i + c] += f[c]);
+        }
+        for j in i + gap..n {
+            let f = rep.force(&(at(pos, i) - at(pos, j)), a[i], a[j]);
+            (0..3).for_each(|c| {
+                out[3 * i + c] += f[c];
+                out[3 * j + c] -= f[c];
+            });
+        }
+    }
+    out
+}
+
+#[test]
+fn contact_search_is_exact_whatever_the_verlet_lists_history() {
+    // One system is evaluated along a sequence of states (small steps, which keep its Verlet
+    // lists, and large jumps, which rebuild them); at each state its repulsion must be bitwise
+    // that of a system evaluated there first, and equal that of a plain double loop.
+    let (sys, _) = test_system(false, true);
+    let rep = Repulsion {
+        strength: 4.0,
+        cutoff_factor: 1.1,
+    };
+    let p0 = hairpin(24);
+    let a = sys.fiber_radii()[0];
+    let mut rng = SmallRng::seed_from_u64(7);
+    let mut p = p0.clone();
+    let (mut with_pairs, mut fiber_pairs) = (0, 0);
+    for step in 0..200 {
+        // Mostly small moves from the current state, sometimes a return to the start or a jump.
+        let scale = [1e-3, 0.02, 0.1, 0.3, 1.5][rng.random_range(0..5)] * a;
+        if step % 17 == 0 {
+            p.clone_from(&p0);
+        }
+        for v in p.iter_mut() {
+            *v += scale * rng.random_range(-1.0..1.0);
+        }
+        let mut kept = vec![0.0; p.len()];
+        sys.add_repulsion_force(&p, &mut kept);
+        let (fresh, _) = test_system(false, true);
+        let mut first = vec![0.0; p.len()];
+        fresh.add_repulsion_force(&p, &mut first);
+        assert_eq!(
+            kept, first,
+            "step {step}: the forces depend on the lists' history"
+        );
+        let plain = brute_force_repulsion(&sys, &rep, 2, &p);
+        let norm = plain.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        for (x, y) in kept.iter().zip(&plain) {
+            assert!((x - y).abs() <= 1e-13 * norm, "step {step}: {x} vs {y}");
+        }
+        let report = sys.contact_report(&p).unwrap();
+        with_pairs += usize::from(report.n_pairs > 0);
+        fiber_pairs += usize::from(matches!(
+            report.closest,
+            Some((_, fiberrs::system::Pair::Fiber(_)))
+        ));
+    }
+    // The sequence must exercise contacts, fiber–fiber ones among them.
+    assert!(with_pairs > 100, "{with_pairs} states with contacts");
+    assert!(fiber_pairs > 0, "no state had a fiber–fiber pair closest");
+}
