@@ -643,6 +643,13 @@ thread_local! {
     static CO_ROTATION: RefCell<CoRotation> = RefCell::new(CoRotation::default());
 }
 
+/// Smallest order of a Newton block that is large: its solves are carried by GMRES
+/// ([`KRYLOV_TOLERANCE`]), and a Jacobian refresh there is weighed with half the double-precision
+/// factorization work ([`newton_work`]). This was the single-precision threshold before that
+/// moved down to [`crate::linalg::SINGLE_PRECISION_MIN`]; the Krylov solves were measured on
+/// blocks from this order (the clusters of a gathered suspension), so they stay there.
+const KRYLOV_MIN_ORDER: usize = 768;
+
 /// Relative residual `‖b − A x‖ ≤ η ‖b‖` to which a large Newton block's solve is carried by
 /// GMRES, `A = I − c M_eff K(y)` with the stiffness of the current Newton iterate `y`
 /// ([`StiffOde::jacobian_action`]) and the factors of the last `I − c J` as the
@@ -708,15 +715,16 @@ thread_local! {
 }
 
 /// The work of forming `I − c J` (about 10 operations per entry: `M_eff K` with `K`'s few
-/// blocks per column) and factorizing it (`2m³/3`, half of it for single-precision factors,
-/// [`crate::linalg::SINGLE_PRECISION_MIN`], which are about twice as fast), for the blocks'
+/// blocks per column) and factorizing it (`2m³/3`, half of it from [`KRYLOV_MIN_ORDER`], where
+/// single-precision factors are about twice as fast; below it they gain 1.3–1.5 times,
+/// [`crate::linalg::SINGLE_PRECISION_MIN`], counted as double precision), for the blocks'
 /// factors.
 fn newton_work<'a>(factors: impl Iterator<Item = &'a DenseLu>) -> f64 {
     factors
         .map(|lu| {
             let m = lu.n() as f64;
             let lu_work = 2.0 * m.powi(3) / 3.0;
-            let lu_work = if lu.is_single() {
+            let lu_work = if lu.n() >= KRYLOV_MIN_ORDER {
                 lu_work / 2.0
             } else {
                 lu_work
@@ -796,7 +804,7 @@ impl NewtonLu {
         let mut iterations = 0;
         let mut kv = Vec::new();
         for ((g, lu), act) in blocks.into_iter().zip(&action.blocks) {
-            if !lu.is_single() || act.mobility.nrows() != g.len() {
+            if lu.n() < KRYLOV_MIN_ORDER || act.mobility.nrows() != g.len() {
                 continue;
             }
             let bg: Vec<f64> = g.iter().map(|&i| b[i]).collect();
@@ -858,11 +866,11 @@ impl LinearSolver<M> for NewtonLu {
             BlockData::Diagonal(d) => Factors::Diagonal(d.clone()),
             BlockData::Dense(a) => Factors::Whole(DenseLu::factor_newton(a.inner().as_ref(), None)),
         };
-        // The Krylov solves: on where a block is large (single precision), with the `c` of
+        // The Krylov solves: on where a block is large (KRYLOV_MIN_ORDER), with the `c` of
         // this matrix, from the pivot entry of `J` and of `I − c J`.
         let large = match &self.factors {
-            Factors::Whole(lu) => lu.is_single(),
-            Factors::Blocks(blocks) => blocks.iter().any(|(_, lu)| lu.is_single()),
+            Factors::Whole(lu) => lu.n() >= KRYLOV_MIN_ORDER,
+            Factors::Blocks(blocks) => blocks.iter().any(|(_, lu)| lu.n() >= KRYLOV_MIN_ORDER),
             Factors::None | Factors::Diagonal(_) => false,
         };
         KRYLOV.with(|k| {

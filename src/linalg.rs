@@ -47,9 +47,14 @@ pub(crate) fn factor_par(n: usize) -> Par {
 /// rounding (relative `≈ 6e-8 κ`) only adds to the contraction factor of the iterations and
 /// never changes what a step converges to. Single precision halves the memory traffic and
 /// doubles the SIMD width: measured with faer's LU on 2 cores (AVX2, no AVX-512), order
-/// 500 / 1,000 / 2,000: 1.3 / 2.2 / 1.7 times faster than double precision. Below this order
-/// (the one-fiber systems, a few fibers in contact) double precision is kept.
-pub(crate) const SINGLE_PRECISION_MIN: usize = 768;
+/// 128 / 256: 1.3 / 1.5 times faster than double precision (79 against 61 µs, 465 against
+/// 297 µs, one thread), and 500 / 1,000 / 2,000: 1.3 / 2.2 / 1.7 times. From order 128 on:
+/// a planar fiber of 64 beads (the paper-like run) and more. On the paper-like run (order
+/// 128), the Rust integrator's counts stay within 2 % (3,248 steps, 8,136 rhs, 229 J, 733 LU
+/// against 3,294, 8,169, 227 and 751 in double precision) and its largest deviation from an
+/// rtol 1e-9 run is 3.6e-5 L (4.2e-5 L in double precision). Below this order double
+/// precision is kept.
+pub(crate) const SINGLE_PRECISION_MIN: usize = 128;
 
 /// The packed factors of [`DenseLu`], in the precision they were computed in.
 #[derive(Clone, Debug)]
