@@ -35,7 +35,7 @@ use crate::iterative::{
 };
 use crate::linalg::{factor_par, fixed_par};
 use crate::mobility::{Beads, Mobility};
-use crate::rpy::check_beads;
+use crate::rpy::{check_beads, isa, Isa};
 
 /// Smallest accepted ratio of a squared Cholesky pivot to its diagonal entry.
 const SINGULAR_PIVOT: f64 = 1e-10;
@@ -187,9 +187,10 @@ pub(crate) struct DenseFactor {
     dim: usize,
     /// `L`, column-major `dim²` (upper triangle zero).
     factor: Vec<f64>,
-    /// `M⁻¹` itself for small sets (≤ [`INVERSE_MAX_DIM`] unknowns): one dense product per
-    /// call is faster than two dependent triangular solves.
-    inverse: Option<Mat<f64>>,
+    /// `M⁻¹` itself for small sets (≤ [`INVERSE_MAX_DIM`] unknowns), its upper triangle packed
+    /// ([`PackedSymmetric`]): one product per call is faster than two dependent triangular
+    /// solves.
+    inverse: Option<PackedSymmetric>,
 }
 
 impl DenseFactor {
@@ -200,11 +201,11 @@ impl DenseFactor {
 
     /// Bytes of [`Self::with_components`] for `n` beads and `d` components each: the matrix,
     /// factorized in place, faer's scratch (one column) and, up to [`INVERSE_MAX_DIM`]
-    /// unknowns, the explicit inverse.
+    /// unknowns, the explicit inverse (its packed upper triangle).
     pub(crate) fn bytes_components(n: usize, d: usize) -> u64 {
         let dim = (d * n) as u64;
         let inverse = if dim as usize <= INVERSE_MAX_DIM {
-            dim * dim * 8
+            PackedSymmetric::bytes(dim as usize)
         } else {
             0
         };
@@ -293,7 +294,7 @@ impl DenseFactor {
             Some(inv) if dim > 0 => {
                 scratch.clear();
                 scratch.resize(dim, 0.0);
-                gemv(inv, b, scratch);
+                inv.matvec(b, scratch);
                 b.copy_from_slice(scratch);
             }
             _ => self.solve_in_place(b),
@@ -1123,67 +1124,151 @@ impl ObstacleConstraint {
     }
 }
 
-/// `out = A x` for a column-major square `A` (column axpys: contiguous, vectorizable; four
-/// columns per pass so that `out` is loaded and stored once per four).
+/// A symmetric `dim × dim` matrix by its upper triangle, packed by columns: column `j` holds
+/// rows `0..=j` from offset `j (j + 1) / 2`. Half the memory of the full matrix, so that the
+/// product, which streams the matrix once, reads half as much.
+#[derive(Clone, Debug)]
+pub(crate) struct PackedSymmetric {
+    dim: usize,
+    data: Vec<f64>,
+}
+
+impl PackedSymmetric {
+    /// Bytes of the packed triangle of order `dim`.
+    pub(crate) fn bytes(dim: usize) -> u64 {
+        (dim * (dim + 1) / 2 * 8) as u64
+    }
+
+    /// The upper triangle of the square `m` (its lower triangle is not read).
+    fn from_upper(m: faer::MatRef<'_, f64>) -> Self {
+        let dim = m.nrows();
+        let mut data = Vec::with_capacity(dim * (dim + 1) / 2);
+        for j in 0..dim {
+            data.extend((0..=j).map(|i| m[(i, j)]));
+        }
+        PackedSymmetric { dim, data }
+    }
+
+    /// `out = A x` (`x`, `out` of length `dim`).
+    fn matvec(&self, x: &[f64], out: &mut [f64]) {
+        debug_assert!(x.len() == self.dim && out.len() == self.dim);
+        packed_symv(&self.data, x, out, isa() != Isa::Portable);
+    }
+}
+
+/// The rows `0..len` (a multiple of 4) of four packed columns `c` in [`packed_symv`]:
+/// `out += Σ_k c_k x_k` and, lane by lane, `acc[k] += c_k · x`.
 #[inline(always)]
-fn gemv_body(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
+#[allow(clippy::needless_range_loop)]
+fn symv_rows(c: [&[f64]; 4], xj: [f64; 4], x: &[f64], out: &mut [f64], acc: &mut [[f64; 4]; 4]) {
+    for i0 in (0..out.len()).step_by(4) {
+        for l in 0..4 {
+            let i = i0 + l;
+            out[i] += c[0][i] * xj[0] + c[1][i] * xj[1] + c[2][i] * xj[2] + c[3][i] * xj[3];
+            for k in 0..4 {
+                acc[k][l] += c[k][i] * x[i];
+            }
+        }
+    }
+}
+
+/// [`symv_rows`] with AVX2 and FMA.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; `x` and every `c[k]` hold at least `out.len()` entries, a
+/// multiple of 4.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn symv_rows_avx2(
+    c: [&[f64]; 4],
+    xj: [f64; 4],
+    x: &[f64],
+    out: &mut [f64],
+    acc: &mut [[f64; 4]; 4],
+) {
+    use std::arch::x86_64::*;
+    let n = out.len();
+    debug_assert!(n.is_multiple_of(4) && x.len() >= n && c.iter().all(|ck| ck.len() >= n));
+    let xv = xj.map(|v| _mm256_set1_pd(v));
+    let mut a = [_mm256_setzero_pd(); 4];
+    for i in (0..n).step_by(4) {
+        // SAFETY: i + 4 <= n, within every slice (the caller's contract).
+        unsafe {
+            let cv = c.map(|ck| _mm256_loadu_pd(ck.as_ptr().add(i)));
+            let xi = _mm256_loadu_pd(x.as_ptr().add(i));
+            let po = out.as_mut_ptr().add(i);
+            let mut y = _mm256_loadu_pd(po);
+            for k in 0..4 {
+                y = _mm256_fmadd_pd(cv[k], xv[k], y);
+                a[k] = _mm256_fmadd_pd(cv[k], xi, a[k]);
+            }
+            _mm256_storeu_pd(po, y);
+        }
+    }
+    for (acc_k, a_k) in acc.iter_mut().zip(a) {
+        let mut lanes = [0.0; 4];
+        // SAFETY: four f64 lanes into a four-entry array.
+        unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), a_k) };
+        for (v, l) in acc_k.iter_mut().zip(lanes) {
+            *v += l;
+        }
+    }
+}
+
+/// [`PackedSymmetric::matvec`] on the packed triangle `a`: four columns a pass. Their common
+/// rows above the diagonal block give both halves of the product at once (the axpy
+/// `out[..j] += A[..j, j..j+4] x[j..j+4]` and the dots `A[..j, j+k] · x[..j]`, in four lanes;
+/// with AVX2 and FMA where `avx2`, which the caller has checked), and the 4 × 4 diagonal block
+/// is taken whole.
+fn packed_symv(a: &[f64], x: &[f64], out: &mut [f64], avx2: bool) {
     let n = x.len();
+    let off = |j: usize| j * (j + 1) / 2;
+    out[..n].fill(0.0);
     let mut j = 0;
     while j + 4 <= n {
-        let (c0, c1, c2, c3) = (
-            a.col_as_slice(j),
-            a.col_as_slice(j + 1),
-            a.col_as_slice(j + 2),
-            a.col_as_slice(j + 3),
-        );
-        let (x0, x1, x2, x3) = (x[j], x[j + 1], x[j + 2], x[j + 3]);
-        let m = out.len();
-        let (c0, c1, c2, c3) = (&c0[..m], &c1[..m], &c2[..m], &c3[..m]);
-        for i in 0..m {
-            out[i] += c0[i] * x0 + c1[i] * x1 + c2[i] * x2 + c3[i] * x3;
+        let c = [0, 1, 2, 3].map(|k| &a[off(j + k)..off(j + k) + j]);
+        let xj = [x[j], x[j + 1], x[j + 2], x[j + 3]];
+        let mut acc = [[0.0f64; 4]; 4];
+        // `j` is a multiple of 4: the rows above the diagonal block are whole groups of four.
+        let (head, _) = out.split_at_mut(j);
+        match avx2 {
+            // SAFETY: the caller checked AVX2 and FMA; every slice holds `j` entries.
+            #[cfg(target_arch = "x86_64")]
+            true => unsafe { symv_rows_avx2(c, xj, &x[..j], head, &mut acc) },
+            _ => symv_rows(c, xj, &x[..j], head, &mut acc),
+        }
+        for (k, lanes) in acc.iter().enumerate() {
+            out[j + k] += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+        }
+        for r in 0..4 {
+            let mut v = 0.0;
+            for (cc, &xc) in xj.iter().enumerate() {
+                let (row, col) = (j + r, j + cc);
+                let entry = if row <= col {
+                    a[off(col) + row]
+                } else {
+                    a[off(row) + col]
+                };
+                v += entry * xc;
+            }
+            out[j + r] += v;
         }
         j += 4;
     }
     while j < n {
-        let c = a.col_as_slice(j);
-        for (o, v) in out.iter_mut().zip(c) {
-            *o += v * x[j];
+        let col = &a[off(j)..off(j) + j + 1];
+        let mut dot = 0.0;
+        for i in 0..j {
+            out[i] += col[i] * x[j];
+            dot += col[i] * x[i];
         }
+        out[j] += dot + col[j] * x[j];
         j += 1;
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-fn gemv_avx512(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
-    gemv_body(a, x, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn gemv_avx2(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
-    gemv_body(a, x, out)
-}
-
-fn gemv(a: &Mat<f64>, x: &[f64], out: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports the enabled features (checked at run time).
-            unsafe { gemv_avx512(a, x, out) };
-            return;
-        }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: as above.
-            unsafe { gemv_avx2(a, x, out) };
-            return;
-        }
-    }
-    gemv_body(a, x, out)
-}
-
 /// `M_OO⁻¹ = L⁻ᵀ L⁻¹` from the lower Cholesky factor, for small systems (else `None`).
-fn explicit_inverse(factor: faer::MatRef<'_, f64>) -> Option<Mat<f64>> {
+fn explicit_inverse(factor: faer::MatRef<'_, f64>) -> Option<PackedSymmetric> {
     let dim = factor.nrows();
     if dim == 0 || dim > INVERSE_MAX_DIM {
         return None;
@@ -1191,15 +1276,13 @@ fn explicit_inverse(factor: faer::MatRef<'_, f64>) -> Option<Mat<f64>> {
     let mut inv = Mat::<f64>::identity(dim, dim);
     solve_lower_triangular_in_place(factor, inv.as_mut(), Par::Seq);
     solve_upper_triangular_in_place(factor.transpose(), inv.as_mut(), Par::Seq);
-    // Exactly symmetric, so that the product does not depend on which triangle is used.
+    // Exactly symmetric: the mean of the two triangles, of which the upper is kept.
     for j in 0..dim {
         for i in 0..j {
-            let v = 0.5 * (inv[(i, j)] + inv[(j, i)]);
-            inv[(i, j)] = v;
-            inv[(j, i)] = v;
+            inv[(i, j)] = 0.5 * (inv[(i, j)] + inv[(j, i)]);
         }
     }
-    Some(inv)
+    Some(PackedSymmetric::from_upper(inv.as_ref()))
 }
 
 fn copy_col_major(buf: &[f64], m: &mut Mat<f64>) {
@@ -1207,6 +1290,43 @@ fn copy_col_major(buf: &[f64], m: &mut Mat<f64>) {
     for j in 0..m.ncols() {
         for i in 0..rows {
             m[(i, j)] = buf[j * rows + i];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The packed symmetric product equals the full one, for every order modulo the four
+    /// columns a pass (the tail columns and the diagonal blocks), in both versions.
+    #[test]
+    fn packed_symmetric_product_matches_the_full_matrix() {
+        for n in (1..=13).chain([37, 64, 201]) {
+            let m = Mat::<f64>::from_fn(n, n, |i, j| {
+                let (i, j) = (i.min(j) as f64, i.max(j) as f64);
+                (0.3 * i + 0.7 * j).sin() + if i == j { 2.0 } else { 0.0 }
+            });
+            let x: Vec<f64> = (0..n).map(|i| (1.3 * i as f64).cos()).collect();
+            let full: Vec<f64> = (0..n)
+                .map(|i| (0..n).map(|j| m[(i, j)] * x[j]).sum())
+                .collect();
+            let p = PackedSymmetric::from_upper(m.as_ref());
+            assert_eq!(p.data.len() as u64 * 8, PackedSymmetric::bytes(n));
+            let mut out = vec![f64::NAN; n];
+            p.matvec(&x, &mut out);
+            let mut portable = vec![f64::NAN; n];
+            packed_symv(&p.data, &x, &mut portable, false);
+            for i in 0..n {
+                assert!(
+                    (out[i] - full[i]).abs() < 1e-13 * n as f64,
+                    "n = {n}, row {i}"
+                );
+                assert!(
+                    (portable[i] - full[i]).abs() < 1e-13 * n as f64,
+                    "n = {n}, row {i}"
+                );
+            }
         }
     }
 }

@@ -56,7 +56,7 @@ use diffsol_la::LinearSolver;
 use crate::block_matrix::{is_partition, BlockData, BlockMat};
 use crate::error::{check_finite, FiberError, Result};
 use crate::iterative::gmres_refine;
-use crate::linalg::DenseLu;
+use crate::linalg::{DenseLu, Storage};
 use crate::suspension::{JacobianAction, JacobianBlocks};
 use crate::system::System;
 use rayon::prelude::*;
@@ -591,12 +591,24 @@ impl CoRotation {
         let Some(Some(r)) = self.rotations.get(i) else {
             return;
         };
-        let mut v = [0.0; 3];
-        v[..d].copy_from_slice(xi);
-        for (a, out) in xi.iter_mut().enumerate() {
-            *out = (0..d)
-                .map(|b| if transpose { r[b][a] } else { r[a][b] } * v[b])
-                .sum();
+        let m = |a: usize, b: usize| if transpose { r[b][a] } else { r[a][b] };
+        match *xi {
+            [x, y] => {
+                xi[0] = m(0, 0) * x + m(0, 1) * y;
+                xi[1] = m(1, 0) * x + m(1, 1) * y;
+            }
+            [x, y, z] => {
+                xi[0] = m(0, 0) * x + m(0, 1) * y + m(0, 2) * z;
+                xi[1] = m(1, 0) * x + m(1, 1) * y + m(1, 2) * z;
+                xi[2] = m(2, 0) * x + m(2, 1) * y + m(2, 2) * z;
+            }
+            _ => {
+                let mut v = [0.0; 3];
+                v[..d].copy_from_slice(xi);
+                for (a, out) in xi.iter_mut().enumerate() {
+                    *out = (0..d).map(|b| m(a, b) * v[b]).sum();
+                }
+            }
         }
     }
 }
@@ -845,24 +857,36 @@ impl LinearSolver<M> for NewtonLu {
                 let a = faer::MatRef::from_column_major_slice(&values[0], n, n);
                 // The previous factors' storage takes the new matrix (no allocation per LU).
                 let storage = match previous {
-                    Factors::Whole(lu) => lu.into_storage(),
+                    Factors::Whole(lu) => Some(lu.into_storage()),
                     _ => None,
                 };
                 Factors::Whole(DenseLu::factor_newton(a, storage))
             }
             // The blocks in parallel (each block's factors do not depend on the others, nor
             // on the thread count: the order of the result is the blocks' order).
-            BlockData::Blocks { groups, values } => Factors::Blocks(
-                groups
-                    .par_iter()
-                    .zip(values.par_iter())
-                    .map(|(g, v)| {
-                        let m = g.len();
-                        let sub = faer::MatRef::from_column_major_slice(v, m, m);
-                        (g.clone(), DenseLu::factor_newton(sub, None))
-                    })
-                    .collect(),
-            ),
+            BlockData::Blocks { groups, values } => {
+                // Each block's previous factors' storage takes its new matrix.
+                let mut storage: Vec<Option<Storage>> = match previous {
+                    Factors::Blocks(old) if old.len() == groups.len() => old
+                        .into_iter()
+                        .map(|(_, lu)| Some(lu.into_storage()))
+                        .collect(),
+                    _ => Vec::new(),
+                };
+                storage.resize_with(groups.len(), || None);
+                Factors::Blocks(
+                    groups
+                        .par_iter()
+                        .zip(values.par_iter())
+                        .zip(storage.into_par_iter())
+                        .map(|((g, v), st)| {
+                            let m = g.len();
+                            let sub = faer::MatRef::from_column_major_slice(v, m, m);
+                            (g.clone(), DenseLu::factor_newton(sub, st))
+                        })
+                        .collect(),
+                )
+            }
             BlockData::Diagonal(d) => Factors::Diagonal(d.clone()),
             BlockData::Dense(a) => Factors::Whole(DenseLu::factor_newton(a.inner().as_ref(), None)),
         };

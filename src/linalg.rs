@@ -63,6 +63,10 @@ enum Packed {
     Single(Mat<f32>),
 }
 
+/// The storage of spent factors ([`DenseLu::into_storage`]), for the next factorization.
+#[derive(Debug)]
+pub struct Storage(Packed);
+
 /// `P A = L U` of a square matrix.
 #[derive(Clone, Debug)]
 pub struct DenseLu {
@@ -125,12 +129,12 @@ impl DenseLu {
 
     /// Factorizes a Newton matrix `I − c J` (or one of its blocks): as [`Self::factor_mat`],
     /// in single precision from order [`SINGLE_PRECISION_MIN`]. `storage` (the previous
-    /// factors' [`Self::into_storage`]) takes a double-precision copy when it has the shape.
-    pub fn factor_newton(a: faer::MatRef<'_, f64>, storage: Option<Mat<f64>>) -> Self {
+    /// factors' [`Self::into_storage`]) takes the copy when it has the shape and precision.
+    pub fn factor_newton(a: faer::MatRef<'_, f64>, storage: Option<Storage>) -> Self {
         let n = a.nrows();
         if n < SINGLE_PRECISION_MIN {
             let m = match storage {
-                Some(mut m) if m.shape() == a.shape() => {
+                Some(Storage(Packed::Double(mut m))) if m.shape() == a.shape() => {
                     m.copy_from(a);
                     m
                 }
@@ -138,7 +142,27 @@ impl DenseLu {
             };
             return Self::factor_mat(m);
         }
-        let mut lu = Mat::<f32>::from_fn(n, n, |i, j| a[(i, j)] as f32);
+        let mut lu = match storage {
+            Some(Storage(Packed::Single(m))) if m.shape() == a.shape() => m,
+            _ => Mat::<f32>::zeros(n, n),
+        };
+        // Column by column (contiguous, vectorizable), the row order of `a` kept.
+        for j in 0..n {
+            let dst = lu.col_as_slice_mut(j);
+            match a.col(j).try_as_col_major() {
+                Some(src) => {
+                    let src = src.as_slice();
+                    for (d, &v) in dst.iter_mut().zip(src) {
+                        *d = v as f32;
+                    }
+                }
+                None => {
+                    for (i, d) in dst.iter_mut().enumerate() {
+                        *d = a[(i, j)] as f32;
+                    }
+                }
+            }
+        }
         let perm = factor_in_place(lu.as_mut());
         DenseLu {
             lu: Packed::Single(lu),
@@ -151,13 +175,9 @@ impl DenseLu {
         matches!(self.lu, Packed::Single(_))
     }
 
-    /// The factors' storage, for reuse as the next matrix to factorize (double-precision
-    /// factors only).
-    pub fn into_storage(self) -> Option<Mat<f64>> {
-        match self.lu {
-            Packed::Double(m) => Some(m),
-            Packed::Single(_) => None,
-        }
+    /// The factors' storage, for reuse by the next [`Self::factor_newton`] of the same order.
+    pub fn into_storage(self) -> Storage {
+        Storage(self.lu)
     }
 
     /// Order of the matrix.
