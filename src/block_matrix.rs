@@ -352,12 +352,14 @@ impl Matrix for BlockMat {
             if let (BlockData::Diagonal(dx), BlockData::Blocks { values: vy, .. }) =
                 (&x.data, &y.data)
             {
-                // The common case, I − c J, without the per-entry match.
+                // The common case, I − c J, without the per-entry match: each column scaled
+                // (vectorizable), then its diagonal entry (the off-diagonal `0 + β v` is `β v`
+                // but for the sign of a zero).
                 for ((col, src), c) in out.chunks_exact_mut(m).zip(vy[b].chunks_exact(m)).zip(0..) {
-                    for ((o, &v), r) in col.iter_mut().zip(src).zip(0..) {
-                        let xv = if r == c { dx[g[r]] } else { 0.0 };
-                        *o = xv + beta * v;
+                    for (o, &v) in col.iter_mut().zip(src) {
+                        *o = beta * v;
                     }
+                    col[c] = dx[g[c]] + beta * src[c];
                 }
                 continue;
             }
