@@ -427,43 +427,24 @@ impl System {
         &positions[3 * self.offsets[k]..3 * self.offsets[k + 1]]
     }
 
-    /// `(d, a_i, a_j)` of fiber bead `i` and obstacle bead `j` when they are closer than the
-    /// repulsion cutoff `R_c = c (a_i + a_j)` plus `extra` (`d = r_i − r_j`).
+    /// `(d, a_i, a_j)` of fiber bead `i` and bead `j` (an obstacle bead or a fiber bead, as
+    /// `partner` says) when they are closer than the repulsion cutoff `R_c = c (a_i + a_j)` plus
+    /// `extra` (`d = r_i − r_j`).
     #[inline]
-    fn obstacle_pair(
+    fn pair_within(
         &self,
         positions: &[f64],
         i: usize,
         j: usize,
+        partner: Partner,
         extra: f64,
     ) -> Option<(Vector3<f64>, f64, f64)> {
-        let opos = self.obstacle.positions();
-        let (ai, aj) = (self.fiber_radii[i], self.obstacle.radii()[j]);
-        let d = Vector3::new(
-            positions[3 * i] - opos[3 * j],
-            positions[3 * i + 1] - opos[3 * j + 1],
-            positions[3 * i + 2] - opos[3 * j + 2],
-        );
-        let rc = self.contact.repulsion.cutoff(ai, aj) + extra;
-        (d.norm_squared() < rc * rc).then_some((d, ai, aj))
-    }
-
-    /// `(d, a_i, a_j)` of fiber beads `i` and `j` when they are closer than the repulsion cutoff
-    /// plus `extra`.
-    #[inline]
-    fn fiber_pair(
-        &self,
-        positions: &[f64],
-        i: usize,
-        j: usize,
-        extra: f64,
-    ) -> Option<(Vector3<f64>, f64, f64)> {
-        let (ai, aj) = (self.fiber_radii[i], self.fiber_radii[j]);
-        let d = Vector3::new(
-            positions[3 * i] - positions[3 * j],
-            positions[3 * i + 1] - positions[3 * j + 1],
-            positions[3 * i + 2] - positions[3 * j + 2],
-        );
+        let (q, aj) = match partner {
+            Partner::Obstacle => (bead(self.obstacle.positions(), j), self.obstacle.radii()[j]),
+            Partner::Fiber => (bead(positions, j), self.fiber_radii[j]),
+        };
+        let (p, ai) = (bead(positions, i), self.fiber_radii[i]);
+        let d = Vector3::new(p[0] - q[0], p[1] - q[1], p[2] - q[2]);
         let rc = self.contact.repulsion.cutoff(ai, aj) + extra;
         (d.norm_squared() < rc * rc).then_some((d, ai, aj))
     }
@@ -483,7 +464,9 @@ impl System {
         }
         for i in 0..self.n_fiber {
             self.grid.for_each_near(&positions[3 * i..3 * i + 3], |j| {
-                if let Some((d, ai, aj)) = self.obstacle_pair(positions, i, j, extra) {
+                if let Some((d, ai, aj)) =
+                    self.pair_within(positions, i, j, Partner::Obstacle, extra)
+                {
                     visit(i, j, &d, ai, aj);
                 }
             });
@@ -521,7 +504,8 @@ impl System {
             });
             near.sort_unstable();
             for &j in &near {
-                if let Some((d, ai, aj)) = self.fiber_pair(positions, i, j, extra) {
+                if let Some((d, ai, aj)) = self.pair_within(positions, i, j, Partner::Fiber, extra)
+                {
                     visit(i, j, &d, ai, aj);
                 }
             }
@@ -620,12 +604,12 @@ impl System {
             }
         }
         for &(i, j) in &lists.obstacle {
-            if let Some((d, ai, aj)) = self.obstacle_pair(positions, i, j, 0.0) {
+            if let Some((d, ai, aj)) = self.pair_within(positions, i, j, Partner::Obstacle, 0.0) {
                 visit(i, Pair::Obstacle, &d, ai, aj);
             }
         }
         for &(i, j) in &lists.fiber {
-            if let Some((d, ai, aj)) = self.fiber_pair(positions, i, j, 0.0) {
+            if let Some((d, ai, aj)) = self.pair_within(positions, i, j, Partner::Fiber, 0.0) {
                 visit(i, Pair::Fiber(j), &d, ai, aj);
             }
         }
@@ -1601,6 +1585,13 @@ pub enum Pair {
     Fiber(usize),
     /// The bead and its mirror image in the wall (`d = 2h n`, both of the bead's radius).
     Wall,
+}
+
+/// Which bead set the second bead of a contact pair is in ([`System::pair_within`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Partner {
+    Obstacle,
+    Fiber,
 }
 
 /// The first obstacle bead with no mirror image about `z = 0` (a bead of the same radius at
