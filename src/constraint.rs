@@ -292,7 +292,7 @@ impl DenseFactor {
         let dim = b.len();
         match &self.inverse {
             Some(inv) if dim > 0 => {
-                scratch.clear();
+                // The product overwrites it: no zeroing here.
                 scratch.resize(dim, 0.0);
                 inv.matvec(b, scratch);
                 b.copy_from_slice(scratch);
@@ -1129,7 +1129,6 @@ impl ObstacleConstraint {
 /// product, which streams the matrix once, reads half as much.
 #[derive(Clone, Debug)]
 pub(crate) struct PackedSymmetric {
-    dim: usize,
     data: Vec<f64>,
 }
 
@@ -1146,12 +1145,13 @@ impl PackedSymmetric {
         for j in 0..dim {
             data.extend((0..=j).map(|i| m[(i, j)]));
         }
-        PackedSymmetric { dim, data }
+        PackedSymmetric { data }
     }
 
-    /// `out = A x` (`x`, `out` of length `dim`).
+    /// `out = A x` (`x`, `out` of the matrix's order).
     fn matvec(&self, x: &[f64], out: &mut [f64]) {
-        debug_assert!(x.len() == self.dim && out.len() == self.dim);
+        let n = x.len();
+        debug_assert!(self.data.len() == n * (n + 1) / 2 && out.len() == n);
         packed_symv(&self.data, x, out, isa() != Isa::Portable);
     }
 }

@@ -158,8 +158,9 @@ pub struct System {
     /// the Verlet skin.
     grid: CellGrid,
     contact: ContactOptions,
-    /// The Verlet lists' skin `s` ([`VERLET_SKIN`] of the largest fiber–fiber cutoff).
-    contact_skin: f64,
+    /// The largest fiber–fiber repulsion cutoff (the cell of the fiber-bead grid; the Verlet
+    /// lists' skin is [`VERLET_SKIN`] of it).
+    fiber_cutoff: f64,
     contact_lists: Mutex<VerletLists>,
     mobility: Mobility,
     planar: bool,
@@ -202,17 +203,16 @@ impl System {
         }
         let max_fiber_radius = tables.radii.iter().cloned().fold(0.0, f64::max);
         let max_obstacle_radius = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
-        let contact_skin = VERLET_SKIN
-            * cfg
-                .contact
-                .repulsion
-                .cutoff(max_fiber_radius, max_fiber_radius);
+        let fiber_cutoff = cfg
+            .contact
+            .repulsion
+            .cutoff(max_fiber_radius, max_fiber_radius);
         let grid = CellGrid::new(
             &cfg.obstacle_positions,
             cfg.contact
                 .repulsion
                 .cutoff(max_fiber_radius, max_obstacle_radius)
-                + contact_skin,
+                + VERLET_SKIN * fiber_cutoff,
         );
         if cfg.planar {
             check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, &grid)?;
@@ -247,7 +247,7 @@ impl System {
             obstacle,
             grid,
             contact: cfg.contact,
-            contact_skin,
+            fiber_cutoff,
             contact_lists: Mutex::new(VerletLists::default()),
             mobility,
             planar: cfg.planar,
@@ -488,11 +488,7 @@ impl System {
             return;
         }
         let gap = self.contact.min_index_gap;
-        let a_max = self.fiber_radii.iter().cloned().fold(0.0, f64::max);
-        let grid = CellGrid::new(
-            &positions[..3 * self.n_fiber],
-            self.contact.repulsion.cutoff(a_max, a_max) + extra,
-        );
+        let grid = CellGrid::new(&positions[..3 * self.n_fiber], self.fiber_cutoff + extra);
         let mut near = Vec::new();
         for i in 0..self.n_fiber {
             let fi = self.bead_fiber[i];
@@ -510,17 +506,6 @@ impl System {
                 }
             }
         }
-    }
-
-    /// Calls `visit(i, j, d, a_i, a_j)` for every fiber bead `i` and obstacle bead `j` closer
-    /// than the repulsion cutoff (a full search, [`Self::scan_obstacle_pairs`]). These are the
-    /// contacts of [`Self::obstacle_contacts`] whether or not that pair kind repels.
-    fn for_each_obstacle_pair(
-        &self,
-        positions: &[f64],
-        visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
-    ) {
-        self.scan_obstacle_pairs(positions, 0.0, visit);
     }
 
     /// Calls `visit(i, j_or_obstacle, d, a_i, a_j)` for every repelling pair, in a fixed order:
@@ -590,7 +575,7 @@ impl System {
             }
             return;
         };
-        let skin = self.contact_skin;
+        let skin = VERLET_SKIN * self.fiber_cutoff;
         if !lists.holds(positions, skin) {
             let lists = &mut *lists;
             lists.reset(positions);
@@ -657,7 +642,7 @@ impl System {
     /// Which fiber beads touch an obstacle (length `N_F`): bead `i` is in contact when it is
     /// closer than the repulsion cutoff `R_c = c (a_i + a_O)` to some obstacle bead (SPEC §3.1),
     /// i.e. exactly the beads an obstacle pushes on when fiber–obstacle repulsion is on (the
-    /// same pairs as the force, [`Self::for_each_obstacle_pair`]). Geometric: the flag
+    /// same pairs as the force, [`Self::scan_obstacle_pairs`]). Geometric: the flag
     /// `ContactOptions::fiber_obstacle` does not change it.
     pub fn obstacle_contacts(&self, positions: &[f64]) -> Result<Vec<bool>> {
         self.check_positions(positions)?;
@@ -697,7 +682,7 @@ impl System {
 
     /// Sets `out[i]` for every fiber bead `i` within the cutoff of an obstacle bead.
     fn mark_obstacle_contacts(&self, positions: &[f64], out: &mut [bool]) {
-        self.for_each_obstacle_pair(positions, |i, _, _, _, _| out[i] = true);
+        self.scan_obstacle_pairs(positions, 0.0, |i, _, _, _, _| out[i] = true);
     }
 
     /// Total force `F' = F^G + F^E + F^R` on the fiber beads, into `out` (length 3N_F).
