@@ -453,12 +453,19 @@ mod avx2 {
         let y0 = _mm256_cvtps_pd(_mm_rsqrt_ps(_mm256_cvtpd_ps(r2)));
         let one = _mm256_set1_pd(1.0);
         let e = _mm256_fnmadd_pd(_mm256_mul_pd(r2, y0), y0, one);
-        let mut p = _mm256_set1_pd(63.0 / 256.0);
-        p = _mm256_fmadd_pd(p, e, _mm256_set1_pd(35.0 / 128.0));
-        p = _mm256_fmadd_pd(p, e, _mm256_set1_pd(5.0 / 16.0));
-        p = _mm256_fmadd_pd(p, e, _mm256_set1_pd(3.0 / 8.0));
-        p = _mm256_fmadd_pd(p, e, _mm256_set1_pd(0.5));
-        p = _mm256_fmadd_pd(p, e, one);
+        // The series by Estrin's scheme, `(1 + e/2) + e² (3/8 + 5e/16) + e⁴ (35/128 + 63e/256)`:
+        // three dependent steps after `e` instead of Horner's five (the kernels' loops are
+        // bound by this chain's latency, not by their arithmetic).
+        let e2 = _mm256_mul_pd(e, e);
+        let a0 = _mm256_fmadd_pd(e, _mm256_set1_pd(0.5), one);
+        let a1 = _mm256_fmadd_pd(e, _mm256_set1_pd(5.0 / 16.0), _mm256_set1_pd(3.0 / 8.0));
+        let a2 = _mm256_fmadd_pd(
+            e,
+            _mm256_set1_pd(63.0 / 256.0),
+            _mm256_set1_pd(35.0 / 128.0),
+        );
+        let e4 = _mm256_mul_pd(e2, e2);
+        let p = _mm256_fmadd_pd(e4, a2, _mm256_fmadd_pd(e2, a1, a0));
         _mm256_mul_pd(y0, p)
     }
 
@@ -539,8 +546,8 @@ mod avx2 {
         (a[0] + a[1]) + (a[2] + a[3])
     }
 
-    /// [`super::backward_row`], eight obstacle beads at a time in two registers (the remainder
-    /// by the portable code).
+    /// [`super::backward_row`], eight obstacle beads at a time in two registers, then four
+    /// (the remainder by the portable code).
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn backward_row(t: &BackTile<'_>, xi: f64, yi: f64) -> [f64; 2] {
         let len = t.f.len();
@@ -576,16 +583,168 @@ mod avx2 {
             }
             j += 8;
         }
+        // Four more where they remain (a tile of 36, the paper-like obstacle's last).
+        if j + 4 <= len {
+            // SAFETY: j + 4 <= len, within every slice (asserted above).
+            unsafe {
+                let dx = _mm256_sub_pd(_mm256_loadu_pd(t.x.as_ptr().add(j)), vxi);
+                let dy = _mm256_sub_pd(_mm256_loadu_pd(t.y.as_ptr().add(j)), vyi);
+                let wx = _mm256_loadu_pd(t.wx.as_ptr().add(j));
+                let wy = _mm256_loadu_pd(t.wy.as_ptr().add(j));
+                let f = _mm256_loadu_pd(t.f.as_ptr().add(j));
+                let gdw = _mm256_mul_pd(
+                    _mm256_loadu_pd(t.gg.as_ptr().add(j)),
+                    _mm256_fmadd_pd(dx, wx, _mm256_mul_pd(dy, wy)),
+                );
+                ax[1] = _mm256_fmadd_pd(gdw, dx, _mm256_fmadd_pd(f, wx, ax[1]));
+                ay[1] = _mm256_fmadd_pd(gdw, dy, _mm256_fmadd_pd(f, wy, ay[1]));
+            }
+            j += 4;
+        }
         let acc = [
             lanes_sum(_mm256_add_pd(ax[0], ax[1])),
             lanes_sum(_mm256_add_pd(ay[0], ay[1])),
         ];
-        backward_rest(t, xi, yi, len8, acc)
+        backward_rest(t, xi, yi, j, acc)
     }
 
-    /// [`super::sym_pairs`] for all rows, four columns `j > i` at a time: regimes I and II in
-    /// the vector path (regime II from `1/r` and the beads' `1/a`, without divisions); regime
-    /// III (`r ≤ |a_i − a_j|`) and `r²` outside single precision's normal range masked out and
+    /// The per-row constants of [`sym_pairs`]: bead `i`'s position, radius, `1/(6πη a_i)`
+    /// and force, and the viscosity's constants.
+    struct SymRow {
+        xi: __m256d,
+        yi: __m256d,
+        ai: __m256d,
+        ai2: __m256d,
+        ki: __m256d,
+        fxi: __m256d,
+        fyi: __m256d,
+        pref: __m256d,
+    }
+
+    /// Four lanes from `p`, or (`MASKED`) the lanes of `valid` and 0 elsewhere.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn load<const MASKED: bool>(p: *const f64, valid: __m256i) -> __m256d {
+        if MASKED {
+            _mm256_maskload_pd(p, valid)
+        } else {
+            _mm256_loadu_pd(p)
+        }
+    }
+
+    /// Columns `j .. j + 4` of row `i` of [`sym_pairs`] (with `MASKED`, only the lanes of
+    /// `valid`: the row's last, partial chunk). Adds the row's share to `(axi, ayi)` and the
+    /// columns' to `(u_x, u_y)`; returns the mask of the lanes to redo exactly.
+    ///
+    /// # Safety
+    /// The lanes loaded (all four, or those of `valid`) must lie within the slices.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn sym_chunk<const MASKED: bool>(
+        b: &PlaneBeads,
+        fx: &[f64],
+        fy: &[f64],
+        r: &SymRow,
+        j: usize,
+        valid: __m256i,
+        acc: &mut [__m256d; 2],
+        ux: &mut [f64],
+        uy: &mut [f64],
+    ) -> i32 {
+        let (third, one) = (_mm256_set1_pd(1.0 / 3.0), _mm256_set1_pd(1.0));
+        let (lo, hi) = (_mm256_set1_pd(1e-30), _mm256_set1_pd(1e30));
+        let sixteen = _mm256_set1_pd(16.0);
+        let (three, inv32) = (_mm256_set1_pd(3.0), _mm256_set1_pd(1.0 / 32.0));
+        let dx = _mm256_sub_pd(load::<MASKED>(b.x.as_ptr().add(j), valid), r.xi);
+        let dy = _mm256_sub_pd(load::<MASKED>(b.y.as_ptr().add(j), valid), r.yi);
+        let r2 = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
+        let aj = load::<MASKED>(b.a.as_ptr().add(j), valid);
+        let s = _mm256_add_pd(r.ai, aj);
+        let delta = _mm256_sub_pd(r.ai, aj);
+        let d2 = _mm256_mul_pd(delta, delta);
+        let near = _mm256_cmp_pd::<_CMP_LE_OQ>(r2, _mm256_mul_pd(s, s));
+        // Regime III, or outside the fast 1/r's range: exact, after the loop.
+        let exact = _mm256_or_pd(
+            _mm256_cmp_pd::<_CMP_LE_OQ>(r2, d2),
+            _mm256_or_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(r2, lo),
+                _mm256_cmp_pd::<_CMP_GT_OQ>(r2, hi),
+            ),
+        );
+        // Lanes left out of the vector path: the exact ones, and those past the row's end.
+        let (exact, out) = if MASKED {
+            let v = _mm256_castsi256_pd(valid);
+            let invalid = _mm256_xor_pd(v, _mm256_castsi256_pd(_mm256_set1_epi64x(-1)));
+            let exact = _mm256_and_pd(exact, v);
+            (exact, _mm256_or_pd(exact, invalid))
+        } else {
+            (exact, exact)
+        };
+        let r2s = _mm256_blendv_pd(r2, one, out);
+        let inv_r = super::avx2::inv_sqrt(r2s);
+        let inv_r2 = _mm256_mul_pd(inv_r, inv_r);
+        // Regime I.
+        let q = _mm256_mul_pd(
+            _mm256_add_pd(r.ai2, load::<MASKED>(b.a2.as_ptr().add(j), valid)),
+            inv_r2,
+        );
+        let c = _mm256_mul_pd(r.pref, inv_r);
+        let f1 = _mm256_mul_pd(c, _mm256_fmadd_pd(q, third, one));
+        let g1 = _mm256_mul_pd(_mm256_mul_pd(c, _mm256_sub_pd(one, q)), inv_r2);
+        // Regime II (only where a lane is near: along a fiber, the first four columns of a
+        // row): K = 1/(6πη a_i a_j), Q = Δ² + 3r², P = Δ² − r², f = K (16 S − Q²/r³)/32,
+        // g/r² = 3K P²/(32 r⁵).
+        let (f, gg) = if _mm256_movemask_pd(near) == 0 {
+            (f1, g1)
+        } else {
+            let kk = _mm256_mul_pd(
+                _mm256_mul_pd(r.ki, load::<MASKED>(b.inv_a.as_ptr().add(j), valid)),
+                inv32,
+            );
+            let inv_r3 = _mm256_mul_pd(inv_r, inv_r2);
+            let qq = _mm256_fmadd_pd(three, r2, d2);
+            let pp = _mm256_sub_pd(d2, r2);
+            let f2 = _mm256_mul_pd(
+                kk,
+                _mm256_fnmadd_pd(_mm256_mul_pd(qq, qq), inv_r3, _mm256_mul_pd(sixteen, s)),
+            );
+            let g2 = _mm256_mul_pd(
+                _mm256_mul_pd(_mm256_mul_pd(three, kk), _mm256_mul_pd(pp, pp)),
+                _mm256_mul_pd(inv_r3, inv_r2),
+            );
+            (
+                _mm256_blendv_pd(f1, f2, near),
+                _mm256_blendv_pd(g1, g2, near),
+            )
+        };
+        let f = _mm256_andnot_pd(out, f);
+        let gg = _mm256_andnot_pd(out, gg);
+        // Target i from the forces on j, and j from the force on i.
+        let fxj = load::<MASKED>(fx.as_ptr().add(j), valid);
+        let fyj = load::<MASKED>(fy.as_ptr().add(j), valid);
+        let dfj = _mm256_mul_pd(gg, _mm256_fmadd_pd(dx, fxj, _mm256_mul_pd(dy, fyj)));
+        acc[0] = _mm256_fmadd_pd(dfj, dx, _mm256_fmadd_pd(f, fxj, acc[0]));
+        acc[1] = _mm256_fmadd_pd(dfj, dy, _mm256_fmadd_pd(f, fyj, acc[1]));
+        let dfi = _mm256_mul_pd(gg, _mm256_fmadd_pd(dx, r.fxi, _mm256_mul_pd(dy, r.fyi)));
+        let px = ux.as_mut_ptr().add(j);
+        let py = uy.as_mut_ptr().add(j);
+        let vx = _mm256_fmadd_pd(dfi, dx, _mm256_mul_pd(f, r.fxi));
+        let vy = _mm256_fmadd_pd(dfi, dy, _mm256_mul_pd(f, r.fyi));
+        if MASKED {
+            _mm256_maskstore_pd(px, valid, _mm256_add_pd(_mm256_maskload_pd(px, valid), vx));
+            _mm256_maskstore_pd(py, valid, _mm256_add_pd(_mm256_maskload_pd(py, valid), vy));
+        } else {
+            _mm256_storeu_pd(px, _mm256_add_pd(_mm256_loadu_pd(px), vx));
+            _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), vy));
+        }
+        _mm256_movemask_pd(exact)
+    }
+
+    /// [`super::sym_pairs`] for all rows, four columns `j > i` at a time (a row's last,
+    /// partial chunk through masked loads and stores): regimes I and II in the vector path
+    /// (regime II from `1/r` and the beads' `1/a`, without divisions); regime III
+    /// (`r ≤ |a_i − a_j|`) and `r²` outside single precision's normal range masked out and
     /// redone exactly; the reciprocal velocities of the columns loaded and stored with them.
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn sym_pairs(
@@ -610,80 +769,31 @@ mod avx2 {
         );
         let pref = _mm256_set1_pd(1.0 / (8.0 * std::f64::consts::PI * viscosity));
         let k6 = 1.0 / (6.0 * std::f64::consts::PI * viscosity);
-        let (third, one) = (_mm256_set1_pd(1.0 / 3.0), _mm256_set1_pd(1.0));
-        let (lo, hi) = (_mm256_set1_pd(1e-30), _mm256_set1_pd(1e30));
-        let sixteen = _mm256_set1_pd(16.0);
-        let (three, inv32) = (_mm256_set1_pd(3.0), _mm256_set1_pd(1.0 / 32.0));
+        let all = _mm256_set1_epi64x(-1);
         for i in 0..n {
-            let (xi, yi) = (_mm256_set1_pd(b.x[i]), _mm256_set1_pd(b.y[i]));
-            let (ai, ai2) = (_mm256_set1_pd(b.a[i]), _mm256_set1_pd(b.a2[i]));
-            let ki = _mm256_set1_pd(k6 * b.inv_a[i]);
-            let (fxi, fyi) = (_mm256_set1_pd(fx[i]), _mm256_set1_pd(fy[i]));
-            let (mut axi, mut ayi) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+            let r = SymRow {
+                xi: _mm256_set1_pd(b.x[i]),
+                yi: _mm256_set1_pd(b.y[i]),
+                ai: _mm256_set1_pd(b.a[i]),
+                ai2: _mm256_set1_pd(b.a2[i]),
+                ki: _mm256_set1_pd(k6 * b.inv_a[i]),
+                fxi: _mm256_set1_pd(fx[i]),
+                fyi: _mm256_set1_pd(fy[i]),
+                pref,
+            };
+            let mut acc = [_mm256_setzero_pd(); 2];
             let mut j = i + 1;
-            while j + 4 <= n {
-                // SAFETY: j + 4 <= n, within every slice (asserted above).
+            while j < n {
+                let left = n - j;
+                // SAFETY: j + 4 <= n, or (masked) only the lanes j .. n are touched.
                 let exact = unsafe {
-                    let dx = _mm256_sub_pd(_mm256_loadu_pd(b.x.as_ptr().add(j)), xi);
-                    let dy = _mm256_sub_pd(_mm256_loadu_pd(b.y.as_ptr().add(j)), yi);
-                    let r2 = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
-                    let aj = _mm256_loadu_pd(b.a.as_ptr().add(j));
-                    let s = _mm256_add_pd(ai, aj);
-                    let delta = _mm256_sub_pd(ai, aj);
-                    let d2 = _mm256_mul_pd(delta, delta);
-                    let near = _mm256_cmp_pd::<_CMP_LE_OQ>(r2, _mm256_mul_pd(s, s));
-                    // Regime III, or outside the fast 1/r's range: exact, after the loop.
-                    let exact = _mm256_or_pd(
-                        _mm256_cmp_pd::<_CMP_LE_OQ>(r2, d2),
-                        _mm256_or_pd(
-                            _mm256_cmp_pd::<_CMP_LT_OQ>(r2, lo),
-                            _mm256_cmp_pd::<_CMP_GT_OQ>(r2, hi),
-                        ),
-                    );
-                    let r2s = _mm256_blendv_pd(r2, one, exact);
-                    let inv_r = super::avx2::inv_sqrt(r2s);
-                    let inv_r2 = _mm256_mul_pd(inv_r, inv_r);
-                    // Regime I.
-                    let q = _mm256_mul_pd(
-                        _mm256_add_pd(ai2, _mm256_loadu_pd(b.a2.as_ptr().add(j))),
-                        inv_r2,
-                    );
-                    let c = _mm256_mul_pd(pref, inv_r);
-                    let f1 = _mm256_mul_pd(c, _mm256_fmadd_pd(q, third, one));
-                    let g1 = _mm256_mul_pd(_mm256_mul_pd(c, _mm256_sub_pd(one, q)), inv_r2);
-                    // Regime II: K = 1/(6πη a_i a_j), Q = Δ² + 3r², P = Δ² − r²,
-                    // f = K (16 S − Q²/r³)/32, g/r² = 3K P²/(32 r⁵).
-                    let kk = _mm256_mul_pd(
-                        _mm256_mul_pd(ki, _mm256_loadu_pd(b.inv_a.as_ptr().add(j))),
-                        inv32,
-                    );
-                    let inv_r3 = _mm256_mul_pd(inv_r, inv_r2);
-                    let qq = _mm256_fmadd_pd(three, r2, d2);
-                    let pp = _mm256_sub_pd(d2, r2);
-                    let f2 = _mm256_mul_pd(
-                        kk,
-                        _mm256_fnmadd_pd(_mm256_mul_pd(qq, qq), inv_r3, _mm256_mul_pd(sixteen, s)),
-                    );
-                    let g2 = _mm256_mul_pd(
-                        _mm256_mul_pd(_mm256_mul_pd(three, kk), _mm256_mul_pd(pp, pp)),
-                        _mm256_mul_pd(inv_r3, inv_r2),
-                    );
-                    let f = _mm256_andnot_pd(exact, _mm256_blendv_pd(f1, f2, near));
-                    let gg = _mm256_andnot_pd(exact, _mm256_blendv_pd(g1, g2, near));
-                    // Target i from the forces on j, and j from the force on i.
-                    let fxj = _mm256_loadu_pd(fx.as_ptr().add(j));
-                    let fyj = _mm256_loadu_pd(fy.as_ptr().add(j));
-                    let dfj = _mm256_mul_pd(gg, _mm256_fmadd_pd(dx, fxj, _mm256_mul_pd(dy, fyj)));
-                    axi = _mm256_fmadd_pd(dfj, dx, _mm256_fmadd_pd(f, fxj, axi));
-                    ayi = _mm256_fmadd_pd(dfj, dy, _mm256_fmadd_pd(f, fyj, ayi));
-                    let dfi = _mm256_mul_pd(gg, _mm256_fmadd_pd(dx, fxi, _mm256_mul_pd(dy, fyi)));
-                    let px = ux.as_mut_ptr().add(j);
-                    let py = uy.as_mut_ptr().add(j);
-                    let vx = _mm256_fmadd_pd(dfi, dx, _mm256_mul_pd(f, fxi));
-                    let vy = _mm256_fmadd_pd(dfi, dy, _mm256_mul_pd(f, fyi));
-                    _mm256_storeu_pd(px, _mm256_add_pd(_mm256_loadu_pd(px), vx));
-                    _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), vy));
-                    _mm256_movemask_pd(exact)
+                    if left >= 4 {
+                        sym_chunk::<false>(b, fx, fy, &r, j, all, &mut acc, ux, uy)
+                    } else {
+                        let lane = |l: usize| if left > l { -1 } else { 0 };
+                        let lanes = _mm256_set_epi64x(lane(3), lane(2), lane(1), lane(0));
+                        sym_chunk::<true>(b, fx, fy, &r, j, lanes, &mut acc, ux, uy)
+                    }
                 };
                 if exact != 0 {
                     for l in 0..4 {
@@ -694,12 +804,8 @@ mod avx2 {
                 }
                 j += 4;
             }
-            ux[i] += lanes_sum(axi);
-            uy[i] += lanes_sum(ayi);
-            while j < n {
-                sym_pair(b, fx, fy, viscosity, i, j, ux, uy);
-                j += 1;
-            }
+            ux[i] += lanes_sum(acc[0]);
+            uy[i] += lanes_sum(acc[1]);
         }
     }
 }
