@@ -114,12 +114,15 @@ pub fn add_bending_force(pos: &[f64], e: &FiberElasticity, out: &mut [f64]) {
     let n = pos.len() / 3;
     let kb = e.bending_modulus / (2.0 * e.radius);
     for k in 1..n.saturating_sub(1) {
-        let Angle { uh, vh, lu, lv, c } = Angle::at(pos, k);
-        let p = (vh - uh * c) / lu;
-        let q = (uh - vh * c) / lv;
-        add3(out, k - 1, &(-p * kb));
-        add3(out, k, &((p - q) * kb));
-        add3(out, k + 1, &(q * kb));
+        let (u, v) = (bond(pos, k), bond(pos, k + 1));
+        let (inv_lu, inv_lv) = (1.0 / u.norm(), 1.0 / v.norm());
+        let (uh, vh) = (u * inv_lu, v * inv_lv);
+        let c = uh.dot(&vh);
+        let p = (vh - uh * c) * (inv_lu * kb);
+        let q = (uh - vh * c) * (inv_lv * kb);
+        add3(out, k - 1, &(-p));
+        add3(out, k, &(p - q));
+        add3(out, k + 1, &q);
     }
 }
 
