@@ -546,6 +546,34 @@ mod avx2 {
         (a[0] + a[1]) + (a[2] + a[3])
     }
 
+    /// Obstacle beads `k .. k + 4` of [`backward_row`] for the fiber bead at `(x_i, y_i)`
+    /// (broadcast in `xi`, `yi`), added to the accumulators `ax`, `ay`.
+    ///
+    /// # Safety
+    /// `k + 4` must not exceed any of the tile's slices.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn backward_chunk(
+        t: &BackTile<'_>,
+        k: usize,
+        xi: __m256d,
+        yi: __m256d,
+        ax: &mut __m256d,
+        ay: &mut __m256d,
+    ) {
+        let dx = _mm256_sub_pd(_mm256_loadu_pd(t.x.as_ptr().add(k)), xi);
+        let dy = _mm256_sub_pd(_mm256_loadu_pd(t.y.as_ptr().add(k)), yi);
+        let wx = _mm256_loadu_pd(t.wx.as_ptr().add(k));
+        let wy = _mm256_loadu_pd(t.wy.as_ptr().add(k));
+        let f = _mm256_loadu_pd(t.f.as_ptr().add(k));
+        let gdw = _mm256_mul_pd(
+            _mm256_loadu_pd(t.gg.as_ptr().add(k)),
+            _mm256_fmadd_pd(dx, wx, _mm256_mul_pd(dy, wy)),
+        );
+        *ax = _mm256_fmadd_pd(gdw, dx, _mm256_fmadd_pd(f, wx, *ax));
+        *ay = _mm256_fmadd_pd(gdw, dy, _mm256_fmadd_pd(f, wy, *ay));
+    }
+
     /// [`super::backward_row`], eight obstacle beads at a time in two registers, then four
     /// (the remainder by the portable code).
     #[target_feature(enable = "avx2,fma")]
@@ -565,40 +593,15 @@ mod avx2 {
         let mut j = 0;
         while j < len8 {
             for h in 0..2 {
-                let k = j + 4 * h;
-                // SAFETY: k + 4 <= len8 <= len, within every slice (asserted above).
-                unsafe {
-                    let dx = _mm256_sub_pd(_mm256_loadu_pd(t.x.as_ptr().add(k)), vxi);
-                    let dy = _mm256_sub_pd(_mm256_loadu_pd(t.y.as_ptr().add(k)), vyi);
-                    let wx = _mm256_loadu_pd(t.wx.as_ptr().add(k));
-                    let wy = _mm256_loadu_pd(t.wy.as_ptr().add(k));
-                    let f = _mm256_loadu_pd(t.f.as_ptr().add(k));
-                    let gdw = _mm256_mul_pd(
-                        _mm256_loadu_pd(t.gg.as_ptr().add(k)),
-                        _mm256_fmadd_pd(dx, wx, _mm256_mul_pd(dy, wy)),
-                    );
-                    ax[h] = _mm256_fmadd_pd(gdw, dx, _mm256_fmadd_pd(f, wx, ax[h]));
-                    ay[h] = _mm256_fmadd_pd(gdw, dy, _mm256_fmadd_pd(f, wy, ay[h]));
-                }
+                // SAFETY: j + 4h + 4 <= len8 <= len, within every slice (asserted above).
+                unsafe { backward_chunk(t, j + 4 * h, vxi, vyi, &mut ax[h], &mut ay[h]) };
             }
             j += 8;
         }
         // Four more where they remain (a tile of 36, the paper-like obstacle's last).
         if j + 4 <= len {
             // SAFETY: j + 4 <= len, within every slice (asserted above).
-            unsafe {
-                let dx = _mm256_sub_pd(_mm256_loadu_pd(t.x.as_ptr().add(j)), vxi);
-                let dy = _mm256_sub_pd(_mm256_loadu_pd(t.y.as_ptr().add(j)), vyi);
-                let wx = _mm256_loadu_pd(t.wx.as_ptr().add(j));
-                let wy = _mm256_loadu_pd(t.wy.as_ptr().add(j));
-                let f = _mm256_loadu_pd(t.f.as_ptr().add(j));
-                let gdw = _mm256_mul_pd(
-                    _mm256_loadu_pd(t.gg.as_ptr().add(j)),
-                    _mm256_fmadd_pd(dx, wx, _mm256_mul_pd(dy, wy)),
-                );
-                ax[1] = _mm256_fmadd_pd(gdw, dx, _mm256_fmadd_pd(f, wx, ax[1]));
-                ay[1] = _mm256_fmadd_pd(gdw, dy, _mm256_fmadd_pd(f, wy, ay[1]));
-            }
+            unsafe { backward_chunk(t, j, vxi, vyi, &mut ax[1], &mut ay[1]) };
             j += 4;
         }
         let acc = [
