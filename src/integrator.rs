@@ -657,10 +657,10 @@ thread_local! {
 
 /// Smallest order of a Newton block that is large: its solves are carried by GMRES
 /// ([`KRYLOV_TOLERANCE`]), and a Jacobian refresh there is weighed with half the double-precision
-/// factorization work ([`newton_work`]). This was the single-precision threshold before that
-/// moved down to [`crate::linalg::SINGLE_PRECISION_MIN`]; the Krylov solves were measured on
-/// blocks from this order (the clusters of a gathered suspension), so they stay there.
-const KRYLOV_MIN_ORDER: usize = 768;
+/// factorization work ([`newton_work`]): the single-precision threshold
+/// ([`crate::linalg::SINGLE_PRECISION_MIN`]). The Krylov solves were measured on blocks from
+/// this order (the clusters of a gathered suspension).
+const KRYLOV_MIN_ORDER: usize = crate::linalg::SINGLE_PRECISION_MIN;
 
 /// Relative residual `‖b − A x‖ ≤ η ‖b‖` to which a large Newton block's solve is carried by
 /// GMRES, `A = I − c M_eff K(y)` with the stiffness of the current Newton iterate `y`
@@ -728,9 +728,7 @@ thread_local! {
 
 /// The work of forming `I − c J` (about 10 operations per entry: `M_eff K` with `K`'s few
 /// blocks per column) and factorizing it (`2m³/3`, half of it from [`KRYLOV_MIN_ORDER`], where
-/// single-precision factors are about twice as fast; below it they gain 1.3–1.5 times,
-/// [`crate::linalg::SINGLE_PRECISION_MIN`], counted as double precision), for the blocks'
-/// factors.
+/// the factors are single precision and about twice as fast), for the blocks' factors.
 fn newton_work<'a>(factors: impl Iterator<Item = &'a DenseLu>) -> f64 {
     factors
         .map(|lu| {
@@ -758,8 +756,9 @@ thread_local! {
 /// about twice as much for the same solves. A matrix or block of order
 /// [`crate::linalg::SINGLE_PRECISION_MIN`] or more (the clusters of a gathered suspension) is
 /// factorized in single precision ([`DenseLu::factor_newton`]): the Newton iterations keep
-/// their residuals in double precision, so this changes only how fast they contract, never
-/// what a step converges to.
+/// their residuals in double precision, so this changes how fast they contract, and what a
+/// step converges to only within the Newton tolerance (see the threshold's documentation for
+/// why that stays above the one-fiber matrices).
 ///
 /// With a block Jacobian ([`StiffOde::jacobian_blocks`] of more than one block) the Newton
 /// matrix `I − c J` has the same blocks ([`BlockMat`], formed block by block by diffsol), and

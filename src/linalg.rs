@@ -44,17 +44,18 @@ pub(crate) fn factor_par(n: usize) -> Par {
 /// Smallest order of a Newton matrix (or block) that [`DenseLu::factor_newton`] factorizes in
 /// single precision. The Newton matrix is itself an approximation (an aged `J`, SPEC §4.4),
 /// and the Newton iterations evaluate their residuals in double precision, so the factors'
-/// rounding (relative `≈ 6e-8 κ`) only adds to the contraction factor of the iterations and
-/// never changes what a step converges to. Single precision halves the memory traffic and
-/// doubles the SIMD width: measured with faer's LU on 2 cores (AVX2, no AVX-512), order
-/// 128 / 256: 1.3 / 1.5 times faster than double precision (79 against 61 µs, 465 against
-/// 297 µs, one thread), and 500 / 1,000 / 2,000: 1.3 / 2.2 / 1.7 times. From order 128 on:
-/// a planar fiber of 64 beads (the paper-like run) and more. On the paper-like run (order
-/// 128), the Rust integrator's counts stay within 2 % (3,248 steps, 8,136 rhs, 229 J, 733 LU
-/// against 3,294, 8,169, 227 and 751 in double precision) and its largest deviation from an
-/// rtol 1e-9 run is 3.6e-5 L (4.2e-5 L in double precision). Below this order double
-/// precision is kept.
-pub(crate) const SINGLE_PRECISION_MIN: usize = 128;
+/// rounding (relative `≈ 6e-8 κ`) mostly adds to the contraction factor of the iterations. Not
+/// only: a step stops within the Newton tolerance, and the error it stops with carries that
+/// rounding, which is not mirror-symmetric. On a symmetric scene (the Fig. 6 case K = 0,
+/// Be = 1000, D_x = 0) single-precision factors of order 254 broke the symmetry at 3e-9 L by
+/// t = 4 T, against 1e-15 L with double-precision factors and in scipy's path, and the fiber,
+/// balanced on the obstacle's tip, glided off instead of staying trapped as in scipy's path.
+/// Measured on 2 cores (AVX2, no AVX-512, faer's LU, one thread), single precision is 1.3 /
+/// 1.5 times faster at order 128 / 256 (79 against 61 µs, 465 against 297 µs) and 2.2 / 1.7
+/// times at 1,000 / 2,000: below this order the gain (about 4 % of the paper-like run) is
+/// not worth the noise; from it, a gathered suspension's clusters, the factorization
+/// dominates and their GMRES solves ([`crate::integrator`]) start at the same order.
+pub(crate) const SINGLE_PRECISION_MIN: usize = 768;
 
 /// The packed factors of [`DenseLu`], in the precision they were computed in.
 #[derive(Clone, Debug)]

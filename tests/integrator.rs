@@ -715,13 +715,13 @@ impl StiffOde for ReflectedDecay {
     }
 }
 
-/// Newton matrices of order 128 and 800 (from `SINGLE_PRECISION_MIN`, 128; 800 is also a
-/// Krylov block) are factorized in single precision: the run is as accurate as the tolerance
+/// Newton matrices of order 768 and 800 (from `SINGLE_PRECISION_MIN`, 768; both are also
+/// Krylov blocks) are factorized in single precision: the run is as accurate as the tolerance
 /// asks (the Newton iterations' residuals are double precision), with no Newton failure, as
-/// with the double-precision factors of order 127 just below the threshold.
+/// with the double-precision factors of order 767 just below the threshold.
 #[test]
 fn single_precision_newton_factors_keep_the_run_accurate() {
-    for n in [127usize, 128, 800] {
+    for n in [767usize, 768, 800] {
         let ode = ReflectedDecay::new(n);
         let y0: Vec<f64> = (0..n).map(|k| 1.0 + (k % 3) as f64).collect();
         let frames: Vec<f64> = (0..=10).map(|k| 0.5 * k as f64).collect();

@@ -94,7 +94,7 @@ fn parallel_lu_is_accurate_and_bit_identical_for_any_pool_size() {
 }
 
 /// The Newton matrix's factorization (`DenseLu::factor_newton`) is double precision below
-/// `SINGLE_PRECISION_MIN` (128) and single precision from it. Single-precision factors solve
+/// `SINGLE_PRECISION_MIN` (768) and single precision from it. Single-precision factors solve
 /// to at most about `n ε₃₂ κ` (ε₃₂ = 6e-8; this system's off-diagonal entries are scaled by
 /// `1/√n`, so its eigenvalues lie within about 0.6 of 4 and `κ < 2`): a Newton iteration's
 /// correction, not its residual, so that suffices. The solution is the same bits for any pool
@@ -103,7 +103,7 @@ fn parallel_lu_is_accurate_and_bit_identical_for_any_pool_size() {
 #[test]
 fn newton_factorization_is_single_precision_for_large_matrices_and_refines_to_double() {
     use faer::Mat;
-    for (n, single) in [(127usize, false), (128, true), (768, true)] {
+    for (n, single) in [(128usize, false), (767, false), (768, true)] {
         let (mut a, x, _) = system(n, 5);
         let scale = 1.0 / (n as f64).sqrt();
         for i in 0..n {

@@ -211,3 +211,20 @@ def test_rust_path_runs_a_wall_and_a_flow() -> None:
         assert a.status == b.status == "completed"
         assert _deviation(a, b) < 1e-3, extra
         assert math.isfinite(b.stats.wall_time)
+
+
+@pytest.mark.parametrize("integrator", ["scipy", "rust"])
+def test_a_mirror_symmetric_scene_stays_symmetric(integrator: str) -> None:
+    """A fiber centred above a mirror-symmetric obstacle (Fig. 6: K = 0, D_x = 0) stays
+    mirror-symmetric to rounding while it settles (0 → 4 T, before the contact). The case is
+    a balance on the obstacle's tip at Be = 1000, where the noise a path adds decides whether
+    the fiber stays trapped: single-precision Newton factors (order 254) broke the symmetry at
+    3e-9 L by 4 T, against 1e-14 L in double precision."""
+    case = fiberrs.catalog.case("fig6-trapping").replace(K=0.0, Be=1000.0, Dx_over_L=0.0)
+    res = Simulation(case, integrator=integrator).run(4.0, 5)
+    p = res.positions
+    mirror_x = np.abs(p[:, :, 0] + p[:, ::-1, 0]).max()
+    mirror_y = np.abs(p[:, :, 1] - p[:, ::-1, 1]).max()
+    # a few hundred roundings of O(1) coordinates, far below the 1e-9 of the noisy path
+    assert max(mirror_x, mirror_y) < 1e-11, (mirror_x, mirror_y)
+    assert float(np.ptp(p[:, :, 1])) > 0.1  # it did move
