@@ -454,8 +454,8 @@ mod avx2 {
         let one = _mm256_set1_pd(1.0);
         let e = _mm256_fnmadd_pd(_mm256_mul_pd(r2, y0), y0, one);
         // The series by Estrin's scheme, `(1 + e/2) + e² (3/8 + 5e/16) + e⁴ (35/128 + 63e/256)`:
-        // three dependent steps after `e` instead of Horner's five (the kernels' loops are
-        // bound by this chain's latency, not by their arithmetic).
+        // three dependent steps after `e` instead of Horner's five, for one operation more
+        // (measured faster on the rhs, docs/integrators.md).
         let e2 = _mm256_mul_pd(e, e);
         let a0 = _mm256_fmadd_pd(e, _mm256_set1_pd(0.5), one);
         let a1 = _mm256_fmadd_pd(e, _mm256_set1_pd(5.0 / 16.0), _mm256_set1_pd(3.0 / 8.0));
@@ -611,8 +611,8 @@ mod avx2 {
         backward_rest(t, xi, yi, j, acc)
     }
 
-    /// The per-row constants of [`sym_pairs`]: bead `i`'s position, radius, `1/(6πη a_i)`
-    /// and force, and the viscosity's constants.
+    /// The per-row constants of [`sym_pairs`]: bead `i`'s position, radius and squared radius,
+    /// `1/(6πη a_i)` and force, and `1/(8πη)`.
     struct SymRow {
         xi: __m256d,
         yi: __m256d,
@@ -636,7 +636,7 @@ mod avx2 {
     }
 
     /// Columns `j .. j + 4` of row `i` of [`sym_pairs`] (with `MASKED`, only the lanes of
-    /// `valid`: the row's last, partial chunk). Adds the row's share to `(axi, ayi)` and the
+    /// `valid`: the row's last, partial chunk). Adds the row's share to `acc` (x, y) and the
     /// columns' to `(u_x, u_y)`; returns the mask of the lanes to redo exactly.
     ///
     /// # Safety
@@ -685,7 +685,7 @@ mod avx2 {
             (exact, exact)
         };
         let r2s = _mm256_blendv_pd(r2, one, out);
-        let inv_r = super::avx2::inv_sqrt(r2s);
+        let inv_r = inv_sqrt(r2s);
         let inv_r2 = _mm256_mul_pd(inv_r, inv_r);
         // Regime I.
         let q = _mm256_mul_pd(

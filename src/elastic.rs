@@ -44,12 +44,15 @@ fn bond(pos: &[f64], k: usize) -> Vector3<f64> {
     vec3(bead(pos, k)) - vec3(bead(pos, k - 1))
 }
 
-/// Geometry of the bending angle at bead `k` (bonds `u = t_k`, `v = t_{k+1}`).
+/// Geometry of the bending angle at bead `k` (bonds `u = t_k`, `v = t_{k+1}`), with the
+/// bonds' reciprocal lengths (one division per bond: the bending force is in every rhs).
 struct Angle {
     uh: Vector3<f64>,
     vh: Vector3<f64>,
-    lu: f64,
-    lv: f64,
+    /// `1/|u|`.
+    inv_lu: f64,
+    /// `1/|v|`.
+    inv_lv: f64,
     /// `c = û·v̂`.
     c: f64,
 }
@@ -57,15 +60,14 @@ struct Angle {
 impl Angle {
     #[inline]
     fn at(pos: &[f64], k: usize) -> Self {
-        let u = bond(pos, k);
-        let v = bond(pos, k + 1);
-        let (lu, lv) = (u.norm(), v.norm());
-        let (uh, vh) = (u / lu, v / lv);
+        let (u, v) = (bond(pos, k), bond(pos, k + 1));
+        let (inv_lu, inv_lv) = (1.0 / u.norm(), 1.0 / v.norm());
+        let (uh, vh) = (u * inv_lu, v * inv_lv);
         Angle {
             uh,
             vh,
-            lu,
-            lv,
+            inv_lu,
+            inv_lv,
             c: uh.dot(&vh),
         }
     }
@@ -114,10 +116,13 @@ pub fn add_bending_force(pos: &[f64], e: &FiberElasticity, out: &mut [f64]) {
     let n = pos.len() / 3;
     let kb = e.bending_modulus / (2.0 * e.radius);
     for k in 1..n.saturating_sub(1) {
-        let (u, v) = (bond(pos, k), bond(pos, k + 1));
-        let (inv_lu, inv_lv) = (1.0 / u.norm(), 1.0 / v.norm());
-        let (uh, vh) = (u * inv_lu, v * inv_lv);
-        let c = uh.dot(&vh);
+        let Angle {
+            uh,
+            vh,
+            inv_lu,
+            inv_lv,
+            c,
+        } = Angle::at(pos, k);
         let p = (vh - uh * c) * (inv_lu * kb);
         let q = (uh - vh * c) * (inv_lv * kb);
         add3(out, k - 1, &(-p));
@@ -220,14 +225,20 @@ pub fn add_elastic_jacobian(
     }
     let kb = e.bending_modulus / (2.0 * e.radius);
     for k in 1..n.saturating_sub(1) {
-        let Angle { uh, vh, lu, lv, c } = Angle::at(pos, k);
+        let Angle {
+            uh,
+            vh,
+            inv_lu,
+            inv_lv,
+            c,
+        } = Angle::at(pos, k);
         let uu = uh * uh.transpose();
         let vv = vh * vh.transpose();
         let uv = uh * vh.transpose();
         let vu = vh * uh.transpose();
-        let am = -(vu + uv + (id - uu * 3.0) * c) / (lu * lu);
-        let cm = -(uv + vu + (id - vv * 3.0) * c) / (lv * lv);
-        let dm = (id - uu - vv + uv * c) / (lu * lv);
+        let am = -(vu + uv + (id - uu * 3.0) * c) * (inv_lu * inv_lu);
+        let cm = -(uv + vu + (id - vv * 3.0) * c) * (inv_lv * inv_lv);
+        let dm = (id - uu - vv + uv * c) * (inv_lu * inv_lv);
         let dt = dm.transpose();
         let (p, m, q) = (offset + k - 1, offset + k, offset + k + 1);
         jac.add(p, p, &(am * kb));
