@@ -40,6 +40,10 @@ pub struct PlaneBeads {
     pub a2: Vec<f64>,
     /// Reciprocal radii `1/a`.
     pub inv_a: Vec<f64>,
+    /// Smallest centre coordinates `(x, y)`, and the largest (infinite when empty).
+    bounds: [[f64; 2]; 2],
+    /// Smallest radius.
+    a_min: f64,
 }
 
 impl PlaneBeads {
@@ -62,6 +66,32 @@ impl PlaneBeads {
         self.a.extend_from_slice(radii);
         self.a2.extend(radii.iter().map(|a| a * a));
         self.inv_a.extend(radii.iter().map(|a| 1.0 / a));
+        let fold = |v: &[f64]| {
+            v.iter().fold([f64::INFINITY, f64::NEG_INFINITY], |m, &c| {
+                [m[0].min(c), m[1].max(c)]
+            })
+        };
+        let (bx, by) = (fold(&self.x), fold(&self.y));
+        self.bounds = [[bx[0], by[0]], [bx[1], by[1]]];
+        self.a_min = radii.iter().copied().fold(f64::INFINITY, f64::min);
+    }
+
+    /// Whether every far pair of these beads and `other`'s (`r > a_i + a_j`) has `r²` within
+    /// `[1e-150, 1e150]`, and a near pair's stand-in `r² = 1` too: the range where the AVX2
+    /// fiber–obstacle kernel inverts two pairs' `r²` with one division.
+    fn pair_range_fits(&self, other: &PlaneBeads) -> bool {
+        let [lo, hi] = [0, 1].map(|k| {
+            [0, 1].map(|c| {
+                if k == 0 {
+                    self.bounds[0][c].min(other.bounds[0][c])
+                } else {
+                    self.bounds[1][c].max(other.bounds[1][c])
+                }
+            })
+        });
+        let (dx, dy) = (hi[0] - lo[0], hi[1] - lo[1]);
+        let s = self.a_min + other.a_min;
+        dx * dx + dy * dy <= 1e150 && s * s >= 1e-150
     }
 
     /// Number of beads.
@@ -141,6 +171,7 @@ pub fn forward(obstacle: &PlaneBeads, forces: &[f64], viscosity: f64, work: &mut
     }
     work.set_forces(forces);
     let (fiber, fx, fy) = (&work.fiber, &work.fx, &work.fy);
+    let paired = obstacle.pair_range_fits(fiber);
     let tile = |(k, (((cf, cg), vx), vy)): (usize, TileChunks<'_>)| {
         let j0 = k * TILE;
         let len = vx.len();
@@ -155,6 +186,7 @@ pub fn forward(obstacle: &PlaneBeads, forces: &[f64], viscosity: f64, work: &mut
             fx,
             fy,
             viscosity,
+            paired,
         };
         run_forward_tile(&input, &mut ForwardOut { cf, cg, vx, vy });
     };
@@ -186,23 +218,19 @@ pub fn backward(obstacle: &PlaneBeads, work: &PlanarWork, u: &mut [f64]) {
         return;
     }
     let row = |i: usize| -> [f64; 2] {
-        let mut acc = [0.0; 2];
-        for (k, j0) in (0..no).step_by(TILE).enumerate() {
-            let len = TILE.min(no - j0);
-            let base = k * TILE * nf + i * len;
-            let t = BackTile {
-                x: &obstacle.x[j0..j0 + len],
-                y: &obstacle.y[j0..j0 + len],
-                wx: &work.vx[j0..j0 + len],
-                wy: &work.vy[j0..j0 + len],
-                f: &work.f[base..base + len],
-                gg: &work.gg[base..base + len],
-            };
-            let s = run_backward_row(&t, work.fiber.x[i], work.fiber.y[i]);
-            acc[0] += s[0];
-            acc[1] += s[1];
+        match isa() {
+            // SAFETY: the CPU supports the enabled features (checked at run time).
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::Avx512 => unsafe { avx2::backward_fiber_row(obstacle, work, i) },
+            _ => {
+                let mut acc = [0.0; 2];
+                for k in 0..no.div_ceil(TILE) {
+                    let t = BackTile::new(obstacle, work, k, i);
+                    acc = backward_row(&t, work.fiber.x[i], work.fiber.y[i], 0, acc);
+                }
+                acc
+            }
         }
-        acc
     };
     if no * nf < PARALLEL_PAIRS {
         for (i, ui) in u.chunks_exact_mut(3).enumerate() {
@@ -324,6 +352,9 @@ struct ForwardIn<'a> {
     fx: &'a [f64],
     fy: &'a [f64],
     viscosity: f64,
+    /// Whether every pair's `r²` lies in the range of the AVX2 kernel's paired inversion
+    /// ([`PlaneBeads::pair_range_fits`]).
+    paired: bool,
 }
 
 /// The outputs of one tile of [`forward`]: the pair coefficients `f`, `g/r²` (row `i` of the
@@ -372,21 +403,31 @@ struct BackTile<'a> {
     gg: &'a [f64],
 }
 
+impl<'a> BackTile<'a> {
+    /// Tile `k` of the obstacle beads for fiber bead `i`, from the multipliers in `work` and
+    /// the coefficients of its last [`forward`].
+    fn new(obstacle: &'a PlaneBeads, work: &'a PlanarWork, k: usize, i: usize) -> Self {
+        let (no, nf) = (obstacle.n(), work.fiber.n());
+        let j0 = k * TILE;
+        let len = TILE.min(no - j0);
+        let base = k * TILE * nf + i * len;
+        BackTile {
+            x: &obstacle.x[j0..j0 + len],
+            y: &obstacle.y[j0..j0 + len],
+            wx: &work.vx[j0..j0 + len],
+            wy: &work.vy[j0..j0 + len],
+            f: &work.f[base..base + len],
+            gg: &work.gg[base..base + len],
+        }
+    }
+}
+
 fn run_forward_tile(input: &ForwardIn<'_>, out: &mut ForwardOut<'_>) {
     match isa() {
         // SAFETY: the CPU supports the enabled features (checked at run time).
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 | Isa::Avx512 => unsafe { avx2::forward_tile(input, out) },
         _ => forward_tile(input, 0, out),
-    }
-}
-
-fn run_backward_row(t: &BackTile<'_>, xi: f64, yi: f64) -> [f64; 2] {
-    match isa() {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 | Isa::Avx512 => unsafe { avx2::backward_row(t, xi, yi) },
-        _ => backward_row(t, xi, yi, 0, [0.0; 2]),
     }
 }
 
@@ -425,48 +466,111 @@ fn backward_row(t: &BackTile<'_>, xi: f64, yi: f64, j0: usize, acc: [f64; 2]) ->
 
 /// AVX2 + FMA kernels (x86_64, selected at run time), four pairs per register.
 ///
-/// `1/r` of the far pairs from the single-precision estimate `vrsqrtps` (relative error below
-/// 1.5·2⁻¹²) corrected by the series of `(1 − e)^(−1/2)` through `e⁵`, `e = 1 − r² y₀²`
-/// (truncation error `231 e⁶/1024` < 1e-19): exact to rounding. Pairs whose `r²` lies outside
-/// single precision's normal range take `1/√r²` in double precision. Near pairs
-/// (`r ≤ a_i + a_j`) are masked out of the vector path and redone exactly.
+/// `1/r` and `1/r²` of the far pairs from a double-precision square root and division,
+/// correctly rounded each (`1/r = √r² · (1/r²)`). The square root and the division share one
+/// unit, the kernels' bottleneck: the fiber–obstacle kernel therefore inverts the product of
+/// two chunks' `r²` with one division (`1/r²_a = r²_b / (r²_a r²_b)`), where that product is
+/// within double precision's range. (A single-precision `1/√r²` estimate refined by a series
+/// in the multiply pipes, used before, was measured slower on this machine kind:
+/// docs/integrators.md.) Near pairs (`r ≤ a_i + a_j`) are masked out of the vector path and
+/// redone exactly.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
 
     use super::{backward_row as backward_rest, forward_tile as forward_rest};
-    use super::{sym_pair, BackTile, ForwardIn, ForwardOut, PlaneBeads};
+    use super::{sym_pair, BackTile, ForwardIn, ForwardOut, PlanarWork, PlaneBeads, Tile, TILE};
 
-    /// `1/√r²` for four positive `r²` (see the module's comment).
+    /// `(1/r, 1/r²)` of four positive `r²`.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn inv_sqrt(r2: __m256d) -> __m256d {
-        let lo = _mm256_set1_pd(1e-30);
-        let hi = _mm256_set1_pd(1e30);
-        let out_of_range = _mm256_or_pd(
-            _mm256_cmp_pd::<_CMP_LT_OQ>(r2, lo),
-            _mm256_cmp_pd::<_CMP_GT_OQ>(r2, hi),
+    fn inverses(r2: __m256d) -> (__m256d, __m256d) {
+        let inv_r2 = _mm256_div_pd(_mm256_set1_pd(1.0), r2);
+        (_mm256_mul_pd(_mm256_sqrt_pd(r2), inv_r2), inv_r2)
+    }
+
+    /// [`inverses`] of two chunks' `r²` (`a`, `b`) with one division: `1/r²_a = r²_b / (r²_a
+    /// r²_b)`. For `r²` within `[1e-150, 1e150]` (the product stays normal).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn inverses_of_two(a: __m256d, b: __m256d) -> [(__m256d, __m256d); 2] {
+        let inv_p = _mm256_div_pd(_mm256_set1_pd(1.0), _mm256_mul_pd(a, b));
+        let (inv_a2, inv_b2) = (_mm256_mul_pd(inv_p, b), _mm256_mul_pd(inv_p, a));
+        [
+            (_mm256_mul_pd(_mm256_sqrt_pd(a), inv_a2), inv_a2),
+            (_mm256_mul_pd(_mm256_sqrt_pd(b), inv_b2), inv_b2),
+        ]
+    }
+
+    /// The per-row constants of [`forward_tile`]: fiber bead `i`'s position, radius, squared
+    /// radius and force.
+    struct ForwardRow {
+        xi: __m256d,
+        yi: __m256d,
+        ai: __m256d,
+        ai2: __m256d,
+        fx: __m256d,
+        fy: __m256d,
+    }
+
+    /// Separations `(d_x, d_y)` of obstacle beads `j .. j + 4` from the row's fiber bead, their
+    /// `r²` (1 in the near lanes) and the near lanes' mask.
+    ///
+    /// # Safety
+    /// `j + 4` must not exceed the tile's slices.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn separations(t: &Tile<'_>, r: &ForwardRow, j: usize) -> [__m256d; 4] {
+        let dx = _mm256_sub_pd(_mm256_loadu_pd(t.x.as_ptr().add(j)), r.xi);
+        let dy = _mm256_sub_pd(_mm256_loadu_pd(t.y.as_ptr().add(j)), r.yi);
+        let r2 = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
+        let s = _mm256_add_pd(_mm256_loadu_pd(t.a.as_ptr().add(j)), r.ai);
+        let near = _mm256_cmp_pd::<_CMP_LE_OQ>(r2, _mm256_mul_pd(s, s));
+        [
+            dx,
+            dy,
+            _mm256_blendv_pd(r2, _mm256_set1_pd(1.0), near),
+            near,
+        ]
+    }
+
+    /// Obstacle beads `j .. j + 4` of one row of [`forward_tile`] from their separations
+    /// ([`separations`]) and `(1/r, 1/r²)`: the far pairs' coefficients `(f, g/r²)` (0 in the
+    /// near lanes) stored at `row + j`, their velocities added to `(v_x, v_y)`.
+    ///
+    /// # Safety
+    /// `j + 4` must not exceed the tile's slices, `row + j + 4` the coefficients'.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn forward_chunk(
+        t: &Tile<'_>,
+        r: &ForwardRow,
+        (j, row): (usize, usize),
+        sep: [__m256d; 4],
+        (inv_r, inv_r2): (__m256d, __m256d),
+        (pref, out): (__m256d, &mut ForwardOut<'_>),
+    ) {
+        let [dx, dy, _, near] = sep;
+        let (third, one) = (_mm256_set1_pd(1.0 / 3.0), _mm256_set1_pd(1.0));
+        let q = _mm256_mul_pd(
+            _mm256_add_pd(_mm256_loadu_pd(t.a2.as_ptr().add(j)), r.ai2),
+            inv_r2,
         );
-        if _mm256_movemask_pd(out_of_range) != 0 {
-            return _mm256_div_pd(_mm256_set1_pd(1.0), _mm256_sqrt_pd(r2));
-        }
-        let y0 = _mm256_cvtps_pd(_mm_rsqrt_ps(_mm256_cvtpd_ps(r2)));
-        let one = _mm256_set1_pd(1.0);
-        let e = _mm256_fnmadd_pd(_mm256_mul_pd(r2, y0), y0, one);
-        // The series by Estrin's scheme, `(1 + e/2) + e² (3/8 + 5e/16) + e⁴ (35/128 + 63e/256)`:
-        // three dependent steps after `e` instead of Horner's five, for one operation more
-        // (measured faster on the rhs, docs/integrators.md).
-        let e2 = _mm256_mul_pd(e, e);
-        let a0 = _mm256_fmadd_pd(e, _mm256_set1_pd(0.5), one);
-        let a1 = _mm256_fmadd_pd(e, _mm256_set1_pd(5.0 / 16.0), _mm256_set1_pd(3.0 / 8.0));
-        let a2 = _mm256_fmadd_pd(
-            e,
-            _mm256_set1_pd(63.0 / 256.0),
-            _mm256_set1_pd(35.0 / 128.0),
+        let c = _mm256_mul_pd(pref, inv_r);
+        let f = _mm256_andnot_pd(near, _mm256_mul_pd(c, _mm256_fmadd_pd(q, third, one)));
+        let gg = _mm256_andnot_pd(
+            near,
+            _mm256_mul_pd(_mm256_mul_pd(c, _mm256_sub_pd(one, q)), inv_r2),
         );
-        let e4 = _mm256_mul_pd(e2, e2);
-        let p = _mm256_fmadd_pd(e4, a2, _mm256_fmadd_pd(e2, a1, a0));
-        _mm256_mul_pd(y0, p)
+        let ggdf = _mm256_mul_pd(gg, _mm256_fmadd_pd(dx, r.fx, _mm256_mul_pd(dy, r.fy)));
+        let px = out.vx.as_mut_ptr().add(j);
+        let py = out.vy.as_mut_ptr().add(j);
+        let ux = _mm256_fmadd_pd(f, r.fx, _mm256_mul_pd(ggdf, dx));
+        let uy = _mm256_fmadd_pd(f, r.fy, _mm256_mul_pd(ggdf, dy));
+        _mm256_storeu_pd(px, _mm256_add_pd(_mm256_loadu_pd(px), ux));
+        _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), uy));
+        _mm256_storeu_pd(out.cf.as_mut_ptr().add(row + j), f);
+        _mm256_storeu_pd(out.cg.as_mut_ptr().add(row + j), gg);
     }
 
     /// [`super::forward_tile`], four obstacle beads at a time (the remainder by the portable
@@ -481,47 +585,36 @@ mod avx2 {
         assert!(out.vy.len() >= len && out.cf.len() >= n * len && out.cg.len() >= n * len);
         assert!(input.fx.len() >= n && input.fy.len() >= n);
         let pref = _mm256_set1_pd(1.0 / (8.0 * std::f64::consts::PI * input.viscosity));
-        let third = _mm256_set1_pd(1.0 / 3.0);
-        let one = _mm256_set1_pd(1.0);
         for i in 0..n {
-            let (vxi, vyi) = (_mm256_set1_pd(fiber.x[i]), _mm256_set1_pd(fiber.y[i]));
-            let (vai, vai2) = (_mm256_set1_pd(fiber.a[i]), _mm256_set1_pd(fiber.a2[i]));
-            let (vfx, vfy) = (_mm256_set1_pd(input.fx[i]), _mm256_set1_pd(input.fy[i]));
+            let r = ForwardRow {
+                xi: _mm256_set1_pd(fiber.x[i]),
+                yi: _mm256_set1_pd(fiber.y[i]),
+                ai: _mm256_set1_pd(fiber.a[i]),
+                ai2: _mm256_set1_pd(fiber.a2[i]),
+                fx: _mm256_set1_pd(input.fx[i]),
+                fy: _mm256_set1_pd(input.fy[i]),
+            };
             let row = i * len;
             let mut near_any = 0;
             let mut j = 0;
+            // Two chunks a pass (one division for both) where their `r²` allow, then the rest.
+            while input.paired && j + 8 <= len4 {
+                // SAFETY: j + 8 <= len4 <= len, within every slice (asserted above).
+                unsafe {
+                    let (sa, sb) = (separations(t, &r, j), separations(t, &r, j + 4));
+                    near_any |= _mm256_movemask_pd(_mm256_or_pd(sa[3], sb[3]));
+                    let [ia, ib] = inverses_of_two(sa[2], sb[2]);
+                    forward_chunk(t, &r, (j, row), sa, ia, (pref, out));
+                    forward_chunk(t, &r, (j + 4, row), sb, ib, (pref, out));
+                }
+                j += 8;
+            }
             while j < len4 {
                 // SAFETY: j + 4 <= len4 <= len, within every slice (asserted above).
                 unsafe {
-                    let dx = _mm256_sub_pd(_mm256_loadu_pd(t.x.as_ptr().add(j)), vxi);
-                    let dy = _mm256_sub_pd(_mm256_loadu_pd(t.y.as_ptr().add(j)), vyi);
-                    let r2 = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
-                    let s = _mm256_add_pd(_mm256_loadu_pd(t.a.as_ptr().add(j)), vai);
-                    let near = _mm256_cmp_pd::<_CMP_LE_OQ>(r2, _mm256_mul_pd(s, s));
-                    near_any |= _mm256_movemask_pd(near);
-                    let inv_r = inv_sqrt(r2);
-                    let inv_r2 = _mm256_mul_pd(inv_r, inv_r);
-                    let q = _mm256_mul_pd(
-                        _mm256_add_pd(_mm256_loadu_pd(t.a2.as_ptr().add(j)), vai2),
-                        inv_r2,
-                    );
-                    let c = _mm256_mul_pd(pref, inv_r);
-                    let f =
-                        _mm256_andnot_pd(near, _mm256_mul_pd(c, _mm256_fmadd_pd(q, third, one)));
-                    let gg = _mm256_andnot_pd(
-                        near,
-                        _mm256_mul_pd(_mm256_mul_pd(c, _mm256_sub_pd(one, q)), inv_r2),
-                    );
-                    let df = _mm256_fmadd_pd(dx, vfx, _mm256_mul_pd(dy, vfy));
-                    let ggdf = _mm256_mul_pd(gg, df);
-                    let px = out.vx.as_mut_ptr().add(j);
-                    let py = out.vy.as_mut_ptr().add(j);
-                    let ux = _mm256_fmadd_pd(f, vfx, _mm256_mul_pd(ggdf, dx));
-                    let uy = _mm256_fmadd_pd(f, vfy, _mm256_mul_pd(ggdf, dy));
-                    _mm256_storeu_pd(px, _mm256_add_pd(_mm256_loadu_pd(px), ux));
-                    _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), uy));
-                    _mm256_storeu_pd(out.cf.as_mut_ptr().add(row + j), f);
-                    _mm256_storeu_pd(out.cg.as_mut_ptr().add(row + j), gg);
+                    let sa = separations(t, &r, j);
+                    near_any |= _mm256_movemask_pd(sa[3]);
+                    forward_chunk(t, &r, (j, row), sa, inverses(sa[2]), (pref, out));
                 }
                 j += 4;
             }
@@ -574,41 +667,45 @@ mod avx2 {
         *ay = _mm256_fmadd_pd(gdw, dy, _mm256_fmadd_pd(f, wy, *ay));
     }
 
-    /// [`super::backward_row`], eight obstacle beads at a time in two registers, then four
-    /// (the remainder by the portable code).
+    /// The sum of [`super::backward_row`] over every tile for fiber bead `i`: eight obstacle
+    /// beads a pass in two pairs of accumulators kept across the tiles, then four, the rest
+    /// of a tile by the portable code.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn backward_row(t: &BackTile<'_>, xi: f64, yi: f64) -> [f64; 2] {
-        let len = t.f.len();
-        let len8 = len / 8 * 8;
-        assert!(
-            t.x.len() >= len
-                && t.y.len() >= len
-                && t.wx.len() >= len
-                && t.wy.len() >= len
-                && t.gg.len() >= len
-        );
+    pub(super) fn backward_fiber_row(
+        obstacle: &PlaneBeads,
+        work: &PlanarWork,
+        i: usize,
+    ) -> [f64; 2] {
+        let (xi, yi) = (work.fiber.x[i], work.fiber.y[i]);
         let (vxi, vyi) = (_mm256_set1_pd(xi), _mm256_set1_pd(yi));
         let mut ax = [_mm256_setzero_pd(); 2];
         let mut ay = [_mm256_setzero_pd(); 2];
-        let mut j = 0;
-        while j < len8 {
-            for h in 0..2 {
-                // SAFETY: j + 4h + 4 <= len8 <= len, within every slice (asserted above).
-                unsafe { backward_chunk(t, j + 4 * h, vxi, vyi, &mut ax[h], &mut ay[h]) };
+        let mut rest = [0.0; 2];
+        for k in 0..obstacle.n().div_ceil(TILE) {
+            let t = BackTile::new(obstacle, work, k, i);
+            // All six slices have the tile's length (BackTile::new).
+            let len = t.f.len();
+            let len8 = len / 8 * 8;
+            let mut j = 0;
+            while j < len8 {
+                for h in 0..2 {
+                    // SAFETY: j + 4h + 4 <= len8 <= len, within every slice.
+                    unsafe { backward_chunk(&t, j + 4 * h, vxi, vyi, &mut ax[h], &mut ay[h]) };
+                }
+                j += 8;
             }
-            j += 8;
+            // Four more where they remain (a tile of 36, the paper-like obstacle's last).
+            if j + 4 <= len {
+                // SAFETY: j + 4 <= len, within every slice.
+                unsafe { backward_chunk(&t, j, vxi, vyi, &mut ax[1], &mut ay[1]) };
+                j += 4;
+            }
+            rest = backward_rest(&t, xi, yi, j, rest);
         }
-        // Four more where they remain (a tile of 36, the paper-like obstacle's last).
-        if j + 4 <= len {
-            // SAFETY: j + 4 <= len, within every slice (asserted above).
-            unsafe { backward_chunk(t, j, vxi, vyi, &mut ax[1], &mut ay[1]) };
-            j += 4;
-        }
-        let acc = [
-            lanes_sum(_mm256_add_pd(ax[0], ax[1])),
-            lanes_sum(_mm256_add_pd(ay[0], ay[1])),
-        ];
-        backward_rest(t, xi, yi, j, acc)
+        [
+            lanes_sum(_mm256_add_pd(ax[0], ax[1])) + rest[0],
+            lanes_sum(_mm256_add_pd(ay[0], ay[1])) + rest[1],
+        ]
     }
 
     /// The per-row constants of [`sym_pairs`]: bead `i`'s position, radius and squared radius,
@@ -667,7 +764,8 @@ mod avx2 {
         let delta = _mm256_sub_pd(r.ai, aj);
         let d2 = _mm256_mul_pd(delta, delta);
         let near = _mm256_cmp_pd::<_CMP_LE_OQ>(r2, _mm256_mul_pd(s, s));
-        // Regime III, or outside the fast 1/r's range: exact, after the loop.
+        // Regime III, or `r²` where regime II's `r⁻⁵` could leave double precision's range:
+        // exact, after the loop.
         let exact = _mm256_or_pd(
             _mm256_cmp_pd::<_CMP_LE_OQ>(r2, d2),
             _mm256_or_pd(
@@ -684,9 +782,7 @@ mod avx2 {
         } else {
             (exact, exact)
         };
-        let r2s = _mm256_blendv_pd(r2, one, out);
-        let inv_r = inv_sqrt(r2s);
-        let inv_r2 = _mm256_mul_pd(inv_r, inv_r);
+        let (inv_r, inv_r2) = inverses(_mm256_blendv_pd(r2, one, out));
         // Regime I.
         let q = _mm256_mul_pd(
             _mm256_add_pd(r.ai2, load::<MASKED>(b.a2.as_ptr().add(j), valid)),
@@ -746,9 +842,8 @@ mod avx2 {
 
     /// [`super::sym_pairs`] for all rows, four columns `j > i` at a time (a row's last,
     /// partial chunk through masked loads and stores): regimes I and II in the vector path
-    /// (regime II from `1/r` and the beads' `1/a`, without divisions); regime III
-    /// (`r ≤ |a_i − a_j|`) and `r²` outside single precision's normal range masked out and
-    /// redone exactly; the reciprocal velocities of the columns loaded and stored with them.
+    /// (regime II from the same `1/r`, `1/r²` as regime I and the beads' `1/a`); regime III
+    /// (`r ≤ |a_i − a_j|`) and `r²` outside `[1e-30, 1e30]` masked out and redone exactly; the reciprocal velocities of the columns loaded and stored with them.
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn sym_pairs(
         b: &PlaneBeads,

@@ -154,10 +154,11 @@ fn in_plane_correction_equals_the_3d_products_in_every_regime() {
 
 #[test]
 fn in_plane_correction_holds_at_any_length_scale() {
-    // r² far below and far above single precision's normal range (the fast 1/r falls back to
-    // the exact one there).
+    // r² far below and far above single precision's normal range, and (1e±80) beyond the
+    // range where the AVX2 fiber–obstacle kernel inverts two pairs' r² with one division (it
+    // takes one division each there; checked: forcing the paired inversion fails here).
     let mut rng = SmallRng::seed_from_u64(12);
-    for &scale in &[1e-20, 1.0, 1e20] {
+    for &scale in &[1e-80, 1e-20, 1.0, 1e20, 1e80] {
         let (no, nf) = (50, 9);
         let a_o = 0.05 * scale;
         let (obs, mobility, radius) = slice(no, a_o, 1.0);
