@@ -1079,25 +1079,46 @@ impl ObstacleConstraint {
             ((m * m + od * no * m) * 8) as u64,
         )?;
         let mut meff = Mat::<f64>::zeros(m, m);
+        // In the plane (`od = 2`: the in-plane reduction is on, so free space and every bead at
+        // z = 0) the blocks come from the in-plane kernels' pair coefficients.
+        let mut plane = (od == 2).then(|| {
+            let mut work = PlanarWork::default();
+            work.fiber.set(fiber_positions, fiber_radii);
+            work
+        });
+        let visc = self.mobility.viscosity();
         {
             let mut buf = vec![0.0; m * m];
-            self.mobility
-                .fill_self_block(fiber_positions, fiber_radii, d, &mut buf);
+            match plane.as_mut() {
+                Some(work) => {
+                    let fiber = work.fiber.clone();
+                    coplanar::fill_block(&fiber, visc, work, &mut buf, m);
+                }
+                None => self
+                    .mobility
+                    .fill_self_block(fiber_positions, fiber_radii, d, &mut buf),
+            }
             copy_col_major(&buf, &mut meff);
         }
         if let (Some(factor), true) = (factor, no > 0 && nf > 0) {
             let rows = od * no;
             let mut buf = vec![0.0; rows * m];
-            self.mobility.fill_block(
-                opos,
-                orad,
-                od,
-                fiber_positions,
-                fiber_radii,
-                d,
-                &mut buf,
-                rows,
-            );
+            match plane.as_mut() {
+                Some(work) => {
+                    let obstacle = PlaneBeads::new(opos, orad);
+                    coplanar::fill_block(&obstacle, visc, work, &mut buf, rows);
+                }
+                None => self.mobility.fill_block(
+                    opos,
+                    orad,
+                    od,
+                    fiber_positions,
+                    fiber_radii,
+                    d,
+                    &mut buf,
+                    rows,
+                ),
+            }
             let mut y = Mat::<f64>::zeros(rows, m);
             copy_col_major(&buf, &mut y);
             let par = factor_par(rows.max(m));

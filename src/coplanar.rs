@@ -247,6 +247,46 @@ pub fn backward(obstacle: &PlaneBeads, work: &PlanarWork, u: &mut [f64]) {
     }
 }
 
+/// The dense in-plane mobility block between `targets` (rows) and the beads in `work.fiber`
+/// (columns), column-major with leading dimension `ld` (at least `2 × targets.n()`): entry
+/// `(2j + a, 2i + b)` is `f δ_ab + (g/r²) d_a d_b` of the pair (target `j`, bead `i`), the
+/// coefficients of [`forward`] (exact in every regime; a bead paired with itself, at `r = 0`,
+/// has `f = 1/(6πη a)`, `g = 0`). The same block as [`crate::rpy::fill_block`]'s `xy`
+/// components, to rounding; `work`'s obstacle vectors are overwritten. `viscosity` is `η`.
+pub fn fill_block(
+    targets: &PlaneBeads,
+    viscosity: f64,
+    work: &mut PlanarWork,
+    out: &mut [f64],
+    ld: usize,
+) {
+    let (no, nf) = (targets.n(), work.fiber.n());
+    assert!(
+        ld >= 2 * no && out.len() >= ld * 2 * nf,
+        "fill_block: output too small"
+    );
+    forward(targets, &vec![0.0; 3 * nf], viscosity, work);
+    for (k, j0) in (0..no).step_by(TILE).enumerate() {
+        let len = TILE.min(no - j0);
+        for i in 0..nf {
+            let base = k * TILE * nf + i * len;
+            let (xi, yi) = (work.fiber.x[i], work.fiber.y[i]);
+            let (c0, rest) = out[2 * i * ld..].split_at_mut(ld);
+            let c1 = &mut rest[..ld];
+            for l in 0..len {
+                let j = j0 + l;
+                let (f, gg) = (work.f[base + l], work.gg[base + l]);
+                let (dx, dy) = (targets.x[j] - xi, targets.y[j] - yi);
+                let gxy = gg * dx * dy;
+                c0[2 * j] = f + gg * dx * dx;
+                c0[2 * j + 1] = gxy;
+                c1[2 * j] = gxy;
+                c1[2 * j + 1] = f + gg * dy * dy;
+            }
+        }
+    }
+}
+
 /// The multipliers `w_O` (x and y components) of `work` after the solve, minus `λ∞`'s (flat
 /// 3N_O) when there is a flow.
 pub fn subtract_multipliers(work: &mut PlanarWork, lambda_inf: &[f64]) {

@@ -341,3 +341,45 @@ fn in_plane_symmetric_product_equals_the_3d_one_in_every_regime() {
         }
     }
 }
+
+#[test]
+fn in_plane_dense_blocks_equal_the_3d_blocks_in_every_regime() {
+    // The blocks of the Jacobian's effective mobility: obstacle × fiber (101 obstacle beads,
+    // tiles of 64 and 37) and fiber × fiber (a bead paired with itself at r = 0: the self
+    // mobility), against the 3D blocks' xy components. The fiber beads overlap obstacle beads
+    // and each other (regimes II and III).
+    let mut rng = SmallRng::seed_from_u64(15);
+    let a_o = 0.0314;
+    let (obs, _, radius) = slice(101, a_o, 1.3);
+    let (opos, orad) = (obs.positions().to_vec(), obs.radii().to_vec());
+    let (fpos, frad, _) = fiber_near_ring(13, radius, a_o, &mut rng);
+    let visc = 0.7;
+    for (tpos, trad) in [(&opos, &orad), (&fpos, &frad)] {
+        let (nt, nf) = (trad.len(), frad.len());
+        let mut work = PlanarWork::default();
+        work.fiber.set(&fpos, &frad);
+        let mut planar = vec![f64::NAN; 2 * nt * 2 * nf];
+        coplanar::fill_block(
+            &PlaneBeads::new(tpos, trad),
+            visc,
+            &mut work,
+            &mut planar,
+            2 * nt,
+        );
+        let mut full = vec![0.0; 3 * nt * 3 * nf];
+        fiberrs::rpy::fill_block(tpos, trad, 3, &fpos, &frad, 3, visc, &mut full, 3 * nt);
+        let scale = max_abs(&full);
+        for i in 0..nf {
+            for j in 0..nt {
+                for (a, b) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    let p = planar[(2 * i + b) * 2 * nt + 2 * j + a];
+                    let q = full[(3 * i + b) * 3 * nt + 3 * j + a];
+                    assert!(
+                        (p - q).abs() <= 1e-14 * scale,
+                        "targets {nt}, pair ({j}, {i}), entry ({a}, {b}): {p:e} against {q:e}"
+                    );
+                }
+            }
+        }
+    }
+}
