@@ -1165,19 +1165,19 @@ impl System {
     /// An estimate of one rhs evaluation's work, in floating-point operations at the speed of
     /// an LU factorization (the unit in which the Rust integrator weighs a Jacobian refresh,
     /// [`crate::integrator`]). Measured on the 2-core development machine (AVX2, an LU at
-    /// 14 GFLOP/s, 0.07 ns an operation): the symmetric fiber–fiber kernel about 60 per pair;
-    /// the fiber–obstacle products 120 per pair in 3D (two kernel passes, 4 ns a pair) and 45
-    /// with the in-plane reduction (one pass, 2.5 ns a pair, and the transpose from the kept
-    /// coefficients, 0.6 ns); the obstacle solve a dense product `2 (d N_O)²` with `d` = 3, or
-    /// 2 in the plane.
+    /// 14 GFLOP/s, 0.07 ns an operation): the symmetric fiber–fiber kernel about 60 per pair
+    /// in 3D and 43 in the plane (3.0 ns a pair); the fiber–obstacle products 120 per pair in
+    /// 3D (two kernel passes, 4 ns a pair) and 32 with the in-plane reduction (one pass, 1.6 ns
+    /// a pair, and the transpose from the kept coefficients, 0.65 ns); the obstacle solve a
+    /// dense product `2 (d N_O)²` with `d` = 3, or 2 in the plane.
     pub fn rhs_work(&self) -> f64 {
         let (f, o) = (self.n_fiber as f64, self.obstacle.n() as f64);
-        let (pair, d) = if self.planar && self.obstacle.planar_enabled() {
-            (45.0, 2.0)
+        let (fiber_pair, pair, d) = if self.planar && self.obstacle.planar_enabled() {
+            (43.0, 32.0, 2.0)
         } else {
-            (120.0, 3.0)
+            (60.0, 120.0, 3.0)
         };
-        60.0 * f * (f - 1.0) / 2.0 + pair * f * o + 2.0 * (d * o).powi(2)
+        fiber_pair * f * (f - 1.0) / 2.0 + pair * f * o + 2.0 * (d * o).powi(2)
     }
 
     /// An estimate of one Jacobian evaluation's work in the units of [`Self::rhs_work`]: the
