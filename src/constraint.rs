@@ -1147,16 +1147,20 @@ impl ObstacleConstraint {
 
 /// A symmetric `dim × dim` matrix by its upper triangle, packed by columns: column `j` holds
 /// rows `0..=j` from offset `j (j + 1) / 2`. Half the memory of the full matrix, so that the
-/// product, which streams the matrix once, reads half as much.
+/// product, which streams the matrix once, reads half as much. The whole diagonal blocks of
+/// the product's groups of four columns are kept as well, square.
 #[derive(Clone, Debug)]
 pub(crate) struct PackedSymmetric {
     data: Vec<f64>,
+    /// The 4 × 4 diagonal blocks `A[j..j+4, j..j+4]`, `j = 0, 4, …` while `j + 4 ≤ dim`,
+    /// column-major, 16 entries each (block `j/4` from offset `4j`).
+    diag: Vec<f64>,
 }
 
 impl PackedSymmetric {
-    /// Bytes of the packed triangle of order `dim`.
+    /// Bytes of the packed triangle of order `dim` and its diagonal blocks.
     pub(crate) fn bytes(dim: usize) -> u64 {
-        (dim * (dim + 1) / 2 * 8) as u64
+        ((dim * (dim + 1) / 2 + dim / 4 * 16) * 8) as u64
     }
 
     /// The upper triangle of the square `m` (its lower triangle is not read).
@@ -1166,14 +1170,20 @@ impl PackedSymmetric {
         for j in 0..dim {
             data.extend((0..=j).map(|i| m[(i, j)]));
         }
-        PackedSymmetric { data }
+        let mut diag = Vec::with_capacity(dim / 4 * 16);
+        for j in (0..dim / 4).map(|g| 4 * g) {
+            for c in j..j + 4 {
+                diag.extend((j..j + 4).map(|r| m[(r.min(c), r.max(c))]));
+            }
+        }
+        PackedSymmetric { data, diag }
     }
 
     /// `out = A x` (`x`, `out` of the matrix's order).
     fn matvec(&self, x: &[f64], out: &mut [f64]) {
         let n = x.len();
         debug_assert!(self.data.len() == n * (n + 1) / 2 && out.len() == n);
-        packed_symv(&self.data, x, out, isa() != Isa::Portable);
+        packed_symv(self, x, out, isa() != Isa::Portable);
     }
 }
 
@@ -1240,8 +1250,9 @@ unsafe fn symv_rows_avx2(
 /// rows above the diagonal block give both halves of the product at once (the axpy
 /// `out[..j] += A[..j, j..j+4] x[j..j+4]` and the dots `A[..j, j+k] · x[..j]`, in four lanes;
 /// with AVX2 and FMA where `avx2`, which the caller has checked), and the 4 × 4 diagonal block
-/// is taken whole.
-fn packed_symv(a: &[f64], x: &[f64], out: &mut [f64], avx2: bool) {
+/// from its square copy.
+fn packed_symv(m: &PackedSymmetric, x: &[f64], out: &mut [f64], avx2: bool) {
+    let (a, diag) = (&m.data[..], &m.diag[..]);
     let n = x.len();
     let off = |j: usize| j * (j + 1) / 2;
     out[..n].fill(0.0);
@@ -1261,18 +1272,9 @@ fn packed_symv(a: &[f64], x: &[f64], out: &mut [f64], avx2: bool) {
         for (k, lanes) in acc.iter().enumerate() {
             out[j + k] += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
         }
+        let d = &diag[4 * j..4 * j + 16];
         for r in 0..4 {
-            let mut v = 0.0;
-            for (cc, &xc) in xj.iter().enumerate() {
-                let (row, col) = (j + r, j + cc);
-                let entry = if row <= col {
-                    a[off(col) + row]
-                } else {
-                    a[off(row) + col]
-                };
-                v += entry * xc;
-            }
-            out[j + r] += v;
+            out[j + r] += d[r] * xj[0] + d[4 + r] * xj[1] + d[8 + r] * xj[2] + d[12 + r] * xj[3];
         }
         j += 4;
     }
@@ -1333,11 +1335,14 @@ mod tests {
                 .map(|i| (0..n).map(|j| m[(i, j)] * x[j]).sum())
                 .collect();
             let p = PackedSymmetric::from_upper(m.as_ref());
-            assert_eq!(p.data.len() as u64 * 8, PackedSymmetric::bytes(n));
+            assert_eq!(
+                (p.data.len() + p.diag.len()) as u64 * 8,
+                PackedSymmetric::bytes(n)
+            );
             let mut out = vec![f64::NAN; n];
             p.matvec(&x, &mut out);
             let mut portable = vec![f64::NAN; n];
-            packed_symv(&p.data, &x, &mut portable, false);
+            packed_symv(&p, &x, &mut portable, false);
             for i in 0..n {
                 assert!(
                     (out[i] - full[i]).abs() < 1e-13 * n as f64,
