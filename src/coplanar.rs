@@ -506,14 +506,13 @@ fn backward_row(t: &BackTile<'_>, xi: f64, yi: f64, j0: usize, acc: [f64; 2]) ->
 
 /// AVX2 + FMA kernels (x86_64, selected at run time), four pairs per register.
 ///
-/// `1/r` and `1/r²` of the far pairs from a double-precision square root and division,
-/// correctly rounded each (`1/r = √r² · (1/r²)`). The square root and the division share one
-/// unit, the kernels' bottleneck: the fiber–obstacle kernel therefore inverts the product of
-/// two chunks' `r²` with one division (`1/r²_a = r²_b / (r²_a r²_b)`), where that product is
-/// within double precision's range. (A single-precision `1/√r²` estimate refined by a series
-/// in the multiply pipes, used before, was measured slower on this machine kind:
-/// docs/integrators.md.) Near pairs (`r ≤ a_i + a_j`) are masked out of the vector path and
-/// redone exactly.
+/// `1/r²` of the far pairs from a double-precision division and `1/r = √r² · (1/r²)`, each
+/// within about an ulp. The square root and the division share one unit; the fiber–obstacle
+/// kernel inverts the product of two chunks' `r²` with one division (`1/r²_a = r²_b /
+/// (r²_a r²_b)`) where that product stays within double precision's normal range (measured
+/// faster; so was this whole plan against a single-precision `1/√r²` estimate refined by a
+/// series, used before: docs/integrators.md). Near pairs (`r ≤ a_i + a_j`) are masked out of
+/// the vector path and redone exactly.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
