@@ -80,16 +80,10 @@ impl PlaneBeads {
     /// `[1e-150, 1e150]`, and a near pair's stand-in `r² = 1` too: the range where the AVX2
     /// fiber–obstacle kernel inverts two pairs' `r²` with one division.
     fn pair_range_fits(&self, other: &PlaneBeads) -> bool {
-        let [lo, hi] = [0, 1].map(|k| {
-            [0, 1].map(|c| {
-                if k == 0 {
-                    self.bounds[0][c].min(other.bounds[0][c])
-                } else {
-                    self.bounds[1][c].max(other.bounds[1][c])
-                }
-            })
-        });
-        let (dx, dy) = (hi[0] - lo[0], hi[1] - lo[1]);
+        let extent = |c: usize| {
+            self.bounds[1][c].max(other.bounds[1][c]) - self.bounds[0][c].min(other.bounds[0][c])
+        };
+        let (dx, dy) = (extent(0), extent(1));
         let s = self.a_min + other.a_min;
         dx * dx + dy * dy <= 1e150 && s * s >= 1e-150
     }

@@ -26,6 +26,20 @@ pub struct FiberElasticity {
     pub stretching_modulus: f64,
 }
 
+impl FiberElasticity {
+    /// Bending constant `k_B = B / (2a)` of each angle's energy `k_B (1 − cos θ)` (force × length).
+    #[inline]
+    fn bending_constant(&self) -> f64 {
+        self.bending_modulus / (2.0 * self.radius)
+    }
+
+    /// Spring constant `k_S = S / (2a)` of each bond (force / length).
+    #[inline]
+    fn spring_constant(&self) -> f64 {
+        self.stretching_modulus / (2.0 * self.radius)
+    }
+}
+
 #[inline]
 fn vec3(p: [f64; 3]) -> Vector3<f64> {
     Vector3::new(p[0], p[1], p[2])
@@ -90,7 +104,7 @@ pub fn stretching_energy(pos: &[f64], e: &FiberElasticity) -> f64 {
 /// Bending energy `E^B`.
 pub fn bending_energy(pos: &[f64], e: &FiberElasticity) -> f64 {
     let n = pos.len() / 3;
-    let kb = e.bending_modulus / (2.0 * e.radius);
+    let kb = e.bending_constant();
     (1..n.saturating_sub(1))
         .map(|k| 1.0 - Angle::at(pos, k).c)
         .sum::<f64>()
@@ -101,7 +115,7 @@ pub fn bending_energy(pos: &[f64], e: &FiberElasticity) -> f64 {
 pub fn add_stretching_force(pos: &[f64], e: &FiberElasticity, out: &mut [f64]) {
     let n = pos.len() / 3;
     let rest = 2.0 * e.radius;
-    let pref = e.stretching_modulus / (2.0 * e.radius);
+    let pref = e.spring_constant();
     for k in 1..n {
         let t = bond(pos, k);
         let l = t.norm();
@@ -114,7 +128,7 @@ pub fn add_stretching_force(pos: &[f64], e: &FiberElasticity, out: &mut [f64]) {
 /// Adds the bending force `F^B` of every bead to `out` (length 3n).
 pub fn add_bending_force(pos: &[f64], e: &FiberElasticity, out: &mut [f64]) {
     let n = pos.len() / 3;
-    let kb = e.bending_modulus / (2.0 * e.radius);
+    let kb = e.bending_constant();
     for k in 1..n.saturating_sub(1) {
         let Angle {
             uh,
@@ -210,7 +224,7 @@ pub fn add_elastic_jacobian(
     let n = pos.len() / 3;
     let id = Matrix3::<f64>::identity();
     let rest = 2.0 * e.radius;
-    let pref = e.stretching_modulus / (2.0 * e.radius);
+    let pref = e.spring_constant();
     for k in 1..n {
         let t = bond(pos, k);
         let l = t.norm();
@@ -223,7 +237,7 @@ pub fn add_elastic_jacobian(
         jac.add(a, b, &h);
         jac.add(b, a, &h);
     }
-    let kb = e.bending_modulus / (2.0 * e.radius);
+    let kb = e.bending_constant();
     for k in 1..n.saturating_sub(1) {
         let Angle {
             uh,
