@@ -4,14 +4,10 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
-from functools import cached_property
 from types import SimpleNamespace
-from typing import Any
 
 import numpy as np
 import pytest
-from fiberrs import _core
 from fiberrs.analysis import (
     center_of_mass,
     center_of_mass_velocity,
@@ -37,6 +33,7 @@ from fiberrs.errors import ConfigError
 from fiberrs.theory import li2013_C, li2013_c0, li2013_lateral_shift, li2013_trajectory
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import FakeResult
 
 F_R = 4.0  # repulsion strength in units of the fiber weight F^G (SPEC §3.1, A4)
 
@@ -59,48 +56,6 @@ def reference_repulsion(
     Q = rc2 - sigma**2
     w = np.where(r2 < rc2, F_R / sigma * (q / Q) ** 4, 0.0)
     return np.sum(w[:, :, None] * d, axis=1)
-
-
-@dataclass
-class FakeResult:
-    """Stand-in for fiberrs' Result with the attributes analysis.py relies on."""
-
-    times: np.ndarray
-    positions: np.ndarray
-    obstacle_positions: np.ndarray
-    obstacle_radii: np.ndarray
-    fiber_radius: float
-    v_perp: float = 0.36
-    cutoff_factor: float = 1.1
-    fiber_offsets: list[int] | None = None  # None: one fiber
-    fiber_radii: np.ndarray | None = None  # per bead; None: fiber_radius everywhere
-    case: Any = None  # the scene's fibers, for the rigid speed of fibers after the first
-
-    @cached_property
-    def system(self) -> _core.System:
-        """The Rust system of these fibers and obstacle beads (fiber-obstacle repulsion only,
-        ``F_R`` in ``F^G``), as ``fiberrs.Result.system`` is."""
-        n = self.positions.shape[1]
-        offsets = self.fiber_offsets or [0, n]
-        sizes = np.diff(offsets).tolist()
-        radii = self.fiber_radii if self.fiber_radii is not None else np.full(n, self.fiber_radius)
-        obs = np.asarray(self.obstacle_positions, dtype=float).reshape(-1, 3)
-        return _core.System(
-            fiber_n_beads=sizes,
-            fiber_radius=[float(radii[o]) for o in offsets[:-1]],
-            bending_modulus=[1.0] * len(sizes),
-            stretching_modulus=[1.0] * len(sizes),
-            bead_force=[[0.0, -1.0 / m, 0.0] for m in sizes],
-            obstacle_positions=obs if obs.shape[0] else None,
-            obstacle_radii=self.obstacle_radii if obs.shape[0] else None,
-            repulsion_strength=F_R,
-            cutoff_factor=self.cutoff_factor,
-            fiber_fiber_repulsion=False,
-        )
-
-    def forces(self, k: int) -> dict[str, np.ndarray]:
-        """The Rust force breakdown at frame ``k``, as ``fiberrs.Result.forces`` gives it."""
-        return dict(self.system.forces(self.positions[k]))
 
 
 def rod(center: np.ndarray, theta: float, n: int) -> np.ndarray:

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -15,23 +14,12 @@ import h5py
 import numpy as np
 import pytest
 from fiberrs.io import load
+from support import stopped_run
 
 FAST_CASE: dict[str, Any] = {
     "fiber": {"n_beads": 16, "Be": 50.0, "Dy_over_L": 1.2, "initial_shape": "straight"},
     "obstacle": {"xi": 2.0, "alpha": 2.0, "ds_over_C": 0.05},
     "run": {"t_end": 4.0, "n_frames": 21},
-}
-#: ~2-3 s of integration: long enough to be killed mid-run.
-SLOW_CASE: dict[str, Any] = {
-    "fiber": {
-        "n_beads": 64,
-        "Be": 100.0,
-        "Dx_over_L": 0.05,
-        "Dy_over_L": 5.0,
-        "initial_shape": "straight",
-    },
-    "obstacle": {"xi": 1.0, "K": 0.0, "alpha": 2.0, "ds_over_C": 0.01},
-    "run": {"t_end": 60.0, "n_frames": 301},
 }
 
 
@@ -272,69 +260,21 @@ def test_validate_single_bad_file_exit_status(
 # ----------------------------------------------------------------------------------------------
 
 
-def frames_in(path: Path) -> int:
-    try:
-        with h5py.File(path, "r", libver="latest", swmr=True) as f:
-            return int(f["particles/fiber/position/time"].shape[0])
-    except (OSError, KeyError):
-        return 0
+#: A run of 301 frames, interrupted at frame 10 by the tests below.
+SIGNAL_CASE: dict[str, Any] = {
+    "fiber": {
+        "n_beads": 64,
+        "Be": 100.0,
+        "Dx_over_L": 0.05,
+        "Dy_over_L": 5.0,
+        "initial_shape": "straight",
+    },
+    "obstacle": {"xi": 1.0, "K": 0.0, "alpha": 2.0, "ds_over_C": 0.01},
+    "run": {"t_end": 60.0, "n_frames": 301},
+}
 
 
-def start_and_wait(case: Path, out: Path, env: dict[str, str], n: int) -> subprocess.Popen[str]:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "fiberrs.cli", "run", str(case), "-o", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        if out.exists() and frames_in(out) >= n:
-            return proc
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.01)
-    proc.kill()
-    raise AssertionError("the run never wrote its frames")
-
-
-def slow_case(integrator: str) -> dict[str, Any]:
-    """:data:`SLOW_CASE` run by ``integrator``; the Rust integrator, about twice as fast, at a
-    tighter rtol, so that its run too lasts a few seconds and is caught mid-run on a busy
-    machine."""
-    solver: dict[str, Any] = {"integrator": integrator}
-    if integrator == "rust":
-        solver["rtol"] = 1e-8
-    return {**SLOW_CASE, "solver": solver}
-
-
-@pytest.mark.parametrize("integrator", ["scipy", "rust"])
-def test_sigkill_then_resume_matches_uninterrupted(
-    tmp_path: Path, env: dict[str, str], integrator: str
-) -> None:
-    case = tmp_path / "slow.toml"
-    case.write_text(dumps(slow_case(integrator)))
-    out = tmp_path / "slow.h5"
-    proc = start_and_wait(case, out, env, 25)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=30)
-    part = load(out)  # readable after SIGKILL
-    assert part.status == "running"
-    assert 25 <= part.n_frames < 301
-    np.testing.assert_array_equal(part.times, np.linspace(0, 60, 301)[: part.n_frames])
-    info = fiberrs("info", out, env=env)
-    assert info.returncode == 0 and "running" in info.stdout
-    resumed = fiberrs("run", case, "-o", out, "--resume", env=env)
-    assert resumed.returncode == 0, resumed.stderr
-    assert "completed, 301 frames" in resumed.stdout
-    full_out = tmp_path / "full.h5"
-    full = fiberrs("run", case, "-o", full_out, env=env)
-    assert full.returncode == 0, full.stderr
-    a, b = load(out), load(full_out)
-    assert a.status == b.status == "completed"
-    np.testing.assert_array_equal(a.times, b.times)
-    np.testing.assert_array_equal(a.positions[: part.n_frames], b.positions[: part.n_frames])
-    np.testing.assert_allclose(a.positions, b.positions, atol=1e-4)  # integrator tolerance
+# SIGKILL and --resume: tests/python/test_kill.py
 
 
 @pytest.mark.parametrize("integrator", ["scipy", "rust"])
@@ -342,14 +282,15 @@ def test_sigkill_then_resume_matches_uninterrupted(
 def test_signal_stops_cleanly(
     tmp_path: Path, env: dict[str, str], sig: signal.Signals, integrator: str
 ) -> None:
+    """SIGTERM or SIGINT received while frame 10 is being written (the run sends it to itself
+    there, :func:`support.stopped_run`): the frame is finished, the file closed as
+    "interrupted" with exactly those 10 frames, exit status 130, no traceback."""
     case = tmp_path / "slow.toml"
-    case.write_text(dumps(slow_case(integrator)))
+    case.write_text(dumps({**SIGNAL_CASE, "solver": {"integrator": integrator}}))
     out = tmp_path / "slow.h5"
-    proc = start_and_wait(case, out, env, 10)
-    proc.send_signal(sig)
-    _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr
+    proc = stopped_run(case, out, env, moment="frame", k=10, sig=sig.name)
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr
     with h5py.File(out, "r") as f:  # closed normally: no SWMR needed
         assert f["parameters/run"].attrs["status"] == "interrupted"
     res = load(out)
@@ -357,7 +298,8 @@ def test_signal_stops_cleanly(
     assert res.message == (
         "interrupted (Ctrl-C)" if sig == signal.SIGINT else "interrupted by SIGTERM"
     )
-    assert 10 <= res.n_frames < 301
+    assert res.n_frames == 10
+    np.testing.assert_array_equal(res.times, np.linspace(0, 60, 301)[:10])
 
 
 def test_run_refuses_to_overwrite(tmp_path: Path, env: dict[str, str]) -> None:

@@ -93,26 +93,7 @@ def test_failed_run_keeps_frames(tmp_path: Path) -> None:
     np.testing.assert_array_equal(back.positions, res.positions)
 
 
-def test_resume_after_kill_matches_uninterrupted(tmp_path: Path) -> None:
-    cf = fast_config()
-    full = run_to_file(cf, tmp_path / "full.h5", progress=False)
-    # a file left by a killed run: the first 12 frames, never closed with a status
-    out = tmp_path / "part.h5"
-    writer = RunWriter(out, cf, fiberrs.Simulation.from_case_file(cf))
-    for k in range(12):
-        writer.append(k, full.times[k], full.positions[k])
-    writer.abandon()
-    assert load(out).status == "running"
-    res = run_to_file(cf, out, resume=True, progress=False)
-    assert res.status == "completed" and res.n_frames == 31
-    back = load(out)
-    np.testing.assert_array_equal(back.times, full.times)
-    np.testing.assert_array_equal(back.positions[:12], full.positions[:12])
-    np.testing.assert_allclose(back.positions, full.positions, atol=2e-5)
-    assert read_run(out).provenance["resumed_at"]
-    # resuming a complete file does nothing
-    again = run_to_file(cf, out, resume=True, progress=False)
-    np.testing.assert_array_equal(again.positions, back.positions)
+# a run killed mid-way, then resumed: tests/python/test_kill.py
 
 
 def test_output_never_overwritten_silently(tmp_path: Path) -> None:

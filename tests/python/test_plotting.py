@@ -7,15 +7,12 @@ import os
 import subprocess
 import sys
 import tempfile
-from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import pytest
-from fiberrs import _core
 from fiberrs.geometry import conformal_obstacle, sorting_lattice
 from fiberrs.plotting import (
     plot_chronophotography,
@@ -25,50 +22,10 @@ from fiberrs.plotting import (
     plot_velocity,
 )
 from fiberrs.theory import li2013_tilt, li2013_trajectory
+from support import FakeResult
 
 N = 31
 A = 1 / (2 * N)
-
-
-@dataclass
-class FakeResult:
-    """Minimal stand-in for fiberrs' Result (no repulsion needed for plotting)."""
-
-    times: np.ndarray
-    positions: np.ndarray
-    obstacle_positions: np.ndarray
-    obstacle_radii: np.ndarray
-    fiber_radius: float
-    v_perp: float = 0.36
-    cutoff_factor: float = 1.1
-    fiber_offsets: list[int] | None = None  # None: one fiber
-    fiber_radii: np.ndarray | None = None
-    case: Any = None
-    status: str = "completed"
-
-    @property
-    def n_frames(self) -> int:
-        return int(self.times.shape[0])
-
-    @cached_property
-    def system(self) -> _core.System:
-        """The Rust system of the fibers and obstacle beads (its contact query shades the
-        contact intervals), as ``fiberrs.Result.system`` is."""
-        n = self.positions.shape[1]
-        offsets = self.fiber_offsets or [0, n]
-        sizes = np.diff(offsets).tolist()
-        radii = self.fiber_radii if self.fiber_radii is not None else np.full(n, self.fiber_radius)
-        obs = np.asarray(self.obstacle_positions, dtype=float).reshape(-1, 3)
-        return _core.System(
-            fiber_n_beads=sizes,
-            fiber_radius=[float(radii[o]) for o in offsets[:-1]],
-            bending_modulus=[1.0] * len(sizes),
-            stretching_modulus=[1.0] * len(sizes),
-            bead_force=[[0.0, -1.0 / m, 0.0] for m in sizes],
-            obstacle_positions=obs if obs.shape[0] else None,
-            obstacle_radii=self.obstacle_radii if obs.shape[0] else None,
-            cutoff_factor=self.cutoff_factor,
-        )
 
 
 @pytest.fixture(scope="module")

@@ -11,12 +11,10 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import subprocess
 import sys
-import textwrap
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -1040,55 +1038,4 @@ def test_resume_refuses_other_case(tmp_path: Path) -> None:
         run_to_file(other, out, resume=True, progress=False)
 
 
-# ----------------------------------------------------------------------------------------------
-# SIGKILL inside the run file's critical sections
-# ----------------------------------------------------------------------------------------------
-
-_KILL_CHILD = textwrap.dedent(
-    """
-    import os, signal, sys
-    import fiberrs.io as io
-    from fiberrs.config import parse_case_toml
-    from fiberrs.runner import run_to_file
-
-    where, out, text = sys.argv[1], sys.argv[2], sys.stdin.read()
-    real = os.replace
-    calls = []
-
-    def replace(src, dst):
-        calls.append(str(src))
-        if where == "closing" and str(src).endswith(".compact"):
-            os.kill(os.getpid(), signal.SIGKILL)  # the final file is not in place yet
-        real(src, dst)
-        if where == "opening":
-            os.kill(os.getpid(), signal.SIGKILL)  # the file exists, no frame written
-
-    io.os.replace = replace
-    run_to_file(parse_case_toml(text), out, progress=False)
-    """
-)
-
-
-@pytest.mark.parametrize("where", ["opening", "closing"])
-def test_sigkill_in_file_critical_sections(tmp_path: Path, where: str) -> None:
-    out = tmp_path / "run.h5"
-    proc = subprocess.run(
-        [sys.executable, "-c", _KILL_CHILD, where, str(out)],
-        input=FAST_TOML,
-        capture_output=True,
-        text=True,
-        env=_env(tmp_path),
-        timeout=120,
-    )
-    assert proc.returncode == -9, proc.stderr
-    part = load(out)  # readable
-    assert part.status == "running"
-    assert part.n_frames == (0 if where == "opening" else 31)
-    cf = parse_case_toml(FAST_TOML)
-    res = run_to_file(cf, out, resume=True, progress=False)
-    assert res.status == "completed" and res.n_frames == 31
-    full = run_to_file(cf, tmp_path / "full.h5", progress=False)
-    np.testing.assert_allclose(load(out).positions, full.positions, atol=1e-4)
-    with h5py.File(out, "r") as f:
-        assert f["parameters/run"].attrs["status"] == "completed"
-        assert json.loads(f["parameters/run"].attrs["summary_json"])["n_frames"] == 31
+# SIGKILL while the run file is opened or compacted, then --resume: tests/python/test_kill.py

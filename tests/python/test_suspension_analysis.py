@@ -17,8 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -27,11 +25,12 @@ import fiberrs
 import numpy as np
 import pytest
 from cases import FAST
-from fiberrs import _core, analysis, collective
+from fiberrs import analysis, collective
 from fiberrs.errors import ConfigError
 from fiberrs.plotting import OUTCOME_COLORS, plot_shift_histogram, plot_suspension
 from fiberrs.simulation import initial_positions
 from matplotlib.colors import to_rgba
+from support import FakeResult
 
 N_BEADS = 12
 A = 1 / (2 * N_BEADS)
@@ -88,50 +87,6 @@ def trap() -> fiberrs.Result:
 def single() -> fiberrs.Result:
     """Fiber 3 of ``mixed`` alone."""
     return fiberrs.Simulation(_scene(MIXED[3:])).run(12.0, 49)
-
-
-@dataclass
-class FakeResult:
-    """Stand-in for fiberrs' Result (the attributes of analysis.ResultLike) with exact frames."""
-
-    times: np.ndarray
-    positions: np.ndarray
-    obstacle_positions: np.ndarray
-    obstacle_radii: np.ndarray
-    fiber_radius: float
-    v_perp: float = 0.3
-    cutoff_factor: float = CUTOFF
-    fiber_offsets: list[int] | None = None
-    fiber_radii: np.ndarray | None = None
-    case: Any = None
-    status: str = "completed"
-
-    @property
-    def n_frames(self) -> int:
-        return int(self.times.shape[0])
-
-    @cached_property
-    def system(self) -> _core.System:
-        """The Rust system of these beads (its contact queries), as Result.system is."""
-        n = self.positions.shape[1]
-        offsets = self.fiber_offsets or [0, n]
-        sizes = np.diff(offsets).tolist()
-        obs = np.asarray(self.obstacle_positions, dtype=float).reshape(-1, 3)
-        return _core.System(
-            fiber_n_beads=sizes,
-            fiber_radius=[self.fiber_radius] * len(sizes),
-            bending_modulus=[1.0] * len(sizes),
-            stretching_modulus=[1.0] * len(sizes),
-            bead_force=[[0.0, -1.0 / m, 0.0] for m in sizes],
-            obstacle_positions=obs if obs.shape[0] else None,
-            obstacle_radii=self.obstacle_radii if obs.shape[0] else None,
-            repulsion_strength=4.0,
-            cutoff_factor=self.cutoff_factor,
-            fiber_fiber_repulsion=False,
-        )
-
-    def forces(self, k: int) -> dict[str, np.ndarray]:
-        return dict(self.system.forces(self.positions[k]))
 
 
 def _rod(x: float, y: float, n: int = N_BEADS, theta: float = math.pi / 2) -> np.ndarray:

@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -36,7 +35,7 @@ QUICK = fiberrs.Case(
     n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05, Dy_over_L=1.2, initial_shape="straight"
 )
 QUICK_GRID = {"Be": [20.0, 50.0], "Dx_over_L": [0.0, 0.1, 0.3, 0.6]}
-#: ~0.8 s per run: long enough to be killed mid-sweep.
+#: ~0.8 s per run, 161 frames: a sweep killed in its third run (test_kill_mid_sweep_then_resume).
 SLOWER = fiberrs.Case(
     n_beads=40, Be=100, xi=1, alpha=2, ds_over_C=0.01, Dy_over_L=4.0, initial_shape="straight"
 )
@@ -404,21 +403,45 @@ def test_process_pool_in_an_unguarded_script_says_what_to_do(tmp_path: Path) -> 
     assert proc.stdout.count("STATUS") <= 1  # the worker did not run the sweep
 
 
-def _wait_for(pred: Any, timeout: float, what: str) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
+#: ``python -c SWEEP_KILL_DRIVER SWEEPFILE STORE K``: the sweep of SWEEPFILE run into STORE in
+#: this one process (the serial engine: the runs one after the other, in the grid's order), with
+#: :class:`fiberrs.io.RunWriter` patched so that the process SIGKILLs itself right after the
+#: third run has written its K-th frame: two runs finished, one killed mid-run, five not begun.
+SWEEP_KILL_DRIVER = """
+import signal
+import sys
+
+from fiberrs.io import RunWriter
+from fiberrs.sweep import sweep_from_toml
+
+sweepfile, store, k = sys.argv[1], sys.argv[2], int(sys.argv[3])
+init, append = RunWriter.__init__, RunWriter.append
+opened = []
 
 
-def test_kill_driver_and_worker_then_resume(tmp_path: Path, client: Any) -> None:
-    """SIGKILL a worker mid-run and then the driver (`fiberrs sweep` on a local dask cluster);
-    the re-run recomputes none of the finished runs, resumes the killed one and gives the
-    table of an uninterrupted sweep."""
+def patched_init(self, *args, **kwargs):
+    init(self, *args, **kwargs)
+    opened.append(self.path)
+
+
+def patched_append(self, *args, **kwargs):
+    append(self, *args, **kwargs)
+    if len(opened) == 3 and self.n_frames == k:
+        signal.raise_signal(signal.SIGKILL)
+
+
+RunWriter.__init__, RunWriter.append = patched_init, patched_append
+sweep_from_toml(sweepfile, store, executor="serial", progress=False)
+"""
+
+
+def test_kill_mid_sweep_then_resume(tmp_path: Path, client: Any) -> None:
+    """A sweep SIGKILLed while its third run writes frame 40 (the process kills itself there:
+    no race with the machine's speed); the re-run, on a local dask cluster, recomputes none of
+    the two finished runs and does not touch their files, resumes the killed one from its 40
+    frames and runs the five others, and gives the table of an uninterrupted sweep."""
     from fiberrs.config import dump_case_toml
+    from fiberrs.simulation import DEFAULT_RTOL
 
     sweep_file = tmp_path / "sweep.toml"
     text = dump_case_toml(SLOWER, comments=False, **SLOWER_RUN)
@@ -427,68 +450,47 @@ def test_kill_driver_and_worker_then_resume(tmp_path: Path, client: Any) -> None
     store = tmp_path / "store"
     # The installed fiberrs (the wheel under test), not the source tree.
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    driver = subprocess.Popen(
-        [sys.executable, "-m", "fiberrs", "sweep", str(sweep_file), "--store", str(store)]
-        + ["--workers", "2", "--no-progress"],
+    killed = subprocess.run(
+        [sys.executable, "-c", SWEEP_KILL_DRIVER, str(sweep_file), str(store), "40"],
         env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
+        capture_output=True,
+        text=True,
+        timeout=600,  # a hung process only
     )
-    try:
-
-        def state() -> tuple[set[str], list[str]] | None:
-            runs = store / "runs"
-            if not runs.exists():
-                return None
-            done = set(records(store))
-            running = [
-                d.name
-                for d in runs.iterdir()
-                if (d / "attempts.log").exists() and d.name not in done
-            ]
-            return (done, running) if len(done) >= 2 and running else None
-
-        done, running = _wait_for(state, 120.0, "two finished runs and one in progress")
-        victim = running[0]
-        line = (store / "runs" / victim / "attempts.log").read_text().split()
-        worker_pid = int(line[-1].rsplit(":", 1)[1])
-        os.kill(worker_pid, signal.SIGKILL)
-        time.sleep(0.2)
-        os.kill(driver.pid, signal.SIGKILL)
-        driver.wait(timeout=10)
-    finally:
-        # the rest of what the driver started (nannies, scheduler): gone with the "node"
-        try:
-            os.killpg(driver.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        driver.wait(timeout=10)
-    time.sleep(0.2)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-3000:]
     finished = records(store)
-    victim_finished = victim in finished  # it may have ended just before the kill
-    victim_started = (store / "runs" / victim / "run.h5").exists()
-    assert 2 <= len(finished) < 8, "the sweep was not killed mid-way"
+    assert len(finished) == 2
     assert all(r["status"] == "completed" for r in finished.values())
+    started = sorted(d.name for d in (store / "runs").iterdir() if (d / "run.h5").exists())
+    assert len(started) == 3
+    (victim,) = set(started) - set(finished)
+    assert attempts(store, victim) == 1
+    part = fiberrs.load(store / "runs" / victim / "run.h5")  # readable after SIGKILL
+    assert part.status == "running" and part.n_frames == 40
     stamps = {
         (rid, f): (store / "runs" / rid / f).stat().st_mtime_ns
         for rid in finished
         for f in ("summary.json", "run.h5")
     }
     res = sweep(SLOWER, SLOWER_GRID, store, executor=client, **SLOWER_RUN)
-    assert res.n_skipped == len(finished)
+    assert res.n_skipped == 2
     assert list(res.table["status"]) == ["completed"] * 8
     for rid in finished:  # not recomputed, not touched
         assert attempts(store, rid) == 1
         for f in ("summary.json", "run.h5"):
             assert (store / "runs" / rid / f).stat().st_mtime_ns == stamps[rid, f]
-    if not victim_finished:
-        assert attempts(store, victim) >= 2
-        assert records(store)[victim]["status"] == "completed"
-        assert records(store)[victim]["resumed"] == victim_started
+    after = records(store)
+    assert attempts(store, victim) == 2
+    assert after[victim]["status"] == "completed" and after[victim]["resumed"] is True
+    assert not any(after[rid]["resumed"] for rid in after if rid != victim)
+    np.testing.assert_array_equal(
+        fiberrs.load(store / "runs" / victim / "run.h5").positions[:40], part.positions
+    )
     ref = sweep(SLOWER, SLOWER_GRID, tmp_path / "ref", executor=client, **SLOWER_RUN)
-    # a resumed run restarts the BDF solver from its last frame: equal within the tolerances
-    assert_tables_equal(res.table, ref.table, rtol=1e-3)
+    # a resumed run restarts the BDF solver from its last frame: its observables (shifts,
+    # tilts) agree with the uninterrupted run's to the solver's tolerance, amplified by the
+    # run (1000 rtol)
+    assert_tables_equal(res.table, ref.table, rtol=1000 * DEFAULT_RTOL)
     assert list(res.table["outcome"]) == list(ref.table["outcome"])
 
 
