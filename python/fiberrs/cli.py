@@ -49,7 +49,7 @@ def _user_errors(func: F) -> F:
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from .errors import INPUT_ERRORS, TooLargeError
+        from .model.errors import INPUT_ERRORS, TooLargeError
 
         try:
             return func(*args, **kwargs)
@@ -80,9 +80,9 @@ def _setup_logging(verbose: int, quiet: bool) -> None:
 
 
 def _version() -> str:
-    from . import __version__
+    from ._version import package_version
 
-    return str(__version__)
+    return package_version()
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -170,9 +170,9 @@ def demo(output_dir: Path, progress: bool | None) -> None:
     Writes DIR/set1-gliding.toml (the case), DIR/set1-gliding.h5 (the trajectory) and
     DIR/set1-gliding.png (a figure); existing demo files are replaced.
     """
-    from .config import DEFAULT_TEMPLATE, parse_case_toml, template
-    from .movie import plot_figure
-    from .runner import run_to_file
+    from .casefile.config import DEFAULT_TEMPLATE, parse_case_toml, template
+    from .run.runner import run_to_file
+    from .viz.movie import plot_figure
 
     output_dir.mkdir(parents=True, exist_ok=True)
     name = DEFAULT_TEMPLATE
@@ -189,7 +189,7 @@ def demo(output_dir: Path, progress: bool | None) -> None:
         _finish_run(res, h5_path)
     fig = plot_figure(res, ["chrono", "trajectory", "velocity", "tilt"], title=cf.meta.description)
     fig.savefig(fig_path, dpi=120)
-    from .analysis import summary
+    from .analysis.observables import summary
 
     outcome = summary(res, friction=False)["outcome"]
     click.echo(f"outcome: {outcome} (wall time {res.stats.wall_time:.1f} s)")
@@ -216,7 +216,7 @@ def init(name: str, list_: bool) -> None:
 
     fiberrs init --case set2-trapping > case.toml
     """
-    from .config import TEMPLATES, template
+    from .casefile.config import TEMPLATES, template
 
     if list_:
         for key, (desc, _make) in TEMPLATES.items():
@@ -235,7 +235,7 @@ def validate(cases: tuple[Path, ...]) -> None:
     any file is invalid. The geometry of a Case is checked with a straight fiber at the release
     point (no equilibrium shape is computed); `fiberrs run` checks the exact shape again.
     """
-    from .config import ConfigError, load_case_toml
+    from .casefile.config import ConfigError, load_case_toml
 
     bad = 0
     for path in cases:
@@ -259,7 +259,7 @@ def schema(as_json: bool) -> None:
 
     Generated from the parameter model (fiberrs.params), like the validation itself.
     """
-    from .schema import json_schema, reference_rows
+    from .casefile.schema import json_schema, reference_rows
 
     if as_json:
         click.echo(json.dumps(json_schema(), indent=2, default=str))
@@ -298,8 +298,8 @@ def run(
     The file is written frame by frame, so a killed run keeps every frame so far; Ctrl-C or
     SIGTERM stop cleanly (status "interrupted"); --resume continues either.
     """
-    from .config import load_case_toml
-    from .runner import run_to_file
+    from .casefile.config import load_case_toml
+    from .run.runner import run_to_file
 
     if resume and overwrite:
         raise click.UsageError("--resume and --overwrite are mutually exclusive")
@@ -314,8 +314,8 @@ def run(
 
 def _suspension_info(runfile: Path, as_json: bool) -> None:
     """``fiberrs info --suspension``: the collective analysis of a run file."""
-    from .collective import fiber_table, suspension_summary
-    from .io import load
+    from .analysis.collective import fiber_table, suspension_summary
+    from .run.runfile import load
 
     res = load(runfile)
     if res.n_frames < 2:
@@ -348,7 +348,7 @@ def _suspension_info(runfile: Path, as_json: bool) -> None:
 @_user_errors
 def info(runfile: Path, as_json: bool, suspension_view: bool) -> None:
     """Show a run file: case, status, provenance, solver statistics and analysis summary."""
-    from .io import read_run
+    from .run.runfile import read_run
 
     rf = read_run(runfile)
     if suspension_view:
@@ -356,8 +356,8 @@ def info(runfile: Path, as_json: bool, suspension_view: bool) -> None:
         return
     summaries = list(rf.fiber_summaries or [])
     if not summaries and rf.n_frames >= 2:
-        from .analysis import summary as make_summary
-        from .io import load
+        from .analysis.observables import summary as make_summary
+        from .run.runfile import load
 
         try:
             made = make_summary(load(runfile))
@@ -438,8 +438,8 @@ def info(runfile: Path, as_json: bool, suspension_view: bool) -> None:
 @_user_errors
 def plot(runfile: Path, kind: str, output: Path | None, dpi: int) -> None:
     """Plot a run file (trajectory, chronophotography, velocity, tilt or flow)."""
-    from .io import load
-    from .movie import plot_figure
+    from .run.runfile import load
+    from .viz.movie import plot_figure
 
     res = load(runfile)
     if res.n_frames < 1:
@@ -475,8 +475,8 @@ def plot(runfile: Path, kind: str, output: Path | None, dpi: int) -> None:
 @_user_errors
 def movie(runfile: Path, output: Path, fps: int, dpi: int, max_frames: int) -> None:
     """Make a movie of a run file."""
-    from .io import load
-    from .movie import make_movie
+    from .run.runfile import load
+    from .viz.movie import make_movie
 
     res = load(runfile)
     if res.n_frames < 1:
@@ -498,7 +498,7 @@ def movie(runfile: Path, output: Path, fps: int, dpi: int, max_frames: int) -> N
 @_user_errors
 def export(runfile: Path, xdmf: bool, output: Path | None) -> None:
     """Export a run file for other tools (--xdmf: ParaView opens FILE.xdmf directly)."""
-    from .io import write_xdmf
+    from .run.runfile import write_xdmf
 
     if not xdmf:
         raise click.UsageError("choose an export format: --xdmf")
@@ -551,7 +551,7 @@ def sweep(
     left alone (--rerun-failed runs them again). Writes STORE/table.parquet (one row per run).
     Exits 0 once every run is completed or failed, 3 if some could not be run.
     """
-    from .sweep import sweep_from_toml
+    from .sweep.sweeps import sweep_from_toml
 
     if workers is not None and scheduler is not None:
         raise click.UsageError("--workers and --scheduler are mutually exclusive")

@@ -112,7 +112,7 @@ def test_file_errors_are_keyed_by_table() -> None:
 
 def test_validate_does_not_integrate(monkeypatch: pytest.MonkeyPatch) -> None:
     """Checking a file's geometry uses a straight fiber; no equilibrium shape is computed."""
-    import fiberrs.simulation as simulation
+    import fiberrs.model.equilibrium as simulation
 
     def forbidden(*args: object, **kwargs: object) -> None:
         raise AssertionError("validation integrated an ODE")

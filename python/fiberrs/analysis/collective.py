@@ -36,9 +36,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import analysis
-from .analysis import ResultLike
-from .errors import ConfigError, record
+from ..model.errors import ConfigError, record
+from . import observables as analysis
+from .observables import ResultLike
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -550,7 +550,7 @@ def _load(sweep_result: Any, run_id: str) -> Any:
     frame) or no frame."""
     run_dir = getattr(sweep_result, "run_dir", None)
     if callable(run_dir):
-        from .run_store import RUNFILE
+        from ..sweep.store import RUNFILE
 
         if not (run_dir(run_id) / RUNFILE).exists():
             return None

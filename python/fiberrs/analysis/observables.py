@@ -41,10 +41,10 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeVar, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ConfigError, record
+from ..model.errors import ConfigError, record
 
 if TYPE_CHECKING:
-    from ._core import System
+    from .._core import System
 
 __all__ = [
     "FrictionTotals",
@@ -182,7 +182,7 @@ def fiber_v_perp(res: ResultLike, fiber: int | None = None) -> float:
     k = _fiber_index(res, fiber)
     if k == 0:
         return float(res.v_perp)
-    from .rigid import rigid_settling_speed
+    from ..model.rigid import rigid_settling_speed
 
     scene: Any = getattr(res, "case", None)
     fibers = getattr(scene, "fibers", None)

@@ -14,10 +14,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .case import Case
-from .errors import ConfigError, record
+from ..model.case import Case
+from ..model.errors import ConfigError, record
+from ..model.wall import Wall
 from .schema import CaseFile, case_file_from_dict, config_from_objects
-from .wall import Wall
 
 __all__ = ["CASES", "NAMES", "NamedCase", "case", "case_file", "paper_n_beads"]
 

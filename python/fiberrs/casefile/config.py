@@ -17,8 +17,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..model.errors import ConfigError
 from .catalog import CASES
-from .errors import ConfigError
 from .schema import (
     CASE_KEYS,
     FORMAT_VERSION,

@@ -30,11 +30,11 @@ from typing import Annotated, Any, Literal, NamedTuple, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
 
-from . import params as P
-from .case import INITIAL_SHAPES, Case, Fiber, Scene, midpoint, straight_fiber
-from .errors import ConfigError, record
-from .flow import FLOW_KINDS
-from .geometry import (
+from ..model import params as P
+from ..model.case import INITIAL_SHAPES, Case, Fiber, Scene
+from ..model.errors import ConfigError, record
+from ..model.flow import FLOW_KINDS
+from ..model.geometry import (
     Obstacle,
     check_fiber_clear,
     check_gaps,
@@ -43,9 +43,10 @@ from .geometry import (
     contour_obstacle,
     sorting_lattice,
 )
-from .params import Param, key_error, records_from
-from .suspension import suspension
-from .wall import Wall
+from ..model.params import Param, key_error, records_from
+from ..model.shapes import midpoint, straight_fiber
+from ..model.suspension import suspension
+from ..model.wall import Wall
 
 __all__ = [
     "CASE_KEYS",

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
 
-from .errors import ConfigError
+from ..model.errors import ConfigError
 
 if sys.version_info >= (3, 11):
     import tomllib

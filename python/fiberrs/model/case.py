@@ -28,6 +28,7 @@ from pydantic.dataclasses import dataclass
 
 from . import params as P
 from .errors import ConfigError, record
+from .flow import Flow
 from .geometry import (
     Obstacle,
     check_fiber_clear,
@@ -36,6 +37,8 @@ from .geometry import (
     conformal_obstacle,
 )
 from .params import INITIAL_SHAPES, declare, key_error, raising_config_errors
+from .rigid import rigid_settling_speed
+from .shapes import midpoint, straight_fiber, stretching_from_bending
 from .wall import WallSlipWarning, as_wall
 
 FloatArray = NDArray[np.float64]
@@ -44,26 +47,6 @@ __all__ = ["INITIAL_SHAPES", "Case", "Fiber", "Scene", "midpoint", "straight_fib
 
 #: pydantic settings of the parameter objects: arrays allowed, no NaN or inf.
 _CONFIG = ConfigDict(arbitrary_types_allowed=True, allow_inf_nan=False, extra="forbid")
-
-
-def midpoint(positions: FloatArray) -> FloatArray:
-    """Fiber midpoint: the middle bead (odd ``N_F``) or the middle of the middle bond (even)."""
-    n = positions.shape[0]
-    if n % 2 == 1:
-        return positions[n // 2].copy()
-    return 0.5 * (positions[n // 2 - 1] + positions[n // 2])
-
-
-def stretching_from_bending(bending_modulus: float, radius: float) -> float:
-    """The default stretching modulus ``S = 4 B / a^2`` (``S = pi E a^2`` with
-    ``B = pi E a^4 / 4``, SPEC §2.1)."""
-    return 4.0 * bending_modulus / radius**2
-
-
-def straight_fiber(n_beads: int, radius: float) -> FloatArray:
-    """A straight horizontal chain of touching beads (spacing ``2a``) centred on the origin."""
-    s = (np.arange(n_beads) - (n_beads - 1) / 2.0) * 2.0 * radius
-    return np.column_stack([s, np.zeros(n_beads), np.zeros(n_beads)])
 
 
 def _build(cls: type, aliases: dict[str, str] | None = None, prefix: str = "") -> Any:
@@ -307,8 +290,6 @@ Scene = _build(Scene)  # type: ignore[misc]
 
 
 def _check_flow(flow: Any) -> None:
-    from .flow import Flow
-
     if flow is not None and not isinstance(flow, Flow):
         raise key_error(
             "flow",
@@ -499,8 +480,6 @@ class Case:
     def v_perp(self) -> float:
         """``V_perp`` in ``L / T``: the rigid bead rod of weight ``W L`` falling broadside
         (SPEC §6.4; the reference speed even for a neutrally buoyant fiber)."""
-        from .rigid import rigid_settling_speed
-
         return rigid_settling_speed(
             self.n_beads, radius=self.fiber_radius, viscosity=1.0, weight=1.0
         )

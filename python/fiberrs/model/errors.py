@@ -39,7 +39,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from ._core import (
+from .._core import (
     FiberrsError,
     InvalidArgumentError,
     NonFiniteError,
@@ -49,7 +49,7 @@ from ._core import (
 )
 
 if TYPE_CHECKING:
-    from .simulation import Result
+    from ..run.simulation import Result
 
 __all__ = [
     "INPUT_ERRORS",

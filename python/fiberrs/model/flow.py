@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import ConfigDict
 from pydantic.dataclasses import dataclass
 
+from .. import _core
 from . import params as P
 from .errors import ConfigError, record
 from .params import declare, key_error, raising_config_errors
@@ -153,8 +154,6 @@ class Flow:
     @property
     def mirror_symmetric(self) -> bool:
         """Whether the flow is symmetric under ``z -> -z`` (the exact planar reduction)."""
-        from . import _core
-
         return bool(_core.flow_mirror_symmetric(self.core()))
 
 

@@ -36,7 +36,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from . import _core
+from .. import _core
 from .errors import ConfigError, ErrorRecord, record
 
 __all__ = [

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import _core
-from .case import straight_fiber
+from .. import _core
+from .shapes import straight_fiber
 from .wall import as_wall
 
 FloatArray = NDArray[np.float64]

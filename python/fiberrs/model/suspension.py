@@ -25,9 +25,11 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from . import params as P
-from .case import Fiber, midpoint, straight_fiber
+from .case import Fiber
+from .equilibrium import equilibrium_shape
 from .errors import ConfigError, ErrorRecord, record
 from .geometry import Obstacle, points_in_polygon
+from .shapes import midpoint, straight_fiber
 
 FloatArray = NDArray[np.float64]
 
@@ -186,8 +188,6 @@ def _obstacle_list(obstacles: Obstacle | Iterable[Obstacle]) -> list[Obstacle]:
 def _shape(shape: str, n_beads: int, Be: float, radius: float) -> FloatArray:
     """The ``(N_F, 2)`` bead offsets of the fiber shape from its midpoint (units of ``L``)."""
     if shape == "equilibrium":
-        from .simulation import equilibrium_shape  # the simulation layer sits above this one
-
         r = equilibrium_shape(n_beads, Be)
     else:
         r = straight_fiber(n_beads, radius)

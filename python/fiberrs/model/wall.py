@@ -30,6 +30,7 @@ from pydantic.dataclasses import dataclass
 
 from . import params as P
 from .errors import ConfigError, record
+from .flow import CallableFlow, LinearFlow
 from .params import declare, key_error, raising_config_errors
 
 FloatArray = NDArray[np.float64]
@@ -161,8 +162,6 @@ class Wall:
         ``t . n = 0``) and origin ``p``. It vanishes on the wall (no-slip) and grows linearly
         with the height. ``rate`` in 1 / time; ``direction`` the flow direction ``t``, an axis
         or a 3-vector tangent to the wall (:meth:`tangent`)."""
-        from .flow import LinearFlow
-
         g = float(P.SHEAR_RATE.validate(rate))
         t = self.tangent(direction)
         return LinearFlow(gradient=g * np.outer(t, self.unit_normal), origin=self.point)
@@ -174,8 +173,6 @@ class Wall:
         a flow that vanishes on both grids). The uniform, linear and Poiseuille flows are
         polynomials of degree <= 2, so vanishing on the grid means vanishing on the whole
         plane. A :class:`~fiberrs.flow.CallableFlow` is not checked (0)."""
-        from .flow import CallableFlow
-
         if flow is None or isinstance(flow, CallableFlow):
             return 0.0
         n = self.unit_normal

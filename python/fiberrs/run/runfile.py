@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     import h5py
 
-    from .config import CaseFile
+    from ..casefile.config import CaseFile
     from .simulation import Result, Simulation
 
 log = logging.getLogger("fiberrs")
@@ -99,7 +99,7 @@ def build_commit() -> str:
     (``fiberrs._core.build_info()``): the hash, with ``-dirty`` when tracked files differed
     from it. Never read from a git checkout at run time: that would name whatever checkout
     happens to surround the installed package. ``unknown (...)`` says why it is not known."""
-    from . import _core
+    from .. import _core
 
     info = getattr(_core, "build_info", None)
     if info is None:
@@ -116,10 +116,10 @@ def provenance() -> dict[str, str]:
     import h5py
     import scipy
 
-    from . import __version__
+    from .._version import package_version
 
     return {
-        "fiberrs_version": str(__version__),
+        "fiberrs_version": package_version(),
         "git_hash": build_commit(),
         "python_version": platform.python_version(),
         "numpy_version": np.__version__,
@@ -204,7 +204,7 @@ class RunFile:
     @property
     def config(self) -> CaseFile:
         """The case file the run was made from."""
-        from .config import parse_case_toml
+        from ..casefile.config import parse_case_toml
 
         return parse_case_toml(self.case_toml, f"{self.path}:/parameters/case_toml")
 
@@ -389,7 +389,7 @@ class RunWriter:
     def _header(f: Any, config: CaseFile, sim: Simulation, n_f: int, prov: dict) -> None:
         import h5py
 
-        from . import __version__
+        from .._version import package_version
 
         str_dt = h5py.string_dtype()
         h5md = f.create_group("h5md")
@@ -397,7 +397,7 @@ class RunWriter:
         h5md.create_group("author").attrs["name"] = os.environ.get("USER", "unknown")
         creator = h5md.create_group("creator")
         creator.attrs["name"] = "fiberrs"
-        creator.attrs["version"] = str(__version__)
+        creator.attrs["version"] = package_version()
         for group in ("particles/fiber", "particles/obstacle"):
             box = f.create_group(f"{group}/box")
             box.attrs["dimension"] = np.int32(3)

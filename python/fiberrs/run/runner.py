@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from .config import CaseFile, ConfigError, load_case_toml
-from .errors import RunFileError
-from .io import RunFile, RunWriter, load, read_run
+from ..casefile.config import CaseFile, ConfigError, load_case_toml
+from ..model.errors import RunFileError
 from .progress import RunProgress
+from .runfile import RunFile, RunWriter, load, read_run
 from .simulation import Result, Simulation, SolverStats
 
 log = logging.getLogger("fiberrs")
@@ -246,7 +246,7 @@ def _merged(previous: RunFile | None, base: Result, n_written: int) -> Result:
 def _summary(res: Result) -> dict[str, Any] | list[dict[str, Any]] | None:
     if res.n_frames < 2:
         return None
-    from .analysis import summary
+    from ..analysis.observables import summary
 
     try:
         return summary(res)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,14 +29,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import BDF
-from scipy.sparse import block_diag, csc_matrix
-from threadpoolctl import threadpool_limits
+from scipy.sparse import csc_matrix
 
-from . import _core
-from . import params as P
-from .case import Case, Scene, midpoint, straight_fiber
-from .config import load_case_toml, save_case_toml
-from .errors import (
+from ..casefile.config import load_case_toml, save_case_toml
+from ..casefile.schema import CaseFile
+from ..model import params as P
+from ..model.case import Case, Scene
+
+# Moved to the model layer (fiberrs.model.system, fiberrs.model.equilibrium); importable from
+# here as before.
+from ..model.equilibrium import _EQUILIBRIUM_CACHE as _EQUILIBRIUM_CACHE  # noqa: E402
+from ..model.equilibrium import equilibrium_shape as equilibrium_shape  # noqa: E402
+from ..model.equilibrium import initial_positions  # noqa: E402
+from ..model.errors import (
     ConfigError,
     ContactPenetrationError,
     FiberPenetrationError,
@@ -51,9 +55,10 @@ from .errors import (
     attach_result,
     record,
 )
-from .flow import CallableFlow
-from .rigid import rigid_settling_speed
-from .schema import CaseFile
+from ..model.flow import CallableFlow
+from ..model.system import MOBILITY_REUSE_FRACTION as MOBILITY_REUSE_FRACTION  # noqa: E402
+from ..model.system import CallableFlowSystem as CallableFlowSystem  # noqa: E402
+from ..model.system import build_system, reference_speed, single_threaded_blas, use_rust_lu
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger("fiberrs")
@@ -158,143 +163,6 @@ def _scene_of(case: Case | Scene, positions: FloatArray) -> Scene:
     if isinstance(case, Scene):
         return case.with_fiber_positions(positions)
     return case.scene(positions)
-
-
-#: The Jacobian's dense ``M_eff`` is reused while no bead moved more than this fraction of the
-#: smallest fiber bead radius (it only steers Newton's iteration; accuracy is unaffected).
-MOBILITY_REUSE_FRACTION = 1.0
-
-
-def build_system(
-    scene: Scene,
-    planar: bool | None = None,
-    mobility_reuse: float = MOBILITY_REUSE_FRACTION,
-    jacobian: str = P.JACOBIAN_P.default,
-) -> Any:
-    """The Rust ``System`` for a scene. ``planar=None`` picks the exact 2D reduction
-    (SPEC §4.2) when every fiber lies in ``z = 0`` and the obstacles, the flow and the wall
-    (normal with no ``z`` component) are mirror-symmetric. A wall (``scene.wall``) reaches the
-    core as ``wall={"point", "normal"}`` (SPEC §11.2). ``mobility_reuse`` is the Jacobian's
-    ``M_eff`` reuse distance in fiber bead radii. The obstacle solver's options (SPEC §11.3)
-    are the scene's (``obstacle_solver``, ``constraint_rings``, ``dense_memory_limit``,
-    ``solver_tolerance``, ``solver_max_iterations``), with the rings of its obstacles
-    (:attr:`Scene.obstacle_ring_layout <fiberrs.Scene.obstacle_ring_layout>`: beads kept above
-    a wall only); a dense part over ``dense_memory_limit`` raises
-    :class:`~fiberrs.errors.TooLargeError` here. ``jacobian`` is the Newton Jacobian's fiber
-    coupling (``"auto"``, ``"dense"``, ``"blocks"``; SPEC §11.4, ``fiberrs.params.JACOBIAN_P``).
-    With a :class:`~fiberrs.flow.CallableFlow`, the returned object wraps the Rust system and
-    adds the Python flow at the fiber beads (:class:`CallableFlowSystem`)."""
-    fibers = scene.fibers
-    opos, orad = scene.obstacle_positions, scene.obstacle_radii
-    flow = scene.flow
-    if planar is None:
-        planar = (
-            all(np.all(f.positions[:, 2] == 0.0) for f in fibers)
-            and bool(_core.mirror_symmetric(opos, orad))
-            and (flow is None or flow.mirror_symmetric)
-            and (scene.wall is None or scene.wall.mirror_symmetric)
-        )
-    if isinstance(flow, CallableFlow):
-        if planar:
-            raise ConfigError(
-                record("planar", "a CallableFlow cannot be checked for mirror symmetry; use 3D")
-            )
-        core_flow: dict[str, Any] | None = flow.core_given(opos)
-    else:
-        core_flow = None if flow is None else flow.core()
-    rings, ring_obstacle = scene.obstacle_ring_layout
-    system = _core.System(
-        fiber_n_beads=[f.n_beads for f in fibers],
-        fiber_radius=[f.radius for f in fibers],
-        bending_modulus=[f.bending_modulus for f in fibers],
-        stretching_modulus=[f.stretching_modulus for f in fibers],
-        bead_force=[[0.0, -f.weight / f.n_beads, 0.0] for f in fibers],
-        obstacle_positions=opos if len(orad) else None,
-        obstacle_radii=orad if len(orad) else None,
-        viscosity=scene.viscosity,
-        repulsion_strength=scene.repulsion_strength,
-        cutoff_factor=scene.cutoff_factor,
-        fiber_fiber_repulsion=scene.fiber_fiber_repulsion,
-        min_index_gap=scene.min_index_gap,
-        planar=planar,
-        mobility_reuse_distance=mobility_reuse * min(f.radius for f in fibers),
-        **({} if core_flow is None else {"flow": core_flow}),
-        **({} if scene.wall is None else {"wall": scene.wall.core()}),
-        obstacle_solver=scene.obstacle_solver,
-        constraint_rings=scene.constraint_rings,
-        obstacle_rings=rings if rings else None,
-        obstacle_ring_obstacle=ring_obstacle if rings else None,
-        dense_memory_limit=scene.dense_memory_limit,
-        solver_tolerance=scene.solver_tolerance,
-        solver_max_iterations=scene.solver_max_iterations,
-        jacobian=P.JACOBIAN_P.validate(jacobian),
-    )
-    if isinstance(flow, CallableFlow):
-        return CallableFlowSystem(system, flow)
-    return system
-
-
-class CallableFlowSystem:
-    """A Rust ``System`` whose ambient flow is a Python :class:`~fiberrs.flow.CallableFlow`:
-    the core holds the obstacle against the flow (``lambda_inf`` from the flow at the obstacle
-    beads, computed once) and adds ``M_FO lambda_inf``; this wrapper adds ``u(R_F)`` to the
-    right-hand side and velocities, ``blockdiag grad u(r_i)`` to the Jacobian, and ``u`` at the
-    probes of :meth:`flow_at`. Every other attribute is the Rust system's."""
-
-    def __init__(self, system: Any, flow: CallableFlow) -> None:
-        self._system = system
-        self.flow = flow
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._system, name)
-
-    def rhs(self, t: float, y: ArrayLike) -> FloatArray:
-        """``dR/dt``: the Rust system's right-hand side plus ``u(R_F)``, flattened ``(3 N_F,)``."""
-        yy = np.asarray(y, dtype=float)
-        u = self.flow.velocity_at(yy.reshape(-1, 3))
-        return np.asarray(self._system.rhs(t, yy)) + u.reshape(-1)
-
-    def jacobian(self, t: float, y: ArrayLike) -> FloatArray:
-        """The Rust system's dense Jacobian plus ``blockdiag grad u(r_i)``, ``(3 N_F, 3 N_F)``."""
-        yy = np.asarray(y, dtype=float)
-        g = self.flow.gradient_at(yy.reshape(-1, 3))
-        jac = np.array(self._system.jacobian(t, yy), dtype=float)
-        for i in range(g.shape[0]):
-            jac[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] += g[i]
-        return jac
-
-    def jacobian_sparse(self, t: float, y: ArrayLike) -> tuple[FloatArray, Any, Any]:
-        """The Rust system's block Jacobian (CSC parts) plus ``blockdiag grad u(r_i)``."""
-        yy = np.asarray(y, dtype=float)
-        n = yy.size
-        jac = csc_matrix(self._system.jacobian_sparse(t, yy), shape=(n, n))
-        jac = (jac + block_diag(self.flow.gradient_at(yy.reshape(-1, 3)), format="csc")).tocsc()
-        jac.sort_indices()
-        return jac.data, jac.indices, jac.indptr
-
-    def velocities(self, positions: ArrayLike) -> FloatArray:
-        """Bead velocities ``(N_F, 3)`` of the configuration ``positions``, the flow included."""
-        pos = np.asarray(positions, dtype=float)
-        return np.asarray(self._system.velocities(pos)) + self.flow.velocity_at(pos)
-
-    def flow_at(self, points: ArrayLike, positions: ArrayLike | None = None) -> FloatArray:
-        """The disturbed fluid velocity ``(M, 3)`` at ``points``, the Python flow included."""
-        pts = np.asarray(points, dtype=float)
-        return np.asarray(self._system.flow_at(pts, positions)) + self.flow.velocity_at(pts)
-
-
-def reference_speed(scene: Scene) -> float:
-    """The speed results are scaled by (``v_perp``): the first fiber's rigid broadside settling
-    speed ``V_perp`` (SPEC §6.4), or for a neutrally buoyant fiber the flow's speed (``nan``
-    without either)."""
-    first = scene.fibers[0]
-    if first.weight > 0.0:
-        return rigid_settling_speed(
-            first.n_beads, radius=first.radius, viscosity=scene.viscosity, weight=first.weight
-        )
-    if scene.flow is not None and scene.flow.speed > 0.0:
-        return float(scene.flow.speed)
-    return math.nan
 
 
 class Simulation:
@@ -472,7 +340,7 @@ class Simulation:
         rec = _Recorder(self.system, self._empty_result(), on_frame)
         integrate = rec.integrate if self.integrator == "scipy" else rec.integrate_rust
         try:
-            with _single_threaded_blas():
+            with single_threaded_blas():
                 failure = integrate(
                     frames,
                     y0,
@@ -641,7 +509,7 @@ class _Recorder:
         except _SOLVER_ERRORS as exc:
             return _evaluation_failure(exc, t_start)
         if not blocks:  # a sparse block Jacobian is factorized by scipy's splu
-            _use_rust_lu(solver)
+            use_rust_lu(solver)
         self.solver = solver
         t_good = t_start
         while k < len(frames):
@@ -734,130 +602,6 @@ class _Recorder:
         return res
 
 
-def _use_rust_lu(solver: BDF) -> None:
-    """Give scipy's BDF the Rust partial-pivoting LU (faer, sequential) for its Newton
-    iteration matrix ``I - c J``: the same factorization ``scipy.linalg.lu_factor`` computes,
-    without its per-call Python wrapping, paid on every Newton iteration."""
-
-    def lu(a: FloatArray) -> Any:
-        solver.nlu += 1
-        return _core.lu_factor(a)
-
-    def solve_lu(factor: Any, b: FloatArray) -> FloatArray:
-        return factor.solve(b)
-
-    solver.lu = lu
-    solver.solve_lu = solve_lu
-
-
 def _check_tolerances(rtol: float, atol: float) -> None:
     P.RTOL_P.validate(rtol)
     P.ATOL_P.validate(atol)
-
-
-def _single_threaded_blas() -> Any:
-    """Limit numpy/scipy BLAS to one thread inside the solver (their pools fight over cores with
-    the core's rayon pool); a context manager."""
-    return threadpool_limits(limits=1, user_api="blas")
-
-
-# --------------------------------------------------------------------------------------------
-# Initial shape (SPEC §6.6)
-# --------------------------------------------------------------------------------------------
-
-_EQUILIBRIUM_CACHE: dict[tuple[int, float], FloatArray] = {}
-_EQUILIBRIUM_VERSION = 1
-
-
-def _cache_dir() -> Path | None:
-    root = os.environ.get("FIBERRS_CACHE_DIR")
-    if root == "":
-        return None
-    path = Path(root) if root else Path.home() / ".cache" / "fiberrs"
-    return path / "equilibrium"
-
-
-def equilibrium_shape(
-    n_beads: int,
-    Be: float,
-    *,
-    t_settle: float = 40.0,
-    check_every: float = 5.0,
-    t_max: float = 200.0,
-    tol: float = 1e-4,
-    use_cache: bool = True,
-) -> FloatArray:
-    """Free-settling equilibrium shape at ``Be`` (SPEC §6.6), ``(N_F, 3)`` with its midpoint at
-    the origin, in units of ``L``.
-
-    A straight horizontal fiber settles with no obstacle; after ``t_settle`` T the speed ``V`` is
-    checked every ``check_every`` T until it changes by less than ``tol`` (relative) and the
-    shape by less than ``tol L``. Cached per ``(N_F, Be)`` in memory and on disk
-    (``$FIBERRS_CACHE_DIR`` or ``~/.cache/fiberrs``; set the variable to the empty string to
-    disable the disk cache) so sweeps do not redo it.
-    """
-    key = (int(n_beads), float(Be))
-    if use_cache and key in _EQUILIBRIUM_CACHE:
-        return _EQUILIBRIUM_CACHE[key].copy()
-    path = None
-    directory = _cache_dir() if use_cache else None
-    if directory is not None:
-        path = directory / f"v{_EQUILIBRIUM_VERSION}_N{key[0]}_Be{key[1]!r}.npy"
-        if path.exists():
-            try:
-                shape = np.load(path)
-                if shape.shape == (key[0], 3) and np.all(np.isfinite(shape)):
-                    _EQUILIBRIUM_CACHE[key] = shape
-                    return shape.copy()
-            except (OSError, ValueError):
-                log.warning("ignoring unreadable equilibrium cache file %s", path)
-    free = Case(
-        n_beads=key[0], Be=key[1], with_obstacle=False, initial_shape="straight", Dy_over_L=0.0
-    )
-    sim = Simulation(free, rtol=1e-8, atol=1e-10)
-    res = sim.run(t_settle, n_frames=2)
-    pos, t = res.positions[-1], t_settle
-    speed = _com_speed(sim, pos)
-    while True:
-        nxt = sim.run(t + check_every, n_frames=2, t_start=t, start_positions=pos)
-        new_pos = nxt.positions[-1]
-        new_speed = _com_speed(sim, new_pos)
-        shape_change = np.max(np.abs((new_pos - midpoint(new_pos)) - (pos - midpoint(pos))))
-        pos, t = new_pos, t + check_every
-        if abs(new_speed - speed) <= tol * speed and shape_change <= tol:
-            break
-        speed = new_speed
-        if t >= t_max:
-            log.warning("equilibrium shape N_F=%d Be=%g not stationary after %g T", *key, t)
-            break
-    shape = pos - midpoint(pos)
-    _EQUILIBRIUM_CACHE[key] = shape
-    if path is not None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npy", delete=False) as fh:
-                np.save(fh, shape)
-            os.replace(fh.name, path)
-        except OSError as exc:
-            log.warning("could not write equilibrium cache %s: %s", path, exc)
-    return shape.copy()
-
-
-def _com_speed(sim: Simulation, positions: FloatArray) -> float:
-    return float(np.linalg.norm(sim.fiber_velocities(positions).mean(axis=0)))
-
-
-def initial_positions(case: Case) -> FloatArray:
-    """Initial fiber positions of a case: its shape with the midpoint at ``(D_x, D_y, 0)``. The
-    equilibrium shape is that of ``Be * weight``; a neutrally buoyant fiber (``weight = 0``)
-    starts straight."""
-    shape = case.initial_shape
-    if isinstance(shape, str):
-        if shape == "straight" or case.weight == 0.0:
-            base = straight_fiber(case.n_beads, case.fiber_radius)
-        else:
-            # the shape depends on F^G L^2 / B = weight Be (SPEC §6.6)
-            base = equilibrium_shape(case.n_beads, case.Be * case.weight)
-    else:
-        base = np.asarray(shape, dtype=float)
-    return case.place(base)

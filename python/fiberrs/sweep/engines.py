@@ -282,7 +282,7 @@ def _named_engine(executor: str, workers: int) -> Engine:
         return _futures_engine(_process_pool(workers), owned=True)
     from distributed import Client
 
-    from .errors import ConfigError, record
+    from ..model.errors import ConfigError, record
 
     try:
         if "://" not in executor and Path(executor).is_file():
@@ -302,7 +302,7 @@ def open_engine(executor: Any, workers: int | None) -> Engine:
     ``distributed.Client`` or a ``concurrent.futures.Executor`` (both left open).
     :class:`~fiberrs.errors.ConfigError` (a ``ValueError``) for a bad ``workers`` or scheduler
     address."""
-    from .errors import ConfigError, record
+    from ..model.errors import ConfigError, record
 
     n = int(workers) if workers is not None else (os.cpu_count() or 1)
     if n < 1:

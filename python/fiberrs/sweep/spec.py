@@ -19,11 +19,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import params as P
-from .case import Case, Scene
+from ..model import params as P
+from ..model.case import Case, Scene
 
 if TYPE_CHECKING:
-    from .config import CaseFile
+    from ..casefile.config import CaseFile
 
 __all__ = [
     "RunSpec",
@@ -48,8 +48,8 @@ def _plain(v: Any) -> Any:
 def _axis_value(v: Any) -> Any:
     """A grid coordinate as the table shows it (a flow or a wall by its repr, like its
     column)."""
-    from .flow import Flow
-    from .wall import Wall
+    from ..model.flow import Flow
+    from ..model.wall import Wall
 
     return repr(v) if isinstance(v, (Flow, Wall)) else v
 
@@ -74,7 +74,7 @@ def _values(key: str, values: Any) -> list[Any]:
 
 
 def _check_key(key: str, where: str) -> None:
-    from .schema import CASE_KEYS, CASE_SHARED_KEYS
+    from ..casefile.schema import CASE_KEYS, CASE_SHARED_KEYS
 
     if key not in CASE_KEYS and key not in CASE_SHARED_KEYS:
         allowed = ", ".join(sorted([*CASE_KEYS, *CASE_SHARED_KEYS]))
@@ -180,7 +180,7 @@ class SweepSpec:
 
     def runs(self) -> tuple[dict[str, list[Any]] | None, list[RunSpec]]:
         """``(axes, runs)``: every point validated (``ValueError`` naming the point and key)."""
-        from .config import ConfigError, config_from_objects
+        from ..casefile.config import ConfigError, config_from_objects
 
         axes, points = expand_grid(self.grid)
         base_case = self.base.to_case()
@@ -228,7 +228,7 @@ def base_config(
     """The base case file of :func:`fiberrs.sweep.sweep`: a case-mode ``base`` CaseFile with
     its run and solver settings where these are ``None`` (its frames unless ``n_frames`` or
     ``frame_interval`` is given), or a Case with these settings (``t_end``, in T, required)."""
-    from .config import CaseFile, config_from_objects
+    from ..casefile.config import CaseFile, config_from_objects
 
     if isinstance(base, CaseFile):
         if base.is_scene:
@@ -271,8 +271,8 @@ def load_sweep_toml(path: str | Path) -> SweepSpec:
     case table (checked as for ``fiberrs validate``), or a bad grid or point (naming the point
     and the key); ``OSError`` if it cannot be read.
     """
-    from .config import ConfigError, case_file_from_dict
-    from .toml_writer import parse_toml
+    from ..casefile.config import ConfigError, case_file_from_dict
+    from ..casefile.toml_writer import parse_toml
 
     p = Path(path)
     try:
@@ -308,7 +308,7 @@ def _check_labels(labels: Sequence[str] | None, n: int) -> list[str] | None:
 
 def _case_config(obj: Any, t_end: float | None, name: str, label: str, **settings: Any) -> CaseFile:
     """The case file of one entry of :func:`case_runs` (a CaseFile as it is)."""
-    from .config import CaseFile, config_from_objects
+    from ..casefile.config import CaseFile, config_from_objects
 
     if isinstance(obj, CaseFile):
         return obj
@@ -330,7 +330,7 @@ def case_runs(
     """The :class:`RunSpec` of each of ``cases`` (:func:`fiberrs.sweep.run_cases`; ``settings``
     are the frame and solver keywords of :func:`~fiberrs.config.config_from_objects`).
     ``ValueError`` naming the case for an invalid one."""
-    from .config import CaseFile, ConfigError
+    from ..casefile.config import CaseFile, ConfigError
 
     if isinstance(cases, (Case, Scene, CaseFile)) or not isinstance(cases, Sequence):
         raise TypeError("cases: expected a list of Case, Scene or CaseFile objects")

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeGuard
 
 if TYPE_CHECKING:
-    from .sweep_spec import RunSpec
+    from .spec import RunSpec
 
 log = logging.getLogger("fiberrs")
 
@@ -175,7 +175,7 @@ def _run_lock(rdir: Path) -> Iterator[None]:
 
 def _read_h5_summary(path: Path) -> tuple[dict[str, Any] | None, dict[str, Any]]:
     """The analysis summary and solver statistics stored in a closed run file."""
-    from .io import _attrs, open_run
+    from ..run.runfile import _attrs, open_run
 
     try:
         with open_run(path) as f:
@@ -204,8 +204,8 @@ def _run_case(rdir: Path, rid: str, case_toml: str, retry_failed: bool) -> tuple
     the run failed before); ``(status, message, resumed)``, a failure as ``"failed"``."""
     h5 = rdir / RUNFILE
     try:
-        from .config import parse_case_toml
-        from .runner import RunFileError, run_to_file
+        from ..casefile.config import parse_case_toml
+        from ..run.runner import RunFileError, run_to_file
 
         cfg = parse_case_toml(case_toml, str(rdir / CASEFILE))
         if h5.exists() and not retry_failed:

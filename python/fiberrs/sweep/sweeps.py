@@ -25,10 +25,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import run_store
+from ..viz.plotting import plot_phase_diagram, plot_trapping_map  # re-exported (they moved there)
+from . import store as run_store
 from .engines import check_not_bootstrapping, open_engine
-from .plotting import plot_phase_diagram, plot_trapping_map  # re-exported (they moved there)
-from .sweep_spec import (
+from .spec import (
     RunSpec,
     SweepSpec,
     base_config,
@@ -43,8 +43,8 @@ if TYPE_CHECKING:
     import pandas as pd
     import xarray as xr
 
-    from .case import Case, Scene
-    from .config import CaseFile
+    from ..casefile.config import CaseFile
+    from ..model.case import Case, Scene
 
 log = logging.getLogger("fiberrs")
 
@@ -177,14 +177,14 @@ class SweepResult:
 
     def load(self, run: str | int) -> Any:
         """The :class:`~fiberrs.Result` (trajectory) of a run, by ``run_id`` or row number."""
-        from .io import load
+        from ..run.runfile import load
 
         return load(self.run_dir(run) / run_store.RUNFILE)
 
     def results(self) -> list[Any]:
         """The :class:`~fiberrs.Result` of every row, in table order (``None`` for a run with no
         run file: pending, or failed before its first frame)."""
-        from .io import load
+        from ..run.runfile import load
 
         paths = [self.run_dir(str(rid)) / run_store.RUNFILE for rid in self.table["run_id"]]
         return [load(p) if p.exists() else None for p in paths]

@@ -19,7 +19,7 @@ import numpy as np
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .simulation import Result
+    from ..run.simulation import Result
 
 log = logging.getLogger("fiberrs")
 
@@ -85,8 +85,8 @@ def plot_figure(res: Result, kinds: str | list[str] = "chrono", title: str | Non
     :data:`fiberrs.plotting.MAX_LEGEND_FIBERS` fibers the panels have no per-fiber legend, and
     ``"suspension"`` draws the last frame coloured by outcome (:func:`~fiberrs.plotting.
     plot_suspension`)."""
+    from ..analysis.observables import cached_contacts
     from . import plotting
-    from .analysis import cached_contacts
 
     ks = [kinds] if isinstance(kinds, str) else list(kinds)
     for k in ks:
@@ -138,14 +138,14 @@ def make_movie(
     from matplotlib.collections import EllipseCollection
     from matplotlib.lines import Line2D
 
-    from .analysis import center_of_mass, fiber_slice, n_fibers
-    from .errors import ConfigError, record
+    from ..analysis.observables import center_of_mass, fiber_slice, n_fibers
+    from ..model.errors import ConfigError, record
     from .plotting import FIBER_COLORS, OUTCOME_COLORS, plot_obstacles
 
     if not isinstance(res, (str, Path)):
         result = res
     else:
-        from .io import load
+        from ..run.runfile import load
 
         result = load(res)
     out = Path(output)
@@ -177,7 +177,7 @@ def make_movie(
     fibers: list[int | None] = [None] if n_fibers(result) == 1 else list(range(n_fibers(result)))
     outcomes: list[str] = []
     if color_by == "outcome" or (color_by is None and len(fibers) > MAX_FIBER_COLORED):
-        from .collective import fiber_table
+        from ..analysis.collective import fiber_table
 
         try:
             outcomes = [str(o) for o in fiber_table(result)["outcome"]]

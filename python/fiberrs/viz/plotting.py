@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .analysis import (
+from ..analysis.observables import (
     ResultLike,
     cached_contacts,
     center_of_mass,
@@ -34,8 +34,8 @@ from .analysis import (
     speed,
     tilt_angle,
 )
-from .errors import ConfigError, record
-from .geometry import Obstacle, points_in_polygon
+from ..model.errors import ConfigError, record
+from ..model.geometry import Obstacle, points_in_polygon
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -511,7 +511,7 @@ OUTCOME_COLORS = {
 
 def _outcome_table(res: ResultLike, table: Any) -> pd.DataFrame:
     """``table`` (a :func:`fiberrs.collective.fiber_table` of ``res``) checked, or computed."""
-    from .collective import fiber_table
+    from ..analysis.collective import fiber_table
 
     if table is None:
         return fiber_table(res)
@@ -568,7 +568,7 @@ def plot_suspension(
     """
     from matplotlib.collections import LineCollection
 
-    from .collective import OUTCOMES
+    from ..analysis.collective import OUTCOMES
 
     kk = _frame_index(res, k)
     tab = _outcome_table(res, table)
@@ -627,7 +627,7 @@ def _shift_values(item: Any, column: str, exited_only: bool) -> NDArray[np.float
                     type(item).__name__,
                 )
             )
-        from .collective import fiber_table
+        from ..analysis.collective import fiber_table
 
         item = fiber_table(item)
     if column not in item.columns:
@@ -766,7 +766,7 @@ def plot_phase_diagram(
     artists: ``{"gliding", "trapped", "other"}`` (``PathCollection``) and ``"colorbar"`` (or
     ``None``).
     """
-    from .sweep import as_table, numeric_column, select_rows
+    from ..sweep.sweeps import as_table, numeric_column, select_rows
 
     df = select_rows(as_table(data), where)
     if df.duplicated([x, y]).any():
@@ -822,7 +822,7 @@ def plot_trapping_map(
     The trapped shapes themselves (the paper's centre-line PDFs) are in the trajectories:
     :meth:`~fiberrs.sweep.SweepResult.load` a row's run file.
     """
-    from .sweep import trapping_counts
+    from ..sweep.sweeps import trapping_counts
 
     counts = trapping_counts(data, x, y, where=where)
     xv = sorted(counts[x].unique())
