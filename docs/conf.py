@@ -73,6 +73,15 @@ autodoc_default_options = {
 }
 autodoc_typehints = "description"
 autodoc_typehints_format = "short"
+# numpy's ArrayLike is a union of seven private protocols (_Buffer | _SupportsArray[...] |
+# _NestedSequence[...] | ...); the package's annotations are postponed (strings), so autodoc can
+# print them by the names the code uses. Where such an alias is nested in another type, Sphinx
+# prints it as TypeAliasForwardRef('...'): fiberrs_docs.clean_type puts the name back.
+autodoc_type_aliases = {
+    "ArrayLike": "ArrayLike",
+    "FloatArray": "NDArray[float64]",
+    "BoolArray": "NDArray[bool]",
+}
 autoclass_content = "both"
 autosummary_generate = False
 napoleon_google_docstring = True

@@ -97,7 +97,7 @@ def plot_trapped_centrelines(res: fiberrs.sweep.SweepResult, out: Path) -> None:
                 ax.text(0.5, 0.5, "no trapping", transform=ax.transAxes, ha="center")
             ax.set_xlim(-0.75, 0.75)
             ax.set_ylim(-0.5, 0.5)
-            ax.set_aspect("equal")
+            ax.set_aspect("equal", adjustable="box")  # fixed limits: the box adapts
             ax.set_title(f"Be={Be:g}, K={K:g}: {len(trapped)}/{len(sel)}", fontsize=8)
             ax.tick_params(labelsize=6)
             ax.set_xlabel("")

@@ -13,9 +13,10 @@ At ``builder-inited`` it writes, under ``docs/_generated/`` (not committed):
 
 A new module, public name or parameter therefore appears in the site without editing a page.
 
-It also completes the gallery: an example that this build did not run (``-D plot_gallery=0``,
-or one named in ``conf.py``'s ``NOT_RUN``, none today) gets the figures of its full run,
-committed under ``examples/output/<name>/``, with a caption that says so.
+It also completes the gallery: every example's page gets the figures of its full run,
+committed under ``examples/output/<name>/``, after the figures of the reduced run the build
+made (``--gallery``), or alone when the build did not run it (``-D plot_gallery=0``, or one
+named in ``conf.py``'s ``NOT_RUN``, none today), with a caption that says which is which.
 """
 
 from __future__ import annotations
@@ -261,11 +262,11 @@ def _output_name(example: Path) -> str | None:
 
 
 def committed_figures(app: Sphinx, docname: str, source: list[str]) -> None:
-    """``source-read``: append the committed full-run figures to a gallery page without
-    figures of its own."""
+    """``source-read``: append the committed full-run figures to every gallery page of an
+    example that has them. A page whose example this build ran shows the figures of its
+    reduced run (``--gallery``) first, then these, so that a reader sees the real result too;
+    a page whose example was not run shows only these."""
     if not docname.startswith("gallery/") or docname == "gallery/index":
-        return
-    if "image-sg::" in source[0] or "image::" in source[0]:
         return
     examples = Path(app.srcdir).parent / "examples"
     example = examples / (docname.removeprefix("gallery/") + ".py")
@@ -273,21 +274,30 @@ def committed_figures(app: Sphinx, docname: str, source: list[str]) -> None:
     figures = sorted((examples / "output" / name).glob("*.png")) if name else []
     if not figures:
         return
-    lines = [
-        "",
-        ".. rubric:: Figures of the full run",
-        "",
-        f"This build did not run the example; these are the figures of its full run (``python "
-        f"examples/{example.name}``), committed in ``examples/output/{name}/``. "
-        f":doc:`../reproduction` compares them with the paper.",
-        "",
-    ]
+    ran = "image-sg::" in source[0] or "image::" in source[0]
+    full = (
+        f"the figures of its full run (``python examples/{example.name}``), committed in "
+        f"``examples/output/{name}/``. :doc:`../reproduction` compares them with the paper."
+    )
+    if ran:
+        intro = (
+            "The figures above are those of the example's reduced run (``--gallery``: fewer "
+            "and shorter runs, so that the site builds in minutes). These are " + full
+        )
+    else:
+        intro = "This build did not run the example; these are " + full
+    lines = ["", ".. rubric:: Figures of the full run", "", intro, ""]
     for fig in figures:
         rel = Path("..", "..", "examples", "output", name, fig.name).as_posix()
         lines += [f".. image:: {rel}", f"   :alt: {fig.stem}", "   :width: 90%", ""]
     text = "\n".join(lines) + "\n"
-    cut = source[0].find("\n.. _sphx_glr_download_")  # before the download links, if any
-    source[0] = source[0] + text if cut < 0 else source[0][:cut] + text + source[0][cut:]
+    page = source[0]
+    # right under the reduced run's figures and printed output (before the code listing), else
+    # before the download links, else at the end
+    cut = page.find("\n.. code-block:: Python", page.find("image-sg::")) if ran else -1
+    if cut < 0:
+        cut = page.find("\n.. _sphx_glr_download_")
+    source[0] = page + text if cut < 0 else page[:cut] + text + page[cut:]
 
 
 def _strip_annotated(text: str) -> str:
@@ -312,17 +322,36 @@ def _strip_annotated(text: str) -> str:
     return re.sub(r"~(?=[A-Za-z_])", "", text)  # the short-name marker of the repr
 
 
+#: ``TypeAliasForwardRef('ArrayLike')``: how Sphinx prints an alias of ``autodoc_type_aliases``
+#: (``conf.py``) inside another type (``ArrayLike | None``, ``tuple[FloatArray, ...]``).
+_ALIAS_REPR = re.compile(r"TypeAliasForwardRef\('([^']*)'\)")
+#: ``ndarray[tuple[Any, ...], dtype[float64]]``: ``NDArray[float64]`` evaluated (an alias that
+#: the module defined before autodoc could map it, e.g. inside a ``Callable``).
+_NDARRAY = re.compile(
+    r"~?(?:numpy\.)?ndarray\[tuple\[~?(?:typing\.)?Any, \.\.\.\], "
+    r"~?(?:numpy\.)?dtype\[(~?[\w.]+)\]\]"
+)
+
+
+def clean_type(text: str) -> str:
+    """A type as a reader wants it: ``Annotated[...]`` metadata stripped
+    (:func:`_strip_annotated`), the aliases of ``autodoc_type_aliases`` by their names wherever
+    they occur (:data:`_ALIAS_REPR`), an evaluated ``NDArray[X]`` as such (:data:`_NDARRAY`)."""
+    text = _NDARRAY.sub(r"NDArray[\1]", _ALIAS_REPR.sub(r"\1", text))
+    return _strip_annotated(text) if "Annotated[" in text else text
+
+
 def clean_annotations(app: Sphinx, domain: str, objtype: str, contentnode: Any) -> None:
     """``object-description-transform``, before autodoc merges the type hints into the
-    description: strip ``Annotated[...]`` metadata (:func:`_strip_annotated`)."""
+    description: each recorded type and each attribute's annotation through
+    :func:`clean_type`."""
     doc = getattr(app.env, "current_document", None)
     annotations = getattr(doc, "autodoc_annotations", None)
     if annotations is None:  # Sphinx 8
         annotations = app.env.temp_data.get("annotations", {})
     for hints in annotations.values():
         for key, value in hints.items():
-            if "Annotated[" in value:
-                hints[key] = _strip_annotated(value)
+            hints[key] = clean_type(value)
     from docutils import nodes
     from sphinx import addnodes
 
@@ -330,9 +359,9 @@ def clean_annotations(app: Sphinx, domain: str, objtype: str, contentnode: Any) 
     if isinstance(signature, addnodes.desc_signature):  # an attribute's ``: type`` annotation
         for node in signature.findall(addnodes.desc_annotation):
             text = node.astext()
-            if "Annotated[" in text:
+            if clean_type(text) != text:
                 node.children = []
-                node += nodes.Text(_strip_annotated(text))
+                node += nodes.Text(clean_type(text))
 
 
 def core_defaults(

@@ -154,6 +154,43 @@ def test_site_builds_without_warnings_and_its_links_resolve(tmp_path: Path) -> N
     # without the gallery run, every example page shows its committed full-run figures
     fig5 = (html / "gallery" / "fig5_phase.html").read_text()
     assert "Figures of the full run" in fig5 and "fig5.png" in fig5
+    assert "This build did not run the example" in fig5
+    # array parameters read ArrayLike (and arrays NDArray[...]), not numpy's expansion of them
+    api_pages = sorted((html / "_generated" / "api").glob("*.html"))
+    leaks = {
+        page.name: [text for text in TYPE_EXPANSIONS if text in page.read_text()]
+        for page in api_pages
+    }
+    assert not any(leaks.values()), leaks
+    top = (html / "_generated" / "api" / "fiberrs.html").read_text()
+    assert top.count("ArrayLike") > 20
+
+
+#: How numpy's array aliases read once expanded: ``numpy.typing.ArrayLike`` is
+#: ``_Buffer | _SupportsArray[dtype[Any]] | _NestedSequence[...] | complex | bytes | str``,
+#: ``NDArray[float64]`` is ``ndarray[tuple[Any, ...], dtype[float64]]``; ``TypeAliasForwardRef``
+#: is Sphinx's repr of an ``autodoc_type_aliases`` entry nested in another type.
+TYPE_EXPANSIONS = (
+    "_SupportsArray",
+    "_NestedSequence",
+    "_Buffer",
+    "TypeAliasForwardRef",
+    "ndarray[",
+)
+
+
+def test_type_cleaning_of_the_docs_extension() -> None:
+    """The extension's type cleaning (docs/_ext/fiberrs_docs.py), on the strings Sphinx records."""
+    sys.path.insert(0, str(REPO / "docs" / "_ext"))
+    from fiberrs_docs import clean_type
+
+    assert clean_type("TypeAliasForwardRef('ArrayLike') | None") == "ArrayLike | None"
+    nd = "~numpy.ndarray[tuple[~typing.Any, ...], ~numpy.dtype[~numpy.float64]]"
+    assert (
+        clean_type(f"Callable[[int, {nd}], None]")
+        == "Callable[[int, NDArray[~numpy.float64]], None]"
+    )
+    assert clean_type("Annotated[float, Gt(0)] | None") == "float | None"
 
 
 def test_spec_page_is_the_project_spec() -> None:
@@ -180,6 +217,21 @@ def test_site_builds_with_the_gallery_run(tmp_path: Path) -> None:
         page = (html / "gallery" / f"{name}.html").read_text()
         if name in NOT_RUN:
             assert "Figures of the full run" in page, name
-        else:  # run by this build: its own figures, not the committed ones
+        else:  # run by this build: its own (reduced) figures, then the committed full-run ones
             assert "sphx-glr-single-img" in page or "sphx-glr-multi-img" in page, name
-            assert "Figures of the full run" not in page, name
+            if committed(name):
+                assert "Figures of the full run" in page, name
+                assert "reduced run" in page, name
+            # the printed output carries no library warnings
+            for warning in ("Warning:", "Ignoring fixed", "warnings.warn"):
+                assert warning not in page, (name, warning)
+
+
+def committed(example: str) -> bool:
+    """Whether ``examples/output/`` holds full-run figures of ``example`` (the folder its
+    ``output_dir(args, NAME)`` names)."""
+    sys.path.insert(0, str(REPO / "docs" / "_ext"))
+    from fiberrs_docs import _output_name
+
+    name = _output_name(REPO / "examples" / f"{example}.py")
+    return bool(name and list((REPO / "examples" / "output" / name).glob("*.png")))
