@@ -4,9 +4,11 @@ At ``builder-inited`` it writes, under ``docs/_generated/`` (not committed):
 
 - ``api/fiberrs.md``: every class and function of ``fiberrs.__all__``, documented under the
   name users type (``fiberrs.Case``), grouped by the module that defines it;
-- ``api/<module>.md``: each public submodule (every module of the package whose name does not
-  start with ``_``): its docstring, then its own public names (``__all__`` when it has one)
-  except those already documented at the top level, which are linked instead;
+- ``api/<module>.md``: each public module (every module and layer subpackage of the package
+  whose path has no part starting with ``_``): its docstring, then its own public names
+  (``__all__`` when it has one) except those already documented at the top level, which are
+  linked instead; an old path kept by a shim (``fiberrs.io``, now ``fiberrs.run.runfile``)
+  gets a page that points to the module it is;
 - ``toml_tables.md``: every case-file table and key (type, default, unit, allowed range,
   description), from :func:`fiberrs.schema.reference_rows`, the same rows ``fiberrs schema``
   prints; the rows come from the one parameter model (:mod:`fiberrs.params`).
@@ -32,29 +34,46 @@ from sphinx.application import Sphinx
 
 #: Headings of the top-level page, by the module that defines the objects (in this order).
 TOP_LEVEL_GROUPS = {
-    "fiberrs.case": "Cases, scenes and fibers",
-    "fiberrs.simulation": "Simulation and results",
-    "fiberrs.geometry": "Obstacles",
-    "fiberrs.flow": "Ambient flows",
-    "fiberrs.wall": "The wall",
-    "fiberrs.suspension": "Suspensions",
-    "fiberrs.rigid": "Reference velocities",
-    "fiberrs.io": "Run files",
-    "fiberrs.sweep": "Sweeps",
-    "fiberrs.errors": "Errors",
+    "fiberrs.model.case": "Cases, scenes and fibers",
+    "fiberrs.run.simulation": "Simulation and results",
+    "fiberrs.model.geometry": "Obstacles",
+    "fiberrs.model.flow": "Ambient flows",
+    "fiberrs.model.wall": "The wall",
+    "fiberrs.model.suspension": "Suspensions",
+    "fiberrs.model.rigid": "Reference velocities",
+    "fiberrs.model.kernels": "Mobility kernels",
+    "fiberrs.model.system": "The Rust system of a case",
+    "fiberrs.model.equilibrium": "Equilibrium shapes",
+    "fiberrs.run.runfile": "Run files",
+    "fiberrs.sweep.sweeps": "Sweeps",
+    "fiberrs.model.errors": "Errors",
     "fiberrs._core": "The Rust core",
 }
 
 
-def public_modules() -> list[str]:
-    """The public submodules of the installed package, by name."""
+def _walk() -> list[tuple[str, str]]:
+    """``(path, module name)`` of every public module path of the installed package, layer
+    subpackages and their modules included; an old path kept by a shim (``fiberrs.io``) gives
+    the name of the module it is (``fiberrs.run.runfile``)."""
     import fiberrs
 
-    return sorted(
-        f"fiberrs.{m.name}"
-        for m in pkgutil.iter_modules(fiberrs.__path__)
-        if not m.name.startswith("_")
-    )
+    out = []
+    for info in pkgutil.walk_packages(fiberrs.__path__, "fiberrs."):
+        if any(part.startswith("_") for part in info.name.split(".")[1:]):
+            continue
+        out.append((info.name, importlib.import_module(info.name).__name__))
+    return sorted(out)
+
+
+def public_modules() -> list[str]:
+    """The public modules of the installed package, by name (each once: not the old paths)."""
+    return [path for path, name in _walk() if path == name]
+
+
+def old_paths() -> dict[str, str]:
+    """``{"fiberrs.io": "fiberrs.run.runfile", ...}``: the old module paths that still import,
+    each the same module object as the one it names."""
+    return {path: name for path, name in _walk() if path != name}
 
 
 def public_names(mod: Any) -> list[str]:
@@ -72,10 +91,10 @@ def public_names(mod: Any) -> list[str]:
 
 
 def module_short_names() -> set[str]:
-    """``{"analysis", "sweep", ...}``: a top-level function of the same name as a submodule
-    (``fiberrs.sweep``, ``fiberrs.suspension``) is documented on the submodule's page, since
+    """``{"analysis", "sweep", ...}``: a top-level function of the same name as a module path
+    (``fiberrs.sweep``, ``fiberrs.suspension``) is documented on the module's page, since
     the two would share one name in the index."""
-    return {m.removeprefix("fiberrs.") for m in public_modules()}
+    return {path.removeprefix("fiberrs.") for path, _ in _walk() if path.count(".") == 1}
 
 
 def attr_docs(modname: str) -> set[str]:
@@ -196,6 +215,20 @@ def module_page(modname: str) -> str:
     return "\n".join(out)
 
 
+def old_path_page(path: str, name: str) -> str:
+    """``api/<old path>.md``: an old module path, which is the module ``name``."""
+    return "\n".join(
+        [
+            f"# `{path}`\n",
+            _rst_block([f".. py:module:: {path}", ""]),
+            f"`{path}` is the old path of {{py:mod}}`{name}`: the module moved there when the "
+            "package was split into its layers, and this path imports the same module object "
+            "(its names, private ones included, and monkeypatching keep working). New code "
+            f"imports `{name}`.\n",
+        ]
+    )
+
+
 def _toml_default(text: str) -> str:
     """A default of :func:`~fiberrs.schema.reference_rows` (a Python ``repr``) as TOML:
     ``True`` -> ``true``, ``'auto'`` -> ``"auto"``; *required* or *not set* (``None``) in words."""
@@ -247,6 +280,7 @@ def generate(app: Sphinx) -> None:
     api = gen / "api"
     pages = {"fiberrs": top_level_page()}
     pages.update({m: module_page(m) for m in public_modules()})
+    pages.update({path: old_path_page(path, name) for path, name in old_paths().items()})
     for stale in api.glob("*.md") if api.exists() else []:
         if stale.stem not in pages:
             stale.unlink()

@@ -27,10 +27,20 @@ sys.path.insert(0, str(REPO / "scripts"))
 from check_links import broken_links  # noqa: E402
 
 
+def module_paths() -> dict[str, str]:
+    """``{path: module name}`` of every public module path of the package (the layer
+    subpackages and their modules; an old path such as ``fiberrs.io`` maps to the module it
+    is, ``fiberrs.run.runfile``)."""
+    out = {}
+    for info in pkgutil.walk_packages(fiberrs.__path__, "fiberrs."):
+        if not any(part.startswith("_") for part in info.name.split(".")[1:]):
+            out[info.name] = importlib.import_module(info.name).__name__
+    return out
+
+
 def public_modules() -> list[str]:
-    return ["fiberrs"] + sorted(
-        f"fiberrs.{m.name}" for m in pkgutil.iter_modules(fiberrs.__path__) if m.name[0] != "_"
-    )
+    """``fiberrs`` and its public modules, each once (not the old paths)."""
+    return ["fiberrs"] + sorted(path for path, name in module_paths().items() if path == name)
 
 
 def public_objects() -> list[tuple[str, object]]:
@@ -141,14 +151,24 @@ def test_site_builds_without_warnings_and_its_links_resolve(tmp_path: Path) -> N
         "gallery/fig2_validation.html",
     ):
         assert page in pages, page
-    # every module has its page; the reference tables come from the parameter model
+    # every module has its page, every old path one that names its module; the reference
+    # tables come from the parameter model
     for mod in public_modules()[1:]:
         assert f"_generated/api/{mod}.html" in pages, mod
+    old = {path: name for path, name in module_paths().items() if path != name}
+    assert "fiberrs.io" in old
+    for path, name in old.items():
+        assert f"_generated/api/{path}.html" in pages, path
+        assert f'href="{name}.html' in (html / "_generated" / "api" / f"{path}.html").read_text()
     toml = (html / "reference" / "toml.html").read_text()
     for p in (fiberrs.params.BE, fiberrs.params.JACOBIAN_P):
         assert f'<code class="docutils literal notranslate"><span class="pre">{p.name}' in toml
     api = (html / "_generated" / "api" / "fiberrs.html").read_text()
     assert 'id="fiberrs.Simulation.run"' in api and 'id="fiberrs.Case"' in api
+    assert "Other" not in [h.split(" (")[0] for h in api.split("<h2>")[1:]]  # all grouped
+    # a function moved into a layer is documented at its new home
+    home = html / "_generated" / "api" / "fiberrs.analysis.observables.html"
+    assert 'id="fiberrs.analysis.observables.classify"' in home.read_text()
     cli = (html / "reference" / "cli.html").read_text()
     assert "--resume" in cli and "--integrator" in cli
     # without the gallery run, every example page shows its committed full-run figures
