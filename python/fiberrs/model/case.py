@@ -353,8 +353,8 @@ class Case:
         elasto-gravitational number ``W L^3 / EI`` (> 0).
     xi
         relative length ``L / omega`` (> 0).
-    K
-        conformal-map shape parameter in (-1, 1) (``K > 0`` points up); ``Y`` likewise.
+    K, Y
+        conformal-map shape parameters in (-1, 1) (``K > 0`` points up).
     alpha
         obstacle-to-fiber bead radius ratio ``a_O / a`` (> 0).
     ds_over_C
@@ -369,9 +369,9 @@ class Case:
         ``"equilibrium"`` (free-settling shape at ``Be``, SPEC §6.6), ``"straight"``
         (straight and horizontal), or an ``(N_F, 3)`` array (translated so its midpoint sits at
         ``(D_x, D_y, 0)``).
-    repulsion_ratio
-        ``F_R / (W L)`` (4 in the paper, where ``F^G = W L``); ``cutoff_factor``
-        ``R_c/(a_i+a_j)``.
+    repulsion_ratio, cutoff_factor
+        the repulsion's strength ``F_R / (W L)`` (4 in the paper, where ``F^G = W L``) and
+        range ``R_c/(a_i+a_j)``.
     fiber_fiber_repulsion, min_index_gap
         self-contact of the fiber (SPEC §3.2).
     with_obstacle
@@ -410,10 +410,34 @@ class Case:
         the iterative solver's stopping rule (relative
         residual, iterations per solve).
 
+    Raises
+    ------
+    ConfigError
+        (:class:`fiberrs.ConfigError`, also a ``ValueError``) when a parameter is out of its
+        range or of the wrong type, or when the parameters contradict each other (an
+        ``initial_shape`` array without ``n_beads`` rows); its ``records`` name each offending
+        key.
+
     Notes
     -----
     The model parameters derived from the groups (SPEC §6.1) are listed in
     :mod:`fiberrs.case` and returned by the properties below.
+
+    Examples
+    --------
+    >>> import fiberrs
+    >>> case = fiberrs.Case(n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05,
+    ...                     Dx_over_L=0.3, Dy_over_L=1.2, initial_shape="straight")
+    >>> case.Be, case.n_beads
+    (50.0, 16)
+    >>> round(case.v_perp, 3)  # the rigid broadside settling speed, in L / T
+    0.304
+    >>> case.replace(Be=100.0).Be  # a copy with one group changed, validated again
+    100.0
+    >>> fiberrs.Case(Be=-1.0)
+    Traceback (most recent call last):
+        ...
+    fiberrs.model.errors.ConfigError: Be: must be > 0, got -1.0
     """
 
     __aliases__ = {"obstacle": "with_obstacle"}

@@ -72,7 +72,37 @@ FrameCallback = Callable[[int, float, FloatArray], None]
 
 @dataclass
 class SolverStats:
-    """Work done by the BDF solver in one run."""
+    """Work done by the BDF solver in one run (:attr:`Result.stats`).
+
+    Parameters
+    ----------
+    n_steps
+        accepted steps.
+    n_rhs
+        evaluations of the right-hand side (the fiber velocities).
+    n_jacobian
+        Jacobian evaluations.
+    n_lu
+        factorizations of the Newton matrix ``I - c J``.
+    wall_time
+        seconds spent integrating (a measurement: it differs from run to run).
+
+    Raises
+    ------
+    TypeError
+        for an unknown counter name (it is a plain dataclass: nothing else is checked).
+
+    Examples
+    --------
+    >>> import fiberrs
+    >>> case = fiberrs.Case(n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05,
+    ...                     Dx_over_L=0.3, Dy_over_L=1.2, initial_shape="straight")
+    >>> stats = fiberrs.Simulation(case, integrator="rust").run(12.0, 49).stats
+    >>> stats.n_steps > 0 and stats.n_rhs >= stats.n_steps
+    True
+    >>> sorted(stats.as_dict())
+    ['n_jacobian', 'n_lu', 'n_rhs', 'n_steps', 'wall_time']
+    """
 
     n_steps: int = 0
     n_rhs: int = 0
@@ -116,6 +146,54 @@ class Result:
     ``cg_iterations``, ``last_cg_iterations``, ``last_cg_residual`` since the system was built,
     the flow response included), a JSON-serialisable dict; ``None`` for a file written before
     it was recorded.
+
+    :meth:`Simulation.run` and :func:`fiberrs.load` make results; the analysis functions
+    (:mod:`fiberrs.analysis`) read them.
+
+    Parameters
+    ----------
+    times
+        frame times ``(n,)``.
+    positions
+        fiber bead centres ``(n, N_F, 3)``, all fibers concatenated.
+    obstacle_positions, obstacle_radii
+        obstacle bead centres ``(N_O, 3)`` and radii ``(N_O,)``.
+    fiber_radius
+        the bead radius ``a`` of the first fiber.
+    fiber_radii
+        the bead radius of every fiber bead ``(N_F,)``.
+    fiber_offsets
+        where each fiber's beads start in ``positions`` (``[0, N_1, N_1 + N_2, ..., N_F]``).
+    v_perp
+        the rigid broadside settling speed of the first fiber (SPEC §6.4).
+    cutoff_factor
+        the repulsion's range ``R_c / (a_i + a_j)``.
+    case
+        the :class:`Case` or :class:`Scene` that was run.
+    stats
+        the solver's :class:`SolverStats`.
+    status, message
+        the run's status and, unless completed, why it stopped.
+    obstacle_mode
+        the obstacle solver the run used (see above).
+
+    Raises
+    ------
+    TypeError
+        for a missing or unknown field (it is a plain dataclass: the values are not checked).
+
+    Examples
+    --------
+    >>> import fiberrs
+    >>> case = fiberrs.Case(n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05,
+    ...                     Dx_over_L=0.3, Dy_over_L=1.2, initial_shape="straight")
+    >>> res = fiberrs.Simulation(case, integrator="rust").run(t_end=12.0, n_frames=49)
+    >>> res.status, res.n_frames, float(res.times[-1])
+    ('completed', 49, 12.0)
+    >>> res.positions.shape, res.obstacle_positions.shape
+    ((49, 16, 3), (20, 3))
+    >>> sorted(res.forces(0))  # the force breakdown at frame 0, in units of F^G
+    ['bending', 'elastic', 'gravity', 'repulsion', 'repulsion_tangential', 'stretching', 'total']
     """
 
     times: FloatArray
@@ -168,14 +246,58 @@ def _scene_of(case: Case | Scene, positions: FloatArray) -> Scene:
 class Simulation:
     """A simulation of a :class:`Case` (paper units ``L``, ``T``) or a hand-built :class:`Scene`.
 
-    ``rtol``/``atol`` are the BDF tolerances (``atol`` in length units); ``planar=None`` uses the
-    exact 2D reduction when the scene allows it; ``integrator`` is ``"scipy"`` (scipy's BDF, the
-    default and the reference) or ``"rust"`` (diffsol's BDF in the core: the same method, faster;
-    not with a :class:`~fiberrs.flow.CallableFlow`, whose velocities are Python); ``jacobian``
-    the Newton Jacobian's coupling of the fibers: ``"dense"``, ``"blocks"`` (one block per
-    cluster of touching fibers, for suspensions; SPEC §11.4) or ``"auto"`` (the default: blocks
-    for many fibers). The Jacobian only steers Newton's iteration: every choice gives the same
-    trajectory to the tolerances.
+    Parameters
+    ----------
+    case
+        the :class:`Case` or :class:`Scene` to simulate; a case's initial fiber (its
+        equilibrium shape, if asked for) is set up here.
+    rtol, atol
+        the BDF tolerances (``atol`` in length units); defaults ``1e-6`` and ``1e-8``.
+    planar
+        ``None`` uses the exact 2D reduction (SPEC §4.2) when the scene allows it (fibers in
+        ``z = 0``, mirror-symmetric obstacles, flow and wall); ``True`` uses it, ``False``
+        integrates in 3D.
+    integrator
+        ``"scipy"`` (scipy's BDF, the default and the reference) or ``"rust"`` (diffsol's BDF
+        in the core: the same method, faster; not with a :class:`~fiberrs.flow.CallableFlow`,
+        whose velocities are Python).
+    jacobian
+        the Newton Jacobian's coupling of the fibers: ``"dense"``, ``"blocks"`` (one block per
+        cluster of touching fibers, for suspensions; SPEC §11.4) or ``"auto"`` (the default:
+        blocks for many fibers). The Jacobian only steers Newton's iteration: every choice
+        gives the same trajectory to the tolerances.
+
+    Raises
+    ------
+    ValueError
+        if ``case`` is neither a :class:`Case` nor a :class:`Scene`.
+    ConfigError
+        (:class:`fiberrs.ConfigError`, a ``ValueError``) for a tolerance out of range, an
+        unknown ``integrator`` or ``jacobian``, or the Rust integrator with a
+        :class:`~fiberrs.flow.CallableFlow`.
+    TooLargeError
+        (:class:`fiberrs.TooLargeError`) if the obstacle solver's dense part would exceed the
+        scene's ``dense_memory_limit``.
+
+    See Also
+    --------
+    Simulation.run : integrate and return the :class:`Result`.
+
+    Examples
+    --------
+    >>> import fiberrs
+    >>> case = fiberrs.Case(n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05,
+    ...                     Dx_over_L=0.3, Dy_over_L=1.2, initial_shape="straight")
+    >>> sim = fiberrs.Simulation(case, integrator="rust")
+    >>> sim.initial_positions.shape  # N_F beads, (x, y, z) in units of L
+    (16, 3)
+    >>> res = sim.run(t_end=12.0, n_frames=49)
+    >>> res.status, res.n_frames
+    ('completed', 49)
+    >>> fiberrs.Simulation(case, rtol=0.5)
+    Traceback (most recent call last):
+        ...
+    fiberrs.model.errors.ConfigError: rtol: must be in [1e-13, 0.1], got 0.5
     """
 
     def __init__(
@@ -313,21 +435,75 @@ class Simulation:
     ) -> Result:
         """Integrate from ``t_start`` to ``t_end`` and return the frames.
 
-        Frames are at ``n_frames`` equally spaced times in ``[t_start, t_end]`` (or at the given
-        ``frame_times``). ``on_frame(k, t, positions)`` is called for each frame as soon as it is
-        computed; ``on_step(solver)`` after each BDF step (scipy's ``BDF`` object, or with the
-        Rust integrator a :class:`StepInfo` with the same ``t``, ``h_abs`` and ``order``).
-        ``start_positions`` restarts from a given configuration (resume).
+        Parameters
+        ----------
+        t_end
+            the end time (``T`` for a :class:`Case`).
+        n_frames
+            the number of frames, equally spaced in ``[t_start, t_end]`` (both included).
+        rtol, atol
+            the BDF tolerances of this run (default: the simulation's).
+        max_step
+            the largest step the integrator may take (time units).
+        t_start
+            the start time.
+        start_positions
+            restart from this fiber configuration ``(N_F, 3)`` (resume) instead of the initial
+            one.
+        frame_times
+            the frame times instead of ``n_frames`` equally spaced ones (increasing, from
+            ``t_start`` to ``t_end``).
+        on_frame
+            ``on_frame(k, t, positions)``, called for each frame as soon as it is computed.
+        on_step
+            ``on_step(solver)``, called after each BDF step (scipy's ``BDF`` object, or with the
+            Rust integrator a :class:`StepInfo` with the same ``t``, ``h_abs`` and ``order``).
+        raise_on_failure
+            ``False`` returns a failed run's :class:`Result` (``status="failed"``, ``message``
+            says why) instead of raising.
 
-        On a numerical failure the result holds every frame computed so far with
-        ``status="failed"``; it is raised inside a :class:`~fiberrs.errors.SimulationError`
-        subclass (:class:`~fiberrs.errors.NonFiniteStateError`,
-        :class:`~fiberrs.errors.StepSizeError`, :class:`~fiberrs.errors.ContactPenetrationError`,
-        :class:`~fiberrs.errors.SolverMemoryError`, :class:`~fiberrs.errors.ObstacleSolveError`)
-        with ``.time`` and ``.result``, unless
-        ``raise_on_failure=False``. An exception raised by ``on_frame``/``on_step`` propagates
-        unchanged. ``KeyboardInterrupt`` propagates with the frames so far as ``exc.result``
-        (``status="interrupted"``); only the runner and the CLI turn it into a stopped run.
+        Returns
+        -------
+        Result
+            the frames (``times``, ``positions``), the obstacle beads, the solver's
+            :class:`SolverStats` and the run's ``status``: ``"completed"``, or ``"failed"`` with
+            ``raise_on_failure=False``.
+
+        Raises
+        ------
+        SimulationError
+            on a numerical failure, unless ``raise_on_failure=False``: a subclass of
+            :class:`~fiberrs.errors.SimulationError`
+            (:class:`~fiberrs.errors.NonFiniteStateError`,
+            :class:`~fiberrs.errors.StepSizeError`,
+            :class:`~fiberrs.errors.ContactPenetrationError`,
+            :class:`~fiberrs.errors.SolverMemoryError`,
+            :class:`~fiberrs.errors.ObstacleSolveError`) with ``.time`` and ``.result``, the
+            frames computed so far (``status="failed"``).
+        ValueError
+            for a bad argument: ``t_end <= t_start``, ``n_frames < 2``, frame times that do not
+            increase or leave ``[t_start, t_end]``, or a tolerance out of range (a
+            :class:`~fiberrs.ConfigError`).
+        KeyboardInterrupt
+            propagates with the frames so far as ``exc.result`` (``status="interrupted"``);
+            only the runner and the CLI turn it into a stopped run. An exception raised by
+            ``on_frame``/``on_step`` propagates unchanged.
+
+        Examples
+        --------
+        >>> import fiberrs
+        >>> case = fiberrs.Case(n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05,
+        ...                     Dx_over_L=0.3, Dy_over_L=1.2, initial_shape="straight")
+        >>> sim = fiberrs.Simulation(case, integrator="rust")
+        >>> res = sim.run(t_end=12.0, n_frames=49)  # times in T, lengths in L
+        >>> res.times[:3]
+        array([0.  , 0.25, 0.5 ])
+        >>> res.positions.shape  # frames, fiber beads, (x, y, z)
+        (49, 16, 3)
+        >>> seen = []
+        >>> _ = sim.run(4.0, 5, on_frame=lambda k, t, positions: seen.append(t))
+        >>> seen
+        [0.0, 1.0, 2.0, 3.0, 4.0]
         """
         rtol = self.rtol if rtol is None else rtol
         atol = self.atol if atol is None else atol
