@@ -469,7 +469,47 @@ def lateral_shift(
     constant (for the Li theory it is exactly ``c0/(2 C Be)``). SPEC writes the remaining angle as
     ``theta_tol``; the actual remaining angle ``pi/2 - theta_stop <= theta_tol`` is used here.
 
-    Raises ``ValueError`` if the fiber never touched an obstacle or never left it.
+    Parameters
+    ----------
+    res
+        a run (:class:`fiberrs.Result`, or any :class:`ResultLike`).
+    theta_tol
+        the fiber counts as horizontal once ``theta > pi/2 - theta_tol`` (radians, in
+        ``(0, pi/2)``).
+    tail
+        add the remaining drift to horizontal, extrapolated from the stop frame.
+    fiber
+        which fiber of a scene (default: the first).
+
+    Returns
+    -------
+    LateralShift
+        ``delta_x`` (units of ``L``; ``abs`` its size, ``delta_x_raw`` and ``tail`` its
+        parts), the angles ``theta0`` and ``beta0`` at the leave frame, the leave and stop
+        frames and times, and ``converged``: ``False`` if the fiber had not reached horizontal
+        by the end of the run (then ``delta_x`` is the drift so far).
+
+    Raises
+    ------
+    ValueError
+        if the fiber never touched an obstacle or never left it, or ``theta_tol`` is not in
+        ``(0, pi/2)``.
+
+    Examples
+    --------
+    >>> import fiberrs
+    >>> from fiberrs import analysis
+    >>> case = fiberrs.Case(n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05,
+    ...                     Dx_over_L=0.3, Dy_over_L=1.2, initial_shape="straight")
+    >>> res = fiberrs.Simulation(case, integrator="rust").run(t_end=12.0, n_frames=49)
+    >>> shift = analysis.lateral_shift(res)
+    >>> round(shift.delta_x, 2), shift.leave_time, shift.converged
+    (0.32, 6.5, False)
+    >>> missed = fiberrs.Simulation(case.replace(Dx_over_L=3.0), integrator="rust").run(2.0, 5)
+    >>> analysis.lateral_shift(missed)
+    Traceback (most recent call last):
+        ...
+    ValueError: no lateral shift: the fiber never touched an obstacle (see classify())
     """
     tol = float(theta_tol)
     if not math.isfinite(tol) or not 0.0 < tol < math.pi / 2:
@@ -534,6 +574,46 @@ def classify(
     - ``"undecided"``: the run is too short to tell — still in contact but moving or in contact
       for less than ``window``; left less than ``min_free_time`` ago; or not yet reached the
       obstacles without contact. Rerun longer instead of guessing.
+
+    Parameters
+    ----------
+    res
+        a run (:class:`fiberrs.Result`, or any :class:`ResultLike`).
+    fiber
+        which fiber of a scene (default: the first).
+    speed_tol
+        a trapped fiber's largest centre-of-mass speed, in units of its ``V_perp`` (> 0).
+    window
+        how long a trapped fiber must have been in contact and still (units of ``T``, > 0).
+    min_free_time
+        how long a gliding fiber must have been free of the obstacle (units of ``T``, >= 0).
+
+    Returns
+    -------
+    str
+        ``"glided"``, ``"trapped"``, ``"no_contact"`` or ``"undecided"``.
+
+    Raises
+    ------
+    ValueError
+        if ``speed_tol`` or ``window`` is not a finite positive number, or ``min_free_time``
+        not finite and ``>= 0``.
+
+    Examples
+    --------
+    >>> import fiberrs
+    >>> from fiberrs import analysis
+    >>> case = fiberrs.Case(n_beads=16, Be=50, xi=2, alpha=2, ds_over_C=0.05,
+    ...                     Dx_over_L=0.3, Dy_over_L=1.2, initial_shape="straight")
+    >>> res = fiberrs.Simulation(case, integrator="rust").run(t_end=12.0, n_frames=49)
+    >>> analysis.classify(res)
+    'glided'
+    >>> analysis.classify(res, min_free_time=10.0)  # free for 5.5 T only: too short to tell
+    'undecided'
+    >>> analysis.classify(res, window=0.0)
+    Traceback (most recent call last):
+        ...
+    ValueError: window=0.0 must be a finite positive number
     """
     for name, v in (("speed_tol", speed_tol), ("window", window)):
         if not math.isfinite(float(v)) or float(v) <= 0.0:
