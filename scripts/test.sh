@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Builds the fiberrs wheel, installs it into .venv (not the source tree; scripts/install.sh), and
-# runs the quality gates (ruff check, ruff format --check, mypy.stubtest of the _core.pyi stub against the built
-# extension, cargo fmt/clippy) and the whole default test suite: the Rust kernel tests (cargo
-# test) and pytest. Long physics runs are marked `slow` and excluded; run them with
-# `bash scripts/test.sh -m slow`. Extra arguments are passed to pytest.
+# runs the quality gates (ruff check, ruff format --check, the Python layers contract
+# (lint-imports, [tool.importlinter] in pyproject.toml), mypy.stubtest of
+# the _core.pyi stub against the built extension, cargo fmt/clippy) and the whole default test
+# suite: the Rust kernel tests (cargo test) and pytest. Long physics runs are marked `slow` and
+# excluded; run them with `bash scripts/test.sh -m slow`. Extra arguments are passed to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$(pwd)
@@ -14,6 +15,9 @@ echo "== ruff check, ruff format --check =="
 LINTED=(python tests examples benches scripts)
 .venv/bin/ruff check "${LINTED[@]}"
 .venv/bin/ruff format --check "${LINTED[@]}"
+echo "== lint-imports: the Python layers (docs/development.md, \"Layers\") =="
+# From /, so that the installed package is the one whose imports are read.
+(cd / && "$REPO/.venv/bin/lint-imports" --config "$REPO/pyproject.toml")
 echo "== mypy.stubtest: python/fiberrs/_core.pyi against the installed extension =="
 # From /, so that the installed wheel (not the source tree) is what is checked.
 (cd / && "$REPO/.venv/bin/python" -m mypy.stubtest fiberrs._core)

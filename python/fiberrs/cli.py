@@ -21,6 +21,9 @@ from typing import Any, TypeVar
 
 import click
 
+from ._dependencies import MissingDependencyError
+from .model.errors import INPUT_ERRORS, TooLargeError
+
 log = logging.getLogger("fiberrs")
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -43,17 +46,18 @@ class UserError(click.ClickException):
 
 def _user_errors(func: F) -> F:
     """Turn the exceptions a user can cause into :class:`UserError` (one line, exit status 2):
-    bad input (:data:`fiberrs.errors.INPUT_ERRORS`), missing or existing files and other
-    operating-system errors, and problems the core refuses as too big for the machine. Any other
-    exception is a bug and propagates with its traceback."""
+    bad input (:data:`fiberrs.errors.INPUT_ERRORS`), a missing optional package (the message
+    names its extra), missing or existing files and other operating-system errors, and problems
+    the core refuses as too big for the machine. Any other exception is a bug and propagates
+    with its traceback."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from .model.errors import INPUT_ERRORS, TooLargeError
-
         try:
             return func(*args, **kwargs)
         except INPUT_ERRORS as exc:
+            raise UserError(str(exc)) from None
+        except MissingDependencyError as exc:  # an optional package, with its install hint
             raise UserError(str(exc)) from None
         except BrokenPipeError:
             raise

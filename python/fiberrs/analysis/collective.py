@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._dependencies import import_optional
 from ..model.errors import ConfigError, record
 from . import observables as analysis
 from .observables import ResultLike
@@ -259,7 +260,7 @@ def encounters(res: ResultLike) -> pd.DataFrame:
     going on at the last frame ends there). Rows are ordered by pair, then time; no encounter
     gives an empty table with these columns.
     """
-    import pandas as pd
+    pd = import_optional("pandas")
 
     _check_result(res)
     with analysis.cached_contacts(res):
@@ -319,7 +320,7 @@ def fiber_table(
     The obstacle and fiber-fiber contacts are each computed once for the whole table. Bad
     options raise :class:`~fiberrs.errors.ConfigError` naming the option and its range.
     """
-    import pandas as pd
+    pd = import_optional("pandas")
 
     _check_result(res)
     opts = _options(theta_tol, speed_tol, window, min_free_time)
@@ -548,11 +549,9 @@ def _input_columns(table: pd.DataFrame) -> list[str]:
 def _load(sweep_result: Any, run_id: str) -> Any:
     """The run's result, ``None`` when it has no run file (pending, or failed before its first
     frame) or no frame."""
-    run_dir = getattr(sweep_result, "run_dir", None)
-    if callable(run_dir):
-        from ..sweep.store import RUNFILE
-
-        if not (run_dir(run_id) / RUNFILE).exists():
+    run_file = getattr(sweep_result, "run_file", None)
+    if callable(run_file):
+        if not run_file(run_id).exists():
             return None
     res = sweep_result.load(run_id)
     if res is None or np.asarray(res.times).size == 0:
@@ -581,7 +580,7 @@ def sweep_table(
     failed before its first frame) has missing (``NaN``) summary columns. Results are loaded
     one at a time, so a sweep of large runs is never held in memory at once.
     """
-    import pandas as pd
+    pd = import_optional("pandas")
 
     table = _sweep_table(sweep_result)
     inputs = _input_columns(table)
@@ -603,7 +602,7 @@ def fiber_rows(sweep_result: Any, *, inputs: bool = False, **options: Any) -> pd
     :func:`fiber_table`. Runs without a run file contribute no row. Join with
     :func:`sweep_table` on ``run_id``.
     """
-    import pandas as pd
+    pd = import_optional("pandas")
 
     table = _sweep_table(sweep_result)
     cols = _input_columns(table) if inputs else []

@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model.errors import ConfigError, record
+from ..model.rigid import rigid_settling_speed
 
 if TYPE_CHECKING:
     from .._core import System
@@ -182,7 +183,6 @@ def fiber_v_perp(res: ResultLike, fiber: int | None = None) -> float:
     k = _fiber_index(res, fiber)
     if k == 0:
         return float(res.v_perp)
-    from ..model.rigid import rigid_settling_speed
 
     scene: Any = getattr(res, "case", None)
     fibers = getattr(scene, "fibers", None)

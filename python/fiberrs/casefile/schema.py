@@ -47,6 +47,7 @@ from ..model.params import Param, key_error, records_from
 from ..model.shapes import midpoint, straight_fiber
 from ..model.suspension import suspension
 from ..model.wall import Wall
+from .toml_writer import parse_toml, write_case_file
 
 __all__ = [
     "CASE_KEYS",
@@ -685,6 +686,12 @@ class CaseFile(_Model):
             )
         return data
 
+    def table_order(self) -> list[str]:
+        """The tables of this file in the order they are written: ``meta``, the case's (or the
+        scene's) tables, ``wall``, ``flow``, ``solver``, ``run``."""
+        tables = _SCENE_TABLES if self.is_scene else tuple(CASE_TABLES)
+        return ["meta", *tables, "wall", "flow", "solver", "run"]
+
     @model_validator(mode="after")
     def _mode(self) -> CaseFile:
         case_t = [t for t in CASE_TABLES if getattr(self, t) is not None]
@@ -893,8 +900,6 @@ class CaseFile(_Model):
     def to_toml(self, comments: bool = True, header: str | None = None) -> str:
         """TOML text of this file (every key written, defaults included; ``comments`` adds the
         key descriptions). ``parse_case_toml(cf.to_toml())`` gives back an equal object."""
-        from .toml_writer import write_case_file
-
         return write_case_file(self, comments, header)
 
     def canonical(self) -> dict[str, Any]:
@@ -904,8 +909,6 @@ class CaseFile(_Model):
         to the tolerances, docs/integrators.md), and ``[solver] jacobian``, which only steers
         Newton's iteration (SPEC §4.4, §11.4): a run may be resumed, and a sweep store
         completed, with the other integrator or Jacobian."""
-        from .toml_writer import parse_toml
-
         normal = case_file_from_dict(parse_toml(self.to_toml(comments=False)))
         d = normal.model_dump(
             exclude_none=True, exclude={"meta": True, "solver": {"integrator", "jacobian"}}

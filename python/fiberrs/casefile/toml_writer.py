@@ -9,7 +9,7 @@ import math
 import re
 import sys
 import textwrap
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from pydantic import BaseModel
 
@@ -20,8 +20,18 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-if TYPE_CHECKING:
-    from .schema import CaseFile
+
+class CaseFileLike(Protocol):
+    """What :func:`write_case_file` reads of a :class:`~fiberrs.schema.CaseFile` (this module
+    sits below the schema, which writes itself through it)."""
+
+    @property
+    def is_scene(self) -> bool: ...
+
+    def table_order(self) -> list[str]: ...
+
+    def table(self, name: str) -> Any: ...
+
 
 __all__ = ["parse_toml", "toml_value", "write_case_file"]
 
@@ -78,17 +88,13 @@ def _table_lines(model: BaseModel, comments: bool) -> list[str]:
     return lines
 
 
-def write_case_file(cf: CaseFile, comments: bool, header: str | None) -> str:
+def write_case_file(cf: CaseFileLike, comments: bool, header: str | None) -> str:
     """TOML text of a :class:`~fiberrs.schema.CaseFile` (every key, defaults included)."""
-    from .schema import _SCENE_TABLES, CASE_TABLES
-
     out: list[str] = []
     if header:
         out += [f"# {h}".rstrip() for h in header.splitlines()]
         out.append("")
-    tables = _SCENE_TABLES if cf.is_scene else CASE_TABLES
-    order = ["meta", *tables, "wall", "flow", "solver", "run"]
-    for name in order:
+    for name in cf.table_order():
         val = getattr(cf, name) if cf.is_scene else cf.table(name)
         if val is None:
             continue

@@ -35,9 +35,10 @@ frames computed so far attached as ``exc.result`` (see :func:`attach_result`).
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from .._core import (
     FiberrsError,
@@ -47,9 +48,6 @@ from .._core import (
     SolverConvergenceError,
     TooLargeError,
 )
-
-if TYPE_CHECKING:
-    from ..run.simulation import Result
 
 __all__ = [
     "INPUT_ERRORS",
@@ -110,8 +108,6 @@ def record(key: str, rule: str, *value: Any) -> ErrorRecord:
 
 def format_value(v: Any) -> str:
     """A short, TOML-like rendering of a value for an error message."""
-    import json
-
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
@@ -165,10 +161,11 @@ class RunFileError(FiberrsError, ValueError):
 
 
 class SimulationError(FiberrsError, RuntimeError):
-    """A run that could not continue; ``result`` holds every frame computed before the failure
-    and ``time`` the last time reached (units of the scene)."""
+    """A run that could not continue; ``result`` (a :class:`fiberrs.Result`, or ``None``) holds
+    every frame computed before the failure and ``time`` the last time reached (units of the
+    scene)."""
 
-    def __init__(self, message: str, result: Result | None = None, time: float | None = None):
+    def __init__(self, message: str, result: Any = None, time: float | None = None):
         super().__init__(message)
         self.result = result
         if time is None and result is not None and len(result.times):
@@ -220,7 +217,7 @@ class ObstacleSolveError(SimulationError, SolverConvergenceError):
 INPUT_ERRORS: tuple[type[BaseException], ...] = (ConfigError, RunFileError, InvalidArgumentError)
 
 
-def attach_result(exc: BaseException, result: Result) -> BaseException:
+def attach_result(exc: BaseException, result: Any) -> BaseException:
     """Attach the frames computed so far to ``exc`` (``exc.result``, ``exc.time`` the last frame
     time or ``None``) and return it; used for ``KeyboardInterrupt`` leaving a run."""
     exc.result = result  # type: ignore[attr-defined]

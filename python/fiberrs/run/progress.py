@@ -11,6 +11,8 @@ import sys
 from types import TracebackType
 from typing import IO, Any
 
+from tqdm import tqdm
+
 __all__ = ["RunProgress"]
 
 _FORMAT = (
@@ -36,8 +38,6 @@ class RunProgress:
         unit: str = "T",
         file: IO[str] | None = None,
     ) -> None:
-        from tqdm import tqdm
-
         self.t_end = float(t_end)
         self.bar = tqdm(
             total=self.t_end,

@@ -55,13 +55,18 @@ from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import escape
 
 import numpy as np
+import scipy
 from numpy.typing import NDArray
+
+from .. import _core
+from .._version import package_version
+from ..casefile.config import CaseFile, parse_case_toml
+from .simulation import Result, Simulation, SolverStats
 
 if TYPE_CHECKING:
     import h5py
-
-    from ..casefile.config import CaseFile
-    from .simulation import Result, Simulation
+else:  # imported on first use (fiberrs._dependencies)
+    from .._dependencies import h5py
 
 log = logging.getLogger("fiberrs")
 
@@ -99,8 +104,6 @@ def build_commit() -> str:
     (``fiberrs._core.build_info()``): the hash, with ``-dirty`` when tracked files differed
     from it. Never read from a git checkout at run time: that would name whatever checkout
     happens to surround the installed package. ``unknown (...)`` says why it is not known."""
-    from .. import _core
-
     info = getattr(_core, "build_info", None)
     if info is None:
         return UNRECORDED_COMMIT
@@ -113,11 +116,6 @@ def build_commit() -> str:
 
 def provenance() -> dict[str, str]:
     """Versions, the build's git commit (:func:`build_commit`), start time and command line."""
-    import h5py
-    import scipy
-
-    from .._version import package_version
-
     return {
         "fiberrs_version": package_version(),
         "git_hash": build_commit(),
@@ -140,8 +138,6 @@ def provenance() -> dict[str, str]:
 @contextlib.contextmanager
 def open_run(path: str | Path) -> Iterator[h5py.File]:
     """Open a run file for reading, also when its writer was killed (SWMR read fallback)."""
-    import h5py
-
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file")
@@ -204,8 +200,6 @@ class RunFile:
     @property
     def config(self) -> CaseFile:
         """The case file the run was made from."""
-        from ..casefile.config import parse_case_toml
-
         return parse_case_toml(self.case_toml, f"{self.path}:/parameters/case_toml")
 
 
@@ -288,8 +282,6 @@ def load(path: str | Path) -> Result:
     """Read a run file back as a :class:`~fiberrs.Result` (the one ``Simulation.run`` returns),
     for a partial or killed run too. A run killed before it could close has ``status="running"``
     and a message saying so. Lengths in ``L``, times in ``T`` for a Case."""
-    from .simulation import Result, SolverStats
-
     rf = read_run(path)
     cfg = rf.config
     case = cfg.to_scene(check_geometry=False) if cfg.is_scene else cfg.to_case()
@@ -342,8 +334,6 @@ class RunWriter:
         previous: RunFile | None = None,
         replace: bool = False,
     ) -> None:
-        import h5py
-
         self.path = Path(path)
         if self.path.exists() and not replace:
             raise FileExistsError(f"{self.path} exists")
@@ -387,10 +377,6 @@ class RunWriter:
 
     @staticmethod
     def _header(f: Any, config: CaseFile, sim: Simulation, n_f: int, prov: dict) -> None:
-        import h5py
-
-        from .._version import package_version
-
         str_dt = h5py.string_dtype()
         h5md = f.create_group("h5md")
         h5md.attrs["version"] = np.array([1, 1], dtype=np.int32)
@@ -473,8 +459,6 @@ class RunWriter:
         """Leave SWMR mode and record the final status, statistics (added to those of earlier
         segments), analysis summary (:func:`fiberrs.analysis.summary`: a dict, or a list of
         one per fiber) and the obstacle solver's mode with its counters (this segment's)."""
-        import h5py
-
         if self._file is not None:
             self._file.close()
             self._file = None
@@ -509,8 +493,6 @@ def compact(path: str | Path, attrs: dict[str, dict[str, Any]] | None = None) ->
     """Rewrite a closed run file with the positions in chunks of :data:`CHUNK_FRAMES` frames
     (written to a temporary file, then moved into place). ``attrs`` maps group names to
     attributes set in the new file (how :meth:`RunWriter.close` records the final status)."""
-    import h5py
-
     p = Path(path)
     tmp = p.with_name(f".{p.name}.{os.getpid()}.compact")
     try:

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.observables import summary
 from ..casefile.config import CaseFile, ConfigError, load_case_toml
 from ..model.errors import RunFileError
 from .progress import RunProgress
@@ -246,7 +247,6 @@ def _merged(previous: RunFile | None, base: Result, n_written: int) -> Result:
 def _summary(res: Result) -> dict[str, Any] | list[dict[str, Any]] | None:
     if res.n_frames < 2:
         return None
-    from ..analysis.observables import summary
 
     try:
         return summary(res)

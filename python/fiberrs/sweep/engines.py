@@ -10,9 +10,13 @@ default. This module knows nothing of the store or of :mod:`fiberrs.sweep` (it i
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import contextlib
 import logging
+import multiprocessing as mp
 import os
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -20,6 +24,9 @@ import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
+
+from .._dependencies import import_optional
+from ..model.errors import ConfigError, record
 
 log = logging.getLogger("fiberrs")
 
@@ -73,7 +80,7 @@ def _worker_init() -> None:
 def _dask_engine(client: Any, owned: list[Any]) -> Engine:
     """An engine on a ``distributed.Client`` (closing ``owned`` when done); task keys name the
     run (the second argument of the task)."""
-    from distributed import as_completed
+    as_completed = import_optional("distributed").as_completed
 
     def submit(fn: Any, *args: Any) -> Any:
         key = f"fiberrs-run-{args[1]}-{uuid.uuid4().hex[:8]}"
@@ -88,8 +95,6 @@ def _dask_engine(client: Any, owned: list[Any]) -> Engine:
 
 
 def _futures_engine(executor: Any, owned: bool) -> Engine:
-    import concurrent.futures as cf
-
     return Engine(
         executor.submit,
         cf.as_completed,
@@ -99,9 +104,6 @@ def _futures_engine(executor: Any, owned: bool) -> Engine:
 
 
 def _process_pool(workers: int) -> Any:
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
     return cf.ProcessPoolExecutor(
         max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init
     )
@@ -142,9 +144,7 @@ class LocalWorkers:
     START_TIMEOUT = 120.0
 
     def __init__(self, workers: int) -> None:
-        import subprocess
-
-        from distributed import LocalCluster
+        LocalCluster = import_optional("distributed").LocalCluster
 
         self._proc: subprocess.Popen[bytes] | None = None
         self._logdir = tempfile.mkdtemp(prefix="fiberrs-workers-")
@@ -195,9 +195,6 @@ class LocalWorkers:
 
     def close(self) -> None:
         """Stop the workers (SIGTERM, then SIGKILL after 20 s) and the scheduler."""
-        import shutil
-        import subprocess
-
         proc, self._proc = self._proc, None
         if proc is not None and proc.poll() is None:
             proc.terminate()
@@ -222,13 +219,13 @@ def _worker_environment() -> dict[str, str]:
     is then mapped and unmapped afresh, and a run spends ~40% longer in the kernel
     (``benches/bench_sweep.py``; docs/sweeps.md).
     """
-    import dask.config
+    dask_config = import_optional("dask.config")
 
     env = dict(os.environ)
     env.update(_WORKER_ENV)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
-        env["DASK_INTERNAL_INHERIT_CONFIG"] = dask.config.serialize(dask.config.global_config)
-    here = str(Path(__file__).resolve().parents[1])
+    with dask_config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        env["DASK_INTERNAL_INHERIT_CONFIG"] = dask_config.serialize(dask_config.global_config)
+    here = str(Path(__file__).resolve().parents[2])  # python/fiberrs/sweep/engines.py
     path = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     env["PYTHONPATH"] = os.pathsep.join([here, *(p for p in path if p != here)])
     return env
@@ -237,7 +234,7 @@ def _worker_environment() -> dict[str, str]:
 def local_cluster(workers: int) -> tuple[LocalWorkers, Any]:
     """``(cluster, client)``: a :class:`LocalWorkers` cluster of ``workers`` single-threaded
     worker processes and a ``distributed.Client`` connected to it (close both)."""
-    from distributed import Client
+    Client = import_optional("distributed").Client
 
     cluster = LocalWorkers(workers)
     try:
@@ -258,8 +255,6 @@ def check_not_bootstrapping() -> None:
     "forkserver" re-import the parent's ``__main__`` script there): a script that calls
     :func:`fiberrs.sweep` at its top level and uses a process pool would run its sweep again in
     each pool worker."""
-    import multiprocessing as mp
-
     if not getattr(mp.current_process(), "_inheriting", False):  # set while "spawn" prepares
         return
     main = sys.modules.get("__mp_main__") or sys.modules.get("__main__")
@@ -280,9 +275,7 @@ def _named_engine(executor: str, workers: int) -> Engine:
         return Engine(lambda fn, *a: _Done(fn, a), lambda fs: iter(fs), name="serial")
     if executor == "processes":
         return _futures_engine(_process_pool(workers), owned=True)
-    from distributed import Client
-
-    from ..model.errors import ConfigError, record
+    Client = import_optional("distributed").Client
 
     try:
         if "://" not in executor and Path(executor).is_file():
@@ -302,8 +295,6 @@ def open_engine(executor: Any, workers: int | None) -> Engine:
     ``distributed.Client`` or a ``concurrent.futures.Executor`` (both left open).
     :class:`~fiberrs.errors.ConfigError` (a ``ValueError``) for a bad ``workers`` or scheduler
     address."""
-    from ..model.errors import ConfigError, record
-
     n = int(workers) if workers is not None else (os.cpu_count() or 1)
     if n < 1:
         raise ConfigError(record("workers", "must be >= 1", workers))
@@ -319,7 +310,6 @@ def open_engine(executor: Any, workers: int | None) -> Engine:
     dist = sys.modules.get("distributed")
     if dist is not None and isinstance(executor, dist.Client):
         return _dask_engine(executor, [])
-    import concurrent.futures as cf
 
     if isinstance(executor, cf.Executor):
         return _futures_engine(executor, owned=False)

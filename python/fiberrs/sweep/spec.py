@@ -19,8 +19,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..casefile.config import CaseFile, ConfigError, case_file_from_dict, config_from_objects
+from ..casefile.schema import CASE_KEYS, CASE_SHARED_KEYS
+from ..casefile.toml_writer import parse_toml
 from ..model import params as P
 from ..model.case import Case, Scene
+from ..model.flow import Flow
+from ..model.wall import Wall
 
 if TYPE_CHECKING:
     from ..casefile.config import CaseFile
@@ -48,9 +53,6 @@ def _plain(v: Any) -> Any:
 def _axis_value(v: Any) -> Any:
     """A grid coordinate as the table shows it (a flow or a wall by its repr, like its
     column)."""
-    from ..model.flow import Flow
-    from ..model.wall import Wall
-
     return repr(v) if isinstance(v, (Flow, Wall)) else v
 
 
@@ -74,8 +76,6 @@ def _values(key: str, values: Any) -> list[Any]:
 
 
 def _check_key(key: str, where: str) -> None:
-    from ..casefile.schema import CASE_KEYS, CASE_SHARED_KEYS
-
     if key not in CASE_KEYS and key not in CASE_SHARED_KEYS:
         allowed = ", ".join(sorted([*CASE_KEYS, *CASE_SHARED_KEYS]))
         raise ValueError(f"{where}{key}: not a Case keyword (allowed: {allowed})")
@@ -180,8 +180,6 @@ class SweepSpec:
 
     def runs(self) -> tuple[dict[str, list[Any]] | None, list[RunSpec]]:
         """``(axes, runs)``: every point validated (``ValueError`` naming the point and key)."""
-        from ..casefile.config import ConfigError, config_from_objects
-
         axes, points = expand_grid(self.grid)
         base_case = self.base.to_case()
         cfg = self.base
@@ -228,8 +226,6 @@ def base_config(
     """The base case file of :func:`fiberrs.sweep.sweep`: a case-mode ``base`` CaseFile with
     its run and solver settings where these are ``None`` (its frames unless ``n_frames`` or
     ``frame_interval`` is given), or a Case with these settings (``t_end``, in T, required)."""
-    from ..casefile.config import CaseFile, config_from_objects
-
     if isinstance(base, CaseFile):
         if base.is_scene:
             raise ValueError("base: a sweep varies a Case, not a scene")
@@ -271,9 +267,6 @@ def load_sweep_toml(path: str | Path) -> SweepSpec:
     case table (checked as for ``fiberrs validate``), or a bad grid or point (naming the point
     and the key); ``OSError`` if it cannot be read.
     """
-    from ..casefile.config import ConfigError, case_file_from_dict
-    from ..casefile.toml_writer import parse_toml
-
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -308,8 +301,6 @@ def _check_labels(labels: Sequence[str] | None, n: int) -> list[str] | None:
 
 def _case_config(obj: Any, t_end: float | None, name: str, label: str, **settings: Any) -> CaseFile:
     """The case file of one entry of :func:`case_runs` (a CaseFile as it is)."""
-    from ..casefile.config import CaseFile, config_from_objects
-
     if isinstance(obj, CaseFile):
         return obj
     if not isinstance(obj, (Case, Scene)):
@@ -330,8 +321,6 @@ def case_runs(
     """The :class:`RunSpec` of each of ``cases`` (:func:`fiberrs.sweep.run_cases`; ``settings``
     are the frame and solver keywords of :func:`~fiberrs.config.config_from_objects`).
     ``ValueError`` naming the case for an invalid one."""
-    from ..casefile.config import CaseFile, ConfigError
-
     if isinstance(cases, (Case, Scene, CaseFile)) or not isinstance(cases, Sequence):
         raise TypeError("cases: expected a list of Case, Scene or CaseFile objects")
     if not cases:

@@ -27,6 +27,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeGuard
 
+from ..casefile.config import parse_case_toml
+from ..run.runfile import _attrs, open_run
+from ..run.runner import RunFileError, run_to_file
+
 if TYPE_CHECKING:
     from .spec import RunSpec
 
@@ -175,8 +179,6 @@ def _run_lock(rdir: Path) -> Iterator[None]:
 
 def _read_h5_summary(path: Path) -> tuple[dict[str, Any] | None, dict[str, Any]]:
     """The analysis summary and solver statistics stored in a closed run file."""
-    from ..run.runfile import _attrs, open_run
-
     try:
         with open_run(path) as f:
             run = _attrs(f["parameters/run"])
@@ -204,9 +206,6 @@ def _run_case(rdir: Path, rid: str, case_toml: str, retry_failed: bool) -> tuple
     the run failed before); ``(status, message, resumed)``, a failure as ``"failed"``."""
     h5 = rdir / RUNFILE
     try:
-        from ..casefile.config import parse_case_toml
-        from ..run.runner import RunFileError, run_to_file
-
         cfg = parse_case_toml(case_toml, str(rdir / CASEFILE))
         if h5.exists() and not retry_failed:
             try:

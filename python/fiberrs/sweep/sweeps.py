@@ -14,8 +14,10 @@ plots of Figs. 5 and 6 are in :mod:`fiberrs.plotting` (re-exported here)."""
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import contextlib
 import dataclasses
+import json
 import logging
 import sys
 import time
@@ -24,7 +26,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from tqdm import tqdm
 
+from .._dependencies import import_optional
+from ..analysis.sweep_tables import as_table, numeric_column, select_rows, trapping_counts
+from ..run.runfile import load
 from ..viz.plotting import plot_phase_diagram, plot_trapping_map  # re-exported (they moved there)
 from . import store as run_store
 from .engines import check_not_bootstrapping, open_engine
@@ -122,7 +128,7 @@ def _row(columns: dict[str, Any], rid: str, record: dict[str, Any] | None) -> di
 
 
 def _frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
-    import pandas as pd
+    pd = import_optional("pandas")
 
     df = pd.DataFrame(rows)
     for col in ("outcome", "status", "message", "run_id"):
@@ -137,8 +143,6 @@ def _frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
 def _parquet_safe(df: pd.DataFrame) -> pd.DataFrame:
     """``df`` with every column that mixes per-fiber lists (runs of several fibers) and scalars
     (one-fiber runs) written as JSON text, the one type Parquet accepts for such a column."""
-    import json
-
     out = df
     for col in df.columns:
         lists = df[col].map(lambda v: isinstance(v, list)) if df[col].dtype == object else None
@@ -175,17 +179,17 @@ class SweepResult:
         rid = str(self.table["run_id"].iloc[run]) if isinstance(run, int) else run
         return run_store.run_dir(self.store, rid)
 
+    def run_file(self, run: str | int) -> Path:
+        """The run file of a run (by ``run_id`` or row number); it may not exist yet."""
+        return self.run_dir(run) / run_store.RUNFILE
+
     def load(self, run: str | int) -> Any:
         """The :class:`~fiberrs.Result` (trajectory) of a run, by ``run_id`` or row number."""
-        from ..run.runfile import load
-
         return load(self.run_dir(run) / run_store.RUNFILE)
 
     def results(self) -> list[Any]:
         """The :class:`~fiberrs.Result` of every row, in table order (``None`` for a run with no
         run file: pending, or failed before its first frame)."""
-        from ..run.runfile import load
-
         paths = [self.run_dir(str(rid)) / run_store.RUNFILE for rid in self.table["run_id"]]
         return [load(p) if p.exists() else None for p in paths]
 
@@ -202,7 +206,7 @@ class SweepResult:
         For explicit points the dimensions are the keywords the points set (the product of
         their values, missing combinations filled with NaN / None).
         """
-        import xarray as xr  # noqa: F401 - pandas needs it for to_xarray
+        import_optional("xarray")
 
         dims = list(self.axes) if self.axes is not None else self._point_keys()
         if not dims:
@@ -246,8 +250,6 @@ def load_sweep(store: str | Path) -> SweepResult:
 
 
 def _progress_bar(total: int, initial: int, enabled: bool | None) -> Any:
-    from tqdm import tqdm
-
     return tqdm(
         total=total,
         initial=initial,
@@ -456,8 +458,6 @@ def _submit_all(
 def _lost(store: Path, r: RunSpec, exc: BaseException) -> dict[str, Any] | None:
     """Record a task that raised in the engine (not inside the run): worker pool broken -> left
     pending for the next sweep; anything else (e.g. dask's ``KilledWorker``) -> failed."""
-    import concurrent.futures as cf
-
     if isinstance(exc, (cf.process.BrokenProcessPool, cf.CancelledError)):
         log.warning("run %s lost with its worker: %s", r.run_id, exc)
         return None
@@ -473,59 +473,3 @@ def sweep_from_toml(path: str | Path, store: str | Path, **kwargs: Any) -> Sweep
     (``executor``, ``workers``, ``rerun_failed``, ``progress``)."""
     spec = load_sweep_toml(path)
     return sweep(spec.base, spec.grid, store, name=spec.name, **kwargs)
-
-
-# ----------------------------------------------------------------------------------------------
-# Tables of sweep results (the plots of Figs. 5 and 6 are in fiberrs.plotting)
-# ----------------------------------------------------------------------------------------------
-
-
-def as_table(data: Any) -> pd.DataFrame:
-    """The run table of ``data``: a :class:`SweepResult`, a DataFrame (returned as is) or an
-    ``xarray.Dataset`` (flattened back to one row per grid point)."""
-    import pandas as pd
-
-    if isinstance(data, SweepResult):
-        return data.table
-    if isinstance(data, pd.DataFrame):
-        return data
-    if hasattr(data, "to_dataframe"):  # xarray.Dataset
-        return data.to_dataframe().reset_index()
-    raise TypeError(f"expected a SweepResult, DataFrame or xarray.Dataset, got {type(data)}")
-
-
-def select_rows(df: pd.DataFrame, where: Mapping[str, Any] | None) -> pd.DataFrame:
-    """The rows of ``df`` whose columns equal ``where``'s values (numbers compared with a
-    relative tolerance of 1e-9, so 0.3 matches a grid value 0.30000000000000004)."""
-    if not where:
-        return df
-    mask = np.ones(len(df), dtype=bool)
-    for key, value in where.items():
-        if key not in df:
-            raise KeyError(f"where: no column {key!r}")
-        col = df[key]
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            mask &= np.isclose(numeric_column(col), float(value), rtol=1e-9, atol=1e-12)
-        else:
-            mask &= (col == value).to_numpy()
-    return df[mask]
-
-
-def numeric_column(col: Any) -> np.ndarray:
-    """A column as a float array (non-numbers as NaN)."""
-    import pandas as pd
-
-    return pd.to_numeric(col, errors="coerce").to_numpy(dtype=float)
-
-
-def trapping_counts(data: Any, x: str = "K", y: str = "Be", *, where: Any = None) -> pd.DataFrame:
-    """Trapping events per ``(x, y)`` cell over every other parameter (e.g. the offsets
-    ``D_x/L``): columns ``x, y, n_runs`` (completed runs), ``n_trapped`` (TE) and
-    ``trapping_probability`` (``n_trapped / n_runs``)."""
-    df = select_rows(as_table(data), where)
-    df = df[df["status"] == "completed"].assign(_trapped=lambda d: d["outcome"] == "trapped")
-    g = df.groupby([x, y], sort=True)["_trapped"]
-    out = g.agg(n_runs="size", n_trapped="sum").reset_index()
-    out["n_trapped"] = out["n_trapped"].astype(int)
-    out["trapping_probability"] = out["n_trapped"] / out["n_runs"]
-    return out

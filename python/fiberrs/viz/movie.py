@@ -16,6 +16,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._dependencies import import_optional
+from ..analysis.collective import fiber_table
+from ..analysis.observables import cached_contacts, center_of_mass, fiber_slice, n_fibers
+from ..model.errors import ConfigError, record
+from ..run.runfile import load
+from . import plotting
+from .plotting import FIBER_COLORS, OUTCOME_COLORS, plot_obstacles
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -47,7 +55,7 @@ MAX_OUTLINED_BEADS = 400
 def ffmpeg_path() -> str | None:
     """The ffmpeg executable: imageio-ffmpeg's, else one on ``PATH``, else ``None``."""
     try:
-        import imageio_ffmpeg
+        imageio_ffmpeg = import_optional("imageio_ffmpeg")
 
         return str(imageio_ffmpeg.get_ffmpeg_exe())
     except (ImportError, RuntimeError, OSError):
@@ -55,8 +63,8 @@ def ffmpeg_path() -> str | None:
 
 
 def _new_figure(figsize: tuple[float, float]) -> Figure:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    FigureCanvasAgg = import_optional("matplotlib.backends.backend_agg").FigureCanvasAgg
+    Figure = import_optional("matplotlib.figure").Figure
 
     fig = Figure(figsize=figsize)
     FigureCanvasAgg(fig)
@@ -85,9 +93,6 @@ def plot_figure(res: Result, kinds: str | list[str] = "chrono", title: str | Non
     :data:`fiberrs.plotting.MAX_LEGEND_FIBERS` fibers the panels have no per-fiber legend, and
     ``"suspension"`` draws the last frame coloured by outcome (:func:`~fiberrs.plotting.
     plot_suspension`)."""
-    from ..analysis.observables import cached_contacts
-    from . import plotting
-
     ks = [kinds] if isinstance(kinds, str) else list(kinds)
     for k in ks:
         if k not in PLOT_KINDS:
@@ -134,19 +139,13 @@ def make_movie(
     is ``"fiber"`` up to :data:`MAX_FIBER_COLORED` fibers and ``"outcome"`` beyond (a
     suspension).
     """
-    from matplotlib import animation
-    from matplotlib.collections import EllipseCollection
-    from matplotlib.lines import Line2D
-
-    from ..analysis.observables import center_of_mass, fiber_slice, n_fibers
-    from ..model.errors import ConfigError, record
-    from .plotting import FIBER_COLORS, OUTCOME_COLORS, plot_obstacles
+    animation = import_optional("matplotlib.animation")
+    EllipseCollection = import_optional("matplotlib.collections").EllipseCollection
+    Line2D = import_optional("matplotlib.lines").Line2D
 
     if not isinstance(res, (str, Path)):
         result = res
     else:
-        from ..run.runfile import load
-
         result = load(res)
     out = Path(output)
     if result.n_frames < 1:
@@ -164,7 +163,7 @@ def make_movie(
             log.warning("ffmpeg not found (pip install imageio-ffmpeg); writing %s instead", out)
             writer = animation.PillowWriter(fps=int(fps))
         else:
-            import matplotlib
+            matplotlib = import_optional("matplotlib")
 
             matplotlib.rcParams["animation.ffmpeg_path"] = exe
             writer = animation.FFMpegWriter(
@@ -177,8 +176,6 @@ def make_movie(
     fibers: list[int | None] = [None] if n_fibers(result) == 1 else list(range(n_fibers(result)))
     outcomes: list[str] = []
     if color_by == "outcome" or (color_by is None and len(fibers) > MAX_FIBER_COLORED):
-        from ..analysis.collective import fiber_table
-
         try:
             outcomes = [str(o) for o in fiber_table(result)["outcome"]]
         except ValueError as exc:

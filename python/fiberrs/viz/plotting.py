@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._dependencies import import_optional
+from ..analysis.collective import OUTCOMES, fiber_table
 from ..analysis.observables import (
     ResultLike,
     cached_contacts,
@@ -34,6 +36,7 @@ from ..analysis.observables import (
     speed,
     tilt_angle,
 )
+from ..analysis.sweep_tables import as_table, numeric_column, select_rows, trapping_counts
 from ..model.errors import ConfigError, record
 from ..model.geometry import Obstacle, points_in_polygon
 
@@ -57,8 +60,8 @@ __all__ = [
 def _axes(ax: Axes | None, figsize: tuple[float, float] = (6.0, 5.0)) -> Axes:
     if ax is not None:
         return ax
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    FigureCanvasAgg = import_optional("matplotlib.backends.backend_agg").FigureCanvasAgg
+    Figure = import_optional("matplotlib.figure").Figure
 
     fig = Figure(figsize=figsize)
     FigureCanvasAgg(fig)
@@ -178,8 +181,8 @@ def plot_obstacles(
     A plane wall (``wall``, a :class:`~fiberrs.Wall`; by default the result's, if it has one) is
     drawn as its trace in ``z = 0`` (a grey line; nothing for a wall with normal along ``z``).
     """
-    from matplotlib.collections import PatchCollection
-    from matplotlib.patches import Circle
+    PatchCollection = import_optional("matplotlib.collections").PatchCollection
+    Circle = import_optional("matplotlib.patches").Circle
 
     ax = _axes(ax)
     pos, rad, contours = _obstacle_data(obstacles_or_res)
@@ -377,7 +380,7 @@ def plot_chronophotography(
     several fibers each has its own line style, named in a legend); a colour bar labelled
     ``t / T`` is added when ``colorbar`` is true.
     """
-    from matplotlib.collections import LineCollection
+    LineCollection = import_optional("matplotlib.collections").LineCollection
 
     ax = _axes(ax)
     artists = plot_obstacles(res if obstacles is None else obstacles, ax)
@@ -511,8 +514,6 @@ OUTCOME_COLORS = {
 
 def _outcome_table(res: ResultLike, table: Any) -> pd.DataFrame:
     """``table`` (a :func:`fiberrs.collective.fiber_table` of ``res``) checked, or computed."""
-    from ..analysis.collective import fiber_table
-
     if table is None:
         return fiber_table(res)
     n = n_fibers(res)
@@ -566,9 +567,7 @@ def plot_suspension(
     ``LineCollection`` of the fiber shapes and, with ``trajectory``, one of the paths, and the
     legend last.
     """
-    from matplotlib.collections import LineCollection
-
-    from ..analysis.collective import OUTCOMES
+    LineCollection = import_optional("matplotlib.collections").LineCollection
 
     kk = _frame_index(res, k)
     tab = _outcome_table(res, table)
@@ -627,7 +626,6 @@ def _shift_values(item: Any, column: str, exited_only: bool) -> NDArray[np.float
                     type(item).__name__,
                 )
             )
-        from ..analysis.collective import fiber_table
 
         item = fiber_table(item)
     if column not in item.columns:
@@ -766,8 +764,6 @@ def plot_phase_diagram(
     artists: ``{"gliding", "trapped", "other"}`` (``PathCollection``) and ``"colorbar"`` (or
     ``None``).
     """
-    from ..sweep.sweeps import as_table, numeric_column, select_rows
-
     df = select_rows(as_table(data), where)
     if df.duplicated([x, y]).any():
         raise ValueError(
@@ -822,8 +818,6 @@ def plot_trapping_map(
     The trapped shapes themselves (the paper's centre-line PDFs) are in the trajectories:
     :meth:`~fiberrs.sweep.SweepResult.load` a row's run file.
     """
-    from ..sweep.sweeps import trapping_counts
-
     counts = trapping_counts(data, x, y, where=where)
     xv = sorted(counts[x].unique())
     yv = sorted(counts[y].unique())
