@@ -45,6 +45,7 @@ import contextlib
 import datetime as _dt
 import json
 import logging
+import math
 import os
 import platform
 import sys
@@ -79,6 +80,7 @@ __all__ = [
     "open_run",
     "provenance",
     "read_run",
+    "start_run_file",
     "write_xdmf",
 ]
 
@@ -376,7 +378,11 @@ class RunWriter:
         self._value, self._time, self._step = pos["value"], pos["time"], pos["step"]
 
     @staticmethod
-    def _header(f: Any, config: CaseFile, sim: Simulation, n_f: int, prov: dict) -> None:
+    def _header(
+        f: Any, config: CaseFile, sim: Simulation | None, n_f: int, prov: dict[str, Any]
+    ) -> None:
+        """Write the header of a run file; ``sim=None`` (the file as it is before the set-up,
+        :func:`start_run_file`): no fiber bead, no obstacle, ``NaN`` scales."""
         str_dt = h5py.string_dtype()
         h5md = f.create_group("h5md")
         h5md.attrs["version"] = np.array([1, 1], dtype=np.int32)
@@ -392,31 +398,40 @@ class RunWriter:
         pos.create_dataset(
             "value",
             shape=(0, n_f, 3),
-            maxshape=(None, n_f, 3),
+            maxshape=(None, n_f if n_f else None, 3),  # n_f = 0: a file before its set-up
             dtype="f8",
-            chunks=(1, n_f, 3),
+            chunks=(1, max(n_f, 1), 3),
             **_COMPRESSION,
         )
         pos["value"].attrs["unit"] = "L" if not config.is_scene else "length"
         pos.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(256,))
         pos["time"].attrs["unit"] = "T" if not config.is_scene else "time"
         pos.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(256,))
-        radii = np.asarray(sim.system.fiber_radii, dtype=float)
+        if sim is None:
+            radii, offsets = np.zeros(0), [0]
+            obstacles, obstacle_radii = np.zeros((0, 3)), np.zeros(0)
+            fiber_radius = v_perp = cutoff = math.nan
+            obstacle_mode = ""
+        else:
+            radii = np.asarray(sim.system.fiber_radii, dtype=float)
+            offsets = [int(x) for x in sim.system.fiber_offsets]
+            obstacles = np.asarray(sim.obstacle_positions, dtype=float).reshape(-1, 3)
+            obstacle_radii = np.asarray(sim.obstacle_radii, dtype=float).reshape(-1)
+            fiber_radius = float(sim.scene.fibers[0].radius)
+            v_perp, cutoff = float(sim.v_perp), float(sim.scene.cutoff_factor)
+            obstacle_mode = json.dumps(dict(sim.system.obstacle_mode))
         f["particles/fiber/radius"] = radii
-        offsets = [int(x) for x in sim.system.fiber_offsets]
         species = np.zeros(n_f, dtype=np.int32)
         for i, (lo, hi) in enumerate(zip(offsets[:-1], offsets[1:], strict=True)):
             species[lo:hi] = i
         f["particles/fiber/species"] = species
-        f["particles/obstacle/position"] = np.asarray(sim.obstacle_positions, dtype=float).reshape(
-            -1, 3
-        )
-        f["particles/obstacle/radius"] = np.asarray(sim.obstacle_radii, dtype=float).reshape(-1)
+        f["particles/obstacle/position"] = obstacles
+        f["particles/obstacle/radius"] = obstacle_radii
         params = f.create_group("parameters")
         params.attrs["fiber_offsets"] = np.asarray(offsets, dtype=np.int64)
-        params.attrs["fiber_radius"] = float(sim.scene.fibers[0].radius)
-        params.attrs["v_perp"] = float(sim.v_perp)
-        params.attrs["cutoff_factor"] = float(sim.scene.cutoff_factor)
+        params.attrs["fiber_radius"] = fiber_radius
+        params.attrs["v_perp"] = v_perp
+        params.attrs["cutoff_factor"] = cutoff
         params.attrs["units"] = "scene units" if config.is_scene else "L, T = L eta / W, F^G"
         params.create_dataset("case_toml", data=config.to_toml(comments=False), dtype=str_dt)
         params["frame_times"] = config.run.frame_times()
@@ -428,7 +443,7 @@ class RunWriter:
         run.attrs["message"] = ""
         run.attrs["summary_json"] = ""
         run.attrs["finished_at"] = ""
-        run.attrs["obstacle_mode_json"] = json.dumps(dict(sim.system.obstacle_mode))
+        run.attrs["obstacle_mode_json"] = obstacle_mode
         st = params.create_group("solver_stats")
         for k in ("n_steps", "n_rhs", "n_jacobian", "n_lu", "wall_time"):
             st.attrs[k] = 0
@@ -487,6 +502,24 @@ class RunWriter:
         if self._file is not None:
             self._file.close()
             self._file = None
+
+
+def start_run_file(path: str | Path, config: CaseFile) -> None:
+    """Create the run file of ``config`` before the run's set-up (the equilibrium shape, the
+    obstacle factorization), so that a run killed at any moment leaves a file that
+    ``fiberrs run CASE -o FILE --resume`` continues: the header of the case (its TOML, the
+    frame times, the provenance, ``status = "running"``) with no frame, no fiber bead and no
+    obstacle yet. Written under a temporary name and moved into place (it replaces ``path``);
+    :class:`RunWriter` replaces it the same way once the set-up is done."""
+    p = Path(path)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    try:
+        with h5py.File(tmp, "w", libver="latest") as f:
+            RunWriter._header(f, config, None, 0, provenance())
+        os.replace(tmp, p)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def compact(path: str | Path, attrs: dict[str, dict[str, Any]] | None = None) -> None:

@@ -27,7 +27,7 @@ from ..analysis.observables import summary
 from ..casefile.config import CaseFile, ConfigError, load_case_toml
 from ..model.errors import RunFileError
 from .progress import RunProgress
-from .runfile import RunFile, RunWriter, load, read_run
+from .runfile import RunFile, RunWriter, load, read_run, start_run_file
 from .simulation import Result, Simulation, SolverStats
 
 log = logging.getLogger("fiberrs")
@@ -132,7 +132,18 @@ def run_to_file(
     if out.parent and not out.parent.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
 
-    sim = Simulation.from_case_file(cfg)
+    # The file first (a new run: a header without frames), then the expensive set-up (the
+    # equilibrium shape, the obstacle factorization): a run killed at any moment leaves a file
+    # that --resume continues. A set-up that fails (bad input, a problem too big) leaves none.
+    fresh = previous is None or previous.n_frames == 0
+    if fresh:
+        start_run_file(out, cfg)
+    try:
+        sim = Simulation.from_case_file(cfg)
+    except Exception:
+        if fresh:
+            out.unlink(missing_ok=True)
+        raise
     frames = cfg.run.frame_times()
     t_end = float(frames[-1])
     k0 = previous.n_frames if previous is not None else 0
@@ -148,7 +159,7 @@ def run_to_file(
     if k0:
         log.info("resuming %s from frame %d at t = %.6g", out, k0 - 1, t_start)
 
-    writer = RunWriter(out, cfg, sim, previous=previous if k0 else None, replace=out.exists())
+    writer = RunWriter(out, cfg, sim, previous=previous if k0 else None, replace=True)
     log.info("writing %s (%d frames to t = %g)", out, len(frames), t_end)
     res: Result | None = None
     full: Result | None = None
