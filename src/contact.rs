@@ -1,11 +1,14 @@
-//! Short-range steric repulsion between beads (SPEC §3), and the neighbour grid and Verlet
-//! lists that find the pairs within the cutoff.
+//! Short-range steric repulsion between beads (SPEC §3), and the pair search that finds the
+//! pairs within the cutoff: the neighbour grid, the Verlet lists and a scene's search over its
+//! fiber and obstacle beads ([`PairSearch`]).
 //!
 //! With `σ = a_i + a_j`, `R_c = c σ` (c = 1.1 in the paper), `d = r_i − r_j`, `q = R_c² − r²`
 //! and `Q = R_c² − σ²`, the force on bead i is `F = (F_R/σ)(q/Q)⁴ d` for `r < R_c`, zero beyond.
 //! It derives from the pair potential `φ = F_R q⁵/(10 σ Q⁴)` and has the Jacobian
 //! `∂F_i/∂r_i = F_R/(σQ⁴) [q⁴ I − 8 q³ d dᵀ]` (SPEC §3.1). Its magnitude is exactly `F_R` at
 //! contact `r = σ`, peaks at about 252 F_R for `r ≈ 0.367σ` and falls to zero at `r = 0`.
+
+use std::sync::Mutex;
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -265,4 +268,239 @@ impl VerletLists {
         self.obstacle.clear();
         self.fiber.clear();
     }
+}
+
+/// Bead `i` of a flat `3N` array.
+#[inline]
+fn bead(flat: &[f64], i: usize) -> [f64; 3] {
+    [flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]]
+}
+
+/// The bead sets of one contact search: the fixed obstacle beads and the fiber beads' radii
+/// (the fiber positions are the search's argument).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ContactBeads<'a> {
+    /// Obstacle centres, flat 3N_O.
+    pub obstacle_positions: &'a [f64],
+    /// Obstacle radii, N_O.
+    pub obstacle_radii: &'a [f64],
+    /// Fiber bead radii, N_F.
+    pub fiber_radii: &'a [f64],
+}
+
+/// The search for the bead pairs within the repulsion cutoff of a scene: the grid over the
+/// obstacle beads, the fiber of each fiber bead and the Verlet lists ([`VerletLists`]).
+#[derive(Debug)]
+pub(crate) struct PairSearch {
+    /// Which pairs repel, and the law.
+    options: ContactOptions,
+    /// The grid over the obstacle beads, with cells of the largest fiber–obstacle cutoff plus
+    /// the Verlet skin.
+    grid: CellGrid,
+    /// The fiber of each fiber bead.
+    bead_fiber: Vec<usize>,
+    /// The largest fiber–fiber repulsion cutoff (the cell of the fiber-bead grid; the Verlet
+    /// lists' skin is [`VERLET_SKIN`] of it).
+    fiber_cutoff: f64,
+    lists: Mutex<VerletLists>,
+}
+
+impl PairSearch {
+    /// The search of `options` for obstacle beads at `obstacle_positions` and fiber beads of
+    /// fibers `bead_fiber` (one entry per bead), with the largest radii of each set.
+    pub(crate) fn new(
+        options: ContactOptions,
+        obstacle_positions: &[f64],
+        max_fiber_radius: f64,
+        max_obstacle_radius: f64,
+        bead_fiber: Vec<usize>,
+    ) -> Self {
+        let fiber_cutoff = options.repulsion.cutoff(max_fiber_radius, max_fiber_radius);
+        let grid = CellGrid::new(
+            obstacle_positions,
+            options
+                .repulsion
+                .cutoff(max_fiber_radius, max_obstacle_radius)
+                + VERLET_SKIN * fiber_cutoff,
+        );
+        PairSearch {
+            options,
+            grid,
+            bead_fiber,
+            fiber_cutoff,
+            lists: Mutex::new(VerletLists::default()),
+        }
+    }
+
+    /// The grid over the obstacle beads.
+    pub(crate) fn grid(&self) -> &CellGrid {
+        &self.grid
+    }
+
+    /// `(d, a_i, a_j)` of fiber bead `i` and bead `j` (an obstacle bead or a fiber bead, as
+    /// `partner` says) when they are closer than the repulsion cutoff `R_c = c (a_i + a_j)` plus
+    /// `extra` (`d = r_i − r_j`).
+    #[inline]
+    fn pair_within(
+        &self,
+        beads: &ContactBeads<'_>,
+        positions: &[f64],
+        i: usize,
+        j: usize,
+        partner: Partner,
+        extra: f64,
+    ) -> Option<(Vector3<f64>, f64, f64)> {
+        let (q, aj) = match partner {
+            Partner::Obstacle => (bead(beads.obstacle_positions, j), beads.obstacle_radii[j]),
+            Partner::Fiber => (bead(positions, j), beads.fiber_radii[j]),
+        };
+        let (p, ai) = (bead(positions, i), beads.fiber_radii[i]);
+        let d = Vector3::new(p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+        let rc = self.options.repulsion.cutoff(ai, aj) + extra;
+        (d.norm_squared() < rc * rc).then_some((d, ai, aj))
+    }
+
+    /// Calls `visit(i, j, d, a_i, a_j)` for every fiber bead `i` and obstacle bead `j` closer
+    /// than the repulsion cutoff `R_c = c (a_i + a_j)` plus `extra` (`0 ≤ extra ≤` the skin the
+    /// grid was built for), found through the neighbour grid, in a fixed order (by `i`, then
+    /// grid order).
+    pub(crate) fn scan_obstacle_pairs(
+        &self,
+        beads: &ContactBeads<'_>,
+        positions: &[f64],
+        extra: f64,
+        mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
+    ) {
+        if beads.obstacle_radii.is_empty() {
+            return;
+        }
+        for i in 0..beads.fiber_radii.len() {
+            self.grid.for_each_near(&positions[3 * i..3 * i + 3], |j| {
+                if let Some((d, ai, aj)) =
+                    self.pair_within(beads, positions, i, j, Partner::Obstacle, extra)
+                {
+                    visit(i, j, &d, ai, aj);
+                }
+            });
+        }
+    }
+
+    /// Calls `visit(i, j, d, a_i, a_j)` for the fiber–fiber pairs that can repel (`i < j`, of
+    /// different fibers, or of one fiber at least `min_index_gap` apart along it) closer than
+    /// the cutoff plus `extra`, in increasing `(i, j)`: the order, and so the sums, of a plain
+    /// double loop. The pairs are found through a grid over the fiber beads (O(N), so that
+    /// suspensions of thousands of beads stay cheap).
+    fn scan_fiber_pairs(
+        &self,
+        beads: &ContactBeads<'_>,
+        positions: &[f64],
+        extra: f64,
+        mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
+    ) {
+        if beads.fiber_radii.is_empty() {
+            return;
+        }
+        let gap = self.options.min_index_gap;
+        let grid = CellGrid::new(
+            &positions[..3 * beads.fiber_radii.len()],
+            self.fiber_cutoff + extra,
+        );
+        let mut near = Vec::new();
+        for i in 0..beads.fiber_radii.len() {
+            let fi = self.bead_fiber[i];
+            near.clear();
+            grid.for_each_near(&positions[3 * i..3 * i + 3], |j| {
+                if j > i && (self.bead_fiber[j] != fi || j >= i + gap) {
+                    near.push(j);
+                }
+            });
+            near.sort_unstable();
+            for &j in &near {
+                if let Some((d, ai, aj)) =
+                    self.pair_within(beads, positions, i, j, Partner::Fiber, extra)
+                {
+                    visit(i, j, &d, ai, aj);
+                }
+            }
+        }
+    }
+
+    /// Calls `visit(i, pair, d, a_i, a_j)` for the fiber–obstacle and fiber–fiber pairs that
+    /// repel (`pair` [`Pair::Obstacle`] or [`Pair::Fiber`]): those of a full search ([`Self::scan_obstacle_pairs`], [`Self::scan_fiber_pairs`]), in its
+    /// order, taken from the Verlet lists ([`VerletLists`]) while they hold and rebuilt when
+    /// they do not. A search that finds the lists in use elsewhere (another thread) makes the
+    /// full search itself.
+    pub(crate) fn visit_pairs(
+        &self,
+        beads: &ContactBeads<'_>,
+        positions: &[f64],
+        visit: &mut impl FnMut(usize, Pair, &Vector3<f64>, f64, f64),
+    ) {
+        let (obstacle, fiber) = (
+            self.options.fiber_obstacle && !beads.obstacle_radii.is_empty(),
+            self.options.fiber_fiber && !beads.fiber_radii.is_empty(),
+        );
+        if !obstacle && !fiber {
+            return;
+        }
+        let Ok(mut lists) = self.lists.try_lock() else {
+            if obstacle {
+                self.scan_obstacle_pairs(beads, positions, 0.0, |i, _, d, ai, aj| {
+                    visit(i, Pair::Obstacle, d, ai, aj)
+                });
+            }
+            if fiber {
+                self.scan_fiber_pairs(beads, positions, 0.0, |i, j, d, ai, aj| {
+                    visit(i, Pair::Fiber(j), d, ai, aj)
+                });
+            }
+            return;
+        };
+        let skin = VERLET_SKIN * self.fiber_cutoff;
+        if !lists.holds(positions, skin) {
+            let lists = &mut *lists;
+            lists.reset(positions);
+            if obstacle {
+                self.scan_obstacle_pairs(beads, positions, skin, |i, j, _, _, _| {
+                    lists.obstacle.push((i, j))
+                });
+            }
+            if fiber {
+                self.scan_fiber_pairs(beads, positions, skin, |i, j, _, _, _| {
+                    lists.fiber.push((i, j))
+                });
+            }
+        }
+        for &(i, j) in &lists.obstacle {
+            if let Some((d, ai, aj)) =
+                self.pair_within(beads, positions, i, j, Partner::Obstacle, 0.0)
+            {
+                visit(i, Pair::Obstacle, &d, ai, aj);
+            }
+        }
+        for &(i, j) in &lists.fiber {
+            if let Some((d, ai, aj)) = self.pair_within(beads, positions, i, j, Partner::Fiber, 0.0)
+            {
+                visit(i, Pair::Fiber(j), &d, ai, aj);
+            }
+        }
+    }
+}
+
+/// The partner of a fiber bead in a repelling pair.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pair {
+    /// A fiber bead and an obstacle bead.
+    Obstacle,
+    /// Two fiber beads (the other bead's index; of the same or another fiber).
+    Fiber(usize),
+    /// The bead and its mirror image in the wall (`d = 2h n`, both of the bead's radius).
+    Wall,
+}
+
+/// Which bead set the second bead of a contact pair is in ([`PairSearch::pair_within`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Partner {
+    Obstacle,
+    Fiber,
 }

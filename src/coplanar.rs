@@ -20,7 +20,8 @@
 
 use rayon::prelude::*;
 
-use crate::rpy::{isa, rpy_coefficients, Isa};
+use crate::rpy::rpy_coefficients;
+use crate::simd::{self, Isa};
 
 /// Obstacle beads per tile: the tile's velocities stay in L1 while every fiber bead passes.
 pub const TILE: usize = 64;
@@ -153,6 +154,18 @@ impl PlanarWork {
 /// 3N_F with `z` ignored) into `work`'s obstacle vectors, recording the pair coefficients for
 /// [`backward`]. `viscosity` is `η`.
 pub fn forward(obstacle: &PlaneBeads, forces: &[f64], viscosity: f64, work: &mut PlanarWork) {
+    forward_on(simd::active(), obstacle, forces, viscosity, work);
+}
+
+/// [`forward`] with the kernels of `isa` (panics if this CPU cannot run them).
+pub fn forward_on(
+    isa: Isa,
+    obstacle: &PlaneBeads,
+    forces: &[f64],
+    viscosity: f64,
+    work: &mut PlanarWork,
+) {
+    simd::assert_supported(isa);
     let (no, nf) = (obstacle.n(), work.fiber.n());
     work.f.resize(no * nf, 0.0);
     work.gg.resize(no * nf, 0.0);
@@ -182,7 +195,7 @@ pub fn forward(obstacle: &PlaneBeads, forces: &[f64], viscosity: f64, work: &mut
             viscosity,
             paired,
         };
-        run_forward_tile(&input, &mut ForwardOut { cf, cg, vx, vy });
+        run_forward_tile(isa, &input, &mut ForwardOut { cf, cg, vx, vy });
     };
     let chunks = work
         .f
@@ -207,13 +220,19 @@ pub fn forward(obstacle: &PlaneBeads, forces: &[f64], viscosity: f64, work: &mut
 /// pair coefficients of the last [`forward`] (same obstacle, same fiber beads). `u` is flat
 /// 3N_F (its `z` components are left alone).
 pub fn backward(obstacle: &PlaneBeads, work: &PlanarWork, u: &mut [f64]) {
+    backward_on(simd::active(), obstacle, work, u);
+}
+
+/// [`backward`] with the kernels of `isa` (panics if this CPU cannot run them).
+pub fn backward_on(isa: Isa, obstacle: &PlaneBeads, work: &PlanarWork, u: &mut [f64]) {
+    simd::assert_supported(isa);
     let (no, nf) = (obstacle.n(), work.fiber.n());
     if no == 0 || nf == 0 {
         return;
     }
     let row = |i: usize| -> [f64; 2] {
-        match isa() {
-            // SAFETY: the CPU supports the enabled features (checked at run time).
+        match isa {
+            // SAFETY: the CPU supports the enabled features (`isa` is supported).
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 | Isa::Avx512 => unsafe { avx2::backward_fiber_row(obstacle, work, i) },
             _ => {
@@ -297,7 +316,7 @@ type TileChunks<'a> = (
 );
 
 /// Largest number of pairs of [`sym_matvec`] (it runs on the calling thread; larger sets take
-/// the parallel 3D kernel, [`crate::rpy::sym_matvec_soa`]).
+/// the parallel 3D kernel, `rpy::sym_matvec_soa`).
 pub const SYM_MAX_PAIRS: usize = PARALLEL_PAIRS;
 
 /// `u = M F` over the `xy` components for the beads in the plane `work.fiber` (the self terms
@@ -306,6 +325,18 @@ pub const SYM_MAX_PAIRS: usize = PARALLEL_PAIRS;
 /// once and applied to both beads, in a fixed order. For sets of at most [`SYM_MAX_PAIRS`]
 /// pairs.
 pub fn sym_matvec(work: &mut PlanarWork, forces: &[f64], viscosity: f64, u: &mut [f64]) {
+    sym_matvec_on(simd::active(), work, forces, viscosity, u);
+}
+
+/// [`sym_matvec`] with the kernels of `isa` (panics if this CPU cannot run them).
+pub fn sym_matvec_on(
+    isa: Isa,
+    work: &mut PlanarWork,
+    forces: &[f64],
+    viscosity: f64,
+    u: &mut [f64],
+) {
+    simd::assert_supported(isa);
     let n = work.fiber.n();
     work.set_forces(forces);
     for v in [&mut work.ux, &mut work.uy] {
@@ -314,8 +345,8 @@ pub fn sym_matvec(work: &mut PlanarWork, forces: &[f64], viscosity: f64, u: &mut
     }
     let (beads, fx, fy) = (&work.fiber, &work.fx, &work.fy);
     let (ux, uy) = (&mut work.ux, &mut work.uy);
-    match isa() {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
+    match isa {
+        // SAFETY: the CPU supports the enabled features (`isa` is supported).
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 | Isa::Avx512 => unsafe { avx2::sym_pairs(beads, fx, fy, viscosity, ux, uy) },
         _ => sym_pairs(beads, fx, fy, viscosity, 0, ux, uy),
@@ -456,9 +487,9 @@ impl<'a> BackTile<'a> {
     }
 }
 
-fn run_forward_tile(input: &ForwardIn<'_>, out: &mut ForwardOut<'_>) {
-    match isa() {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
+fn run_forward_tile(isa: Isa, input: &ForwardIn<'_>, out: &mut ForwardOut<'_>) {
+    match isa {
+        // SAFETY: the CPU supports the enabled features (`isa` is supported).
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 | Isa::Avx512 => unsafe { avx2::forward_tile(input, out) },
         _ => forward_tile(input, 0, out),
@@ -937,6 +968,101 @@ mod avx2 {
             }
             ux[i] += lanes_sum(acc[0]);
             uy[i] += lanes_sum(acc[1]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simd::testing::{assert_close, lcg, regimes, same_on_any_threads};
+
+    /// Entries within `ULPS` ulp of the largest entry of the portable result (see
+    /// [`assert_close`]): the AVX2 kernels fuse the products and pair the divisions.
+    const ULPS: f64 = 64.0;
+
+    /// Beads of [`regimes`] flattened onto the plane `z = 0` (far, overlapping, nested and
+    /// coincident pairs in the plane).
+    fn plane(n: usize, spread: f64, seed: u64) -> (Vec<f64>, Vec<f64>) {
+        let (mut pos, radii) = regimes(n, spread, seed);
+        for p in pos.chunks_exact_mut(3) {
+            p[2] = 0.0;
+        }
+        (pos, radii)
+    }
+
+    /// The forward product (obstacle velocities and the recorded coefficients), the backward
+    /// one and the fiber–fiber product of every version this CPU runs agree with the portable
+    /// versions, and give the same bits on 1, 2 and 4 threads (sizes above the parallel
+    /// threshold included).
+    #[test]
+    fn all_kernels_agree_with_the_portable_one() {
+        let mut st = 11u64;
+        for &(no, nf) in &[
+            (1usize, 1usize),
+            (3, 5),
+            (9, 13),
+            (64, 31),
+            (257, 77),
+            (1500, 150),
+        ] {
+            for spread in [0.4, 1.5, 6.0] {
+                let (opos, orad) = plane(no, spread, 3 * no as u64 + 1);
+                let (mut fpos, frad) = plane(nf, spread, 5 * nf as u64 + 2);
+                // Fiber beads among the obstacle beads: overlapping and nested cross pairs.
+                for (k, p) in fpos.chunks_exact_mut(3).enumerate().step_by(3) {
+                    let o = 3 * (k % no);
+                    p[0] = opos[o] + 0.01 * k as f64;
+                    p[1] = opos[o + 1];
+                }
+                let forces: Vec<f64> = (0..3 * nf).map(|_| lcg(&mut st) - 0.5).collect();
+                let lambda: Vec<f64> = (0..2 * no).map(|_| lcg(&mut st) - 0.5).collect();
+                let obstacle = PlaneBeads::new(&opos, &orad);
+                let run = |isa: Isa| {
+                    same_on_any_threads(&format!("{isa} no={no} nf={nf}"), || {
+                        let mut work = PlanarWork::default();
+                        work.fiber.set(&fpos, &frad);
+                        forward_on(isa, &obstacle, &forces, 0.8, &mut work);
+                        let mut out = work.vx.clone();
+                        out.extend(&work.vy);
+                        out.extend(&work.f);
+                        out.extend(&work.gg);
+                        work.vx.copy_from_slice(&lambda[..no]);
+                        work.vy.copy_from_slice(&lambda[no..]);
+                        let mut u = vec![0.0; 3 * nf];
+                        backward_on(isa, &obstacle, &work, &mut u);
+                        out.extend(&u);
+                        sym_matvec_on(isa, &mut work, &forces, 0.8, &mut u);
+                        out.extend(&u);
+                        out
+                    })
+                };
+                let reference = run(Isa::Portable);
+                let parts = [2 * no, 2 * no * nf, 3 * nf, 3 * nf];
+                let names = [
+                    "forward velocities",
+                    "coefficients",
+                    "backward",
+                    "fiber–fiber",
+                ];
+                for isa in Isa::available() {
+                    let got = run(isa);
+                    let mut o = 0;
+                    for (len, name) in parts.iter().zip(names) {
+                        let what = format!("{isa} {name} no={no} nf={nf} spread={spread}");
+                        let (a, b) = (&got[o..o + len], &reference[o..o + len]);
+                        if name == "coefficients" {
+                            // f and g/r² separately (different scales).
+                            let h = len / 2;
+                            assert_close(&what, &a[..h], &b[..h], ULPS);
+                            assert_close(&what, &a[h..], &b[h..], ULPS);
+                        } else {
+                            assert_close(&what, a, b, ULPS);
+                        }
+                        o += len;
+                    }
+                }
+            }
         }
     }
 }

@@ -2,7 +2,7 @@
 //!
 //! A bead of radius `a` at `r` is carried with the Faxén velocity
 //! `ũ(r) = u(r) + (a²/6) ∇²u(r)`; the obstacle holds still against it through the multipliers
-//! `λ∞ = −M_OO⁻¹ ũ(R_O)` (one solve per run, [`crate::system::System`]), and the fibers move with
+//! `λ∞ = −M_OO⁻¹ ũ(R_O)` (one solve per run, by the scene), and the fibers move with
 //! `U_F = ũ(R_F) + M_FO λ∞ + M_eff F'_F`. The exact Jacobian terms of the flow are
 //! block-diagonal: `∇ũ(r_i) + ∂_{r_i}[Σ_o M(r_i, r_o) λ∞_o]` ([`mobility_derivative_applied`]).
 //!

@@ -18,7 +18,7 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use crate::constraint::DenseFactor;
+use crate::dense::DenseFactor;
 use crate::error::{check_finite, FiberError, Result};
 use crate::mobility::{Beads, Mobility};
 
@@ -26,8 +26,7 @@ use crate::mobility::{Beads, Mobility};
 /// the group holds at most this many beads (a ring larger than this is cut into pieces of at
 /// most this many consecutive beads).
 ///
-/// Measured (`cargo test --release --test deep -- --ignored --nocapture
-/// measure_preconditioner_block`, Set I rings: circle of bead-centre radius `0.5/7.71 L`,
+/// Measured (`cargo bench --bench preconditioner`, benches/preconditioner.rs; Set I rings: circle of bead-centre radius `0.5/7.71 L`,
 /// 50 beads of radius `0.61/150 L` per ring, hcp stacking; free space, one random right-hand
 /// side, relative residual 1e-10, 2 cores; iterations / wall time of the whole solve including
 /// the factorization of the blocks):
@@ -43,7 +42,7 @@ use crate::mobility::{Beads, Mobility};
 ///
 /// Larger blocks save iterations (each a matrix-free product, `O(N_O²)`), but their
 /// factorization (`O(b² N_O)`) and their application (`O(b N_O)` per iteration, triangular
-/// solves above [`crate::constraint::INVERSE_MAX_DIM`] unknowns) cost more than they save on
+/// solves above [`crate::dense::INVERSE_MAX_DIM`] unknowns) cost more than they save on
 /// 2 cores; 150 beads (3 rings) is the fastest at both depths, with a preconditioner of
 /// `72 · 150 · N_O` bytes (0.3 GB at the experiment's 28,000 beads). (Wall times on a shared
 /// 2-core machine: ±20%.)

@@ -11,6 +11,7 @@ use faer::linalg::lu::partial_pivoting::factor::{lu_in_place, lu_in_place_scratc
 use faer::{Mat, Par};
 
 use crate::error::{check_finite, FiberError, Result};
+use crate::simd::{self, Isa};
 
 /// Smallest order of a matrix that [`factor_par`] factorizes in parallel: below it faer's
 /// parallel blocking costs more than it saves (the LU of `n = 128`, the paper-like run's
@@ -54,7 +55,7 @@ pub(crate) fn factor_par(n: usize) -> Par {
 /// 1.5 times faster at order 128 / 256 (79 against 61 µs, 465 against 297 µs) and 2.2 / 1.7
 /// times at 1,000 / 2,000: below this order the gain (about 4 % of the paper-like run) is
 /// not worth the noise; from it, a gathered suspension's clusters, the factorization
-/// dominates and their GMRES solves ([`crate::integrator`]) start at the same order.
+/// dominates and their GMRES solves (the integrator's) start at the same order.
 pub(crate) const SINGLE_PRECISION_MIN: usize = 768;
 
 /// The packed factors of [`DenseLu`], in the precision they were computed in.
@@ -238,15 +239,20 @@ impl Real for f32 {
     const ZERO: Self = 0.0;
 }
 
-/// [`substitute`], with AVX2 and FMA where the CPU has them.
+/// [`substitute`] with the kernels of [`simd::active`].
 fn substitute_dispatch<T: Real>(lu: &Mat<T>, x: &mut [T]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
-        unsafe { substitute_avx2(lu, x) };
-        return;
+    substitute_on(simd::active(), lu, x);
+}
+
+/// [`substitute`] with the kernels of `isa` (AVX2 and FMA for both vector versions).
+fn substitute_on<T: Real>(isa: Isa, lu: &Mat<T>, x: &mut [T]) {
+    simd::assert_supported(isa);
+    match isa {
+        // SAFETY: the CPU supports the enabled features (`isa` is supported).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => unsafe { substitute_avx2(lu, x) },
+        _ => substitute(lu, x),
     }
-    substitute(lu, x);
 }
 
 /// `x ← U⁻¹ L⁻¹ x` with the packed factors (`L` unit lower, `U` upper), by columns: each
@@ -281,4 +287,44 @@ fn substitute<T: Real>(lu: &Mat<T>, x: &mut [T]) {
 #[target_feature(enable = "avx2,fma")]
 fn substitute_avx2<T: Real>(lu: &Mat<T>, x: &mut [T]) {
     substitute(lu, x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simd::testing::{assert_close, lcg};
+
+    /// The substitution of every version this CPU runs agrees with the portable one (f64 and
+    /// f32), within `ULPS` ulp of the largest entry.
+    #[test]
+    fn substitution_kernels_agree_with_the_portable_one() {
+        const ULPS: f64 = 16.0;
+        let mut st = 3u64;
+        for n in [1usize, 2, 7, 64, 131] {
+            let lu = Mat::<f64>::from_fn(n, n, |i, j| {
+                let v = lcg(&mut st) - 0.5;
+                if i == j {
+                    2.0 + v
+                } else {
+                    0.3 * v
+                }
+            });
+            let lu32 = Mat::<f32>::from_fn(n, n, |i, j| lu[(i, j)] as f32);
+            let b: Vec<f64> = (0..n).map(|_| lcg(&mut st) - 0.5).collect();
+            let mut x0 = b.clone();
+            substitute_on(Isa::Portable, &lu, &mut x0);
+            let mut y0: Vec<f32> = b.iter().map(|&v| v as f32).collect();
+            substitute_on(Isa::Portable, &lu32, &mut y0);
+            for isa in Isa::available() {
+                let mut x = b.clone();
+                substitute_on(isa, &lu, &mut x);
+                assert_close(&format!("{isa} f64 n={n}"), &x, &x0, ULPS);
+                let mut y: Vec<f32> = b.iter().map(|&v| v as f32).collect();
+                substitute_on(isa, &lu32, &mut y);
+                let to64 = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+                let bound = ULPS * (f32::EPSILON as f64 / f64::EPSILON);
+                assert_close(&format!("{isa} f32 n={n}"), &to64(&y), &to64(&y0), bound);
+            }
+        }
+    }
 }

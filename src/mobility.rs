@@ -14,9 +14,13 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::error::{check_positive_scalar, Result};
+use crate::error::{check_finite, check_positive_scalar, FiberError, Result};
 use crate::flow::add_mobility_derivative;
-use crate::rpy::{self, bead, rect_matvec_soa, rpy_block, self_mobility, sym_matvec_soa, BeadSoa};
+use crate::rpy::{
+    self, bead, check_beads, rect_matvec_soa_on, rpy_block, self_mobility, sym_matvec_soa_on,
+    BeadSoa,
+};
+use crate::simd::{self, Isa};
 use crate::wall::{self, Wall};
 
 /// Free-space or wall-bounded mobility of beads in a fluid of viscosity `η`.
@@ -24,6 +28,8 @@ use crate::wall::{self, Wall};
 pub struct Mobility {
     viscosity: f64,
     wall: Option<Wall>,
+    /// The vector kernels of the products.
+    isa: Isa,
 }
 
 /// A bead set prepared for products with a [`Mobility`] (see the module docs).
@@ -46,10 +52,33 @@ impl Beads {
 }
 
 impl Mobility {
-    /// A mobility of viscosity `viscosity` (finite, > 0), above `wall` if given.
+    /// A mobility of viscosity `viscosity` (finite, > 0), above `wall` if given, whose
+    /// products use the kernels of [`simd::isa_from_env`] (an invalid `FIBERRS_ISA` is an
+    /// error).
     pub fn new(viscosity: f64, wall: Option<Wall>) -> Result<Self> {
+        Self::with_isa(viscosity, wall, simd::isa_from_env()?)
+    }
+
+    /// [`Self::new`] with the kernels of `isa`, which this CPU must run (else an error naming
+    /// `isa`).
+    pub fn with_isa(viscosity: f64, wall: Option<Wall>, isa: Isa) -> Result<Self> {
         check_positive_scalar("viscosity", viscosity)?;
-        Ok(Mobility { viscosity, wall })
+        if !isa.supported() {
+            return Err(FiberError::invalid(
+                "isa",
+                format!("this CPU cannot run the {isa} kernels"),
+            ));
+        }
+        Ok(Mobility {
+            viscosity,
+            wall,
+            isa,
+        })
+    }
+
+    /// The vector kernels of the products.
+    pub fn isa(&self) -> Isa {
+        self.isa
     }
 
     /// Viscosity `η`.
@@ -131,9 +160,9 @@ impl Mobility {
     /// `out = M F` for one prepared bead set (self terms included; `out` of length 3N,
     /// overwritten). Bit-identical for any number of threads.
     pub fn sym_matvec(&self, src: &Beads, out: &mut [f64]) {
-        sym_matvec_soa(&src.soa, self.viscosity, out);
+        sym_matvec_soa_on(self.isa, &src.soa, self.viscosity, out);
         if let Some(w) = &self.wall {
-            wall::add_wall_sym_matvec(w, &src.soa, &src.heights, self.viscosity, out);
+            wall::add_wall_sym_matvec_on(self.isa, w, &src.soa, &src.heights, self.viscosity, out);
             damp(&src.damping, out);
         }
     }
@@ -141,9 +170,10 @@ impl Mobility {
     /// `out = M_TS F_S`: velocities of the targets `tgt` due to the forces on the sources `src`
     /// (distinct bead sets; `out` of length 3 N_T, overwritten).
     pub fn rect_matvec(&self, tgt: &Beads, src: &Beads, out: &mut [f64]) {
-        rect_matvec_soa(&tgt.soa, &src.soa, self.viscosity, false, out);
+        rect_matvec_soa_on(self.isa, &tgt.soa, &src.soa, self.viscosity, false, out);
         if let Some(w) = &self.wall {
-            wall::add_wall_rect_matvec(
+            wall::add_wall_rect_matvec_on(
+                self.isa,
                 w,
                 &tgt.soa,
                 &tgt.heights,
@@ -297,4 +327,64 @@ fn damp(damping: &[f64], out: &mut [f64]) {
         out[3 * i + 1] *= b;
         out[3 * i + 2] *= b;
     }
+}
+
+/// `forces` must be finite with the shape `(n, 3)` of the bead set `of`.
+fn check_forces(forces: &[f64], n: usize, of: &str) -> Result<()> {
+    if forces.len() != 3 * n {
+        return Err(FiberError::invalid(
+            "forces",
+            format!(
+                "has {} entries; expected shape ({n}, 3) like {of}",
+                forces.len()
+            ),
+        ));
+    }
+    check_finite("forces", forces)
+}
+
+/// Matrix-free Rotne–Prager–Blake product `U = M F` above `wall` for one bead set (flat
+/// `positions` 3N, `radii` N, `forces` 3N; self terms included), through
+/// [`Mobility::sym_matvec`]: equal, to round-off, to [`wall::rpy_wall_matrix`] times `F`, and
+/// bit-identical for any number of threads. Errors: the checks of [`rpy::rpy_matvec`],
+/// and a bead centre on or below the wall (naming `positions`).
+pub fn rpy_wall_matvec(
+    positions: &[f64],
+    radii: &[f64],
+    forces: &[f64],
+    viscosity: f64,
+    wall: &Wall,
+) -> Result<Vec<f64>> {
+    check_beads("positions", positions, "radii", radii)?;
+    check_forces(forces, radii.len(), "positions")?;
+    let mobility = Mobility::new(viscosity, Some(*wall))?;
+    let beads = mobility.beads("positions", positions, radii, forces)?;
+    let mut out = vec![0.0; positions.len()];
+    mobility.sym_matvec(&beads, &mut out);
+    Ok(out)
+}
+
+/// Matrix-free rectangular Rotne–Prager–Blake product above `wall`: velocities of `targets`
+/// due to `forces` on distinct `sources` (`M_TS F_S`, the off-diagonal block of the bead set
+/// targets ∪ sources), through [`Mobility::rect_matvec`]. Errors: the checks of
+/// [`rpy::rpy_matvec_rect`], and a bead centre on or below the wall (naming `targets`
+/// or `sources`).
+pub fn rpy_wall_matvec_rect(
+    targets: &[f64],
+    target_radii: &[f64],
+    sources: &[f64],
+    source_radii: &[f64],
+    forces: &[f64],
+    viscosity: f64,
+    wall: &Wall,
+) -> Result<Vec<f64>> {
+    check_beads("targets", targets, "target_radii", target_radii)?;
+    check_beads("sources", sources, "source_radii", source_radii)?;
+    check_forces(forces, source_radii.len(), "sources")?;
+    let mobility = Mobility::new(viscosity, Some(*wall))?;
+    let tgt = mobility.beads("targets", targets, target_radii, &vec![0.0; targets.len()])?;
+    let src = mobility.beads("sources", sources, source_radii, forces)?;
+    let mut out = vec![0.0; targets.len()];
+    mobility.rect_matvec(&tgt, &src, &mut out);
+    Ok(out)
 }

@@ -32,8 +32,9 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::error::{check_finite, check_positive, check_positive_scalar, FiberError, Result};
+use crate::simd::{self, multiversion, Isa};
 
-/// Viscosity `η` of the functions' Python defaults and of [`crate::system::SystemConfig`]: the
+/// Viscosity `η` of the functions' Python defaults and of a scene's configuration: the
 /// unit of a `Case` (`T = L η / W`).
 pub const DEFAULT_VISCOSITY: f64 = 1.0;
 
@@ -423,49 +424,6 @@ fn pair_exact(
     ]
 }
 
-macro_rules! multiversion {
-    ($(#[$m:meta])* fn $name:ident / $avx:ident ( $($arg:ident : $ty:ty),* ) -> $ret:ty $body:block) => {
-        $(#[$m])*
-        #[inline(always)]
-        fn $name($($arg: $ty),*) -> $ret $body
-
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2,fma")]
-        #[allow(clippy::too_many_arguments)]
-        fn $avx($($arg: $ty),*) -> $ret {
-            $name($($arg),*)
-        }
-    };
-}
-pub(crate) use multiversion;
-
-/// Which kernel the products use on this CPU (detected once; the branch is cheap).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Isa {
-    Portable,
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-}
-
-#[inline]
-pub(crate) fn isa() -> Isa {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx512f")
-            && std::is_x86_feature_detected!("avx2")
-            && std::is_x86_feature_detected!("fma")
-        {
-            return Isa::Avx512;
-        }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            return Isa::Avx2;
-        }
-    }
-    Isa::Portable
-}
-
 /// Rows per tile of the symmetric product: a function of `n` only (determinism). A multiple of
 /// 32, so tiles start on a lane boundary and split evenly into register blocks.
 fn sym_tile_rows(n: usize) -> usize {
@@ -638,22 +596,6 @@ pub(crate) mod avx512 {
         near: u8,
     }
 
-    /// `1/√x` per lane: the 14-bit estimate `y₀ = vrsqrt14pd(x)` (relative error < 2⁻¹⁴), then
-    /// with `e = 1 − x y₀²`, `y₀ (1 + e/2 + 3e²/8 + 5e³/16)` (truncation `35e⁴/128 < 1e-16`: a
-    /// few ulp). Shared with the wall kernels ([`crate::wall`]).
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    pub(crate) fn inv_sqrt(x: __m512d) -> __m512d {
-        let y0 = _mm512_rsqrt14_pd(x);
-        let e = _mm512_fnmadd_pd(x, _mm512_mul_pd(y0, y0), _mm512_set1_pd(1.0));
-        let poly = _mm512_fmadd_pd(
-            _mm512_fmadd_pd(e, _mm512_set1_pd(5.0 / 16.0), _mm512_set1_pd(3.0 / 8.0)),
-            e,
-            _mm512_set1_pd(0.5),
-        );
-        _mm512_fmadd_pd(_mm512_mul_pd(y0, e), poly, y0)
-    }
-
     /// The far-field kernel for target `r` and the sources `s`.
     #[inline]
     #[target_feature(enable = "avx512f,avx2,fma")]
@@ -664,7 +606,7 @@ pub(crate) mod avx512 {
         let r2 = _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
         let sa = _mm512_add_pd(_mm512_set1_pd(r.a), s.a);
         let near = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(valid, r2, _mm512_mul_pd(sa, sa));
-        let y = inv_sqrt(r2);
+        let y = crate::simd::x86::inv_sqrt_512(r2);
         // f = c (1 + q/3), g/r² = c (1 − q)/r², c = 1/(8πη r), q = (a_i² + a_j²)/r².
         let far = valid & !near;
         let inv_r2 = _mm512_mul_pd(y, y);
@@ -1027,23 +969,32 @@ pub(crate) mod avx512 {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn run_sym_tile(src: &BeadSoa, i0: usize, i1: usize, viscosity: f64, base: usize, buf: &mut [f64]) {
+fn run_sym_tile(
+    isa: Isa,
+    src: &BeadSoa,
+    i0: usize,
+    i1: usize,
+    viscosity: f64,
+    base: usize,
+    buf: &mut [f64],
+) {
     let m = src.x.len() - base;
     let (bx, rest) = buf.split_at_mut(m);
     let (by, bz) = rest.split_at_mut(m);
-    match isa() {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
+    match isa {
+        // SAFETY: the CPU supports the enabled features (`isa` is supported).
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => unsafe { avx512::sym_tile(src, i0, i1, viscosity, base, bx, by, bz) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => unsafe { sym_tile_avx2(src, i0, i1, viscosity, base, bx, by, bz) },
-        Isa::Portable => sym_tile(src, i0, i1, viscosity, base, bx, by, bz),
+        _ => sym_tile(src, i0, i1, viscosity, base, bx, by, bz),
     }
 }
 
 #[allow(clippy::too_many_arguments)]
 fn run_rect_tile(
+    isa: Isa,
     tgt: &BeadSoa,
     src: &BeadSoa,
     t0: usize,
@@ -1052,14 +1003,14 @@ fn run_rect_tile(
     skip_same: bool,
     out: &mut [f64],
 ) {
-    match isa() {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
+    match isa {
+        // SAFETY: the CPU supports the enabled features (`isa` is supported).
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => unsafe { avx512::rect_tile(tgt, src, t0, t1, viscosity, skip_same, out) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => unsafe { rect_tile_avx2(tgt, src, t0, t1, viscosity, skip_same, out) },
-        Isa::Portable => rect_tile(tgt, src, t0, t1, viscosity, skip_same, out),
+        _ => rect_tile(tgt, src, t0, t1, viscosity, skip_same, out),
     }
 }
 
@@ -1076,6 +1027,12 @@ thread_local! {
 /// its own buffer (in parallel) and the buffers are summed in tile order. Either way the result
 /// does not depend on the number of threads.
 pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
+    sym_matvec_soa_on(simd::active(), src, viscosity, out);
+}
+
+/// [`sym_matvec_soa`] with the kernels of `isa` (panics if this CPU cannot run them).
+pub fn sym_matvec_soa_on(isa: Isa, src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
+    simd::assert_supported(isa);
     let n = src.n;
     if n == 0 {
         return;
@@ -1094,7 +1051,7 @@ pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
             buf.clear();
             buf.resize(3 * padded, 0.0);
             for i0 in (0..n).step_by(tb) {
-                run_sym_tile(src, i0, (i0 + tb).min(n), viscosity, 0, buf);
+                run_sym_tile(isa, src, i0, (i0 + tb).min(n), viscosity, 0, buf);
             }
             for j in 0..n {
                 out[3 * j] += buf[j];
@@ -1115,7 +1072,7 @@ pub fn sym_matvec_soa(src: &BeadSoa, viscosity: f64, out: &mut [f64]) {
         .par_iter()
         .map(|&i0| {
             let mut buf = vec![0.0; 3 * (padded - i0)];
-            run_sym_tile(src, i0, (i0 + tb).min(n), viscosity, i0, &mut buf);
+            run_sym_tile(isa, src, i0, (i0 + tb).min(n), viscosity, i0, &mut buf);
             buf
         })
         .collect();
@@ -1141,6 +1098,19 @@ pub fn rect_matvec_soa(
     same_set: bool,
     out: &mut [f64],
 ) {
+    rect_matvec_soa_on(simd::active(), tgt, src, viscosity, same_set, out);
+}
+
+/// [`rect_matvec_soa`] with the kernels of `isa` (panics if this CPU cannot run them).
+pub fn rect_matvec_soa_on(
+    isa: Isa,
+    tgt: &BeadSoa,
+    src: &BeadSoa,
+    viscosity: f64,
+    same_set: bool,
+    out: &mut [f64],
+) {
+    simd::assert_supported(isa);
     let nt = tgt.n;
     if nt == 0 {
         return;
@@ -1148,7 +1118,16 @@ pub fn rect_matvec_soa(
     const TGT_TILE: usize = 64;
     let pairs = nt * src.n;
     if pairs < PARALLEL_PAIRS {
-        run_rect_tile(tgt, src, 0, nt, viscosity, same_set, &mut out[..3 * nt]);
+        run_rect_tile(
+            isa,
+            tgt,
+            src,
+            0,
+            nt,
+            viscosity,
+            same_set,
+            &mut out[..3 * nt],
+        );
     } else {
         out[..3 * nt]
             .par_chunks_mut(3 * TGT_TILE)
@@ -1156,7 +1135,7 @@ pub fn rect_matvec_soa(
             .for_each(|(k, chunk)| {
                 let t0 = k * TGT_TILE;
                 let t1 = (t0 + TGT_TILE).min(nt);
-                run_rect_tile(tgt, src, t0, t1, viscosity, same_set, chunk);
+                run_rect_tile(isa, tgt, src, t0, t1, viscosity, same_set, chunk);
             });
     }
     if same_set {
@@ -1189,9 +1168,10 @@ pub fn rpy_matvec(
         ));
     }
     check_finite("forces", forces)?;
+    let isa = simd::isa_from_env()?;
     let src = BeadSoa::new(positions, radii, forces);
     let mut out = vec![0.0; positions.len()];
-    sym_matvec_soa(&src, viscosity, &mut out);
+    sym_matvec_soa_on(isa, &src, viscosity, &mut out);
     Ok(out)
 }
 
@@ -1215,10 +1195,11 @@ pub fn rpy_matvec_rect(
         ));
     }
     check_finite("forces", forces)?;
+    let isa = simd::isa_from_env()?;
     let tgt = BeadSoa::new(targets, target_radii, &vec![0.0; targets.len()]);
     let src = BeadSoa::new(sources, source_radii, forces);
     let mut out = vec![0.0; targets.len()];
-    rect_matvec_soa(&tgt, &src, viscosity, false, &mut out);
+    rect_matvec_soa_on(isa, &tgt, &src, viscosity, false, &mut out);
     Ok(out)
 }
 
@@ -1321,101 +1302,59 @@ pub(crate) fn fill_self_block_by(
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
+    use crate::simd::testing::{assert_close, lcg, regimes, same_on_any_threads};
 
-    /// Deterministic pseudo-random numbers in [0, 1) (no dev-dependency needed here; the
-    /// kernel tests of `wall` use it too).
-    pub(crate) fn lcg(state: &mut u64) -> f64 {
-        *state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (*state >> 11) as f64 / (1u64 << 53) as f64
-    }
+    /// Entries within `ULPS` ulp of the largest entry of the portable result (see
+    /// [`assert_close`]): AVX2 sums the same terms fused, AVX-512 takes `1/r` from a refined
+    /// `vrsqrt14pd` (a few ulp).
+    const ULPS: f64 = 64.0;
 
-    fn sym_with(kind: Isa, src: &BeadSoa, out: &mut [f64]) {
-        let n = src.n;
-        let padded = src.x.len();
-        let mut buf = vec![0.0; 3 * padded];
-        let tb = sym_tile_rows(n);
-        for i0 in (0..n).step_by(tb) {
-            let (bx, rest) = buf.split_at_mut(padded);
-            let (by, bz) = rest.split_at_mut(padded);
-            let i1 = (i0 + tb).min(n);
-            match kind {
-                Isa::Portable => sym_tile(src, i0, i1, 1.0, 0, bx, by, bz),
-                #[cfg(target_arch = "x86_64")]
-                Isa::Avx2 => unsafe { sym_tile_avx2(src, i0, i1, 1.0, 0, bx, by, bz) },
-                #[cfg(target_arch = "x86_64")]
-                Isa::Avx512 => unsafe { avx512::sym_tile(src, i0, i1, 1.0, 0, bx, by, bz) },
-            }
-        }
-        for i in 0..n {
-            let mu = self_mobility(src.a[i], 1.0);
-            out[3 * i] = mu * src.fx[i] + buf[i];
-            out[3 * i + 1] = mu * src.fy[i] + buf[padded + i];
-            out[3 * i + 2] = mu * src.fz[i] + buf[2 * padded + i];
-        }
-    }
-
-    fn rect_with(kind: Isa, tgt: &BeadSoa, src: &BeadSoa, same: bool, out: &mut [f64]) {
-        let nt = tgt.n;
-        match kind {
-            Isa::Portable => rect_tile(tgt, src, 0, nt, 1.0, same, out),
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { rect_tile_avx2(tgt, src, 0, nt, 1.0, same, out) },
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => unsafe { avx512::rect_tile(tgt, src, 0, nt, 1.0, same, out) },
-        }
-    }
-
-    /// Every kernel this CPU can run agrees with the portable one (which the AVX-512 path
-    /// replaces), on dense polydisperse sets with overlapping, nested and coincident pairs.
+    /// Every kernel this CPU can run agrees with the portable one, on dense polydisperse sets
+    /// with far, overlapping, nested and coincident pairs; the parallel sizes give the same
+    /// bits on 1, 2 and 4 threads.
     #[test]
     fn all_kernels_agree_with_the_portable_one() {
-        let mut kinds = vec![];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                kinds.push(Isa::Avx2);
-            }
-            if isa() == Isa::Avx512 {
-                kinds.push(Isa::Avx512);
-            }
-        }
         let mut st = 42u64;
-        for &n in &[1usize, 2, 3, 8, 9, 31, 77, 200, 513] {
-            let side = (n as f64).cbrt() * 1.5;
-            let mut pos: Vec<f64> = (0..3 * n).map(|_| side * lcg(&mut st)).collect();
-            let radii: Vec<f64> = (0..n).map(|_| 0.05 + 1.5 * lcg(&mut st)).collect();
-            for i in (2..n).step_by(5) {
-                for c in 0..3 {
-                    pos[3 * i + c] = pos[3 * (i - 2) + c];
-                }
-            }
-            let f: Vec<f64> = (0..3 * n).map(|_| lcg(&mut st) - 0.5).collect();
-            let src = BeadSoa::new(&pos, &radii, &f);
-            let mut reference = vec![0.0; 3 * n];
-            sym_with(Isa::Portable, &src, &mut reference);
-            let mut rect_ref = vec![0.0; 3 * n];
-            rect_with(Isa::Portable, &src, &src, true, &mut rect_ref);
-            let scale = reference.iter().map(|v| v.abs()).fold(1e-300, f64::max);
-            for &kind in &kinds {
-                let mut u = vec![0.0; 3 * n];
-                sym_with(kind, &src, &mut u);
-                let mut v = vec![0.0; 3 * n];
-                rect_with(kind, &src, &src, true, &mut v);
-                for r in 0..3 * n {
-                    assert!(
-                        (u[r] - reference[r]).abs() <= 1e-13 * scale,
-                        "{kind:?} n={n} row {r}: {} vs {}",
-                        u[r],
-                        reference[r]
+        for &n in &[1usize, 2, 3, 8, 9, 31, 77, 200, 513, 700] {
+            for spread in [0.4, 1.5, 6.0] {
+                let (pos, radii) = regimes(n, spread, 7 * n as u64 + 1);
+                let f: Vec<f64> = (0..3 * n).map(|_| lcg(&mut st) - 0.5).collect();
+                let src = BeadSoa::new(&pos, &radii, &f);
+                let tgt = BeadSoa::new(&pos[..3 * n / 2], &radii[..n / 2], &f[..3 * n / 2]);
+                let run = |isa: Isa| {
+                    let sym = same_on_any_threads(&format!("{isa} sym n={n}"), || {
+                        let mut u = vec![0.0; 3 * n];
+                        sym_matvec_soa_on(isa, &src, 1.0, &mut u);
+                        u
+                    });
+                    let same = same_on_any_threads(&format!("{isa} rect n={n}"), || {
+                        let mut u = vec![0.0; 3 * n];
+                        rect_matvec_soa_on(isa, &src, &src, 1.0, true, &mut u);
+                        u
+                    });
+                    let rect = same_on_any_threads(&format!("{isa} rect n={n}"), || {
+                        let mut u = vec![0.0; 3 * (n / 2)];
+                        rect_matvec_soa_on(isa, &tgt, &src, 1.0, false, &mut u);
+                        u
+                    });
+                    (sym, same, rect)
+                };
+                let reference = run(Isa::Portable);
+                for isa in Isa::available() {
+                    let got = run(isa);
+                    let what = format!("{isa} n={n} spread={spread}");
+                    assert_close(&format!("{what} sym"), &got.0, &reference.0, ULPS);
+                    assert_close(
+                        &format!("{what} rect, same set"),
+                        &got.1,
+                        &reference.1,
+                        ULPS,
                     );
-                    assert!(
-                        (v[r] - rect_ref[r]).abs() <= 1e-13 * scale,
-                        "{kind:?} rect n={n} row {r}"
-                    );
+                    assert_close(&format!("{what} rect"), &got.2, &reference.2, ULPS);
+                    // The symmetric and the rectangular kernels agree too.
+                    assert_close(&format!("{what} sym/rect"), &got.1, &reference.0, ULPS);
                 }
             }
         }

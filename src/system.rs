@@ -13,7 +13,8 @@ use rayon::prelude::*;
 
 use crate::constraint::{ObstacleConstraint, ObstacleOptions};
 pub use crate::contact::ContactOptions;
-use crate::contact::{CellGrid, VerletLists, VERLET_SKIN};
+pub use crate::contact::Pair;
+use crate::contact::{CellGrid, ContactBeads, PairSearch};
 use crate::coplanar::{self, PlanarWork};
 use crate::elastic::{
     add_bending_force, add_elastic_jacobian, add_stretching_force, bead_tangents, bending_energy,
@@ -25,7 +26,7 @@ use crate::error::{
 use crate::flow::FlowField;
 use crate::mobility::{Beads, Mobility};
 use crate::rpy::{self, bead};
-use crate::rpy::{isa, multiversion, Isa};
+use crate::simd::{self, multiversion, Isa};
 use crate::suspension::{self, ActionBlock, JacobianAction, JacobianBlocks, JacobianCoupling};
 use crate::wall::Wall;
 
@@ -148,20 +149,13 @@ type MobilityCache = Vec<(Vec<usize>, Vec<f64>, Arc<faer::Mat<f64>>)>;
 pub struct System {
     fibers: Vec<FiberSpec>,
     offsets: Vec<usize>,
-    /// The fiber of each fiber bead.
-    bead_fiber: Vec<usize>,
     n_fiber: usize,
     fiber_radii: Vec<f64>,
     bead_forces: Vec<f64>,
     obstacle: ObstacleConstraint,
-    /// The grid over the obstacle beads, with cells of the largest fiber–obstacle cutoff plus
-    /// the Verlet skin.
-    grid: CellGrid,
     contact: ContactOptions,
-    /// The largest fiber–fiber repulsion cutoff (the cell of the fiber-bead grid; the Verlet
-    /// lists' skin is [`VERLET_SKIN`] of it).
-    fiber_cutoff: f64,
-    contact_lists: Mutex<VerletLists>,
+    /// The search for the pairs within the repulsion cutoff (grid, Verlet lists).
+    pairs: PairSearch,
     mobility: Mobility,
     planar: bool,
     workspace: Mutex<Workspace>,
@@ -203,19 +197,15 @@ impl System {
         }
         let max_fiber_radius = tables.radii.iter().cloned().fold(0.0, f64::max);
         let max_obstacle_radius = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
-        let fiber_cutoff = cfg
-            .contact
-            .repulsion
-            .cutoff(max_fiber_radius, max_fiber_radius);
-        let grid = CellGrid::new(
+        let pairs = PairSearch::new(
+            cfg.contact,
             &cfg.obstacle_positions,
-            cfg.contact
-                .repulsion
-                .cutoff(max_fiber_radius, max_obstacle_radius)
-                + VERLET_SKIN * fiber_cutoff,
+            max_fiber_radius,
+            max_obstacle_radius,
+            suspension::fiber_of_bead(&tables.offsets),
         );
         if cfg.planar {
-            check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, &grid)?;
+            check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, pairs.grid())?;
             if let Some(w) = &cfg.wall {
                 if w.normal()[2] != 0.0 {
                     return Err(FiberError::invalid(
@@ -239,16 +229,13 @@ impl System {
         );
         Ok(System {
             fibers: cfg.fibers,
-            bead_fiber: suspension::fiber_of_bead(&tables.offsets),
             offsets: tables.offsets,
             n_fiber: tables.radii.len(),
             fiber_radii: tables.radii,
             bead_forces: tables.bead_forces,
             obstacle,
-            grid,
             contact: cfg.contact,
-            fiber_cutoff,
-            contact_lists: Mutex::new(VerletLists::default()),
+            pairs,
             mobility,
             planar: cfg.planar,
             workspace: Mutex::new(Workspace::default()),
@@ -427,84 +414,12 @@ impl System {
         &positions[3 * self.offsets[k]..3 * self.offsets[k + 1]]
     }
 
-    /// `(d, a_i, a_j)` of fiber bead `i` and bead `j` (an obstacle bead or a fiber bead, as
-    /// `partner` says) when they are closer than the repulsion cutoff `R_c = c (a_i + a_j)` plus
-    /// `extra` (`d = r_i − r_j`).
-    #[inline]
-    fn pair_within(
-        &self,
-        positions: &[f64],
-        i: usize,
-        j: usize,
-        partner: Partner,
-        extra: f64,
-    ) -> Option<(Vector3<f64>, f64, f64)> {
-        let (q, aj) = match partner {
-            Partner::Obstacle => (bead(self.obstacle.positions(), j), self.obstacle.radii()[j]),
-            Partner::Fiber => (bead(positions, j), self.fiber_radii[j]),
-        };
-        let (p, ai) = (bead(positions, i), self.fiber_radii[i]);
-        let d = Vector3::new(p[0] - q[0], p[1] - q[1], p[2] - q[2]);
-        let rc = self.contact.repulsion.cutoff(ai, aj) + extra;
-        (d.norm_squared() < rc * rc).then_some((d, ai, aj))
-    }
-
-    /// Calls `visit(i, j, d, a_i, a_j)` for every fiber bead `i` and obstacle bead `j` closer
-    /// than the repulsion cutoff `R_c = c (a_i + a_j)` plus `extra` (`0 ≤ extra ≤` the skin the
-    /// grid was built for), found through the neighbour grid, in a fixed order (by `i`, then
-    /// grid order).
-    fn scan_obstacle_pairs(
-        &self,
-        positions: &[f64],
-        extra: f64,
-        mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
-    ) {
-        if self.obstacle.n() == 0 {
-            return;
-        }
-        for i in 0..self.n_fiber {
-            self.grid.for_each_near(&positions[3 * i..3 * i + 3], |j| {
-                if let Some((d, ai, aj)) =
-                    self.pair_within(positions, i, j, Partner::Obstacle, extra)
-                {
-                    visit(i, j, &d, ai, aj);
-                }
-            });
-        }
-    }
-
-    /// Calls `visit(i, j, d, a_i, a_j)` for the fiber–fiber pairs that can repel (`i < j`, of
-    /// different fibers, or of one fiber at least `min_index_gap` apart along it) closer than
-    /// the cutoff plus `extra`, in increasing `(i, j)`: the order, and so the sums, of a plain
-    /// double loop. The pairs are found through a grid over the fiber beads (O(N), so that
-    /// suspensions of thousands of beads stay cheap).
-    fn scan_fiber_pairs(
-        &self,
-        positions: &[f64],
-        extra: f64,
-        mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
-    ) {
-        if self.n_fiber == 0 {
-            return;
-        }
-        let gap = self.contact.min_index_gap;
-        let grid = CellGrid::new(&positions[..3 * self.n_fiber], self.fiber_cutoff + extra);
-        let mut near = Vec::new();
-        for i in 0..self.n_fiber {
-            let fi = self.bead_fiber[i];
-            near.clear();
-            grid.for_each_near(&positions[3 * i..3 * i + 3], |j| {
-                if j > i && (self.bead_fiber[j] != fi || j >= i + gap) {
-                    near.push(j);
-                }
-            });
-            near.sort_unstable();
-            for &j in &near {
-                if let Some((d, ai, aj)) = self.pair_within(positions, i, j, Partner::Fiber, extra)
-                {
-                    visit(i, j, &d, ai, aj);
-                }
-            }
+    /// The bead sets of a contact search.
+    fn contact_beads(&self) -> ContactBeads<'_> {
+        ContactBeads {
+            obstacle_positions: self.obstacle.positions(),
+            obstacle_radii: self.obstacle.radii(),
+            fiber_radii: &self.fiber_radii,
         }
     }
 
@@ -545,59 +460,15 @@ impl System {
         }
     }
 
-    /// The fiber–obstacle and fiber–fiber pairs of [`Self::for_each_contact`] that repel: those
-    /// of a full search ([`Self::scan_obstacle_pairs`], [`Self::scan_fiber_pairs`]), in its
-    /// order, taken from the Verlet lists ([`VerletLists`]) while they hold and rebuilt when
-    /// they do not. A search that finds the lists in use elsewhere (another thread) makes the
-    /// full search itself.
+    /// The fiber–obstacle and fiber–fiber pairs of [`Self::for_each_contact`] that repel
+    /// ([`PairSearch::visit_pairs`]).
     fn visit_pairs(
         &self,
         positions: &[f64],
         visit: &mut impl FnMut(usize, Pair, &Vector3<f64>, f64, f64),
     ) {
-        let (obstacle, fiber) = (
-            self.contact.fiber_obstacle && self.obstacle.n() > 0,
-            self.contact.fiber_fiber && self.n_fiber > 0,
-        );
-        if !obstacle && !fiber {
-            return;
-        }
-        let Ok(mut lists) = self.contact_lists.try_lock() else {
-            if obstacle {
-                self.scan_obstacle_pairs(positions, 0.0, |i, _, d, ai, aj| {
-                    visit(i, Pair::Obstacle, d, ai, aj)
-                });
-            }
-            if fiber {
-                self.scan_fiber_pairs(positions, 0.0, |i, j, d, ai, aj| {
-                    visit(i, Pair::Fiber(j), d, ai, aj)
-                });
-            }
-            return;
-        };
-        let skin = VERLET_SKIN * self.fiber_cutoff;
-        if !lists.holds(positions, skin) {
-            let lists = &mut *lists;
-            lists.reset(positions);
-            if obstacle {
-                self.scan_obstacle_pairs(positions, skin, |i, j, _, _, _| {
-                    lists.obstacle.push((i, j))
-                });
-            }
-            if fiber {
-                self.scan_fiber_pairs(positions, skin, |i, j, _, _, _| lists.fiber.push((i, j)));
-            }
-        }
-        for &(i, j) in &lists.obstacle {
-            if let Some((d, ai, aj)) = self.pair_within(positions, i, j, Partner::Obstacle, 0.0) {
-                visit(i, Pair::Obstacle, &d, ai, aj);
-            }
-        }
-        for &(i, j) in &lists.fiber {
-            if let Some((d, ai, aj)) = self.pair_within(positions, i, j, Partner::Fiber, 0.0) {
-                visit(i, Pair::Fiber(j), &d, ai, aj);
-            }
-        }
+        self.pairs
+            .visit_pairs(&self.contact_beads(), positions, visit);
     }
 
     /// Adds the repulsion on every fiber bead to `out`.
@@ -642,7 +513,7 @@ impl System {
     /// Which fiber beads touch an obstacle (length `N_F`): bead `i` is in contact when it is
     /// closer than the repulsion cutoff `R_c = c (a_i + a_O)` to some obstacle bead (SPEC §3.1),
     /// i.e. exactly the beads an obstacle pushes on when fiber–obstacle repulsion is on (the
-    /// same pairs as the force, [`Self::scan_obstacle_pairs`]). Geometric: the flag
+    /// same pairs as the force, [`PairSearch::scan_obstacle_pairs`]). Geometric: the flag
     /// `ContactOptions::fiber_obstacle` does not change it.
     pub fn obstacle_contacts(&self, positions: &[f64]) -> Result<Vec<bool>> {
         self.check_positions(positions)?;
@@ -682,7 +553,10 @@ impl System {
 
     /// Sets `out[i]` for every fiber bead `i` within the cutoff of an obstacle bead.
     fn mark_obstacle_contacts(&self, positions: &[f64], out: &mut [bool]) {
-        self.scan_obstacle_pairs(positions, 0.0, |i, _, _, _, _| out[i] = true);
+        self.pairs
+            .scan_obstacle_pairs(&self.contact_beads(), positions, 0.0, |i, _, _, _, _| {
+                out[i] = true
+            });
     }
 
     /// Total force `F' = F^G + F^E + F^R` on the fiber beads, into `out` (length 3N_F).
@@ -1164,7 +1038,7 @@ impl System {
 impl System {
     /// An estimate of one rhs evaluation's work, in floating-point operations at the speed of
     /// an LU factorization (the unit in which the Rust integrator weighs a Jacobian refresh,
-    /// [`crate::integrator`]). Measured on the 2-core development machine (AVX2, an LU at
+    /// the `integrator` module). Measured on the 2-core development machine (AVX2, an LU at
     /// 14 GFLOP/s, 0.07 ns an operation): the symmetric fiber–fiber kernel about 60 per pair
     /// in 3D and 43 in the plane (3.0 ns a pair); the fiber–obstacle products 120 per pair in
     /// 3D (two kernel passes, 4 ns a pair) and 32 with the in-plane reduction (one pass, 1.6 ns
@@ -1374,8 +1248,14 @@ impl System {
 /// `dst += Σ_a k_a src_a` over `d ≤ 3` columns of equal length (one pass over `dst`; a zero
 /// coefficient adds nothing, as in a sparse product): the column update of `M_eff K`.
 fn add_scaled_columns(dst: &mut [f64], src: &[&[f64]], k: &[f64]) {
-    match isa() {
-        // SAFETY: the CPU supports the enabled features (checked at run time).
+    add_scaled_columns_on(simd::active(), dst, src, k);
+}
+
+/// [`add_scaled_columns`] with the kernels of `isa`.
+fn add_scaled_columns_on(isa: Isa, dst: &mut [f64], src: &[&[f64]], k: &[f64]) {
+    simd::assert_supported(isa);
+    match isa {
+        // SAFETY: the CPU supports the enabled features (`isa` is supported).
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 | Isa::Avx512 => unsafe { scaled_columns_avx2(dst, src, k) },
         _ => scaled_columns(dst, src, k),
@@ -1561,24 +1441,6 @@ fn check_fiber(k: usize, f: &FiberSpec, planar: bool) -> Result<()> {
     Ok(())
 }
 
-/// The partner of a fiber bead in a repelling pair.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Pair {
-    /// A fiber bead and an obstacle bead.
-    Obstacle,
-    /// Two fiber beads (the other bead's index; of the same or another fiber).
-    Fiber(usize),
-    /// The bead and its mirror image in the wall (`d = 2h n`, both of the bead's radius).
-    Wall,
-}
-
-/// Which bead set the second bead of a contact pair is in ([`System::pair_within`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Partner {
-    Obstacle,
-    Fiber,
-}
-
 /// The first obstacle bead with no mirror image about `z = 0` (a bead of the same radius at
 /// the mirrored centre, both within `1e-9` of its radius), or `None` when the set is
 /// mirror-symmetric (the condition of the exact planar reduction, SPEC §4.2).
@@ -1632,6 +1494,38 @@ mod tests {
 
     use super::*;
     use crate::contact::Repulsion;
+
+    /// The column update of every version this CPU runs equals the portable one bit for bit
+    /// (no fused operations in either).
+    #[test]
+    fn scaled_columns_kernels_agree_with_the_portable_one() {
+        let mut st = 17u64;
+        for m in [1usize, 3, 8, 33, 200] {
+            let cols: Vec<Vec<f64>> = (0..3)
+                .map(|_| {
+                    (0..m)
+                        .map(|_| crate::simd::testing::lcg(&mut st) - 0.5)
+                        .collect()
+                })
+                .collect();
+            for d in 1..=3 {
+                let src: Vec<&[f64]> = cols[..d].iter().map(|c| &c[..]).collect();
+                let k = [0.3, -1.7, 2.5];
+                let mut reference = vec![1.0; m];
+                add_scaled_columns_on(Isa::Portable, &mut reference, &src, &k[..d]);
+                for isa in Isa::available() {
+                    let mut out = vec![1.0; m];
+                    add_scaled_columns_on(isa, &mut out, &src, &k[..d]);
+                    assert!(
+                        out.iter()
+                            .zip(&reference)
+                            .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{isa} m={m} d={d}"
+                    );
+                }
+            }
+        }
+    }
 
     /// Two fibers (radii 0.02 and 0.035, 7 and 5 beads) and 30 obstacle beads of radii in
     /// [0.02, 0.06] on a ring of radius 0.3, with repulsion pairs `fiber_obstacle`.

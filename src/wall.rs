@@ -27,9 +27,11 @@ use std::f64::consts::PI;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use crate::error::{check_finite, check_positive_scalar, FiberError, Result};
-use crate::mobility::Mobility;
+use crate::error::{check_positive_scalar, FiberError, Result};
 use crate::rpy::{bead, check_beads, rpy_block, self_mobility, BeadSoa};
+use crate::simd::{self, Arith, Isa, Plain};
+#[cfg(target_arch = "x86_64")]
+use crate::simd::{Fused, Rsqrt14};
 
 /// A plane no-slip wall through `point` with unit `normal` (the fluid is on the `+normal` side).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -395,75 +397,6 @@ impl Row {
     }
 }
 
-/// Arithmetic of one compiled version of the kernels: `1/√x` per lane group and `a b + c`.
-trait Arith {
-    /// `1/√x` per lane.
-    ///
-    /// # Safety
-    /// The CPU features the implementation names are available.
-    unsafe fn inv_sqrt(x: &[f64; LANES]) -> [f64; LANES];
-    /// `a b + c` (fused where the implementation says so).
-    fn madd(a: f64, b: f64, c: f64) -> f64;
-}
-
-/// Any CPU: `1/√x` by a square root and a division, `a b + c` unfused (a fused multiply-add
-/// without hardware FMA would be a slow library call).
-struct Plain;
-
-impl Arith for Plain {
-    #[inline(always)]
-    unsafe fn inv_sqrt(x: &[f64; LANES]) -> [f64; LANES] {
-        x.map(|v| 1.0 / v.sqrt())
-    }
-    #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
-        a * b + c
-    }
-}
-
-/// AVX2 + FMA: `1/√x` as [`Plain`] (`vsqrtpd`, `vdivpd`), `a b + c` fused.
-#[cfg(target_arch = "x86_64")]
-struct Fused;
-
-#[cfg(target_arch = "x86_64")]
-impl Arith for Fused {
-    #[inline(always)]
-    unsafe fn inv_sqrt(x: &[f64; LANES]) -> [f64; LANES] {
-        x.map(|v| 1.0 / v.sqrt())
-    }
-    #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
-        a.mul_add(b, c)
-    }
-}
-
-/// AVX-512F: `1/√x` of the free-space AVX-512 kernel (`rpy::avx512::inv_sqrt`: the
-/// `vrsqrt14pd` estimate refined to a few ulp); `a b + c` fused.
-#[cfg(target_arch = "x86_64")]
-struct Rsqrt14;
-
-#[cfg(target_arch = "x86_64")]
-impl Arith for Rsqrt14 {
-    /// # Safety
-    /// AVX-512F available.
-    #[inline(always)]
-    unsafe fn inv_sqrt(x: &[f64; LANES]) -> [f64; LANES] {
-        use std::arch::x86_64::*;
-        let mut out = [0.0; LANES];
-        // SAFETY: AVX-512F (with AVX2 and FMA, which every AVX-512F CPU has) is available
-        // (the caller's contract); both arrays hold 8 f64.
-        unsafe {
-            let y = crate::rpy::avx512::inv_sqrt(_mm512_loadu_pd(x.as_ptr()));
-            _mm512_storeu_pd(out.as_mut_ptr(), y);
-        }
-        out
-    }
-    #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
-        a.mul_add(b, c)
-    }
-}
-
 /// Per-bead constants of a target row or a source: effective height `h` and `q = (2/3)a²`
 /// (`a` the radius).
 #[derive(Clone, Copy)]
@@ -693,31 +626,6 @@ fn rect_tile<S: Arith>(tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: 
     }
 }
 
-/// Which compiled version of the wall kernels runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Kernel {
-    Portable,
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-}
-
-/// The fastest kernel this CPU runs (feature detection is cached by std).
-fn kernel() -> Kernel {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
-        if avx2 && std::is_x86_feature_detected!("avx512f") {
-            return Kernel::Avx512;
-        }
-        if avx2 {
-            return Kernel::Avx2;
-        }
-    }
-    Kernel::Portable
-}
-
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn sym_tile_avx2(s: &WallSoa, i0: usize, i1: usize, base: usize, w: [&mut [f64]; 3]) {
@@ -744,32 +652,32 @@ fn rect_tile_avx512(tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: &mu
     rect_tile::<Rsqrt14>(tgt, src, t0, t1, out)
 }
 
-/// Runs one symmetric tile with kernel `k` into the velocity buffer `buf` (three arrays of
+/// Runs one symmetric tile with the kernels of `k` into the velocity buffer `buf` (three arrays of
 /// `padded − base`).
-fn run_sym_tile(k: Kernel, s: &WallSoa, i0: usize, i1: usize, base: usize, buf: &mut [f64]) {
+fn run_sym_tile(k: Isa, s: &WallSoa, i0: usize, i1: usize, base: usize, buf: &mut [f64]) {
     let m = s.padded() - base;
     let (wx, rest) = buf.split_at_mut(m);
     let (wy, wz) = rest.split_at_mut(m);
     match k {
-        Kernel::Portable => sym_tile::<Plain>(s, i0, i1, base, wx, wy, wz),
-        // SAFETY: `kernel()` selected it, so the CPU has these features.
+        // SAFETY: `k` is supported, so the CPU has these features.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2 => unsafe { sym_tile_avx2(s, i0, i1, base, [wx, wy, wz]) },
+        Isa::Avx2 => unsafe { sym_tile_avx2(s, i0, i1, base, [wx, wy, wz]) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx512 => unsafe { sym_tile_avx512(s, i0, i1, base, [wx, wy, wz]) },
+        Isa::Avx512 => unsafe { sym_tile_avx512(s, i0, i1, base, [wx, wy, wz]) },
+        _ => sym_tile::<Plain>(s, i0, i1, base, wx, wy, wz),
     }
 }
 
-fn run_rect_tile(k: Kernel, tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: &mut [f64]) {
+fn run_rect_tile(k: Isa, tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: &mut [f64]) {
     match k {
-        Kernel::Portable => rect_tile::<Plain>(tgt, src, t0, t1, out),
-        // SAFETY: `kernel()` selected it, so the CPU has these features.
+        // SAFETY: `k` is supported, so the CPU has these features.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2 => unsafe { rect_tile_avx2(tgt, src, t0, t1, out) },
+        Isa::Avx2 => unsafe { rect_tile_avx2(tgt, src, t0, t1, out) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx512 => unsafe { rect_tile_avx512(tgt, src, t0, t1, out) },
+        Isa::Avx512 => unsafe { rect_tile_avx512(tgt, src, t0, t1, out) },
+        _ => rect_tile::<Plain>(tgt, src, t0, t1, out),
     }
 }
 
@@ -781,7 +689,7 @@ fn add_to_world(frame: &Frame, viscosity: f64, w: [f64; 3], out: &mut [f64]) {
     out[2] += u.z;
 }
 
-/// Symmetric wall part of a product on one prepared bead set (see [`crate::mobility`]):
+/// Symmetric wall part of a product on one prepared bead set (lifted centres, damped forces):
 /// `out_i += Σ_j ΔM(s_i, s_j) F_j` over all `j`, the self image included, with lifted centres
 /// in `src`, effective heights `hs` and forces already damped.
 ///
@@ -797,17 +705,19 @@ pub fn add_wall_sym_matvec(
     viscosity: f64,
     out: &mut [f64],
 ) {
-    add_wall_sym_matvec_with(kernel(), wall, src, hs, viscosity, out);
+    add_wall_sym_matvec_on(simd::active(), wall, src, hs, viscosity, out);
 }
 
-fn add_wall_sym_matvec_with(
-    k: Kernel,
+/// [`add_wall_sym_matvec`] with the kernels of `k` (panics if this CPU cannot run them).
+pub fn add_wall_sym_matvec_on(
+    k: Isa,
     wall: &Wall,
     src: &BeadSoa,
     hs: &[f64],
     viscosity: f64,
     out: &mut [f64],
 ) {
+    simd::assert_supported(k);
     let n = src.n;
     if n == 0 {
         return;
@@ -867,12 +777,13 @@ pub fn add_wall_rect_matvec(
     viscosity: f64,
     out: &mut [f64],
 ) {
-    add_wall_rect_matvec_with(kernel(), wall, tgt, ht, src, hs, viscosity, out);
+    add_wall_rect_matvec_on(simd::active(), wall, tgt, ht, src, hs, viscosity, out);
 }
 
+/// [`add_wall_rect_matvec`] with the kernels of `k` (panics if this CPU cannot run them).
 #[allow(clippy::too_many_arguments)]
-fn add_wall_rect_matvec_with(
-    k: Kernel,
+pub fn add_wall_rect_matvec_on(
+    k: Isa,
     wall: &Wall,
     tgt: &BeadSoa,
     ht: &[f64],
@@ -881,6 +792,7 @@ fn add_wall_rect_matvec_with(
     viscosity: f64,
     out: &mut [f64],
 ) {
+    simd::assert_supported(k);
     let nt = tgt.n;
     if nt == 0 || src.n == 0 {
         return;
@@ -905,153 +817,70 @@ fn add_wall_rect_matvec_with(
     }
 }
 
-/// `forces` must be finite with the shape `(n, 3)` of the bead set `of`.
-fn check_forces(forces: &[f64], n: usize, of: &str) -> Result<()> {
-    if forces.len() != 3 * n {
-        return Err(FiberError::invalid(
-            "forces",
-            format!(
-                "has {} entries; expected shape ({n}, 3) like {of}",
-                forces.len()
-            ),
-        ));
-    }
-    check_finite("forces", forces)
-}
-
-/// Matrix-free Rotne–Prager–Blake product `U = M F` above `wall` for one bead set (flat
-/// `positions` 3N, `radii` N, `forces` 3N; self terms included), through
-/// [`Mobility::sym_matvec`]: equal, to round-off, to [`rpy_wall_matrix`] times `F`, and
-/// bit-identical for any number of threads. Errors: the checks of [`crate::rpy::rpy_matvec`],
-/// and a bead centre on or below the wall (naming `positions`).
-pub fn rpy_wall_matvec(
-    positions: &[f64],
-    radii: &[f64],
-    forces: &[f64],
-    viscosity: f64,
-    wall: &Wall,
-) -> Result<Vec<f64>> {
-    check_beads("positions", positions, "radii", radii)?;
-    check_forces(forces, radii.len(), "positions")?;
-    let mobility = Mobility::new(viscosity, Some(*wall))?;
-    let beads = mobility.beads("positions", positions, radii, forces)?;
-    let mut out = vec![0.0; positions.len()];
-    mobility.sym_matvec(&beads, &mut out);
-    Ok(out)
-}
-
-/// Matrix-free rectangular Rotne–Prager–Blake product above `wall`: velocities of `targets`
-/// due to `forces` on distinct `sources` (`M_TS F_S`, the off-diagonal block of the bead set
-/// targets ∪ sources), through [`Mobility::rect_matvec`]. Errors: the checks of
-/// [`crate::rpy::rpy_matvec_rect`], and a bead centre on or below the wall (naming `targets`
-/// or `sources`).
-pub fn rpy_wall_matvec_rect(
-    targets: &[f64],
-    target_radii: &[f64],
-    sources: &[f64],
-    source_radii: &[f64],
-    forces: &[f64],
-    viscosity: f64,
-    wall: &Wall,
-) -> Result<Vec<f64>> {
-    check_beads("targets", targets, "target_radii", target_radii)?;
-    check_beads("sources", sources, "source_radii", source_radii)?;
-    check_forces(forces, source_radii.len(), "sources")?;
-    let mobility = Mobility::new(viscosity, Some(*wall))?;
-    let tgt = mobility.beads("targets", targets, target_radii, &vec![0.0; targets.len()])?;
-    let src = mobility.beads("sources", sources, source_radii, forces)?;
-    let mut out = vec![0.0; targets.len()];
-    mobility.rect_matvec(&tgt, &src, &mut out);
-    Ok(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rpy::tests::lcg;
+    use crate::simd::testing::{assert_close, lcg, same_on_any_threads};
 
-    fn kernels() -> Vec<Kernel> {
-        let mut k = vec![Kernel::Portable];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                k.push(Kernel::Avx2);
-            }
-            if kernel() == Kernel::Avx512 {
-                k.push(Kernel::Avx512);
-            }
-        }
-        k
-    }
+    /// Entries within `ULPS` ulp of the largest entry of the portable result (see
+    /// [`assert_close`]).
+    const ULPS: f64 = 64.0;
 
-    fn set(n: usize, st: &mut u64) -> (BeadSoa, Vec<f64>) {
-        let side = (n as f64).sqrt() * 3.0;
+    /// `n` polydisperse beads above the wall `z = 0` with effective heights; `spread` sets how
+    /// many pairs are far, overlapping or nested (small spread: most overlap or nest).
+    fn set(n: usize, spread: f64, st: &mut u64) -> (BeadSoa, Vec<f64>) {
+        let side = (n as f64).sqrt() * spread;
         let mut pos = Vec::new();
         let mut radii = Vec::new();
         let mut h = Vec::new();
-        for _ in 0..n {
-            let a = 0.5 + lcg(st);
-            let z = a + 20.0 * lcg(st);
+        for k in 0..n {
+            let a = 0.05 + 1.5 * lcg(st);
+            let z = a + spread * 5.0 * lcg(st);
             pos.extend([side * lcg(st), side * lcg(st), z]);
             radii.push(a);
             h.push(z);
+            if k % 4 == 3 {
+                // One bead inside the one before (same height, centres 0.1 a apart).
+                let o = 3 * (k - 1);
+                let (x, y) = (pos[o], pos[o + 1]);
+                pos[3 * k] = x + 0.1 * a;
+                pos[3 * k + 1] = y;
+            }
         }
         let f: Vec<f64> = (0..3 * n).map(|_| lcg(st) - 0.5).collect();
         (BeadSoa::new(&pos, &radii, &f), h)
     }
 
-    /// Every compiled kernel this CPU runs agrees with the portable one (the products use only
-    /// the fastest; the dense-matrix tests check that one).
+    /// Every compiled kernel this CPU runs agrees with the portable one, far, overlapping and
+    /// nested pairs, and gives the same bits on 1, 2 and 4 threads.
     #[test]
     fn all_kernels_agree_with_the_portable_one() {
         let mut st = 5u64;
         let wall = Wall::new([0.0; 3], [0.0, 0.0, 1.0]).unwrap();
         for n in [1usize, 5, 8, 9, 77, 400] {
-            let (s, h) = set(n, &mut st);
-            let (mut sym0, mut rect0) = (vec![0.0; 3 * n], vec![0.0; 3 * n]);
-            add_wall_sym_matvec_with(Kernel::Portable, &wall, &s, &h, 1.0, &mut sym0);
-            add_wall_rect_matvec_with(Kernel::Portable, &wall, &s, &h, &s, &h, 1.0, &mut rect0);
-            let scale = sym0.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            for k in kernels() {
-                let (mut sym, mut rect) = (vec![0.0; 3 * n], vec![0.0; 3 * n]);
-                add_wall_sym_matvec_with(k, &wall, &s, &h, 1.0, &mut sym);
-                add_wall_rect_matvec_with(k, &wall, &s, &h, &s, &h, 1.0, &mut rect);
-                for r in 0..3 * n {
-                    assert!(
-                        (sym[r] - sym0[r]).abs() <= 1e-13 * scale,
-                        "{k:?} n={n} row {r}"
-                    );
-                    assert!(
-                        (rect[r] - rect0[r]).abs() <= 1e-13 * scale,
-                        "{k:?} rect n={n}"
-                    );
+            for spread in [0.5, 3.0] {
+                let (s, h) = set(n, spread, &mut st);
+                let run = |k: Isa| {
+                    let sym = same_on_any_threads(&format!("{k} sym n={n}"), || {
+                        let mut u = vec![0.0; 3 * n];
+                        add_wall_sym_matvec_on(k, &wall, &s, &h, 1.0, &mut u);
+                        u
+                    });
+                    let rect = same_on_any_threads(&format!("{k} rect n={n}"), || {
+                        let mut u = vec![0.0; 3 * n];
+                        add_wall_rect_matvec_on(k, &wall, &s, &h, &s, &h, 1.0, &mut u);
+                        u
+                    });
+                    (sym, rect)
+                };
+                let (sym0, rect0) = run(Isa::Portable);
+                for k in Isa::available() {
+                    let (sym, rect) = run(k);
+                    assert_close(&format!("{k} sym n={n}"), &sym, &sym0, ULPS);
+                    assert_close(&format!("{k} rect n={n}"), &rect, &rect0, ULPS);
+                    assert_close(&format!("{k} sym/rect n={n}"), &rect, &sym0, ULPS);
                 }
             }
-        }
-    }
-
-    #[test]
-    #[ignore = "timing"]
-    fn time_kernels() {
-        let mut st = 9u64;
-        let n = 4000;
-        let (s, h) = set(n, &mut st);
-        let wall = Wall::new([0.0; 3], [0.0, 0.0, 1.0]).unwrap();
-        for k in kernels() {
-            let mut out = vec![0.0; 3 * n];
-            let t = std::time::Instant::now();
-            add_wall_sym_matvec_with(k, &wall, &s, &h, 1.0, &mut out);
-            let ts = t.elapsed().as_secs_f64();
-            let t = std::time::Instant::now();
-            add_wall_rect_matvec_with(k, &wall, &s, &h, &s, &h, 1.0, &mut out);
-            let tr = t.elapsed().as_secs_f64();
-            eprintln!(
-                "{k:?}: sym {:.1} ms ({:.2e} pairs/s), rect {:.1} ms ({:.2e} pairs/s)",
-                ts * 1e3,
-                (n * n) as f64 / ts,
-                tr * 1e3,
-                (n * n) as f64 / tr
-            );
         }
     }
 }

@@ -2,6 +2,8 @@
 //! `coplanar`): the same velocities and effective mobility as the 3D products, in every RPY
 //! regime, at any length scale, for any number of threads; and off where it does not apply.
 
+mod common;
+
 use std::f64::consts::PI;
 
 use fiberrs::constraint::{ObstacleConstraint, ObstacleOptions, ObstacleSolver};
@@ -104,9 +106,7 @@ fn correction_planar(
     u
 }
 
-fn max_abs(v: &[f64]) -> f64 {
-    v.iter().map(|x| x.abs()).fold(0.0, f64::max)
-}
+use common::max_abs;
 
 /// Largest in-plane difference relative to the largest in-plane entry, and the largest `z`
 /// entry of the in-plane result (which must stay untouched, 0).

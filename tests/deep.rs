@@ -1,7 +1,7 @@
 //! Obstacles past dense memory (SPEC §11.3, issue 12): conjugate gradients against the dense
 //! Cholesky solve, warm starts, the near-field constraint, memory refusals and option checks.
 
-use std::time::Instant;
+mod common;
 
 use faer::{Mat, Side};
 use fiberrs::constraint::{
@@ -22,31 +22,7 @@ const A_FIBER: f64 = 1.0 / 150.0;
 /// Set I obstacle bead radius `a_O = 0.61 a`.
 const A_OBSTACLE: f64 = 0.61 * A_FIBER;
 
-/// A Set I-like obstacle (SPEC §5.2–5.3): `n_rings` rings of `per_ring` beads of radius `a_o`
-/// on an ellipse of semi-axes `(rx, ry)` (bead centres), rings at `z_m = √3 a_o m`,
-/// `m = −(n−1)/2 …`, odd `|m|` rotated by half a bead; the beads per ring.
-fn rings_obstacle(
-    n_rings: usize,
-    per_ring: usize,
-    rx: f64,
-    ry: f64,
-    a_o: f64,
-) -> (Vec<f64>, Vec<f64>, Vec<usize>) {
-    let mut pos = Vec::new();
-    for r in 0..n_rings {
-        let m = r as f64 - (n_rings as f64 - 1.0) / 2.0;
-        let delta = if (m.abs() as usize) % 2 == 1 {
-            0.5
-        } else {
-            0.0
-        };
-        for k in 0..per_ring {
-            let t = 2.0 * std::f64::consts::PI * (k as f64 + delta) / per_ring as f64;
-            pos.extend([rx * t.sin(), ry * t.cos(), 3f64.sqrt() * a_o * m]);
-        }
-    }
-    (pos, vec![a_o; n_rings * per_ring], vec![per_ring; n_rings])
-}
+use common::rings_obstacle;
 
 /// The Set I obstacle of `n_rings` rings: a circle of bead-centre width `1/ξ`, `ξ = 7.71`,
 /// 50 beads per ring (`Δs/C = 0.02`).
@@ -379,7 +355,6 @@ fn memory_refusal_comes_before_allocation_and_auto_falls_back_to_iterative() {
         dense_memory_limit: limit,
         ..options(solver, ConstraintRings::Auto, &obs.2)
     };
-    let t0 = Instant::now();
     let e = ObstacleConstraint::with_options(&obs.0, &obs.1, free(), &tight(ObstacleSolver::Dense))
         .unwrap_err();
     match &e {
@@ -398,8 +373,9 @@ fn memory_refusal_comes_before_allocation_and_auto_falls_back_to_iterative() {
         msg.contains(&dense_bytes.to_string()) && msg.contains("dense_memory_limit"),
         "{msg}"
     );
-    // Refused before the 4650² factorization (which takes seconds): well under one.
-    assert!(t0.elapsed().as_secs_f64() < 0.5, "{:?}", t0.elapsed());
+    // Refused before the 4650² factorization: the error carries the sizes above, and the
+    // memory refusal happens in `with_options` before any allocation (no wall-clock bound,
+    // which a loaded machine would break).
     let auto = ObstacleConstraint::with_options(
         &obs.0,
         &obs.1,
@@ -640,49 +616,5 @@ fn central_rings_of_each_obstacle_are_chosen_and_lattices_couple() {
         let central = p[2].abs() <= 3f64.sqrt() * A_OBSTACLE * 1.0001;
         let nonzero = w[3 * i..3 * i + 3].iter().any(|&v| v != 0.0);
         assert_eq!(central, nonzero, "bead {i} at z = {}", p[2]);
-    }
-}
-
-/// Preconditioner block size against wall time (prints the table of
-/// [`fiberrs::iterative::PRECONDITIONER_BLOCK_BEADS`]). Run with
-/// `cargo test --release --test deep -- --ignored --nocapture measure_preconditioner_block`.
-#[test]
-#[ignore]
-fn measure_preconditioner_block() {
-    let mob = free();
-    for n_rings in [63, 127] {
-        let obs = set1(n_rings);
-        let rings: Vec<_> = (0..n_rings).map(|r| 50 * r..50 * r + 50).collect();
-        let mut rng = SmallRng::seed_from_u64(1);
-        let b: Vec<f64> = (0..obs.0.len())
-            .map(|_| rng.random_range(-1.0..1.0))
-            .collect();
-        for cap in [50, 150, 250, 500, 750, 1500] {
-            let t0 = Instant::now();
-            let blocks = block_partition(&rings, &vec![0; n_rings], cap);
-            let pc = BlockJacobi::new(&mob, &obs.0, &obs.1, &blocks).unwrap();
-            let t_factor = t0.elapsed().as_secs_f64();
-            let mut beads = mob.beads("o", &obs.0, &obs.1, &vec![0.0; b.len()]).unwrap();
-            let mut x = vec![0.0; b.len()];
-            let out = conjugate_gradient(
-                "measure",
-                &mob,
-                &mut beads,
-                &pc,
-                &b,
-                &mut x,
-                CgSettings {
-                    tolerance: 1e-10,
-                    max_iterations: 5000,
-                },
-            )
-            .unwrap();
-            println!(
-                "rings {n_rings} N_O {} block {cap}: {} it, factor {t_factor:.2} s, total {:.2} s",
-                obs.1.len(),
-                out.iterations,
-                t0.elapsed().as_secs_f64()
-            );
-        }
     }
 }

@@ -1,5 +1,7 @@
 //! Forces, force Jacobians, obstacle constraint and the assembled system (SPEC §2–§4, §8.1–§8.2).
 
+mod common;
+
 use std::f64::consts::PI;
 
 use fiberrs::constraint::ObstacleConstraint;
@@ -412,22 +414,7 @@ fn planar_reduction_is_exact_for_a_symmetric_obstacle() {
 #[test]
 fn rhs_equals_dense_effective_mobility_times_force() {
     let (sys, pos) = test_system(false, true);
-    let meff = sys.effective_mobility(&pos).unwrap();
-    let b = sys.force_breakdown(&pos).unwrap();
-    let f: Vec<f64> = (0..pos.len())
-        .map(|i| b.stretching[i] + b.bending[i] + b.repulsion[i] + b.gravity[i])
-        .collect();
-    let u = sys.velocities(&pos).unwrap();
-    let scale = u.iter().map(|v| v.abs()).fold(0.0, f64::max);
-    for r in 0..pos.len() {
-        let exact: f64 = (0..pos.len()).map(|c| meff[(r, c)] * f[c]).sum();
-        assert!((exact - u[r]).abs() < 1e-11 * scale, "row {r}");
-    }
-    // M_eff is symmetric positive definite.
-    let n = pos.len();
-    let m = DMatrix::from_fn(n, n, |r, c| meff[(r, c)]);
-    assert!((&m - m.transpose()).abs().max() < 1e-14 * m.abs().max());
-    assert!(m.cholesky().is_some());
+    common::assert_velocities_are_meff_times_force(&sys, &pos);
 }
 
 #[test]

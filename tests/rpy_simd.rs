@@ -2,7 +2,7 @@
 //! against a scalar reference built from `rpy_block`, on polydisperse configurations with many
 //! overlapping, nested and coincident pairs; plus determinism across calls and thread counts.
 //!
-//! `cargo test --release --test rpy_simd -- --ignored --nocapture` also prints throughput.
+//! Throughput: `cargo bench --bench kernels` (benches/kernels.rs).
 
 use fiberrs::rpy::{
     rect_matvec_soa, rpy_block, rpy_matvec, rpy_matvec_rect, self_mobility, sym_matvec_soa, BeadSoa,
@@ -214,85 +214,5 @@ fn products_are_deterministic_across_calls_and_thread_counts() {
         for k in [1, 2, 3] {
             assert_eq!(first, bits(&in_pool(k, go)), "rect {nt}x{ns}, {k} threads");
         }
-    }
-}
-
-/// CPU time (user + system) of this process in seconds, from /proc (10 ms resolution);
-/// 0 where unavailable.
-fn cpu_seconds() -> f64 {
-    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
-        return 0.0;
-    };
-    let fields: Vec<&str> = stat
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let ticks = |k: usize| {
-        fields
-            .get(k)
-            .and_then(|v| v.parse::<f64>().ok())
-            .unwrap_or(0.0)
-    };
-    (ticks(11) + ticks(12)) / 100.0
-}
-
-/// Best (smallest) mean time per call over `batches` batches of `reps` calls. Also prints the
-/// CPU time used per wall second (< the thread count when other processes share the cores).
-fn best_of(batches: usize, reps: usize, mut f: impl FnMut()) -> f64 {
-    let (w0, c0) = (std::time::Instant::now(), cpu_seconds());
-    let best = (0..batches)
-        .map(|_| {
-            let t = std::time::Instant::now();
-            for _ in 0..reps {
-                f();
-            }
-            t.elapsed().as_secs_f64() / reps as f64
-        })
-        .fold(f64::INFINITY, f64::min);
-    let wall = w0.elapsed().as_secs_f64();
-    eprint!("[cpu/wall {:.2}] ", (cpu_seconds() - c0) / wall);
-    best
-}
-
-#[test]
-#[ignore = "timing; run with --ignored --nocapture"]
-fn throughput() {
-    let mut rng = SmallRng::seed_from_u64(1);
-    let only = std::env::var("FIBERRS_BENCH_ONLY").unwrap_or_default();
-    let sizes: &[usize] = if only == "rect" {
-        &[]
-    } else {
-        &[1000, 4000, 10_000, 20_000]
-    };
-    for &n in sizes {
-        let (p, r) = config(&mut rng, n, (n as f64).cbrt() * 2.0, 0.2, 1.5);
-        let f = forces(&mut rng, n);
-        let s = BeadSoa::new(&p, &r, &f);
-        let mut u = vec![0.0; 3 * n];
-        sym_matvec_soa(&s, 1.0, &mut u);
-        let reps = (3e8 / (n * n) as f64).ceil() as usize;
-        let dt = best_of(15, reps, || sym_matvec_soa(&s, 1.0, &mut u));
-        eprintln!(
-            "sym  N={n:6}: {:9.3} ms  {:.3e} ordered pairs/s",
-            dt * 1e3,
-            (n * n) as f64 / dt
-        );
-    }
-    for &(nt, ns) in &[(100usize, 75usize), (1500, 318), (318, 1500), (50, 127)] {
-        let (tp, tr) = config(&mut rng, nt, 6.0, 0.1, 0.5);
-        let (sp, sr) = config(&mut rng, ns, 6.0, 0.1, 0.5);
-        let f = forces(&mut rng, ns);
-        let tgt = BeadSoa::new(&tp, &tr, &vec![0.0; 3 * nt]);
-        let src = BeadSoa::new(&sp, &sr, &f);
-        let mut u = vec![0.0; 3 * nt];
-        let reps = (1e7 / (nt * ns) as f64).ceil() as usize;
-        let dt = best_of(15, reps, || rect_matvec_soa(&tgt, &src, 1.0, false, &mut u));
-        eprintln!(
-            "rect {nt:5}x{ns:5}: {:9.2} us  {:.3e} pairs/s",
-            dt * 1e6,
-            (nt * ns) as f64 / dt
-        );
     }
 }

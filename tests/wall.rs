@@ -5,9 +5,9 @@
 
 use std::f64::consts::PI;
 
-use fiberrs::mobility::{Beads, Mobility};
+use fiberrs::mobility::{rpy_wall_matvec, rpy_wall_matvec_rect, Beads, Mobility};
 use fiberrs::rpy::rpy_matrix;
-use fiberrs::wall::{self, rpy_wall_matrix, rpy_wall_matvec, rpy_wall_matvec_rect, Wall};
+use fiberrs::wall::{self, rpy_wall_matrix, Wall};
 use fiberrs::FiberError;
 use nalgebra::{DMatrix, Matrix3, Rotation3, SymmetricEigen, Unit, Vector3};
 use rand::rngs::SmallRng;

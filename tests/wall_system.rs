@@ -2,11 +2,12 @@
 //! finite differences), the constrained mobility with the wall, the planar reduction, and the
 //! refusal of beads below the wall.
 
+mod common;
+
 use fiberrs::contact::Repulsion;
 use fiberrs::elastic::FiberElasticity;
 use fiberrs::system::{ContactOptions, FiberSpec, System, SystemConfig};
 use fiberrs::wall::Wall;
-use nalgebra::DMatrix;
 
 const A: f64 = 0.05;
 
@@ -53,12 +54,7 @@ fn floor() -> Wall {
     Wall::new([0.0, -0.3, 0.0], [0.0, 1.0, 0.0]).unwrap()
 }
 
-fn total_force(sys: &System, p: &[f64]) -> Vec<f64> {
-    let b = sys.force_breakdown(p).unwrap();
-    (0..p.len())
-        .map(|i| b.stretching[i] + b.bending[i] + b.repulsion[i] + b.gravity[i])
-        .collect()
-}
+use common::total_force;
 
 #[test]
 fn wall_contact_force_is_minus_the_gradient_and_its_jacobian_matches_finite_differences() {
@@ -119,18 +115,7 @@ fn constrained_mobility_above_a_wall_is_symmetric_positive_definite_and_matches_
         false,
         Wall::new([0.0, -0.3, 0.0], [0.1, 1.0, 0.05]).unwrap(),
     );
-    let meff = sys.effective_mobility(&pos).unwrap();
-    let f = total_force(&sys, &pos);
-    let u = sys.velocities(&pos).unwrap();
-    let scale = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    for r in 0..pos.len() {
-        let exact: f64 = (0..pos.len()).map(|c| meff[(r, c)] * f[c]).sum();
-        assert!((exact - u[r]).abs() < 1e-11 * scale, "row {r}");
-    }
-    let n = pos.len();
-    let m = DMatrix::from_fn(n, n, |r, c| meff[(r, c)]);
-    assert!((&m - m.transpose()).abs().max() < 1e-14 * m.abs().max());
-    assert!(m.cholesky().is_some());
+    common::assert_velocities_are_meff_times_force(&sys, &pos);
 }
 
 #[test]

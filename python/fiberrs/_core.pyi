@@ -1,4 +1,4 @@
-"""Type stubs of the Rust extension ``fiberrs._core`` (src/python.rs).
+"""Type stubs of the Rust extension ``fiberrs._core`` (src/python/).
 
 Arrays are float64. Positions ``(N, 3)``, radii ``(N,)``, forces ``(N, 3)``; any consistent units
 (``Case`` runs use ``L``, ``T``, ``F^G``). Every function raises ``ValueError`` naming the argument
@@ -27,6 +27,7 @@ __all__ = [
     "mirror_symmetric",
     "flow_mirror_symmetric",
     "defaults",
+    "isa",
     "FiberrsError",
     "InvalidArgumentError",
     "NonFiniteError",
@@ -107,6 +108,14 @@ def defaults() -> _Defaults:
 def build_info() -> _BuildInfo:
     """``commit``: the git commit the extension was compiled from (``"unknown"`` outside a git
     checkout, e.g. a wheel built from an sdist); ``dirty``: tracked files differed from it."""
+
+def isa() -> str:
+    """The SIMD path of the kernels: ``"portable"``, ``"avx2"`` or ``"avx512"``, the best this
+    CPU runs or the one the environment variable ``FIBERRS_ISA`` selects (read once).
+
+    Raises :class:`InvalidArgumentError` naming ``FIBERRS_ISA``, its value and the values this
+    machine allows when it is not one of these names or names a path this CPU cannot run (as
+    do :class:`System` and the kernel functions: never a silent fallback)."""
 
 def rpy_coefficients(r: float, ai: float, aj: float, viscosity: float = ...) -> tuple[float, float]:
     """``(f, g)`` of the RPY block ``f I + g r̂r̂`` of two distinct beads at distance ``r``
