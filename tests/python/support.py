@@ -19,6 +19,10 @@ from typing import Any
 import numpy as np
 from fiberrs import _core
 
+#: The limit on a test's subprocess, in seconds: a guard against a hung process only, far above
+#: what any of them takes on a loaded machine, so that no outcome depends on the machine's speed.
+HANG_TIMEOUT = 1800.0
+
 #: repulsion strength of :class:`FakeResult`'s system, in units of the fiber weight F^G
 #: (SPEC §3.1, A4)
 F_R = 4.0
@@ -162,5 +166,5 @@ def stopped_run(
         capture_output=True,
         text=True,
         env=env,
-        timeout=600,  # a hung process only: the outcome never depends on it
+        timeout=HANG_TIMEOUT,
     )

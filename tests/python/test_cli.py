@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 from fiberrs.io import load
-from support import stopped_run
+from support import HANG_TIMEOUT, stopped_run
 
 FAST_CASE: dict[str, Any] = {
     "fiber": {"n_beads": 16, "Be": 50.0, "Dy_over_L": 1.2, "initial_shape": "straight"},
@@ -60,7 +60,7 @@ def env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
 
 
 def fiberrs(
-    *args: str | Path, env: dict[str, str], cwd: Path | None = None, timeout: float = 120
+    *args: str | Path, env: dict[str, str], cwd: Path | None = None, timeout: float = HANG_TIMEOUT
 ) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "fiberrs.cli", *map(str, args)],
@@ -362,7 +362,7 @@ def test_bad_input_is_one_line_but_a_bug_shows_its_traceback(
         capture_output=True,
         text=True,
         env=env,
-        timeout=120,
+        timeout=HANG_TIMEOUT,
     )
     assert bug.returncode == 1, bug.stderr
     assert "Traceback (most recent call last)" in bug.stderr

@@ -22,7 +22,7 @@ import h5py
 import numpy as np
 import pytest
 from fiberrs.io import load, read_run
-from support import stopped_run
+from support import HANG_TIMEOUT, stopped_run
 
 N_FRAMES, T_END = 151, 30.0
 #: the BDF tolerances of the case (the defaults; positions in L)
@@ -68,7 +68,7 @@ def cli(*args: str | Path, env: dict[str, str]) -> subprocess.CompletedProcess[s
         capture_output=True,
         text=True,
         env=env,
-        timeout=600,  # a hung process only
+        timeout=HANG_TIMEOUT,
     )
 
 

@@ -28,6 +28,7 @@ from fiberrs import _core, errors
 from fiberrs.config import ConfigError, config_from_objects, parse_case_toml
 from fiberrs.io import load, read_run
 from fiberrs.runner import run_to_file
+from support import HANG_TIMEOUT
 
 FAST_TOML = """
 [fiber]
@@ -758,7 +759,7 @@ def test_cli_bad_input_one_line(tmp_path: Path) -> None:
             capture_output=True,
             text=True,
             env=env,
-            timeout=60,
+            timeout=HANG_TIMEOUT,
         )
         assert proc.returncode == 2, (name, proc.stderr)
         lines = proc.stderr.strip().splitlines()
@@ -793,7 +794,7 @@ def test_cli_refuses_too_big_problem(tmp_path: Path) -> None:
         capture_output=True,
         text=True,
         env=_env(tmp_path),
-        timeout=120,
+        timeout=HANG_TIMEOUT,
     )
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
@@ -854,7 +855,7 @@ def test_huge_fiber_refused_not_killed() -> None:
     # A child process with a 4 GiB address-space limit, so the failure mode (an abort on a
     # failed allocation) cannot take the test runner down with it.
     proc = subprocess.run(
-        [sys.executable, "-c", _HUGE_SYSTEM], capture_output=True, text=True, timeout=60
+        [sys.executable, "-c", _HUGE_SYSTEM], capture_output=True, text=True, timeout=HANG_TIMEOUT
     )
     assert proc.returncode == 0, proc.stderr[-500:]
     assert proc.stdout.startswith("TooLargeError True True") and "available" in proc.stdout

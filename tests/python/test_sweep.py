@@ -23,6 +23,7 @@ from fiberrs.sweep import (
     load_sweep_toml,
     sweep,
 )
+from support import HANG_TIMEOUT
 
 pytest.importorskip("distributed")
 pd = pytest.importorskip("pandas")
@@ -171,7 +172,10 @@ def _cli(*args: str | Path, code: str | None = None) -> subprocess.CompletedProc
     """``fiberrs ARGS`` in a subprocess (or ``python -c code ARGS``)."""
     head = ["-c", code] if code is not None else ["-m", "fiberrs"]
     return subprocess.run(
-        [sys.executable, *head, *map(str, args)], capture_output=True, text=True, timeout=120
+        [sys.executable, *head, *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=HANG_TIMEOUT,
     )
 
 
@@ -373,7 +377,7 @@ def test_unguarded_script_runs_on_the_default_engine(tmp_path: Path) -> None:
         cwd=tmp_path,
         capture_output=True,
         text=True,
-        timeout=180,
+        timeout=HANG_TIMEOUT,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = proc.stdout.splitlines()
@@ -396,7 +400,11 @@ def test_process_pool_in_an_unguarded_script_says_what_to_do(tmp_path: Path) -> 
     )
     script.write_text(text)
     proc = subprocess.run(
-        [sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=120
+        [sys.executable, str(script)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=HANG_TIMEOUT,
     )
     assert "fiberrs.sweep: called while a multiprocessing worker re-imports" in proc.stderr
     assert 'if __name__ == "__main__":' in proc.stderr
@@ -455,7 +463,7 @@ def test_kill_mid_sweep_then_resume(tmp_path: Path, client: Any) -> None:
         env=env,
         capture_output=True,
         text=True,
-        timeout=600,  # a hung process only
+        timeout=HANG_TIMEOUT,
     )
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-3000:]
     finished = records(store)
