@@ -1,7 +1,7 @@
 """Helpers shared by several test modules (imported as ``support``, like ``cases``).
 
 - :class:`FakeResult`: a stand-in for :class:`fiberrs.Result` with exact, hand-made frames;
-- :func:`frames_in`: the number of complete frames in a run file being written;
+- :func:`cli`: ``fiberrs ARGS`` in a subprocess;
 - :data:`STOP_DRIVER` and :func:`stopped_run`: a real CLI run that signals itself at a chosen
   point of its life (after frame ``k`` is written, ...), so that kill and interrupt tests do
   not depend on how fast the machine is.
@@ -78,15 +78,18 @@ class FakeResult:
         return dict(self.system.forces(self.positions[k]))
 
 
-def frames_in(path: Path) -> int:
-    """Complete frames of a run file (0 if it is missing or has no frame table yet)."""
-    import h5py
-
-    try:
-        with h5py.File(path, "r", libver="latest", swmr=True) as f:
-            return int(f["particles/fiber/position/time"].shape[0])
-    except (OSError, KeyError):
-        return 0
+def cli(
+    *args: str | Path, env: dict[str, str], cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
+    """``fiberrs ARGS`` (``python -m fiberrs.cli``) in a subprocess, its output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "fiberrs.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
+        timeout=HANG_TIMEOUT,
+    )
 
 
 #: ``python -c STOP_DRIVER MOMENT K SIGNAL CLI-ARGS...`` runs ``fiberrs CLI-ARGS`` (the

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -15,6 +14,7 @@ import numpy as np
 import pytest
 from fiberrs.io import load
 from support import HANG_TIMEOUT, stopped_run
+from support import cli as fiberrs
 
 FAST_CASE: dict[str, Any] = {
     "fiber": {"n_beads": 16, "Be": 50.0, "Dy_over_L": 1.2, "initial_shape": "straight"},
@@ -49,27 +49,6 @@ def with_changes(base: dict[str, Any], **changes: Any) -> dict[str, Any]:
 
 
 DELETE = object()
-
-
-@pytest.fixture(scope="module")
-def env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    e = dict(os.environ)
-    e["FIBERRS_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
-    e["MPLBACKEND"] = "Agg"
-    return e
-
-
-def fiberrs(
-    *args: str | Path, env: dict[str, str], cwd: Path | None = None, timeout: float = HANG_TIMEOUT
-) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "fiberrs.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=cwd,
-        timeout=timeout,
-    )
 
 
 def no_traceback(proc: subprocess.CompletedProcess[str]) -> None:

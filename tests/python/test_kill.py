@@ -13,16 +13,13 @@ leaves the complete file as it is).
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 from fiberrs.io import load, read_run
-from support import HANG_TIMEOUT, stopped_run
+from support import cli, stopped_run
 
 N_FRAMES, T_END = 151, 30.0
 #: the BDF tolerances of the case (the defaults; positions in L)
@@ -60,23 +57,6 @@ KILLS = [
     ("closing", N_FRAMES, "scipy"),
     ("compacting", N_FRAMES, "rust"),
 ]
-
-
-def cli(*args: str | Path, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "fiberrs.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=HANG_TIMEOUT,
-    )
-
-
-@pytest.fixture(scope="module")
-def env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    e = dict(os.environ)
-    e["FIBERRS_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
-    return e
 
 
 @pytest.fixture(scope="module")
