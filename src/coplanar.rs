@@ -979,7 +979,8 @@ mod tests {
 
     /// Entries within `ULPS` ulp of the largest entry of the portable result (see
     /// [`assert_close`]): the AVX2 kernels fuse the products and pair the divisions.
-    const ULPS: f64 = 64.0;
+    /// Measured on these sets (AVX2 and AVX-512 against portable): at most about 15 ulp.
+    const ULPS: f64 = 32.0;
 
     /// Beads of [`regimes`] flattened onto the plane `z = 0` (far, overlapping, nested and
     /// coincident pairs in the plane).

@@ -824,7 +824,8 @@ mod tests {
 
     /// Entries within `ULPS` ulp of the largest entry of the portable result (see
     /// [`assert_close`]).
-    const ULPS: f64 = 64.0;
+    /// Measured on these sets (AVX2 and AVX-512 against portable): at most about 15 ulp.
+    const ULPS: f64 = 32.0;
 
     /// `n` polydisperse beads above the wall `z = 0` with effective heights; `spread` sets how
     /// many pairs are far, overlapping or nested (small spread: most overlap or nest).
