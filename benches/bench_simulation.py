@@ -200,12 +200,12 @@ def profile_scipy(case: Any) -> dict[str, float]:
     timed = _TimedSystem(sim.system)
     sim.system = timed
     lu = _TimedLu()
-    real = fiberrs.simulation._core.lu_factor
-    fiberrs.simulation._core.lu_factor = lu  # type: ignore[attr-defined]
+    real = fiberrs._core.lu_factor
+    fiberrs._core.lu_factor = lu  # type: ignore[attr-defined]
     try:
         res = sim.run(60.0, n_frames=121)
     finally:
-        fiberrs.simulation._core.lu_factor = real  # type: ignore[attr-defined]
+        fiberrs._core.lu_factor = real  # type: ignore[attr-defined]
     total = res.stats.wall_time
     parts = {
         "rhs": timed.rhs.seconds,

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds the fiberrs wheel, installs it into .venv (not the source tree; scripts/install.sh), and
 # runs the quality gates (ruff check, ruff format --check, the Python layers contract
-# (lint-imports, [tool.importlinter] in pyproject.toml), mypy.stubtest of
+# (lint-imports, [tool.importlinter] in pyproject.toml), mypy on the package, mypy.stubtest of
 # the _core.pyi stub against the built extension, cargo fmt/clippy) and the whole default test
 # suite: the Rust kernel tests (cargo test) and pytest. Long physics runs are marked `slow` and
 # excluded; run them with `bash scripts/test.sh -m slow`. Extra arguments are passed to pytest.
@@ -18,6 +18,8 @@ LINTED=(python tests examples benches scripts)
 echo "== lint-imports: the Python layers (docs/development.md, \"Layers\") =="
 # From /, so that the installed package is the one whose imports are read.
 (cd / && "$REPO/.venv/bin/lint-imports" --config "$REPO/pyproject.toml")
+echo "== mypy python/fiberrs ([tool.mypy] in pyproject.toml) =="
+.venv/bin/python -m mypy python/fiberrs
 echo "== mypy.stubtest: python/fiberrs/_core.pyi against the installed extension =="
 # From /, so that the installed wheel (not the source tree) is what is checked.
 (cd / && "$REPO/.venv/bin/python" -m mypy.stubtest fiberrs._core)

@@ -107,6 +107,7 @@ _HOMES: dict[str, str] = {
 #: flat module paths, kept as the same module objects (the shims import the real ones).
 _SUBMODULES = frozenset(
     [
+        "_core",
         "model",
         "casefile",
         "run",

@@ -17,7 +17,7 @@ import logging
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import click
 
@@ -195,7 +195,7 @@ def demo(output_dir: Path, progress: bool | None) -> None:
     fig.savefig(fig_path, dpi=120)
     from .analysis.observables import summary
 
-    outcome = summary(res, friction=False)["outcome"]
+    outcome = cast(dict[str, Any], summary(res, friction=False))["outcome"]
     click.echo(f"outcome: {outcome} (wall time {res.stats.wall_time:.1f} s)")
     for p, what in ((case_path, "case file"), (h5_path, "trajectory (HDF5)"), (fig_path, "figure")):
         note = " (replaced)" if p in replaced else ""
@@ -400,17 +400,17 @@ def info(runfile: Path, as_json: bool, suspension_view: bool) -> None:
     )
     click.echo(f"beads     {data['n_fiber_beads']} fiber, {data['n_obstacle_beads']} obstacle")
     click.echo("\n[provenance]")
-    for k, v in rf.provenance.items():
-        click.echo(f"  {k:16s} {v}")
+    for k, text in rf.provenance.items():
+        click.echo(f"  {k:16s} {text}")
     click.echo("\n[solver statistics]")
     for k, v in rf.stats.items():
         click.echo(f"  {k:16s} {v:.4g}" if isinstance(v, float) else f"  {k:16s} {v}")
     if rf.obstacle_mode:
         click.echo("\n[obstacle solver]")
-        for k, v in rf.obstacle_mode.items():
-            click.echo(f"  {k:22s} {v:.4g}" if isinstance(v, float) else f"  {k:22s} {v}")
-    for k, one in enumerate(summaries):
-        title = "analysis summary" + (f", fiber {k}" if len(summaries) > 1 else "")
+        for k, mode in rf.obstacle_mode.items():
+            click.echo(f"  {k:22s} {mode:.4g}" if isinstance(mode, float) else f"  {k:22s} {mode}")
+    for i, one in enumerate(summaries):
+        title = "analysis summary" + (f", fiber {i}" if len(summaries) > 1 else "")
         click.echo(f"\n[{title}]")
         for key, v in one.items():
             if v is not None and key != "fiber":

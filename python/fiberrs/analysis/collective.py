@@ -353,7 +353,7 @@ def fiber_table(
             v_perp = analysis.fiber_v_perp(res, k)
             t1, y1 = (t_exit, y_exit) if exited and t_exit > t[0] else (t[-1], xcm[-1, 1])
             settling = -(y1 - xcm[0, 1]) / (t1 - t[0]) / v_perp if t1 > t[0] else math.nan
-            met = contacts[:, k, :].any(axis=1)
+            met = np.asarray(contacts[:, k, :].any(axis=1), dtype=bool)
             rows.append(
                 {
                     "fiber": k,

@@ -352,7 +352,7 @@ def contact_mask(res: ResultLike, fiber: int | None = None) -> BoolArray:
     search, frames in parallel), evaluated once per :func:`cached_contacts` block.
     """
     sl = fiber_slice(res, fiber)
-    return _bead_contacts(res)[:, sl].any(axis=1)
+    return np.asarray(_bead_contacts(res)[:, sl].any(axis=1), dtype=bool)
 
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
@@ -633,8 +633,8 @@ def classify(
         if t[-1] - t[0] < window or t.size < 3:
             return "undecided"
         sel = t >= t[-1] - window
-        v = speed(res, fiber)
-        if mask[sel].all() and float(np.max(v[sel])) < speed_tol * fiber_v_perp(res, fiber):
+        vel = speed(res, fiber)
+        if mask[sel].all() and float(np.max(vel[sel])) < speed_tol * fiber_v_perp(res, fiber):
             return "trapped"
         return "undecided"
     kl = int(np.flatnonzero(mask)[-1])
@@ -754,8 +754,11 @@ def summary(
     n = n_fibers(res)
     with cached_contacts(res):
         if fiber is not None or n == 1:
-            return _fiber_summary(res, fiber, **options)
-        return [{"fiber": k, **_fiber_summary(res, k, **options)} for k in range(n)]
+            return _fiber_summary(res, fiber, **options)  # type: ignore[arg-type]
+        return [
+            {"fiber": k, **_fiber_summary(res, k, **options)}  # type: ignore[arg-type]
+            for k in range(n)
+        ]
 
 
 def _fiber_summary(

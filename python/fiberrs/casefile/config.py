@@ -13,6 +13,7 @@ A simulation is built from a file by :meth:`fiberrs.Simulation.from_toml` (or
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -62,7 +63,7 @@ def parse_case_toml(text: str, source: str | None = None, check: bool = False) -
     return cf
 
 
-def load_case_toml(path: str | Path, check: bool = False) -> CaseFile:
+def load_case_toml(path: str | os.PathLike[str], check: bool = False) -> CaseFile:
     """Read and validate a case file (see :func:`parse_case_toml`)."""
     p = Path(path)
     try:
@@ -80,7 +81,9 @@ def dump_case_toml(obj: Any, *, comments: bool = True, **run: Any) -> str:
     return cf.to_toml(comments=comments)
 
 
-def save_case_toml(path: str | Path, obj: Any, *, comments: bool = True, **run: Any) -> Path:
+def save_case_toml(
+    path: str | os.PathLike[str], obj: Any, *, comments: bool = True, **run: Any
+) -> Path:
     """``Simulation.to_toml``: write :func:`dump_case_toml` to ``path`` (returned)."""
     p = Path(path)
     p.write_text(dump_case_toml(obj, comments=comments, **run), encoding="utf-8")

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from typing import Annotated, Any, Literal, NamedTuple, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal, NamedTuple, Union
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
@@ -92,7 +92,7 @@ def _table(
         # A tuple default as validated (and parsed back from TOML): a list.
         default = list(p.default) if isinstance(p.default, tuple) else p.default
         fields[key] = (p.annotation(strict=True), p.field(default=default))
-    model = create_model(name, __base__=base, __doc__=doc, **fields)
+    model: Any = create_model(name, __base__=base, __doc__=doc, **fields)
     model.__params__ = {p.extra.get("toml_key", p.name): p for p in params}
     return model
 
@@ -660,7 +660,7 @@ class CaseFile(_Model):
     ``interactions``) or the Scene tables (``scene``/``fibers``/``obstacles``) is used; ``run``
     is required."""
 
-    meta: MetaTable = Field(default_factory=MetaTable)
+    meta: MetaTable = Field(default_factory=MetaTable)  # type: ignore[arg-type]
     fiber: FiberTable | None = None  # type: ignore[valid-type]
     obstacle: ObstacleTable | None = None  # type: ignore[valid-type]
     interactions: InteractionsTable | None = None  # type: ignore[valid-type]
@@ -670,8 +670,12 @@ class CaseFile(_Model):
     suspension: SuspensionTable | None = None  # type: ignore[valid-type]
     flow: FlowSpec | None = None  # type: ignore[valid-type]
     wall: WallTable | None = None  # type: ignore[valid-type]
-    solver: SolverTable = Field(default_factory=SolverTable)  # type: ignore[valid-type]
-    run: RunTable  # type: ignore[valid-type]
+    if TYPE_CHECKING:  # tables built at run time (create_model): opaque to type checkers
+        solver: Any
+        run: Any
+    else:
+        solver: SolverTable = Field(default_factory=SolverTable)
+        run: RunTable
 
     @model_validator(mode="before")
     @classmethod

@@ -23,8 +23,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import ConfigDict
-from pydantic.dataclasses import dataclass
 
 from . import params as P
 from .errors import ConfigError, record
@@ -36,23 +34,14 @@ from .geometry import (
     check_obstacles_disjoint,
     conformal_obstacle,
 )
-from .params import INITIAL_SHAPES, declare, key_error, raising_config_errors
+from .params import INITIAL_SHAPES, key_error
 from .rigid import rigid_settling_speed
 from .shapes import midpoint, straight_fiber, stretching_from_bending
-from .wall import WallSlipWarning, as_wall
+from .wall import Wall, WallSlipWarning, as_wall
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["INITIAL_SHAPES", "Case", "Fiber", "Scene", "midpoint", "straight_fiber"]
-
-#: pydantic settings of the parameter objects: arrays allowed, no NaN or inf.
-_CONFIG = ConfigDict(arbitrary_types_allowed=True, allow_inf_nan=False, extra="forbid")
-
-
-def _build(cls: type, aliases: dict[str, str] | None = None, prefix: str = "") -> Any:
-    """A frozen pydantic dataclass whose constructor raises :class:`ConfigError`."""
-    dc = dataclass(frozen=True, eq=False, config=_CONFIG)(cls)
-    return raising_config_errors(dc, aliases, prefix)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -60,7 +49,7 @@ def _build(cls: type, aliases: dict[str, str] | None = None, prefix: str = "") -
 # ----------------------------------------------------------------------------------------------
 
 
-@declare(P.POSITIONS, P.RADIUS, P.BENDING, P.WEIGHT, P.STRETCHING)
+@P.parameter_class(P.POSITIONS, P.RADIUS, P.BENDING, P.WEIGHT, P.STRETCHING, prefix="fiber")
 class Fiber:
     """A fiber of a hand-built :class:`Scene` (any consistent units).
 
@@ -74,8 +63,8 @@ class Fiber:
     positions: FloatArray
     radius: float
     bending_modulus: float
-    weight: float
-    stretching_modulus: float | None
+    weight: float = P.WEIGHT.default
+    stretching_modulus: float | None = P.STRETCHING.default
 
     def __post_init__(self) -> None:
         n = self.positions.shape[0]
@@ -96,15 +85,12 @@ class Fiber:
         return 2.0 * self.radius * self.n_beads
 
 
-Fiber = _build(Fiber, prefix="fiber")  # type: ignore[misc]
-
-
 # ----------------------------------------------------------------------------------------------
 # Scene
 # ----------------------------------------------------------------------------------------------
 
 
-@declare(
+@P.parameter_class(
     P.VISCOSITY,
     P.REPULSION,
     P.CUTOFF_FACTOR,
@@ -151,6 +137,20 @@ class Scene:
 
     fibers: Any
     obstacles: Any = ()
+    viscosity: float = P.VISCOSITY.default
+    repulsion_strength: float = P.REPULSION.default
+    cutoff_factor: float = P.CUTOFF_FACTOR.default
+    fiber_fiber_repulsion: bool = P.FIBER_FIBER.default
+    min_index_gap: int = P.MIN_INDEX_GAP.default
+    check_geometry: bool = P.CHECK_GEOMETRY.default
+    flow: Flow | None = P.FLOW.default
+    wall: Wall | None = P.WALL.default
+    obstacle_below_wall: str = P.OBSTACLE_BELOW_WALL.default
+    obstacle_solver: str = P.OBSTACLE_SOLVER.default
+    constraint_rings: int | str = P.CONSTRAINT_RINGS.default
+    dense_memory_limit: float = P.DENSE_MEMORY_LIMIT.default
+    solver_tolerance: float = P.SOLVER_TOLERANCE.default
+    solver_max_iterations: int = P.SOLVER_MAX_ITERATIONS.default
 
     def __post_init__(self) -> None:
         _check_flow(self.flow)
@@ -286,9 +286,6 @@ class Scene:
             return self.replace(fibers=new)
 
 
-Scene = _build(Scene)  # type: ignore[misc]
-
-
 def _check_flow(flow: Any) -> None:
     if flow is not None and not isinstance(flow, Flow):
         raise key_error(
@@ -315,7 +312,7 @@ def _replace(obj: Any, changes: dict[str, Any]) -> Any:
 # ----------------------------------------------------------------------------------------------
 
 
-@declare(
+@P.parameter_class(
     P.N_BEADS,
     P.BE,
     P.XI,
@@ -439,6 +436,33 @@ class Case:
         ...
     fiberrs.model.errors.ConfigError: Be: must be > 0, got -1.0
     """
+
+    n_beads: int = P.N_BEADS.default
+    Be: float = P.BE.default
+    xi: float = P.XI.default
+    K: float = P.K.default
+    alpha: float = P.ALPHA.default
+    ds_over_C: float = P.DS_OVER_C_P.default
+    Dx_over_L: float = P.DX.default
+    Dy_over_L: float = P.DY.default
+    n_rings: int = P.N_RINGS.default
+    initial_shape: str | FloatArray = P.INITIAL_SHAPE.default
+    Y: float = P.Y.default
+    touching_beads: bool = P.TOUCHING.default
+    repulsion_ratio: float = P.REPULSION_RATIO.default
+    cutoff_factor: float = P.CUTOFF_FACTOR.default
+    fiber_fiber_repulsion: bool = P.FIBER_FIBER.default
+    min_index_gap: int = P.MIN_INDEX_GAP.default
+    with_obstacle: bool = P.WITH_OBSTACLE.default
+    weight: float = P.WEIGHT_RATIO.default
+    flow: Flow | None = P.FLOW.default
+    wall: Wall | None = P.WALL.default
+    obstacle_below_wall: str = P.OBSTACLE_BELOW_WALL.default
+    obstacle_solver: str = P.OBSTACLE_SOLVER.default
+    constraint_rings: int | str = P.CONSTRAINT_RINGS.default
+    dense_memory_limit: float = P.DENSE_MEMORY_LIMIT.default
+    solver_tolerance: float = P.SOLVER_TOLERANCE.default
+    solver_max_iterations: int = P.SOLVER_MAX_ITERATIONS.default
 
     __aliases__ = {"obstacle": "with_obstacle"}
 
@@ -590,6 +614,3 @@ class Case:
                 obstacle_below_wall=self.obstacle_below_wall,
                 **{p.name: getattr(self, p.name) for p in P.OBSTACLE_SOLVER_PARAMS},
             )
-
-
-Case = _build(Case, aliases=Case.__aliases__)  # type: ignore[misc]

@@ -40,13 +40,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import ConfigDict
-from pydantic.dataclasses import dataclass
 
 from .. import _core
 from . import params as P
 from .errors import ConfigError, record
-from .params import declare, key_error, raising_config_errors
+from .params import key_error
 
 FloatArray = NDArray[np.float64]
 
@@ -62,7 +60,6 @@ __all__ = [
     "rotation",
 ]
 
-_CONFIG = ConfigDict(arbitrary_types_allowed=True, allow_inf_nan=False, extra="forbid")
 _AXIS = {"x": 0, "y": 1, "z": 2}
 #: |trace G| allowed, relative to max |G_ab| (round-off of a traceless matrix given in decimals).
 TRACE_TOL = 1e-12
@@ -157,15 +154,12 @@ class Flow:
         return bool(_core.flow_mirror_symmetric(self.core()))
 
 
-def _build(cls: type) -> Any:
-    dc = dataclass(frozen=True, eq=False, config=_CONFIG)(cls)
-    return raising_config_errors(dc, prefix="flow")
-
-
-@declare(P.FLOW_VELOCITY)
+@P.parameter_class(P.FLOW_VELOCITY, prefix="flow")
 class UniformFlow(Flow):
     """A uniform flow ``u = U`` (``velocity``, length / time). Unless ``U = 0`` it does not
     satisfy no-slip at a wall."""
+
+    velocity: P.Vec3
 
     kind = "uniform"
 
@@ -182,9 +176,6 @@ class UniformFlow(Flow):
     @property
     def speed(self) -> float:
         return float(np.linalg.norm(self.velocity))
-
-
-UniformFlow = _build(UniformFlow)  # type: ignore[misc]
 
 
 class _Linear(Flow):
@@ -219,12 +210,16 @@ class _Linear(Flow):
         return float(np.linalg.norm(self._parts()[1], 2))
 
 
-@declare(P.FLOW_GRADIENT, P.FLOW_ORIGIN, P.FLOW_OFFSET_VELOCITY)
+@P.parameter_class(P.FLOW_GRADIENT, P.FLOW_ORIGIN, P.FLOW_OFFSET_VELOCITY, prefix="flow")
 class LinearFlow(_Linear):
     """A linear flow ``u = U_0 + G (r - r_0)``: ``gradient`` ``G`` (3 x 3, traceless, 1 / time,
     ``G[a][b] = du_a/dr_b``), ``origin`` ``r_0`` (length), ``velocity`` ``U_0`` (length /
     time). It satisfies no-slip at a wall only when it vanishes on the wall plane, as
     :meth:`Wall.shear <fiberrs.Wall.shear>` does."""
+
+    gradient: P.Matrix3
+    origin: P.Vec3 = P.FLOW_ORIGIN.default
+    velocity: P.Vec3 = P.FLOW_OFFSET_VELOCITY.default
 
     kind = "linear"
 
@@ -240,16 +235,18 @@ class LinearFlow(_Linear):
         return (np.asarray(self.velocity), np.asarray(self.gradient), np.asarray(self.origin))
 
 
-LinearFlow = _build(LinearFlow)  # type: ignore[misc]
-
-
-@declare(P.SHEAR_RATE, P.SHEAR_DIRECTION, P.SHEAR_GRADIENT, P.SHEAR_ORIGIN)
+@P.parameter_class(P.SHEAR_RATE, P.SHEAR_DIRECTION, P.SHEAR_GRADIENT, P.SHEAR_ORIGIN, prefix="flow")
 class ShearFlow(_Linear):
     """Simple shear ``u = rate (r_g - origin) e_d``: velocity along ``direction``, varying along
     ``gradient`` (two different axes of ``"x"``, ``"y"``, ``"z"``), zero where the gradient
     coordinate equals ``origin``. ``rate`` is the shear rate (1 / time). It does not satisfy
     no-slip at a wall unless the wall is the plane ``r_g = origin``; for a wall in any
     orientation use :meth:`Wall.shear <fiberrs.Wall.shear>`."""
+
+    rate: float
+    direction: str = P.SHEAR_DIRECTION.default
+    gradient: str = P.SHEAR_GRADIENT.default
+    origin: float = P.SHEAR_ORIGIN.default
 
     kind = "shear"
 
@@ -261,12 +258,9 @@ class ShearFlow(_Linear):
         ed, eg = _unit(self.direction), _unit(self.gradient)
         return np.zeros(3), self.rate * np.outer(ed, eg), self.origin * eg
 
-    @property
-    def rate(self) -> float:  # type: ignore[override]
+    @property  # type: ignore[no-redef]
+    def rate(self) -> float:
         return abs(float(self.__dict__["rate"]))
-
-
-ShearFlow = _build(ShearFlow)  # type: ignore[misc]
 
 
 def planar_extension(rate: float, stretch: str = "x", compress: str = "y") -> Any:
@@ -285,15 +279,16 @@ def rotation(omega: ArrayLike, origin: ArrayLike = (0.0, 0.0, 0.0)) -> Any:
     if w.shape != (3,):
         raise ConfigError(record("omega", "must have 3 entries", w.shape))
     g = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    return LinearFlow(gradient=g, origin=origin)
+    return LinearFlow(gradient=g, origin=np.asarray(origin, dtype=float))
 
 
-@declare(
+@P.parameter_class(
     P.POISEUILLE_MAX,
     P.POISEUILLE_DIRECTION,
     P.POISEUILLE_ACROSS,
     P.POISEUILLE_CENTER,
     P.POISEUILLE_HALF_WIDTH,
+    prefix="flow",
 )
 class PoiseuilleFlow(Flow):
     """A plane Poiseuille profile ``u = U_max (1 - s^2 / h^2) e_d`` with ``s = r_a - center``:
@@ -301,6 +296,13 @@ class PoiseuilleFlow(Flow):
     half_width`` > 0. Unbounded: it is the ambient field only (no walls; ``u < 0`` for
     ``|s| > h``). ``lap u = -2 U_max / h^2 e_d``. With a :class:`~fiberrs.Wall` it does not
     satisfy no-slip unless the wall is one of the planes ``s = +-h``."""
+
+    max_velocity: float
+    direction: str = P.POISEUILLE_DIRECTION.default
+    across: str = P.POISEUILLE_ACROSS.default
+    center: float = P.POISEUILLE_CENTER.default
+    # required (no default): the type checkers' default only keeps the field order legal
+    half_width: float = P.POISEUILLE_HALF_WIDTH.default
 
     kind = "poiseuille"
 
@@ -342,9 +344,6 @@ class PoiseuilleFlow(Flow):
     @property
     def speed(self) -> float:
         return abs(float(self.max_velocity))
-
-
-PoiseuilleFlow = _build(PoiseuilleFlow)  # type: ignore[misc]
 
 
 class CallableFlow(Flow):

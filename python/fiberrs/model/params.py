@@ -23,9 +23,10 @@ import typing
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import (
     AfterValidator,
     BeforeValidator,
@@ -34,7 +35,9 @@ from pydantic import (
     TypeAdapter,
     ValidationError,
 )
+from pydantic.dataclasses import dataclass as pydantic_dataclass
 from pydantic_core import PydanticCustomError
+from typing_extensions import dataclass_transform
 
 from .. import _core
 from .errors import ConfigError, ErrorRecord, record
@@ -294,7 +297,7 @@ class Param:
             meta.append(BeforeValidator(_int_or_choice(self.choices or (), self.rule)))
         else:
             base = Any
-        tp: Any = Annotated[(base, *meta)] if meta else base
+        tp: Any = Annotated[tuple([base, *meta])] if meta else base  # noqa: C409
         if self.optional:
             tp = typing.Optional[tp]  # noqa: UP045 - runtime-built annotation
         return tp
@@ -302,7 +305,10 @@ class Param:
     def field(self, **overrides: Any) -> Any:
         """The pydantic ``Field`` (default, description, schema extras: unit and range)."""
         default = overrides.pop("default", self.default)
-        extra = {"unit": self.unit, **({"range": self.range_text()} if self.range_text() else {})}
+        extra: dict[str, Any] = {
+            "unit": self.unit,
+            **({"range": self.range_text()} if self.range_text() else {}),
+        }
         extra.update(self.extra)
         return Field(default, description=self.description(), json_schema_extra=extra, **overrides)
 
@@ -906,13 +912,60 @@ def declare(*params: Param, strict: bool = False) -> Callable[[type], type]:
     return wrap
 
 
+#: A 3-vector field of a parameter class: a tuple of 3 floats once validated; the constructor
+#: takes any sequence or array of 3 numbers (length or velocity units).
+Vec3 = tuple[float, float, float] | Sequence[float] | NDArray[np.float64]
+#: A 3 x 3 matrix field (rows; a velocity gradient in 1 / time): a tuple of 3 row tuples once
+#: validated; the constructor takes nested sequences or a (3, 3) array.
+Matrix3 = (
+    tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+    | Sequence[Sequence[float]]
+    | NDArray[np.float64]
+)
+
+#: pydantic settings of the parameter classes (:func:`parameter_class`): arrays allowed, no NaN
+#: or inf, no unknown keyword.
+PARAMETER_CONFIG = ConfigDict(arbitrary_types_allowed=True, allow_inf_nan=False, extra="forbid")
+
+_Class = TypeVar("_Class", bound=type)
+
+
+@dataclass_transform(frozen_default=True, eq_default=False)
+def parameter_class(
+    *params: Param, eq: bool = False, prefix: str = "", strict: bool = False
+) -> Callable[[_Class], _Class]:
+    """Class decorator of the public parameter classes (:class:`~fiberrs.Case`,
+    :class:`~fiberrs.Scene`, :class:`~fiberrs.Fiber`, the flows, :class:`~fiberrs.Wall`): a
+    frozen pydantic dataclass whose fields are the class's annotated fields, each ``Param`` of
+    ``params`` giving the field of the same name its validation, default and documentation
+    (:func:`declare`), and whose constructor raises :class:`ConfigError` keyed by field (with
+    ``prefix``; :func:`raising_config_errors`, the class's ``__aliases__`` as deprecated
+    keyword names).
+
+    The class body annotates every field, in order, with the type its value has after
+    validation (``Be: float = BE.default``), so that type checkers and IDEs see the fields and
+    the constructor (PEP 681 ``dataclass_transform``); each ``Param`` must name one of them.
+    """
+
+    def wrap(cls: _Class) -> _Class:
+        own = cls.__dict__.get("__annotations__", {})
+        missing = [p.name for p in params if p.name not in own]
+        if missing:
+            raise TypeError(f"{cls.__name__}: annotate the fields {missing} in the class body")
+        declared = declare(*params, strict=strict)(cls)
+        dc = pydantic_dataclass(frozen=True, eq=eq, config=PARAMETER_CONFIG)(declared)
+        return raising_config_errors(dc, getattr(cls, "__aliases__", None), prefix)  # type: ignore[return-value]
+
+    return wrap
+
+
 def raising_config_errors(
     cls: type, aliases: dict[str, str] | None = None, prefix: str = ""
 ) -> type:
     """Make ``cls(...)`` raise :class:`ConfigError` (records keyed by field) instead of
     pydantic's ``ValidationError``; ``aliases`` maps deprecated keyword names to their
     replacement (a ``DeprecationWarning`` each)."""
-    init = cls.__init__
+    init = cls.__init__  # type: ignore[misc]
     aliases = aliases or {}
 
     @functools.wraps(init)
@@ -942,7 +995,7 @@ def raising_config_errors(
         except ValidationError as exc:
             raise ConfigError(records_from(exc, prefix, model=cls)) from None
 
-    cls.__init__ = __init__  # type: ignore[method-assign]
+    cls.__init__ = __init__  # type: ignore[method-assign,misc]
     cls.__signature__ = _field_signature(cls)  # type: ignore[attr-defined]
     return cls
 
@@ -954,7 +1007,7 @@ def _field_signature(cls: type) -> inspect.Signature:
     Python signature; it and the fields after it are shown keyword-only."""
     fields = getattr(cls, "__pydantic_fields__", {})
     out = []
-    kind = inspect.Parameter.POSITIONAL_OR_KEYWORD
+    kind: inspect._ParameterKind = inspect.Parameter.POSITIONAL_OR_KEYWORD
     seen_default = False
     for name, info in fields.items():
         required = info.is_required()

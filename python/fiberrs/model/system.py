@@ -75,6 +75,11 @@ def build_system(
     else:
         core_flow = None if flow is None else flow.core()
     rings, ring_obstacle = scene.obstacle_ring_layout
+    optional: dict[str, Any] = {}  # the flow and the wall, when there are
+    if core_flow is not None:
+        optional["flow"] = core_flow
+    if scene.wall is not None:
+        optional["wall"] = scene.wall.core()
     system = _core.System(
         fiber_n_beads=[f.n_beads for f in fibers],
         fiber_radius=[f.radius for f in fibers],
@@ -90,8 +95,7 @@ def build_system(
         min_index_gap=scene.min_index_gap,
         planar=planar,
         mobility_reuse_distance=mobility_reuse * min(f.radius for f in fibers),
-        **({} if core_flow is None else {"flow": core_flow}),
-        **({} if scene.wall is None else {"wall": scene.wall.core()}),
+        **optional,
         obstacle_solver=scene.obstacle_solver,
         constraint_rings=scene.constraint_rings,
         obstacle_rings=rings if rings else None,

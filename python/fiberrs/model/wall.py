@@ -25,19 +25,16 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import ConfigDict
-from pydantic.dataclasses import dataclass
 
 from . import params as P
 from .errors import ConfigError, record
 from .flow import CallableFlow, LinearFlow
-from .params import declare, key_error, raising_config_errors
+from .params import key_error
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["SLIP_TOL", "Wall", "WallSlipWarning", "as_wall"]
 
-_CONFIG = ConfigDict(arbitrary_types_allowed=True, allow_inf_nan=False, extra="forbid")
 
 #: A direction counts as tangent to the wall when ``|t . n| <= TANGENT_TOL |t|`` (round-off of
 #: a tangent given in decimals); its normal component is then removed.
@@ -56,7 +53,7 @@ class WallSlipWarning(UserWarning):
     """The ambient flow does not vanish on the wall (it violates no-slip there)."""
 
 
-@declare(P.WALL_POINT, P.WALL_NORMAL)
+@P.parameter_class(P.WALL_POINT, P.WALL_NORMAL, prefix="wall", eq=True)
 class Wall:
     """A plane no-slip wall through ``point`` ``p`` (length units) with normal ``normal``
     ``n`` pointing into the fluid (finite and nonzero; normalised on construction; a normal of
@@ -71,6 +68,9 @@ class Wall:
 
     Defaults and ranges: :mod:`fiberrs.params` (``fiberrs schema``, table ``[wall]``).
     """
+
+    point: P.Vec3 = P.WALL_POINT.default
+    normal: P.Vec3 = P.WALL_NORMAL.default
 
     def __post_init__(self) -> None:
         n = np.asarray(self.normal, dtype=float)
@@ -240,8 +240,6 @@ class Wall:
 
 # Value equality and hashing (the fields are tuples of floats): two walls through the same point
 # with the same normal are the same wall (case comparisons, sweep grids).
-Wall = dataclass(frozen=True, eq=True, config=_CONFIG)(Wall)
-Wall = raising_config_errors(Wall, prefix="wall")  # type: ignore[misc]
 
 
 def as_wall(value: Any) -> Any:

@@ -294,7 +294,8 @@ def load(path: str | Path) -> Result:
             "`fiberrs run CASE.toml -o FILE --resume`"
         )
     keys = SolverStats.__dataclass_fields__
-    stats = SolverStats(**{k: v for k, v in rf.stats.items() if k in keys})
+    kept: dict[str, Any] = {k: v for k, v in rf.stats.items() if k in keys}
+    stats = SolverStats(**kept)
     return Result(
         times=rf.times,
         positions=rf.positions,
@@ -485,7 +486,10 @@ class RunWriter:
             "obstacle_mode_json": json.dumps(dict(self._system.obstacle_mode)),
         }
         totals = {k: type(v)(self._stats0.get(k, 0)) + v for k, v in (stats or {}).items()}
-        overrides = {"parameters/run": run, "parameters/solver_stats": totals}
+        overrides: dict[str, dict[str, Any]] = {
+            "parameters/run": run,
+            "parameters/solver_stats": totals,
+        }
         try:
             # The final file is written under a temporary name and moved into place, so a
             # SIGKILL at any moment leaves either the complete file or the SWMR one before it.

@@ -82,7 +82,8 @@ class _Signals:
 
 def _add_stats(a: dict[str, float], b: dict[str, float]) -> SolverStats:
     keys = SolverStats.__dataclass_fields__
-    return SolverStats(**{k: type(b.get(k, 0))(a.get(k, 0)) + b.get(k, 0) for k in keys})
+    sums: dict[str, Any] = {k: type(b.get(k, 0))(a.get(k, 0)) + b.get(k, 0) for k in keys}
+    return SolverStats(**sums)
 
 
 def run_to_file(

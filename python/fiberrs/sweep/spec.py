@@ -233,7 +233,11 @@ def base_config(
         if n_frames is not None or frame_interval is not None:
             settings.pop("n_frames", None)
             settings.pop("frame_interval", None)
-        given = {"t_end": t_end, "n_frames": n_frames, "frame_interval": frame_interval}
+        given: dict[str, Any] = {
+            "t_end": t_end,
+            "n_frames": n_frames,
+            "frame_interval": frame_interval,
+        }
         given.update(rtol=rtol, atol=atol, max_step=max_step, planar=planar, integrator=integrator)
         settings.update({k: v for k, v in given.items() if v is not None})
         return config_from_objects(

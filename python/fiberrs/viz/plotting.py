@@ -445,7 +445,7 @@ def _time_series(
         for fiber, c, lab in _fibers(res, color, label):
             if shade_contact:
                 artists += _shade_contacts(res, ax, fiber, c if several else "tab:red")
-            kw = {"color": c} if several or color is not None else {}
+            kw: dict[str, Any] = {"color": c} if several or color is not None else {}
             (line,) = ax.plot(t, values(res, fiber), label=lab, **kw)
             lines.append(line)
     artists += lines
@@ -705,14 +705,14 @@ def plot_shift_histogram(
     for i, (v, name) in enumerate(zip(values, names, strict=True)):
         _, _, patches = ax.hist(
             v,
-            bins=edges,
+            bins=list(edges),
             density=density and v.size > 0,
             histtype="step",
             linewidth=1.5,
             color=FIBER_COLORS[i % len(FIBER_COLORS)],
             label=f"{name} ({v.size})" if name else None,
         )
-        artists += list(patches)
+        artists += list(patches)  # type: ignore[arg-type]
     if len(items) > 1 or labels is not None:
         artists.append(ax.legend(fontsize="small"))
     ax.set_xlabel(_sweep_label(column))
