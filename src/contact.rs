@@ -1,6 +1,6 @@
 //! Short-range steric repulsion between beads (SPEC §3), and the pair search that finds the
 //! pairs within the cutoff: the neighbour grid, the Verlet lists and a scene's search over its
-//! fiber and obstacle beads ([`PairSearch`]).
+//! fiber and obstacle beads (`PairSearch`, crate-internal).
 //!
 //! With `σ = a_i + a_j`, `R_c = c σ` (c = 1.1 in the paper), `d = r_i − r_j`, `q = R_c² − r²`
 //! and `Q = R_c² − σ²`, the force on bead i is `F = (F_R/σ)(q/Q)⁴ d` for `r < R_c`, zero beyond.

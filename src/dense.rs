@@ -1,6 +1,6 @@
 //! Dense symmetric positive definite solves of a bead set's mobility: the Cholesky factor
-//! [`DenseFactor`] (with the explicit inverse of small sets) and the packed symmetric matrix
-//! [`PackedSymmetric`] whose product applies that inverse. Used by the obstacle constraint
+//! `DenseFactor` (with the explicit inverse of small sets) and the packed symmetric matrix
+//! `PackedSymmetric` whose product applies that inverse. Used by the obstacle constraint
 //! (its dense mode) and by the block-Jacobi preconditioner of its iterative mode.
 
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltError};

@@ -513,7 +513,7 @@ impl System {
     /// Which fiber beads touch an obstacle (length `N_F`): bead `i` is in contact when it is
     /// closer than the repulsion cutoff `R_c = c (a_i + a_O)` to some obstacle bead (SPEC §3.1),
     /// i.e. exactly the beads an obstacle pushes on when fiber–obstacle repulsion is on (the
-    /// same pairs as the force, [`PairSearch::scan_obstacle_pairs`]). Geometric: the flag
+    /// same pairs as the force, the pair search's `scan_obstacle_pairs`). Geometric: the flag
     /// `ContactOptions::fiber_obstacle` does not change it.
     pub fn obstacle_contacts(&self, positions: &[f64]) -> Result<Vec<bool>> {
         self.check_positions(positions)?;

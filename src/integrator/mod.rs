@@ -19,14 +19,13 @@
 //! test), never the accuracy of the steps.
 //!
 //! **Jacobian refresh on slow convergence.** Besides CVODE's rules, a step whose Newton
-//! iterations reached [`REFRESH_AFTER_ITERATIONS`](newton::REFRESH_AFTER_ITERATIONS) re-evaluates `J` before the next step: with
+//! iterations reached `REFRESH_AFTER_ITERATIONS` re-evaluates `J` before the next step: with
 //! contacts sliding over the obstacle beads the contact stiffness changes within a few steps,
 //! and waiting for the Newton failure costs the failed iterations and a cut step. Only where
-//! the Jacobian and the Newton matrix cost at most [`REFRESH_WORTH_RHS`](newton::REFRESH_WORTH_RHS) rhs evaluations.
+//! the Jacobian and the Newton matrix cost at most `REFRESH_WORTH_RHS` rhs evaluations.
 //!
 //! **Step-size control.** diffsol's PI controller with the classical gains
-//! ([`STEP_CONTROL_PROPORTIONAL`](newton::STEP_CONTROL_PROPORTIONAL),
-//! [`STEP_CONTROL_INTEGRAL`](newton::STEP_CONTROL_INTEGRAL)) rather than its pure integral
+//! (`STEP_CONTROL_PROPORTIONAL`, `STEP_CONTROL_INTEGRAL`) rather than its pure integral
 //! default.
 //!
 //! [`integrate`] runs between `t_start` and `t_end` without returning: frames at the requested
@@ -112,18 +111,18 @@ pub trait StiffOde {
     }
     /// An estimate of one rhs evaluation's work in floating-point operations, the unit of a
     /// Newton matrix's `2m³/3` (it decides whether a Jacobian refresh pays, see
-    /// [`REFRESH_AFTER_ITERATIONS`]). Default: a dense matrix–vector product, `2 n²`.
+    /// `REFRESH_AFTER_ITERATIONS`). Default: a dense matrix–vector product, `2 n²`.
     fn rhs_work(&self) -> f64 {
         2.0 * (self.n_dof() as f64).powi(2)
     }
     /// An estimate of one Jacobian evaluation's work, in the units of [`Self::rhs_work`]
-    /// (added to the Newton matrix's when a refresh is weighed, [`REFRESH_WORTH_RHS`]).
+    /// (added to the Newton matrix's when a refresh is weighed, `REFRESH_WORTH_RHS`).
     /// Default: 0 (an analytic Jacobian as cheap as forming the Newton matrix).
     fn jacobian_work(&self) -> f64 {
         0.0
     }
     /// The last Jacobian's blocks with their stiffness at the state `y` (the current Newton
-    /// iterate), for the Krylov solves of the large blocks ([`KRYLOV_TOLERANCE`]); `None`
+    /// iterate), for the Krylov solves of the large blocks (`KRYLOV_TOLERANCE`); `None`
     /// (the default) when there is no such split of `J`, and then every solve is a plain
     /// one with the factors.
     fn jacobian_action(&self, _y: &[f64]) -> Option<JacobianAction> {
@@ -267,7 +266,7 @@ pub struct BdfStats {
     pub n_newton_failures: usize,
     /// Rejected steps (local error test).
     pub n_error_test_failures: usize,
-    /// Preconditioned GMRES iterations of the Krylov solves ([`KRYLOV_TOLERANCE`]).
+    /// Preconditioned GMRES iterations of the Krylov solves (`KRYLOV_TOLERANCE`).
     pub n_krylov_iterations: usize,
     /// Seconds in rhs evaluations.
     pub seconds_rhs: f64,
