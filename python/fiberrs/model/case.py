@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -135,8 +136,12 @@ class Scene:
     :mod:`fiberrs.params`.
     """
 
-    fibers: Any
-    obstacles: Any = ()
+    if TYPE_CHECKING:
+        fibers: Sequence[Fiber]
+        obstacles: Sequence[Obstacle] = ()
+    else:  # any value here: __post_init__ checks them, its errors keyed by fiber or obstacle
+        fibers: Any
+        obstacles: Any = ()
     viscosity: float = P.VISCOSITY.default
     repulsion_strength: float = P.REPULSION.default
     cutoff_factor: float = P.CUTOFF_FACTOR.default

@@ -5,7 +5,7 @@ under which scipy's BDF steps it (the Rust LU, single-threaded BLAS)."""
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -84,7 +84,8 @@ def build_system(
         fiber_n_beads=[f.n_beads for f in fibers],
         fiber_radius=[f.radius for f in fibers],
         bending_modulus=[f.bending_modulus for f in fibers],
-        stretching_modulus=[f.stretching_modulus for f in fibers],
+        # set on construction (S = 4 B / a^2 when given as None)
+        stretching_modulus=cast(list[float], [f.stretching_modulus for f in fibers]),
         bead_force=[[0.0, -f.weight / f.n_beads, 0.0] for f in fibers],
         obstacle_positions=opos if len(orad) else None,
         obstacle_radii=orad if len(orad) else None,
