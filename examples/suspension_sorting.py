@@ -227,7 +227,10 @@ def main() -> None:
                 )
     axes[0].set_xlabel("lateral displacement per cell row / omega")
     axes[0].set_ylabel("fibers")
-    axes[0].legend(fontsize=7)
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7)
+    else:  # no fiber left the lattice in this run (a short --gallery run)
+        axes[0].text(0.5, 0.5, "no fiber exited", transform=axes[0].transAxes, ha="center")
     for length, marker in ((1.0, "o-"), (0.5, "s--")):
         rows_l = [r for r in summary if r[1] == length]
         axes[1].errorbar(

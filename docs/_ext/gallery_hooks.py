@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +42,8 @@ def reset_argv(gallery_conf: dict[str, Any], script_vars: dict[str, Any]) -> lis
 
 class OutputFigures:
     """Image scraper: the PNG files the example wrote into its output folder, in name order,
-    copied to the places sphinx-gallery reserves for the example's images."""
+    copied to the places sphinx-gallery reserves for the example's images; then every pyplot
+    figure still open is closed."""
 
     def __repr__(self) -> str:  # sphinx-gallery compares scrapers by repr between builds
         return "OutputFigures"
@@ -59,6 +61,12 @@ class OutputFigures:
             dest = Path(next(block_vars["image_path_iterator"]))
             shutil.copyfile(png, dest)
             images.append(str(dest))
+        # The examples run one after the other in this process and save their figures to files
+        # without closing them; close them here, as sphinx-gallery's matplotlib scraper does, so
+        # that pyplot does not pile them up (and warn) over the gallery's examples.
+        plt = sys.modules.get("matplotlib.pyplot")
+        if plt is not None:
+            plt.close("all")
         return figure_rst(images, gallery_conf["src_dir"])
 
 
