@@ -1,6 +1,7 @@
 //! Short-range steric repulsion between beads (SPEC §3), and the pair search that finds the
 //! pairs within the cutoff: the neighbour grid, the Verlet lists and a scene's search over its
-//! fiber and obstacle beads (`PairSearch`, crate-internal).
+//! fiber and obstacle beads (`PairSearch`, crate-internal), and the periodic pair search over the
+//! images of a cell (`PeriodicBins`, SPEC §12).
 //!
 //! With `σ = a_i + a_j`, `R_c = c σ` (c = 1.1 in the paper), `d = r_i − r_j`, `q = R_c² − r²`
 //! and `Q = R_c² − σ²`, the force on bead i is `F = (F_R/σ)(q/Q)⁴ d` for `r < R_c`, zero beyond.
@@ -9,6 +10,8 @@
 //! contact `r = σ`, peaks at about 252 F_R for `r ≈ 0.367σ` and falls to zero at `r = 0`.
 
 use std::sync::Mutex;
+
+use crate::cell::{mat_vec, norm, Cell};
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -503,4 +506,115 @@ pub enum Pair {
 enum Partner {
     Obstacle,
     Fiber,
+}
+
+/// Beads binned in the fractional coordinates of a cell, for the periodic pair search within a
+/// cutoff: a bead's images within `r_c` of a point lie in the bins at most
+/// `D_a = ⌈r_c B_a / h_a⌉` away along each lattice direction (`h_a = V / |L_b × L_c|` the cell's
+/// thickness across direction `a`, `B_a` bins along it), bins beyond the cell wrapping to the
+/// image they stand for. Each image of each bead is visited once, in a fixed order.
+pub struct PeriodicBins {
+    counts: [usize; 3],
+    reach: [i64; 3],
+    /// Bead indices sorted by bin, and each bin's start in it (`len = bins + 1`).
+    order: Vec<usize>,
+    starts: Vec<usize>,
+    /// Each bead wrapped into the cell (fractional coordinates in `[0, 1)`), Cartesian.
+    wrapped: Vec<[f64; 3]>,
+    cell: Cell,
+}
+
+impl PeriodicBins {
+    /// Bins of at least `r_cut` across for the beads at `positions` (flat `3N`).
+    pub fn new(cell: &Cell, positions: &[f64], r_cut: f64) -> Self {
+        let inv = cell.inverse();
+        let (counts, reach) = periodic_bin_layout(cell, r_cut);
+        let n = positions.len() / 3;
+        let mut bin_of = Vec::with_capacity(n);
+        let mut wrapped = Vec::with_capacity(n);
+        for j in 0..n {
+            let p = [positions[3 * j], positions[3 * j + 1], positions[3 * j + 2]];
+            let s = mat_vec(&inv, &p);
+            let frac = s.map(|v| v - v.floor());
+            let b = [0, 1, 2].map(|a| ((frac[a] * counts[a] as f64) as usize).min(counts[a] - 1));
+            bin_of.push((b[0] * counts[1] + b[1]) * counts[2] + b[2]);
+            let shift = s.map(|v| -v.floor());
+            let d = mat_vec(&cell.lattice(), &shift);
+            wrapped.push([p[0] + d[0], p[1] + d[1], p[2] + d[2]]);
+        }
+        let total = counts[0] * counts[1] * counts[2];
+        let mut starts = vec![0usize; total + 1];
+        for &b in &bin_of {
+            starts[b + 1] += 1;
+        }
+        for b in 0..total {
+            starts[b + 1] += starts[b];
+        }
+        let mut fill = starts.clone();
+        let mut order = vec![0usize; n];
+        for (j, &b) in bin_of.iter().enumerate() {
+            order[fill[b]] = j;
+            fill[b] += 1;
+        }
+        PeriodicBins {
+            counts,
+            reach,
+            order,
+            starts,
+            wrapped,
+            cell: cell.clone(),
+        }
+    }
+
+    /// Calls `visit(j, r − (r_j + 𝕃n))` for every bead `j` and every image `n` whose bin lies
+    /// within reach of the point `r` (a superset of the images within the cutoff).
+    pub fn for_each_within(&self, r: &[f64; 3], mut visit: impl FnMut(usize, [f64; 3])) {
+        let inv = self.cell.inverse();
+        let s = mat_vec(&inv, r);
+        let shift0 = s.map(|v| v.floor());
+        let frac = [s[0] - shift0[0], s[1] - shift0[1], s[2] - shift0[2]];
+        // r wrapped into the cell like the beads.
+        let back = mat_vec(&self.cell.lattice(), &shift0.map(|v| -v));
+        let rw = [r[0] + back[0], r[1] + back[1], r[2] + back[2]];
+        let c = self.counts.map(|v| v as i64);
+        let home = [0, 1, 2].map(|a| ((frac[a] * c[a] as f64) as i64).min(c[a] - 1));
+        for d0 in -self.reach[0]..=self.reach[0] {
+            let (b0, n0) = split_bin(home[0] + d0, c[0]);
+            for d1 in -self.reach[1]..=self.reach[1] {
+                let (b1, n1) = split_bin(home[1] + d1, c[1]);
+                for d2 in -self.reach[2]..=self.reach[2] {
+                    let (b2, n2) = split_bin(home[2] + d2, c[2]);
+                    let bin = ((b0 * c[1] + b1) * c[2] + b2) as usize;
+                    let img = self.cell.lattice_point([n0, n1, n2]);
+                    for &j in &self.order[self.starts[bin]..self.starts[bin + 1]] {
+                        let p = &self.wrapped[j];
+                        visit(
+                            j,
+                            [
+                                rw[0] - p[0] - img[0],
+                                rw[1] - p[1] - img[1],
+                                rw[2] - p[2] - img[2],
+                            ],
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Bins per lattice direction (each at least `r_cut` thick, at most 64) and how many bins away
+/// along each direction an image within `r_cut` can lie ([`PeriodicBins`]).
+pub(crate) fn periodic_bin_layout(cell: &Cell, r_cut: f64) -> ([usize; 3], [i64; 3]) {
+    let inv = cell.inverse();
+    // Thickness across direction a: 1 / |row a of 𝕃⁻¹|.
+    let thickness = [0, 1, 2].map(|a| 1.0 / norm(&inv[a]));
+    let counts = thickness.map(|h| ((2.0 * h / r_cut).floor() as usize).clamp(1, 128));
+    let reach = [0, 1, 2].map(|a| (r_cut * counts[a] as f64 / thickness[a]).ceil() as i64);
+    (counts, reach)
+}
+
+/// A bin index along one axis of the infinite tiling as (bin in the cell, cell image).
+fn split_bin(b: i64, count: i64) -> (i64, i64) {
+    (b.rem_euclid(count), b.div_euclid(count))
 }

@@ -7,12 +7,17 @@
 //! * [`simd`] — CPU detection (once), the `FIBERRS_ISA` override and the SIMD dispatch: the
 //!   [`simd::Isa`] every vector kernel runs on, the arithmetic of each compiled version, the
 //!   shared intrinsics;
+//! * [`cell`] — a periodic cell: lattice, reciprocal vectors, images (SPEC §12.1);
 //! * `block_matrix` — the block-diagonal Newton matrices of the integrator (crate-private);
 //! * [`contact`] — steric repulsion (SPEC §3) and the pair search: neighbour grid, Verlet
 //!   lists, a scene's fiber–obstacle and fiber–fiber pairs;
 //! * [`linalg`] — the dense LU of the Newton iterations (scipy's and the integrator's);
 //! * [`rpy`] — RPY mobility for unequal radii (SPEC §1): blocks, dense matrix, matrix-free
 //!   products;
+//! * [`spectral`] — spectral Ewald: the wave-space sum of the periodic mobility on an FFT grid
+//!   (SPEC §12.2);
+//! * [`periodic`] — the periodic RPY mobility for unequal radii: the Ewald split, its dense
+//!   matrix and products (SPEC §12.2);
 //! * [`elastic`] — stretching and bending forces and their Jacobians (SPEC §2);
 //! * [`suspension`] — several fibers: touching fibers, clusters, the block Jacobian (SPEC §11.4);
 //! * [`wall`] — a plane no-slip wall: the Rotne–Prager–Blake correction (SPEC §11.2);
@@ -38,6 +43,7 @@
 #![warn(missing_docs)]
 
 mod block_matrix;
+pub mod cell;
 pub mod constraint;
 pub mod contact;
 pub mod coplanar;
@@ -49,8 +55,10 @@ pub mod integrator;
 pub mod iterative;
 pub mod linalg;
 pub mod mobility;
+pub mod periodic;
 pub mod rpy;
 pub mod simd;
+pub mod spectral;
 pub mod suspension;
 pub mod system;
 pub mod wall;

@@ -7,27 +7,39 @@ use pyo3::types::PyDict;
 
 use super::convert::*;
 use super::errors::*;
+use super::periodic::{refuse_wall_with_cell, split_for};
 use crate::linalg::DenseLu;
 use crate::system::SystemConfig;
 use crate::wall::{self};
+use crate::periodic::DEFAULT_TOLERANCE;
 use crate::{mobility, rpy, simd, system};
 
 /// Dense RPY mobility matrix `(3N, 3N)` for beads at `positions (N, 3)` with `radii (N,)`; with
-/// `wall` (a dict, see [`read_wall`]) the Rotne–Prager–Blake mobility above that wall.
+/// `wall` (a dict, see [`read_wall`]) the Rotne–Prager–Blake mobility above that wall; with
+/// `cell` (`(3, 3)`, the lattice vectors as rows) the periodic mobility (SPEC §12.2) to
+/// `tolerance`.
 #[pyfunction]
-#[pyo3(signature = (positions, radii, viscosity = rpy::DEFAULT_VISCOSITY, wall = None))]
+#[pyo3(signature = (positions, radii, viscosity = rpy::DEFAULT_VISCOSITY, wall = None, cell = None, tolerance = DEFAULT_TOLERANCE))]
 pub(super) fn rpy_matrix<'py>(
     py: Python<'py>,
     positions: &Bound<'py, PyAny>,
     radii: &Bound<'py, PyAny>,
     viscosity: f64,
     wall: Option<&Bound<'py, PyAny>>,
+    cell: Option<&Bound<'py, PyAny>>,
+    tolerance: f64,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     // The SIMD path first: an invalid FIBERRS_ISA is refused, never replaced.
     simd::isa_from_env()?;
+    refuse_wall_with_cell(wall, cell)?;
     let (p, r) = read_beads(positions, radii, "positions", "radii")?;
-    let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
     let n = r.len();
+    if let Some(cell) = cell.filter(|c| !c.is_none()) {
+        let split = split_for(cell, &[&r], viscosity, tolerance)?;
+        let m = py.detach(|| split.matrix(&p, &r))?;
+        return to_square(py, m, 3 * n);
+    }
+    let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
     let m = py.detach(|| match &wall {
         None => rpy::rpy_matrix(&p, &r, viscosity),
         Some(w) => wall::rpy_wall_matrix(&p, &r, viscosity, w),
@@ -36,9 +48,10 @@ pub(super) fn rpy_matrix<'py>(
 }
 
 /// Matrix-free product `U = M F`, `(N, 3)`; with `wall` (a dict, see [`read_wall`]) the
-/// Rotne–Prager–Blake product above that wall.
+/// Rotne–Prager–Blake product above that wall; with `cell` the periodic product.
 #[pyfunction]
-#[pyo3(signature = (positions, radii, forces, viscosity = rpy::DEFAULT_VISCOSITY, wall = None))]
+#[pyo3(signature = (positions, radii, forces, viscosity = rpy::DEFAULT_VISCOSITY, wall = None, cell = None, tolerance = DEFAULT_TOLERANCE))]
+#[allow(clippy::too_many_arguments)]
 pub(super) fn rpy_matvec<'py>(
     py: Python<'py>,
     positions: &Bound<'py, PyAny>,
@@ -46,11 +59,19 @@ pub(super) fn rpy_matvec<'py>(
     forces: &Bound<'py, PyAny>,
     viscosity: f64,
     wall: Option<&Bound<'py, PyAny>>,
+    cell: Option<&Bound<'py, PyAny>>,
+    tolerance: f64,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     // The SIMD path first: an invalid FIBERRS_ISA is refused, never replaced.
     simd::isa_from_env()?;
+    refuse_wall_with_cell(wall, cell)?;
     let (p, r) = read_beads(positions, radii, "positions", "radii")?;
     let (f, _) = read_array(forces, "forces", &[Some(r.len()), Some(3)])?;
+    if let Some(cell) = cell.filter(|c| !c.is_none()) {
+        let split = split_for(cell, &[&r], viscosity, tolerance)?;
+        let u = py.detach(|| split.matvec(&p, &r, &f))?;
+        return to_n3(py, u);
+    }
     let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
     let u = py.detach(|| match &wall {
         None => rpy::rpy_matvec(&p, &r, &f, viscosity),
@@ -60,9 +81,9 @@ pub(super) fn rpy_matvec<'py>(
 }
 
 /// Rectangular product `U_T = M_TS F_S`: velocities of `targets` due to `forces` on `sources`;
-/// with `wall` (a dict, see [`read_wall`]) above that wall.
+/// with `wall` (a dict, see [`read_wall`]) above that wall; with `cell` the periodic product.
 #[pyfunction]
-#[pyo3(signature = (targets, target_radii, sources, source_radii, forces, viscosity = rpy::DEFAULT_VISCOSITY, wall = None))]
+#[pyo3(signature = (targets, target_radii, sources, source_radii, forces, viscosity = rpy::DEFAULT_VISCOSITY, wall = None, cell = None, tolerance = DEFAULT_TOLERANCE))]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn rpy_matvec_rect<'py>(
     py: Python<'py>,
@@ -73,12 +94,20 @@ pub(super) fn rpy_matvec_rect<'py>(
     forces: &Bound<'py, PyAny>,
     viscosity: f64,
     wall: Option<&Bound<'py, PyAny>>,
+    cell: Option<&Bound<'py, PyAny>>,
+    tolerance: f64,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     // The SIMD path first: an invalid FIBERRS_ISA is refused, never replaced.
     simd::isa_from_env()?;
+    refuse_wall_with_cell(wall, cell)?;
     let (t, tr) = read_beads(targets, target_radii, "targets", "target_radii")?;
     let (s, sr) = read_beads(sources, source_radii, "sources", "source_radii")?;
     let (f, _) = read_array(forces, "forces", &[Some(sr.len()), Some(3)])?;
+    if let Some(cell) = cell.filter(|c| !c.is_none()) {
+        let split = split_for(cell, &[&tr, &sr], viscosity, tolerance)?;
+        let u = py.detach(|| split.matvec_rect(&t, &tr, &s, &sr, &f))?;
+        return to_n3(py, u);
+    }
     let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
     let u = py.detach(|| match &wall {
         None => rpy::rpy_matvec_rect(&t, &tr, &s, &sr, &f, viscosity),

@@ -1,17 +1,19 @@
 //! Python bindings (`fiberrs._core`): conversion and validation of arrays ([`convert`]), the
 //! exceptions and the mapping of core errors to them ([`errors`]), the `System` class
-//! ([`system`]) and the free functions ([`kernels`]); GIL release around the numerical work. No
+//! ([`system`]), the free functions ([`kernels`]) and the periodic mobility ([`periodic`]); GIL release around the numerical work. No
 //! numerics here.
 
 mod convert;
 mod errors;
 mod kernels;
+mod periodic;
 mod system;
 
 use pyo3::prelude::*;
 
 use errors::*;
 use kernels::*;
+use periodic::{cell_geometry, PyPeriodicMobility};
 use system::PySystem;
 
 #[pymodule]
@@ -21,6 +23,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rpy_matvec_rect, m)?)?;
     m.add_function(wrap_pyfunction!(rpy_coefficients, m)?)?;
     m.add_class::<PySystem>()?;
+    m.add_class::<PyPeriodicMobility>()?;
+    m.add_function(wrap_pyfunction!(cell_geometry, m)?)?;
+    m.add_function(wrap_pyfunction!(flow_kinds, m)?)?;
     m.add_class::<PyLuFactor>()?;
     m.add_function(wrap_pyfunction!(lu_factor, m)?)?;
     m.add_function(wrap_pyfunction!(mirror_symmetric, m)?)?;

@@ -1,0 +1,722 @@
+//! Periodic RPY mobility for spheres of unequal radii in a triclinic cell (SPEC §12.1–§12.2).
+//!
+//! # The cell
+//! Three lattice vectors `L_1, L_2, L_3` (the columns of `𝕃`, volume `V = |det 𝕃|`); reciprocal
+//! vectors `k_n = 2π 𝕃^{-T} n`, `n ∈ ℤ³ \ {0}`. Positions stay unwrapped; sums run over images.
+//!
+//! # The Ewald split (derived for this module; checked by the tests of `tests/periodic.rs`)
+//! The periodic RPY tensor is the Fourier series (SPEC §12.2)
+//! `M_ij = (1/ηV) Σ_{k≠0} e^{ik·r} j₀(ka_i) j₀(ka_j) (I − k̂k̂)/k²`, `r = r_i − r_j`.
+//! With the far-field form factors `P_i(k) = 1 − a_i²k²/6` and Hasimoto's splitting function
+//! `H(k) = (1 + k²/4ξ²) e^{−k²/4ξ²}`, it is written exactly as
+//!
+//! `M_ij = Σ_n [M^RPY_ij(r + n) − W_ij(r + n)] + (1/ηV) Σ_{k≠0} e^{ik·r} P_i P_j H (I − k̂k̂)/k²`,
+//!
+//! where `M^RPY` is the free-space RPY block of every regime (self term `I/(6πηa_i)` for the
+//! bead's own image `n = 0`) and `W_ij(r) = (1/η) ∫ d³k/(2π)³ e^{ik·r} P_i P_j H (I − k̂k̂)/k²` is the
+//! free-space, smooth (bounded at `r = 0`) form of the wave-space kernel. Why it is exact: for
+//! `r > a_i + a_j` the free-space RPY block equals `(1 + c₁∇² + c₂∇⁴)` applied to the Oseen tensor
+//! (`c₁ = (a_i²+a_j²)/6`, `c₂ = a_i²a_j²/36`; the `∇⁴` term is a derivative of a delta function), whose
+//! transform is `P_i P_j (I − k̂k̂)/k²`; inside `r ≤ a_i + a_j` the RPY block differs from that form
+//! by a compact function whose transform is `(j₀j₀ − P_iP_j)(I − k̂k̂)/k²`. Summing the real-space
+//! kernel `M^RPY − W` over images is, by Poisson summation, the Fourier series of
+//! `(j₀j₀ − P_iP_j H)(I − k̂k̂)/k²`, whose `k → 0` limit vanishes (`1 − H = O(k⁴)`); adding the
+//! wave-space sum restores `j₀j₀` for every `k ≠ 0`.
+//!
+//! With `x = ξr`, `W = ξ[α₀ + c₁ξ²α₁ + c₂ξ⁴α₂] I + ξ[β₀ + c₁ξ²β₁ + c₂ξ⁴β₂] r̂r̂ / η`,
+//!
+//! * `α₀ = e^{−x²}/(4π^{3/2}) + erf x/(8πx)`, `β₀ = −e^{−x²}/(4π^{3/2}) + erf x/(8πx)`;
+//! * `α₁ = (x² − 2) e^{−x²}/π^{3/2} − e^{−x²}/(2π^{3/2}x²) + erf x/(4πx³)`,
+//!   `β₁ = (1 − x²) e^{−x²}/π^{3/2} + 3e^{−x²}/(2π^{3/2}x²) − 3 erf x/(4πx³)`;
+//! * `α₂ = 2(2x⁴ − 11x² + 7) e^{−x²}/π^{3/2}`, `β₂ = x²(18 − 4x²) e^{−x²}/π^{3/2}`
+//!
+//! (derived with symbolic algebra from `∇⁴B = F⁻¹[e^{−k²/4ξ²}]`, checked against the radial
+//! `k`-integrals to 1e-15). Below `x = 1` the `α, β` are taken from their Taylor series
+//! (`α₀ = Σ (−1)ⁿx²ⁿ/n! · (2n+2)/((2n+1)4π^{3/2})`, `β₀ = Σ (−1)ⁿ⁺¹x²ⁿ/n! · 2n/((2n+1)4π^{3/2})`,
+//! `α₁ = Σ (−1)ᵐx²ᵐ/m! · (1/(2m+3) − m − 2)/π^{3/2}`, `β₁ = Σ (−1)ᵐx²ᵐ/m! · (1 + m − 3/(2m+3))/π^{3/2}`),
+//! where the closed forms cancel. For far pairs (`r ≥ a_i + a_j`, `x ≥ 1`) the real-space kernel
+//! is evaluated in its `erfc` form, which decays like `e^{−x²}` without cancellation.
+//!
+//! The `k = 0` term is absent: velocities are relative to the cell average (SPEC §12.2).
+//!
+//! # This module's sums
+//! Real space: every pair and every image within the cutoff `r_c` (all pairs, `O(N²)` times the
+//! images per pair). Wave space: the direct Ewald sum over the explicit wave vectors within `k_c`
+//! (half of them, `±k` together), through structure factors for the products (`O(N K)`) and per
+//! pair for the dense matrix. `ξ`, `r_c` and `k_c` are chosen from a requested tolerance by the
+//! tails of both sums (see [`EwaldSplit::new`]); the tolerance the chosen cutoffs reach is reported.
+//! Each output row is computed on its own, in a fixed order, so the results are bit-identical for
+//! any number of rayon threads.
+
+use std::f64::consts::PI;
+
+use rayon::prelude::*;
+
+use crate::cell::Cell;
+use crate::contact::{periodic_bin_layout, PeriodicBins};
+use crate::error::{check_finite, check_positive, FiberError, Result};
+use crate::rpy::rpy_coefficients;
+
+/// `π^{3/2}`.
+const PI_3_2: f64 = 5.568_327_996_831_708;
+/// Below this `x = ξr` the split kernel is evaluated from its Taylor series.
+const SERIES_BELOW: f64 = 1.0;
+/// Smallest tolerance that can be asked for (round-off sets the floor of the sums).
+pub const MIN_TOLERANCE: f64 = 1e-15;
+/// Default tolerance of the split, relative to the largest bead's self mobility.
+pub const DEFAULT_TOLERANCE: f64 = 1e-12;
+
+/// Coefficients `(A, B)` of the smooth wave-space kernel `W = A I + B r̂r̂` at `x = ξr`, in units
+/// of `ξ/η` with `c₁ξ²`, `c₂ξ⁴` folded in by the caller: returns `(α₀, α₁, α₂, β₀, β₁, β₂)`.
+fn split_parts(x: f64) -> [f64; 6] {
+    let x2 = x * x;
+    let e = (-x2).exp();
+    let a2 = 2.0 * (2.0 * x2 * x2 - 11.0 * x2 + 7.0) * e / PI_3_2;
+    let b2 = x2 * (18.0 - 4.0 * x2) * e / PI_3_2;
+    if x < SERIES_BELOW {
+        let (mut a0, mut b0, mut a1, mut b1) = (0.0, 0.0, 0.0, 0.0);
+        // term = (−1)ⁿ x²ⁿ / n!
+        let mut term = 1.0;
+        for n in 0..40 {
+            let nf = n as f64;
+            a0 += term * (2.0 * nf + 2.0) / (2.0 * nf + 1.0);
+            b0 -= term * 2.0 * nf / (2.0 * nf + 1.0);
+            a1 += term * (1.0 / (2.0 * nf + 3.0) - nf - 2.0);
+            b1 += term * (1.0 + nf - 3.0 / (2.0 * nf + 3.0));
+            term *= -x2 / (nf + 1.0);
+            if term.abs() < 1e-18 {
+                break;
+            }
+        }
+        let q = 4.0 * PI_3_2;
+        [a0 / q, a1 / PI_3_2, a2, b0 / q, b1 / PI_3_2, b2]
+    } else {
+        let erf = libm::erf(x);
+        let g = e / PI_3_2;
+        let a0 = 0.25 * g + erf / (8.0 * PI * x);
+        let b0 = -0.25 * g + erf / (8.0 * PI * x);
+        let a1 = (x2 - 2.0) * g - g / (2.0 * x2) + erf / (4.0 * PI * x2 * x);
+        let b1 = (1.0 - x2) * g + 1.5 * g / x2 - 3.0 * erf / (4.0 * PI * x2 * x);
+        [a0, a1, a2, b0, b1, b2]
+    }
+}
+
+/// The smooth wave-space kernel `W_ij(r) = A I + B r̂r̂` of the split (module doc), for radii
+/// `a_i, a_j`, splitting parameter `ξ` and viscosity `η`. Bounded at `r = 0`, where `B = 0`.
+pub fn wave_kernel(r: f64, ai: f64, aj: f64, xi: f64, viscosity: f64) -> (f64, f64) {
+    let c1 = (ai * ai + aj * aj) / 6.0 * xi * xi;
+    let c2 = ai * ai * aj * aj / 36.0 * xi.powi(4);
+    let [a0, a1, a2, b0, b1, b2] = split_parts(xi * r);
+    let s = xi / viscosity;
+    (s * (a0 + c1 * a1 + c2 * a2), s * (b0 + c1 * b1 + c2 * b2))
+}
+
+/// The real-space kernel `M^RPY − W = f I + g r̂r̂` of a pair at distance `r > 0` (every RPY
+/// regime), summed over images by the periodic products.
+pub fn real_space_coefficients(r: f64, ai: f64, aj: f64, xi: f64, viscosity: f64) -> (f64, f64) {
+    let x = xi * r;
+    if r >= ai + aj && x >= SERIES_BELOW {
+        // erfc form: no cancellation between the RPY block and W.
+        let c1 = (ai * ai + aj * aj) / 6.0 * xi * xi;
+        let c2 = ai * ai * aj * aj / 36.0 * xi.powi(4);
+        let x2 = x * x;
+        let g = (-x2).exp() / PI_3_2;
+        let erfc = libm::erfc(x);
+        let a0 = erfc / (8.0 * PI * x) - 0.25 * g;
+        let b0 = erfc / (8.0 * PI * x) + 0.25 * g;
+        let a1 = erfc / (4.0 * PI * x2 * x) - (x2 - 2.0) * g + g / (2.0 * x2);
+        let b1 = -3.0 * erfc / (4.0 * PI * x2 * x) - (1.0 - x2) * g - 1.5 * g / x2;
+        let a2 = 2.0 * (2.0 * x2 * x2 - 11.0 * x2 + 7.0) * g;
+        let b2 = x2 * (18.0 - 4.0 * x2) * g;
+        let s = xi / viscosity;
+        return (s * (a0 + c1 * a1 - c2 * a2), s * (b0 + c1 * b1 - c2 * b2));
+    }
+    let (f, g) = rpy_coefficients(r, ai, aj, viscosity);
+    let (wa, wb) = wave_kernel(r, ai, aj, xi, viscosity);
+    (f - wa, g - wb)
+}
+
+/// The real-space self term `1/(6πηa) − W_ii(0)` (its `I` coefficient).
+pub fn real_space_self(a: f64, xi: f64, viscosity: f64) -> f64 {
+    1.0 / (6.0 * PI * viscosity * a) - wave_kernel(0.0, a, a, xi, viscosity).0
+}
+
+/// One wave vector of the direct sum with its weight `2 H(k) / (η V k²)` (the factor 2 counts
+/// `−k` with `k`).
+#[derive(Debug, Clone, Copy)]
+struct Wave {
+    k: [f64; 3],
+    k2: f64,
+    weight: f64,
+}
+
+/// How the wave-space sum of the products is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaveMethod {
+    /// The explicit wave vectors: `O(N K)` per product.
+    Direct,
+    /// Spectral Ewald ([`crate::spectral`]): `O(N w³ + M log M)` per product.
+    Spectral,
+}
+
+/// An Ewald split of the periodic RPY sums for one cell: `ξ`, the cutoffs, the images and wave
+/// vectors they keep, and the tolerance they reach (SPEC §12.2).
+#[derive(Debug, Clone)]
+pub struct EwaldSplit {
+    cell: Cell,
+    xi: f64,
+    r_cut: f64,
+    k_cut: f64,
+    viscosity: f64,
+    a_max: f64,
+    tolerance: f64,
+    reached: f64,
+    images: Vec<[f64; 3]>,
+    waves: Vec<Wave>,
+    spectral: Option<crate::spectral::SpectralGrid>,
+}
+
+/// `∫_{lo}^{∞} f`, by composite Simpson over `[lo, lo + span]` (the integrands decay like
+/// Gaussians; `span` covers the tail to far below round-off).
+fn tail_integral(lo: f64, span: f64, f: impl Fn(f64) -> f64) -> f64 {
+    let n = 600;
+    let h = span / n as f64;
+    let mut s = f(lo) + f(lo + span);
+    for i in 1..n {
+        let w = if i % 2 == 1 { 4.0 } else { 2.0 };
+        s += w * f(lo + i as f64 * h);
+    }
+    s * h / 3.0
+}
+
+/// Largest block-entry error of the real-space sum cut at `x_c = ξ r_c`, relative to
+/// `1/(6πη a)`: `(4π/V) ∫_{r_c}^∞ r² (|f| + |g|) dr` for the pair of two largest beads.
+fn real_tail(x_c: f64, xi: f64, a: f64, volume: f64) -> f64 {
+    let integrand = |x: f64| {
+        let r = x / xi;
+        let (f, g) = real_space_coefficients(r, a, a, xi, 1.0);
+        r * r * (f.abs() + g.abs()) / xi
+    };
+    4.0 * PI / volume * tail_integral(x_c, 10.0, integrand) * 6.0 * PI * a
+}
+
+/// Largest block-entry error of the wave-space sum cut at `k_c = 2ξκ_c`, relative to
+/// `1/(6πη a)`: `(1/2π²) ∫_{k_c}^∞ (1 + a²k²/6)² H(k) dk`.
+fn wave_tail(kappa_c: f64, xi: f64, a: f64) -> f64 {
+    let integrand = |kappa: f64| {
+        let k = 2.0 * xi * kappa;
+        let p = 1.0 + a * a * k * k / 6.0;
+        p * p * (1.0 + kappa * kappa) * (-kappa * kappa).exp() * 2.0 * xi
+    };
+    tail_integral(kappa_c, 10.0, integrand) / (2.0 * PI * PI) * 6.0 * PI * a
+}
+
+/// Smallest `x ∈ [lo, hi]` with `tail(x) ≤ target` (bisection; `tail` decreasing).
+fn smallest_cut(target: f64, lo: f64, hi: f64, tail: impl Fn(f64) -> f64) -> f64 {
+    let (mut lo, mut hi) = (lo, hi);
+    if tail(lo) <= target {
+        return lo;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if tail(mid) <= target {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    hi
+}
+
+impl EwaldSplit {
+    /// The split for `n_beads` beads of radii up to `a_max` in `cell`, with the wave-space
+    /// method and the splitting parameter `ξ` that minimise the estimated cost of one product
+    /// ([`EwaldSplit::with_method`] for each method, the cheaper kept). The cutoffs come from
+    /// `tolerance`: each sum's tail (the integral of its dropped terms' magnitudes) at most half
+    /// of `tolerance` times `1/(6πη a_max)`.
+    ///
+    /// # Errors
+    /// `tolerance` outside `[1e-15, 0.1]`, `a_max` or `viscosity` not finite and positive.
+    pub fn new(
+        cell: &Cell,
+        n_beads: usize,
+        a_max: f64,
+        viscosity: f64,
+        tolerance: f64,
+    ) -> Result<Self> {
+        Self::check(a_max, viscosity, tolerance)?;
+        let direct = Self::best_xi(cell, n_beads, a_max, tolerance, WaveMethod::Direct);
+        let spectral = Self::best_xi(cell, n_beads, a_max, tolerance, WaveMethod::Spectral);
+        let (method, xi) = if spectral.0 < direct.0 {
+            (WaveMethod::Spectral, spectral.1)
+        } else {
+            (WaveMethod::Direct, direct.1)
+        };
+        Ok(Self::with_xi(cell, xi, a_max, viscosity, tolerance)?.using(method))
+    }
+
+    /// The split with a given wave-space `method` and the `ξ` that minimises its estimated cost
+    /// per product (nanoseconds, measured orders of magnitude on one core of a Zen 3 machine):
+    /// real space 35 per candidate pair of the bins ([`PeriodicBins`]), direct wave sum 50 per bead and
+    /// wave vector, spectral Ewald 18 per bead and window point (`w³`) plus 30 per grid point
+    /// and `log₂` of the grid size (six 3D FFTs).
+    ///
+    /// # Errors
+    /// As [`EwaldSplit::new`].
+    pub fn with_method(
+        cell: &Cell,
+        n_beads: usize,
+        a_max: f64,
+        viscosity: f64,
+        tolerance: f64,
+        method: WaveMethod,
+    ) -> Result<Self> {
+        Self::check(a_max, viscosity, tolerance)?;
+        let (_, xi) = Self::best_xi(cell, n_beads, a_max, tolerance, method);
+        Ok(Self::with_xi(cell, xi, a_max, viscosity, tolerance)?.using(method))
+    }
+
+    /// `(cost, ξ)` of the cheapest `ξ` on a geometric grid for `method` (see [`Self::with_method`]).
+    fn best_xi(
+        cell: &Cell,
+        n_beads: usize,
+        a_max: f64,
+        tolerance: f64,
+        method: WaveMethod,
+    ) -> (f64, f64) {
+        let length = cell.volume().cbrt();
+        let n = n_beads.max(1) as f64;
+        let mut best = (f64::INFINITY, 1.0 / length);
+        for step in 0..=60 {
+            // ξ L from 0.5 to about 230, and never so large that ξ a_max exceeds 4.
+            let xi = 0.5 * 2f64.powf(step as f64 / 6.8) / length;
+            if xi * a_max > 4.0 {
+                break;
+            }
+            let (r_cut, k_cut) = Self::cutoffs(cell, xi, a_max, tolerance);
+            let (counts, reach) = periodic_bin_layout(cell, r_cut);
+            let visited: f64 = (0..3)
+                .map(|a| (2 * reach[a] + 1) as f64 / counts[a] as f64)
+                .product();
+            let real = 35.0 * n * n * visited.min(f64::MAX);
+            let wave = match method {
+                WaveMethod::Direct => {
+                    let waves = cell.volume() * k_cut.powi(3) / (12.0 * PI * PI);
+                    50.0 * n * waves
+                }
+                WaveMethod::Spectral => {
+                    let (shape, width) = crate::spectral::grid_shape(cell, k_cut, 0.1 * tolerance);
+                    let points = (shape[0] * shape[1] * shape[2]) as f64;
+                    18.0 * n * (width as f64).powi(3) + 30.0 * points * points.log2()
+                }
+            };
+            if real + wave < best.0 {
+                best = (real + wave, xi);
+            }
+        }
+        best
+    }
+
+    /// The split with a given `ξ` (1/length), cutoffs from `tolerance` as in [`EwaldSplit::new`].
+    ///
+    /// # Errors
+    /// As [`EwaldSplit::new`], and `xi` not finite and positive.
+    pub fn with_xi(
+        cell: &Cell,
+        xi: f64,
+        a_max: f64,
+        viscosity: f64,
+        tolerance: f64,
+    ) -> Result<Self> {
+        Self::check(a_max, viscosity, tolerance)?;
+        if !(xi.is_finite() && xi > 0.0) {
+            return Err(FiberError::invalid(
+                "ewald.xi",
+                format!("must be finite and > 0, got {xi}"),
+            ));
+        }
+        let (r_cut, k_cut) = Self::cutoffs(cell, xi, a_max, tolerance);
+        let reached = real_tail(xi * r_cut, xi, a_max, cell.volume())
+            + wave_tail(k_cut / (2.0 * xi), xi, a_max);
+        let images = cell.lattice_points_within(r_cut + cell.wrap_radius());
+        let volume = cell.volume();
+        let waves = cell
+            .half_waves_within(k_cut)
+            .into_iter()
+            .map(|k| {
+                let k2 = k[0] * k[0] + k[1] * k[1] + k[2] * k[2];
+                let q = k2 / (4.0 * xi * xi);
+                let weight = 2.0 * (1.0 + q) * (-q).exp() / (viscosity * volume * k2);
+                Wave { k, k2, weight }
+            })
+            .collect();
+        Ok(EwaldSplit {
+            cell: cell.clone(),
+            xi,
+            r_cut,
+            k_cut,
+            viscosity,
+            a_max,
+            tolerance,
+            reached,
+            images,
+            waves,
+            spectral: None,
+        })
+    }
+
+    /// The same split with its products' wave-space sum computed by `method` (the dense
+    /// matrix always uses the explicit wave vectors).
+    pub fn using(mut self, method: WaveMethod) -> Self {
+        self.spectral = match method {
+            WaveMethod::Direct => None,
+            WaveMethod::Spectral => Some(crate::spectral::SpectralGrid::new(
+                &self.cell,
+                self.xi,
+                self.k_cut,
+                self.viscosity,
+                0.1 * self.tolerance,
+            )),
+        };
+        self
+    }
+
+    /// The spectral grid's shape, `None` for the direct method.
+    pub fn grid_shape(&self) -> Option<[usize; 3]> {
+        self.spectral.as_ref().map(|g| g.shape())
+    }
+
+    /// The products' wave-space method.
+    pub fn method(&self) -> WaveMethod {
+        if self.spectral.is_some() {
+            WaveMethod::Spectral
+        } else {
+            WaveMethod::Direct
+        }
+    }
+
+    fn check(a_max: f64, viscosity: f64, tolerance: f64) -> Result<()> {
+        check_positive("radii", &[a_max])?;
+        check_positive("viscosity", &[viscosity])?;
+        if !(tolerance.is_finite() && (MIN_TOLERANCE..=0.1).contains(&tolerance)) {
+            return Err(FiberError::invalid(
+                "ewald_tolerance",
+                format!("must be in [{MIN_TOLERANCE:e}, 0.1], got {tolerance}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// `(r_c, k_c)` whose tails are each at most `tolerance / 2`.
+    fn cutoffs(cell: &Cell, xi: f64, a_max: f64, tolerance: f64) -> (f64, f64) {
+        let v = cell.volume();
+        let x_c = smallest_cut(0.5 * tolerance, 0.5, 12.0, |x| real_tail(x, xi, a_max, v));
+        let kappa_c = smallest_cut(0.5 * tolerance, 0.5, 12.0, |kappa| {
+            wave_tail(kappa, xi, a_max)
+        });
+        (x_c / xi, 2.0 * xi * kappa_c)
+    }
+
+    /// The splitting parameter `ξ` (1/length).
+    pub fn xi(&self) -> f64 {
+        self.xi
+    }
+    /// The real-space cutoff `r_c` (length).
+    pub fn r_cut(&self) -> f64 {
+        self.r_cut
+    }
+    /// The wave-space cutoff `k_c` (1/length).
+    pub fn k_cut(&self) -> f64 {
+        self.k_cut
+    }
+    /// The tolerance asked for.
+    pub fn tolerance(&self) -> f64 {
+        self.tolerance
+    }
+    /// The estimated largest block-entry error of the truncated sums, relative to
+    /// `1/(6πη a_max)` (the two tails' sum; at most the requested tolerance).
+    pub fn tolerance_reached(&self) -> f64 {
+        self.reached
+    }
+    /// Number of wave vectors kept (one of each `±k` pair).
+    pub fn wave_count(&self) -> usize {
+        self.waves.len()
+    }
+    /// The cell.
+    pub fn cell(&self) -> &Cell {
+        &self.cell
+    }
+
+    fn check_beads(&self, positions: &[f64], radii: &[f64]) -> Result<()> {
+        crate::rpy::check_beads("positions", positions, "radii", radii)?;
+        if let Some(k) = radii.iter().position(|&a| a > self.a_max * (1.0 + 1e-12)) {
+            return Err(FiberError::invalid(
+                "radii",
+                format!(
+                    "entry {k} is {}, larger than the split's largest radius {}",
+                    radii[k], self.a_max
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The real-space block sum `Σ_n (M^RPY − W)(d + n)` as `(m00, m01, m02, m11, m12, m22)` for
+    /// the separation `d = r_i − r_j` (`self_pair`: the bead's own `n = 0` image is its self term).
+    fn real_block(&self, d: &[f64; 3], ai: f64, aj: f64, self_pair: bool) -> [f64; 6] {
+        let w = self.cell.wrap(d);
+        let rc2 = self.r_cut * self.r_cut;
+        let mut m = [0.0; 6];
+        for n in &self.images {
+            let v = [w[0] + n[0], w[1] + n[1], w[2] + n[2]];
+            let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+            if r2 > rc2 {
+                continue;
+            }
+            if r2 == 0.0 {
+                let s = if self_pair {
+                    real_space_self(ai, self.xi, self.viscosity)
+                } else {
+                    // Two distinct beads at the same point: the RPY block of r → 0 (regime III).
+                    rpy_coefficients(0.0, ai, aj, self.viscosity).0
+                        - wave_kernel(0.0, ai, aj, self.xi, self.viscosity).0
+                };
+                m[0] += s;
+                m[3] += s;
+                m[5] += s;
+                continue;
+            }
+            let r = r2.sqrt();
+            let (f, g) = real_space_coefficients(r, ai, aj, self.xi, self.viscosity);
+            let g = g / r2;
+            m[0] += f + g * v[0] * v[0];
+            m[1] += g * v[0] * v[1];
+            m[2] += g * v[0] * v[2];
+            m[3] += f + g * v[1] * v[1];
+            m[4] += g * v[1] * v[2];
+            m[5] += f + g * v[2] * v[2];
+        }
+        m
+    }
+
+    /// The dense periodic mobility `M^per` (3N × 3N, row-major), rows in parallel.
+    ///
+    /// # Errors
+    /// Positions or radii invalid (lengths, finiteness, radii above the split's `a_max`).
+    pub fn matrix(&self, positions: &[f64], radii: &[f64]) -> Result<Vec<f64>> {
+        self.check_beads(positions, radii)?;
+        let n = radii.len();
+        let mut out = crate::rpy::dense_buffer("the periodic mobility matrix", 3 * n)?;
+        // cos(k·r_i), sin(k·r_i) for every wave and bead.
+        let phases = self.phases(positions);
+        out.par_chunks_mut(9 * n).enumerate().for_each(|(i, rows)| {
+            let ri = [positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]];
+            for j in 0..n {
+                let rj = [positions[3 * j], positions[3 * j + 1], positions[3 * j + 2]];
+                let d = [ri[0] - rj[0], ri[1] - rj[1], ri[2] - rj[2]];
+                let mut m = self.real_block(&d, radii[i], radii[j], i == j);
+                for (w, wave) in self.waves.iter().enumerate() {
+                    let (ci, si) = phases[w * n + i];
+                    let (cj, sj) = phases[w * n + j];
+                    let cos = ci * cj + si * sj;
+                    let pi = 1.0 - radii[i] * radii[i] * wave.k2 / 6.0;
+                    let pj = 1.0 - radii[j] * radii[j] * wave.k2 / 6.0;
+                    let s = wave.weight * pi * pj * cos;
+                    let k = &wave.k;
+                    let inv = s / wave.k2;
+                    m[0] += s - inv * k[0] * k[0];
+                    m[1] -= inv * k[0] * k[1];
+                    m[2] -= inv * k[0] * k[2];
+                    m[3] += s - inv * k[1] * k[1];
+                    m[4] -= inv * k[1] * k[2];
+                    m[5] += s - inv * k[2] * k[2];
+                }
+                let full = [m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]];
+                for a in 0..3 {
+                    for b in 0..3 {
+                        rows[a * 3 * n + 3 * j + b] = full[3 * a + b];
+                    }
+                }
+            }
+        });
+        Ok(out)
+    }
+
+    fn phases(&self, positions: &[f64]) -> Vec<(f64, f64)> {
+        let n = positions.len() / 3;
+        let mut out = vec![(0.0, 0.0); self.waves.len() * n];
+        out.par_chunks_mut(n.max(1))
+            .zip(&self.waves)
+            .for_each(|(row, wave)| {
+                for (i, p) in row.iter_mut().enumerate() {
+                    let kr = wave.k[0] * positions[3 * i]
+                        + wave.k[1] * positions[3 * i + 1]
+                        + wave.k[2] * positions[3 * i + 2];
+                    *p = (kr.cos(), kr.sin());
+                }
+            });
+        out
+    }
+
+    /// `U = M^per(targets, sources) F`: velocities at target beads from forces on source beads
+    /// (`same`: the targets are the sources, so each bead's own image is its self term).
+    fn product(
+        &self,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64], &[f64]),
+        same: bool,
+    ) -> Vec<f64> {
+        let mut out = match &self.spectral {
+            Some(grid) => grid.product(targets, sources),
+            None => self.direct_wave_product(targets, sources, same),
+        };
+        let real = self.real_product(targets, sources, same);
+        for (o, r) in out.iter_mut().zip(real) {
+            *o += r;
+        }
+        out
+    }
+
+    /// The real-space part of [`Self::product`]: every source image within `r_c` of each
+    /// target, found through the cell's bins ([`PeriodicBins`]).
+    fn real_product(
+        &self,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64], &[f64]),
+        same: bool,
+    ) -> Vec<f64> {
+        let (tp, ta) = targets;
+        let (sp, sa, f) = sources;
+        let bins = PeriodicBins::new(&self.cell, sp, self.r_cut);
+        let rc2 = self.r_cut * self.r_cut;
+        let mut out = vec![0.0; tp.len()];
+        out.par_chunks_mut(3).enumerate().for_each(|(i, u)| {
+            let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
+            let mut acc = [0.0; 3];
+            bins.for_each_within(&ri, |j, v| {
+                let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+                if r2 > rc2 {
+                    return;
+                }
+                let fj = [f[3 * j], f[3 * j + 1], f[3 * j + 2]];
+                let (fc, gc) = if r2 == 0.0 {
+                    let s = if same && i == j {
+                        real_space_self(ta[i], self.xi, self.viscosity)
+                    } else {
+                        rpy_coefficients(0.0, ta[i], sa[j], self.viscosity).0
+                            - wave_kernel(0.0, ta[i], sa[j], self.xi, self.viscosity).0
+                    };
+                    (s, 0.0)
+                } else {
+                    let (fc, gc) =
+                        real_space_coefficients(r2.sqrt(), ta[i], sa[j], self.xi, self.viscosity);
+                    (fc, gc / r2)
+                };
+                let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
+                for a in 0..3 {
+                    acc[a] += fc * fj[a] + dot * v[a];
+                }
+            });
+            u.copy_from_slice(&acc);
+        });
+        out
+    }
+
+    /// The wave-space part of [`Self::product`] over the explicit wave vectors.
+    fn direct_wave_product(
+        &self,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64], &[f64]),
+        same: bool,
+    ) -> Vec<f64> {
+        let (tp, ta) = targets;
+        let (sp, sa, f) = sources;
+        let (nt, ns) = (ta.len(), sa.len());
+        let src_phases = self.phases(sp);
+        let tgt_phases = if same { None } else { Some(self.phases(tp)) };
+        // Structure factors per wave: Σ_j (1 − a_j²k²/6)(I − k̂k̂) f_j (cos, −sin)(k·r_j).
+        let factors: Vec<[f64; 6]> = self
+            .waves
+            .par_iter()
+            .enumerate()
+            .map(|(w, wave)| {
+                let mut s = [0.0; 6];
+                for j in 0..ns {
+                    let (c, si) = src_phases[w * ns + j];
+                    let p = 1.0 - sa[j] * sa[j] * wave.k2 / 6.0;
+                    for a in 0..3 {
+                        s[a] += p * c * f[3 * j + a];
+                        s[3 + a] += p * si * f[3 * j + a];
+                    }
+                }
+                // Project both on the plane normal to k.
+                let k = &wave.k;
+                for half in [0, 3] {
+                    let dot = (k[0] * s[half] + k[1] * s[half + 1] + k[2] * s[half + 2]) / wave.k2;
+                    for a in 0..3 {
+                        s[half + a] -= dot * k[a];
+                    }
+                }
+                s
+            })
+            .collect();
+        let phases = tgt_phases.as_deref().unwrap_or(&src_phases);
+        let mut out = vec![0.0; 3 * nt];
+        out.par_chunks_mut(3).enumerate().for_each(|(i, u)| {
+            let mut acc = [0.0; 3];
+            for (w, wave) in self.waves.iter().enumerate() {
+                let (c, s) = phases[w * nt + i];
+                let p = wave.weight * (1.0 - ta[i] * ta[i] * wave.k2 / 6.0);
+                let sf = &factors[w];
+                // Re[e^{ik·r_i} Σ_j e^{−ik·r_j} …] = cos_i C + sin_i S.
+                for a in 0..3 {
+                    acc[a] += p * (c * sf[a] + s * sf[3 + a]);
+                }
+            }
+            u.copy_from_slice(&acc);
+        });
+        out
+    }
+
+    /// The symmetric product `U = M^per F` over one bead set.
+    ///
+    /// # Errors
+    /// Positions, radii or forces invalid (lengths, finiteness).
+    pub fn matvec(&self, positions: &[f64], radii: &[f64], forces: &[f64]) -> Result<Vec<f64>> {
+        self.check_beads(positions, radii)?;
+        check_forces(forces, radii.len())?;
+        Ok(self.product((positions, radii), (positions, radii, forces), true))
+    }
+
+    /// The rectangular product `U_t = M^per(targets, sources) F_s` between two distinct bead sets.
+    ///
+    /// # Errors
+    /// Either set or the forces invalid.
+    pub fn matvec_rect(
+        &self,
+        target_positions: &[f64],
+        target_radii: &[f64],
+        source_positions: &[f64],
+        source_radii: &[f64],
+        forces: &[f64],
+    ) -> Result<Vec<f64>> {
+        self.check_beads(target_positions, target_radii)?;
+        self.check_beads(source_positions, source_radii)?;
+        check_forces(forces, source_radii.len())?;
+        Ok(self.product(
+            (target_positions, target_radii),
+            (source_positions, source_radii, forces),
+            false,
+        ))
+    }
+}
+
+fn check_forces(forces: &[f64], n: usize) -> Result<()> {
+    if forces.len() != 3 * n {
+        return Err(FiberError::invalid(
+            "forces",
+            format!("must have length 3N = {}, got {}", 3 * n, forces.len()),
+        ));
+    }
+    check_finite("forces", forces)
+}
