@@ -114,7 +114,11 @@ pub(super) fn read_wall(obj: &Bound<'_, PyAny>) -> PyResult<Wall> {
     Ok(Wall::new(vector("point")?, vector("normal")?)?)
 }
 
-/// The keys of each flow kind's dict (besides `kind`).
+/// The flow kinds the core reads, in the order of [`flow_keys`]'s table.
+pub(super) const FLOW_KINDS: [&str; 4] = ["uniform", "linear", "poiseuille", "given"];
+
+/// The keys of each flow kind's dict (besides `kind`): the one definition of the core's flow
+/// dicts (`fiberrs._core.flow_kinds()`, from which `fiberrs.flow` builds them).
 pub(super) fn flow_keys(kind: &str) -> Option<&'static [&'static str]> {
     Some(match kind {
         "uniform" => &["velocity"],
@@ -148,14 +152,14 @@ pub(super) fn read_flow(obj: &Bound<'_, PyAny>) -> PyResult<FlowField> {
         Some(k) => k.extract().map_err(|_| {
             invalid(
                 "flow.kind",
-                "must be a string: uniform, linear, poiseuille or given",
+                format!("must be a string: one of {}", FLOW_KINDS.join(", ")),
             )
         })?,
     };
     let Some(keys) = flow_keys(&kind) else {
         return Err(invalid(
             "flow.kind",
-            format!("must be uniform, linear, poiseuille or given, got {kind:?}"),
+            format!("must be one of {}, got {kind:?}", FLOW_KINDS.join(", ")),
         ));
     };
     for key in dict.keys() {

@@ -9,9 +9,9 @@ use super::convert::*;
 use super::errors::*;
 use super::periodic::{refuse_wall_with_cell, split_for};
 use crate::linalg::DenseLu;
+use crate::periodic::DEFAULT_TOLERANCE;
 use crate::system::SystemConfig;
 use crate::wall::{self};
-use crate::periodic::DEFAULT_TOLERANCE;
 use crate::{mobility, rpy, simd, system};
 
 /// Dense RPY mobility matrix `(3N, 3N)` for beads at `positions (N, 3)` with `radii (N,)`; with
@@ -127,6 +127,18 @@ pub(super) fn rpy_coefficients(r: f64, ai: f64, aj: f64, viscosity: f64) -> PyRe
         return Err(invalid("r", format!("must be finite and >= 0, got {r}")));
     }
     Ok(rpy::rpy_coefficients(r, ai, aj, viscosity))
+}
+
+/// The core's flow dicts: each kind (`uniform`, `linear`, `poiseuille`, `given`) with its keys
+/// besides `kind`, in order (the one definition of them; `fiberrs.flow` builds its dicts from it).
+#[pyfunction]
+pub(super) fn flow_kinds(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    for kind in FLOW_KINDS {
+        let keys = flow_keys(kind).unwrap_or(&[]);
+        d.set_item(kind, pyo3::types::PyTuple::new(py, keys)?)?;
+    }
+    Ok(d)
 }
 
 /// Whether a flow dict describes a flow mirror-symmetric about `z = 0` (the exact planar
