@@ -362,6 +362,17 @@ print("STATUS", ",".join(res.table["status"]), os.getpid())
 """
 
 
+def _run_script(script: Path) -> subprocess.CompletedProcess[str]:
+    """``python SCRIPT`` in the script's folder, its output captured."""
+    return subprocess.run(
+        [sys.executable, str(script)],
+        cwd=script.parent,
+        capture_output=True,
+        text=True,
+        timeout=HANG_TIMEOUT,
+    )
+
+
 def test_unguarded_script_runs_on_the_default_engine(tmp_path: Path) -> None:
     """A script that calls fiberrs.sweep at its top level, without
     `if __name__ == "__main__":`, run as `python script.py`, completes on the default local
@@ -372,13 +383,7 @@ def test_unguarded_script_runs_on_the_default_engine(tmp_path: Path) -> None:
     case = ", ".join(f"{k}={v!r}" for k, v in FAST.items())
     script = tmp_path / "script.py"
     script.write_text(UNGUARDED_SCRIPT.format(case=case))
-    proc = subprocess.run(
-        [sys.executable, str(script)],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=HANG_TIMEOUT,
-    )
+    proc = _run_script(script)
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = proc.stdout.splitlines()
     assert len(lines) == 1 and lines[0].startswith("STATUS completed,completed "), lines
@@ -399,13 +404,7 @@ def test_process_pool_in_an_unguarded_script_says_what_to_do(tmp_path: Path) -> 
         "workers=2,", 'workers=1, executor="processes",'
     )
     script.write_text(text)
-    proc = subprocess.run(
-        [sys.executable, str(script)],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=HANG_TIMEOUT,
-    )
+    proc = _run_script(script)
     assert "fiberrs.sweep: called while a multiprocessing worker re-imports" in proc.stderr
     assert 'if __name__ == "__main__":' in proc.stderr
     assert proc.stdout.count("STATUS") <= 1  # the worker did not run the sweep
