@@ -148,32 +148,6 @@ impl Cell {
         best
     }
 
-    /// Half the sum of the lattice vectors' lengths: bounds `|wrap(d)|`.
-    pub(crate) fn wrap_radius(&self) -> f64 {
-        0.5 * (0..3)
-            .map(|b| norm(&[self.lattice[0][b], self.lattice[1][b], self.lattice[2][b]]))
-            .sum::<f64>()
-    }
-
-    /// Every lattice point `𝕃n` with `|𝕃n| ≤ radius`, in a fixed order.
-    pub(crate) fn lattice_points_within(&self, radius: f64) -> Vec<[f64; 3]> {
-        // |n_a| = |(𝕃⁻¹ v)_a| ≤ |row a of 𝕃⁻¹| |v|.
-        let bound = |a: usize| (norm(&self.inverse[a]) * radius).ceil() as i64;
-        let (b0, b1, b2) = (bound(0), bound(1), bound(2));
-        let mut out = Vec::new();
-        for n0 in -b0..=b0 {
-            for n1 in -b1..=b1 {
-                for n2 in -b2..=b2 {
-                    let p = self.lattice_point([n0, n1, n2]);
-                    if norm(&p) <= radius {
-                        out.push(p);
-                    }
-                }
-            }
-        }
-        out
-    }
-
     /// Half of the wave vectors with `0 < |k| ≤ k_cut` (one of each pair `±k`), fixed order.
     pub(crate) fn half_waves_within(&self, k_cut: f64) -> Vec<[f64; 3]> {
         // n = 𝕃ᵀ k / 2π: |n_a| ≤ |L_a| k_cut / 2π.

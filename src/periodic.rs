@@ -40,10 +40,11 @@
 //! The `k = 0` term is absent: velocities are relative to the cell average (SPEC §12.2).
 //!
 //! # This module's sums
-//! Real space: every pair and every image within the cutoff `r_c` (all pairs, `O(N²)` times the
-//! images per pair). Wave space: the direct Ewald sum over the explicit wave vectors within `k_c`
-//! (half of them, `±k` together), through structure factors for the products (`O(N K)`) and per
-//! pair for the dense matrix. `ξ`, `r_c` and `k_c` are chosen from a requested tolerance by the
+//! Real space: every image within the cutoff `r_c` of each target, found through the cell's bins
+//! (`contact::PeriodicBins`: `O(N)` candidates per target at fixed density). Wave space: the
+//! direct Ewald sum over the explicit wave vectors within `k_c` (half of them, `±k` together),
+//! through structure factors for the products (`O(N K)`) and per pair for the dense matrix, or
+//! spectral Ewald for the products (`crate::spectral`, `O(N w³ + M log M)`). `ξ`, `r_c` and `k_c` are chosen from a requested tolerance by the
 //! tails of both sums (see [`EwaldSplit::new`]); the tolerance the chosen cutoffs reach is reported.
 //! Each output row is computed on its own, in a fixed order, so the results are bit-identical for
 //! any number of rayon threads.
@@ -171,7 +172,6 @@ pub struct EwaldSplit {
     a_max: f64,
     tolerance: f64,
     reached: f64,
-    images: Vec<[f64; 3]>,
     waves: Vec<Wave>,
     spectral: Option<crate::spectral::SpectralGrid>,
 }
@@ -338,7 +338,6 @@ impl EwaldSplit {
         let (r_cut, k_cut) = Self::cutoffs(cell, xi, a_max, tolerance);
         let reached = real_tail(xi * r_cut, xi, a_max, cell.volume())
             + wave_tail(k_cut / (2.0 * xi), xi, a_max);
-        let images = cell.lattice_points_within(r_cut + cell.wrap_radius());
         let volume = cell.volume();
         let waves = cell
             .half_waves_within(k_cut)
@@ -359,7 +358,6 @@ impl EwaldSplit {
             a_max,
             tolerance,
             reached,
-            images,
             waves,
             spectral: None,
         })
@@ -461,42 +459,21 @@ impl EwaldSplit {
         Ok(())
     }
 
-    /// The real-space block sum `Σ_n (M^RPY − W)(d + n)` as `(m00, m01, m02, m11, m12, m22)` for
-    /// the separation `d = r_i − r_j` (`self_pair`: the bead's own `n = 0` image is its self term).
-    fn real_block(&self, d: &[f64; 3], ai: f64, aj: f64, self_pair: bool) -> [f64; 6] {
-        let w = self.cell.wrap(d);
-        let rc2 = self.r_cut * self.r_cut;
-        let mut m = [0.0; 6];
-        for n in &self.images {
-            let v = [w[0] + n[0], w[1] + n[1], w[2] + n[2]];
-            let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-            if r2 > rc2 {
-                continue;
-            }
-            if r2 == 0.0 {
-                let s = if self_pair {
-                    real_space_self(ai, self.xi, self.viscosity)
-                } else {
-                    // Two distinct beads at the same point: the RPY block of r → 0 (regime III).
-                    rpy_coefficients(0.0, ai, aj, self.viscosity).0
-                        - wave_kernel(0.0, ai, aj, self.xi, self.viscosity).0
-                };
-                m[0] += s;
-                m[3] += s;
-                m[5] += s;
-                continue;
-            }
-            let r = r2.sqrt();
-            let (f, g) = real_space_coefficients(r, ai, aj, self.xi, self.viscosity);
-            let g = g / r2;
-            m[0] += f + g * v[0] * v[0];
-            m[1] += g * v[0] * v[1];
-            m[2] += g * v[0] * v[2];
-            m[3] += f + g * v[1] * v[1];
-            m[4] += g * v[1] * v[2];
-            m[5] += f + g * v[2] * v[2];
+    /// The real-space block `f I + g v vᵀ` of one image at separation `v` with `r2 = |v|²`, as
+    /// `(f, g)` (`g` divided by `r2` already); `self_pair`: the bead's own image (its self term).
+    fn image_coefficients(&self, r2: f64, ai: f64, aj: f64, self_pair: bool) -> (f64, f64) {
+        if r2 == 0.0 {
+            let s = if self_pair {
+                real_space_self(ai, self.xi, self.viscosity)
+            } else {
+                // Two distinct beads at the same point: the RPY block of r → 0 (regime III).
+                rpy_coefficients(0.0, ai, aj, self.viscosity).0
+                    - wave_kernel(0.0, ai, aj, self.xi, self.viscosity).0
+            };
+            return (s, 0.0);
         }
-        m
+        let (f, g) = real_space_coefficients(r2.sqrt(), ai, aj, self.xi, self.viscosity);
+        (f, g / r2)
     }
 
     /// The dense periodic mobility `M^per` (3N × 3N, row-major), rows in parallel.
@@ -509,12 +486,28 @@ impl EwaldSplit {
         let mut out = crate::rpy::dense_buffer("the periodic mobility matrix", 3 * n)?;
         // cos(k·r_i), sin(k·r_i) for every wave and bead.
         let phases = self.phases(positions);
+        let bins = PeriodicBins::new(&self.cell, positions, self.r_cut);
+        let rc2 = self.r_cut * self.r_cut;
         out.par_chunks_mut(9 * n).enumerate().for_each(|(i, rows)| {
             let ri = [positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]];
-            for j in 0..n {
-                let rj = [positions[3 * j], positions[3 * j + 1], positions[3 * j + 2]];
-                let d = [ri[0] - rj[0], ri[1] - rj[1], ri[2] - rj[2]];
-                let mut m = self.real_block(&d, radii[i], radii[j], i == j);
+            // Row i's blocks (m00, m01, m02, m11, m12, m22): real space over the images first.
+            let mut blocks = vec![[0.0; 6]; n];
+            bins.for_each_within(&ri, |j, v| {
+                let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+                if r2 > rc2 {
+                    return;
+                }
+                let (f, g) = self.image_coefficients(r2, radii[i], radii[j], i == j);
+                let m = &mut blocks[j];
+                m[0] += f + g * v[0] * v[0];
+                m[1] += g * v[0] * v[1];
+                m[2] += g * v[0] * v[2];
+                m[3] += f + g * v[1] * v[1];
+                m[4] += g * v[1] * v[2];
+                m[5] += f + g * v[2] * v[2];
+            });
+            // Then wave space, pair by pair.
+            for (j, m) in blocks.iter_mut().enumerate() {
                 for (w, wave) in self.waves.iter().enumerate() {
                     let (ci, si) = phases[w * n + i];
                     let (cj, sj) = phases[w * n + j];
@@ -599,19 +592,7 @@ impl EwaldSplit {
                     return;
                 }
                 let fj = [f[3 * j], f[3 * j + 1], f[3 * j + 2]];
-                let (fc, gc) = if r2 == 0.0 {
-                    let s = if same && i == j {
-                        real_space_self(ta[i], self.xi, self.viscosity)
-                    } else {
-                        rpy_coefficients(0.0, ta[i], sa[j], self.viscosity).0
-                            - wave_kernel(0.0, ta[i], sa[j], self.xi, self.viscosity).0
-                    };
-                    (s, 0.0)
-                } else {
-                    let (fc, gc) =
-                        real_space_coefficients(r2.sqrt(), ta[i], sa[j], self.xi, self.viscosity);
-                    (fc, gc / r2)
-                };
+                let (fc, gc) = self.image_coefficients(r2, ta[i], sa[j], same && i == j);
                 let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
                 for a in 0..3 {
                     acc[a] += fc * fj[a] + dot * v[a];

@@ -28,6 +28,10 @@ use crate::cell::Cell;
 /// The window's shape parameter per grid point of width (`β = 2.30 w`, for a grid twice as fine).
 const BETA_PER_POINT: f64 = 2.30;
 
+/// A bead's window on the grid: the first grid index along each axis and the window's values
+/// from there.
+type Stencil = ([i64; 3], [Vec<f64>; 3]);
+
 /// One 1D window: its width, shape and, per grid mode, `1/ψ̂` (zero for modes not kept).
 #[derive(Debug, Clone)]
 struct Axis {
@@ -236,7 +240,7 @@ impl SpectralGrid {
     }
 
     /// Per bead: the first grid index and the `w` window values along each axis.
-    fn stencil(&self, p: &[f64]) -> ([i64; 3], [Vec<f64>; 3]) {
+    fn stencil(&self, p: &[f64]) -> Stencil {
         let inv = &self.lattice_inverse;
         let s = [0, 1, 2].map(|a| inv[a][0] * p[0] + inv[a][1] * p[1] + inv[a][2] * p[2]);
         let w = self.width as f64;
@@ -252,6 +256,24 @@ impl SpectralGrid {
                 .collect::<Vec<f64>>()
         });
         (start, vals)
+    }
+
+    /// Calls `visit(index, weight)` for each grid point of a bead's window (flat index in the
+    /// layout `[i0][i1][i2]`, indices wrapped into the grid), in a fixed order.
+    fn for_each_point(&self, stencil: &Stencil, mut visit: impl FnMut(usize, f64)) {
+        let [m0, m1, m2] = self.shape();
+        let (start, vals) = stencil;
+        for (q0, w0) in vals[0].iter().enumerate() {
+            let i0 = wrap_index(start[0] + q0 as i64, m0);
+            for (q1, w1) in vals[1].iter().enumerate() {
+                let i1 = wrap_index(start[1] + q1 as i64, m1);
+                let row = (i0 * m1 + i1) * m2;
+                let w01 = w0 * w1;
+                for (q2, w2) in vals[2].iter().enumerate() {
+                    visit(row + wrap_index(start[2] + q2 as i64, m2), w01 * w2);
+                }
+            }
+        }
     }
 
     /// The wave-space velocities `Σ_{0<|k|≤k_c} …` at the targets from forces at the sources
@@ -274,20 +296,9 @@ impl SpectralGrid {
             .into_par_iter()
             .map(|c| {
                 let mut g = vec![Complex::new(0.0, 0.0); len];
-                for (j, (start, vals)) in stencils.iter().enumerate() {
+                for (j, stencil) in stencils.iter().enumerate() {
                     let v = Complex::new(f[3 * j + c], sa[j] * sa[j] * f[3 * j + c]);
-                    for (q0, w0) in vals[0].iter().enumerate() {
-                        let i0 = wrap_index(start[0] + q0 as i64, m0);
-                        for (q1, w1) in vals[1].iter().enumerate() {
-                            let i1 = wrap_index(start[1] + q1 as i64, m1);
-                            let row = (i0 * m1 + i1) * m2;
-                            let w01 = w0 * w1;
-                            for (q2, w2) in vals[2].iter().enumerate() {
-                                let i2 = wrap_index(start[2] + q2 as i64, m2);
-                                g[row + i2] += v * (w01 * w2);
-                            }
-                        }
-                    }
+                    self.for_each_point(stencil, |idx, w| g[idx] += v * w);
                 }
                 g
             })
@@ -328,23 +339,13 @@ impl SpectralGrid {
         let (tp, ta) = targets;
         let mut out = vec![0.0; tp.len()];
         out.par_chunks_mut(3).enumerate().for_each(|(i, u)| {
-            let (start, vals) = self.stencil(&tp[3 * i..3 * i + 3]);
+            let stencil = self.stencil(&tp[3 * i..3 * i + 3]);
             let mut acc = [Complex::new(0.0, 0.0); 3];
-            for (q0, w0) in vals[0].iter().enumerate() {
-                let i0 = wrap_index(start[0] + q0 as i64, m0);
-                for (q1, w1) in vals[1].iter().enumerate() {
-                    let i1 = wrap_index(start[1] + q1 as i64, m1);
-                    let row = (i0 * m1 + i1) * m2;
-                    let w01 = w0 * w1;
-                    for (q2, w2) in vals[2].iter().enumerate() {
-                        let i2 = wrap_index(start[2] + q2 as i64, m2);
-                        let w = w01 * w2;
-                        for c in 0..3 {
-                            acc[c] += out_grids[c][row + i2] * w;
-                        }
-                    }
+            self.for_each_point(&stencil, |idx, w| {
+                for c in 0..3 {
+                    acc[c] += out_grids[c][idx] * w;
                 }
-            }
+            });
             let p = ta[i] * ta[i] / 6.0;
             for c in 0..3 {
                 u[c] = acc[c].re - p * acc[c].im;

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from . import analysis, catalog, collective, flow, geometry, params, theory, wall
     from ._core import System
     from .model.case import Case, Fiber, Scene
+    from .model.cell import Cell
     from .model.equilibrium import equilibrium_shape
     from .model.errors import (
         ConfigError,
@@ -60,6 +61,7 @@ if TYPE_CHECKING:
 _HOMES: dict[str, str] = {
     "System": "fiberrs._core",
     **dict.fromkeys(["Case", "Fiber", "Scene"], "fiberrs.model.case"),
+    "Cell": "fiberrs.model.cell",
     **dict.fromkeys(
         [
             "ConfigError",
@@ -146,6 +148,7 @@ _FUNCTIONS_NAMED_LIKE_MODULES = frozenset(["suspension", "sweep"])
 __all__ = [
     "CallableFlow",
     "Case",
+    "Cell",
     "ConfigError",
     "ContactPenetrationError",
     "FiberPenetrationError",

@@ -28,6 +28,9 @@ __all__ = [
     "flow_mirror_symmetric",
     "defaults",
     "isa",
+    "flow_kinds",
+    "cell_geometry",
+    "PeriodicMobility",
     "FiberrsError",
     "InvalidArgumentError",
     "NonFiniteError",
@@ -126,6 +129,8 @@ def rpy_matrix(
     radii: ArrayLike,
     viscosity: float = ...,
     wall: Mapping[str, ArrayLike] | None = None,
+    cell: ArrayLike | None = None,
+    tolerance: float = ...,
 ) -> _FloatArray:
     """Dense RPY mobility ``(3N, 3N)`` for unequal radii (symmetric positive definite).
 
@@ -137,7 +142,11 @@ def rpy_matrix(
     ``B_ii = min(1, h_i / a_i)`` (``h_i`` a bead's height above the wall); it stays symmetric
     positive definite, except that two equal beads on one wall normal, both below one radius,
     coincide after the lift (then semidefinite, as free RPY is for coincident equal beads). A
-    bead centre on or below the wall is refused naming ``positions``."""
+    bead centre on or below the wall is refused naming ``positions``.
+
+    ``cell``: ``None`` or the ``(3, 3)`` lattice vectors (one per row) of a periodic cell; then
+    the periodic RPY mobility (SPEC §12.2, an Ewald split chosen for ``tolerance``, see
+    :class:`PeriodicMobility`). ``wall`` and ``cell`` together are refused naming ``cell``."""
 
 def rpy_matvec(
     positions: ArrayLike,
@@ -145,12 +154,15 @@ def rpy_matvec(
     forces: ArrayLike,
     viscosity: float = ...,
     wall: Mapping[str, ArrayLike] | None = None,
+    cell: ArrayLike | None = None,
+    tolerance: float = ...,
 ) -> _FloatArray:
     """Matrix-free ``U = M F`` ``(N, 3)``, rayon-parallel, bit-identical for any thread count.
 
     ``wall``: as in :func:`rpy_matrix` (then ``M`` is the Rotne–Prager–Blake mobility, equal
     to ``rpy_matrix(..., wall=wall) @ F`` to round-off); a bead centre on or below the wall is
-    refused naming ``positions``, a zero or non-finite normal naming ``wall.normal``."""
+    refused naming ``positions``, a zero or non-finite normal naming ``wall.normal``.
+    ``cell``, ``tolerance``: as in :func:`rpy_matrix`."""
 
 def rpy_matvec_rect(
     targets: ArrayLike,
@@ -160,12 +172,85 @@ def rpy_matvec_rect(
     forces: ArrayLike,
     viscosity: float = ...,
     wall: Mapping[str, ArrayLike] | None = None,
+    cell: ArrayLike | None = None,
+    tolerance: float = ...,
 ) -> _FloatArray:
     """Velocities ``(N_T, 3)`` of ``targets`` due to ``forces`` on distinct ``sources``.
 
     ``wall``: as in :func:`rpy_matrix` (the off-diagonal block of the Rotne–Prager–Blake
     mobility of targets and sources together); a bead centre on or below the wall is refused
-    naming ``targets`` or ``sources``."""
+    naming ``targets`` or ``sources``. ``cell``, ``tolerance``: as in :func:`rpy_matrix`."""
+
+def flow_kinds() -> dict[str, tuple[str, ...]]:
+    """The core's flow dicts: each ``kind`` with its keys besides ``kind``, in order (the one
+    definition of them; :mod:`fiberrs.flow` builds its dicts from it)."""
+
+def cell_geometry(vectors: ArrayLike) -> tuple[float, tuple[float, float, float]]:
+    """``(volume, lengths)`` of a periodic cell whose lattice vectors are the rows of
+    ``vectors`` ``(3, 3)``; refused naming ``cell.vectors`` when an entry is not finite or the
+    vectors are linearly dependent (``V <= 1e-12 |L_1||L_2||L_3|``)."""
+
+@final
+class PeriodicMobility:
+    """The periodic RPY mobility of one cell for unequal radii (SPEC §12.2), kept for repeated
+    products: an Ewald split (real space over images within ``r_cut`` through bins, wave space
+    by the explicit wave vectors or by spectral Ewald) whose method and ``xi`` minimise the
+    estimated cost for ``n_beads`` beads of radii up to ``max_radius``, with both sums' tails
+    at most ``tolerance / 2`` times ``1/(6 pi eta max_radius)`` per block entry.
+
+    ``method``: ``None`` (chosen by cost), ``"direct"`` or ``"spectral"``. Refused naming the
+    argument: ``cell.vectors`` (see :func:`cell_geometry`), ``max_radius`` / ``viscosity`` not
+    finite and positive (``radii``, ``viscosity``), ``tolerance`` outside ``[1e-15, 0.1]``
+    (``ewald_tolerance``), an unknown ``method``; in the products, a radius above
+    ``max_radius`` (``radii``)."""
+
+    def __new__(
+        cls,
+        cell: ArrayLike,
+        n_beads: int,
+        max_radius: float,
+        viscosity: float = ...,
+        tolerance: float = ...,
+        method: str | None = None,
+    ) -> PeriodicMobility: ...
+    @property
+    def xi(self) -> float:
+        """The splitting parameter (1/length)."""
+    @property
+    def r_cut(self) -> float:
+        """The real-space cutoff (length)."""
+    @property
+    def k_cut(self) -> float:
+        """The wave-space cutoff (1/length)."""
+    @property
+    def method(self) -> str:
+        """``"direct"`` or ``"spectral"``."""
+    @property
+    def tolerance(self) -> float:
+        """The tolerance asked for."""
+    @property
+    def tolerance_reached(self) -> float:
+        """The estimated largest block-entry error of the truncated sums, relative to
+        ``1/(6 pi eta max_radius)``."""
+    @property
+    def wave_count(self) -> int:
+        """The explicit wave vectors kept (one of each ``+-k``)."""
+    @property
+    def grid_shape(self) -> tuple[int, int, int] | None:
+        """The spectral grid's shape; ``None`` for the direct method."""
+    def matrix(self, positions: ArrayLike, radii: ArrayLike) -> _FloatArray:
+        """The dense periodic mobility ``(3N, 3N)``."""
+    def matvec(self, positions: ArrayLike, radii: ArrayLike, forces: ArrayLike) -> _FloatArray:
+        """``U = M F`` ``(N, 3)``."""
+    def matvec_rect(
+        self,
+        targets: ArrayLike,
+        target_radii: ArrayLike,
+        sources: ArrayLike,
+        source_radii: ArrayLike,
+        forces: ArrayLike,
+    ) -> _FloatArray:
+        """Velocities ``(N_T, 3)`` of ``targets`` from ``forces`` on ``sources``."""
 
 @final
 class LuFactor:
@@ -210,6 +295,12 @@ class System:
     near-wall regularisation; bead centres (obstacle, fiber, probes) on or below the wall are
     refused, naming ``obstacle_positions``, ``positions`` or ``points``. A planar system needs a
     normal in the xy plane.
+
+    ``planar=None``: planar exactly when the obstacles (:func:`mirror_symmetric`), the flow
+    (:func:`flow_mirror_symmetric`, never a ``given`` one) and the wall (normal in the xy plane)
+    are mirror-symmetric about ``z = 0``, decided from the objects parsed here; the caller
+    passes it only for fibers that lie in ``z = 0``. ``planar`` (the attribute) tells the
+    outcome.
 
     Obstacles past dense memory (SPEC §11.3), keyword-only:
 
@@ -258,7 +349,7 @@ class System:
         fiber_obstacle: bool = ...,
         fiber_fiber_repulsion: bool | None = None,
         min_index_gap: int = ...,
-        planar: bool = ...,
+        planar: bool | None = ...,
         mobility_reuse_distance: float = ...,
         flow: Mapping[str, Any] | None = None,
         wall: Mapping[str, Any] | None = None,
