@@ -116,7 +116,7 @@ impl PySystem {
         fiber_obstacle = ContactOptions::default().fiber_obstacle,
         fiber_fiber_repulsion = None,
         min_index_gap = ContactOptions::default().min_index_gap as i64,
-        planar = SystemConfig::default().planar,
+        planar = Some(SystemConfig::default().planar),
         mobility_reuse_distance = SystemConfig::default().mobility_reuse_distance,
         flow = None,
         wall = None,
@@ -146,7 +146,7 @@ impl PySystem {
         fiber_obstacle: bool,
         fiber_fiber_repulsion: Option<bool>,
         min_index_gap: i64,
-        planar: bool,
+        planar: Option<bool>,
         mobility_reuse_distance: f64,
         flow: Option<&Bound<'_, PyAny>>,
         wall: Option<&Bound<'_, PyAny>>,
@@ -220,6 +220,14 @@ impl PySystem {
                 format!("must be >= 1, got {min_index_gap}"),
             ));
         }
+        // `None`: planar when the obstacles, the flow and the wall are mirror-symmetric about
+        // z = 0, decided here from the objects just parsed (the caller knows the fibers lie in
+        // z = 0). A `given` flow is never taken as symmetric.
+        let planar = planar.unwrap_or_else(|| {
+            system::is_mirror_symmetric(&op, &or)
+                && flow.as_ref().is_none_or(|f| f.mirror_symmetric())
+                && wall.as_ref().is_none_or(|w| w.normal()[2] == 0.0)
+        });
         let cfg = SystemConfig {
             fibers,
             obstacle_positions: op,

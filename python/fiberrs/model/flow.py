@@ -34,6 +34,7 @@ plots and checks.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import fields
 from typing import Any
@@ -69,6 +70,18 @@ def _unit(axis: str) -> FloatArray:
     e = np.zeros(3)
     e[_AXIS[axis]] = 1.0
     return e
+
+
+@functools.cache
+def _core_keys() -> dict[str, tuple[str, ...]]:
+    """The core's flow kinds and their keys (``_core.flow_kinds()``: their one definition)."""
+    return dict(_core.flow_kinds())
+
+
+def _core_dict(kind: str, *values: Any) -> dict[str, Any]:
+    """The core's dict of a ``kind`` flow: ``kind`` and the core's keys for it, in their order,
+    with ``values``."""
+    return {"kind": kind, **dict(zip(_core_keys()[kind], values, strict=True))}
 
 
 def _points(points: ArrayLike) -> FloatArray:
@@ -171,7 +184,7 @@ class UniformFlow(Flow):
         return np.zeros((_points(points).shape[0], 3, 3))
 
     def core(self) -> dict[str, Any]:
-        return {"kind": "uniform", "velocity": list(self.velocity)}
+        return _core_dict("uniform", list(self.velocity))
 
     @property
     def speed(self) -> float:
@@ -194,12 +207,7 @@ class _Linear(Flow):
 
     def core(self) -> dict[str, Any]:
         u0, g, r0 = self._parts()
-        return {
-            "kind": "linear",
-            "velocity": u0.tolist(),
-            "gradient": g.tolist(),
-            "origin": r0.tolist(),
-        }
+        return _core_dict("linear", u0.tolist(), g.tolist(), r0.tolist())
 
     @property
     def speed(self) -> float:
@@ -332,14 +340,14 @@ class PoiseuilleFlow(Flow):
         return np.broadcast_to(lap, (n, 3)).copy()
 
     def core(self) -> dict[str, Any]:
-        return {
-            "kind": "poiseuille",
-            "max_velocity": float(self.max_velocity),
-            "direction": _unit(self.direction).tolist(),
-            "across": _unit(self.across).tolist(),
-            "center": float(self.center),
-            "half_width": float(self.half_width),
-        }
+        return _core_dict(
+            "poiseuille",
+            float(self.max_velocity),
+            _unit(self.direction).tolist(),
+            _unit(self.across).tolist(),
+            float(self.center),
+            float(self.half_width),
+        )
 
     @property
     def speed(self) -> float:
@@ -421,7 +429,7 @@ class CallableFlow(Flow):
     def core_given(self, obstacle_positions: ArrayLike) -> dict[str, Any]:
         """The core's ``"given"`` flow: the velocities at the obstacle beads."""
         pos = np.asarray(obstacle_positions, dtype=float).reshape(-1, 3)
-        return {"kind": "given", "obstacle_velocity": self.velocity_at(pos) if len(pos) else pos}
+        return _core_dict("given", self.velocity_at(pos) if len(pos) else pos)
 
     def table(self) -> dict[str, Any]:
         raise ConfigError(record("flow", "a CallableFlow cannot be written to a case file"))

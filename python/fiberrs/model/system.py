@@ -59,13 +59,11 @@ def build_system(
     fibers = scene.fibers
     opos, orad = scene.obstacle_positions, scene.obstacle_radii
     flow = scene.flow
-    if planar is None:
-        planar = (
-            all(np.all(f.positions[:, 2] == 0.0) for f in fibers)
-            and bool(_core.mirror_symmetric(opos, orad))
-            and (flow is None or flow.mirror_symmetric)
-            and (scene.wall is None or scene.wall.mirror_symmetric)
-        )
+    core_planar: bool | None = planar
+    if planar is None and not all(np.all(f.positions[:, 2] == 0.0) for f in fibers):
+        core_planar = False
+    # planar=None reaches the core when the fibers lie in z = 0: it decides from the obstacles,
+    # the flow and the wall it has just parsed (each crosses into Rust once).
     if isinstance(flow, CallableFlow):
         if planar:
             raise ConfigError(
@@ -94,7 +92,7 @@ def build_system(
         cutoff_factor=scene.cutoff_factor,
         fiber_fiber_repulsion=scene.fiber_fiber_repulsion,
         min_index_gap=scene.min_index_gap,
-        planar=planar,
+        planar=core_planar,
         mobility_reuse_distance=mobility_reuse * min(f.radius for f in fibers),
         **optional,
         obstacle_solver=scene.obstacle_solver,

@@ -314,7 +314,6 @@ class Simulation:
             raise ValueError(f"case: must be a fiberrs.Case or fiberrs.Scene, got {type(case)}")
         _check_tolerances(rtol, atol)
         P.INTEGRATOR_P.validate(integrator)
-        P.JACOBIAN_P.validate(jacobian)
         scene_flow = case.flow
         if integrator == "rust" and isinstance(scene_flow, CallableFlow):
             raise ConfigError(
