@@ -81,6 +81,7 @@ autodoc_type_aliases = {
     "ArrayLike": "ArrayLike",
     "FloatArray": "NDArray[float64]",
     "BoolArray": "NDArray[bool]",
+    "CellLike": "CellLike",
 }
 autoclass_content = "both"
 autosummary_generate = False

@@ -39,6 +39,7 @@ TOP_LEVEL_GROUPS = {
     "fiberrs.model.geometry": "Obstacles",
     "fiberrs.model.flow": "Ambient flows",
     "fiberrs.model.wall": "The wall",
+    "fiberrs.model.cell": "Periodic cells",
     "fiberrs.model.suspension": "Suspensions",
     "fiberrs.model.rigid": "Reference velocities",
     "fiberrs.model.kernels": "Mobility kernels",

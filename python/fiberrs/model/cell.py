@@ -83,13 +83,15 @@ class Cell:
 
     @classmethod
     def cubic(cls, side: float) -> Cell:
-        """A cube of edge ``side`` (length, ``> 0``)."""
+        """A cube of edge ``side`` (length, ``> 0``; else :class:`~fiberrs.errors.ConfigError`
+        naming ``side``)."""
         s = _positive("side", side)
         return cls(np.eye(3) * s)
 
     @classmethod
     def box(cls, lx: float, ly: float, lz: float) -> Cell:
-        """A rectangular box of edges ``lx, ly, lz`` along ``x, y, z`` (length, each ``> 0``)."""
+        """A rectangular box of edges ``lx, ly, lz`` along ``x, y, z`` (length, each ``> 0``;
+        else :class:`~fiberrs.errors.ConfigError` naming the edge)."""
         return cls(np.diag([_positive("lx", lx), _positive("ly", ly), _positive("lz", lz)]))
 
     @classmethod
@@ -110,6 +112,15 @@ class Cell:
             ``epsilon``, the row shift as a fraction of the spacing, in ``[0, 1)``.
         depth : float
             ``L_z`` (length), ``> 0``.
+
+        Returns
+        -------
+        Cell
+
+        Raises
+        ------
+        fiberrs.errors.ConfigError
+            ``spacing``, ``row_shift`` or ``depth`` out of range, named.
         """
         lam = _positive("spacing", spacing)
         eps = float(row_shift)
@@ -120,14 +131,17 @@ class Cell:
 
     @property
     def vectors(self) -> FloatArray:
+        """The lattice vectors ``L_1, L_2, L_3``, one per row, ``(3, 3)`` (length; read-only)."""
         return self._vectors
 
     @property
     def volume(self) -> float:
+        """``V = |det [L_1 L_2 L_3]|`` (length³)."""
         return self._volume
 
     @property
     def lengths(self) -> tuple[float, float, float]:
+        """``|L_1|, |L_2|, |L_3|`` (length)."""
         return self._lengths
 
     def mobility(

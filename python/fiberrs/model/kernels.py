@@ -27,7 +27,6 @@ WallLike = Wall | Mapping[str, ArrayLike] | None
 CellLike = Cell | ArrayLike | None
 
 __all__ = [
-    "CellLike",
     "WallLike",
     "rpy_coefficients",
     "rpy_matrix",
