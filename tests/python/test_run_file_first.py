@@ -98,3 +98,29 @@ def test_a_kill_in_the_set_up_leaves_a_file_that_resume_continues(
     np.testing.assert_array_equal(back.positions, reference.positions)
     np.testing.assert_array_equal(back.obstacle_positions, reference.obstacle_positions)
     assert not read_run(out).provenance.get("resumed_at")
+
+
+def test_overwrite_keeps_the_old_file_until_the_set_up_has_succeeded(
+    tmp_path: Path, env: dict[str, str]
+) -> None:
+    # A run killed in the set-up of an --overwrite leaves the file it was to replace intact
+    # (no data already written is lost); the completed overwrite then replaces it.
+    case = tmp_path / "case.toml"
+    case.write_text(CASE)
+    out = tmp_path / "run.h5"
+    first = fiberrs_cli("run", str(case), "-o", str(out), "--no-progress", env=env)
+    assert first.returncode == 0, first.stderr
+    before = out.read_bytes()
+    killed = fiberrs_cli(
+        "run",
+        str(case),
+        "-o",
+        str(out),
+        "--overwrite",
+        "--no-progress",
+        driver=KILL_IN_SETUP,
+        env=env,
+    )
+    assert killed.returncode == -9, killed.stderr
+    assert out.read_bytes() == before
+    assert load(out).status == "completed" and load(out).n_frames == 5

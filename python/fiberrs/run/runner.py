@@ -136,13 +136,16 @@ def run_to_file(
     # The file first (a new run: a header without frames), then the expensive set-up (the
     # equilibrium shape, the obstacle factorization): a run killed at any moment leaves a file
     # that --resume continues. A set-up that fails (bad input, a problem too big) leaves none.
+    # An existing file that --overwrite replaces stays as it is until the set-up has succeeded
+    # (RunWriter replaces it then): a failing or killed set-up loses no data already written.
     fresh = previous is None or previous.n_frames == 0
-    if fresh:
+    early = fresh and not (overwrite and out.exists())
+    if early:
         start_run_file(out, cfg)
     try:
         sim = Simulation.from_case_file(cfg)
     except Exception:
-        if fresh:
+        if early:
             out.unlink(missing_ok=True)
         raise
     frames = cfg.run.frame_times()
