@@ -13,7 +13,6 @@ import importlib
 import inspect
 import os
 import pkgutil
-import re
 import shutil
 import subprocess
 import sys
@@ -243,11 +242,8 @@ def test_site_builds_with_the_gallery_run(tmp_path: Path) -> None:
             if committed(name):
                 assert "Figures of the full run" in page, name
                 assert "reduced run" in page, name
-            # the printed output carries no library warnings (but dask's note that its
-            # scheduler's HTTP port 8787 is taken by another process: a state of the machine)
-            page = re.sub(
-                r"[^\n]*UserWarning: Port \d+ is already in use(.|\n)*?warnings.warn\(", "", page
-            )
+            # the printed output carries no library warnings (the sweep engines' dask scheduler
+            # takes an ephemeral port: no note that 8787 is taken)
             for warning in ("Warning:", "Ignoring fixed", "warnings.warn"):
                 assert warning not in page, (name, warning)
 

@@ -152,7 +152,8 @@ class LocalWorkers:
             n_workers=0,
             host="127.0.0.1",
             scheduler_port=0,
-            dashboard_address=None,
+            # an ephemeral port: None still tries dask's 8787 first and warns when it is taken
+            dashboard_address=":0",
             silence_logs=logging.ERROR,
         )
         self.scheduler_address = str(self.cluster.scheduler_address)
