@@ -459,6 +459,29 @@ impl EwaldSplit {
         Ok(())
     }
 
+    /// Calls `visit(j, v, f, g)` for every image of every source bead `j` within `r_c` of the
+    /// target at `r` (radius `a`; `own`: its index among the sources when targets and sources
+    /// are one set), with the separation `v = r − (r_j + 𝕃n)` and the real-space block
+    /// `f I + g v vᵀ` of that image, in the bins' fixed order.
+    fn for_each_image(
+        &self,
+        bins: &PeriodicBins,
+        r: &[f64; 3],
+        a: f64,
+        source_radii: &[f64],
+        own: Option<usize>,
+        mut visit: impl FnMut(usize, [f64; 3], f64, f64),
+    ) {
+        let rc2 = self.r_cut * self.r_cut;
+        bins.for_each_within(r, |j, v| {
+            let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+            if r2 <= rc2 {
+                let (f, g) = self.image_coefficients(r2, a, source_radii[j], own == Some(j));
+                visit(j, v, f, g);
+            }
+        });
+    }
+
     /// The real-space block `f I + g v vᵀ` of one image at separation `v` with `r2 = |v|²`, as
     /// `(f, g)` (`g` divided by `r2` already); `self_pair`: the bead's own image (its self term).
     fn image_coefficients(&self, r2: f64, ai: f64, aj: f64, self_pair: bool) -> (f64, f64) {
@@ -487,17 +510,11 @@ impl EwaldSplit {
         // cos(k·r_i), sin(k·r_i) for every wave and bead.
         let phases = self.phases(positions);
         let bins = PeriodicBins::new(&self.cell, positions, self.r_cut);
-        let rc2 = self.r_cut * self.r_cut;
         out.par_chunks_mut(9 * n).enumerate().for_each(|(i, rows)| {
             let ri = [positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]];
             // Row i's blocks (m00, m01, m02, m11, m12, m22): real space over the images first.
             let mut blocks = vec![[0.0; 6]; n];
-            bins.for_each_within(&ri, |j, v| {
-                let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-                if r2 > rc2 {
-                    return;
-                }
-                let (f, g) = self.image_coefficients(r2, radii[i], radii[j], i == j);
+            self.for_each_image(&bins, &ri, radii[i], radii, Some(i), |j, v, f, g| {
                 let m = &mut blocks[j];
                 m[0] += f + g * v[0] * v[0];
                 m[1] += g * v[0] * v[1];
@@ -581,18 +598,13 @@ impl EwaldSplit {
         let (tp, ta) = targets;
         let (sp, sa, f) = sources;
         let bins = PeriodicBins::new(&self.cell, sp, self.r_cut);
-        let rc2 = self.r_cut * self.r_cut;
         let mut out = vec![0.0; tp.len()];
         out.par_chunks_mut(3).enumerate().for_each(|(i, u)| {
             let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
             let mut acc = [0.0; 3];
-            bins.for_each_within(&ri, |j, v| {
-                let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-                if r2 > rc2 {
-                    return;
-                }
+            let own = if same { Some(i) } else { None };
+            self.for_each_image(&bins, &ri, ta[i], sa, own, |j, v, fc, gc| {
                 let fj = [f[3 * j], f[3 * j + 1], f[3 * j + 2]];
-                let (fc, gc) = self.image_coefficients(r2, ta[i], sa[j], same && i == j);
                 let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
                 for a in 0..3 {
                     acc[a] += fc * fj[a] + dot * v[a];
