@@ -505,50 +505,92 @@ impl EwaldSplit {
     /// Positions or radii invalid (lengths, finiteness, radii above the split's `a_max`).
     pub fn matrix(&self, positions: &[f64], radii: &[f64]) -> Result<Vec<f64>> {
         self.check_beads(positions, radii)?;
-        let n = radii.len();
-        let mut out = crate::rpy::dense_buffer("the periodic mobility matrix", 3 * n)?;
-        // cos(k·r_i), sin(k·r_i) for every wave and bead.
-        let phases = self.phases(positions);
-        let bins = PeriodicBins::new(&self.cell, positions, self.r_cut);
-        out.par_chunks_mut(9 * n).enumerate().for_each(|(i, rows)| {
-            let ri = [positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]];
-            // Row i's blocks (m00, m01, m02, m11, m12, m22): real space over the images first.
-            let mut blocks = vec![[0.0; 6]; n];
-            self.for_each_image(&bins, &ri, radii[i], radii, Some(i), |j, v, f, g| {
-                let m = &mut blocks[j];
-                m[0] += f + g * v[0] * v[0];
-                m[1] += g * v[0] * v[1];
-                m[2] += g * v[0] * v[2];
-                m[3] += f + g * v[1] * v[1];
-                m[4] += g * v[1] * v[2];
-                m[5] += f + g * v[2] * v[2];
-            });
-            // Then wave space, pair by pair.
-            for (j, m) in blocks.iter_mut().enumerate() {
-                for (w, wave) in self.waves.iter().enumerate() {
-                    let (ci, si) = phases[w * n + i];
-                    let (cj, sj) = phases[w * n + j];
-                    let cos = ci * cj + si * sj;
-                    let pi = 1.0 - radii[i] * radii[i] * wave.k2 / 6.0;
-                    let pj = 1.0 - radii[j] * radii[j] * wave.k2 / 6.0;
-                    let s = wave.weight * pi * pj * cos;
-                    let k = &wave.k;
-                    let inv = s / wave.k2;
-                    m[0] += s - inv * k[0] * k[0];
-                    m[1] -= inv * k[0] * k[1];
-                    m[2] -= inv * k[0] * k[2];
-                    m[3] += s - inv * k[1] * k[1];
-                    m[4] -= inv * k[1] * k[2];
-                    m[5] += s - inv * k[2] * k[2];
-                }
-                let full = [m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]];
-                for a in 0..3 {
-                    for b in 0..3 {
-                        rows[a * 3 * n + 3 * j + b] = full[3 * a + b];
+        self.dense((positions, radii), (positions, radii), true)
+    }
+
+    /// The dense block `M^per(targets, sources)` between two distinct bead sets (3N_T × 3N_S,
+    /// row-major), rows in parallel: the off-diagonal block of [`Self::matrix`] of their union.
+    ///
+    /// # Errors
+    /// Either set invalid (lengths, finiteness, radii above the split's `a_max`).
+    pub fn matrix_rect(
+        &self,
+        target_positions: &[f64],
+        target_radii: &[f64],
+        source_positions: &[f64],
+        source_radii: &[f64],
+    ) -> Result<Vec<f64>> {
+        self.check_beads(target_positions, target_radii)?;
+        self.check_beads(source_positions, source_radii)?;
+        self.dense(
+            (target_positions, target_radii),
+            (source_positions, source_radii),
+            false,
+        )
+    }
+
+    /// The dense block of [`Self::matrix`] / [`Self::matrix_rect`] (`same`: targets are the
+    /// sources, each bead's own image is its self term).
+    fn dense(
+        &self,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64]),
+        same: bool,
+    ) -> Result<Vec<f64>> {
+        let ((tp, ta), (sp, sa)) = (targets, sources);
+        let (nt, ns) = (ta.len(), sa.len());
+        let mut out =
+            crate::rpy::dense_buffer_rect("the periodic mobility matrix", 3 * nt, 3 * ns)?;
+        if nt == 0 || ns == 0 {
+            return Ok(out);
+        }
+        // cos(k·r), sin(k·r) for every wave and bead.
+        let src_phases = self.phases(sp);
+        let tgt_phases = if same { None } else { Some(self.phases(tp)) };
+        let tgt_phases = tgt_phases.as_deref().unwrap_or(&src_phases);
+        let bins = PeriodicBins::new(&self.cell, sp, self.r_cut);
+        out.par_chunks_mut(9 * ns)
+            .enumerate()
+            .for_each(|(i, rows)| {
+                let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
+                let own = if same { Some(i) } else { None };
+                // Row i's blocks (m00, m01, m02, m11, m12, m22): real space over the images first.
+                let mut blocks = vec![[0.0; 6]; ns];
+                self.for_each_image(&bins, &ri, ta[i], sa, own, |j, v, f, g| {
+                    let m = &mut blocks[j];
+                    m[0] += f + g * v[0] * v[0];
+                    m[1] += g * v[0] * v[1];
+                    m[2] += g * v[0] * v[2];
+                    m[3] += f + g * v[1] * v[1];
+                    m[4] += g * v[1] * v[2];
+                    m[5] += f + g * v[2] * v[2];
+                });
+                // Then wave space, pair by pair.
+                for (j, m) in blocks.iter_mut().enumerate() {
+                    for (w, wave) in self.waves.iter().enumerate() {
+                        let (ci, si) = tgt_phases[w * nt + i];
+                        let (cj, sj) = src_phases[w * ns + j];
+                        let cos = ci * cj + si * sj;
+                        let pi = 1.0 - ta[i] * ta[i] * wave.k2 / 6.0;
+                        let pj = 1.0 - sa[j] * sa[j] * wave.k2 / 6.0;
+                        let s = wave.weight * pi * pj * cos;
+                        let k = &wave.k;
+                        let inv = s / wave.k2;
+                        m[0] += s - inv * k[0] * k[0];
+                        m[1] -= inv * k[0] * k[1];
+                        m[2] -= inv * k[0] * k[2];
+                        m[3] += s - inv * k[1] * k[1];
+                        m[4] -= inv * k[1] * k[2];
+                        m[5] += s - inv * k[2] * k[2];
+                    }
+                    let full = [m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]];
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            rows[a * 3 * ns + 3 * j + b] = full[3 * a + b];
+                        }
                     }
                 }
-            }
-        });
+            });
         Ok(out)
     }
 

@@ -148,12 +148,17 @@ pub fn check_beads(
 /// A zeroed `dim x dim` buffer for a dense matrix, refused before allocating when it would not
 /// fit in memory ([`crate::error::check_memory`]; `what` names it in the error).
 pub(crate) fn dense_buffer(what: &str, dim: usize) -> Result<Vec<f64>> {
-    let bytes = dim
-        .checked_mul(dim)
+    dense_buffer_rect(what, dim, dim)
+}
+
+/// A zeroed `rows × cols` buffer for `what`, refused (naming `what`) beyond the memory check.
+pub(crate) fn dense_buffer_rect(what: &str, rows: usize, cols: usize) -> Result<Vec<f64>> {
+    let bytes = rows
+        .checked_mul(cols)
         .and_then(|v| v.checked_mul(8))
         .unwrap_or(usize::MAX);
     crate::error::check_memory(what, bytes as u64)?;
-    Ok(vec![0.0; dim * dim])
+    Ok(vec![0.0; rows * cols])
 }
 
 /// Dense mobility matrix, row-major `(3N)×(3N)`, rows in parallel.

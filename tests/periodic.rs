@@ -310,3 +310,22 @@ fn spectral_ewald_products_equal_the_direct_sum_to_the_tolerance() {
         assert_eq!(one, u);
     }
 }
+
+#[test]
+fn the_rectangular_dense_block_is_the_off_diagonal_block_of_the_union() {
+    let (cell, p, a) = scene(17, 14);
+    let split = EwaldSplit::new(&cell, 14, 0.6, 1.0, 1e-12).unwrap();
+    let full = split.matrix(&p, &a).unwrap();
+    let (nt, ns) = (5, 9);
+    let rect = split
+        .matrix_rect(&p[..3 * nt], &a[..nt], &p[3 * nt..], &a[nt..])
+        .unwrap();
+    let n = nt + ns;
+    let mut worst: f64 = 0.0;
+    for r in 0..3 * nt {
+        for c in 0..3 * ns {
+            worst = worst.max((rect[r * 3 * ns + c] - full[r * 3 * n + 3 * nt + c]).abs());
+        }
+    }
+    assert!(worst <= 1e-14 * max_abs(&full), "worst {worst:e}");
+}
