@@ -1,13 +1,18 @@
 """Observables of a result (per fiber: :mod:`fiberrs.analysis.observables`, the module that
-was ``fiberrs.analysis``; every name is offered here too) and collective statistics of
-suspensions (:mod:`fiberrs.analysis.collective`, also ``fiberrs.collective``). The analysis
-layer imports the model layer only."""
+was ``fiberrs.analysis``; every name is offered here too), collective statistics of
+suspensions (:mod:`fiberrs.analysis.collective`, also ``fiberrs.collective``) and the analysis
+of runs in a periodic cell (:mod:`fiberrs.analysis.periodic`: cells and rows passed, the DLD
+mode, mean velocities, wrapping; its names are offered here too). The analysis layer imports
+the model layer only."""
 
 from typing import Any
 
 from . import observables as _observables
+from . import periodic as _periodic
 from .observables import *  # noqa: F403
-from .observables import __all__ as __all__
+from .periodic import *  # noqa: F403
+
+__all__ = _observables.__all__ + _periodic.__all__
 
 
 def __getattr__(name: str) -> Any:

@@ -13,6 +13,12 @@ polyline per frame in a chronophotography), labelled ``fiber k`` in a legend (up
 :data:`MAX_LEGEND_FIBERS` fibers; a suspension of more has no per-fiber legend). For a suspension
 (many fibers, :mod:`fiberrs.collective`) :func:`plot_suspension` colours the fibers by outcome
 and :func:`plot_shift_histogram` draws the distribution of their lateral displacements.
+
+A run in a periodic cell (``res.cell``, or ``cell=``): :func:`plot_cell` draws the cell's
+outline projected on the plane and the images of the posts in the neighbouring cells;
+:func:`plot_trajectory` and :func:`plot_chronophotography` draw it under the fibers, whose
+positions are unwrapped (continuous through the lattice, the default) or, with ``wrap=True``,
+folded into the cell (:mod:`fiberrs.analysis.periodic`).
 """
 
 from __future__ import annotations
@@ -36,7 +42,9 @@ from ..analysis.observables import (
     speed,
     tilt_angle,
 )
+from ..analysis.periodic import fiber_centers, lattice_indices, wrap_fibers, wrap_positions
 from ..analysis.sweep_tables import as_table, numeric_column, select_rows, trapping_counts
+from ..model.cell import Cell
 from ..model.errors import ConfigError, record
 from ..model.geometry import Obstacle, points_in_polygon
 
@@ -46,6 +54,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
 __all__ = [
+    "plot_cell",
     "plot_chronophotography",
     "plot_flow",
     "plot_obstacles",
@@ -224,6 +233,272 @@ def plot_obstacles(
     return artists
 
 
+# ----------------------------------------------------------------------------------------------
+# Periodic cells (fiberrs.analysis.periodic)
+# ----------------------------------------------------------------------------------------------
+
+#: The most lattice cells :func:`plot_cell` draws (outlines and post images); more is refused,
+#: naming ``images``.
+MAX_CELL_IMAGES = 4096
+
+
+def _as_cell(cell: Any) -> Cell:
+    if isinstance(cell, Cell):
+        return cell
+    try:
+        v = np.asarray(cell, dtype=float)
+    except (TypeError, ValueError):
+        v = np.zeros(0)
+    if v.shape != (3, 3):
+        raise ConfigError(
+            record("cell", "must be a fiberrs.Cell or its (3, 3) lattice vectors", cell)
+        )
+    return Cell(v)
+
+
+def _image_cells(
+    cell: Cell, images: int, around: Any, origin: NDArray[np.float64], plane_only: bool
+) -> NDArray[np.int64]:
+    """The lattice indices ``n`` ``(M, 3)`` of the cells to draw: those of the points ``around``
+    (default the cell ``n = 0``) widened by ``images`` along each lattice vector. A vector with
+    no component in the plot plane (``L_3`` of a DLD cell) gets only ``-1, 0, 1`` (its images
+    cut the plane ``z = 0``) with ``plane_only``, only ``0`` (they project onto the others)
+    without."""
+    if isinstance(images, bool) or not isinstance(images, (int, np.integer)) or images < 0:
+        raise ConfigError(record("images", "must be an integer >= 0", images))
+    if around is None:
+        lo = np.zeros(3, dtype=np.int64)
+        hi = np.zeros(3, dtype=np.int64)
+    else:
+        n = lattice_indices(np.asarray(around, dtype=float).reshape(-1, 3), cell, origin=origin)
+        lo, hi = n.min(axis=0), n.max(axis=0)
+    v = cell.vectors
+    ranges = []
+    for k in range(3):
+        in_plane = float(np.hypot(v[k, 0], v[k, 1])) > 1e-9 * float(np.linalg.norm(v[k]))
+        if in_plane:
+            ranges.append(np.arange(lo[k] - int(images), hi[k] + int(images) + 1))
+        else:
+            ranges.append(np.arange(-1, 2) if plane_only else np.zeros(1, dtype=np.int64))
+    count = int(np.prod([r.size for r in ranges]))
+    if count > MAX_CELL_IMAGES:
+        raise ConfigError(
+            record(
+                "images",
+                f"would draw {count} cells, more than MAX_CELL_IMAGES = {MAX_CELL_IMAGES}: "
+                "lower images or draw fewer frames",
+                images,
+            )
+        )
+    grid = np.meshgrid(*ranges, indexing="ij")
+    return np.stack([g.ravel() for g in grid], axis=1).astype(np.int64)
+
+
+def _cell_edges(cell: Cell, shifts: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+    """The 12 edges of the cell at each corner ``shifts`` ``(M, 3)``, projected on ``(x, y)``,
+    without the zero-length ones and each once."""
+    v = cell.vectors
+    corners = {
+        (i, j, k): i * v[0] + j * v[1] + k * v[2] for i in (0, 1) for j in (0, 1) for k in (0, 1)
+    }
+    pairs = [
+        (a, b)
+        for a in corners
+        for b in corners
+        if a < b and sum(x != y for x, y in zip(a, b, strict=True)) == 1
+    ]
+    scale = float(max(cell.lengths))
+    seen: set[tuple[int, ...]] = set()
+    out = []
+    for s in shifts:
+        for a, b in pairs:
+            p, q = (corners[a] + s)[:2], (corners[b] + s)[:2]
+            if float(np.hypot(*(q - p))) <= 1e-9 * scale:
+                continue
+            key_p = tuple(np.round(p / scale * 1e8).astype(np.int64))
+            key_q = tuple(np.round(q / scale * 1e8).astype(np.int64))
+            key = min(key_p, key_q) + max(key_p, key_q)
+            if key in seen:
+                continue
+            seen.add(key)
+            out.append(np.array([p, q]))
+    return out
+
+
+def plot_cell(
+    cell: Cell | Any,
+    ax: Axes | None = None,
+    *,
+    obstacles: Any = None,
+    images: int = 1,
+    around: Any = None,
+    origin: Any = None,
+    plane_only: bool = True,
+    color: str = "tab:red",
+    outline_color: str = "0.3",
+) -> list[Artist]:
+    """Draw a periodic cell: its outline projected on the ``(x, y)`` plane and the images of
+    its posts around it, equal aspect, in the cell's length unit.
+
+    The cell with corner ``origin`` (default the origin) spanned by ``L_1, L_2, L_3`` is drawn
+    as its 12 edges projected on ``(x, y)`` (a parallelogram for :meth:`fiberrs.Cell.dld`);
+    the neighbouring cells, ``images`` rings of them (``images=1``: the 8 neighbours in the
+    plane), as thin dotted outlines, with the cells of the points ``around`` (e.g. an unwrapped
+    trajectory) and ``images`` rings about them instead when given. The obstacle beads (posts)
+    of ``obstacles`` are drawn in the cell (``color``) and their images ``r + n . L`` in the
+    other cells (lighter), as in :func:`plot_obstacles`: with ``plane_only`` each bead's
+    cross-section with ``z = 0`` (images along ``L_3`` included, so posts that span the cell's
+    depth are cut where they cross the plane), else its projection; contours are translated
+    with them.
+
+    Parameters
+    ----------
+    cell : Cell
+        The periodic cell (or its ``(3, 3)`` lattice vectors).
+    ax : matplotlib.axes.Axes, optional
+        Where to draw (default a new Agg figure).
+    obstacles : Obstacle, sequence of Obstacle, or result, optional
+        The posts of the cell (a result's ``obstacle_positions`` and ``obstacle_radii``).
+    images : int, default 1
+        Rings of neighbouring cells drawn (``>= 0``); at most :data:`MAX_CELL_IMAGES` cells.
+    around : array_like, shape (..., 3), optional
+        Points whose cells are drawn (widened by ``images``).
+    origin : array_like, shape (3,), optional
+        The cell's corner (default ``(0, 0, 0)``).
+    plane_only : bool, default True
+        Draw bead cross-sections with ``z = 0`` (else full projections).
+    color, outline_color : str
+        Colours of the posts and of the outlines.
+
+    Returns
+    -------
+    list of matplotlib.artist.Artist
+        The outlines' ``LineCollection`` (the cell's, then the images'), the posts'
+        ``PatchCollection`` (the cell's, then the images', when there are beads) and the
+        contours' lines.
+
+    Raises
+    ------
+    fiberrs.errors.ConfigError
+        ``cell`` not a cell; ``images`` not an integer ``>= 0`` or too many cells.
+
+    Examples
+    --------
+    >>> import fiberrs
+    >>> from fiberrs.viz import plotting
+    >>> cell = fiberrs.Cell.dld(spacing=2.0, row_shift=0.1, depth=1.0)
+    >>> post = fiberrs.Obstacle.from_beads([[0.0, 0.0, 0.0]], 0.4)
+    >>> artists = plotting.plot_cell(cell, obstacles=post, images=1)
+    >>> [type(a).__name__ for a in artists]
+    ['LineCollection', 'LineCollection', 'PatchCollection', 'PatchCollection']
+    >>> len(artists[3].get_paths())  # the post's images in the 8 neighbouring cells
+    8
+    """
+    LineCollection = import_optional("matplotlib.collections").LineCollection
+    PatchCollection = import_optional("matplotlib.collections").PatchCollection
+    Circle = import_optional("matplotlib.patches").Circle
+
+    c = _as_cell(cell)
+    o = np.zeros(3) if origin is None else np.asarray(origin, dtype=float).reshape(3)
+    if not np.all(np.isfinite(o)):
+        raise ConfigError(record("origin", "must be a finite point (x, y, z)", origin))
+    ax = _axes(ax)
+    cells = _image_cells(c, images, around, o, plane_only)
+    home = np.all(cells == 0, axis=1)
+    v = c.vectors
+    shifts = cells.astype(float) @ v
+    artists: list[Artist] = []
+    home_edges = _cell_edges(c, o[None, :])
+    image_edges = _cell_edges(c, o + shifts[~home])
+    home_keys = {tuple(np.round(e.ravel(), 9)) for e in home_edges}
+    image_edges = [e for e in image_edges if tuple(np.round(e.ravel(), 9)) not in home_keys]
+    if image_edges:
+        lc = LineCollection(
+            image_edges, colors=outline_color, linewidths=0.5, linestyles="dotted", alpha=0.7
+        )
+        ax.add_collection(lc)
+        artists.append(lc)
+    if home_edges:
+        lc = LineCollection(home_edges, colors=outline_color, linewidths=1.2, label="cell")
+        ax.add_collection(lc)
+        artists.insert(0, lc)
+        ax.update_datalim(np.vstack(home_edges))
+    if image_edges:
+        ax.update_datalim(np.vstack(image_edges))
+    if obstacles is not None:
+        pos, rad, contours = _obstacle_data(obstacles)
+        scale = float(max(c.lengths))
+        for which, alpha in ((home, 0.8), (~home, 0.35)):
+            if not pos.shape[0] or not which.any():
+                continue
+            p = (pos[None, :, :] + shifts[which][:, None, :]).reshape(-1, 3)
+            a = np.tile(rad, int(which.sum()))
+            if plane_only:
+                keep = np.abs(p[:, 2]) < a
+                r_eff = np.sqrt(np.maximum(a[keep] ** 2 - p[keep, 2] ** 2, 0.0))
+                centres = p[keep, :2]
+            else:
+                r_eff, centres = a, p[:, :2]
+            if not r_eff.size:
+                continue
+            rows = np.column_stack([centres, r_eff])
+            _, first = np.unique(np.round(rows / scale * 1e9), axis=0, return_index=True)
+            rows = rows[np.sort(first)]
+            coll = PatchCollection(
+                [Circle((float(x), float(y)), float(r)) for x, y, r in rows],
+                facecolor=color,
+                edgecolor="black",
+                linewidth=0.3,
+                alpha=alpha,
+            )
+            ax.add_collection(coll)
+            artists.append(coll)
+            ax.update_datalim(np.vstack([rows[:, :2] - rows[:, 2:3], rows[:, :2] + rows[:, 2:3]]))
+        in_plane = np.unique(np.round(shifts[:, :2] / scale * 1e9), axis=0, return_index=True)[1]
+        for contour in contours:
+            cc = np.asarray(contour).reshape(-1, 2)
+            if cc.shape[0] < 3:
+                continue  # a bead set of the user's own: no contour
+            for k in np.sort(in_plane):
+                (line,) = ax.plot(
+                    cc[:, 0] + shifts[k, 0],
+                    cc[:, 1] + shifts[k, 1],
+                    color="black",
+                    linewidth=0.6,
+                    linestyle=":",
+                )
+                artists.append(line)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    return artists
+
+
+def _cell_of(res: Any, cell: Any, wrap: bool) -> Cell | None:
+    """``cell``, else the result's (``res.cell``, ``None`` in free space); ``wrap`` needs one."""
+    c = getattr(res, "cell", None) if cell is None else cell
+    if c is None:
+        if wrap:
+            raise ConfigError(
+                record("wrap", "needs a periodic cell: give cell= (the result has none)", wrap)
+            )
+        return None
+    return _as_cell(c)
+
+
+def _broken_path(
+    path: NDArray[np.float64], cell: Cell, origin: Any
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(wrapped, drawn)``: the path folded into the cell, and the same with a NaN row where
+    it jumps to another image (so a line is not drawn across the cell)."""
+    wrapped = wrap_positions(path, cell, origin=origin)
+    n = lattice_indices(path, cell, origin=origin)
+    jumps = np.flatnonzero(np.any(np.diff(n, axis=0) != 0, axis=1)) + 1
+    drawn = np.insert(wrapped, jumps, np.nan, axis=0)
+    return wrapped, drawn
+
+
 def plot_trajectory(
     res: ResultLike,
     ax: Axes | None = None,
@@ -231,18 +506,42 @@ def plot_trajectory(
     obstacles: Any = None,
     color: str | Sequence[str] | None = None,
     label: str | None = None,
+    cell: Cell | Any = None,
+    wrap: bool = False,
+    images: int = 1,
+    origin: Any = None,
 ) -> list[Artist]:
     """Centre-of-mass trajectory ``(x_cm, y_cm)`` in ``L`` of each fiber with the obstacle(s),
     equal aspect; a circle marks the start, a square the end.
 
     ``obstacles`` (an Obstacle or a list) overrides the beads stored in ``res``. ``color``: one
     colour (default ``tab:blue``), or one per fiber.
+
+    In a periodic cell (``cell``, a :class:`~fiberrs.Cell`; by default ``res.cell`` when the
+    result has one) the cell and its posts are drawn by :func:`plot_cell`: with the unwrapped
+    trajectory (the default) over every cell it visits and ``images`` rings about them; with
+    ``wrap=True`` the trajectory folded into the cell with corner ``origin``, broken where it
+    leaves through a face, over the cell and ``images`` rings of neighbours. ``wrap=True``
+    without a cell raises :class:`~fiberrs.errors.ConfigError` naming ``wrap``.
     """
     ax = _axes(ax)
-    artists = plot_obstacles(res if obstacles is None else obstacles, ax)
+    the_cell = _cell_of(res, cell, wrap)
+    posts = res if obstacles is None else obstacles
+    paths = {fiber: center_of_mass(res, fiber) for fiber, _, _ in _fibers(res, color, label)}
+    drawn = dict(paths)
+    if the_cell is None:
+        artists = plot_obstacles(posts, ax)
+    else:
+        if wrap:
+            for fiber, xcm in paths.items():
+                paths[fiber], drawn[fiber] = _broken_path(xcm, the_cell, origin)
+        around = None if wrap else np.vstack(list(paths.values()))
+        artists = plot_cell(
+            the_cell, ax, obstacles=posts, images=images, around=around, origin=origin
+        )
     for fiber, c, lab in _fibers(res, color, label):
-        xcm = center_of_mass(res, fiber)
-        (line,) = ax.plot(xcm[:, 0], xcm[:, 1], color=c, linewidth=1.2, label=lab)
+        xcm, line_xy = paths[fiber], drawn[fiber]
+        (line,) = ax.plot(line_xy[:, 0], line_xy[:, 1], color=c, linewidth=1.2, label=lab)
         start = ax.scatter(xcm[:1, 0], xcm[:1, 1], color=c, marker="o", s=18, zorder=3)
         end = ax.scatter(xcm[-1:, 0], xcm[-1:, 1], color=c, marker="s", s=18, zorder=3)
         artists += [line, start, end]
@@ -372,6 +671,10 @@ def plot_chronophotography(
     obstacles: Any = None,
     cmap: str = "viridis",
     colorbar: bool = True,
+    cell: Cell | Any = None,
+    wrap: bool = False,
+    images: int = 1,
+    origin: Any = None,
 ) -> list[Artist]:
     """Fiber shapes at regular times coloured by ``t / T``, over the obstacle, equal aspect.
 
@@ -379,14 +682,31 @@ def plot_chronophotography(
     centre lines, one polyline per fiber and frame (one ``LineCollection`` per fiber; with
     several fibers each has its own line style, named in a legend); a colour bar labelled
     ``t / T`` is added when ``colorbar`` is true.
+
+    In a periodic cell (``cell``, or ``res.cell`` when the result has one) the cell and its
+    posts are drawn by :func:`plot_cell`, under the shapes unwrapped (the default: over every
+    cell they visit, ``images`` rings about them) or, with ``wrap=True``, each fiber moved whole
+    by the lattice vector that brings its centre of mass into the cell with corner ``origin``
+    (:func:`fiberrs.analysis.periodic.wrap_fibers`). ``wrap=True`` without a cell raises
+    :class:`~fiberrs.errors.ConfigError` naming ``wrap``.
     """
     LineCollection = import_optional("matplotlib.collections").LineCollection
 
     ax = _axes(ax)
-    artists = plot_obstacles(res if obstacles is None else obstacles, ax)
+    the_cell = _cell_of(res, cell, wrap)
     t = np.asarray(res.times, dtype=float)
     r = np.asarray(res.positions, dtype=float)
     idx = _frames(t.size, n_shapes, every)
+    posts = res if obstacles is None else obstacles
+    if the_cell is None:
+        artists = plot_obstacles(posts, ax)
+    else:
+        if wrap:
+            r = wrap_fibers(r, the_cell, getattr(res, "fiber_offsets", None), origin=origin)
+        around = None if wrap else fiber_centers(r[idx], getattr(res, "fiber_offsets", None))
+        artists = plot_cell(
+            the_cell, ax, obstacles=posts, images=images, around=around, origin=origin
+        )
     styles = ("solid", "dashed", "dotted", "dashdot")
     collections = []
     for i, (fiber, _, lab) in enumerate(_fibers(res, None, None)):
