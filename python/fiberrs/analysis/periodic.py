@@ -110,7 +110,7 @@ def _points(name: str, points: ArrayLike, min_ndim: int = 1) -> FloatArray:
     except (TypeError, ValueError):
         raise ConfigError(record(name, "must be an array of points, shape (..., 3)")) from None
     if a.ndim < min_ndim or a.shape[-1] != 3:
-        dims = "(..., 3)" if min_ndim <= 1 else "(T, N, 3)" if min_ndim == 3 else "(..., 3)"
+        dims = {1: "(..., 3)", 2: "(N, 3) or (T, N, 3)"}.get(min_ndim, "(T, N, 3)")
         raise ConfigError(record(name, f"must be an array of shape {dims}", a))
     if not np.all(np.isfinite(a)):
         raise ConfigError(record(name, "must be finite (no NaN or inf)", a))
