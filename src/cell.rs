@@ -105,6 +105,25 @@ impl Cell {
         self.inverse
     }
 
+    /// The cell's thickness across each lattice direction: the distance between the lattice
+    /// planes spanned by the other two vectors, `h_a = V / |L_b × L_c| = 1 / |row a of 𝕃⁻¹|`.
+    /// The shortest lattice vector is at least `min h_a` long.
+    pub fn thicknesses(&self) -> [f64; 3] {
+        [0, 1, 2].map(|a| 1.0 / norm(&self.inverse[a]))
+    }
+
+    /// Whether the lattice maps onto itself under the mirror `z → −z` (each mirrored lattice
+    /// vector has integer lattice coordinates, to `1e-9`): then a scene mirror-symmetric about
+    /// `z = 0` has a mirror-symmetric periodic mobility (the planar reduction, SPEC §4.2).
+    pub fn is_mirror_symmetric_z(&self) -> bool {
+        (0..3).all(|b| {
+            let m = [self.lattice[0][b], self.lattice[1][b], -self.lattice[2][b]];
+            mat_vec(&self.inverse, &m)
+                .iter()
+                .all(|x| (x - x.round()).abs() <= 1e-9)
+        })
+    }
+
     /// The lattice vector `𝕃 n` of integer coordinates `n`.
     pub fn lattice_point(&self, n: [i64; 3]) -> [f64; 3] {
         mat_vec(&self.lattice, &n.map(|v| v as f64))

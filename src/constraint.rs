@@ -499,6 +499,7 @@ impl ObstacleConstraint {
         if self.response != FiberResponse::Dense
             || self.dense.is_none()
             || self.mobility.wall().is_some()
+            || self.mobility.cell().is_some()
             || !coplanar
             || self.n() == 0
         {

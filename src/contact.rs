@@ -241,11 +241,16 @@ pub const VERLET_MOVE_LIMIT: f64 = 0.45;
 pub struct VerletLists {
     /// The fiber-bead positions of the last build (flat, 3 per bead; empty before the first).
     reference: Vec<f64>,
-    /// Fiber–obstacle candidates `(fiber bead, obstacle bead)`, in search order.
-    pub obstacle: Vec<(usize, usize)>,
-    /// Fiber–fiber candidates `(i, j)`, `i < j`, in increasing order.
-    pub fiber: Vec<(usize, usize)>,
+    /// Fiber–obstacle candidates `(fiber bead, obstacle bead, image)`, in search order (the
+    /// image `n` of the obstacle bead at `r_j + 𝕃n` in a cell; `[0; 3]` in free space).
+    pub obstacle: Vec<(usize, usize, Image)>,
+    /// Fiber–fiber candidates `(i, j, image)`, `i < j`, in increasing order.
+    pub fiber: Vec<(usize, usize, Image)>,
 }
+
+/// The lattice coordinates `n` of a bead's image `r + 𝕃n` in a periodic cell (`[0; 3]`: the
+/// bead itself, the only image in free space).
+pub type Image = [i64; 3];
 
 impl VerletLists {
     /// Whether the lists, built with skin `skin`, still hold every pair within the cutoff at
@@ -293,6 +298,10 @@ pub(crate) struct ContactBeads<'a> {
 
 /// The search for the bead pairs within the repulsion cutoff of a scene: the grid over the
 /// obstacle beads, the fiber of each fiber bead and the Verlet lists ([`VerletLists`]).
+///
+/// In a periodic cell (SPEC §12.3) a pair is a fiber bead and an *image* of the other bead
+/// (`r_j + 𝕃n`), found through [`PeriodicBins`]; every image within the cutoff repels (the
+/// scene refuses cells thinner than twice the largest cutoff, so that is the nearest one).
 #[derive(Debug)]
 pub(crate) struct PairSearch {
     /// Which pairs repel, and the law.
@@ -306,6 +315,8 @@ pub(crate) struct PairSearch {
     /// lists' skin is [`VERLET_SKIN`] of it).
     fiber_cutoff: f64,
     lists: Mutex<VerletLists>,
+    /// The periodic cell, with the obstacle beads binned for its images (cutoff plus skin).
+    periodic: Option<(Cell, PeriodicBins)>,
 }
 
 impl PairSearch {
@@ -317,22 +328,54 @@ impl PairSearch {
         max_fiber_radius: f64,
         max_obstacle_radius: f64,
         bead_fiber: Vec<usize>,
+        cell: Option<Cell>,
     ) -> Self {
         let fiber_cutoff = options.repulsion.cutoff(max_fiber_radius, max_fiber_radius);
-        let grid = CellGrid::new(
-            obstacle_positions,
-            options
-                .repulsion
-                .cutoff(max_fiber_radius, max_obstacle_radius)
-                + VERLET_SKIN * fiber_cutoff,
-        );
+        let reach = options
+            .repulsion
+            .cutoff(max_fiber_radius, max_obstacle_radius)
+            + VERLET_SKIN * fiber_cutoff;
+        let grid = CellGrid::new(obstacle_positions, reach);
+        let periodic = cell.map(|c| {
+            let bins = PeriodicBins::new(&c, obstacle_positions, reach);
+            (c, bins)
+        });
         PairSearch {
             options,
             grid,
             bead_fiber,
             fiber_cutoff,
             lists: Mutex::new(VerletLists::default()),
+            periodic,
         }
+    }
+
+    /// The image `n` of bead `q` that [`PeriodicBins::for_each_within`] reported at separation
+    /// `v` from `p` (`p − q − 𝕃n = v` up to rounding).
+    fn image_of(cell: &Cell, p: &[f64], q: &[f64], v: &[f64; 3]) -> Image {
+        let t = [p[0] - q[0] - v[0], p[1] - q[1] - v[1], p[2] - q[2] - v[2]];
+        mat_vec(&cell.inverse(), &t).map(|x| x.round() as i64)
+    }
+
+    /// The candidates `(j, n)` among `bins` (over `points`) whose image `r_j + 𝕃n` is within
+    /// `reach` of `p`, sorted (each image once).
+    fn periodic_candidates(
+        cell: &Cell,
+        bins: &PeriodicBins,
+        points: &[f64],
+        p: &[f64],
+        reach: f64,
+        out: &mut Vec<(usize, Image)>,
+    ) {
+        out.clear();
+        let r2 = reach * reach;
+        bins.for_each_within(&[p[0], p[1], p[2]], |j, v| {
+            if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < r2 {
+                out.push((j, Self::image_of(cell, p, &points[3 * j..3 * j + 3], &v)));
+            }
+        });
+        out.sort_unstable();
+        out.dedup();
     }
 
     /// The grid over the obstacle beads.
@@ -349,7 +392,7 @@ impl PairSearch {
         beads: &ContactBeads<'_>,
         positions: &[f64],
         i: usize,
-        j: usize,
+        (j, image): (usize, Image),
         partner: Partner,
         extra: f64,
     ) -> Option<(Vector3<f64>, f64, f64)> {
@@ -358,7 +401,13 @@ impl PairSearch {
             Partner::Fiber => (bead(positions, j), beads.fiber_radii[j]),
         };
         let (p, ai) = (bead(positions, i), beads.fiber_radii[i]);
-        let d = Vector3::new(p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+        let mut d = Vector3::new(p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+        if image != [0; 3] {
+            if let Some((cell, _)) = &self.periodic {
+                let t = cell.lattice_point(image);
+                d -= Vector3::new(t[0], t[1], t[2]);
+            }
+        }
         let rc = self.options.repulsion.cutoff(ai, aj) + extra;
         (d.norm_squared() < rc * rc).then_some((d, ai, aj))
     }
@@ -372,17 +421,42 @@ impl PairSearch {
         beads: &ContactBeads<'_>,
         positions: &[f64],
         extra: f64,
-        mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
+        mut visit: impl FnMut(usize, usize, Image, &Vector3<f64>, f64, f64),
     ) {
         if beads.obstacle_radii.is_empty() {
+            return;
+        }
+        if let Some((cell, bins)) = &self.periodic {
+            let a_f = beads.fiber_radii.iter().cloned().fold(0.0, f64::max);
+            let a_o = beads.obstacle_radii.iter().cloned().fold(0.0, f64::max);
+            let reach = self.options.repulsion.cutoff(a_f, a_o) + extra;
+            let mut near = Vec::new();
+            for i in 0..beads.fiber_radii.len() {
+                let p = &positions[3 * i..3 * i + 3];
+                Self::periodic_candidates(
+                    cell,
+                    bins,
+                    beads.obstacle_positions,
+                    p,
+                    reach,
+                    &mut near,
+                );
+                for &(j, n) in &near {
+                    if let Some((d, ai, aj)) =
+                        self.pair_within(beads, positions, i, (j, n), Partner::Obstacle, extra)
+                    {
+                        visit(i, j, n, &d, ai, aj);
+                    }
+                }
+            }
             return;
         }
         for i in 0..beads.fiber_radii.len() {
             self.grid.for_each_near(&positions[3 * i..3 * i + 3], |j| {
                 if let Some((d, ai, aj)) =
-                    self.pair_within(beads, positions, i, j, Partner::Obstacle, extra)
+                    self.pair_within(beads, positions, i, (j, [0; 3]), Partner::Obstacle, extra)
                 {
-                    visit(i, j, &d, ai, aj);
+                    visit(i, j, [0; 3], &d, ai, aj);
                 }
             });
         }
@@ -398,12 +472,51 @@ impl PairSearch {
         beads: &ContactBeads<'_>,
         positions: &[f64],
         extra: f64,
-        mut visit: impl FnMut(usize, usize, &Vector3<f64>, f64, f64),
+        mut visit: impl FnMut(usize, usize, Image, &Vector3<f64>, f64, f64),
     ) {
         if beads.fiber_radii.is_empty() {
             return;
         }
         let gap = self.options.min_index_gap;
+        if let Some((cell, _)) = &self.periodic {
+            let n = beads.fiber_radii.len();
+            let points = &positions[..3 * n];
+            let reach = self.fiber_cutoff + extra;
+            let bins = PeriodicBins::new(cell, points, reach);
+            let mut near = Vec::new();
+            for i in 0..n {
+                let fi = self.bead_fiber[i];
+                Self::periodic_candidates(
+                    cell,
+                    &bins,
+                    points,
+                    &points[3 * i..3 * i + 3],
+                    reach,
+                    &mut near,
+                );
+                // A pair of a fiber with its own image counts whatever the index gap (the
+                // image is another copy of the fiber); one image of each pair `i < j`, and of
+                // `i` with its own images the half `n > 0`.
+                for &(j, img) in &near {
+                    let keep = match j.cmp(&i) {
+                        std::cmp::Ordering::Greater => {
+                            self.bead_fiber[j] != fi || j >= i + gap || img != [0; 3]
+                        }
+                        std::cmp::Ordering::Equal => img > [0; 3],
+                        std::cmp::Ordering::Less => false,
+                    };
+                    if !keep {
+                        continue;
+                    }
+                    if let Some((d, ai, aj)) =
+                        self.pair_within(beads, positions, i, (j, img), Partner::Fiber, extra)
+                    {
+                        visit(i, j, img, &d, ai, aj);
+                    }
+                }
+            }
+            return;
+        }
         let grid = CellGrid::new(
             &positions[..3 * beads.fiber_radii.len()],
             self.fiber_cutoff + extra,
@@ -420,9 +533,9 @@ impl PairSearch {
             near.sort_unstable();
             for &j in &near {
                 if let Some((d, ai, aj)) =
-                    self.pair_within(beads, positions, i, j, Partner::Fiber, extra)
+                    self.pair_within(beads, positions, i, (j, [0; 3]), Partner::Fiber, extra)
                 {
-                    visit(i, j, &d, ai, aj);
+                    visit(i, j, [0; 3], &d, ai, aj);
                 }
             }
         }
@@ -448,12 +561,12 @@ impl PairSearch {
         }
         let Ok(mut lists) = self.lists.try_lock() else {
             if obstacle {
-                self.scan_obstacle_pairs(beads, positions, 0.0, |i, _, d, ai, aj| {
+                self.scan_obstacle_pairs(beads, positions, 0.0, |i, _, _, d, ai, aj| {
                     visit(i, Pair::Obstacle, d, ai, aj)
                 });
             }
             if fiber {
-                self.scan_fiber_pairs(beads, positions, 0.0, |i, j, d, ai, aj| {
+                self.scan_fiber_pairs(beads, positions, 0.0, |i, j, _, d, ai, aj| {
                     visit(i, Pair::Fiber(j), d, ai, aj)
                 });
             }
@@ -464,25 +577,26 @@ impl PairSearch {
             let lists = &mut *lists;
             lists.reset(positions);
             if obstacle {
-                self.scan_obstacle_pairs(beads, positions, skin, |i, j, _, _, _| {
-                    lists.obstacle.push((i, j))
+                self.scan_obstacle_pairs(beads, positions, skin, |i, j, n, _, _, _| {
+                    lists.obstacle.push((i, j, n))
                 });
             }
             if fiber {
-                self.scan_fiber_pairs(beads, positions, skin, |i, j, _, _, _| {
-                    lists.fiber.push((i, j))
+                self.scan_fiber_pairs(beads, positions, skin, |i, j, n, _, _, _| {
+                    lists.fiber.push((i, j, n))
                 });
             }
         }
-        for &(i, j) in &lists.obstacle {
+        for &(i, j, n) in &lists.obstacle {
             if let Some((d, ai, aj)) =
-                self.pair_within(beads, positions, i, j, Partner::Obstacle, 0.0)
+                self.pair_within(beads, positions, i, (j, n), Partner::Obstacle, 0.0)
             {
                 visit(i, Pair::Obstacle, &d, ai, aj);
             }
         }
-        for &(i, j) in &lists.fiber {
-            if let Some((d, ai, aj)) = self.pair_within(beads, positions, i, j, Partner::Fiber, 0.0)
+        for &(i, j, n) in &lists.fiber {
+            if let Some((d, ai, aj)) =
+                self.pair_within(beads, positions, i, (j, n), Partner::Fiber, 0.0)
             {
                 visit(i, Pair::Fiber(j), &d, ai, aj);
             }
@@ -513,6 +627,7 @@ enum Partner {
 /// `D_a = ⌈r_c B_a / h_a⌉` away along each lattice direction (`h_a = V / |L_b × L_c|` the cell's
 /// thickness across direction `a`, `B_a` bins along it), bins beyond the cell wrapping to the
 /// image they stand for. Each image of each bead is visited once, in a fixed order.
+#[derive(Debug, Clone)]
 pub struct PeriodicBins {
     counts: [usize; 3],
     reach: [i64; 3],

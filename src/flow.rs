@@ -93,6 +93,16 @@ fn unit(name: &str, v: &[f64]) -> Result<[f64; 3]> {
 }
 
 impl FlowField {
+    /// The kind's name: `"uniform"`, `"linear"`, `"poiseuille"` or `"given"`.
+    pub fn kind_name(&self) -> &'static str {
+        match self {
+            FlowField::Uniform { .. } => "uniform",
+            FlowField::Linear { .. } => "linear",
+            FlowField::Poiseuille { .. } => "poiseuille",
+            FlowField::Given { .. } => "given",
+        }
+    }
+
     /// Uniform flow; `velocity` of 3 finite entries.
     pub fn uniform(velocity: &[f64]) -> Result<Self> {
         Ok(FlowField::Uniform {

@@ -1,5 +1,6 @@
-//! The hydrodynamic mobility of a scene: free-space RPY (SPEC §1), or RPY plus the
-//! Rotne–Prager–Blake correction of one plane no-slip wall (SPEC §11.2).
+//! The hydrodynamic mobility of a scene: free-space RPY (SPEC §1), RPY plus the
+//! Rotne–Prager–Blake correction of one plane no-slip wall (SPEC §11.2), or the periodic RPY
+//! mobility of a cell (SPEC §12.2, [`crate::periodic`]).
 //!
 //! Everything downstream (the obstacle factorization, `M_eff`, the right-hand side, the
 //! Jacobian, the flow response) goes through one [`Mobility`], so a wall changes every product
@@ -11,11 +12,19 @@
 //! are lifted along the normal to their effective heights (the [`BeadSoa`] then holds the lifted
 //! centres), forces are multiplied by `B` on the way in ([`Mobility::set_forces`]) and
 //! velocities by `B` on the way out. Free space is the special case `B = I`, no lift.
+//!
+//! In a cell every product, dense block and factorization is of `M^per` (Ewald sums over the
+//! images, [`EwaldSplit`]), so held obstacles, `M_eff` and the flow's multipliers are those of
+//! the periodic array (SPEC §12.3). Positions stay unwrapped.
+
+use std::sync::Arc;
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::cell::Cell;
 use crate::error::{check_finite, check_positive_scalar, FiberError, Result};
 use crate::flow::add_mobility_derivative;
+use crate::periodic::EwaldSplit;
 use crate::rpy::{
     self, bead, check_beads, rect_matvec_soa_on, rpy_block, self_mobility, sym_matvec_soa_on,
     BeadSoa,
@@ -23,11 +32,13 @@ use crate::rpy::{
 use crate::simd::{self, Isa};
 use crate::wall::{self, Wall};
 
-/// Free-space or wall-bounded mobility of beads in a fluid of viscosity `η`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Free-space, wall-bounded or periodic mobility of beads in a fluid of viscosity `η`.
+#[derive(Clone, Debug)]
 pub struct Mobility {
     viscosity: f64,
     wall: Option<Wall>,
+    /// The Ewald split of a periodic cell (shared by the clones a scene hands around).
+    periodic: Option<Arc<EwaldSplit>>,
     /// The vector kernels of the products.
     isa: Isa,
 }
@@ -72,8 +83,37 @@ impl Mobility {
         Ok(Mobility {
             viscosity,
             wall,
+            periodic: None,
             isa,
         })
+    }
+
+    /// The periodic mobility of `split`'s cell (its viscosity), with the kernels of
+    /// [`simd::isa_from_env`] for the parts that are not periodic sums.
+    pub fn periodic(split: EwaldSplit) -> Result<Self> {
+        let mut m = Self::new(split.viscosity(), None)?;
+        m.periodic = Some(Arc::new(split));
+        Ok(m)
+    }
+
+    /// The Ewald split of a periodic mobility, `None` in free space or above a wall.
+    pub fn split(&self) -> Option<&EwaldSplit> {
+        self.periodic.as_deref()
+    }
+
+    /// The periodic cell, if any.
+    pub fn cell(&self) -> Option<&Cell> {
+        self.periodic.as_deref().map(EwaldSplit::cell)
+    }
+
+    /// The separation `r_i − r_j` of two beads as the pair sums see it: the nearest image in a
+    /// cell ([`Cell::minimum_image`]), the plain difference otherwise.
+    pub fn separation(&self, ri: &[f64], rj: &[f64]) -> [f64; 3] {
+        let d = [ri[0] - rj[0], ri[1] - rj[1], ri[2] - rj[2]];
+        match self.cell() {
+            Some(c) => c.minimum_image(&d),
+            None => d,
+        }
     }
 
     /// The vector kernels of the products.
@@ -160,6 +200,11 @@ impl Mobility {
     /// `out = M F` for one prepared bead set (self terms included; `out` of length 3N,
     /// overwritten). Bit-identical for any number of threads.
     pub fn sym_matvec(&self, src: &Beads, out: &mut [f64]) {
+        if let Some(split) = &self.periodic {
+            let (p, a, f) = soa_flat(&src.soa, true);
+            out.copy_from_slice(&split.product_unchecked((&p, &a), (&p, &a, &f), true));
+            return;
+        }
         sym_matvec_soa_on(self.isa, &src.soa, self.viscosity, out);
         if let Some(w) = &self.wall {
             wall::add_wall_sym_matvec_on(self.isa, w, &src.soa, &src.heights, self.viscosity, out);
@@ -170,6 +215,12 @@ impl Mobility {
     /// `out = M_TS F_S`: velocities of the targets `tgt` due to the forces on the sources `src`
     /// (distinct bead sets; `out` of length 3 N_T, overwritten).
     pub fn rect_matvec(&self, tgt: &Beads, src: &Beads, out: &mut [f64]) {
+        if let Some(split) = &self.periodic {
+            let (tp, ta, _) = soa_flat(&tgt.soa, false);
+            let (sp, sa, f) = soa_flat(&src.soa, true);
+            out.copy_from_slice(&split.product_unchecked((&tp, &ta), (&sp, &sa, &f), false));
+            return;
+        }
         rect_matvec_soa_on(self.isa, &tgt.soa, &src.soa, self.viscosity, false, out);
         if let Some(w) = &self.wall {
             wall::add_wall_rect_matvec_on(
@@ -197,6 +248,14 @@ impl Mobility {
         aj: f64,
         same: bool,
     ) -> Matrix3<f64> {
+        if let Some(split) = &self.periodic {
+            let m = if same {
+                split.dense_unchecked((ri, &[ai]), (ri, &[ai]), true)
+            } else {
+                split.dense_unchecked((ri, &[ai]), (rj, &[aj]), false)
+            };
+            return Matrix3::from_row_slice(&m);
+        }
         match &self.wall {
             None => {
                 if same {
@@ -229,7 +288,9 @@ impl Mobility {
 
     /// Adds `∂/∂r_i [M_ij λ]` (`out[α][β] = ∂(M_ij λ)_α/∂r_iβ`, source `j` fixed) for target
     /// centre `ri` (radius `ai`), source centre `rj` (radius `aj`), `d = r_i − r_j`: exact in
-    /// free space ([`add_mobility_derivative`]); above a wall by central differences of
+    /// free space ([`add_mobility_derivative`]); in a cell, that of the nearest image alone
+    /// (`d` the nearest image's separation; the other images' smooth part is left out, as it
+    /// only steers Newton's iteration, SPEC §4.4); above a wall by central differences of
     /// [`Self::block`] with steps `1e-6 (|d| + a_i)` (the Jacobian steers Newton's iteration and
     /// never changes the solution, SPEC §4.4).
     #[allow(clippy::too_many_arguments)]
@@ -244,6 +305,10 @@ impl Mobility {
         out: &mut [[f64; 3]; 3],
     ) {
         if self.wall.is_none() {
+            let d = match self.cell() {
+                Some(c) => c.minimum_image(&d),
+                None => d,
+            };
             add_mobility_derivative(d, ai, aj, self.viscosity, lambda, out);
             return;
         }
@@ -278,6 +343,11 @@ impl Mobility {
         out: &mut [f64],
         ld: usize,
     ) {
+        if let Some(split) = &self.periodic {
+            let m = split.dense_unchecked((targets, target_radii), (sources, source_radii), false);
+            copy_components(&m, target_radii.len(), dt, source_radii.len(), ds, out, ld);
+            return;
+        }
         if self.wall.is_none() {
             rpy::fill_block(
                 targets,
@@ -310,6 +380,12 @@ impl Mobility {
     /// Dense symmetric self block of one bead set with `d` ∈ {2, 3} components per bead,
     /// column-major `(d·n)×(d·n)`; beads already checked against the wall.
     pub fn fill_self_block(&self, positions: &[f64], radii: &[f64], d: usize, out: &mut [f64]) {
+        if let Some(split) = &self.periodic {
+            let n = radii.len();
+            let m = split.dense_unchecked((positions, radii), (positions, radii), true);
+            copy_components(&m, n, d, n, d, out, d * n);
+            return;
+        }
         if self.wall.is_none() {
             rpy::fill_self_block(positions, radii, d, self.viscosity, out);
             return;
@@ -317,6 +393,43 @@ impl Mobility {
         rpy::fill_self_block_by(positions, radii, d, out, |ri, ai, rj, aj, same| {
             self.block(ri, ai, rj, aj, same)
         });
+    }
+}
+
+/// The positions, radii and (with `forces`) forces of a bead set, flat (`3N`, `N`, `3N`).
+fn soa_flat(soa: &BeadSoa, forces: bool) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n = soa.n;
+    let mut p = Vec::with_capacity(3 * n);
+    let mut f = Vec::with_capacity(if forces { 3 * n } else { 0 });
+    for i in 0..n {
+        p.extend_from_slice(&[soa.x[i], soa.y[i], soa.z[i]]);
+        if forces {
+            f.extend_from_slice(&[soa.fx[i], soa.fy[i], soa.fz[i]]);
+        }
+    }
+    (p, soa.a[..n].to_vec(), f)
+}
+
+/// Copies the `dt × ds` leading components of each 3×3 block of a row-major `3N_T × 3N_S`
+/// matrix `m` into `out`, column-major with leading dimension `ld`.
+fn copy_components(
+    m: &[f64],
+    nt: usize,
+    dt: usize,
+    ns: usize,
+    ds: usize,
+    out: &mut [f64],
+    ld: usize,
+) {
+    for j in 0..ns {
+        for b in 0..ds {
+            let col = &mut out[(ds * j + b) * ld..];
+            for i in 0..nt {
+                for a in 0..dt {
+                    col[dt * i + a] = m[(3 * i + a) * 3 * ns + 3 * j + b];
+                }
+            }
+        }
     }
 }
 

@@ -537,12 +537,25 @@ impl EwaldSplit {
         sources: (&[f64], &[f64]),
         same: bool,
     ) -> Result<Vec<f64>> {
-        let ((tp, ta), (sp, sa)) = (targets, sources);
-        let (nt, ns) = (ta.len(), sa.len());
+        let (nt, ns) = (targets.1.len(), sources.1.len());
         let mut out =
             crate::rpy::dense_buffer_rect("the periodic mobility matrix", 3 * nt, 3 * ns)?;
+        self.dense_into(targets, sources, same, &mut out);
+        Ok(out)
+    }
+
+    /// [`Self::dense`] into `out` (row-major `3N_T × 3N_S`, overwritten).
+    fn dense_into(
+        &self,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64]),
+        same: bool,
+        out: &mut [f64],
+    ) {
+        let ((tp, ta), (sp, sa)) = (targets, sources);
+        let (nt, ns) = (ta.len(), sa.len());
         if nt == 0 || ns == 0 {
-            return Ok(out);
+            return;
         }
         // cos(k·r), sin(k·r) for every wave and bead.
         let src_phases = self.phases(sp);
@@ -591,7 +604,6 @@ impl EwaldSplit {
                     }
                 }
             });
-        Ok(out)
     }
 
     fn phases(&self, positions: &[f64]) -> Vec<(f64, f64)> {
@@ -743,6 +755,41 @@ impl EwaldSplit {
             (source_positions, source_radii, forces),
             false,
         ))
+    }
+
+    /// The viscosity `η` of the split.
+    pub fn viscosity(&self) -> f64 {
+        self.viscosity
+    }
+
+    /// [`Self::matvec`] (`same`) or [`Self::matvec_rect`] without the checks, for callers
+    /// that hold valid bead sets (radii at most `a_max`): the products of a scene in a cell.
+    pub(crate) fn product_unchecked(
+        &self,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64], &[f64]),
+        same: bool,
+    ) -> Vec<f64> {
+        if targets.1.is_empty() {
+            return Vec::new();
+        }
+        if sources.1.is_empty() {
+            return vec![0.0; targets.0.len()];
+        }
+        self.product(targets, sources, same)
+    }
+
+    /// [`Self::matrix`] (`same`) or [`Self::matrix_rect`] without the checks (see
+    /// [`Self::product_unchecked`]; the caller has checked its memory budget).
+    pub(crate) fn dense_unchecked(
+        &self,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64]),
+        same: bool,
+    ) -> Vec<f64> {
+        let mut out = vec![0.0; 9 * targets.1.len() * sources.1.len()];
+        self.dense_into(targets, sources, same, &mut out);
+        out
     }
 }
 

@@ -19,7 +19,8 @@
 
 use rayon::prelude::*;
 
-use crate::contact::CellGrid;
+use crate::cell::Cell;
+use crate::contact::{CellGrid, PeriodicBins};
 
 /// How the Jacobian couples the fibers (the `jacobian` option; docs in the Python parameter
 /// model, `fiberrs.params.JACOBIAN_P`).
@@ -96,6 +97,7 @@ pub fn touching_fibers(
     radii: &[f64],
     offsets: &[usize],
     cutoff_factor: f64,
+    cell: Option<&Cell>,
 ) -> Vec<(usize, usize)> {
     let n = radii.len();
     if offsets.len() < 3 || n == 0 {
@@ -103,6 +105,25 @@ pub fn touching_fibers(
     }
     let owner = fiber_of_bead(offsets);
     let a_max = radii.iter().cloned().fold(0.0, f64::max);
+    if let Some(cell) = cell {
+        // Every image within the cutoff (PeriodicBins visits each once).
+        let bins = PeriodicBins::new(cell, positions, cutoff_factor * 2.0 * a_max);
+        let mut pairs = Vec::new();
+        for i in 0..n {
+            let p = [positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]];
+            let fi = owner[i];
+            bins.for_each_within(&p, |j, v| {
+                let fj = owner[j];
+                let rc = cutoff_factor * (radii[i] + radii[j]);
+                if fj > fi && v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < rc * rc {
+                    pairs.push((fi, fj));
+                }
+            });
+        }
+        pairs.sort_unstable();
+        pairs.dedup();
+        return pairs;
+    }
     let grid = CellGrid::new(positions, cutoff_factor * 2.0 * a_max);
     let mut pairs = Vec::new();
     for i in 0..n {
@@ -246,8 +267,11 @@ mod tests {
         }
         let radii = vec![0.1; 9];
         let offsets = [0, 3, 6, 9];
-        assert_eq!(touching_fibers(&p, &radii, &offsets, 1.1), vec![(0, 1)]);
-        assert!(touching_fibers(&p, &radii, &offsets, 1.04).is_empty());
+        assert_eq!(
+            touching_fibers(&p, &radii, &offsets, 1.1, None),
+            vec![(0, 1)]
+        );
+        assert!(touching_fibers(&p, &radii, &offsets, 1.04, None).is_empty());
     }
 
     #[test]

@@ -11,10 +11,11 @@ use std::sync::{Arc, Mutex};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
+use crate::cell::Cell;
 use crate::constraint::{ObstacleConstraint, ObstacleOptions};
 pub use crate::contact::ContactOptions;
 pub use crate::contact::Pair;
-use crate::contact::{CellGrid, ContactBeads, PairSearch};
+use crate::contact::{CellGrid, ContactBeads, PairSearch, PeriodicBins};
 use crate::coplanar::{self, PlanarWork};
 use crate::elastic::{
     add_bending_force, add_elastic_jacobian, add_stretching_force, bead_tangents, bending_energy,
@@ -25,6 +26,7 @@ use crate::error::{
 };
 use crate::flow::FlowField;
 use crate::mobility::{Beads, Mobility};
+use crate::periodic::EwaldSplit;
 use crate::rpy::{self, bead};
 use crate::simd::{self, multiversion, Isa};
 use crate::suspension::{self, ActionBlock, JacobianAction, JacobianBlocks, JacobianCoupling};
@@ -42,6 +44,21 @@ pub struct FiberSpec {
     pub elasticity: FiberElasticity,
     /// External (gravity) force on each bead, e.g. `(0, −F^G/N_F, 0)`.
     pub bead_force: [f64; 3],
+}
+
+/// The default tolerance of a scene's Ewald sums in a cell ([`PeriodicOptions::tolerance`]):
+/// tight enough that the mobility's truncation error (per block entry, relative to the largest
+/// self mobility) stays far below the integrators' tolerances.
+pub const DEFAULT_EWALD_TOLERANCE: f64 = 1e-10;
+
+/// A periodic cell for a scene (SPEC §12): the cell and the tolerance of its Ewald sums.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PeriodicOptions {
+    /// The cell (lattice vectors in the scene's length unit).
+    pub cell: Cell,
+    /// Requested accuracy of the Ewald sums per block entry, relative to the largest bead's
+    /// self mobility `1/(6πη a_max)`, in `[1e-15, 0.1]` ([`EwaldSplit::new`]).
+    pub tolerance: f64,
 }
 
 /// Everything a [`System`] is built from.
@@ -68,6 +85,9 @@ pub struct SystemConfig {
     pub flow: Option<FlowField>,
     /// A plane no-slip wall (SPEC §11.2); `None` for unbounded fluid.
     pub wall: Option<Wall>,
+    /// A periodic cell (SPEC §12): the scene is one unit of an infinite lattice; `None` for
+    /// unbounded fluid. Refused with a wall or a flow that is not uniform.
+    pub periodic: Option<PeriodicOptions>,
     /// How the obstacle constraint is solved: dense or iterative, near field (SPEC §11.3).
     pub obstacle: ObstacleOptions,
     /// How the Jacobian couples the fibers: dense, or blocks of touching fibers (SPEC §11.4,
@@ -96,6 +116,7 @@ impl Default for SystemConfig {
             mobility_reuse_distance: 0.0,
             flow: None,
             wall: None,
+            periodic: None,
             obstacle: ObstacleOptions::default(),
             jacobian: JacobianCoupling::default(),
             block_obstacle_range: 0.5,
@@ -185,11 +206,31 @@ impl System {
     pub fn new(cfg: SystemConfig) -> Result<Self> {
         check_scalars(&cfg)?;
         let tables = FiberTables::new(&cfg.fibers, cfg.planar)?;
-        let mobility = Mobility::new(cfg.viscosity, cfg.wall)?;
+        let mobility = match &cfg.periodic {
+            None => Mobility::new(cfg.viscosity, cfg.wall)?,
+            Some(p) => {
+                check_periodic_scene(&cfg, p, &tables.radii)?;
+                let a_max = tables
+                    .radii
+                    .iter()
+                    .chain(&cfg.obstacle_radii)
+                    .cloned()
+                    .fold(0.0, f64::max);
+                let n = tables.radii.len() + cfg.obstacle_radii.len();
+                Mobility::periodic(EwaldSplit::new(
+                    &p.cell,
+                    n,
+                    a_max,
+                    cfg.viscosity,
+                    p.tolerance,
+                )?)?
+            }
+        };
+        let cell = mobility.cell().cloned();
         let mut obstacle = ObstacleConstraint::with_options(
             &cfg.obstacle_positions,
             &cfg.obstacle_radii,
-            mobility,
+            mobility.clone(),
             &cfg.obstacle,
         )?;
         if cfg.planar {
@@ -203,9 +244,19 @@ impl System {
             max_fiber_radius,
             max_obstacle_radius,
             suspension::fiber_of_bead(&tables.offsets),
+            cell.clone(),
         );
         if cfg.planar {
-            check_mirror_symmetric(&cfg.obstacle_positions, &cfg.obstacle_radii, pairs.grid())?;
+            match &cell {
+                None => check_mirror_symmetric(
+                    &cfg.obstacle_positions,
+                    &cfg.obstacle_radii,
+                    pairs.grid(),
+                )?,
+                Some(c) => {
+                    check_mirror_symmetric_cell(&cfg.obstacle_positions, &cfg.obstacle_radii, c)?
+                }
+            }
             if let Some(w) = &cfg.wall {
                 if w.normal()[2] != 0.0 {
                     return Err(FiberError::invalid(
@@ -241,7 +292,12 @@ impl System {
             workspace: Mutex::new(Workspace::default()),
             mobility_reuse_distance: cfg.mobility_reuse_distance,
             mobility_cache: Mutex::new(Vec::new()),
-            block_obstacle_range: cfg.block_obstacle_range,
+            // In a cell the blocks are held by the whole obstacle (its images are everywhere).
+            block_obstacle_range: if cell.is_some() {
+                f64::INFINITY
+            } else {
+                cfg.block_obstacle_range
+            },
             jacobian,
             flow: cfg.flow,
             lambda_inf,
@@ -272,6 +328,11 @@ impl System {
     /// Length of the state vector.
     pub fn n_dof(&self) -> usize {
         self.dof_per_bead() * self.n_fiber
+    }
+
+    /// The Ewald split of the scene's periodic cell, `None` outside a cell.
+    pub fn periodic(&self) -> Option<&EwaldSplit> {
+        self.mobility.split()
     }
 
     /// Whether the state is planar.
@@ -553,10 +614,12 @@ impl System {
 
     /// Sets `out[i]` for every fiber bead `i` within the cutoff of an obstacle bead.
     fn mark_obstacle_contacts(&self, positions: &[f64], out: &mut [bool]) {
-        self.pairs
-            .scan_obstacle_pairs(&self.contact_beads(), positions, 0.0, |i, _, _, _, _| {
-                out[i] = true
-            });
+        self.pairs.scan_obstacle_pairs(
+            &self.contact_beads(),
+            positions,
+            0.0,
+            |i, _, _, _, _, _| out[i] = true,
+        );
     }
 
     /// Total force `F' = F^G + F^E + F^R` on the fiber beads, into `out` (length 3N_F).
@@ -649,6 +712,7 @@ impl System {
         // (a planar state has them; `mobility_product` may be given others) in free space.
         let in_plane = self.planar
             && self.mobility.wall().is_none()
+            && self.mobility.cell().is_none()
             && positions.chunks_exact(3).all(|p| p[2] == 0.0)
             && forces.chunks_exact(3).all(|f| f[2] == 0.0);
         let plane_pairs = in_plane && self.n_fiber * self.n_fiber / 2 <= coplanar::SYM_MAX_PAIRS;
@@ -852,6 +916,7 @@ impl System {
             &self.fiber_radii,
             &self.offsets,
             self.contact.repulsion.cutoff_factor,
+            self.mobility.cell(),
         )
     }
 
@@ -1165,11 +1230,7 @@ impl System {
             let ai = self.fiber_radii[i];
             let mut b = [[0.0; 3]; 3];
             for (o, &ao) in orad.iter().enumerate() {
-                let d = [
-                    p[0] - opos[3 * o],
-                    p[1] - opos[3 * o + 1],
-                    p[2] - opos[3 * o + 2],
-                ];
+                let d = self.mobility.separation(p, &opos[3 * o..3 * o + 3]);
                 let l = [lam[3 * o], lam[3 * o + 1], lam[3 * o + 2]];
                 self.mobility.add_derivative_applied(
                     p,
@@ -1441,6 +1502,170 @@ fn check_fiber(k: usize, f: &FiberSpec, planar: bool) -> Result<()> {
     Ok(())
 }
 
+/// Checks a scene for a periodic cell (SPEC §12.3): no wall, a uniform flow at most, a cell at
+/// least twice the largest contact cutoff thick, an obstacle that does not overlap its own
+/// images (but for the directions it spans, as a post through the whole period does), and, for
+/// a planar state, a lattice mirror-symmetric about `z = 0`.
+fn check_periodic_scene(
+    cfg: &SystemConfig,
+    p: &PeriodicOptions,
+    fiber_radii: &[f64],
+) -> Result<()> {
+    let cell = &p.cell;
+    if cfg.wall.is_some() {
+        return Err(FiberError::invalid(
+            "cell",
+            "a wall together with a periodic cell is not supported (a later step); give one or \
+             the other",
+        ));
+    }
+    match &cfg.flow {
+        None | Some(FlowField::Uniform { .. }) => {}
+        Some(f) => {
+            return Err(FiberError::invalid(
+                "flow",
+                format!(
+                    "a periodic cell takes a uniform flow only (the mean, superficial velocity \
+                     through the array); a {} flow is not periodic (shear would need \
+                     Lees–Edwards conditions)",
+                    f.kind_name()
+                ),
+            ))
+        }
+    }
+    let rep = &cfg.contact.repulsion;
+    let a_f = fiber_radii.iter().cloned().fold(0.0, f64::max);
+    let a_o = cfg.obstacle_radii.iter().cloned().fold(0.0, f64::max);
+    let mut cutoff = rep.cutoff(a_f, a_f);
+    if !cfg.obstacle_radii.is_empty() {
+        cutoff = cutoff.max(rep.cutoff(a_f, a_o));
+    }
+    let h = cell.thicknesses();
+    let h_min = h.iter().cloned().fold(f64::INFINITY, f64::min);
+    if h_min < 2.0 * cutoff {
+        let a = (0..3).find(|&a| h[a] == h_min).unwrap_or(0);
+        return Err(FiberError::invalid(
+            "cell",
+            format!(
+                "is {h_min:.6} thick across L_{} (thicknesses {:.6}, {:.6}, {:.6}); it must be at \
+                 least twice the largest contact cutoff, 2 × {cutoff:.6} = {:.6}, so that a bead \
+                 meets at most one image of another",
+                a + 1,
+                h[0],
+                h[1],
+                h[2],
+                2.0 * cutoff
+            ),
+        ));
+    }
+    if cfg.planar && !cell.is_mirror_symmetric_z() {
+        return Err(FiberError::invalid(
+            "planar",
+            "a planar system needs a cell mirror-symmetric about z = 0 (the lattice maps onto \
+             itself under z → −z, e.g. L_1, L_2 in the xy plane and L_3 along z); use \
+             planar = false",
+        ));
+    }
+    check_obstacle_images(cell, &cfg.obstacle_positions, &cfg.obstacle_radii)
+}
+
+/// Refuses an obstacle that overlaps one of its own images (two beads closer than the sum of
+/// their radii, one shifted by a lattice vector), except along `L_3` when the obstacle spans
+/// it: where its beads, wrapped, leave no gap wider than a bead diameter across the period (a
+/// post through the whole depth of the cell, SPEC §12.1, continues into its image by design).
+/// Across `L_1` and `L_2` posts that touch their neighbours would close the array: refused.
+fn check_obstacle_images(cell: &Cell, positions: &[f64], radii: &[f64]) -> Result<()> {
+    let n = radii.len();
+    if n == 0 {
+        return Ok(());
+    }
+    let a_max = radii.iter().cloned().fold(0.0, f64::max);
+    let inv = cell.inverse();
+    let h = cell.thicknesses();
+    let frac: Vec<[f64; 3]> = positions
+        .chunks_exact(3)
+        .map(|p| crate::cell::mat_vec(&inv, &[p[0], p[1], p[2]]))
+        .collect();
+    // Direction a is spanned when the largest gap between consecutive wrapped fractional
+    // coordinates (the wrap-around gap included) is at most a bead diameter.
+    let spans: [bool; 3] = [0, 1, 2].map(|a| {
+        if a != 2 {
+            return false;
+        }
+        let mut s: Vec<f64> = frac.iter().map(|f| f[a] - f[a].floor()).collect();
+        s.sort_unstable_by(f64::total_cmp);
+        let mut gap = s[0] + 1.0 - s[n - 1];
+        for w in s.windows(2) {
+            gap = gap.max(w[1] - w[0]);
+        }
+        gap * h[a] <= 2.0 * a_max * (1.0 + 1e-9)
+    });
+    let bins = PeriodicBins::new(cell, positions, 2.0 * a_max);
+    for i in 0..n {
+        let p = [positions[3 * i], positions[3 * i + 1], positions[3 * i + 2]];
+        let mut clash = None;
+        bins.for_each_within(&p, |j, v| {
+            let r = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            if clash.is_some() || r >= (radii[i] + radii[j]) * (1.0 - 1e-9) {
+                return;
+            }
+            let q = &positions[3 * j..3 * j + 3];
+            let t = [p[0] - q[0] - v[0], p[1] - q[1] - v[1], p[2] - q[2] - v[2]];
+            let img = crate::cell::mat_vec(&inv, &t).map(|x| x.round() as i64);
+            if (0..3).any(|a| img[a] != 0 && !spans[a]) {
+                clash = Some((j, img, r));
+            }
+        });
+        if let Some((j, img, r)) = clash {
+            return Err(FiberError::invalid(
+                "cell",
+                format!(
+                    "the obstacle overlaps its own image: bead {i} and bead {j} shifted by the \
+                     lattice vector {img:?} are {r:.6} apart, less than their radii's sum {:.6}; \
+                     enlarge the cell or shrink the obstacle",
+                    radii[i] + radii[j]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that the obstacle is mirror-symmetric about `z = 0` in a cell: every bead has a bead
+/// of its radius at the mirrored centre or at an image of it (to `1e-9` of its radius).
+fn check_mirror_symmetric_cell(positions: &[f64], radii: &[f64], cell: &Cell) -> Result<()> {
+    let a_max = radii.iter().cloned().fold(0.0, f64::max);
+    if radii.is_empty() {
+        return Ok(());
+    }
+    let bins = PeriodicBins::new(cell, positions, a_max);
+    for i in 0..radii.len() {
+        let m = [
+            positions[3 * i],
+            positions[3 * i + 1],
+            -positions[3 * i + 2],
+        ];
+        let tol = 1e-9 * radii[i];
+        let mut found = false;
+        bins.for_each_within(&m, |j, v| {
+            found |= v[0] * v[0] + v[1] * v[1] + v[2] * v[2] <= tol * tol
+                && (radii[j] - radii[i]).abs() <= tol;
+        });
+        if !found {
+            return Err(FiberError::invalid(
+                "planar",
+                format!(
+                    "the obstacle is not mirror-symmetric about z = 0 in the cell (bead {i} at \
+                     z = {} has no mirror image, nor has any image of it); use planar = false or \
+                     a symmetric obstacle",
+                    positions[3 * i + 2]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The first obstacle bead with no mirror image about `z = 0` (a bead of the same radius at
 /// the mirrored centre, both within `1e-9` of its radius), or `None` when the set is
 /// mirror-symmetric (the condition of the exact planar reduction, SPEC §4.2).
@@ -1469,6 +1694,18 @@ pub fn is_mirror_symmetric(positions: &[f64], radii: &[f64]) -> bool {
     let cell = radii.iter().cloned().fold(0.0, f64::max);
     let grid = CellGrid::new(positions, if cell > 0.0 { cell } else { 1.0 });
     mirror_asymmetric_bead(positions, radii, &grid).is_none()
+}
+
+/// [`is_mirror_symmetric`] in free space; in a cell, every bead has a mirror image about
+/// `z = 0` among the beads or their images, and the lattice itself is mirror-symmetric
+/// ([`Cell::is_mirror_symmetric_z`]).
+pub fn is_mirror_symmetric_in(positions: &[f64], radii: &[f64], cell: Option<&Cell>) -> bool {
+    match cell {
+        None => is_mirror_symmetric(positions, radii),
+        Some(c) => {
+            c.is_mirror_symmetric_z() && check_mirror_symmetric_cell(positions, radii, c).is_ok()
+        }
+    }
 }
 
 /// Checks that the obstacle bead set is mirror-symmetric about `z = 0` (needed for the exact

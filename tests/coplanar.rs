@@ -68,7 +68,7 @@ fn slice(no: usize, a_o: f64, eta: f64) -> (ObstacleConstraint, Mobility, f64) {
     let radius = no as f64 * 2.0 * a_o / (2.0 * PI);
     let mobility = Mobility::new(eta, None).unwrap();
     let mut obs =
-        ObstacleConstraint::new(&ring(no, radius, 0.0), &vec![a_o; no], mobility).unwrap();
+        ObstacleConstraint::new(&ring(no, radius, 0.0), &vec![a_o; no], mobility.clone()).unwrap();
     assert!(obs.enable_planar().unwrap(), "a single slice at z = 0");
     (obs, mobility, radius)
 }
@@ -201,7 +201,7 @@ fn in_plane_reduction_is_off_where_it_does_not_apply() {
     // Rings off the plane (a deep obstacle).
     let mut deep = ring(no, radius, 0.0);
     deep.extend(ring(no, radius, 2.0 * a_o));
-    let mut obs = ObstacleConstraint::new(&deep, &vec![a_o; 2 * no], free).unwrap();
+    let mut obs = ObstacleConstraint::new(&deep, &vec![a_o; 2 * no], free.clone()).unwrap();
     assert!(!obs.enable_planar().unwrap());
     // Above a wall.
     let wall = Wall::new([0.0, -radius - 1.0, 0.0], [0.0, 1.0, 0.0]).unwrap();
@@ -214,7 +214,8 @@ fn in_plane_reduction_is_off_where_it_does_not_apply() {
         solver: ObstacleSolver::Iterative,
         ..ObstacleOptions::default()
     };
-    let mut obs = ObstacleConstraint::with_options(&opos, &vec![a_o; no], free, &options).unwrap();
+    let mut obs =
+        ObstacleConstraint::with_options(&opos, &vec![a_o; no], free.clone(), &options).unwrap();
     assert!(!obs.enable_planar().unwrap());
     // On, but not for fiber beads out of the plane.
     let mut obs = ObstacleConstraint::new(&opos, &vec![a_o; no], free).unwrap();

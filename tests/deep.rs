@@ -102,12 +102,12 @@ fn cg_matches_the_dense_cholesky_solve_on_random_right_hand_sides() {
         let dense = ObstacleConstraint::with_options(
             &pos,
             &rad,
-            mob,
+            mob.clone(),
             &options(ObstacleSolver::Dense, ConstraintRings::All, &rings),
         )
         .unwrap();
         let it_opts = options(ObstacleSolver::Iterative, ConstraintRings::All, &rings);
-        let it = ObstacleConstraint::with_options(&pos, &rad, mob, &it_opts).unwrap();
+        let it = ObstacleConstraint::with_options(&pos, &rad, mob.clone(), &it_opts).unwrap();
         let m = dense_matrix(&mob, &pos, &rad);
         let eig = m.self_adjoint_eigenvalues(Side::Lower).unwrap();
         let kappa = eig[eig.len() - 1] / eig[0];

@@ -63,6 +63,13 @@ fn build_split(
     }
 }
 
+impl PyPeriodicMobility {
+    /// Wraps a split (a scene's, [`crate::system::System::periodic`]).
+    pub(super) fn from_split(split: EwaldSplit) -> Self {
+        PyPeriodicMobility { split }
+    }
+}
+
 #[pymethods]
 impl PyPeriodicMobility {
     #[new]

@@ -120,6 +120,8 @@ impl PySystem {
         mobility_reuse_distance = SystemConfig::default().mobility_reuse_distance,
         flow = None,
         wall = None,
+        cell = None,
+        ewald_tolerance = crate::system::DEFAULT_EWALD_TOLERANCE,
         fiber_fiber = None,
         obstacle_solver = obstacle_solver_name(ObstacleOptions::default().solver),
         constraint_rings = None,
@@ -150,6 +152,8 @@ impl PySystem {
         mobility_reuse_distance: f64,
         flow: Option<&Bound<'_, PyAny>>,
         wall: Option<&Bound<'_, PyAny>>,
+        cell: Option<&Bound<'_, PyAny>>,
+        ewald_tolerance: f64,
         fiber_fiber: Option<bool>,
         obstacle_solver: &str,
         constraint_rings: Option<&Bound<'_, PyAny>>,
@@ -176,6 +180,10 @@ impl PySystem {
             solver_max_iterations,
         )?;
         let wall = wall.filter(|w| !w.is_none()).map(read_wall).transpose()?;
+        let cell = cell
+            .filter(|c| !c.is_none())
+            .map(super::periodic::read_cell)
+            .transpose()?;
         let fiber_fiber = fiber_fiber_repulsion_arg(py, fiber_fiber_repulsion, fiber_fiber)?;
         let flow = match flow {
             Some(f) if !f.is_none() => Some(read_flow(f)?),
@@ -224,9 +232,13 @@ impl PySystem {
         // z = 0, decided here from the objects just parsed (the caller knows the fibers lie in
         // z = 0). A `given` flow is never taken as symmetric.
         let planar = planar.unwrap_or_else(|| {
-            system::is_mirror_symmetric(&op, &or)
+            system::is_mirror_symmetric_in(&op, &or, cell.as_ref())
                 && flow.as_ref().is_none_or(|f| f.mirror_symmetric())
                 && wall.as_ref().is_none_or(|w| w.normal()[2] == 0.0)
+        });
+        let periodic = cell.map(|cell| system::PeriodicOptions {
+            cell,
+            tolerance: ewald_tolerance,
         });
         let cfg = SystemConfig {
             fibers,
@@ -246,6 +258,7 @@ impl PySystem {
             mobility_reuse_distance,
             flow,
             wall,
+            periodic,
             obstacle,
             jacobian,
             block_obstacle_range: SystemConfig::default().block_obstacle_range,
@@ -596,6 +609,13 @@ impl PySystem {
     #[getter]
     fn planar(&self) -> bool {
         self.inner.planar()
+    }
+    /// The Ewald split of the periodic cell (a `PeriodicMobility`), `None` outside a cell.
+    #[getter]
+    fn periodic(&self) -> Option<super::periodic::PyPeriodicMobility> {
+        self.inner
+            .periodic()
+            .map(|split| super::periodic::PyPeriodicMobility::from_split(split.clone()))
     }
     #[getter]
     fn fiber_offsets(&self) -> Vec<usize> {
