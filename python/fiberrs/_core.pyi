@@ -296,6 +296,16 @@ class System:
     refused, naming ``obstacle_positions``, ``positions`` or ``points``. A planar system needs a
     normal in the xy plane.
 
+    ``cell``: the ``(3, 3)`` lattice vectors (one per row) of a periodic cell (SPEC §12.3), or
+    ``None``. Every product, dense block and factorization then uses the periodic RPY mobility
+    (Ewald sums to ``ewald_tolerance`` per entry, relative to the largest self mobility; the
+    split is :attr:`periodic`); contacts are with the images; positions stay unwrapped. Refused
+    (``InvalidArgumentError``): with a wall or a flow that is not uniform (naming ``cell``,
+    ``flow``), a cell thinner than twice the largest contact cutoff or an obstacle overlapping
+    its images across ``L_1``, ``L_2`` (``cell``), a planar state in a lattice that is not
+    mirror-symmetric about ``z = 0`` (``planar``), ``ewald_tolerance`` outside
+    ``[1e-15, 0.1]``.
+
     ``planar=None``: planar exactly when the obstacles (:func:`mirror_symmetric`), the flow
     (:func:`flow_mirror_symmetric`, never a ``given`` one) and the wall (normal in the xy plane)
     are mirror-symmetric about ``z = 0``, decided from the objects parsed here; the caller
@@ -353,6 +363,8 @@ class System:
         mobility_reuse_distance: float = ...,
         flow: Mapping[str, Any] | None = None,
         wall: Mapping[str, Any] | None = None,
+        cell: ArrayLike | None = None,
+        ewald_tolerance: float = ...,
         fiber_fiber: bool | None = None,
         obstacle_solver: str = ...,
         constraint_rings: int | str | None = None,
@@ -376,6 +388,9 @@ class System:
         """The Jacobian's diagonal blocks as CSC parts ``(data, indices, indptr)`` (one block
         per fiber cluster with ``jacobian_coupling == "blocks"``, one over the state for
         ``"dense"``)."""
+    @property
+    def periodic(self) -> PeriodicMobility | None:
+        """The Ewald split of the periodic cell, ``None`` outside a cell."""
     @property
     def jacobian_coupling(self) -> str:
         """``"dense"`` or ``"blocks"``: the ``jacobian`` option with ``"auto"`` resolved."""

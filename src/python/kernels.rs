@@ -213,7 +213,8 @@ pub(super) fn lu_factor(a: &Bound<'_, PyAny>) -> PyResult<PyLuFactor> {
 /// `fiber_obstacle`, `fiber_fiber_repulsion`, `min_index_gap`, `planar`,
 /// `mobility_reuse_distance` (see [`SystemConfig::default`]), and the obstacle solver's
 /// `obstacle_solver`, `constraint_rings`, `dense_memory_limit` (GiB), `solver_tolerance`,
-/// `solver_max_iterations` (see [`ObstacleOptions::default`]).
+/// `solver_max_iterations` (see [`ObstacleOptions::default`]), `ewald_tolerance` (a scene's in a
+/// periodic cell) and `ewald_tolerance_min` (the smallest allowed).
 #[pyfunction]
 pub(super) fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let cfg = SystemConfig::default();
@@ -237,6 +238,8 @@ pub(super) fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("solver_tolerance", o.tolerance)?;
     d.set_item("solver_max_iterations", o.max_iterations)?;
     d.set_item("jacobian", cfg.jacobian.name())?;
+    d.set_item("ewald_tolerance", crate::system::DEFAULT_EWALD_TOLERANCE)?;
+    d.set_item("ewald_tolerance_min", crate::periodic::MIN_TOLERANCE)?;
     Ok(d)
 }
 

@@ -26,8 +26,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import params as P
+from .cell import Cell, as_cell
 from .errors import ConfigError, record
-from .flow import Flow
+from .flow import Flow, UniformFlow
 from .geometry import (
     Obstacle,
     check_fiber_clear,
@@ -101,6 +102,8 @@ class Fiber:
     P.FLOW,
     P.WALL,
     P.OBSTACLE_BELOW_WALL,
+    P.CELL,
+    P.EWALD_TOLERANCE,
     *P.OBSTACLE_SOLVER_PARAMS,
 )
 class Scene:
@@ -121,6 +124,16 @@ class Scene:
     wall is allowed with a :class:`~fiberrs.wall.WallSlipWarning` (:meth:`Wall.shear
     <fiberrs.Wall.shear>` is the no-slip shear). These wall checks run whatever
     ``check_geometry`` says (the core refuses such beads anyway).
+
+    ``cell`` a periodic cell (:class:`~fiberrs.Cell`, SPEC §12; ``None`` for unbounded
+    fluid): the scene is one unit of an infinite lattice, every bead has an image at
+    ``r + n_1 L_1 + n_2 L_2 + n_3 L_3``; the mobility is the periodic RPY tensor (Ewald sums to
+    ``ewald_tolerance`` per entry, relative to the largest self mobility), velocities are
+    relative to the cell average, a :class:`~fiberrs.UniformFlow` is the mean (superficial)
+    velocity through the array, contacts are with the nearest image and positions stay
+    unwrapped. Refused with a wall (``cell``) and with a flow that is not uniform (``flow``);
+    the core refuses a cell thinner than twice the largest contact cutoff and obstacles that
+    overlap their own images across ``L_1`` or ``L_2`` (``cell``).
 
     How the obstacle constraint is solved (SPEC §11.3; the defaults are the core's):
     ``obstacle_solver`` ``"auto"`` (the dense Cholesky factorization of ``M_OO`` when it fits
@@ -151,6 +164,8 @@ class Scene:
     flow: Flow | None = P.FLOW.default
     wall: Wall | None = P.WALL.default
     obstacle_below_wall: str = P.OBSTACLE_BELOW_WALL.default
+    cell: Cell | None = P.CELL.default
+    ewald_tolerance: float = P.EWALD_TOLERANCE.default
     obstacle_solver: str = P.OBSTACLE_SOLVER.default
     constraint_rings: int | str = P.CONSTRAINT_RINGS.default
     dense_memory_limit: float = P.DENSE_MEMORY_LIMIT.default
@@ -160,6 +175,7 @@ class Scene:
     def __post_init__(self) -> None:
         _check_flow(self.flow)
         object.__setattr__(self, "wall", as_wall(self.wall))
+        _check_cell(self)
         if isinstance(self.fibers, Fiber):
             raise key_error("fibers", "must be a list of fiberrs.Fiber (wrap one fiber in [ ])")
         try:
@@ -291,6 +307,29 @@ class Scene:
             return self.replace(fibers=new)
 
 
+def _check_cell(obj: Any) -> None:
+    """Converts ``obj.cell`` (:func:`~fiberrs.model.cell.as_cell`) and refuses what a cell
+    cannot hold (SPEC §12.3): a wall (``cell``), a flow that is not uniform (``flow``)."""
+    cell = as_cell(obj.cell)
+    object.__setattr__(obj, "cell", cell)
+    if cell is None:
+        return
+    if obj.wall is not None:
+        raise key_error(
+            "cell",
+            "a wall together with a periodic cell is not supported (a later step); give one or "
+            "the other",
+        )
+    if obj.flow is not None and not isinstance(obj.flow, UniformFlow):
+        raise key_error(
+            "flow",
+            "a periodic cell takes a UniformFlow only (the mean, superficial velocity through "
+            "the array); linear and Poiseuille flows are not periodic (shear would need "
+            "Lees-Edwards conditions)",
+            type(obj.flow).__name__,
+        )
+
+
 def _check_flow(flow: Any) -> None:
     if flow is not None and not isinstance(flow, Flow):
         raise key_error(
@@ -339,6 +378,8 @@ def _replace(obj: Any, changes: dict[str, Any]) -> Any:
     P.FLOW,
     P.WALL,
     P.OBSTACLE_BELOW_WALL,
+    P.CELL,
+    P.EWALD_TOLERANCE,
     *P.OBSTACLE_SOLVER_PARAMS,
 )
 class Case:
@@ -403,6 +444,15 @@ class Case:
     obstacle_below_wall
         ``"refuse"`` (default) or ``"drop"`` the obstacle beads whose
         centres are on or below the wall (see :class:`Scene`).
+    cell
+        a periodic cell (:class:`~fiberrs.Cell`, SPEC §12) in units of ``L``, or ``None``:
+        the case's obstacle becomes one post per cell of an infinite array (e.g.
+        :meth:`Cell.dld <fiberrs.Cell.dld>` for a deterministic lateral displacement array;
+        a depth of :attr:`post_depth` makes the post span the cell, an infinitely deep post),
+        and a :class:`~fiberrs.UniformFlow` the mean flow through it (see :class:`Scene`).
+    ewald_tolerance
+        accuracy of the periodic sums per mobility entry (in a cell only), in
+        ``[1e-15, 0.1]``.
     obstacle_solver, constraint_rings, dense_memory_limit
         how the obstacle constraint is
         solved: dense or iterative, exact or from the central rings, memory budget in GiB
@@ -463,6 +513,8 @@ class Case:
     flow: Flow | None = P.FLOW.default
     wall: Wall | None = P.WALL.default
     obstacle_below_wall: str = P.OBSTACLE_BELOW_WALL.default
+    cell: Cell | None = P.CELL.default
+    ewald_tolerance: float = P.EWALD_TOLERANCE.default
     obstacle_solver: str = P.OBSTACLE_SOLVER.default
     constraint_rings: int | str = P.CONSTRAINT_RINGS.default
     dense_memory_limit: float = P.DENSE_MEMORY_LIMIT.default
@@ -474,6 +526,7 @@ class Case:
     def __post_init__(self) -> None:
         _check_flow(self.flow)
         object.__setattr__(self, "wall", as_wall(self.wall))
+        _check_cell(self)
         if self.wall is not None:
             self.wall.warn_if_slip(self.flow, length=1.0, stacklevel=5)
         shape = self.initial_shape
@@ -518,6 +571,13 @@ class Case:
     def obstacle_bead_radius(self) -> float:
         """Obstacle bead radius ``a_O = alpha a`` in units of ``L``."""
         return self.alpha * self.fiber_radius
+
+    @property
+    def post_depth(self) -> float:
+        """The depth of the case's obstacle as a periodic post, ``n_rings sqrt(3) a_O`` in
+        units of ``L`` (its rings are stacked ``sqrt(3) a_O`` apart, SPEC §5.3): a cell of this
+        period along the post's axis makes the post span it (an infinitely deep post)."""
+        return self.n_rings * math.sqrt(3.0) * self.obstacle_bead_radius
 
     @property
     def bending_modulus(self) -> float:
@@ -617,5 +677,7 @@ class Case:
                 flow=self.flow,
                 wall=self.wall,
                 obstacle_below_wall=self.obstacle_below_wall,
+                cell=self.cell,
+                ewald_tolerance=self.ewald_tolerance,
                 **{p.name: getattr(self, p.name) for p in P.OBSTACLE_SOLVER_PARAMS},
             )

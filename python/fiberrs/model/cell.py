@@ -28,7 +28,10 @@ FloatArray = NDArray[np.float64]
 #: self mobility ``1 / (6 pi eta a_max)``).
 DEFAULT_TOLERANCE = 1e-12
 
-__all__ = ["DEFAULT_TOLERANCE", "Cell"]
+__all__ = ["CELL_KINDS", "DEFAULT_TOLERANCE", "Cell", "as_cell"]
+
+#: The ways a cell is made (:attr:`Cell.recipe` ``kind``; the ``[cell]`` table of a case file).
+CELL_KINDS = ("vectors", "cubic", "box", "dld", "sorting")
 
 
 def _positive(name: str, value: float) -> float:
@@ -71,7 +74,7 @@ class Cell:
     [0.1, 1.0, 0.0]
     """
 
-    __slots__ = ("_lengths", "_vectors", "_volume")
+    __slots__ = ("_lengths", "_recipe", "_vectors", "_volume")
 
     def __init__(self, vectors: ArrayLike) -> None:
         volume, lengths = _core.cell_geometry(vectors)
@@ -80,19 +83,25 @@ class Cell:
         self._vectors = v
         self._volume = float(volume)
         self._lengths = (float(lengths[0]), float(lengths[1]), float(lengths[2]))
+        self._recipe: dict[str, Any] = {"kind": "vectors", "vectors": v.tolist()}
+
+    def _made_by(self, recipe: dict[str, Any]) -> Cell:
+        self._recipe = recipe
+        return self
 
     @classmethod
     def cubic(cls, side: float) -> Cell:
         """A cube of edge ``side`` (length, ``> 0``; else :class:`~fiberrs.errors.ConfigError`
         naming ``side``)."""
         s = _positive("side", side)
-        return cls(np.eye(3) * s)
+        return cls(np.eye(3) * s)._made_by({"kind": "cubic", "side": s})
 
     @classmethod
     def box(cls, lx: float, ly: float, lz: float) -> Cell:
         """A rectangular box of edges ``lx, ly, lz`` along ``x, y, z`` (length, each ``> 0``;
         else :class:`~fiberrs.errors.ConfigError` naming the edge)."""
-        return cls(np.diag([_positive("lx", lx), _positive("ly", ly), _positive("lz", lz)]))
+        edges = [_positive("lx", lx), _positive("ly", ly), _positive("lz", lz)]
+        return cls(np.diag(edges))._made_by({"kind": "box", "lengths": edges})
 
     @classmethod
     def dld(cls, spacing: float, row_shift: float, depth: float) -> Cell:
@@ -127,7 +136,124 @@ class Cell:
         if not (np.isfinite(eps) and 0.0 <= eps < 1.0):
             raise ConfigError(record("row_shift", "must be in [0, 1)", row_shift))
         lz = _positive("depth", depth)
-        return cls([[lam, 0.0, 0.0], [eps * lam, lam, 0.0], [0.0, 0.0, lz]])
+        cell = cls([[lam, 0.0, 0.0], [eps * lam, lam, 0.0], [0.0, 0.0, lz]])
+        return cell._made_by({"kind": "dld", "spacing": lam, "row_shift": eps, "depth": lz})
+
+    @classmethod
+    def sorting(cls, center_distance: float, depth: float) -> Cell:
+        """The centred square lattice of Fig. 8 (SPEC §5.4) as a cell of one post.
+
+        The finite lattice of :func:`~fiberrs.geometry.sorting_lattice` has a post at the centre
+        and at the corners ``(+-h, +-h)``, ``h = d / sqrt 2`` with ``d = center_distance``; its
+        primitive cell is ``L_1 = (h, h, 0)``, ``L_2 = (-h, h, 0)``, ``L_3 = (0, 0, depth)``
+        (a square of side ``d`` turned by 45 degrees), gravity along ``-y`` along its diagonal.
+
+        Parameters
+        ----------
+        center_distance : float
+            ``d``, the centre-to-corner distance (length), ``> 0`` (the paper's ``1.5 omega``).
+        depth : float
+            ``L_3`` (length), ``> 0``: the period along the posts' axis.
+
+        Returns
+        -------
+        Cell
+
+        Raises
+        ------
+        fiberrs.errors.ConfigError
+            ``center_distance`` or ``depth`` not finite and positive, named.
+
+        Examples
+        --------
+        >>> from fiberrs import Cell
+        >>> round(Cell.sorting(center_distance=2.0, depth=1.0).volume, 12)
+        4.0
+        """
+        d = _positive("center_distance", center_distance)
+        lz = _positive("depth", depth)
+        h = d / np.sqrt(2.0)
+        cell = cls([[h, h, 0.0], [-h, h, 0.0], [0.0, 0.0, lz]])
+        return cell._made_by({"kind": "sorting", "center_distance": d, "depth": lz})
+
+    @property
+    def recipe(self) -> dict[str, Any]:
+        """How the cell was made, as the keys of a case file's ``[cell]`` table: ``kind`` (one
+        of :data:`CELL_KINDS`) and its arguments, e.g. ``{"kind": "dld", "spacing": 2.0,
+        "row_shift": 0.1, "depth": 0.5}``; ``{"kind": "vectors", "vectors": [...]}`` for a cell
+        given by its vectors. :meth:`from_recipe` rebuilds the cell (a copy)."""
+        return dict(self._recipe)
+
+    @classmethod
+    def from_recipe(cls, recipe: dict[str, Any]) -> Cell:
+        """The cell of a :attr:`recipe` (the keys of a ``[cell]`` table).
+
+        Raises
+        ------
+        fiberrs.errors.ConfigError
+            An unknown ``kind`` or key, a missing key, or a value out of range, named
+            ``cell.<key>``.
+
+        Examples
+        --------
+        >>> from fiberrs import Cell
+        >>> Cell.from_recipe({"kind": "dld", "spacing": 2.0, "row_shift": 0.25, "depth": 1.0})
+        Cell([[2.0, 0.0, 0.0], [0.5, 2.0, 0.0], [0.0, 0.0, 1.0]])
+        """
+        keys = {
+            "vectors": ("vectors",),
+            "cubic": ("side",),
+            "box": ("lengths",),
+            "dld": ("spacing", "row_shift", "depth"),
+            "sorting": ("center_distance", "depth"),
+        }
+        r = dict(recipe)
+        kind = r.pop("kind", "vectors")
+        if kind not in keys:
+            raise ConfigError(record("cell.kind", f"must be one of {', '.join(CELL_KINDS)}", kind))
+        missing = [k for k in keys[kind] if k not in r]
+        unknown = [k for k in r if k not in keys[kind]]
+        if missing or unknown:
+            raise ConfigError(
+                [record(f"cell.{k}", f"required for kind = {kind!r}") for k in missing]
+                + [
+                    record(f"cell.{k}", f"unknown for kind = {kind!r}; allowed: {keys[kind]}")
+                    for k in unknown
+                ]
+            )
+        try:
+            if kind == "vectors":
+                return cls(r["vectors"])
+            if kind == "cubic":
+                return cls.cubic(r["side"])
+            if kind == "box":
+                edges = list(r["lengths"])
+                if len(edges) != 3:
+                    raise ConfigError(record("lengths", "must be three edges [lx, ly, lz]", edges))
+                return cls.box(*edges)
+            if kind == "sorting":
+                return cls.sorting(r["center_distance"], r["depth"])
+            return cls.dld(r["spacing"], r["row_shift"], r["depth"])
+        except ConfigError as exc:
+            raise ConfigError(
+                [
+                    record(
+                        rec.key if rec.key.startswith("cell.") else f"cell.{rec.key}",
+                        rec.rule,
+                        *((rec.value,) if rec.has_value else ()),
+                    )
+                    for rec in exc.records
+                ]
+            ) from None
+
+    @property
+    def thicknesses(self) -> tuple[float, float, float]:
+        """The cell's thickness across each lattice direction, ``h_a = V / |L_b x L_c|``
+        (length): the distance between the lattice planes of the other two vectors. A scene
+        refuses a cell thinner than twice its largest contact cutoff."""
+        inv = np.linalg.inv(self._vectors.T)
+        h = 1.0 / np.linalg.norm(inv, axis=1)
+        return (float(h[0]), float(h[1]), float(h[2]))
 
     @property
     def vectors(self) -> FloatArray:
@@ -187,8 +313,43 @@ class Cell:
     def __repr__(self) -> str:
         return f"Cell({self._vectors.tolist()!r})"
 
+    def describe(self) -> str:
+        """One line for summaries, e.g. ``"DLD cell: spacing 2, row shift 0.1, depth 0.5"``."""
+        r = self._recipe
+        if r["kind"] == "dld":
+            return (
+                f"DLD cell: spacing {r['spacing']:g}, row shift {r['row_shift']:g}, "
+                f"depth {r['depth']:g}"
+            )
+        if r["kind"] == "sorting":
+            return (
+                f"Fig. 8 sorting cell: centre-to-corner {r['center_distance']:g}, "
+                f"depth {r['depth']:g}"
+            )
+        if r["kind"] == "cubic":
+            return f"cubic cell of side {r['side']:g}"
+        if r["kind"] == "box":
+            return "box cell {:g} x {:g} x {:g}".format(*r["lengths"])
+        return f"cell with vectors {self._vectors.tolist()}"
+
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Cell) and bool(np.array_equal(self._vectors, other._vectors))
 
     def __hash__(self) -> int:
         return hash(self._vectors.tobytes())
+
+
+def as_cell(value: Any, name: str = "cell") -> Cell | None:
+    """``value`` as a :class:`Cell`: a cell itself, ``None``, or its ``(3, 3)`` lattice vectors
+    (one per row); anything else is a :class:`~fiberrs.errors.ConfigError` naming ``name``."""
+    if value is None or isinstance(value, Cell):
+        return value
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != (3, 3):
+        raise ConfigError(
+            record(name, "must be a fiberrs.Cell, its (3, 3) lattice vectors, or None", value)
+        )
+    return Cell(arr)

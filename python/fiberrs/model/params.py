@@ -699,6 +699,27 @@ WALL = Param(
     "a plane no-slip wall (fiberrs.Wall; one at most); None for unbounded fluid",
     optional=True,
 )
+CELL = Param(
+    "cell",
+    "any",
+    None,
+    "",
+    "a periodic cell (fiberrs.Cell; SPEC §12): the scene is one unit of an infinite lattice; "
+    "None for unbounded fluid",
+    optional=True,
+)
+EWALD_TOLERANCE = Param(
+    "ewald_tolerance",
+    "float",
+    RUST_DEFAULTS["ewald_tolerance"],
+    "1",
+    "accuracy of the periodic Ewald sums per mobility entry, relative to the largest bead's "
+    "self mobility (in a cell only)",
+    Rule(
+        lambda v: RUST_DEFAULTS["ewald_tolerance_min"] <= v <= 0.1,
+        f"must be in [{RUST_DEFAULTS['ewald_tolerance_min']:g}, 0.1]",
+    ),
+)
 OBSTACLE_BELOW_WALL_CHOICES = ("refuse", "drop")
 OBSTACLE_BELOW_WALL = Param(
     "obstacle_below_wall",

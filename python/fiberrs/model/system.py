@@ -46,7 +46,8 @@ def build_system(
     """The Rust ``System`` for a scene. ``planar=None`` picks the exact 2D reduction
     (SPEC §4.2) when every fiber lies in ``z = 0`` and the obstacles, the flow and the wall
     (normal with no ``z`` component) are mirror-symmetric. A wall (``scene.wall``) reaches the
-    core as ``wall={"point", "normal"}`` (SPEC §11.2). ``mobility_reuse`` is the Jacobian's
+    core as ``wall={"point", "normal"}`` (SPEC §11.2), a periodic cell (``scene.cell``) as its
+    lattice vectors with ``ewald_tolerance`` (SPEC §12.3). ``mobility_reuse`` is the Jacobian's
     ``M_eff`` reuse distance in fiber bead radii. The obstacle solver's options (SPEC §11.3)
     are the scene's (``obstacle_solver``, ``constraint_rings``, ``dense_memory_limit``,
     ``solver_tolerance``, ``solver_max_iterations``), with the rings of its obstacles
@@ -73,11 +74,14 @@ def build_system(
     else:
         core_flow = None if flow is None else flow.core()
     rings, ring_obstacle = scene.obstacle_ring_layout
-    optional: dict[str, Any] = {}  # the flow and the wall, when there are
+    optional: dict[str, Any] = {}  # the flow, the wall and the cell, when there are
     if core_flow is not None:
         optional["flow"] = core_flow
     if scene.wall is not None:
         optional["wall"] = scene.wall.core()
+    if scene.cell is not None:
+        optional["cell"] = scene.cell.vectors
+        optional["ewald_tolerance"] = scene.ewald_tolerance
     system = _core.System(
         fiber_n_beads=[f.n_beads for f in fibers],
         fiber_radius=[f.radius for f in fibers],

@@ -3,7 +3,10 @@
 Layout (lengths in ``L`` and times in ``T`` for a Case; the scene's own units otherwise)::
 
     /h5md                       attrs version = [1, 1]; author (name), creator (name, version)
-    /particles/fiber/box        attrs dimension = 3, boundary = ["none", "none", "none"]
+    /particles/fiber/box        attrs dimension = 3, boundary = ["none", "none", "none"]; in a
+                                periodic cell boundary = ["periodic"] * 3 and the dataset
+                                edges (3, 3), the lattice vectors L_1, L_2, L_3 as rows (the
+                                positions stay unwrapped; the case TOML's [cell] rebuilds it)
     /particles/fiber/position/value   (n_frames, N_F, 3) float64, chunked along time, gzip
     /particles/fiber/position/time    (n_frames,) float64
     /particles/fiber/position/step    (n_frames,) int64 (frame index)
@@ -391,10 +394,15 @@ class RunWriter:
         creator = h5md.create_group("creator")
         creator.attrs["name"] = "fiberrs"
         creator.attrs["version"] = package_version()
+        cell = None if sim is None else getattr(sim.scene, "cell", None)
         for group in ("particles/fiber", "particles/obstacle"):
             box = f.create_group(f"{group}/box")
             box.attrs["dimension"] = np.int32(3)
-            box.attrs["boundary"] = np.array([b"none"] * 3, dtype="S4")
+            if cell is None:
+                box.attrs["boundary"] = np.array([b"none"] * 3, dtype="S8")
+            else:  # H5MD: a periodic box, its edge vectors as the rows of `edges`
+                box.attrs["boundary"] = np.array([b"periodic"] * 3, dtype="S8")
+                box["edges"] = np.asarray(cell.vectors, dtype=float)
         pos = f.create_group(POSITION)
         pos.create_dataset(
             "value",

@@ -35,6 +35,7 @@ from ..casefile.config import load_case_toml, save_case_toml
 from ..casefile.schema import CaseFile
 from ..model import params as P
 from ..model.case import Case, Scene
+from ..model.cell import Cell
 
 # Moved to the model layer (fiberrs.model.system, fiberrs.model.equilibrium); importable from
 # here as before.
@@ -216,6 +217,13 @@ class Result:
     def n_frames(self) -> int:
         """Number of frames computed (``len(times)``)."""
         return int(self.times.shape[0])
+
+    @property
+    def cell(self) -> Cell | None:
+        """The periodic cell of the run (:class:`~fiberrs.Cell`, SPEC §12), ``None`` in free
+        space. The positions are unwrapped (continuous trajectories); the analyses of
+        :mod:`fiberrs.analysis.periodic` count the cells and rows passed."""
+        return self.case.cell
 
     @property
     def system(self) -> Any:
