@@ -107,17 +107,27 @@ def cli(verbose: int, quiet: bool) -> None:
 # ----------------------------------------------------------------------------------------------
 
 
+def _describe_cell(cf: Any) -> str:
+    """The ``[cell]`` of a case file in one clause (``"; DLD cell: spacing 2, row shift 0.1,
+    depth 0.3, Ewald tolerance 1e-10"``), empty without one."""
+    if cf.cell is None:
+        return ""
+    cell = cf.cell.build()
+    return f"; {cell.describe()}, Ewald tolerance {cf.cell.ewald_tolerance:g}"
+
+
 def _describe(cf: Any) -> str:
     run = cf.run
     unit = "" if cf.is_scene else " T"
     cadence = f"t_end = {run.t_end:g}{unit}, {run.frame_count} frames, {cf.solver.integrator} BDF"
+    cell = _describe_cell(cf)
     if cf.is_scene:
         n_obs = len(cf.obstacles or [])
-        return f"scene with {cf.n_fibers} fiber(s), {n_obs} obstacle entr(ies); {cadence}"
+        return f"scene with {cf.n_fibers} fiber(s), {n_obs} obstacle entr(ies){cell}; {cadence}"
     p = cf.case_parameters()
     return (
         f"Case N_F = {p['n_beads']}, Be = {p['Be']:g}, xi = {p['xi']:g}, K = {p['K']:g}, "
-        f"alpha = {p['alpha']:g}, D = ({p['Dx_over_L']:g}, {p['Dy_over_L']:g}) L; {cadence}"
+        f"alpha = {p['alpha']:g}, D = ({p['Dx_over_L']:g}, {p['Dy_over_L']:g}) L{cell}; {cadence}"
     )
 
 
@@ -235,9 +245,10 @@ def init(name: str, list_: bool) -> None:
 def validate(cases: tuple[Path, ...]) -> None:
     """Check case files (schema, ranges and geometry) without running them.
 
-    Prints one line per file; each problem is printed as FILE: key.path: message. Exits 2 if
-    any file is invalid. The geometry of a Case is checked with a straight fiber at the release
-    point (no equilibrium shape is computed); `fiberrs run` checks the exact shape again.
+    Prints one line per file (the case, its [cell] if any, the run); each problem is printed
+    as FILE: key.path: message. Exits 2 if any file is invalid. The geometry of a Case is
+    checked with a straight fiber at the release point (no equilibrium shape is computed);
+    `fiberrs run` checks the exact shape again.
     """
     from .casefile.config import ConfigError, load_case_toml
 
@@ -299,8 +310,10 @@ def run(
 ) -> None:
     """Run a case file and write its trajectory to an HDF5 run file.
 
-    The file is written frame by frame, so a killed run keeps every frame so far; Ctrl-C or
-    SIGTERM stop cleanly (status "interrupted"); --resume continues either.
+    A case file with a [cell] table runs in a periodic cell (kind = "dld", "sorting", "cubic",
+    "box" or "vectors"; see `fiberrs schema`). The file is written frame by frame, so a killed
+    run keeps every frame so far; Ctrl-C or SIGTERM stop cleanly (status "interrupted");
+    --resume continues either.
     """
     from .casefile.config import load_case_toml
     from .run.runner import run_to_file
@@ -312,6 +325,8 @@ def run(
     if integrator is not None:
         cf = cf.with_integrator(integrator)
     log.info("case %s: %s", case, _describe(cf))
+    if cf.cell is not None:  # a periodic run says so up front
+        click.echo(f"periodic cell: {_describe_cell(cf).removeprefix('; ')}")
     res = run_to_file(cf, out, resume=resume, overwrite=overwrite, progress=progress)
     _finish_run(res, out)
 
@@ -550,6 +565,10 @@ def sweep(
     progress: bool | None,
 ) -> None:
     """Run a parameter sweep file (a case file plus [grid] or [[points]]) into a store.
+
+    Grid keys are Case keywords (Be, K, ewald_tolerance, ...) or keys of the [cell], [wall]
+    and [flow] tables as table.key (cell.row_shift, cell.spacing, wall.point, ...), set in
+    the base file's table.
 
     Finished runs in the store are skipped, killed ones resumed, failed ones recorded and
     left alone (--rerun-failed runs them again). Writes STORE/table.parquet (one row per run).

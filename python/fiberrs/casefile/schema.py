@@ -6,7 +6,9 @@ A case file describes either a paper :class:`~fiberrs.Case` (tables ``[fiber]``,
 :class:`~fiberrs.Scene` (``[scene]``, ``[[fibers]]``, ``[[obstacles]]``, and ``[suspension]``:
 fibers placed at random from a seed, :func:`~fiberrs.suspension.suspension`), plus ``[meta]``,
 ``[solver]`` and ``[run]``, and for both the optional ``[flow]`` (an ambient flow) and
-``[wall]`` (a plane no-slip wall: ``point``, ``normal``, ``obstacle_below_wall``; one at most).
+``[wall]`` (a plane no-slip wall: ``point``, ``normal``, ``obstacle_below_wall``; one at most)
+and ``[cell]`` (a periodic cell, SPEC §12: ``kind`` and its keys, ``ewald_tolerance``; one at
+most).
 How the obstacle constraint is solved (SPEC §11.3): ``obstacle_solver``, ``constraint_rings``
 and ``dense_memory_limit`` in ``[obstacle]`` (a Case) or ``[scene]`` (a Scene), the
 iterative solver's ``solver_tolerance`` and ``solver_max_iterations`` in ``[solver]`` (both).
@@ -22,6 +24,7 @@ checked again when the :class:`~fiberrs.Simulation` is built.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections.abc import Sequence
@@ -32,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from ..model import params as P
 from ..model.case import INITIAL_SHAPES, Case, Fiber, Scene
+from ..model.cell import CELL_KINDS, Cell
 from ..model.errors import ConfigError, record
 from ..model.flow import FLOW_KINDS
 from ..model.geometry import (
@@ -43,7 +47,7 @@ from ..model.geometry import (
     contour_obstacle,
     sorting_lattice,
 )
-from ..model.params import Param, key_error, records_from
+from ..model.params import Param, Rule, key_error, records_from
 from ..model.shapes import midpoint, straight_fiber
 from ..model.suspension import suspension
 from ..model.wall import Wall
@@ -53,6 +57,8 @@ __all__ = [
     "CASE_KEYS",
     "CASE_SHARED_KEYS",
     "CASE_TABLES",
+    "CELL_KEYS",
+    "SHARED_TABLES",
     "CaseFile",
     "case_file_from_dict",
     "check_case_geometry",
@@ -60,6 +66,8 @@ __all__ = [
     "json_schema",
     "ReferenceRow",
     "reference_rows",
+    "shared_table_keys",
+    "shared_table_parameters",
 ]
 
 #: Version of the case-file layout (written as ``format = 1`` under ``[meta]``).
@@ -134,6 +142,8 @@ CASE_SHARED_KEYS: dict[str, tuple[str, str]] = {
     "flow": ("flow", ""),  # the whole [flow] table
     "wall": ("wall", ""),  # [wall] point, normal
     "obstacle_below_wall": ("wall", "obstacle_below_wall"),
+    "cell": ("cell", ""),  # [cell] kind and its keys
+    "ewald_tolerance": ("cell", "ewald_tolerance"),
     **{p.name: ("solver", p.name) for p in SOLVER_SHARED_PARAMS},
 }
 _missing = set(P.model_params(Case)) - set(CASE_KEYS) - set(CASE_SHARED_KEYS)
@@ -592,6 +602,165 @@ WallTable = _table(
 
 
 # ----------------------------------------------------------------------------------------------
+# Cell ([cell], for a Case and a Scene alike)
+# ----------------------------------------------------------------------------------------------
+
+#: Cell kind -> its own keys in ``[cell]`` (the arguments of :meth:`~fiberrs.Cell.from_recipe`).
+CELL_KEYS: dict[str, tuple[str, ...]] = {
+    "vectors": ("vectors",),
+    "cubic": ("side",),
+    "box": ("lengths",),
+    "dld": ("spacing", "row_shift", "depth"),
+    "sorting": ("center_distance", "depth"),
+}
+_kinds_text = ", ".join(f'"{k}"' for k in CELL_KINDS)
+
+#: The keys of ``[cell]``. The ranges repeat those :class:`~fiberrs.Cell` checks (so that the
+#: reference and the comments show them); :meth:`~fiberrs.Cell.from_recipe` checks them again
+#: and its errors are reported as ``cell.<key>`` too.
+CELL_TABLE_PARAMS: tuple[Param, ...] = (
+    Param(
+        "kind",
+        "str",
+        None,
+        "",
+        'how the cell is made (default "vectors" when vectors is given)',
+        choices=CELL_KINDS,
+        optional=True,
+    ),
+    Param(
+        "vectors",
+        "matrix3",
+        None,
+        "length",
+        'lattice vectors L1, L2, L3, one per row, linearly independent (kind = "vectors")',
+        optional=True,
+    ),
+    Param(
+        "side",
+        "float",
+        None,
+        "length",
+        'edge of a cubic cell (kind = "cubic")',
+        P.GT0,
+        optional=True,
+    ),
+    Param(
+        "lengths",
+        "vec3",
+        None,
+        "length",
+        'edges [lx, ly, lz] of a box cell along x, y, z (kind = "box")',
+        Rule(lambda v: all(x > 0 for x in v), "must be three edges, each > 0"),
+        optional=True,
+    ),
+    Param(
+        "spacing",
+        "float",
+        None,
+        "length",
+        'post spacing lambda of a DLD array, L1 = (lambda, 0, 0) (kind = "dld")',
+        P.GT0,
+        optional=True,
+    ),
+    Param(
+        "row_shift",
+        "float",
+        None,
+        "1",
+        "row shift epsilon of a DLD array, a fraction of the spacing, "
+        'L2 = (epsilon lambda, lambda, 0) (kind = "dld")',
+        Rule(lambda v: 0 <= v < 1, "must be in [0, 1)"),
+        optional=True,
+    ),
+    Param(
+        "center_distance",
+        "float",
+        None,
+        "length",
+        "centre-to-corner distance d of the Fig. 8 sorting lattice, L1 = (h, h, 0), "
+        'L2 = (-h, h, 0), h = d / sqrt 2 (kind = "sorting")',
+        P.GT0,
+        optional=True,
+    ),
+    Param(
+        "depth",
+        "float",
+        None,
+        "length",
+        'period L_z along the posts, L3 = (0, 0, L_z) (kind = "dld", "sorting")',
+        P.GT0,
+        optional=True,
+    ),
+    P.EWALD_TOLERANCE,
+)
+_EDGES = {"lx": 0, "ly": 1, "lz": 2}
+
+
+class _CellBase(_Model):
+    @model_validator(mode="after")
+    def _cell(self) -> Any:
+        self.build()
+        return self
+
+    def recipe(self) -> dict[str, Any]:
+        """The cell's keys as :attr:`fiberrs.Cell.recipe` holds them (``kind`` and its keys;
+        ``kind = "vectors"`` when only ``vectors`` is given)."""
+        s: Any = self
+        kind = s.kind
+        if kind is None:
+            if s.vectors is None:
+                raise key_error("kind", f"give the cell's kind ({_kinds_text}), or its vectors")
+            kind = "vectors"
+        out: dict[str, Any] = {"kind": kind}
+        for key in type(self).model_fields:
+            if key in ("kind", "ewald_tolerance"):
+                continue
+            v = getattr(s, key)
+            if v is not None:
+                out[key] = v
+        return out
+
+    def build(self) -> Cell:
+        """The :class:`~fiberrs.Cell` (errors raised as ``key_error`` of this table, so that
+        a case file names them ``cell.<key>``)."""
+        recipe = self.recipe()
+        try:
+            return Cell.from_recipe(recipe)
+        except ConfigError as exc:
+            r = exc.records[0]
+            key = r.key.removeprefix("cell.")
+            rule = r.rule
+            if key in _EDGES:  # Cell.box names its edges
+                rule = f"entry {_EDGES[key]} ({key}) {rule}"
+                key = "lengths"
+            value = [r.value] if r.has_value else []
+            raise key_error(key, rule, *value) from None
+        except ValueError as exc:  # the core's check of the vectors (not independent, ...)
+            key = "vectors" if recipe["kind"] == "vectors" else "kind"
+            raise key_error(key, str(exc).removeprefix(f"cell.{key}: ")) from None
+
+    def case_parameters(self) -> dict[str, Any]:
+        """The ``Case`` / ``Scene`` keyword arguments of the table (``cell``,
+        ``ewald_tolerance``)."""
+        s: Any = self
+        return {"cell": self.build(), "ewald_tolerance": s.ewald_tolerance}
+
+
+CellTable = _table(
+    "CellTable",
+    "``[cell]``: a periodic cell (SPEC §12; one at most): the scene is one cell of an infinite "
+    'lattice. kind = "dld" (spacing, row_shift, depth: one post of a deterministic lateral '
+    'displacement array, driven along -y), "sorting" (center_distance, depth: the Fig. 8 '
+    'lattice), "cubic" (side), "box" (lengths) or "vectors" (vectors: L1, L2, L3 as rows); '
+    "ewald_tolerance sets the accuracy of the periodic sums. "
+    "Length units of the file.",
+    CELL_TABLE_PARAMS,
+    _CellBase,
+)
+
+
+# ----------------------------------------------------------------------------------------------
 # Solver and run
 # ----------------------------------------------------------------------------------------------
 
@@ -670,6 +839,7 @@ class CaseFile(_Model):
     suspension: SuspensionTable | None = None  # type: ignore[valid-type]
     flow: FlowSpec | None = None  # type: ignore[valid-type]
     wall: WallTable | None = None  # type: ignore[valid-type]
+    cell: CellTable | None = None  # type: ignore[valid-type]
     if TYPE_CHECKING:  # tables built at run time (create_model): opaque to type checkers
         solver: Any
         run: Any
@@ -688,13 +858,18 @@ class CaseFile(_Model):
                 "not supported)",
                 len(walls),
             )
+        cells = data.get("cell") if isinstance(data, dict) else None
+        if isinstance(cells, list):
+            raise key_error(
+                "cell", "one periodic cell: give one [cell] table, not [[cell]]", len(cells)
+            )
         return data
 
     def table_order(self) -> list[str]:
         """The tables of this file in the order they are written: ``meta``, the case's (or the
-        scene's) tables, ``wall``, ``flow``, ``solver``, ``run``."""
+        scene's) tables, ``wall``, ``cell``, ``flow``, ``solver``, ``run``."""
         tables = _SCENE_TABLES if self.is_scene else tuple(CASE_TABLES)
-        return ["meta", *tables, "wall", "flow", "solver", "run"]
+        return ["meta", *tables, "wall", "cell", "flow", "solver", "run"]
 
     @model_validator(mode="after")
     def _mode(self) -> CaseFile:
@@ -754,6 +929,25 @@ class CaseFile(_Model):
         """``wall`` and ``obstacle_below_wall`` of the ``[wall]`` table (empty without one)."""
         return {} if self.wall is None else self.wall.case_parameters()
 
+    def cell_parameters(self) -> dict[str, Any]:
+        """``cell`` and ``ewald_tolerance`` of the ``[cell]`` table (empty without one)."""
+        return {} if self.cell is None else self.cell.case_parameters()
+
+    def shared_parameters(self, table: str) -> dict[str, Any]:
+        """The ``Case`` / ``Scene`` keywords of one of the :data:`SHARED_TABLES` (``flow``:
+        ``flow``; ``wall``: ``wall``, ``obstacle_below_wall``; ``cell``: ``cell``,
+        ``ewald_tolerance``); a table the file leaves out gives ``{"flow": None}``,
+        ``{"wall": None}``, ``{"cell": None}``."""
+        if getattr(self, table) is None:
+            return {table: None}
+        if table == "flow":
+            return {"flow": self.flow_object()}
+        if table == "wall":
+            return self.wall_parameters()
+        if table == "cell":
+            return self.cell_parameters()
+        raise KeyError(table)
+
     def obstacle_solve_parameters(self) -> dict[str, Any]:
         """``solver_tolerance`` and ``solver_max_iterations`` of the ``[solver]`` table (the
         ``Case`` / ``Scene`` keywords)."""
@@ -765,6 +959,7 @@ class CaseFile(_Model):
             **self.case_parameters(),
             "flow": self.flow_object(),
             **self.wall_parameters(),
+            **self.cell_parameters(),
             **self.obstacle_solve_parameters(),
         }
         try:
@@ -809,6 +1004,7 @@ class CaseFile(_Model):
                 check_geometry=False,
                 flow=self.flow_object(),
                 **self.wall_parameters(),
+                **self.cell_parameters(),
                 **self.obstacle_solve_parameters(),
                 **kwargs,
             )
@@ -941,12 +1137,14 @@ def _case_key(r: Any) -> Any:
 
 def _scene_key(r: Any) -> Any:
     """A Scene-keyword record as a case-file record (``viscosity`` -> ``scene.viscosity``; the
-    keys of ``[wall]`` and ``[solver]`` under their tables)."""
+    keys of ``[wall]``, ``[cell]``, ``[flow]`` and ``[solver]`` under their tables)."""
     head = r.key.partition(".")[0]
-    if head.startswith("wall"):
+    if head.startswith("wall") or head in ("cell", "flow"):
         return r
-    if head in {p.name for p in SOLVER_SHARED_PARAMS}:
-        return r.prefixed("solver")
+    if head in CASE_SHARED_KEYS and CASE_SHARED_KEYS[head][1]:  # ewald_tolerance, solver keys
+        table, key = CASE_SHARED_KEYS[head]
+        rest = r.key[len(head) :]
+        return type(r)(f"{table}.{key}{rest}", r.rule, r.value, r.has_value)
     return r.prefixed("scene")
 
 
@@ -990,16 +1188,36 @@ def check_case_geometry(case: Case) -> None:
     except ValueError as exc:
         key = "touching_beads" if case.touching_beads else "ds_over_C"
         raise ConfigError(record(f"obstacle.{key}", str(exc))) from None
-    try:
-        check_fiber_clear(pos, case.fiber_radius, obstacles)
-    except ValueError as exc:
-        raise ConfigError(
-            record(
-                "fiber.Dy_over_L",
-                f"the initial fiber overlaps the obstacle (checked with {what}; "
-                f"Dx_over_L = {case.Dx_over_L:g}, Dy_over_L = {case.Dy_over_L:g}): {exc}",
-            )
-        ) from None
+    for shift in _image_shifts(case.cell, midpoint(pos)):
+        try:
+            check_fiber_clear(pos - shift, case.fiber_radius, obstacles)
+        except ValueError as exc:
+            image, frame = "", ""
+            if np.any(shift):
+                image = "'s periodic image at ({:.4g}, {:.4g}, {:.4g})".format(*shift)
+                frame = " (bead positions relative to that image)"
+            raise ConfigError(
+                record(
+                    "fiber.Dy_over_L",
+                    f"the initial fiber overlaps the obstacle{image} (checked with {what}; "
+                    f"Dx_over_L = {case.Dx_over_L:g}, Dy_over_L = {case.Dy_over_L:g}): "
+                    f"{exc}{frame}",
+                )
+            ) from None
+
+
+def _image_shifts(cell: Cell | None, point: np.ndarray) -> list[np.ndarray]:
+    """The lattice translations ``t`` for which the obstacle's image at ``t`` may touch a fiber
+    near ``point``: none but ``0`` without a cell; in a cell, the translation that brings
+    ``point`` nearest the obstacle's cell (the origin) and its 26 neighbours, nearest first.
+    (The fiber, shifted by ``-t``, is checked against the obstacle.)"""
+    if cell is None:
+        return [np.zeros(3)]
+    vectors = cell.vectors
+    home = np.round(np.linalg.solve(vectors.T, np.asarray(point, dtype=float)))
+    shifts = [(home + np.array(d)) @ vectors for d in itertools.product((-1, 0, 1), repeat=3)]
+    shifts.sort(key=lambda t: float(np.linalg.norm(t)))
+    return shifts
 
 
 def _obstacle_owners(
@@ -1029,6 +1247,32 @@ def case_file_from_dict(data: dict[str, Any], source: str | None = None) -> Case
         return CaseFile.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(records_from(exc, model=CaseFile, drop=_drop_tags), source) from None
+
+
+#: The tables a Case shares with a Scene whose keys a sweep may set one at a time
+#: (``cell.row_shift``, ``wall.point``, ``flow.velocity``): table -> its table model(s) (a flow's
+#: one per kind).
+SHARED_TABLES: dict[str, tuple[Any, ...]] = {
+    "flow": tuple(FLOW_TABLES.values()),
+    "wall": (WallTable,),
+    "cell": (CellTable,),
+}
+
+
+def shared_table_keys(table: str) -> list[str]:
+    """The keys of one of the :data:`SHARED_TABLES` (for a flow, those of every kind)."""
+    return list(dict.fromkeys(k for m in SHARED_TABLES[table] for k in m.model_fields))
+
+
+def shared_table_parameters(table: str, data: dict[str, Any]) -> dict[str, Any]:
+    """The ``Case`` keywords of one of the :data:`SHARED_TABLES` given as a dict of its keys
+    (``shared_table_parameters("cell", {"kind": "cubic", "side": 2.0})`` -> ``{"cell":
+    Cell.cubic(2.0), "ewald_tolerance": 1e-10}``), validated as in a case file:
+    :class:`~fiberrs.errors.ConfigError` naming ``table.key``."""
+    if table not in SHARED_TABLES:
+        raise ConfigError(record(table, f"not one of the tables {', '.join(SHARED_TABLES)}"))
+    cf = case_file_from_dict({"run": {"t_end": 1.0}, table: dict(data)})
+    return cf.shared_parameters(table)
 
 
 def config_from_objects(
@@ -1105,6 +1349,9 @@ def config_from_objects(
         data["flow"] = obj.flow.table()
     if obj.wall is not None:
         data["wall"] = {**obj.wall.table(), "obstacle_below_wall": obj.obstacle_below_wall}
+    cell = getattr(obj, "cell", None)
+    if cell is not None:
+        data["cell"] = {**cell.recipe, "ewald_tolerance": obj.ewald_tolerance}
     return case_file_from_dict(_plain(data))
 
 
@@ -1180,6 +1427,7 @@ def reference_rows() -> dict[str, list[ReferenceRow]]:
         **{f"obstacles (type = {k!r})": v for k, v in OBSTACLE_KINDS.items()},
         **{f"flow (kind = {k!r})": v for k, v in FLOW_TABLES.items()},
         "wall": WallTable,
+        "cell": CellTable,
         "solver": SolverTable,
         "run": RunTable,
     }

@@ -20,10 +20,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..casefile.config import CaseFile, ConfigError, case_file_from_dict, config_from_objects
-from ..casefile.schema import CASE_KEYS, CASE_SHARED_KEYS
+from ..casefile.schema import (
+    CASE_KEYS,
+    CASE_SHARED_KEYS,
+    SHARED_TABLES,
+    shared_table_keys,
+    shared_table_parameters,
+)
 from ..casefile.toml_writer import parse_toml
 from ..model import params as P
 from ..model.case import Case, Scene
+from ..model.cell import Cell
 from ..model.flow import Flow
 from ..model.wall import Wall
 
@@ -32,6 +39,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "RunSpec",
+    "cell_columns",
+    "point_changes",
     "SweepSpec",
     "base_config",
     "case_columns",
@@ -51,9 +60,31 @@ def _plain(v: Any) -> Any:
 
 
 def _axis_value(v: Any) -> Any:
-    """A grid coordinate as the table shows it (a flow or a wall by its repr, like its
+    """A grid coordinate as the table shows it (a flow, a wall or a cell by its repr, like its
     column)."""
-    return repr(v) if isinstance(v, (Flow, Wall)) else v
+    return repr(v) if isinstance(v, (Flow, Wall, Cell)) else v
+
+
+def cell_columns(cell: Cell | None) -> dict[str, Any]:
+    """A periodic cell as scalar table columns (sweep tables): ``cell`` (its repr; ``None``
+    without a cell), ``cell_kind`` and the keys of its ``[cell]`` table (``cell_spacing``,
+    ``cell_row_shift``, ``cell_depth``, ``cell_side``, ``cell_lengths_x`` ...,
+    ``cell_vectors_1x`` ... ``cell_vectors_3z``)."""
+    if cell is None:
+        return {"cell": None}
+    out: dict[str, Any] = {"cell": repr(cell)}
+    for key, v in cell.recipe.items():
+        arr = np.asarray(v)
+        if arr.ndim == 0:
+            out[f"cell_{key}"] = _plain(v)
+        elif arr.ndim == 1:
+            out.update({f"cell_{key}_{c}": float(x) for c, x in zip("xyz", arr, strict=False)})
+        else:
+            for i, row in enumerate(arr, start=1):
+                out.update(
+                    {f"cell_{key}_{i}{c}": float(x) for c, x in zip("xyz", row, strict=False)}
+                )
+    return out
 
 
 def _values(key: str, values: Any) -> list[Any]:
@@ -76,9 +107,89 @@ def _values(key: str, values: Any) -> list[Any]:
 
 
 def _check_key(key: str, where: str) -> None:
+    """``key`` a Case keyword or a key of a shared table, ``table.key`` (``cell.row_shift``,
+    ``wall.point``, ``flow.velocity``); ``ValueError`` naming it and what is allowed."""
+    table, dot, sub = key.partition(".")
+    if dot and table in SHARED_TABLES:
+        keys = shared_table_keys(table)
+        if sub not in keys:
+            raise ValueError(
+                f"{where}{key}: not a key of [{table}] (allowed: "
+                + ", ".join(f"{table}.{k}" for k in keys)
+                + ")"
+            )
+        return
     if key not in CASE_KEYS and key not in CASE_SHARED_KEYS:
         allowed = ", ".join(sorted([*CASE_KEYS, *CASE_SHARED_KEYS]))
-        raise ValueError(f"{where}{key}: not a Case keyword (allowed: {allowed})")
+        tables = ", ".join(f"{t}.<key>" for t in SHARED_TABLES)
+        raise ValueError(
+            f"{where}{key}: not a Case keyword (allowed: {allowed}; or a table key {tables})"
+        )
+
+
+def _flatten(point: Mapping[str, Any]) -> dict[str, Any]:
+    """A grid or a point with the keys of a shared table as ``table.key``: TOML reads
+    ``cell.row_shift = [...]`` as a nested table ``{"cell": {"row_shift": [...]}}``."""
+    out: dict[str, Any] = {}
+    for key, v in point.items():
+        if str(key) in SHARED_TABLES and isinstance(v, Mapping):
+            out.update({f"{key}.{k}": x for k, x in v.items()})
+        else:
+            out[str(key)] = v
+    return out
+
+
+def point_changes(base: CaseFile, point: Mapping[str, Any]) -> dict[str, Any]:
+    """The Case keywords of one grid point over the base case file: Case keywords as they are;
+    the ``table.key`` entries of a shared table set in the base's table (or in an empty one
+    when the base has none), which is then validated and built as in a case file
+    (:class:`~fiberrs.errors.ConfigError` naming ``table.key``); a Case keyword the table also
+    gives (``ewald_tolerance`` with ``cell.row_shift``) is the point's. A point that sets a
+    table both whole (``cell``) and by key (``cell.side``), or one key both ways
+    (``ewald_tolerance`` and ``cell.ewald_tolerance``), is refused."""
+    tables: dict[str, dict[str, Any]] = {}
+    plain: dict[str, Any] = {}
+    for key, v in point.items():
+        table, dot, sub = key.partition(".")
+        if dot and table in SHARED_TABLES:
+            tables.setdefault(table, {})[sub] = v
+        else:
+            plain[key] = v
+    for key in plain:  # ``cell`` with ``cell.side``, ``ewald_tolerance`` with its table key
+        table, sub = CASE_SHARED_KEYS.get(key, ("", ""))
+        if table in tables and (not sub or sub in tables[table]):
+            given = f"{table}.{sub}" if sub else f"{table}.{next(iter(tables[table]))}"
+            raise ValueError(f"{key}: set both as a Case keyword and as {given}; give one")
+    out: dict[str, Any] = {}
+    for table, keys in tables.items():
+        current = getattr(base, table)
+        data = {} if current is None else current.model_dump(exclude_none=True)
+        if "kind" in keys and keys["kind"] != data.get("kind"):
+            # another kind: none of the old kind's keys (a cell keeps its Ewald tolerance)
+            data = {k: v for k, v in data.items() if k == "ewald_tolerance"}
+        data.update(keys)
+        out.update(shared_table_parameters(table, data))
+    return {**out, **plain}
+
+
+def _is_table_key(key: str) -> bool:
+    table, dot, _ = key.partition(".")
+    return bool(dot) and table in SHARED_TABLES
+
+
+def _table_coordinate(config: CaseFile, key: str) -> Any:
+    """The value of a ``table.key`` grid key in a run's case file, as the table normalised it
+    (``2`` -> ``2.0``); an array as its JSON text (a coordinate and a table column)."""
+    table, _, sub = key.partition(".")
+    v = _plain(getattr(getattr(config, table), sub))
+    return json.dumps(v) if isinstance(v, (list, tuple)) else v
+
+
+def _axis_coordinate(spec: RunSpec, key: str) -> Any:
+    """The value of grid axis ``key`` in a run, as the Case (or its table) normalised it."""
+    if _is_table_key(key):
+        return _table_coordinate(spec.config, key)
+    return _axis_value(getattr(spec.case, key))
 
 
 def expand_grid(
@@ -88,11 +199,13 @@ def expand_grid(
 
     A mapping ``{keyword: values}`` is a Cartesian grid: ``axes`` is ``{keyword: values}`` and
     the points run through the product (last key fastest). A sequence of mappings is a list of
-    explicit points (``axes`` is ``None``). Keys must be :class:`~fiberrs.Case` keywords.
+    explicit points (``axes`` is ``None``). Keys must be :class:`~fiberrs.Case` keywords or keys
+    of a shared table as ``table.key`` (``cell.row_shift``, ``wall.point``, ``flow.velocity``;
+    a nested ``{"cell": {"row_shift": [...]}}``, as TOML reads dotted keys, is the same).
     """
     if isinstance(grid, Mapping):
         axes: dict[str, list[Any]] = {}
-        for key, values in grid.items():
+        for key, values in _flatten(grid).items():
             _check_key(str(key), "grid.")
             axes[str(key)] = _values(str(key), values)
         keys = list(axes)
@@ -106,6 +219,7 @@ def expand_grid(
     for i, point in enumerate(grid):
         if not isinstance(point, Mapping):
             raise TypeError(f"points[{i}]: expected a mapping {{keyword: value}}")
+        point = _flatten(point)
         for key in point:
             _check_key(str(key), f"points[{i}].")
         points.append({str(k): _plain(v) for k, v in point.items()})
@@ -137,7 +251,9 @@ class RunSpec:
 
     def columns(self) -> dict[str, Any]:
         """The run's input columns of the table: ``label`` (if any), then every Case parameter
-        (arrays as ``"array"``), or for a scene ``n_fibers`` and ``n_obstacles``."""
+        (arrays as ``"array"``; a flow, a wall or a cell also by component, ``cell_row_shift``),
+        or for a scene ``n_fibers`` and ``n_obstacles``; then the grid's ``table.key`` entries
+        under their own names (the axes of :meth:`SweepResult.to_xarray`)."""
         out: dict[str, Any] = {"label": self.label} if self.label else {}
         if self.case is not None:
             params = self.case.parameters()
@@ -147,8 +263,12 @@ class RunSpec:
         for k, v in params.items():
             if k in ("flow", "wall"):
                 out.update(v.columns() if v is not None else {k: None})
+            elif k == "cell":
+                out.update(cell_columns(v))
             else:
                 out[k] = "array" if isinstance(v, (list, np.ndarray)) else v
+        # the grid's table keys (cell.row_shift, ...) under their own names: the axes
+        out.update({k: v for k, v in self.point.items() if _is_table_key(k)})
         return out
 
 
@@ -188,7 +308,7 @@ class SweepSpec:
         name = self.name or cfg.meta.name
         for i, point in enumerate(points):
             try:
-                case = base_case.replace(**point)
+                case = base_case.replace(**point_changes(cfg, point))
                 config = config_from_objects(
                     case,
                     name=name,
@@ -197,7 +317,10 @@ class SweepSpec:
                 )
             except (ValueError, ConfigError) as exc:
                 raise ValueError(f"grid point {i} {point}: {exc}") from None
-            shown = {k: _axis_value(v) for k, v in point.items()}  # JSON-safe (a flow's repr)
+            shown = {  # JSON-safe (a flow's repr), table keys as their table holds them
+                k: _table_coordinate(config, k) if _is_table_key(k) else _axis_value(v)
+                for k, v in point.items()
+            }
             specs.append(RunSpec(run_id(config), shown, case, config))
         if axes is not None:
             # the axis values as the Case normalised them (50 -> 50.0), for the xarray coords
@@ -205,9 +328,7 @@ class SweepSpec:
             stride = n
             for key, values in axes.items():
                 stride //= len(values)
-                axes[key] = [
-                    _axis_value(getattr(specs[j * stride].case, key)) for j in range(len(values))
-                ]
+                axes[key] = [_axis_coordinate(specs[j * stride], key) for j in range(len(values))]
         return axes, specs
 
 
