@@ -17,6 +17,7 @@ from fiberrs.casefile.config import (
     config_from_objects,
     dump_case_toml,
     parse_case_toml,
+    template,
 )
 from fiberrs.casefile.schema import reference_rows, shared_table_parameters
 from fiberrs.sweep.spec import SweepSpec, base_config, expand_grid, load_sweep_toml
@@ -185,6 +186,14 @@ def test_geometry_checked_against_the_obstacle_images() -> None:
     assert "periodic image at (0, 2, 0)" in exc.value.errors[0]
     data["fiber"]["Dy_over_L"] = 1.0  # between the rows
     assert case_file_from_dict(data).build().cell is not None
+
+
+def test_dld_template() -> None:
+    """`fiberrs init --case dld-cell`: an infinitely deep post in a DLD cell, valid as written."""
+    cf = parse_case_toml(template("dld-cell"), check=True)
+    case = cf.to_case()
+    assert case.cell == Cell.dld(spacing=2.5, row_shift=0.1, depth=case.post_depth)
+    assert case.ewald_tolerance == 1e-6 and "[cell]" in template("dld-cell")
 
 
 def test_reference_and_schema_list_the_cell() -> None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..model.case import Case
+from ..model.cell import Cell
 from ..model.errors import ConfigError, record
 from ..model.wall import Wall
 from .schema import CaseFile, case_file_from_dict, config_from_objects
@@ -109,6 +110,21 @@ SET1: dict[str, Any] = {
     "Dy_over_L": 1.75,
 }
 
+#: A fiber above the post of a DLD cell (SPEC §12.1; examples/dld_periodic.py): spacing
+#: lambda = 2.5 L, row shift 0.1, a post of width 0.4 lambda and 3 rings spanning the cell's
+#: depth (an infinitely deep post), released straight at (0.25 lambda, 0.5 lambda).
+DLD_CELL: dict[str, Any] = {
+    "n_beads": 16,
+    "Be": 100.0,
+    "xi": 1.0,
+    "n_rings": 3,
+    "Dx_over_L": 0.625,
+    "Dy_over_L": 1.25,
+    "initial_shape": "straight",
+}
+DLD_CELL["cell"] = Cell.dld(spacing=2.5, row_shift=0.1, depth=Case(**DLD_CELL).post_depth)
+DLD_CELL["ewald_tolerance"] = 1e-6
+
 _ENTRIES = [
     NamedCase(
         "set1-gliding",
@@ -194,6 +210,15 @@ _ENTRIES = [
         80.0,
         401,
         {"n_beads": paper_n_beads(1.0), "Be": 10.0, "xi": 1.0, "K": -0.6, **PAPER_STUDY},
+    ),
+    NamedCase(
+        "dld-cell",
+        "periodic DLD cell (SPEC §12): a fiber through a post array, spacing 2.5 L, row shift 0.1",
+        "A fiber (Be = 100) settles through a DLD array of infinitely deep posts: one post per "
+        "periodic cell, spacing 2.5 L, row shift 0.1",
+        20.0,
+        81,
+        DLD_CELL,
     ),
     NamedCase(
         "sorting-lattice",

@@ -138,8 +138,9 @@ Validate with `fiberrs validate FILE`, run with `fiberrs run FILE [-o OUT.h5]`.
 Case units: lengths in L (fiber length; origin at the obstacle centre, gravity along -y),
 times in T = L eta / W. Keys of [fiber], [obstacle], [interactions] are fiberrs.Case keywords
 ([obstacle] enabled = Case(with_obstacle=...)). A hand-built scene uses [scene], [[fibers]] and
-[[obstacles]] instead (see `fiberrs init --case sorting-lattice`). Ranges, defaults and units
-of every key: `fiberrs schema`."""
+[[obstacles]] instead (see `fiberrs init --case sorting-lattice`). Optional for both: [flow],
+[wall] (a no-slip wall) and [cell] (a periodic cell, see `fiberrs init --case dld-cell`).
+Ranges, defaults and units of every key: `fiberrs schema`."""
 
 
 def template(name: str = DEFAULT_TEMPLATE, comments: bool = True) -> str:
