@@ -229,9 +229,15 @@ fn a_growing_finite_lattice_and_a_growing_periodic_supercell_agree() {
             rel_diff(&velocity(base(lattice(h - 1), Some(cell))), limit)
         })
         .collect();
+    // One sphere per cell (side 1, the sphere at its centre): the fiber's images change the
+    // velocity at O(1).
+    let unit = Cell::new([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]).unwrap();
+    let one = rel_diff(&velocity(base(vec![0.5, 0.5, 0.5], Some(unit))), limit);
     eprintln!(
-        "finite-lattice steps {steps:?}; supercells against the largest lattice {cell_diffs:?}"
+        "finite-lattice steps {steps:?}; against the largest lattice: one sphere per cell \
+         {one:.4}, supercells of 2³ and 4³ spheres {cell_diffs:?}"
     );
+    assert!(one > 0.1, "{one}");
     // The images' k = 0 effect falls like 1/M³ (8× per doubling), down to the largest finite
     // lattice's own distance from its limit (about its last step).
     assert!(
