@@ -521,6 +521,8 @@ pub struct PeriodicBins {
     starts: Vec<usize>,
     /// Each bead wrapped into the cell (fractional coordinates in `[0, 1)`), Cartesian.
     wrapped: Vec<[f64; 3]>,
+    /// `wrapped` in the order of `order`.
+    sorted: Vec<[f64; 3]>,
     cell: Cell,
 }
 
@@ -556,28 +558,81 @@ impl PeriodicBins {
             order[fill[b]] = j;
             fill[b] += 1;
         }
+        let sorted = order.iter().map(|&j| wrapped[j]).collect();
         PeriodicBins {
             counts,
             reach,
             order,
             starts,
             wrapped,
+            sorted,
             cell: cell.clone(),
+        }
+    }
+
+    /// The bead indices sorted by bin: position `k` of the bins' order holds bead `order()[k]`.
+    pub fn order(&self) -> &[usize] {
+        &self.order
+    }
+
+    /// The beads wrapped into the cell, in the bins' order ([`Self::order`]).
+    pub fn sorted_positions(&self) -> &[[f64; 3]] {
+        &self.sorted
+    }
+
+    /// The point `r` wrapped into the cell like the beads, and its bin along each direction.
+    fn home(&self, r: &[f64; 3]) -> ([f64; 3], [i64; 3]) {
+        let inv = self.cell.inverse();
+        let s = mat_vec(&inv, r);
+        let shift0 = s.map(|v| v.floor());
+        let frac = [s[0] - shift0[0], s[1] - shift0[1], s[2] - shift0[2]];
+        let back = mat_vec(&self.cell.lattice(), &shift0.map(|v| -v));
+        let rw = [r[0] + back[0], r[1] + back[1], r[2] + back[2]];
+        let c = self.counts.map(|v| v as i64);
+        let home = [0, 1, 2].map(|a| ((frac[a] * c[a] as f64) as i64).min(c[a] - 1));
+        (rw, home)
+    }
+
+    /// The same images as [`Self::for_each_within`], in the same order, as runs of consecutive
+    /// beads of the bins' order: `visit(range, q)` with `q` the wrapped point less the image's
+    /// lattice vector, so that the separation from bead `order()[k]`, `k` in `range`, is
+    /// `q − sorted_positions()[k]`. Bins consecutive along the third direction (and in the same
+    /// image) form one run.
+    pub fn runs_within(
+        &self,
+        r: &[f64; 3],
+        mut visit: impl FnMut(std::ops::Range<usize>, [f64; 3]),
+    ) {
+        let (rw, home) = self.home(r);
+        let c = self.counts.map(|v| v as i64);
+        for d0 in -self.reach[0]..=self.reach[0] {
+            let (b0, n0) = split_bin(home[0] + d0, c[0]);
+            for d1 in -self.reach[1]..=self.reach[1] {
+                let (b1, n1) = split_bin(home[1] + d1, c[1]);
+                let row = (b0 * c[1] + b1) * c[2];
+                // Along the third direction: bins lo..=hi of the tiling, cut where the image changes.
+                let (mut lo, hi) = (home[2] - self.reach[2], home[2] + self.reach[2]);
+                while lo <= hi {
+                    let (b2, n2) = split_bin(lo, c[2]);
+                    let last = (c[2] - 1 - b2).min(hi - lo);
+                    let first_bin = (row + b2) as usize;
+                    let range = self.starts[first_bin]..self.starts[first_bin + last as usize + 1];
+                    if !range.is_empty() {
+                        let img = self.cell.lattice_point([n0, n1, n2]);
+                        visit(range, [rw[0] - img[0], rw[1] - img[1], rw[2] - img[2]]);
+                    }
+                    lo += last + 1;
+                }
+            }
         }
     }
 
     /// Calls `visit(j, r − (r_j + 𝕃n))` for every bead `j` and every image `n` whose bin lies
     /// within reach of the point `r` (a superset of the images within the cutoff).
     pub fn for_each_within(&self, r: &[f64; 3], mut visit: impl FnMut(usize, [f64; 3])) {
-        let inv = self.cell.inverse();
-        let s = mat_vec(&inv, r);
-        let shift0 = s.map(|v| v.floor());
-        let frac = [s[0] - shift0[0], s[1] - shift0[1], s[2] - shift0[2]];
         // r wrapped into the cell like the beads.
-        let back = mat_vec(&self.cell.lattice(), &shift0.map(|v| -v));
-        let rw = [r[0] + back[0], r[1] + back[1], r[2] + back[2]];
+        let (rw, home) = self.home(r);
         let c = self.counts.map(|v| v as i64);
-        let home = [0, 1, 2].map(|a| ((frac[a] * c[a] as f64) as i64).min(c[a] - 1));
         for d0 in -self.reach[0]..=self.reach[0] {
             let (b0, n0) = split_bin(home[0] + d0, c[0]);
             for d1 in -self.reach[1]..=self.reach[1] {

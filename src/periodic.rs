@@ -142,6 +142,159 @@ pub fn real_space_self(a: f64, xi: f64, viscosity: f64) -> f64 {
     1.0 / (6.0 * PI * viscosity * a) - wave_kernel(0.0, a, a, xi, viscosity).0
 }
 
+/// Polynomial degree of each interval of [`RealTable`].
+const TABLE_DEGREE: usize = 7;
+/// Coefficients per interval and power: the six kernel parts, padded to eight lanes.
+const TABLE_LANES: usize = 8;
+/// Most intervals of a [`RealTable`] (beyond, the exact kernel is used).
+const TABLE_MAX_INTERVALS: usize = 1 << 14;
+
+/// The real-space kernel of far pairs (`r ≥ a_i + a_j`, `ξr ≥ 1`) tabulated in `u = r²` for one
+/// split: with `c₁ = (a_i² + a_j²)ξ²/6`, `c₂ = a_i²a_j²ξ⁴/36`, the block is `f I + G v vᵀ` with
+/// `f = T₀ + c₁T₁ − c₂T₂` and `G = g/r² = T₃ + c₁T₄ − c₂T₅`, the six `T` functions of `u` alone
+/// (the `erfc` form of [`real_space_coefficients`]). Each of `n` equal intervals of
+/// `[u₀, u₁] = [1/ξ², r_c²]` holds the interpolant of degree 7 at Chebyshev points in a local
+/// variable `τ ∈ [−1, 1]`, in powers of `τ`. Built only where its error, checked against the exact
+/// kernel between the nodes, is below a hundredth of the tolerance times `1/(6πη a_max)`.
+#[derive(Debug, Clone)]
+struct RealTable {
+    u0: f64,
+    inv_h: f64,
+    intervals: usize,
+    /// `[interval][power][lane]`.
+    coef: Vec<[f64; TABLE_LANES]>,
+}
+
+/// The six parts `T₀ … T₅` of the far-pair kernel at `u = r²` ([`RealTable`]).
+fn far_parts(u: f64, xi: f64, viscosity: f64) -> [f64; 6] {
+    let r = u.sqrt();
+    let x = xi * r;
+    let x2 = x * x;
+    let g = (-x2).exp() / PI_3_2;
+    let erfc = libm::erfc(x);
+    let s = xi / viscosity;
+    let a0 = erfc / (8.0 * PI * x) - 0.25 * g;
+    let b0 = erfc / (8.0 * PI * x) + 0.25 * g;
+    let a1 = erfc / (4.0 * PI * x2 * x) - (x2 - 2.0) * g + g / (2.0 * x2);
+    let b1 = -3.0 * erfc / (4.0 * PI * x2 * x) - (1.0 - x2) * g - 1.5 * g / x2;
+    let a2 = 2.0 * (2.0 * x2 * x2 - 11.0 * x2 + 7.0) * g;
+    let b2 = x2 * (18.0 - 4.0 * x2) * g;
+    [s * a0, s * a1, s * a2, s * b0 / u, s * b1 / u, s * b2 / u]
+}
+
+impl RealTable {
+    /// The table for `ξ`, `r_c`, `η`, whose worst error in `f` and `g = G r²` for any pair of
+    /// radii up to `a_max` is at most `bound`; `None` if that takes more than
+    /// [`TABLE_MAX_INTERVALS`] intervals or the range is empty.
+    fn new(xi: f64, r_cut: f64, a_max: f64, viscosity: f64, bound: f64) -> Option<Self> {
+        let u0 = 1.0 / (xi * xi);
+        let u1 = r_cut * r_cut;
+        if !(u1 > u0) {
+            return None;
+        }
+        let c1 = 2.0 * a_max * a_max * xi * xi / 6.0;
+        let c2 = (a_max * xi).powi(4) / 36.0;
+        // Start at 4 intervals per unit of ξ²u; double until the check passes.
+        let mut intervals = (((u1 - u0) * xi * xi * 4.0).ceil() as usize).max(4);
+        while intervals <= TABLE_MAX_INTERVALS {
+            let table = Self::build(u0, u1, intervals, xi, viscosity);
+            let h = (u1 - u0) / intervals as f64;
+            let mut worst: f64 = 0.0;
+            for k in 0..intervals {
+                for q in 0..16 {
+                    let u = u0 + h * (k as f64 + (q as f64 + 0.5) / 16.0);
+                    let t = table.parts(u);
+                    let e = far_parts(u, xi, viscosity);
+                    let df =
+                        (t[0] - e[0]).abs() + c1 * (t[1] - e[1]).abs() + c2 * (t[2] - e[2]).abs();
+                    let dg =
+                        ((t[3] - e[3]).abs() + c1 * (t[4] - e[4]).abs() + c2 * (t[5] - e[5]).abs())
+                            * u;
+                    worst = worst.max(df).max(dg);
+                }
+            }
+            if worst <= bound {
+                return Some(table);
+            }
+            intervals *= 2;
+        }
+        None
+    }
+
+    fn build(u0: f64, u1: f64, intervals: usize, xi: f64, viscosity: f64) -> Self {
+        const P: usize = TABLE_DEGREE + 1;
+        let h = (u1 - u0) / intervals as f64;
+        // Chebyshev points τ_q and the Vandermonde inverse (monomials of τ) once.
+        let tau: [f64; P] = std::array::from_fn(|q| (PI * (q as f64 + 0.5) / P as f64).cos());
+        let inv = vandermonde_inverse(&tau);
+        let mut coef = vec![[0.0; TABLE_LANES]; intervals * P];
+        for k in 0..intervals {
+            let vals: [[f64; 6]; P] = std::array::from_fn(|q| {
+                far_parts(u0 + h * (k as f64 + 0.5 * (tau[q] + 1.0)), xi, viscosity)
+            });
+            for p in 0..P {
+                for l in 0..6 {
+                    coef[k * P + p][l] = (0..P).map(|q| inv[p][q] * vals[q][l]).sum();
+                }
+            }
+        }
+        RealTable {
+            u0,
+            inv_h: 1.0 / h,
+            intervals,
+            coef,
+        }
+    }
+
+    /// `T₀ … T₅` at `u ∈ [u₀, u₁]` (lanes 6, 7 unused).
+    #[inline(always)]
+    fn parts(&self, u: f64) -> [f64; TABLE_LANES] {
+        const P: usize = TABLE_DEGREE + 1;
+        let t = (u - self.u0) * self.inv_h;
+        let k = (t as usize).min(self.intervals - 1);
+        let tau = 2.0 * (t - k as f64) - 1.0;
+        let c = &self.coef[k * P..k * P + P];
+        let mut acc = c[P - 1];
+        for p in (0..P - 1).rev() {
+            for l in 0..TABLE_LANES {
+                acc[l] = acc[l] * tau + c[p][l];
+            }
+        }
+        acc
+    }
+}
+
+/// The inverse of the Vandermonde matrix `V[q][p] = τ_qᵖ` (Gauss–Jordan with partial pivoting;
+/// small and well conditioned at Chebyshev points): `coef_p = Σ_q inv[p][q] value_q`.
+fn vandermonde_inverse<const P: usize>(tau: &[f64; P]) -> [[f64; P]; P] {
+    let mut a: [[f64; P]; P] =
+        std::array::from_fn(|q| std::array::from_fn(|p| tau[q].powi(p as i32)));
+    let mut inv: [[f64; P]; P] =
+        std::array::from_fn(|i| std::array::from_fn(|j| f64::from(u8::from(i == j))));
+    for col in 0..P {
+        let piv = (col..P)
+            .max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))
+            .unwrap_or(col);
+        a.swap(col, piv);
+        inv.swap(col, piv);
+        let d = a[col][col];
+        for j in 0..P {
+            a[col][j] /= d;
+            inv[col][j] /= d;
+        }
+        for row in 0..P {
+            if row != col {
+                let m = a[row][col];
+                for j in 0..P {
+                    a[row][j] -= m * a[col][j];
+                    inv[row][j] -= m * inv[col][j];
+                }
+            }
+        }
+    }
+    inv
+}
+
 /// One wave vector of the direct sum with its weight `2 H(k) / (η V k²)` (the factor 2 counts
 /// `−k` with `k`).
 #[derive(Debug, Clone, Copy)]
@@ -174,6 +327,8 @@ pub struct EwaldSplit {
     reached: f64,
     waves: Vec<Wave>,
     spectral: Option<crate::spectral::SpectralGrid>,
+    /// The far-pair kernel of the products, where accurate enough ([`RealTable`]).
+    table: Option<RealTable>,
 }
 
 /// `∫_{lo}^{∞} f`, by composite Simpson over `[lo, lo + span]` (the integrands decay like
@@ -189,26 +344,36 @@ fn tail_integral(lo: f64, span: f64, f: impl Fn(f64) -> f64) -> f64 {
     s * h / 3.0
 }
 
-/// Largest block-entry error of the real-space sum cut at `x_c = ξ r_c`, relative to
-/// `1/(6πη a)`: `(4π/V) ∫_{r_c}^∞ r² (|f| + |g|) dr` for the pair of two largest beads.
-fn real_tail(x_c: f64, xi: f64, a: f64, volume: f64) -> f64 {
+/// How many times the rms error of a product's velocities its largest error is taken to be
+/// (the largest of `N` nearly Gaussian errors; the measured errors relative to the largest
+/// velocity are smaller still, docs/periodic.md).
+const MAX_OVER_RMS: f64 = 2.0;
+
+/// The rms error of the velocities of a product cut at `x_c = ξ r_c` in real space, for forces
+/// of unit rms size on `density` beads per unit volume, relative to `1/(6πη a)`:
+/// `√(ρ ∫_{r_c}^∞ 4πr² (2f² + (f+g)²)/3 dr)` with `f, g` the real-space kernel of two beads of
+/// radius `a` (the dropped terms of a bead's velocity are a sum of `ρ 4πr² dr` random terms).
+fn real_tail(x_c: f64, xi: f64, a: f64, density: f64) -> f64 {
     let integrand = |x: f64| {
         let r = x / xi;
         let (f, g) = real_space_coefficients(r, a, a, xi, 1.0);
-        r * r * (f.abs() + g.abs()) / xi
+        4.0 * PI * r * r * (2.0 * f * f + (f + g) * (f + g)) / 3.0 / xi
     };
-    4.0 * PI / volume * tail_integral(x_c, 10.0, integrand) * 6.0 * PI * a
+    (density * tail_integral(x_c, 10.0, integrand)).sqrt() * 6.0 * PI * a
 }
 
-/// Largest block-entry error of the wave-space sum cut at `k_c = 2ξκ_c`, relative to
-/// `1/(6πη a)`: `(1/2π²) ∫_{k_c}^∞ (1 + a²k²/6)² H(k) dk`.
-fn wave_tail(kappa_c: f64, xi: f64, a: f64) -> f64 {
+/// The rms error of the velocities of a product whose wave-space sum is cut at `k_c = 2ξκ_c`,
+/// as [`real_tail`]: `√(ρ ∫_{k_c}^∞ (k²/2π²) (2/3) (P² H / k²)² dk)` with `P = 1 + a²k²/6`
+/// (the dropped modes of a bead's velocity, `V d³k/(2π)³` of them, each a sum of `N` random
+/// terms of size `P² H/(V k²)`).
+fn wave_tail(kappa_c: f64, xi: f64, a: f64, density: f64) -> f64 {
     let integrand = |kappa: f64| {
         let k = 2.0 * xi * kappa;
         let p = 1.0 + a * a * k * k / 6.0;
-        p * p * (1.0 + kappa * kappa) * (-kappa * kappa).exp() * 2.0 * xi
+        let m = p * p * (1.0 + kappa * kappa) * (-kappa * kappa).exp() / (k * k);
+        k * k / (2.0 * PI * PI) * (2.0 / 3.0) * m * m * 2.0 * xi
     };
-    tail_integral(kappa_c, 10.0, integrand) / (2.0 * PI * PI) * 6.0 * PI * a
+    (density * tail_integral(kappa_c, 10.0, integrand)).sqrt() * 6.0 * PI * a
 }
 
 /// Smallest `x ∈ [lo, hi]` with `tail(x) ≤ target` (bisection; `tail` decreasing).
@@ -232,8 +397,10 @@ impl EwaldSplit {
     /// The split for `n_beads` beads of radii up to `a_max` in `cell`, with the wave-space
     /// method and the splitting parameter `ξ` that minimise the estimated cost of one product
     /// ([`EwaldSplit::with_method`] for each method, the cheaper kept). The cutoffs come from
-    /// `tolerance`: each sum's tail (the integral of its dropped terms' magnitudes) at most half
-    /// of `tolerance` times `1/(6πη a_max)`.
+    /// `tolerance` and the density `n_beads / V`: the estimated largest error of a product's
+    /// velocities ([`Self::tolerance_reached`]) at most `tolerance` times `F_rms/(6πη a_max)`,
+    /// `F_rms` the rms size of the forces (each sum's dropped terms estimated as random sums,
+    /// their rms error times 2 for the largest).
     ///
     /// # Errors
     /// `tolerance` outside `[1e-15, 0.1]`, `a_max` or `viscosity` not finite and positive.
@@ -252,7 +419,7 @@ impl EwaldSplit {
         } else {
             (WaveMethod::Direct, direct.1)
         };
-        Ok(Self::with_xi(cell, xi, a_max, viscosity, tolerance)?.using(method))
+        Ok(Self::with_xi_for(cell, xi, n_beads, a_max, viscosity, tolerance)?.using(method))
     }
 
     /// The split with a given wave-space `method` and the `ξ` that minimises its estimated cost
@@ -273,7 +440,7 @@ impl EwaldSplit {
     ) -> Result<Self> {
         Self::check(a_max, viscosity, tolerance)?;
         let (_, xi) = Self::best_xi(cell, n_beads, a_max, tolerance, method);
-        Ok(Self::with_xi(cell, xi, a_max, viscosity, tolerance)?.using(method))
+        Ok(Self::with_xi_for(cell, xi, n_beads, a_max, viscosity, tolerance)?.using(method))
     }
 
     /// `(cost, ξ)` of the cheapest `ξ` on a geometric grid for `method` (see [`Self::with_method`]).
@@ -293,7 +460,7 @@ impl EwaldSplit {
             if xi * a_max > 4.0 {
                 break;
             }
-            let (r_cut, k_cut) = Self::cutoffs(cell, xi, a_max, tolerance);
+            let (r_cut, k_cut) = Self::cutoffs(cell, xi, n_beads, a_max, tolerance);
             let (counts, reach) = periodic_bin_layout(cell, r_cut);
             let visited: f64 = (0..3)
                 .map(|a| (2 * reach[a] + 1) as f64 / counts[a] as f64)
@@ -317,13 +484,30 @@ impl EwaldSplit {
         best
     }
 
-    /// The split with a given `ξ` (1/length), cutoffs from `tolerance` as in [`EwaldSplit::new`].
+    /// The split with a given `ξ` (1/length), cutoffs from `tolerance` as in [`EwaldSplit::new`]
+    /// for one bead in the cell ([`Self::with_xi_for`] for the density of `N` beads).
     ///
     /// # Errors
     /// As [`EwaldSplit::new`], and `xi` not finite and positive.
     pub fn with_xi(
         cell: &Cell,
         xi: f64,
+        a_max: f64,
+        viscosity: f64,
+        tolerance: f64,
+    ) -> Result<Self> {
+        Self::with_xi_for(cell, xi, 1, a_max, viscosity, tolerance)
+    }
+
+    /// The split with a given `ξ` (1/length) for `n_beads` beads, cutoffs from `tolerance` as
+    /// in [`EwaldSplit::new`].
+    ///
+    /// # Errors
+    /// As [`EwaldSplit::with_xi`].
+    pub fn with_xi_for(
+        cell: &Cell,
+        xi: f64,
+        n_beads: usize,
         a_max: f64,
         viscosity: f64,
         tolerance: f64,
@@ -335,9 +519,15 @@ impl EwaldSplit {
                 format!("must be finite and > 0, got {xi}"),
             ));
         }
-        let (r_cut, k_cut) = Self::cutoffs(cell, xi, a_max, tolerance);
-        let reached = real_tail(xi * r_cut, xi, a_max, cell.volume())
-            + wave_tail(k_cut / (2.0 * xi), xi, a_max);
+        let (r_cut, k_cut) = Self::cutoffs(cell, xi, n_beads, a_max, tolerance);
+        let density = n_beads.max(1) as f64 / cell.volume();
+        let reached = MAX_OVER_RMS
+            * real_tail(xi * r_cut, xi, a_max, density).hypot(wave_tail(
+                k_cut / (2.0 * xi),
+                xi,
+                a_max,
+                density,
+            ));
         let volume = cell.volume();
         let waves = cell
             .half_waves_within(k_cut)
@@ -360,6 +550,13 @@ impl EwaldSplit {
             reached,
             waves,
             spectral: None,
+            table: RealTable::new(
+                xi,
+                r_cut,
+                a_max,
+                viscosity,
+                0.01 * tolerance / (6.0 * PI * viscosity * a_max),
+            ),
         })
     }
 
@@ -405,12 +602,14 @@ impl EwaldSplit {
         Ok(())
     }
 
-    /// `(r_c, k_c)` whose tails are each at most `tolerance / 2`.
-    fn cutoffs(cell: &Cell, xi: f64, a_max: f64, tolerance: f64) -> (f64, f64) {
-        let v = cell.volume();
-        let x_c = smallest_cut(0.5 * tolerance, 0.5, 12.0, |x| real_tail(x, xi, a_max, v));
-        let kappa_c = smallest_cut(0.5 * tolerance, 0.5, 12.0, |kappa| {
-            wave_tail(kappa, xi, a_max)
+    /// `(r_c, k_c)` whose rms tails are each at most `tolerance / (2√2)` (their sum in
+    /// quadrature, times 2, at most `tolerance`).
+    fn cutoffs(cell: &Cell, xi: f64, n_beads: usize, a_max: f64, tolerance: f64) -> (f64, f64) {
+        let density = n_beads.max(1) as f64 / cell.volume();
+        let target = tolerance / (MAX_OVER_RMS * std::f64::consts::SQRT_2);
+        let x_c = smallest_cut(target, 0.5, 12.0, |x| real_tail(x, xi, a_max, density));
+        let kappa_c = smallest_cut(target, 0.5, 12.0, |kappa| {
+            wave_tail(kappa, xi, a_max, density)
         });
         (x_c / xi, 2.0 * xi * kappa_c)
     }
@@ -431,8 +630,10 @@ impl EwaldSplit {
     pub fn tolerance(&self) -> f64 {
         self.tolerance
     }
-    /// The estimated largest block-entry error of the truncated sums, relative to
-    /// `1/(6πη a_max)` (the two tails' sum; at most the requested tolerance).
+    /// The estimated largest error of a product's velocities from the truncated sums, relative
+    /// to `F_rms/(6πη a_max)` (`F_rms` the rms force) at the density the split was made for
+    /// ([`Self::new`]); at most the requested tolerance. Spectral Ewald's window adds at most a
+    /// tenth of the tolerance.
     pub fn tolerance_reached(&self) -> f64 {
         self.reached
     }
@@ -617,20 +818,30 @@ impl EwaldSplit {
         targets: (&[f64], &[f64]),
         sources: (&[f64], &[f64], &[f64]),
         same: bool,
-    ) -> Vec<f64> {
+    ) -> (Vec<f64>, ProductTimings) {
+        let mut times = ProductTimings::default();
         let mut out = match &self.spectral {
-            Some(grid) => grid.product(targets, sources),
-            None => self.direct_wave_product(targets, sources, same),
+            Some(grid) => grid.product(targets, sources, &mut times),
+            None => {
+                let t = std::time::Instant::now();
+                let u = self.direct_wave_product(targets, sources, same);
+                times.wave = t.elapsed().as_secs_f64();
+                u
+            }
         };
+        let t = std::time::Instant::now();
         let real = self.real_product(targets, sources, same);
+        times.real = t.elapsed().as_secs_f64();
         for (o, r) in out.iter_mut().zip(real) {
             *o += r;
         }
-        out
+        (out, times)
     }
 
     /// The real-space part of [`Self::product`]: every source image within `r_c` of each
-    /// target, found through the cell's bins ([`PeriodicBins`]).
+    /// target, found through the cell's bins ([`PeriodicBins::runs_within`]), the sources in the
+    /// bins' order (structure of arrays); far pairs through the table ([`RealTable`]) where the
+    /// split has one, the others (and all without a table) through the exact kernel.
     fn real_product(
         &self,
         targets: (&[f64], &[f64]),
@@ -640,20 +851,58 @@ impl EwaldSplit {
         let (tp, ta) = targets;
         let (sp, sa, f) = sources;
         let bins = PeriodicBins::new(&self.cell, sp, self.r_cut);
+        let order = bins.order();
+        let sorted = bins.sorted_positions();
+        let sx: Vec<f64> = sorted.iter().map(|p| p[0]).collect();
+        let sy: Vec<f64> = sorted.iter().map(|p| p[1]).collect();
+        let sz: Vec<f64> = sorted.iter().map(|p| p[2]).collect();
+        let s_a: Vec<f64> = order.iter().map(|&j| sa[j]).collect();
+        let s_a2: Vec<f64> = s_a.iter().map(|a| a * a).collect();
+        let s_f: Vec<[f64; 3]> = order
+            .iter()
+            .map(|&j| [f[3 * j], f[3 * j + 1], f[3 * j + 2]])
+            .collect();
+        let rc2 = self.r_cut * self.r_cut;
+        let u0 = 1.0 / (self.xi * self.xi);
+        let (k1, k2) = (self.xi * self.xi / 6.0, self.xi.powi(4) / 36.0);
         let mut out = vec![0.0; tp.len()];
-        out.par_chunks_mut(3).enumerate().for_each(|(i, u)| {
-            let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
-            let mut acc = [0.0; 3];
-            let own = if same { Some(i) } else { None };
-            self.for_each_image(&bins, &ri, ta[i], sa, own, |j, v, fc, gc| {
-                let fj = [f[3 * j], f[3 * j + 1], f[3 * j + 2]];
-                let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
-                for a in 0..3 {
-                    acc[a] += fc * fj[a] + dot * v[a];
+        out.par_chunks_mut(3 * 16)
+            .enumerate()
+            .for_each(|(chunk, u)| {
+                for (o, ui) in u.chunks_mut(3).enumerate() {
+                    let i = 16 * chunk + o;
+                    let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
+                    let (ai, ai2) = (ta[i], ta[i] * ta[i]);
+                    let own = if same { Some(i) } else { None };
+                    let mut acc = [0.0; 3];
+                    bins.runs_within(&ri, |range, q| {
+                        for k in range {
+                            let v = [q[0] - sx[k], q[1] - sy[k], q[2] - sz[k]];
+                            let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+                            if r2 > rc2 {
+                                continue;
+                            }
+                            let aj = s_a[k];
+                            let contact = (ai + aj) * (ai + aj);
+                            let (fc, gc) = match &self.table {
+                                Some(t) if r2 >= u0 && r2 >= contact => {
+                                    let p = t.parts(r2);
+                                    let c1 = k1 * (ai2 + s_a2[k]);
+                                    let c2 = k2 * ai2 * s_a2[k];
+                                    (p[0] + c1 * p[1] - c2 * p[2], p[3] + c1 * p[4] - c2 * p[5])
+                                }
+                                _ => self.image_coefficients(r2, ai, aj, own == Some(order[k])),
+                            };
+                            let fj = &s_f[k];
+                            let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
+                            for a in 0..3 {
+                                acc[a] += fc * fj[a] + dot * v[a];
+                            }
+                        }
+                    });
+                    ui.copy_from_slice(&acc);
                 }
             });
-            u.copy_from_slice(&acc);
-        });
         out
     }
 
@@ -720,6 +969,23 @@ impl EwaldSplit {
     pub fn matvec(&self, positions: &[f64], radii: &[f64], forces: &[f64]) -> Result<Vec<f64>> {
         self.check_beads(positions, radii)?;
         check_forces(forces, radii.len())?;
+        Ok(self
+            .product((positions, radii), (positions, radii, forces), true)
+            .0)
+    }
+
+    /// [`Self::matvec`] with the wall time of each part of the product (for benchmarks).
+    ///
+    /// # Errors
+    /// As [`Self::matvec`].
+    pub fn matvec_timed(
+        &self,
+        positions: &[f64],
+        radii: &[f64],
+        forces: &[f64],
+    ) -> Result<(Vec<f64>, ProductTimings)> {
+        self.check_beads(positions, radii)?;
+        check_forces(forces, radii.len())?;
         Ok(self.product((positions, radii), (positions, radii, forces), true))
     }
 
@@ -738,11 +1004,40 @@ impl EwaldSplit {
         self.check_beads(target_positions, target_radii)?;
         self.check_beads(source_positions, source_radii)?;
         check_forces(forces, source_radii.len())?;
-        Ok(self.product(
-            (target_positions, target_radii),
-            (source_positions, source_radii, forces),
-            false,
-        ))
+        Ok(self
+            .product(
+                (target_positions, target_radii),
+                (source_positions, source_radii, forces),
+                false,
+            )
+            .0)
+    }
+}
+
+/// Wall time (seconds) of each part of one product ([`EwaldSplit::matvec_timed`]): the
+/// real-space sum (binning included), and the wave-space sum, split for spectral Ewald into
+/// spreading, the FFTs with the diagonal multiply, and interpolation (`wave` is their sum).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ProductTimings {
+    /// Real space, binning included.
+    pub real: f64,
+    /// Wave space in all.
+    pub wave: f64,
+    /// Spectral Ewald: spreading to the grid.
+    pub spread: f64,
+    /// Spectral Ewald: forward FFTs, diagonal multiply, inverse FFTs.
+    pub fft: f64,
+    /// Spectral Ewald: interpolation back to the targets.
+    pub interpolate: f64,
+}
+
+impl std::fmt::Display for ProductTimings {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "real {:.4} s, wave {:.4} s (spread {:.4}, fft {:.4}, interpolate {:.4})",
+            self.real, self.wave, self.spread, self.fft, self.interpolate
+        )
     }
 }
 

@@ -28,9 +28,16 @@ use crate::cell::Cell;
 /// The window's shape parameter per grid point of width (`β = 2.30 w`, for a grid twice as fine).
 const BETA_PER_POINT: f64 = 2.30;
 
-/// A bead's window on the grid: the first grid index along each axis and the window's values
-/// from there.
-type Stencil = ([i64; 3], [Vec<f64>; 3]);
+/// Widest window, in grid points.
+const MAX_WIDTH: usize = 16;
+
+/// A bead's window on the grid: along each axis, the `w` grid indices (wrapped into the grid)
+/// and the window's values there (separable: `w` values per axis, not `w³`).
+#[derive(Clone, Copy)]
+struct Stencil {
+    index: [[usize; MAX_WIDTH]; 3],
+    weight: [[f64; MAX_WIDTH]; 3],
+}
 
 /// One 1D window: its width, shape and, per grid mode, `1/ψ̂` (zero for modes not kept).
 #[derive(Debug, Clone)]
@@ -239,41 +246,144 @@ impl SpectralGrid {
         self.width
     }
 
-    /// Per bead: the first grid index and the `w` window values along each axis.
+    /// Per bead: the `w` grid indices and window values along each axis.
     fn stencil(&self, p: &[f64]) -> Stencil {
         let inv = &self.lattice_inverse;
-        let s = [0, 1, 2].map(|a| inv[a][0] * p[0] + inv[a][1] * p[1] + inv[a][2] * p[2]);
         let w = self.width as f64;
-        let mut start = [0i64; 3];
-        let vals = [0, 1, 2].map(|a| {
-            let m = self.axes[a].m as f64;
-            let u = (s[a] - s[a].floor()) * m; // in [0, M)
-                                               // Grid points g with |g − u| ≤ w/2: g from ceil(u − w/2).
+        let mut st = Stencil {
+            index: [[0; MAX_WIDTH]; 3],
+            weight: [[0.0; MAX_WIDTH]; 3],
+        };
+        for a in 0..3 {
+            let s = inv[a][0] * p[0] + inv[a][1] * p[1] + inv[a][2] * p[2];
+            let m = self.axes[a].m;
+            let u = (s - s.floor()) * m as f64; // in [0, M)
+                                                // Grid points g with |g − u| ≤ w/2: g from ceil(u − w/2).
             let g0 = (u - 0.5 * w).ceil();
-            start[a] = g0 as i64;
-            (0..self.width)
-                .map(|q| window(g0 + q as f64 - u, w, self.beta))
-                .collect::<Vec<f64>>()
-        });
-        (start, vals)
-    }
-
-    /// Calls `visit(index, weight)` for each grid point of a bead's window (flat index in the
-    /// layout `[i0][i1][i2]`, indices wrapped into the grid), in a fixed order.
-    fn for_each_point(&self, stencil: &Stencil, mut visit: impl FnMut(usize, f64)) {
-        let [m0, m1, m2] = self.shape();
-        let (start, vals) = stencil;
-        for (q0, w0) in vals[0].iter().enumerate() {
-            let i0 = wrap_index(start[0] + q0 as i64, m0);
-            for (q1, w1) in vals[1].iter().enumerate() {
-                let i1 = wrap_index(start[1] + q1 as i64, m1);
-                let row = (i0 * m1 + i1) * m2;
-                let w01 = w0 * w1;
-                for (q2, w2) in vals[2].iter().enumerate() {
-                    visit(row + wrap_index(start[2] + q2 as i64, m2), w01 * w2);
-                }
+            let first = wrap_index(g0 as i64, m);
+            for q in 0..self.width {
+                st.weight[a][q] = window(g0 + q as f64 - u, w, self.beta);
+                let i = first + q;
+                st.index[a][q] = if i >= m { i - m } else { i };
             }
         }
+        st
+    }
+
+    /// The three spread grids `ρ₁ + iρ₂` (one per force component, layout `[i0][i1][i2]`).
+    ///
+    /// The planes `i0` are cut into at most 8 slabs at least `w` planes thick (a function of
+    /// the grid only). Each slab spreads the beads whose window starts in it, in the order of
+    /// their window's first grid point (cache reuse), into its own planes and, for the `w − 1`
+    /// planes after it, into a spill buffer of its own; the spills are then added to the planes
+    /// they stand for, in slab order. The sums' order does not depend on the number of threads.
+    fn spread(&self, sp: &[f64], sa: &[f64], f: &[f64]) -> [Vec<Complex<f64>>; 3] {
+        let [m0, m1, m2] = self.shape();
+        let plane = m1 * m2;
+        let w = self.width;
+        let n = sa.len();
+        let slabs = (m0 / w).clamp(1, 8);
+        let bounds: Vec<usize> = (0..=slabs).map(|s| s * m0 / slabs).collect();
+        let stencils: Vec<Stencil> = (0..n)
+            .into_par_iter()
+            .map(|j| self.stencil(&sp[3 * j..3 * j + 3]))
+            .collect();
+        // Beads by the slab of their window's first plane, in order.
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); slabs];
+        for (j, st) in stencils.iter().enumerate() {
+            let first = st.index[0][0];
+            let s = bounds.partition_point(|&b| b <= first) - 1;
+            members[s.min(slabs - 1)].push(j);
+        }
+        let key = |j: usize| {
+            let st = &stencils[j];
+            (
+                (st.index[0][0] * m1 + st.index[1][0]) * m2 + st.index[2][0],
+                j,
+            )
+        };
+        members
+            .par_iter_mut()
+            .for_each(|m| m.sort_unstable_by_key(|&j| key(j)));
+        let zero = Complex::new(0.0, 0.0);
+        let mut grids = [
+            vec![zero; m0 * plane],
+            vec![zero; m0 * plane],
+            vec![zero; m0 * plane],
+        ];
+        // Each slab's planes of the three grids.
+        let mut parts: Vec<[&mut [Complex<f64>]; 3]> = Vec::with_capacity(slabs);
+        {
+            let [g0, g1, g2] = &mut grids;
+            let (mut r0, mut r1, mut r2) = (&mut g0[..], &mut g1[..], &mut g2[..]);
+            for s in 0..slabs {
+                let len = (bounds[s + 1] - bounds[s]) * plane;
+                let (a0, b0) = std::mem::take(&mut r0).split_at_mut(len);
+                let (a1, b1) = std::mem::take(&mut r1).split_at_mut(len);
+                let (a2, b2) = std::mem::take(&mut r2).split_at_mut(len);
+                parts.push([a0, a1, a2]);
+                (r0, r1, r2) = (b0, b1, b2);
+            }
+        }
+        let spill_planes = if slabs > 1 { w - 1 } else { 0 };
+        let spills: Vec<Vec<[Complex<f64>; 3]>> = parts
+            .into_par_iter()
+            .enumerate()
+            .map(|(s, mut own)| {
+                let first = bounds[s];
+                let thick = bounds[s + 1] - first;
+                let mut spill = vec![[zero; 3]; spill_planes * plane];
+                for &j in &members[s] {
+                    let st = &stencils[j];
+                    let v =
+                        [0, 1, 2].map(|c| Complex::new(f[3 * j + c], sa[j] * sa[j] * f[3 * j + c]));
+                    for q0 in 0..w {
+                        // The window's q0-th plane from the slab's first (it may wrap past m0).
+                        let local = (st.index[0][q0] + m0 - first) % m0;
+                        for q1 in 0..w {
+                            let w01 = st.weight[0][q0] * st.weight[1][q1];
+                            let vv = [v[0] * w01, v[1] * w01, v[2] * w01];
+                            let row = st.index[1][q1] * m2;
+                            if local < thick {
+                                let base = local * plane + row;
+                                for (c, g) in own.iter_mut().enumerate() {
+                                    for q2 in 0..w {
+                                        g[base + st.index[2][q2]] += vv[c] * st.weight[2][q2];
+                                    }
+                                }
+                            } else {
+                                let base = (local - thick) * plane + row;
+                                for q2 in 0..w {
+                                    let cell = &mut spill[base + st.index[2][q2]];
+                                    let wt = st.weight[2][q2];
+                                    cell[0] += vv[0] * wt;
+                                    cell[1] += vv[1] * wt;
+                                    cell[2] += vv[2] * wt;
+                                }
+                            }
+                        }
+                    }
+                }
+                spill
+            })
+            .collect();
+        // Slab s spills into the planes after its last: at most w − 1 ≤ the next slab's.
+        for (c, grid) in grids.iter_mut().enumerate() {
+            grid.par_chunks_mut(plane)
+                .enumerate()
+                .for_each(|(i0, dst)| {
+                    for (s, spill) in spills.iter().enumerate() {
+                        let local = (i0 + m0 - bounds[s + 1]) % m0;
+                        if local < spill_planes {
+                            let src = &spill[local * plane..(local + 1) * plane];
+                            for (d, x) in dst.iter_mut().zip(src) {
+                                *d += x[c];
+                            }
+                        }
+                    }
+                });
+        }
+        grids
     }
 
     /// The wave-space velocities `Σ_{0<|k|≤k_c} …` at the targets from forces at the sources
@@ -282,27 +392,14 @@ impl SpectralGrid {
         &self,
         targets: (&[f64], &[f64]),
         sources: (&[f64], &[f64], &[f64]),
+        times: &mut crate::periodic::ProductTimings,
     ) -> Vec<f64> {
+        let clock = std::time::Instant::now();
         let [m0, m1, m2] = self.shape();
         let len = m0 * m1 * m2;
         let (sp, sa, f) = sources;
-        // Spread: ρ₁ + iρ₂ per component, [i0][i1][i2]. Beads in a fixed order: each
-        // component's grid is filled on its own thread.
-        let stencils: Vec<_> = (0..sa.len())
-            .into_par_iter()
-            .map(|j| self.stencil(&sp[3 * j..3 * j + 3]))
-            .collect();
-        let mut grids: Vec<Vec<Complex<f64>>> = (0..3)
-            .into_par_iter()
-            .map(|c| {
-                let mut g = vec![Complex::new(0.0, 0.0); len];
-                for (j, stencil) in stencils.iter().enumerate() {
-                    let v = Complex::new(f[3 * j + c], sa[j] * sa[j] * f[3 * j + c]);
-                    self.for_each_point(stencil, |idx, w| g[idx] += v * w);
-                }
-                g
-            })
-            .collect();
+        let mut grids = self.spread(sp, sa, f);
+        times.spread = clock.elapsed().as_secs_f64();
         for g in &mut grids {
             self.forward(g);
         }
@@ -335,53 +432,131 @@ impl SpectralGrid {
         for g in &mut out_grids {
             self.inverse(g);
         }
+        times.fft = clock.elapsed().as_secs_f64() - times.spread;
         // Interpolate: Ψ₁ − (a_i²/6) Ψ₂ at each target.
         let (tp, ta) = targets;
-        let mut out = vec![0.0; tp.len()];
-        out.par_chunks_mut(3).enumerate().for_each(|(i, u)| {
-            let stencil = self.stencil(&tp[3 * i..3 * i + 3]);
-            let mut acc = [Complex::new(0.0, 0.0); 3];
-            self.for_each_point(&stencil, |idx, w| {
-                for c in 0..3 {
-                    acc[c] += out_grids[c][idx] * w;
+        // The three grids interleaved (one window line contiguous).
+        let mut grid = vec![[Complex::new(0.0, 0.0); 3]; len];
+        grid.par_chunks_mut(4096)
+            .enumerate()
+            .for_each(|(chunk, dst)| {
+                for (o, d) in dst.iter_mut().enumerate() {
+                    let idx = 4096 * chunk + o;
+                    *d = [out_grids[0][idx], out_grids[1][idx], out_grids[2][idx]];
                 }
             });
-            let p = ta[i] * ta[i] / 6.0;
-            for c in 0..3 {
-                u[c] = acc[c].re - p * acc[c].im;
-            }
+        drop(out_grids);
+        let w = self.width;
+        let nt = ta.len();
+        let stencils: Vec<Stencil> = (0..nt)
+            .into_par_iter()
+            .map(|i| self.stencil(&tp[3 * i..3 * i + 3]))
+            .collect();
+        // Targets by their window's first grid point (cache reuse); each row on its own.
+        let mut perm: Vec<usize> = (0..nt).collect();
+        perm.par_sort_unstable_by_key(|&i| {
+            let st = &stencils[i];
+            (
+                (st.index[0][0] * m1 + st.index[1][0]) * m2 + st.index[2][0],
+                i,
+            )
         });
+        let values: Vec<[f64; 3]> = perm
+            .par_iter()
+            .map(|&i| {
+                let st = &stencils[i];
+                let mut acc = [Complex::new(0.0, 0.0); 3];
+                for q0 in 0..w {
+                    let plane = st.index[0][q0] * m1;
+                    for q1 in 0..w {
+                        let row = (plane + st.index[1][q1]) * m2;
+                        let mut line = [Complex::new(0.0, 0.0); 3];
+                        for q2 in 0..w {
+                            let cell = &grid[row + st.index[2][q2]];
+                            let wt = st.weight[2][q2];
+                            line[0] += cell[0] * wt;
+                            line[1] += cell[1] * wt;
+                            line[2] += cell[2] * wt;
+                        }
+                        let wt = st.weight[0][q0] * st.weight[1][q1];
+                        for c in 0..3 {
+                            acc[c] += line[c] * wt;
+                        }
+                    }
+                }
+                let p = ta[i] * ta[i] / 6.0;
+                [0, 1, 2].map(|c| acc[c].re - p * acc[c].im)
+            })
+            .collect();
+        let mut out = vec![0.0; tp.len()];
+        for (&i, v) in perm.iter().zip(&values) {
+            out[3 * i..3 * i + 3].copy_from_slice(v);
+        }
+        times.wave = clock.elapsed().as_secs_f64();
+        times.interpolate = times.wave - times.spread - times.fft;
         out
     }
 
-    /// Forward 3D FFT: `[i0][i1][i2]` in, `[i1][i2][i0]` out.
+    /// The grid indices along `axis` of the modes kept (`|n| ≤ n_max`): two ranges.
+    fn kept(&self, axis: usize) -> [std::ops::Range<usize>; 2] {
+        let ax = &self.axes[axis];
+        let n = (ax.n_max.max(0) as usize).min((ax.m - 1) / 2);
+        [0..n + 1, ax.m - n..ax.m]
+    }
+
+    /// Forward 3D FFT: `[i0][i1][i2]` in, `[i1][i2][i0]` out, pruned: only the lines that
+    /// reach a kept mode are transformed along axes 1 and 0 (the other outputs are not read).
     fn forward(&self, g: &mut Vec<Complex<f64>>) {
         let [m0, m1, m2] = self.shape();
-        // Axes 2 and 1 plane by plane.
+        let kept2 = self.kept(2);
+        let kept1 = self.kept(1);
+        // Axis 2 on every line, axis 1 on the lines of kept i2, plane by plane.
         g.par_chunks_mut(m1 * m2).for_each(|plane| {
             lines(&self.plans[2], plane, m2);
             let mut t = transpose(plane, m1, m2); // [i2][i1]
-            lines(&self.plans[1], &mut t, m1);
+            for r in &kept2 {
+                lines(&self.plans[1], &mut t[r.start * m1..r.end * m1], m1);
+            }
             let back = transpose(&t, m2, m1);
             plane.copy_from_slice(&back);
         });
-        // [i0][i1 i2] → [i1 i2][i0], then axis 0.
+        // [i0][i1 i2] → [i1 i2][i0], then axis 0 on the lines of kept (i1, i2).
         let mut t = transpose(g, m0, m1 * m2);
-        lines(&self.plans[0], &mut t, m0);
+        t.par_chunks_mut(m2 * m0)
+            .enumerate()
+            .filter(|(i1, _)| kept1.iter().any(|r| r.contains(i1)))
+            .for_each(|(_, block)| {
+                for r in &kept2 {
+                    lines(&self.plans[0], &mut block[r.start * m0..r.end * m0], m0);
+                }
+            });
         *g = t;
     }
 
-    /// Inverse 3D FFT (unnormalized): `[i1][i2][i0]` in, `[i0][i1][i2]` out.
+    /// Inverse 3D FFT (unnormalized): `[i1][i2][i0]` in, nonzero only at kept modes;
+    /// `[i0][i1][i2]` out. Pruned like [`Self::forward`]: zero lines are not transformed.
     fn inverse(&self, g: &mut Vec<Complex<f64>>) {
         let [m0, m1, m2] = self.shape();
-        lines(&self.plans[3], g, m0);
+        let kept2 = self.kept(2);
+        let kept1 = self.kept(1);
+        g.par_chunks_mut(m2 * m0)
+            .enumerate()
+            .filter(|(i1, _)| kept1.iter().any(|r| r.contains(i1)))
+            .for_each(|(_, block)| {
+                for r in &kept2 {
+                    lines(&self.plans[3], &mut block[r.start * m0..r.end * m0], m0);
+                }
+            });
         let mut t = transpose(g, m1 * m2, m0); // [i0][i1 i2]
         t.par_chunks_mut(m1 * m2).for_each(|plane| {
-            lines(&self.plans[5], plane, m2);
-            let mut tt = transpose(plane, m1, m2);
-            lines(&self.plans[4], &mut tt, m1);
+            // Axis 1 on the lines of kept i2 (the others are zero), then axis 2 on every line.
+            let mut tt = transpose(plane, m1, m2); // [i2][i1]
+            for r in &kept2 {
+                lines(&self.plans[4], &mut tt[r.start * m1..r.end * m1], m1);
+            }
             let back = transpose(&tt, m2, m1);
             plane.copy_from_slice(&back);
+            lines(&self.plans[5], plane, m2);
         });
         *g = t;
     }
