@@ -57,6 +57,7 @@ use crate::cell::Cell;
 use crate::contact::{periodic_bin_layout, PeriodicBins};
 use crate::error::{check_finite, check_positive, FiberError, Result};
 use crate::rpy::rpy_coefficients;
+use crate::simd::{multiversion, Isa};
 
 /// `π^{3/2}`.
 const PI_3_2: f64 = 5.568_327_996_831_708;
@@ -146,14 +147,17 @@ pub fn real_space_self(a: f64, xi: f64, viscosity: f64) -> f64 {
 const TABLE_DEGREE: usize = 7;
 /// Coefficients per interval and power: the six kernel parts, padded to eight lanes.
 const TABLE_LANES: usize = 8;
+/// The table starts at `ξr = 0.5` (the `erfc` form has no cancellation there; closer pairs,
+/// few, take the exact kernel).
+const TABLE_FROM_X: f64 = 0.5;
 /// Most intervals of a [`RealTable`] (beyond, the exact kernel is used).
 const TABLE_MAX_INTERVALS: usize = 1 << 14;
 
-/// The real-space kernel of far pairs (`r ≥ a_i + a_j`, `ξr ≥ 1`) tabulated in `u = r²` for one
+/// The real-space kernel of far pairs (`r ≥ a_i + a_j`, `ξr ≥ 1/2`) tabulated in `u = r²` for one
 /// split: with `c₁ = (a_i² + a_j²)ξ²/6`, `c₂ = a_i²a_j²ξ⁴/36`, the block is `f I + G v vᵀ` with
 /// `f = T₀ + c₁T₁ − c₂T₂` and `G = g/r² = T₃ + c₁T₄ − c₂T₅`, the six `T` functions of `u` alone
 /// (the `erfc` form of [`real_space_coefficients`]). Each of `n` equal intervals of
-/// `[u₀, u₁] = [1/ξ², r_c²]` holds the interpolant of degree 7 at Chebyshev points in a local
+/// `[u₀, u₁] = [1/(4ξ²), r_c²]` holds the interpolant of degree 7 at Chebyshev points in a local
 /// variable `τ ∈ [−1, 1]`, in powers of `τ`. Built only where its error, checked against the exact
 /// kernel between the nodes, is below a hundredth of the tolerance times `1/(6πη a_max)`.
 #[derive(Debug, Clone)]
@@ -187,7 +191,7 @@ impl RealTable {
     /// radii up to `a_max` is at most `bound`; `None` if that takes more than
     /// [`TABLE_MAX_INTERVALS`] intervals or the range is empty.
     fn new(xi: f64, r_cut: f64, a_max: f64, viscosity: f64, bound: f64) -> Option<Self> {
-        let u0 = 1.0 / (xi * xi);
+        let u0 = TABLE_FROM_X * TABLE_FROM_X / (xi * xi);
         let u1 = r_cut * r_cut;
         if !(u1 > u0) {
             return None;
@@ -334,7 +338,7 @@ pub struct EwaldSplit {
 /// `∫_{lo}^{∞} f`, by composite Simpson over `[lo, lo + span]` (the integrands decay like
 /// Gaussians; `span` covers the tail to far below round-off).
 fn tail_integral(lo: f64, span: f64, f: impl Fn(f64) -> f64) -> f64 {
-    let n = 600;
+    let n = 240;
     let h = span / n as f64;
     let mut s = f(lo) + f(lo + span);
     for i in 1..n {
@@ -343,6 +347,10 @@ fn tail_integral(lo: f64, span: f64, f: impl Fn(f64) -> f64) -> f64 {
     }
     s * h / 3.0
 }
+
+/// The spectral window's error as a share of the tolerance (`w = 8` at 1e-6; a share of 1,
+/// `w = 7`, measured 7.5e-7 of the largest velocity at 10⁴ beads: too close).
+const WINDOW_SHARE: f64 = 0.1;
 
 /// How many times the rms error of a product's velocities its largest error is taken to be
 /// (the largest of `N` nearly Gaussian errors; the measured errors relative to the largest
@@ -359,7 +367,7 @@ fn real_tail(x_c: f64, xi: f64, a: f64, density: f64) -> f64 {
         let (f, g) = real_space_coefficients(r, a, a, xi, 1.0);
         4.0 * PI * r * r * (2.0 * f * f + (f + g) * (f + g)) / 3.0 / xi
     };
-    (density * tail_integral(x_c, 10.0, integrand)).sqrt() * 6.0 * PI * a
+    (density * tail_integral(x_c, 6.0, integrand)).sqrt() * 6.0 * PI * a
 }
 
 /// The rms error of the velocities of a product whose wave-space sum is cut at `k_c = 2ξκ_c`,
@@ -373,7 +381,7 @@ fn wave_tail(kappa_c: f64, xi: f64, a: f64, density: f64) -> f64 {
         let m = p * p * (1.0 + kappa * kappa) * (-kappa * kappa).exp() / (k * k);
         k * k / (2.0 * PI * PI) * (2.0 / 3.0) * m * m * 2.0 * xi
     };
-    (density * tail_integral(kappa_c, 10.0, integrand)).sqrt() * 6.0 * PI * a
+    (density * tail_integral(kappa_c, 6.0, integrand)).sqrt() * 6.0 * PI * a
 }
 
 /// Smallest `x ∈ [lo, hi]` with `tail(x) ≤ target` (bisection; `tail` decreasing).
@@ -382,7 +390,7 @@ fn smallest_cut(target: f64, lo: f64, hi: f64, tail: impl Fn(f64) -> f64) -> f64
     if tail(lo) <= target {
         return lo;
     }
-    for _ in 0..60 {
+    for _ in 0..44 {
         let mid = 0.5 * (lo + hi);
         if tail(mid) <= target {
             hi = mid;
@@ -423,10 +431,11 @@ impl EwaldSplit {
     }
 
     /// The split with a given wave-space `method` and the `ξ` that minimises its estimated cost
-    /// per product (nanoseconds, measured orders of magnitude on one core of a Zen 3 machine):
-    /// real space 35 per candidate pair of the bins ([`PeriodicBins`]), direct wave sum 50 per bead and
-    /// wave vector, spectral Ewald 18 per bead and window point (`w³`) plus 30 per grid point
-    /// and `log₂` of the grid size (six 3D FFTs).
+    /// per product (nanoseconds of wall time, measured with `benches/periodic.rs` on a 2-core
+    /// AMD EPYC with AVX-512, both threads): real space 10 per candidate pair of the bins
+    /// ([`PeriodicBins`]), direct wave sum 40 per bead and wave vector, spectral Ewald 14 per
+    /// bead and window point (`w³`, spreading and interpolation) plus 5.5 per grid point and
+    /// `log₂` of the grid size (six pruned 3D FFTs).
     ///
     /// # Errors
     /// As [`EwaldSplit::new`].
@@ -465,16 +474,17 @@ impl EwaldSplit {
             let visited: f64 = (0..3)
                 .map(|a| (2 * reach[a] + 1) as f64 / counts[a] as f64)
                 .product();
-            let real = 35.0 * n * n * visited.min(f64::MAX);
+            let real = 10.0 * n * n * visited.min(f64::MAX);
             let wave = match method {
                 WaveMethod::Direct => {
                     let waves = cell.volume() * k_cut.powi(3) / (12.0 * PI * PI);
-                    50.0 * n * waves
+                    40.0 * n * waves
                 }
                 WaveMethod::Spectral => {
-                    let (shape, width) = crate::spectral::grid_shape(cell, k_cut, 0.1 * tolerance);
+                    let (shape, width) =
+                        crate::spectral::grid_shape(cell, k_cut, WINDOW_SHARE * tolerance);
                     let points = (shape[0] * shape[1] * shape[2]) as f64;
-                    18.0 * n * (width as f64).powi(3) + 30.0 * points * points.log2()
+                    14.0 * n * (width as f64).powi(3) + 5.5 * points * points.log2()
                 }
             };
             if real + wave < best.0 {
@@ -570,7 +580,7 @@ impl EwaldSplit {
                 self.xi,
                 self.k_cut,
                 self.viscosity,
-                0.1 * self.tolerance,
+                WINDOW_SHARE * self.tolerance,
             )),
         };
         self
@@ -840,69 +850,79 @@ impl EwaldSplit {
 
     /// The real-space part of [`Self::product`]: every source image within `r_c` of each
     /// target, found through the cell's bins ([`PeriodicBins::runs_within`]), the sources in the
-    /// bins' order (structure of arrays); far pairs through the table ([`RealTable`]) where the
-    /// split has one, the others (and all without a table) through the exact kernel.
+    /// bins' order (structure of arrays), the targets in their bins' order (neighbours share
+    /// the sources' runs in cache); far pairs through the table ([`RealTable`]) where the split
+    /// has one, the others (and all without a table) through the exact kernel. With the
+    /// kernels of the active SIMD path ([`crate::simd`]).
     fn real_product(
         &self,
         targets: (&[f64], &[f64]),
         sources: (&[f64], &[f64], &[f64]),
         same: bool,
     ) -> Vec<f64> {
+        self.real_product_on(crate::simd::active(), targets, sources, same)
+    }
+
+    /// [`Self::real_product`] with the kernels of `isa` (panics if this CPU cannot run them).
+    fn real_product_on(
+        &self,
+        isa: Isa,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64], &[f64]),
+        same: bool,
+    ) -> Vec<f64> {
+        crate::simd::assert_supported(isa);
         let (tp, ta) = targets;
         let (sp, sa, f) = sources;
         let bins = PeriodicBins::new(&self.cell, sp, self.r_cut);
         let order = bins.order();
         let sorted = bins.sorted_positions();
-        let sx: Vec<f64> = sorted.iter().map(|p| p[0]).collect();
-        let sy: Vec<f64> = sorted.iter().map(|p| p[1]).collect();
-        let sz: Vec<f64> = sorted.iter().map(|p| p[2]).collect();
-        let s_a: Vec<f64> = order.iter().map(|&j| sa[j]).collect();
-        let s_a2: Vec<f64> = s_a.iter().map(|a| a * a).collect();
-        let s_f: Vec<[f64; 3]> = order
-            .iter()
-            .map(|&j| [f[3 * j], f[3 * j + 1], f[3 * j + 2]])
-            .collect();
-        let rc2 = self.r_cut * self.r_cut;
-        let u0 = 1.0 / (self.xi * self.xi);
-        let (k1, k2) = (self.xi * self.xi / 6.0, self.xi.powi(4) / 36.0);
-        let mut out = vec![0.0; tp.len()];
-        out.par_chunks_mut(3 * 16)
+        let src = RealSources {
+            x: sorted.iter().map(|p| p[0]).collect(),
+            y: sorted.iter().map(|p| p[1]).collect(),
+            z: sorted.iter().map(|p| p[2]).collect(),
+            a: order.iter().map(|&j| sa[j]).collect(),
+            f: order
+                .iter()
+                .map(|&j| [f[3 * j], f[3 * j + 1], f[3 * j + 2]])
+                .collect(),
+            order,
+        };
+        // Targets in the order of their bins; each target's sum is its own.
+        let target_order: Vec<usize> = if same {
+            order.to_vec()
+        } else {
+            PeriodicBins::new(&self.cell, tp, self.r_cut)
+                .order()
+                .to_vec()
+        };
+        const ROWS: usize = 16;
+        let mut sorted_out = vec![0.0; tp.len()];
+        sorted_out
+            .par_chunks_mut(3 * ROWS)
             .enumerate()
             .for_each(|(chunk, u)| {
-                for (o, ui) in u.chunks_mut(3).enumerate() {
-                    let i = 16 * chunk + o;
-                    let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
-                    let (ai, ai2) = (ta[i], ta[i] * ta[i]);
-                    let own = if same { Some(i) } else { None };
-                    let mut acc = [0.0; 3];
-                    bins.runs_within(&ri, |range, q| {
-                        for k in range {
-                            let v = [q[0] - sx[k], q[1] - sy[k], q[2] - sz[k]];
-                            let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-                            if r2 > rc2 {
-                                continue;
-                            }
-                            let aj = s_a[k];
-                            let contact = (ai + aj) * (ai + aj);
-                            let (fc, gc) = match &self.table {
-                                Some(t) if r2 >= u0 && r2 >= contact => {
-                                    let p = t.parts(r2);
-                                    let c1 = k1 * (ai2 + s_a2[k]);
-                                    let c2 = k2 * ai2 * s_a2[k];
-                                    (p[0] + c1 * p[1] - c2 * p[2], p[3] + c1 * p[4] - c2 * p[5])
-                                }
-                                _ => self.image_coefficients(r2, ai, aj, own == Some(order[k])),
-                            };
-                            let fj = &s_f[k];
-                            let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
-                            for a in 0..3 {
-                                acc[a] += fc * fj[a] + dot * v[a];
-                            }
-                        }
-                    });
-                    ui.copy_from_slice(&acc);
+                let rows = &target_order[ROWS * chunk..(ROWS * chunk + u.len() / 3)];
+                let mut runs = Vec::new();
+                let job = RealRows {
+                    split: self,
+                    bins: &bins,
+                    src: &src,
+                    tp,
+                    ta,
+                    same,
+                };
+                match isa {
+                    // SAFETY: the CPU supports the enabled features (`isa` is supported).
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx2 | Isa::Avx512 => unsafe { real_rows_avx2(&job, rows, &mut runs, u) },
+                    _ => real_rows(&job, rows, &mut runs, u),
                 }
             });
+        let mut out = vec![0.0; tp.len()];
+        for (k, &i) in target_order.iter().enumerate() {
+            out[3 * i..3 * i + 3].copy_from_slice(&sorted_out[3 * k..3 * k + 3]);
+        }
         out
     }
 
@@ -1014,6 +1034,77 @@ impl EwaldSplit {
     }
 }
 
+/// The sources of the real-space sum in the bins' order ([`PeriodicBins::order`]): wrapped
+/// positions, radii, forces, and each one's index among the sources.
+struct RealSources<'a> {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    a: Vec<f64>,
+    f: Vec<[f64; 3]>,
+    order: &'a [usize],
+}
+
+/// What one block of target rows of the real-space sum reads.
+struct RealRows<'a> {
+    split: &'a EwaldSplit,
+    bins: &'a PeriodicBins,
+    src: &'a RealSources<'a>,
+    tp: &'a [f64],
+    ta: &'a [f64],
+    same: bool,
+}
+
+multiversion! {
+    /// The real-space velocities of the targets `rows` into `out` (3 per row): for each, the
+    /// source runs within reach ([`PeriodicBins::runs_within`], collected into `runs`), each
+    /// candidate's separation, and for those within `r_c` the block from the table (far pairs)
+    /// or the exact kernel; the sum in the runs' fixed order.
+    fn real_rows / real_rows_avx2(job: &RealRows<'_>, rows: &[usize], runs: &mut Vec<(std::ops::Range<usize>, [f64; 3])>, out: &mut [f64]) -> () {
+        let split = job.split;
+        let src = job.src;
+        let rc2 = split.r_cut * split.r_cut;
+        let (k1, k2) = (split.xi * split.xi / 6.0, split.xi.powi(4) / 36.0);
+        for (o, &i) in rows.iter().enumerate() {
+            let ri = [job.tp[3 * i], job.tp[3 * i + 1], job.tp[3 * i + 2]];
+            let (ai, ai2) = (job.ta[i], job.ta[i] * job.ta[i]);
+            let own = if job.same { Some(i) } else { None };
+            runs.clear();
+            job.bins.runs_within(&ri, |range, q| runs.push((range, q)));
+            let mut acc = [0.0; 3];
+            for (range, q) in runs.iter() {
+                let (lo, hi) = (range.start, range.end);
+                let (xs, ys, zs) = (&src.x[lo..hi], &src.y[lo..hi], &src.z[lo..hi]);
+                for k in 0..hi - lo {
+                    let v = [q[0] - xs[k], q[1] - ys[k], q[2] - zs[k]];
+                    let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+                    if r2 > rc2 {
+                        continue;
+                    }
+                    let kk = lo + k;
+                    let aj = src.a[kk];
+                    let (fc, gc) = match &split.table {
+                        Some(t) if r2 >= t.u0 && r2 >= (ai + aj) * (ai + aj) => {
+                            let p = t.parts(r2);
+                            let aj2 = aj * aj;
+                            let c1 = k1 * (ai2 + aj2);
+                            let c2 = k2 * ai2 * aj2;
+                            (p[0] + c1 * p[1] - c2 * p[2], p[3] + c1 * p[4] - c2 * p[5])
+                        }
+                        _ => split.image_coefficients(r2, ai, aj, own == Some(src.order[kk])),
+                    };
+                    let fj = &src.f[kk];
+                    let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
+                    for a in 0..3 {
+                        acc[a] += fc * fj[a] + dot * v[a];
+                    }
+                }
+            }
+            out[3 * o..3 * o + 3].copy_from_slice(&acc);
+        }
+    }
+}
+
 /// Wall time (seconds) of each part of one product ([`EwaldSplit::matvec_timed`]): the
 /// real-space sum (binning included), and the wave-space sum, split for spectral Ewald into
 /// spreading, the FFTs with the diagonal multiply, and interpolation (`wave` is their sum).
@@ -1049,4 +1140,59 @@ fn check_forces(forces: &[f64], n: usize) -> Result<()> {
         ));
     }
     check_finite("forces", forces)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simd::testing::lcg;
+
+    fn scene(n: usize, seed: u64) -> (Cell, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let cell = Cell::new([[9.0, 0.0, 0.0], [1.2, 8.0, 0.0], [0.5, -0.7, 10.0]]).expect("cell");
+        let mut st = seed;
+        let pos = (0..3 * n).map(|_| 12.0 * lcg(&mut st) - 2.0).collect();
+        let radii = (0..n).map(|_| 0.1 + 0.4 * lcg(&mut st)).collect();
+        let f = (0..3 * n).map(|_| 2.0 * lcg(&mut st) - 1.0).collect();
+        (cell, pos, radii, f)
+    }
+
+    #[test]
+    fn every_simd_path_of_the_real_space_sum_equals_the_portable_one() {
+        let (cell, pos, radii, f) = scene(300, 3);
+        let split = EwaldSplit::new(&cell, 300, 0.5, 1.0, 1e-6).expect("split");
+        assert!(split.table.is_some());
+        let portable =
+            split.real_product_on(Isa::Portable, (&pos, &radii), (&pos, &radii, &f), true);
+        let scale = portable.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for isa in Isa::available() {
+            let u = split.real_product_on(isa, (&pos, &radii), (&pos, &radii, &f), true);
+            let worst = u
+                .iter()
+                .zip(&portable)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(worst <= 1e-13 * scale, "{isa}: {worst:e} of {scale:e}");
+        }
+    }
+
+    #[test]
+    fn the_tabulated_far_pairs_are_within_a_hundredth_of_the_tolerance() {
+        let (cell, pos, radii, f) = scene(300, 4);
+        for tol in [1e-4, 1e-6, 1e-9] {
+            let split = EwaldSplit::new(&cell, 300, 0.5, 1.0, tol).expect("split");
+            assert!(split.table.is_some(), "tol {tol:e}: no table");
+            let mut exact = split.clone();
+            exact.table = None;
+            let targets = (&pos[..], &radii[..]);
+            let sources = (&pos[..], &radii[..], &f[..]);
+            let u = split.real_product(targets, sources, true);
+            let v = exact.real_product(targets, sources, true);
+            let worst = u
+                .iter()
+                .zip(&v)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            // Per pair at most tol/100 of 1/(6πη a_max), |F| ≤ √3, some tens of far pairs.
+            let bound = 0.01 * tol / (6.0 * PI * 0.5) * 3f64.sqrt() * 100.0;
+            assert!(worst <= bound, "tol {tol:e}: {worst:e} > {bound:e}");
+        }
+    }
 }

@@ -49,7 +49,6 @@ struct Axis {
 }
 
 /// A spectral Ewald grid for one cell, split parameter and cutoff (see the module doc).
-#[derive(Clone)]
 pub struct SpectralGrid {
     axes: [Axis; 3],
     width: usize,
@@ -58,6 +57,23 @@ pub struct SpectralGrid {
     modes: Vec<Mode>,
     lattice_inverse: [[f64; 3]; 3],
     plans: [Arc<dyn Fft<f64>>; 6],
+    /// Grid buffers kept between products (fresh pages of the size of the grid cost more
+    /// than the FFTs): each product takes four and gives them back.
+    pool: std::sync::Mutex<Vec<Vec<Complex<f64>>>>,
+}
+
+impl Clone for SpectralGrid {
+    fn clone(&self) -> Self {
+        SpectralGrid {
+            axes: self.axes.clone(),
+            width: self.width,
+            beta: self.beta,
+            modes: self.modes.clone(),
+            lattice_inverse: self.lattice_inverse,
+            plans: self.plans.clone(),
+            pool: std::sync::Mutex::new(Vec::new()),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -233,6 +249,30 @@ impl SpectralGrid {
             modes,
             lattice_inverse: cell.inverse(),
             plans,
+            pool: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+
+    /// A zeroed buffer of the grid's size, from the pool if it has one.
+    fn take(&self) -> Vec<Complex<f64>> {
+        let [m0, m1, m2] = self.shape();
+        let mut v = match self.pool.lock() {
+            Ok(mut pool) => pool.pop().unwrap_or_default(),
+            Err(_) => Vec::new(),
+        };
+        v.clear();
+        v.resize(m0 * m1 * m2, Complex::new(0.0, 0.0));
+        v
+    }
+
+    /// Returns buffers to the pool (at most four kept).
+    fn give(&self, buffers: impl IntoIterator<Item = Vec<Complex<f64>>>) {
+        if let Ok(mut pool) = self.pool.lock() {
+            for b in buffers {
+                if pool.len() < 4 {
+                    pool.push(b);
+                }
+            }
         }
     }
 
@@ -295,22 +335,12 @@ impl SpectralGrid {
             let s = bounds.partition_point(|&b| b <= first) - 1;
             members[s.min(slabs - 1)].push(j);
         }
-        let key = |j: usize| {
-            let st = &stencils[j];
-            (
-                (st.index[0][0] * m1 + st.index[1][0]) * m2 + st.index[2][0],
-                j,
-            )
-        };
+        let key = |j: usize| tile_key(&stencils[j], j);
         members
             .par_iter_mut()
             .for_each(|m| m.sort_unstable_by_key(|&j| key(j)));
         let zero = Complex::new(0.0, 0.0);
-        let mut grids = [
-            vec![zero; m0 * plane],
-            vec![zero; m0 * plane],
-            vec![zero; m0 * plane],
-        ];
+        let mut grids = [self.take(), self.take(), self.take()];
         // Each slab's planes of the three grids.
         let mut parts: Vec<[&mut [Complex<f64>]; 3]> = Vec::with_capacity(slabs);
         {
@@ -396,15 +426,15 @@ impl SpectralGrid {
     ) -> Vec<f64> {
         let clock = std::time::Instant::now();
         let [m0, m1, m2] = self.shape();
-        let len = m0 * m1 * m2;
         let (sp, sa, f) = sources;
         let mut grids = self.spread(sp, sa, f);
         times.spread = clock.elapsed().as_secs_f64();
+        let mut spare = self.take();
         for g in &mut grids {
-            self.forward(g);
+            self.forward(g, &mut spare);
         }
-        // The diagonal multiply, in the transposed layout [i1][i2][i0].
-        let mut out_grids: Vec<Vec<Complex<f64>>> = vec![vec![Complex::new(0.0, 0.0); len]; 3];
+        // The diagonal multiply, in the transposed layout [i1][i2][i0]: all modes' values
+        // first, then the grids cleared and the kept modes written (the inverse FFT's input).
         let conj_index = |idx: usize| {
             let i0 = idx % m0;
             let i2 = (idx / m0) % m2;
@@ -412,40 +442,43 @@ impl SpectralGrid {
             let neg = |i: usize, m: usize| (m - i) % m;
             (neg(i1, m1) * m2 + neg(i2, m2)) * m0 + neg(i0, m0)
         };
-        for mode in &self.modes {
-            let jdx = conj_index(mode.index);
-            let mut s = [Complex::new(0.0, 0.0); 3];
-            for (c, sc) in s.iter_mut().enumerate() {
-                let r = grids[c][mode.index];
-                let rc = grids[c][jdx].conj();
-                let rho1 = (r + rc) * 0.5;
-                let rho2 = (r - rc) * Complex::new(0.0, -0.5);
-                *sc = rho1 - rho2 * (mode.k2 / 6.0);
-            }
-            let k = &mode.k;
-            let dot = (s[0] * k[0] + s[1] * k[1] + s[2] * k[2]) / mode.k2;
+        let values: Vec<[Complex<f64>; 3]> = self
+            .modes
+            .par_iter()
+            .map(|mode| {
+                let jdx = conj_index(mode.index);
+                let mut s = [Complex::new(0.0, 0.0); 3];
+                for (c, sc) in s.iter_mut().enumerate() {
+                    let r = grids[c][mode.index];
+                    let rc = grids[c][jdx].conj();
+                    let rho1 = (r + rc) * 0.5;
+                    let rho2 = (r - rc) * Complex::new(0.0, -0.5);
+                    *sc = rho1 - rho2 * (mode.k2 / 6.0);
+                }
+                let k = &mode.k;
+                let dot = (s[0] * k[0] + s[1] * k[1] + s[2] * k[2]) / mode.k2;
+                [0, 1, 2].map(|c| {
+                    let u = (s[c] - dot * k[c]) * mode.weight;
+                    u + u * Complex::new(0.0, mode.k2)
+                })
+            })
+            .collect();
+        for g in &mut grids {
+            g.par_chunks_mut(1 << 14)
+                .for_each(|c| c.fill(Complex::new(0.0, 0.0)));
+        }
+        for (mode, v) in self.modes.iter().zip(&values) {
             for c in 0..3 {
-                let u = (s[c] - dot * k[c]) * mode.weight;
-                out_grids[c][mode.index] = u + u * Complex::new(0.0, mode.k2);
+                grids[c][mode.index] = v[c];
             }
         }
-        for g in &mut out_grids {
-            self.inverse(g);
+        for g in &mut grids {
+            self.inverse(g, &mut spare);
         }
+        let out_grids = grids;
         times.fft = clock.elapsed().as_secs_f64() - times.spread;
         // Interpolate: Ψ₁ − (a_i²/6) Ψ₂ at each target.
         let (tp, ta) = targets;
-        // The three grids interleaved (one window line contiguous).
-        let mut grid = vec![[Complex::new(0.0, 0.0); 3]; len];
-        grid.par_chunks_mut(4096)
-            .enumerate()
-            .for_each(|(chunk, dst)| {
-                for (o, d) in dst.iter_mut().enumerate() {
-                    let idx = 4096 * chunk + o;
-                    *d = [out_grids[0][idx], out_grids[1][idx], out_grids[2][idx]];
-                }
-            });
-        drop(out_grids);
         let w = self.width;
         let nt = ta.len();
         let stencils: Vec<Stencil> = (0..nt)
@@ -454,13 +487,7 @@ impl SpectralGrid {
             .collect();
         // Targets by their window's first grid point (cache reuse); each row on its own.
         let mut perm: Vec<usize> = (0..nt).collect();
-        perm.par_sort_unstable_by_key(|&i| {
-            let st = &stencils[i];
-            (
-                (st.index[0][0] * m1 + st.index[1][0]) * m2 + st.index[2][0],
-                i,
-            )
-        });
+        perm.par_sort_unstable_by_key(|&i| tile_key(&stencils[i], i));
         let values: Vec<[f64; 3]> = perm
             .par_iter()
             .map(|&i| {
@@ -472,11 +499,11 @@ impl SpectralGrid {
                         let row = (plane + st.index[1][q1]) * m2;
                         let mut line = [Complex::new(0.0, 0.0); 3];
                         for q2 in 0..w {
-                            let cell = &grid[row + st.index[2][q2]];
+                            let idx = row + st.index[2][q2];
                             let wt = st.weight[2][q2];
-                            line[0] += cell[0] * wt;
-                            line[1] += cell[1] * wt;
-                            line[2] += cell[2] * wt;
+                            line[0] += out_grids[0][idx] * wt;
+                            line[1] += out_grids[1][idx] * wt;
+                            line[2] += out_grids[2][idx] * wt;
                         }
                         let wt = st.weight[0][q0] * st.weight[1][q1];
                         for c in 0..3 {
@@ -492,6 +519,8 @@ impl SpectralGrid {
         for (&i, v) in perm.iter().zip(&values) {
             out[3 * i..3 * i + 3].copy_from_slice(v);
         }
+        self.give(out_grids);
+        self.give([spare]);
         times.wave = clock.elapsed().as_secs_f64();
         times.interpolate = times.wave - times.spread - times.fft;
         out
@@ -506,23 +535,27 @@ impl SpectralGrid {
 
     /// Forward 3D FFT: `[i0][i1][i2]` in, `[i1][i2][i0]` out, pruned: only the lines that
     /// reach a kept mode are transformed along axes 1 and 0 (the other outputs are not read).
-    fn forward(&self, g: &mut Vec<Complex<f64>>) {
+    fn forward(&self, g: &mut Vec<Complex<f64>>, spare: &mut Vec<Complex<f64>>) {
         let [m0, m1, m2] = self.shape();
         let kept2 = self.kept(2);
         let kept1 = self.kept(1);
         // Axis 2 on every line, axis 1 on the lines of kept i2, plane by plane.
-        g.par_chunks_mut(m1 * m2).for_each(|plane| {
-            lines(&self.plans[2], plane, m2);
-            let mut t = transpose(plane, m1, m2); // [i2][i1]
-            for r in &kept2 {
-                lines(&self.plans[1], &mut t[r.start * m1..r.end * m1], m1);
-            }
-            let back = transpose(&t, m2, m1);
-            plane.copy_from_slice(&back);
-        });
+        let zero = Complex::new(0.0, 0.0);
+        g.par_chunks_mut(m1 * m2).for_each_init(
+            || vec![zero; m1 * m2],
+            |t, plane| {
+                lines(&self.plans[2], plane, m2);
+                transpose_into(plane, t, m1, m2); // [i2][i1]
+                for r in &kept2 {
+                    lines(&self.plans[1], &mut t[r.start * m1..r.end * m1], m1);
+                }
+                transpose_into(t, plane, m2, m1);
+            },
+        );
         // [i0][i1 i2] → [i1 i2][i0], then axis 0 on the lines of kept (i1, i2).
-        let mut t = transpose(g, m0, m1 * m2);
-        t.par_chunks_mut(m2 * m0)
+        transpose_par_into(g, spare, m0, m1 * m2);
+        std::mem::swap(g, spare);
+        g.par_chunks_mut(m2 * m0)
             .enumerate()
             .filter(|(i1, _)| kept1.iter().any(|r| r.contains(i1)))
             .for_each(|(_, block)| {
@@ -530,12 +563,11 @@ impl SpectralGrid {
                     lines(&self.plans[0], &mut block[r.start * m0..r.end * m0], m0);
                 }
             });
-        *g = t;
     }
 
     /// Inverse 3D FFT (unnormalized): `[i1][i2][i0]` in, nonzero only at kept modes;
     /// `[i0][i1][i2]` out. Pruned like [`Self::forward`]: zero lines are not transformed.
-    fn inverse(&self, g: &mut Vec<Complex<f64>>) {
+    fn inverse(&self, g: &mut Vec<Complex<f64>>, spare: &mut Vec<Complex<f64>>) {
         let [m0, m1, m2] = self.shape();
         let kept2 = self.kept(2);
         let kept1 = self.kept(1);
@@ -547,18 +579,22 @@ impl SpectralGrid {
                     lines(&self.plans[3], &mut block[r.start * m0..r.end * m0], m0);
                 }
             });
-        let mut t = transpose(g, m1 * m2, m0); // [i0][i1 i2]
-        t.par_chunks_mut(m1 * m2).for_each(|plane| {
-            // Axis 1 on the lines of kept i2 (the others are zero), then axis 2 on every line.
-            let mut tt = transpose(plane, m1, m2); // [i2][i1]
-            for r in &kept2 {
-                lines(&self.plans[4], &mut tt[r.start * m1..r.end * m1], m1);
-            }
-            let back = transpose(&tt, m2, m1);
-            plane.copy_from_slice(&back);
-            lines(&self.plans[5], plane, m2);
-        });
-        *g = t;
+        transpose_par_into(g, spare, m1 * m2, m0); // [i0][i1 i2]
+        std::mem::swap(g, spare);
+        let t = g;
+        let zero = Complex::new(0.0, 0.0);
+        t.par_chunks_mut(m1 * m2).for_each_init(
+            || vec![zero; m1 * m2],
+            |tt, plane| {
+                // Axis 1 on the lines of kept i2 (the others are zero), then axis 2 on every line.
+                transpose_into(plane, tt, m1, m2); // [i2][i1]
+                for r in &kept2 {
+                    lines(&self.plans[4], &mut tt[r.start * m1..r.end * m1], m1);
+                }
+                transpose_into(tt, plane, m2, m1);
+                lines(&self.plans[5], plane, m2);
+            },
+        );
     }
 }
 
@@ -571,15 +607,44 @@ fn lines(plan: &Arc<dyn Fft<f64>>, data: &mut [Complex<f64>], n: usize) {
     });
 }
 
-/// `rows × cols` row-major → `cols × rows` row-major.
-fn transpose(data: &[Complex<f64>], rows: usize, cols: usize) -> Vec<Complex<f64>> {
-    let mut out = vec![Complex::new(0.0, 0.0); data.len()];
-    out.par_chunks_mut(rows).enumerate().for_each(|(c, col)| {
-        for (r, v) in col.iter_mut().enumerate() {
-            *v = data[r * cols + c];
+/// `rows × cols` row-major `src` → `cols × rows` row-major `dst` (serial, in blocks: for one
+/// plane inside a parallel loop over planes).
+fn transpose_into(src: &[Complex<f64>], dst: &mut [Complex<f64>], rows: usize, cols: usize) {
+    const B: usize = 16;
+    for r0 in (0..rows).step_by(B) {
+        for c0 in (0..cols).step_by(B) {
+            for r in r0..(r0 + B).min(rows) {
+                for c in c0..(c0 + B).min(cols) {
+                    dst[c * rows + r] = src[r * cols + c];
+                }
+            }
         }
-    });
-    out
+    }
+}
+
+/// `rows × cols` row-major `data` → `cols × rows` row-major `out`, in parallel over blocks of
+/// output rows.
+fn transpose_par_into(data: &[Complex<f64>], out: &mut [Complex<f64>], rows: usize, cols: usize) {
+    const B: usize = 8;
+    out.par_chunks_mut(B * rows)
+        .enumerate()
+        .for_each(|(cb, block)| {
+            let c0 = cb * B;
+            let nc = block.len() / rows;
+            for r in 0..rows {
+                let src = &data[r * cols + c0..r * cols + c0 + nc];
+                for (k, v) in src.iter().enumerate() {
+                    block[k * rows + r] = *v;
+                }
+            }
+        });
+}
+
+/// The order of beads on the grid: by tiles of 4³ grid points of their window's first point,
+/// then that point, then the bead's index (consecutive beads share most of their windows).
+fn tile_key(st: &Stencil, j: usize) -> ([usize; 3], [usize; 3], usize) {
+    let first = [st.index[0][0], st.index[1][0], st.index[2][0]];
+    (first.map(|i| i / 4), first, j)
 }
 
 fn signed(idx: usize, m: usize) -> i64 {
