@@ -75,8 +75,10 @@ fn main() {
             20
         } else if n <= 20_000 {
             5
-        } else {
+        } else if n <= 200_000 {
             2
+        } else {
+            1
         };
         let (free, free_note) = if n <= free_max {
             let (t, _) = best(if n > 20_000 { 1 } else { reps }, || {

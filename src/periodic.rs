@@ -193,7 +193,7 @@ impl RealTable {
     fn new(xi: f64, r_cut: f64, a_max: f64, viscosity: f64, bound: f64) -> Option<Self> {
         let u0 = TABLE_FROM_X * TABLE_FROM_X / (xi * xi);
         let u1 = r_cut * r_cut;
-        if !(u1 > u0) {
+        if u1.partial_cmp(&u0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         let c1 = 2.0 * a_max * a_max * xi * xi / 6.0;
@@ -1045,6 +1045,9 @@ struct RealSources<'a> {
     order: &'a [usize],
 }
 
+/// Candidates per block of a run in the real-space sum ([`real_rows`]).
+const REAL_BLOCK: usize = 64;
+
 /// What one block of target rows of the real-space sum reads.
 struct RealRows<'a> {
     split: &'a EwaldSplit,
@@ -1072,15 +1075,24 @@ multiversion! {
             runs.clear();
             job.bins.runs_within(&ri, |range, q| runs.push((range, q)));
             let mut acc = [0.0; 3];
+            let mut r2s = [0.0; REAL_BLOCK];
             for (range, q) in runs.iter() {
-                let (lo, hi) = (range.start, range.end);
+                let mut lo = range.start;
+                while lo < range.end {
+                // Blocks of a run: the distances first (a loop the compiler vectorises), then
+                // the candidates within r_c, in order.
+                let hi = (lo + REAL_BLOCK).min(range.end);
                 let (xs, ys, zs) = (&src.x[lo..hi], &src.y[lo..hi], &src.z[lo..hi]);
-                for k in 0..hi - lo {
+                for (k, r2) in r2s[..hi - lo].iter_mut().enumerate() {
                     let v = [q[0] - xs[k], q[1] - ys[k], q[2] - zs[k]];
-                    let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+                    *r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+                }
+                for k in 0..hi - lo {
+                    let r2 = r2s[k];
                     if r2 > rc2 {
                         continue;
                     }
+                    let v = [q[0] - xs[k], q[1] - ys[k], q[2] - zs[k]];
                     let kk = lo + k;
                     let aj = src.a[kk];
                     let (fc, gc) = match &split.table {
@@ -1098,6 +1110,8 @@ multiversion! {
                     for a in 0..3 {
                         acc[a] += fc * fj[a] + dot * v[a];
                     }
+                }
+                lo = hi;
                 }
             }
             out[3 * o..3 * o + 3].copy_from_slice(&acc);

@@ -294,8 +294,8 @@ impl SpectralGrid {
             index: [[0; MAX_WIDTH]; 3],
             weight: [[0.0; MAX_WIDTH]; 3],
         };
-        for a in 0..3 {
-            let s = inv[a][0] * p[0] + inv[a][1] * p[1] + inv[a][2] * p[2];
+        for (a, row) in inv.iter().enumerate() {
+            let s = row[0] * p[0] + row[1] * p[1] + row[2] * p[2];
             let m = self.axes[a].m;
             let u = (s - s.floor()) * m as f64; // in [0, M)
                                                 // Grid points g with |g − u| ≤ w/2: g from ceil(u − w/2).
