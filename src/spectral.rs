@@ -14,7 +14,10 @@
 //! inverse transform of `Û + i k² Û` gives both `Ψ₁` and `Ψ₂` at once; bead `i` gets
 //! `Ψ₁(r_i) − (a_i²/6) Ψ₂(r_i)`. This is the direct sum over the same wave vectors up to the
 //! window's error `ε`. Each 1D transform is one line of a fixed plan, lines in parallel in a fixed
-//! partition: results are bit-identical for any number of threads.
+//! partition: results are bit-identical for any number of threads. The transforms are pruned
+//! (only lines that reach a kept mode go through the second and third axes), spreading runs
+//! over slabs of planes with spill buffers summed in slab order, and the grid buffers are
+//! pooled between products (see `docs/periodic.md`).
 
 use std::f64::consts::PI;
 use std::sync::Arc;
