@@ -57,6 +57,8 @@ use crate::cell::Cell;
 use crate::contact::{periodic_bin_layout, PeriodicBins};
 use crate::error::{check_finite, check_positive, FiberError, Result};
 use crate::rpy::rpy_coefficients;
+use crate::simd::{multiversion, Isa};
+pub use crate::spectral::ProductTimings;
 
 /// `π^{3/2}`.
 const PI_3_2: f64 = 5.568_327_996_831_708;
@@ -142,6 +144,162 @@ pub fn real_space_self(a: f64, xi: f64, viscosity: f64) -> f64 {
     1.0 / (6.0 * PI * viscosity * a) - wave_kernel(0.0, a, a, xi, viscosity).0
 }
 
+/// Polynomial degree of each interval of [`RealTable`].
+const TABLE_DEGREE: usize = 7;
+/// Coefficients per interval and power: the six kernel parts, padded to eight lanes.
+const TABLE_LANES: usize = 8;
+/// The table starts at `ξr = 0.5` (the `erfc` form has no cancellation there; closer pairs,
+/// few, take the exact kernel).
+const TABLE_FROM_X: f64 = 0.5;
+/// Most intervals of a [`RealTable`] (beyond, the exact kernel is used).
+const TABLE_MAX_INTERVALS: usize = 1 << 14;
+
+/// The real-space kernel of far pairs (`r ≥ a_i + a_j`, `ξr ≥ 1/2`) tabulated in `u = r²` for one
+/// split: with `c₁ = (a_i² + a_j²)ξ²/6`, `c₂ = a_i²a_j²ξ⁴/36`, the block is `f I + G v vᵀ` with
+/// `f = T₀ + c₁T₁ − c₂T₂` and `G = g/r² = T₃ + c₁T₄ − c₂T₅`, the six `T` functions of `u` alone
+/// (the `erfc` form of [`real_space_coefficients`]). Each of `n` equal intervals of
+/// `[u₀, u₁] = [1/(4ξ²), r_c²]` holds the interpolant of degree 7 at Chebyshev points in a local
+/// variable `τ ∈ [−1, 1]`, in powers of `τ`. Built only where its error, checked against the exact
+/// kernel between the nodes, is below a hundredth of the tolerance times `1/(6πη a_max)`.
+#[derive(Debug, Clone)]
+struct RealTable {
+    u0: f64,
+    inv_h: f64,
+    intervals: usize,
+    /// `[interval][power][lane]`.
+    coef: Vec<[f64; TABLE_LANES]>,
+}
+
+/// The six parts `T₀ … T₅` of the far-pair kernel at `u = r²` ([`RealTable`]).
+fn far_parts(u: f64, xi: f64, viscosity: f64) -> [f64; 6] {
+    let r = u.sqrt();
+    let x = xi * r;
+    let x2 = x * x;
+    let g = (-x2).exp() / PI_3_2;
+    let erfc = libm::erfc(x);
+    let s = xi / viscosity;
+    let a0 = erfc / (8.0 * PI * x) - 0.25 * g;
+    let b0 = erfc / (8.0 * PI * x) + 0.25 * g;
+    let a1 = erfc / (4.0 * PI * x2 * x) - (x2 - 2.0) * g + g / (2.0 * x2);
+    let b1 = -3.0 * erfc / (4.0 * PI * x2 * x) - (1.0 - x2) * g - 1.5 * g / x2;
+    let a2 = 2.0 * (2.0 * x2 * x2 - 11.0 * x2 + 7.0) * g;
+    let b2 = x2 * (18.0 - 4.0 * x2) * g;
+    [s * a0, s * a1, s * a2, s * b0 / u, s * b1 / u, s * b2 / u]
+}
+
+impl RealTable {
+    /// The table for `ξ`, `r_c`, `η`, whose worst error in `f` and `g = G r²` for any pair of
+    /// radii up to `a_max` is at most `bound`; `None` if that takes more than
+    /// [`TABLE_MAX_INTERVALS`] intervals or the range is empty.
+    fn new(xi: f64, r_cut: f64, a_max: f64, viscosity: f64, bound: f64) -> Option<Self> {
+        let u0 = TABLE_FROM_X * TABLE_FROM_X / (xi * xi);
+        let u1 = r_cut * r_cut;
+        if u1.partial_cmp(&u0) != Some(std::cmp::Ordering::Greater) {
+            return None;
+        }
+        let c1 = 2.0 * a_max * a_max * xi * xi / 6.0;
+        let c2 = (a_max * xi).powi(4) / 36.0;
+        // Start at 4 intervals per unit of ξ²u; double until the check passes.
+        let mut intervals = (((u1 - u0) * xi * xi * 4.0).ceil() as usize).max(4);
+        while intervals <= TABLE_MAX_INTERVALS {
+            let table = Self::build(u0, u1, intervals, xi, viscosity);
+            let h = (u1 - u0) / intervals as f64;
+            let mut worst: f64 = 0.0;
+            for k in 0..intervals {
+                for q in 0..16 {
+                    let u = u0 + h * (k as f64 + (q as f64 + 0.5) / 16.0);
+                    let t = table.parts(u);
+                    let e = far_parts(u, xi, viscosity);
+                    let df =
+                        (t[0] - e[0]).abs() + c1 * (t[1] - e[1]).abs() + c2 * (t[2] - e[2]).abs();
+                    let dg =
+                        ((t[3] - e[3]).abs() + c1 * (t[4] - e[4]).abs() + c2 * (t[5] - e[5]).abs())
+                            * u;
+                    worst = worst.max(df).max(dg);
+                }
+            }
+            if worst <= bound {
+                return Some(table);
+            }
+            intervals *= 2;
+        }
+        None
+    }
+
+    fn build(u0: f64, u1: f64, intervals: usize, xi: f64, viscosity: f64) -> Self {
+        const P: usize = TABLE_DEGREE + 1;
+        let h = (u1 - u0) / intervals as f64;
+        // Chebyshev points τ_q and the Vandermonde inverse (monomials of τ) once.
+        let tau: [f64; P] = std::array::from_fn(|q| (PI * (q as f64 + 0.5) / P as f64).cos());
+        let inv = vandermonde_inverse(&tau);
+        let mut coef = vec![[0.0; TABLE_LANES]; intervals * P];
+        for k in 0..intervals {
+            let vals: [[f64; 6]; P] = std::array::from_fn(|q| {
+                far_parts(u0 + h * (k as f64 + 0.5 * (tau[q] + 1.0)), xi, viscosity)
+            });
+            for p in 0..P {
+                for l in 0..6 {
+                    coef[k * P + p][l] = (0..P).map(|q| inv[p][q] * vals[q][l]).sum();
+                }
+            }
+        }
+        RealTable {
+            u0,
+            inv_h: 1.0 / h,
+            intervals,
+            coef,
+        }
+    }
+
+    /// `T₀ … T₅` at `u ∈ [u₀, u₁]` (lanes 6, 7 unused).
+    #[inline(always)]
+    fn parts(&self, u: f64) -> [f64; TABLE_LANES] {
+        const P: usize = TABLE_DEGREE + 1;
+        let t = (u - self.u0) * self.inv_h;
+        let k = (t as usize).min(self.intervals - 1);
+        let tau = 2.0 * (t - k as f64) - 1.0;
+        let c = &self.coef[k * P..k * P + P];
+        let mut acc = c[P - 1];
+        for p in (0..P - 1).rev() {
+            for l in 0..TABLE_LANES {
+                acc[l] = acc[l] * tau + c[p][l];
+            }
+        }
+        acc
+    }
+}
+
+/// The inverse of the Vandermonde matrix `V[q][p] = τ_qᵖ` (Gauss–Jordan with partial pivoting;
+/// small and well conditioned at Chebyshev points): `coef_p = Σ_q inv[p][q] value_q`.
+fn vandermonde_inverse<const P: usize>(tau: &[f64; P]) -> [[f64; P]; P] {
+    let mut a: [[f64; P]; P] =
+        std::array::from_fn(|q| std::array::from_fn(|p| tau[q].powi(p as i32)));
+    let mut inv: [[f64; P]; P] =
+        std::array::from_fn(|i| std::array::from_fn(|j| f64::from(u8::from(i == j))));
+    for col in 0..P {
+        let piv = (col..P)
+            .max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))
+            .unwrap_or(col);
+        a.swap(col, piv);
+        inv.swap(col, piv);
+        let d = a[col][col];
+        for j in 0..P {
+            a[col][j] /= d;
+            inv[col][j] /= d;
+        }
+        for row in 0..P {
+            if row != col {
+                let m = a[row][col];
+                for j in 0..P {
+                    a[row][j] -= m * a[col][j];
+                    inv[row][j] -= m * inv[col][j];
+                }
+            }
+        }
+    }
+    inv
+}
+
 /// One wave vector of the direct sum with its weight `2 H(k) / (η V k²)` (the factor 2 counts
 /// `−k` with `k`).
 #[derive(Debug, Clone, Copy)]
@@ -174,12 +332,14 @@ pub struct EwaldSplit {
     reached: f64,
     waves: Vec<Wave>,
     spectral: Option<crate::spectral::SpectralGrid>,
+    /// The far-pair kernel of the products, where accurate enough ([`RealTable`]).
+    table: Option<RealTable>,
 }
 
 /// `∫_{lo}^{∞} f`, by composite Simpson over `[lo, lo + span]` (the integrands decay like
 /// Gaussians; `span` covers the tail to far below round-off).
 fn tail_integral(lo: f64, span: f64, f: impl Fn(f64) -> f64) -> f64 {
-    let n = 600;
+    let n = 240;
     let h = span / n as f64;
     let mut s = f(lo) + f(lo + span);
     for i in 1..n {
@@ -189,26 +349,40 @@ fn tail_integral(lo: f64, span: f64, f: impl Fn(f64) -> f64) -> f64 {
     s * h / 3.0
 }
 
-/// Largest block-entry error of the real-space sum cut at `x_c = ξ r_c`, relative to
-/// `1/(6πη a)`: `(4π/V) ∫_{r_c}^∞ r² (|f| + |g|) dr` for the pair of two largest beads.
-fn real_tail(x_c: f64, xi: f64, a: f64, volume: f64) -> f64 {
+/// The spectral window's error as a share of the tolerance (`w = 8` at 1e-6; a share of 1,
+/// `w = 7`, measured 7.5e-7 of the largest velocity at 10⁴ beads: too close).
+const WINDOW_SHARE: f64 = 0.1;
+
+/// How many times the rms error of a product's velocities its largest error is taken to be
+/// (the largest of `N` nearly Gaussian errors; the measured errors relative to the largest
+/// velocity are smaller still, docs/periodic.md).
+const MAX_OVER_RMS: f64 = 2.0;
+
+/// The rms error of the velocities of a product cut at `x_c = ξ r_c` in real space, for forces
+/// of unit rms size on `density` beads per unit volume, relative to `1/(6πη a)`:
+/// `√(ρ ∫_{r_c}^∞ 4πr² (2f² + (f+g)²)/3 dr)` with `f, g` the real-space kernel of two beads of
+/// radius `a` (the dropped terms of a bead's velocity are a sum of `ρ 4πr² dr` random terms).
+fn real_tail(x_c: f64, xi: f64, a: f64, density: f64) -> f64 {
     let integrand = |x: f64| {
         let r = x / xi;
         let (f, g) = real_space_coefficients(r, a, a, xi, 1.0);
-        r * r * (f.abs() + g.abs()) / xi
+        4.0 * PI * r * r * (2.0 * f * f + (f + g) * (f + g)) / 3.0 / xi
     };
-    4.0 * PI / volume * tail_integral(x_c, 10.0, integrand) * 6.0 * PI * a
+    (density * tail_integral(x_c, 6.0, integrand)).sqrt() * 6.0 * PI * a
 }
 
-/// Largest block-entry error of the wave-space sum cut at `k_c = 2ξκ_c`, relative to
-/// `1/(6πη a)`: `(1/2π²) ∫_{k_c}^∞ (1 + a²k²/6)² H(k) dk`.
-fn wave_tail(kappa_c: f64, xi: f64, a: f64) -> f64 {
+/// The rms error of the velocities of a product whose wave-space sum is cut at `k_c = 2ξκ_c`,
+/// as [`real_tail`]: `√(ρ ∫_{k_c}^∞ (k²/2π²) (2/3) (P² H / k²)² dk)` with `P = 1 + a²k²/6`
+/// (the dropped modes of a bead's velocity, `V d³k/(2π)³` of them, each a sum of `N` random
+/// terms of size `P² H/(V k²)`).
+fn wave_tail(kappa_c: f64, xi: f64, a: f64, density: f64) -> f64 {
     let integrand = |kappa: f64| {
         let k = 2.0 * xi * kappa;
         let p = 1.0 + a * a * k * k / 6.0;
-        p * p * (1.0 + kappa * kappa) * (-kappa * kappa).exp() * 2.0 * xi
+        let m = p * p * (1.0 + kappa * kappa) * (-kappa * kappa).exp() / (k * k);
+        k * k / (2.0 * PI * PI) * (2.0 / 3.0) * m * m * 2.0 * xi
     };
-    tail_integral(kappa_c, 10.0, integrand) / (2.0 * PI * PI) * 6.0 * PI * a
+    (density * tail_integral(kappa_c, 6.0, integrand)).sqrt() * 6.0 * PI * a
 }
 
 /// Smallest `x ∈ [lo, hi]` with `tail(x) ≤ target` (bisection; `tail` decreasing).
@@ -217,7 +391,7 @@ fn smallest_cut(target: f64, lo: f64, hi: f64, tail: impl Fn(f64) -> f64) -> f64
     if tail(lo) <= target {
         return lo;
     }
-    for _ in 0..60 {
+    for _ in 0..44 {
         let mid = 0.5 * (lo + hi);
         if tail(mid) <= target {
             hi = mid;
@@ -232,8 +406,10 @@ impl EwaldSplit {
     /// The split for `n_beads` beads of radii up to `a_max` in `cell`, with the wave-space
     /// method and the splitting parameter `ξ` that minimise the estimated cost of one product
     /// ([`EwaldSplit::with_method`] for each method, the cheaper kept). The cutoffs come from
-    /// `tolerance`: each sum's tail (the integral of its dropped terms' magnitudes) at most half
-    /// of `tolerance` times `1/(6πη a_max)`.
+    /// `tolerance` and the density `n_beads / V`: the estimated largest error of a product's
+    /// velocities ([`Self::tolerance_reached`]) at most `tolerance` times `F_rms/(6πη a_max)`,
+    /// `F_rms` the rms size of the forces (each sum's dropped terms estimated as random sums,
+    /// their rms error times 2 for the largest).
     ///
     /// # Errors
     /// `tolerance` outside `[1e-15, 0.1]`, `a_max` or `viscosity` not finite and positive.
@@ -252,14 +428,15 @@ impl EwaldSplit {
         } else {
             (WaveMethod::Direct, direct.1)
         };
-        Ok(Self::with_xi(cell, xi, a_max, viscosity, tolerance)?.using(method))
+        Ok(Self::with_xi_for(cell, xi, n_beads, a_max, viscosity, tolerance)?.using(method))
     }
 
     /// The split with a given wave-space `method` and the `ξ` that minimises its estimated cost
-    /// per product (nanoseconds, measured orders of magnitude on one core of a Zen 3 machine):
-    /// real space 35 per candidate pair of the bins ([`PeriodicBins`]), direct wave sum 50 per bead and
-    /// wave vector, spectral Ewald 18 per bead and window point (`w³`) plus 30 per grid point
-    /// and `log₂` of the grid size (six 3D FFTs).
+    /// per product (nanoseconds of wall time, measured with `benches/periodic.rs` on a 2-core
+    /// AMD EPYC with AVX-512, both threads): real space 10 per candidate pair of the bins
+    /// ([`PeriodicBins`]), direct wave sum 40 per bead and wave vector, spectral Ewald 14 per
+    /// bead and window point (`w³`, spreading and interpolation) plus 5.5 per grid point and
+    /// `log₂` of the grid size (six pruned 3D FFTs).
     ///
     /// # Errors
     /// As [`EwaldSplit::new`].
@@ -273,7 +450,7 @@ impl EwaldSplit {
     ) -> Result<Self> {
         Self::check(a_max, viscosity, tolerance)?;
         let (_, xi) = Self::best_xi(cell, n_beads, a_max, tolerance, method);
-        Ok(Self::with_xi(cell, xi, a_max, viscosity, tolerance)?.using(method))
+        Ok(Self::with_xi_for(cell, xi, n_beads, a_max, viscosity, tolerance)?.using(method))
     }
 
     /// `(cost, ξ)` of the cheapest `ξ` on a geometric grid for `method` (see [`Self::with_method`]).
@@ -293,21 +470,22 @@ impl EwaldSplit {
             if xi * a_max > 4.0 {
                 break;
             }
-            let (r_cut, k_cut) = Self::cutoffs(cell, xi, a_max, tolerance);
+            let (r_cut, k_cut) = Self::cutoffs(cell, xi, n_beads, a_max, tolerance);
             let (counts, reach) = periodic_bin_layout(cell, r_cut);
             let visited: f64 = (0..3)
                 .map(|a| (2 * reach[a] + 1) as f64 / counts[a] as f64)
                 .product();
-            let real = 35.0 * n * n * visited.min(f64::MAX);
+            let real = 10.0 * n * n * visited.min(f64::MAX);
             let wave = match method {
                 WaveMethod::Direct => {
                     let waves = cell.volume() * k_cut.powi(3) / (12.0 * PI * PI);
-                    50.0 * n * waves
+                    40.0 * n * waves
                 }
                 WaveMethod::Spectral => {
-                    let (shape, width) = crate::spectral::grid_shape(cell, k_cut, 0.1 * tolerance);
+                    let (shape, width) =
+                        crate::spectral::grid_shape(cell, k_cut, WINDOW_SHARE * tolerance);
                     let points = (shape[0] * shape[1] * shape[2]) as f64;
-                    18.0 * n * (width as f64).powi(3) + 30.0 * points * points.log2()
+                    14.0 * n * (width as f64).powi(3) + 5.5 * points * points.log2()
                 }
             };
             if real + wave < best.0 {
@@ -317,13 +495,30 @@ impl EwaldSplit {
         best
     }
 
-    /// The split with a given `ξ` (1/length), cutoffs from `tolerance` as in [`EwaldSplit::new`].
+    /// The split with a given `ξ` (1/length), cutoffs from `tolerance` as in [`EwaldSplit::new`]
+    /// for one bead in the cell ([`Self::with_xi_for`] for the density of `N` beads).
     ///
     /// # Errors
     /// As [`EwaldSplit::new`], and `xi` not finite and positive.
     pub fn with_xi(
         cell: &Cell,
         xi: f64,
+        a_max: f64,
+        viscosity: f64,
+        tolerance: f64,
+    ) -> Result<Self> {
+        Self::with_xi_for(cell, xi, 1, a_max, viscosity, tolerance)
+    }
+
+    /// The split with a given `ξ` (1/length) for `n_beads` beads, cutoffs from `tolerance` as
+    /// in [`EwaldSplit::new`].
+    ///
+    /// # Errors
+    /// As [`EwaldSplit::with_xi`].
+    pub fn with_xi_for(
+        cell: &Cell,
+        xi: f64,
+        n_beads: usize,
         a_max: f64,
         viscosity: f64,
         tolerance: f64,
@@ -335,9 +530,15 @@ impl EwaldSplit {
                 format!("must be finite and > 0, got {xi}"),
             ));
         }
-        let (r_cut, k_cut) = Self::cutoffs(cell, xi, a_max, tolerance);
-        let reached = real_tail(xi * r_cut, xi, a_max, cell.volume())
-            + wave_tail(k_cut / (2.0 * xi), xi, a_max);
+        let (r_cut, k_cut) = Self::cutoffs(cell, xi, n_beads, a_max, tolerance);
+        let density = n_beads.max(1) as f64 / cell.volume();
+        let reached = MAX_OVER_RMS
+            * real_tail(xi * r_cut, xi, a_max, density).hypot(wave_tail(
+                k_cut / (2.0 * xi),
+                xi,
+                a_max,
+                density,
+            ));
         let volume = cell.volume();
         let waves = cell
             .half_waves_within(k_cut)
@@ -360,6 +561,13 @@ impl EwaldSplit {
             reached,
             waves,
             spectral: None,
+            table: RealTable::new(
+                xi,
+                r_cut,
+                a_max,
+                viscosity,
+                0.01 * tolerance / (6.0 * PI * viscosity * a_max),
+            ),
         })
     }
 
@@ -373,7 +581,7 @@ impl EwaldSplit {
                 self.xi,
                 self.k_cut,
                 self.viscosity,
-                0.1 * self.tolerance,
+                WINDOW_SHARE * self.tolerance,
             )),
         };
         self
@@ -405,12 +613,14 @@ impl EwaldSplit {
         Ok(())
     }
 
-    /// `(r_c, k_c)` whose tails are each at most `tolerance / 2`.
-    fn cutoffs(cell: &Cell, xi: f64, a_max: f64, tolerance: f64) -> (f64, f64) {
-        let v = cell.volume();
-        let x_c = smallest_cut(0.5 * tolerance, 0.5, 12.0, |x| real_tail(x, xi, a_max, v));
-        let kappa_c = smallest_cut(0.5 * tolerance, 0.5, 12.0, |kappa| {
-            wave_tail(kappa, xi, a_max)
+    /// `(r_c, k_c)` whose rms tails are each at most `tolerance / (2√2)` (their sum in
+    /// quadrature, times 2, at most `tolerance`).
+    fn cutoffs(cell: &Cell, xi: f64, n_beads: usize, a_max: f64, tolerance: f64) -> (f64, f64) {
+        let density = n_beads.max(1) as f64 / cell.volume();
+        let target = tolerance / (MAX_OVER_RMS * std::f64::consts::SQRT_2);
+        let x_c = smallest_cut(target, 0.5, 12.0, |x| real_tail(x, xi, a_max, density));
+        let kappa_c = smallest_cut(target, 0.5, 12.0, |kappa| {
+            wave_tail(kappa, xi, a_max, density)
         });
         (x_c / xi, 2.0 * xi * kappa_c)
     }
@@ -431,8 +641,10 @@ impl EwaldSplit {
     pub fn tolerance(&self) -> f64 {
         self.tolerance
     }
-    /// The estimated largest block-entry error of the truncated sums, relative to
-    /// `1/(6πη a_max)` (the two tails' sum; at most the requested tolerance).
+    /// The estimated largest error of a product's velocities from the truncated sums, relative
+    /// to `F_rms/(6πη a_max)` (`F_rms` the rms force) at the density the split was made for
+    /// ([`Self::new`]); at most the requested tolerance. Spectral Ewald's window adds at most a
+    /// tenth of the tolerance.
     pub fn tolerance_reached(&self) -> f64 {
         self.reached
     }
@@ -629,43 +841,101 @@ impl EwaldSplit {
         targets: (&[f64], &[f64]),
         sources: (&[f64], &[f64], &[f64]),
         same: bool,
-    ) -> Vec<f64> {
+    ) -> (Vec<f64>, ProductTimings) {
+        let mut times = ProductTimings::default();
         let mut out = match &self.spectral {
-            Some(grid) => grid.product(targets, sources),
-            None => self.direct_wave_product(targets, sources, same),
+            Some(grid) => grid.product(targets, sources, &mut times),
+            None => {
+                let t = std::time::Instant::now();
+                let u = self.direct_wave_product(targets, sources, same);
+                times.wave = t.elapsed().as_secs_f64();
+                u
+            }
         };
+        let t = std::time::Instant::now();
         let real = self.real_product(targets, sources, same);
+        times.real = t.elapsed().as_secs_f64();
         for (o, r) in out.iter_mut().zip(real) {
             *o += r;
         }
-        out
+        (out, times)
     }
 
     /// The real-space part of [`Self::product`]: every source image within `r_c` of each
-    /// target, found through the cell's bins ([`PeriodicBins`]).
+    /// target, found through the cell's bins ([`PeriodicBins::runs_within`]), the sources in the
+    /// bins' order (structure of arrays), the targets in their bins' order (neighbours share
+    /// the sources' runs in cache); far pairs through the table ([`RealTable`]) where the split
+    /// has one, the others (and all without a table) through the exact kernel. With the
+    /// kernels of the active SIMD path ([`crate::simd`]).
     fn real_product(
         &self,
         targets: (&[f64], &[f64]),
         sources: (&[f64], &[f64], &[f64]),
         same: bool,
     ) -> Vec<f64> {
+        self.real_product_on(crate::simd::active(), targets, sources, same)
+    }
+
+    /// [`Self::real_product`] with the kernels of `isa` (panics if this CPU cannot run them).
+    fn real_product_on(
+        &self,
+        isa: Isa,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64], &[f64]),
+        same: bool,
+    ) -> Vec<f64> {
+        crate::simd::assert_supported(isa);
         let (tp, ta) = targets;
         let (sp, sa, f) = sources;
         let bins = PeriodicBins::new(&self.cell, sp, self.r_cut);
-        let mut out = vec![0.0; tp.len()];
-        out.par_chunks_mut(3).enumerate().for_each(|(i, u)| {
-            let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
-            let mut acc = [0.0; 3];
-            let own = if same { Some(i) } else { None };
-            self.for_each_image(&bins, &ri, ta[i], sa, own, |j, v, fc, gc| {
-                let fj = [f[3 * j], f[3 * j + 1], f[3 * j + 2]];
-                let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
-                for a in 0..3 {
-                    acc[a] += fc * fj[a] + dot * v[a];
+        let order = bins.order();
+        let sorted = bins.sorted_positions();
+        let src = RealSources {
+            x: sorted.iter().map(|p| p[0]).collect(),
+            y: sorted.iter().map(|p| p[1]).collect(),
+            z: sorted.iter().map(|p| p[2]).collect(),
+            a: order.iter().map(|&j| sa[j]).collect(),
+            f: order
+                .iter()
+                .map(|&j| [f[3 * j], f[3 * j + 1], f[3 * j + 2]])
+                .collect(),
+            order,
+        };
+        // Targets in the order of their bins; each target's sum is its own.
+        let target_order: Vec<usize> = if same {
+            order.to_vec()
+        } else {
+            PeriodicBins::new(&self.cell, tp, self.r_cut)
+                .order()
+                .to_vec()
+        };
+        const ROWS: usize = 16;
+        let mut sorted_out = vec![0.0; tp.len()];
+        sorted_out
+            .par_chunks_mut(3 * ROWS)
+            .enumerate()
+            .for_each(|(chunk, u)| {
+                let rows = &target_order[ROWS * chunk..(ROWS * chunk + u.len() / 3)];
+                let mut runs = Vec::new();
+                let job = RealRows {
+                    split: self,
+                    bins: &bins,
+                    src: &src,
+                    tp,
+                    ta,
+                    same,
+                };
+                match isa {
+                    // SAFETY: the CPU supports the enabled features (`isa` is supported).
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx2 | Isa::Avx512 => unsafe { real_rows_avx2(&job, rows, &mut runs, u) },
+                    _ => real_rows(&job, rows, &mut runs, u),
                 }
             });
-            u.copy_from_slice(&acc);
-        });
+        let mut out = vec![0.0; tp.len()];
+        for (k, &i) in target_order.iter().enumerate() {
+            out[3 * i..3 * i + 3].copy_from_slice(&sorted_out[3 * k..3 * k + 3]);
+        }
         out
     }
 
@@ -732,6 +1002,23 @@ impl EwaldSplit {
     pub fn matvec(&self, positions: &[f64], radii: &[f64], forces: &[f64]) -> Result<Vec<f64>> {
         self.check_beads(positions, radii)?;
         check_forces(forces, radii.len())?;
+        Ok(self
+            .product((positions, radii), (positions, radii, forces), true)
+            .0)
+    }
+
+    /// [`Self::matvec`] with the wall time of each part of the product (for benchmarks).
+    ///
+    /// # Errors
+    /// As [`Self::matvec`].
+    pub fn matvec_timed(
+        &self,
+        positions: &[f64],
+        radii: &[f64],
+        forces: &[f64],
+    ) -> Result<(Vec<f64>, ProductTimings)> {
+        self.check_beads(positions, radii)?;
+        check_forces(forces, radii.len())?;
         Ok(self.product((positions, radii), (positions, radii, forces), true))
     }
 
@@ -750,11 +1037,13 @@ impl EwaldSplit {
         self.check_beads(target_positions, target_radii)?;
         self.check_beads(source_positions, source_radii)?;
         check_forces(forces, source_radii.len())?;
-        Ok(self.product(
-            (target_positions, target_radii),
-            (source_positions, source_radii, forces),
-            false,
-        ))
+        Ok(self
+            .product(
+                (target_positions, target_radii),
+                (source_positions, source_radii, forces),
+                false,
+            )
+            .0)
     }
 
     /// The viscosity `η` of the split.
@@ -776,7 +1065,7 @@ impl EwaldSplit {
         if sources.1.is_empty() {
             return vec![0.0; targets.0.len()];
         }
-        self.product(targets, sources, same)
+        self.product(targets, sources, same).0
     }
 
     /// [`Self::matrix`] (`same`) or [`Self::matrix_rect`] without the checks (see
@@ -793,6 +1082,91 @@ impl EwaldSplit {
     }
 }
 
+/// The sources of the real-space sum in the bins' order ([`PeriodicBins::order`]): wrapped
+/// positions, radii, forces, and each one's index among the sources.
+struct RealSources<'a> {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    a: Vec<f64>,
+    f: Vec<[f64; 3]>,
+    order: &'a [usize],
+}
+
+/// Candidates per block of a run in the real-space sum ([`real_rows`]).
+const REAL_BLOCK: usize = 64;
+
+/// What one block of target rows of the real-space sum reads.
+struct RealRows<'a> {
+    split: &'a EwaldSplit,
+    bins: &'a PeriodicBins,
+    src: &'a RealSources<'a>,
+    tp: &'a [f64],
+    ta: &'a [f64],
+    same: bool,
+}
+
+multiversion! {
+    /// The real-space velocities of the targets `rows` into `out` (3 per row): for each, the
+    /// source runs within reach ([`PeriodicBins::runs_within`], collected into `runs`), each
+    /// candidate's separation, and for those within `r_c` the block from the table (far pairs)
+    /// or the exact kernel; the sum in the runs' fixed order.
+    fn real_rows / real_rows_avx2(job: &RealRows<'_>, rows: &[usize], runs: &mut Vec<(std::ops::Range<usize>, [f64; 3])>, out: &mut [f64]) -> () {
+        let split = job.split;
+        let src = job.src;
+        let rc2 = split.r_cut * split.r_cut;
+        let (k1, k2) = (split.xi * split.xi / 6.0, split.xi.powi(4) / 36.0);
+        for (o, &i) in rows.iter().enumerate() {
+            let ri = [job.tp[3 * i], job.tp[3 * i + 1], job.tp[3 * i + 2]];
+            let (ai, ai2) = (job.ta[i], job.ta[i] * job.ta[i]);
+            let own = if job.same { Some(i) } else { None };
+            runs.clear();
+            job.bins.runs_within(&ri, |range, q| runs.push((range, q)));
+            let mut acc = [0.0; 3];
+            let mut r2s = [0.0; REAL_BLOCK];
+            for (range, q) in runs.iter() {
+                let mut lo = range.start;
+                while lo < range.end {
+                // Blocks of a run: the distances first (a loop the compiler vectorises), then
+                // the candidates within r_c, in order.
+                let hi = (lo + REAL_BLOCK).min(range.end);
+                let (xs, ys, zs) = (&src.x[lo..hi], &src.y[lo..hi], &src.z[lo..hi]);
+                for (k, r2) in r2s[..hi - lo].iter_mut().enumerate() {
+                    let v = [q[0] - xs[k], q[1] - ys[k], q[2] - zs[k]];
+                    *r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+                }
+                for k in 0..hi - lo {
+                    let r2 = r2s[k];
+                    if r2 > rc2 {
+                        continue;
+                    }
+                    let v = [q[0] - xs[k], q[1] - ys[k], q[2] - zs[k]];
+                    let kk = lo + k;
+                    let aj = src.a[kk];
+                    let (fc, gc) = match &split.table {
+                        Some(t) if r2 >= t.u0 && r2 >= (ai + aj) * (ai + aj) => {
+                            let p = t.parts(r2);
+                            let aj2 = aj * aj;
+                            let c1 = k1 * (ai2 + aj2);
+                            let c2 = k2 * ai2 * aj2;
+                            (p[0] + c1 * p[1] - c2 * p[2], p[3] + c1 * p[4] - c2 * p[5])
+                        }
+                        _ => split.image_coefficients(r2, ai, aj, own == Some(src.order[kk])),
+                    };
+                    let fj = &src.f[kk];
+                    let dot = gc * (v[0] * fj[0] + v[1] * fj[1] + v[2] * fj[2]);
+                    for a in 0..3 {
+                        acc[a] += fc * fj[a] + dot * v[a];
+                    }
+                }
+                lo = hi;
+                }
+            }
+            out[3 * o..3 * o + 3].copy_from_slice(&acc);
+        }
+    }
+}
+
 fn check_forces(forces: &[f64], n: usize) -> Result<()> {
     if forces.len() != 3 * n {
         return Err(FiberError::invalid(
@@ -801,4 +1175,59 @@ fn check_forces(forces: &[f64], n: usize) -> Result<()> {
         ));
     }
     check_finite("forces", forces)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simd::testing::lcg;
+
+    fn scene(n: usize, seed: u64) -> (Cell, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let cell = Cell::new([[9.0, 0.0, 0.0], [1.2, 8.0, 0.0], [0.5, -0.7, 10.0]]).expect("cell");
+        let mut st = seed;
+        let pos = (0..3 * n).map(|_| 12.0 * lcg(&mut st) - 2.0).collect();
+        let radii = (0..n).map(|_| 0.1 + 0.4 * lcg(&mut st)).collect();
+        let f = (0..3 * n).map(|_| 2.0 * lcg(&mut st) - 1.0).collect();
+        (cell, pos, radii, f)
+    }
+
+    #[test]
+    fn every_simd_path_of_the_real_space_sum_equals_the_portable_one() {
+        let (cell, pos, radii, f) = scene(300, 3);
+        let split = EwaldSplit::new(&cell, 300, 0.5, 1.0, 1e-6).expect("split");
+        assert!(split.table.is_some());
+        let portable =
+            split.real_product_on(Isa::Portable, (&pos, &radii), (&pos, &radii, &f), true);
+        let scale = portable.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for isa in Isa::available() {
+            let u = split.real_product_on(isa, (&pos, &radii), (&pos, &radii, &f), true);
+            let worst = u
+                .iter()
+                .zip(&portable)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(worst <= 1e-13 * scale, "{isa}: {worst:e} of {scale:e}");
+        }
+    }
+
+    #[test]
+    fn the_tabulated_far_pairs_are_within_a_hundredth_of_the_tolerance() {
+        let (cell, pos, radii, f) = scene(300, 4);
+        for tol in [1e-4, 1e-6, 1e-9] {
+            let split = EwaldSplit::new(&cell, 300, 0.5, 1.0, tol).expect("split");
+            assert!(split.table.is_some(), "tol {tol:e}: no table");
+            let mut exact = split.clone();
+            exact.table = None;
+            let targets = (&pos[..], &radii[..]);
+            let sources = (&pos[..], &radii[..], &f[..]);
+            let u = split.real_product(targets, sources, true);
+            let v = exact.real_product(targets, sources, true);
+            let worst = u
+                .iter()
+                .zip(&v)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            // Per pair at most tol/100 of 1/(6πη a_max), |F| ≤ √3, some tens of far pairs.
+            let bound = 0.01 * tol / (6.0 * PI * 0.5) * 3f64.sqrt() * 100.0;
+            assert!(worst <= bound, "tol {tol:e}: {worst:e} > {bound:e}");
+        }
+    }
 }
