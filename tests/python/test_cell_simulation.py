@@ -161,3 +161,17 @@ def test_a_scene_in_a_cell() -> None:
     assert res.status == "completed" and res.cell == Cell.cubic(2.0)
     moved = scene.with_fiber_positions(pos + [0, 0.1, 0])
     assert moved.cell is scene.cell
+
+
+def test_a_scene_fiber_overlapping_an_image_of_the_post_is_refused() -> None:
+    from fiberrs.geometry import conformal_obstacle
+
+    post = conformal_obstacle(0.0, 0.5, 0.05, touching=True)
+    n, a = 8, 0.05
+    # Straight across x = 2, through the post's image one cell along L_1.
+    pos = np.column_stack([2.0 + (np.arange(n) - 3.5) * 2 * a, np.zeros(n), np.zeros(n)])
+    fiber = Fiber(pos, a, 0.05)
+    Scene([fiber], obstacles=[post])  # free space: nothing there
+    with pytest.raises(ConfigError) as e:
+        Scene([fiber], obstacles=[post], cell=Cell.cubic(2.0))
+    assert e.value.records[0].key == "obstacles"

@@ -47,7 +47,7 @@ from ..model.geometry import (
     contour_obstacle,
     sorting_lattice,
 )
-from ..model.params import Param, Rule, key_error, records_from
+from ..model.params import Param, key_error, records_from
 from ..model.shapes import midpoint, straight_fiber
 from ..model.suspension import suspension
 from ..model.wall import Wall
@@ -606,94 +606,12 @@ WallTable = _table(
 # ----------------------------------------------------------------------------------------------
 
 #: Cell kind -> its own keys in ``[cell]`` (the arguments of :meth:`~fiberrs.Cell.from_recipe`).
-CELL_KEYS: dict[str, tuple[str, ...]] = {
-    "vectors": ("vectors",),
-    "cubic": ("side",),
-    "box": ("lengths",),
-    "dld": ("spacing", "row_shift", "depth"),
-    "sorting": ("center_distance", "depth"),
-}
+CELL_KEYS = P.CELL_KEYS
 _kinds_text = ", ".join(f'"{k}"' for k in CELL_KINDS)
 
-#: The keys of ``[cell]``. The ranges repeat those :class:`~fiberrs.Cell` checks (so that the
-#: reference and the comments show them); :meth:`~fiberrs.Cell.from_recipe` checks them again
-#: and its errors are reported as ``cell.<key>`` too.
-CELL_TABLE_PARAMS: tuple[Param, ...] = (
-    Param(
-        "kind",
-        "str",
-        None,
-        "",
-        'how the cell is made (default "vectors" when vectors is given)',
-        choices=CELL_KINDS,
-        optional=True,
-    ),
-    Param(
-        "vectors",
-        "matrix3",
-        None,
-        "length",
-        'lattice vectors L1, L2, L3, one per row, linearly independent (kind = "vectors")',
-        optional=True,
-    ),
-    Param(
-        "side",
-        "float",
-        None,
-        "length",
-        'edge of a cubic cell (kind = "cubic")',
-        P.GT0,
-        optional=True,
-    ),
-    Param(
-        "lengths",
-        "vec3",
-        None,
-        "length",
-        'edges [lx, ly, lz] of a box cell along x, y, z (kind = "box")',
-        Rule(lambda v: all(x > 0 for x in v), "must be three edges, each > 0"),
-        optional=True,
-    ),
-    Param(
-        "spacing",
-        "float",
-        None,
-        "length",
-        'post spacing lambda of a DLD array, L1 = (lambda, 0, 0) (kind = "dld")',
-        P.GT0,
-        optional=True,
-    ),
-    Param(
-        "row_shift",
-        "float",
-        None,
-        "1",
-        "row shift epsilon of a DLD array, a fraction of the spacing, "
-        'L2 = (epsilon lambda, lambda, 0) (kind = "dld")',
-        Rule(lambda v: 0 <= v < 1, "must be in [0, 1)"),
-        optional=True,
-    ),
-    Param(
-        "center_distance",
-        "float",
-        None,
-        "length",
-        "centre-to-corner distance d of the Fig. 8 sorting lattice, L1 = (h, h, 0), "
-        'L2 = (-h, h, 0), h = d / sqrt 2 (kind = "sorting")',
-        P.GT0,
-        optional=True,
-    ),
-    Param(
-        "depth",
-        "float",
-        None,
-        "length",
-        'period L_z along the posts, L3 = (0, 0, L_z) (kind = "dld", "sorting")',
-        P.GT0,
-        optional=True,
-    ),
-    P.EWALD_TOLERANCE,
-)
+#: The keys of ``[cell]`` (defined once in :mod:`fiberrs.params`; :class:`~fiberrs.Cell`
+#: validates through the same parameters).
+CELL_TABLE_PARAMS: tuple[Param, ...] = (*P.CELL_KEY_PARAMS, P.EWALD_TOLERANCE)
 _EDGES = {"lx": 0, "ly": 1, "lz": 2}
 
 

@@ -213,7 +213,8 @@ class Scene:
         if len(self.obstacles) > 1:
             check_obstacles_disjoint(list(self.obstacles))
         for f in self.fibers:
-            check_fiber_clear(f.positions, f.radius, list(self.obstacles))
+            for shift in _image_shifts(self.cell, f.positions.mean(axis=0)):
+                check_fiber_clear(f.positions - shift, f.radius, list(self.obstacles))
 
     @property
     def fiber_slices(self) -> list[slice]:
@@ -305,6 +306,22 @@ class Scene:
         with warnings.catch_warnings():  # the flow and the wall were checked already
             warnings.simplefilter("ignore", WallSlipWarning)
             return self.replace(fibers=new)
+
+
+def _image_shifts(cell: Cell | None, point: FloatArray) -> list[FloatArray]:
+    """The lattice translations ``t`` whose obstacle images may touch a fiber near ``point``:
+    none but ``0`` in free space; in a cell the 27 around the one that brings ``point`` nearest
+    to the origin (the fiber is checked at ``positions - t`` against the obstacles)."""
+    if cell is None:
+        return [np.zeros(3)]
+    vectors = cell.vectors
+    n0 = np.round(np.linalg.solve(vectors.T, point))
+    return [
+        (n0 + np.array([i, j, k])) @ vectors
+        for i in (-1, 0, 1)
+        for j in (-1, 0, 1)
+        for k in (-1, 0, 1)
+    ]
 
 
 def _check_cell(obj: Any) -> None:

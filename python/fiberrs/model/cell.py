@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
+from . import params as P
 from .errors import ConfigError, record
 
 FloatArray = NDArray[np.float64]
@@ -31,14 +32,21 @@ DEFAULT_TOLERANCE = 1e-12
 __all__ = ["CELL_KINDS", "DEFAULT_TOLERANCE", "Cell", "as_cell"]
 
 #: The ways a cell is made (:attr:`Cell.recipe` ``kind``; the ``[cell]`` table of a case file).
-CELL_KINDS = ("vectors", "cubic", "box", "dld", "sorting")
+CELL_KINDS = P.CELL_KINDS
 
 
-def _positive(name: str, value: float) -> float:
-    v = float(value)
-    if not (np.isfinite(v) and v > 0.0):
-        raise ConfigError(record(name, "must be finite and > 0", value))
-    return v
+#: The recipe keys as required arguments (their single definitions are in :mod:`fiberrs.params`).
+_SIDE, _LENGTHS, _SPACING, _ROW_SHIFT, _CENTER_DISTANCE, _DEPTH = (
+    p.with_(optional=False)
+    for p in (
+        P.CELL_SIDE,
+        P.CELL_LENGTHS,
+        P.CELL_SPACING,
+        P.CELL_ROW_SHIFT,
+        P.CELL_CENTER_DISTANCE,
+        P.CELL_DEPTH,
+    )
+)
 
 
 class Cell:
@@ -93,14 +101,14 @@ class Cell:
     def cubic(cls, side: float) -> Cell:
         """A cube of edge ``side`` (length, ``> 0``; else :class:`~fiberrs.errors.ConfigError`
         naming ``side``)."""
-        s = _positive("side", side)
+        s = _SIDE.validate(side)
         return cls(np.eye(3) * s)._made_by({"kind": "cubic", "side": s})
 
     @classmethod
     def box(cls, lx: float, ly: float, lz: float) -> Cell:
         """A rectangular box of edges ``lx, ly, lz`` along ``x, y, z`` (length, each ``> 0``;
-        else :class:`~fiberrs.errors.ConfigError` naming the edge)."""
-        edges = [_positive("lx", lx), _positive("ly", ly), _positive("lz", lz)]
+        else :class:`~fiberrs.errors.ConfigError` naming ``lengths``)."""
+        edges = [float(x) for x in _LENGTHS.validate([lx, ly, lz])]
         return cls(np.diag(edges))._made_by({"kind": "box", "lengths": edges})
 
     @classmethod
@@ -131,11 +139,9 @@ class Cell:
         fiberrs.errors.ConfigError
             ``spacing``, ``row_shift`` or ``depth`` out of range, named.
         """
-        lam = _positive("spacing", spacing)
-        eps = float(row_shift)
-        if not (np.isfinite(eps) and 0.0 <= eps < 1.0):
-            raise ConfigError(record("row_shift", "must be in [0, 1)", row_shift))
-        lz = _positive("depth", depth)
+        lam = _SPACING.validate(spacing)
+        eps = _ROW_SHIFT.validate(row_shift)
+        lz = _DEPTH.validate(depth)
         cell = cls([[lam, 0.0, 0.0], [eps * lam, lam, 0.0], [0.0, 0.0, lz]])
         return cell._made_by({"kind": "dld", "spacing": lam, "row_shift": eps, "depth": lz})
 
@@ -170,8 +176,8 @@ class Cell:
         >>> round(Cell.sorting(center_distance=2.0, depth=1.0).volume, 12)
         4.0
         """
-        d = _positive("center_distance", center_distance)
-        lz = _positive("depth", depth)
+        d = _CENTER_DISTANCE.validate(center_distance)
+        lz = _DEPTH.validate(depth)
         h = d / np.sqrt(2.0)
         cell = cls([[h, h, 0.0], [-h, h, 0.0], [0.0, 0.0, lz]])
         return cell._made_by({"kind": "sorting", "center_distance": d, "depth": lz})
@@ -200,24 +206,22 @@ class Cell:
         >>> Cell.from_recipe({"kind": "dld", "spacing": 2.0, "row_shift": 0.25, "depth": 1.0})
         Cell([[2.0, 0.0, 0.0], [0.5, 2.0, 0.0], [0.0, 0.0, 1.0]])
         """
-        keys = {
-            "vectors": ("vectors",),
-            "cubic": ("side",),
-            "box": ("lengths",),
-            "dld": ("spacing", "row_shift", "depth"),
-            "sorting": ("center_distance", "depth"),
-        }
+        keys = P.CELL_KEYS
         r = dict(recipe)
         kind = r.pop("kind", "vectors")
         if kind not in keys:
             raise ConfigError(record("cell.kind", f"must be one of {', '.join(CELL_KINDS)}", kind))
+        allowed = ", ".join(keys[kind])
         missing = [k for k in keys[kind] if k not in r]
         unknown = [k for k in r if k not in keys[kind]]
         if missing or unknown:
             raise ConfigError(
                 [record(f"cell.{k}", f"required for kind = {kind!r}") for k in missing]
                 + [
-                    record(f"cell.{k}", f"unknown for kind = {kind!r}; allowed: {keys[kind]}")
+                    record(
+                        f"cell.{k}",
+                        f"unknown for kind = {kind!r}; allowed: {allowed}",
+                    )
                     for k in unknown
                 ]
             )

@@ -699,6 +699,94 @@ WALL = Param(
     "a plane no-slip wall (fiberrs.Wall; one at most); None for unbounded fluid",
     optional=True,
 )
+#: The ways a cell is made (``Cell.recipe["kind"]``; the ``[cell]`` table of a case file).
+CELL_KINDS = ("vectors", "cubic", "box", "dld", "sorting")
+#: Cell kind -> its own keys (the arguments of ``Cell.from_recipe`` and of ``[cell]``).
+CELL_KEYS: dict[str, tuple[str, ...]] = {
+    "vectors": ("vectors",),
+    "cubic": ("side",),
+    "box": ("lengths",),
+    "dld": ("spacing", "row_shift", "depth"),
+    "sorting": ("center_distance", "depth"),
+}
+CELL_KIND = Param(
+    "kind",
+    "str",
+    None,
+    "",
+    'how the cell is made (default "vectors" when vectors is given)',
+    choices=CELL_KINDS,
+    optional=True,
+)
+CELL_VECTORS = Param(
+    "vectors",
+    "matrix3",
+    None,
+    "length",
+    'lattice vectors L1, L2, L3, one per row, linearly independent (kind = "vectors")',
+    optional=True,
+)
+CELL_SIDE = Param(
+    "side", "float", None, "length", 'edge of a cubic cell (kind = "cubic")', GT0, optional=True
+)
+CELL_LENGTHS = Param(
+    "lengths",
+    "vec3",
+    None,
+    "length",
+    'edges [lx, ly, lz] of a box cell along x, y, z (kind = "box")',
+    Rule(lambda v: all(x > 0 for x in v), "must be three edges, each > 0"),
+    optional=True,
+)
+CELL_SPACING = Param(
+    "spacing",
+    "float",
+    None,
+    "length",
+    'post spacing lambda of a DLD array, L1 = (lambda, 0, 0) (kind = "dld")',
+    GT0,
+    optional=True,
+)
+CELL_ROW_SHIFT = Param(
+    "row_shift",
+    "float",
+    None,
+    "1",
+    "row shift epsilon of a DLD array, a fraction of the spacing, "
+    'L2 = (epsilon lambda, lambda, 0) (kind = "dld")',
+    Rule(lambda v: 0 <= v < 1, "must be in [0, 1)"),
+    optional=True,
+)
+CELL_CENTER_DISTANCE = Param(
+    "center_distance",
+    "float",
+    None,
+    "length",
+    "centre-to-corner distance d of the Fig. 8 sorting lattice, L1 = (h, h, 0), "
+    'L2 = (-h, h, 0), h = d / sqrt 2 (kind = "sorting")',
+    GT0,
+    optional=True,
+)
+CELL_DEPTH = Param(
+    "depth",
+    "float",
+    None,
+    "length",
+    'period L_z along the posts, L3 = (0, 0, L_z) (kind = "dld", "sorting")',
+    GT0,
+    optional=True,
+)
+#: The keys of a cell's recipe, in the order of the ``[cell]`` table.
+CELL_KEY_PARAMS = (
+    CELL_KIND,
+    CELL_VECTORS,
+    CELL_SIDE,
+    CELL_LENGTHS,
+    CELL_SPACING,
+    CELL_ROW_SHIFT,
+    CELL_CENTER_DISTANCE,
+    CELL_DEPTH,
+)
 CELL = Param(
     "cell",
     "any",
