@@ -13,3 +13,13 @@ FAST = {
     "Dy_over_L": 1.2,
     "initial_shape": "straight",
 }
+
+#: A small free fiber released straight at the origin (8 beads, a = 1/16 L), no obstacle.
+FREE = {
+    "n_beads": 8,
+    "Be": 50.0,
+    "with_obstacle": False,
+    "initial_shape": "straight",
+    "Dx_over_L": 0.0,
+    "Dy_over_L": 0.0,
+}

@@ -12,6 +12,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from cases import FREE
 from fiberrs import Case, Cell, ConfigError, Fiber, Scene, Simulation
 from fiberrs.config import config_from_objects
 from fiberrs.errors import InvalidArgumentError
@@ -22,17 +23,8 @@ from fiberrs.wall import Wall
 
 
 def free_case(**kw: object) -> Case:
-    """A small free fiber released straight at the origin (8 beads, a = 1/16 L)."""
-    base: dict[str, object] = {
-        "n_beads": 8,
-        "Be": 50.0,
-        "with_obstacle": False,
-        "initial_shape": "straight",
-        "Dx_over_L": 0.0,
-        "Dy_over_L": 0.0,
-    }
-    base.update(kw)
-    return Case(**base)
+    """A small free fiber released straight at the origin (:data:`cases.FREE`)."""
+    return Case(**{**FREE, **kw})
 
 
 @pytest.mark.parametrize(

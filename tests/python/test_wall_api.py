@@ -14,6 +14,7 @@ import warnings
 import fiberrs
 import numpy as np
 import pytest
+from cases import FREE
 from click.testing import CliRunner
 from fiberrs import Case, ConfigError, Fiber, Scene, Simulation, Wall
 from fiberrs.cli import cli
@@ -27,17 +28,8 @@ FLOOR = Wall(point=(0.0, -0.4, 0.0), normal=(0.0, 1.0, 0.0))
 
 
 def free_case(**kw: object) -> Case:
-    """A small free fiber released straight at the origin (8 beads, a = 1/16 L)."""
-    base: dict[str, object] = {
-        "n_beads": 8,
-        "Be": 50.0,
-        "with_obstacle": False,
-        "initial_shape": "straight",
-        "Dx_over_L": 0.0,
-        "Dy_over_L": 0.0,
-    }
-    base.update(kw)
-    return Case(**base)
+    """A small free fiber released straight at the origin (:data:`cases.FREE`)."""
+    return Case(**{**FREE, **kw})
 
 
 # ----------------------------------------------------------------------------------------------

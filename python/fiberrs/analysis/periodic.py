@@ -39,12 +39,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..model.cell import Cell
+from ..model.cell import Cell, as_cell
 from ..model.errors import ConfigError, record
 
 __all__ = [
@@ -85,22 +85,8 @@ DLD_MODES = ("bump", "zigzag", "mixed")
 
 
 def _as_cell(cell: Any) -> Cell:
-    """``cell`` itself, or a :class:`Cell` of its ``(3, 3)`` vectors."""
-    if isinstance(cell, Cell):
-        return cell
-    if cell is None:
-        raise ConfigError(
-            record("cell", "must be a fiberrs.Cell (a run in free space has none)", cell)
-        )
-    try:
-        v = np.asarray(cell, dtype=float)
-    except (TypeError, ValueError):
-        v = np.zeros(0)
-    if v.shape != (3, 3):
-        raise ConfigError(
-            record("cell", "must be a fiberrs.Cell or its (3, 3) lattice vectors", cell)
-        )
-    return Cell(v)
+    """``cell`` as a :class:`~fiberrs.Cell`, required (:func:`~fiberrs.model.cell.as_cell`)."""
+    return cast(Cell, as_cell(cell, required=True))
 
 
 def _points(name: str, points: ArrayLike, min_ndim: int = 1) -> FloatArray:

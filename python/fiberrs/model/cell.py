@@ -343,17 +343,25 @@ class Cell:
         return hash(self._vectors.tobytes())
 
 
-def as_cell(value: Any, name: str = "cell") -> Cell | None:
-    """``value`` as a :class:`Cell`: a cell itself, ``None``, or its ``(3, 3)`` lattice vectors
-    (one per row); anything else is a :class:`~fiberrs.errors.ConfigError` naming ``name``."""
-    if value is None or isinstance(value, Cell):
+def as_cell(value: Any, name: str = "cell", *, required: bool = False) -> Cell | None:
+    """``value`` as a :class:`Cell`: a cell itself, its ``(3, 3)`` lattice vectors (one per
+    row), or ``None`` (unless ``required``: a run in free space has no cell); anything else is a
+    :class:`~fiberrs.errors.ConfigError` naming ``name``."""
+    if isinstance(value, Cell):
         return value
+    if value is None:
+        if required:
+            raise ConfigError(
+                record(name, "must be a fiberrs.Cell (a run in free space has none)", value)
+            )
+        return None
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         arr = None
     if arr is None or arr.shape != (3, 3):
+        allowed = "" if required else ", or None"
         raise ConfigError(
-            record(name, "must be a fiberrs.Cell, its (3, 3) lattice vectors, or None", value)
+            record(name, f"must be a fiberrs.Cell or its (3, 3) lattice vectors{allowed}", value)
         )
     return Cell(arr)

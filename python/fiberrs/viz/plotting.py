@@ -24,7 +24,7 @@ folded into the cell (:mod:`fiberrs.analysis.periodic`).
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,7 +44,7 @@ from ..analysis.observables import (
 )
 from ..analysis.periodic import fiber_centers, lattice_indices, wrap_fibers, wrap_positions
 from ..analysis.sweep_tables import as_table, numeric_column, select_rows, trapping_counts
-from ..model.cell import Cell
+from ..model.cell import Cell, as_cell
 from ..model.errors import ConfigError, record
 from ..model.geometry import Obstacle, points_in_polygon
 
@@ -242,20 +242,6 @@ def plot_obstacles(
 MAX_CELL_IMAGES = 4096
 
 
-def _as_cell(cell: Any) -> Cell:
-    if isinstance(cell, Cell):
-        return cell
-    try:
-        v = np.asarray(cell, dtype=float)
-    except (TypeError, ValueError):
-        v = np.zeros(0)
-    if v.shape != (3, 3):
-        raise ConfigError(
-            record("cell", "must be a fiberrs.Cell or its (3, 3) lattice vectors", cell)
-        )
-    return Cell(v)
-
-
 def _image_cells(
     cell: Cell, images: int, around: Any, origin: NDArray[np.float64], plane_only: bool
 ) -> NDArray[np.int64]:
@@ -398,7 +384,7 @@ def plot_cell(
     PatchCollection = import_optional("matplotlib.collections").PatchCollection
     Circle = import_optional("matplotlib.patches").Circle
 
-    c = _as_cell(cell)
+    c = cast(Cell, as_cell(cell, required=True))
     o = np.zeros(3) if origin is None else np.asarray(origin, dtype=float).reshape(3)
     if not np.all(np.isfinite(o)):
         raise ConfigError(record("origin", "must be a finite point (x, y, z)", origin))
@@ -484,7 +470,7 @@ def _cell_of(res: Any, cell: Any, wrap: bool) -> Cell | None:
                 record("wrap", "needs a periodic cell: give cell= (the result has none)", wrap)
             )
         return None
-    return _as_cell(c)
+    return cast(Cell, as_cell(c, required=True))
 
 
 def _broken_path(
