@@ -121,6 +121,11 @@ def main() -> None:
         title=f"shapes on the way down (H = {max(heights):g} L)",
         ylim=(-0.02, 1.3),
     )
+    # Below a gap of about one bead radius the model's Rotne-Prager-Blake mobility departs from
+    # the exact one (no lubrication: 5% too mobile at h = 2a, 4.2x at rest, h = 1.07a;
+    # examples/_reanalysis.py): mark that part of the curves.
+    for ax in axes[:2]:
+        ax.axvspan(1e-4, a, color="0.85", zorder=0, label="gap < a: outside the model")
     for ax in axes:
         ax.legend(fontsize=7)
     fig.tight_layout()
