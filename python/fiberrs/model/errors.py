@@ -6,7 +6,9 @@ written before these classes existed keep working.
 * :class:`ConfigError` (``ValueError``): a parameter, a case file or a geometry is invalid.
   ``errors`` holds one structured :class:`ErrorRecord` per problem; ``str(exc)`` shows one
   ``name: rule, got value`` line per record.
-* :class:`RunFileError` (``ValueError``): a run file cannot be read, resumed or written.
+* :class:`RunFileError` (``ValueError``): a run file cannot be read, resumed or written;
+  ``path`` names the file, ``damage`` holds one :class:`Damage` (dataset, what is wrong) per
+  problem found and ``n_intact`` the frames that can still be read (``None``: nothing can).
 * :class:`SimulationError` (``RuntimeError``): an integration stopped; ``result`` holds every
   frame computed before the failure and ``time`` the time reached. A numerical failure is one
   of its subclasses: :class:`NonFiniteStateError` (the state or a velocity became NaN/inf),
@@ -53,6 +55,7 @@ __all__ = [
     "INPUT_ERRORS",
     "ConfigError",
     "ContactPenetrationError",
+    "Damage",
     "FiberPenetrationError",
     "ErrorRecord",
     "FiberrsError",
@@ -156,8 +159,43 @@ class ConfigError(FiberrsError, ValueError):
         return ConfigError(self.records, source)
 
 
+@dataclass(frozen=True)
+class Damage:
+    """One problem of a run file: ``dataset`` the HDF5 path of the dataset, group or attribute
+    (``/parameters/run@status`` for an attribute; ``/`` for the file as a whole) and ``problem``
+    what is wrong with it; ``frame`` the first frame it spoils (``None``: it spoils no frame,
+    or the file cannot be read at all)."""
+
+    dataset: str
+    problem: str
+    frame: int | None = None
+
+    def __str__(self) -> str:
+        return f"{self.dataset}: {self.problem}"
+
+
 class RunFileError(FiberrsError, ValueError):
-    """A run file that cannot be read, resumed or written."""
+    """A run file that cannot be read, resumed or written.
+
+    ``path`` is the file (``None`` when the error is not one file's), ``damage`` the problems
+    found in it (one :class:`Damage` each, empty for an error that is not damage, e.g. a file
+    of another case) and ``n_intact`` the frames that can still be read
+    (``fiberrs.load(path, recover=True)``, ``fiberrs check FILE``): ``None`` when nothing can
+    be recovered.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: Any = None,
+        damage: Sequence[Damage] = (),
+        n_intact: int | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.path = path
+        self.damage: tuple[Damage, ...] = tuple(damage)
+        self.n_intact = n_intact
 
 
 class SimulationError(FiberrsError, RuntimeError):

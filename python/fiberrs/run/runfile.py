@@ -36,10 +36,16 @@ Layout (lengths in ``L`` and times in ``T`` for a Case; the scene's own units ot
     /parameters/solver_stats    attrs n_steps, n_rhs, n_jacobian, n_lu, wall_time (all segments)
 
 Crash safety: frames are written in HDF5 SWMR mode (single writer, multiple readers) and flushed
-one by one, so the file is consistent at every instant; a reader of a file whose writer was
-killed (``SIGKILL``) opens it with ``swmr=True`` (done automatically by :func:`read_run` and
-:func:`load`); for other tools run ``h5clear -s FILE`` once. A clean end (completed, interrupted
-or failed) closes the file normally, readable everywhere.
+one by one, so the file is consistent at every instant. A clean end (completed, interrupted or
+failed) closes the file normally, readable everywhere; for other tools, run ``h5clear -s FILE``
+once on a file whose writer was killed (``SIGKILL``).
+
+Reading: every reader (:func:`read_run`, :func:`load`, the command line, ``--resume``, the sweep
+store) validates the file first (:mod:`fiberrs.run.validate`): a damaged file is a
+:class:`~fiberrs.errors.RunFileError` naming the file and each damaged dataset, and
+``recover=True`` reads its intact frames. A file left open by a killed or running writer is read
+through a read-only view that presents it as closed (HDF5's SWMR reading would retry a missing
+part of a file cut short for minutes).
 """
 
 from __future__ import annotations
@@ -65,7 +71,9 @@ from numpy.typing import NDArray
 from .. import _core
 from .._version import package_version
 from ..casefile.config import CaseFile, parse_case_toml
+from ..model.errors import Damage
 from .simulation import Result, Simulation, SolverStats
+from .validate import POSITION, open_hdf5, read_fields
 
 if TYPE_CHECKING:
     import h5py
@@ -88,7 +96,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-POSITION = "particles/fiber/position"
 #: Frames per HDF5 chunk along time in a finished file. While a run is being written each frame
 #: is its own chunk (SWMR rewrites of a partial chunk would leave the old copies as dead space);
 #: a cleanly closed file is compacted into chunks of this many frames.
@@ -142,26 +149,22 @@ def provenance() -> dict[str, str]:
 
 @contextlib.contextmanager
 def open_run(path: str | Path) -> Iterator[h5py.File]:
-    """Open a run file for reading, also when its writer was killed (SWMR read fallback)."""
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{p}: no such file")
-    try:
-        fh = h5py.File(p, "r")
-    except OSError:
-        try:
-            fh = h5py.File(p, "r", libver="latest", swmr=True)
-        except OSError as exc:
-            raise OSError(f"{p}: not a readable fiberrs run file ({exc})") from None
-    try:
+    """Open a run file for reading as an ``h5py.File``, also when its writer was killed or is
+    still running (:func:`fiberrs.run.validate.open_hdf5`; its contents are not checked: read
+    them with :func:`read_run`)."""
+    with open_hdf5(path) as (fh, _damage):
         yield fh
-    finally:
-        fh.close()
 
 
 @dataclass
 class RunFile:
-    """Everything stored in a run file (arrays in memory). ``n_frames`` complete frames."""
+    """Everything stored in a run file (arrays in memory). ``n_frames`` complete frames.
+
+    A file read with ``recover=True`` (:func:`read_run`) that is damaged holds its intact frames
+    only, ``status = "damaged"``, ``damage`` the problems found (each a
+    :class:`~fiberrs.errors.Damage`), ``message`` what was recovered; ``recorded_status`` is the
+    status the file records and ``n_stored`` the frame times it stores.
+    """
 
     path: Path
     case_toml: str
@@ -181,6 +184,9 @@ class RunFile:
     summary: dict[str, Any] | list[dict[str, Any]] | None = None
     provenance: dict[str, str] = field(default_factory=dict)
     obstacle_mode: dict[str, Any] | None = None
+    damage: list[Damage] = field(default_factory=list)
+    recorded_status: str = ""
+    n_stored: int = 0
 
     @property
     def n_frames(self) -> int:
@@ -208,60 +214,25 @@ class RunFile:
         return parse_case_toml(self.case_toml, f"{self.path}:/parameters/case_toml")
 
 
-def _attrs(obj: Any) -> dict[str, Any]:
-    out = {}
-    for k, v in obj.attrs.items():
-        if isinstance(v, bytes):
-            v = v.decode()
-        elif isinstance(v, np.ndarray):
-            v = [x.decode() if isinstance(x, bytes) else x for x in v.tolist()]
-        elif isinstance(v, np.generic):
-            v = v.item()
-        out[k] = v
-    return out
+def read_run(path: str | Path, *, recover: bool = False) -> RunFile:
+    """Read a run file, including a partial one (killed, interrupted or failed), validated
+    (:func:`fiberrs.run.validate.read_fields`).
 
+    ``recover=True`` reads the intact frames of a damaged file (``status = "damaged"``,
+    ``damage`` the problems) instead of raising.
 
-def read_run(path: str | Path) -> RunFile:
-    """Read a run file, including a partial one (killed, interrupted or failed)."""
-    p = Path(path)
-    with open_run(p) as f:
-        if "parameters/case_toml" not in f or POSITION not in f:
-            raise OSError(f"{p}: not a fiberrs run file (no /parameters/case_toml)")
-        pos = f[POSITION]
-        if f.swmr_mode:
-            for name in ("value", "time", "step"):
-                pos[name].refresh()
-        n = min(pos["time"].shape[0], pos["value"].shape[0], pos["step"].shape[0])
-        times = np.asarray(pos["time"][:n], dtype=float)
-        positions = np.asarray(pos["value"][:n], dtype=float)
-        params = f["parameters"]
-        pa = _attrs(params)
-        run = _attrs(params["run"])
-        offsets = [int(x) for x in pa["fiber_offsets"]]
-        summary = _stored_summary(p, run.get("summary_json"), len(offsets) - 1)
-        case_toml = params["case_toml"][()]
-        return RunFile(
-            path=p,
-            case_toml=case_toml.decode() if isinstance(case_toml, bytes) else str(case_toml),
-            times=times,
-            positions=positions,
-            frame_times=np.asarray(params["frame_times"][:], dtype=float),
-            obstacle_positions=np.asarray(f["particles/obstacle/position"][:], dtype=float),
-            obstacle_radii=np.asarray(f["particles/obstacle/radius"][:], dtype=float),
-            fiber_radii=np.asarray(f["particles/fiber/radius"][:], dtype=float),
-            fiber_offsets=offsets,
-            fiber_radius=float(pa["fiber_radius"]),
-            v_perp=float(pa["v_perp"]),
-            cutoff_factor=float(pa["cutoff_factor"]),
-            status=str(run.get("status", "running")),
-            message=str(run.get("message", "")),
-            stats=_attrs(params["solver_stats"]),
-            summary=summary,
-            provenance={k: str(v) for k, v in _attrs(params["provenance"]).items()},
-            obstacle_mode=json.loads(run["obstacle_mode_json"])
-            if run.get("obstacle_mode_json")
-            else None,
-        )
+    Raises
+    ------
+    RunFileError
+        the file is damaged (each damaged dataset named), or nothing can be recovered from it.
+    FileNotFoundError
+        ``path`` does not exist.
+    """
+    fields = read_fields(path, recover=recover)
+    text = fields.pop("summary_text")
+    offsets = fields["fiber_offsets"]
+    fields["summary"] = _stored_summary(fields["path"], text, len(offsets) - 1)
+    return RunFile(**fields)
 
 
 def _stored_summary(
@@ -283,11 +254,17 @@ def _stored_summary(
     return value
 
 
-def load(path: str | Path) -> Result:
+def load(path: str | Path, *, recover: bool = False) -> Result:
     """Read a run file back as a :class:`~fiberrs.Result` (the one ``Simulation.run`` returns),
     for a partial or killed run too. A run killed before it could close has ``status="running"``
-    and a message saying so. Lengths in ``L``, times in ``T`` for a Case."""
-    rf = read_run(path)
+    and a message saying so. Lengths in ``L``, times in ``T`` for a Case.
+
+    The file is validated first (:func:`read_run`): a damaged one raises a
+    :class:`~fiberrs.errors.RunFileError` naming the file and each damaged dataset, unless
+    ``recover=True``, which returns its intact frames (the frames before the first damaged one)
+    with ``status="damaged"`` and a message saying what was recovered.
+    """
+    rf = read_run(path, recover=recover)
     cfg = rf.config
     case = cfg.to_scene(check_geometry=False) if cfg.is_scene else cfg.to_case()
     message = rf.message
@@ -545,17 +522,8 @@ def compact(path: str | Path, attrs: dict[str, dict[str, Any]] | None = None) ->
 
             def copy(name: str, obj: Any) -> None:
                 if name == f"{POSITION}/value":
-                    data = obj[...]
-                    n, n_f = data.shape[0], data.shape[1]
-                    d = dst.create_dataset(
-                        name,
-                        data=data,
-                        maxshape=(None, n_f, 3),
-                        chunks=(max(1, min(CHUNK_FRAMES, n)), n_f, 3),
-                        **_COMPRESSION,
-                    )
-                    d.attrs.update(obj.attrs)
-                elif isinstance(obj, h5py.Group):
+                    return  # last, below
+                if isinstance(obj, h5py.Group):
                     group = dst.require_group(name)
                     group.attrs.update(obj.attrs)
                     group.attrs.update((attrs or {}).get(name, {}))
@@ -563,6 +531,19 @@ def compact(path: str | Path, attrs: dict[str, dict[str, Any]] | None = None) ->
                     src.copy(obj, dst, name=name)
 
             src.visititems(copy)
+            # The frames last: a copy of the file cut short keeps its header (the case, the
+            # radii, the obstacle) and the frames before the cut (fiberrs.load(recover=True)).
+            value = src[f"{POSITION}/value"]
+            data = value[...]
+            n, n_f = data.shape[0], data.shape[1]
+            d = dst.create_dataset(
+                f"{POSITION}/value",
+                data=data,
+                maxshape=(None, n_f, 3),
+                chunks=(max(1, min(CHUNK_FRAMES, n)), n_f, 3),
+                **_COMPRESSION,
+            )
+            d.attrs.update(value.attrs)
         with open(tmp, "rb+") as fh:  # on disk before it replaces the original
             os.fsync(fh.fileno())
         os.replace(tmp, p)
