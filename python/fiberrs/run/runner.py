@@ -14,6 +14,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import os
+import shutil
 import signal
 import threading
 from collections.abc import Iterator
@@ -24,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..analysis.observables import summary
-from ..casefile.config import CaseFile, ConfigError, load_case_toml
+from ..casefile.config import CaseFile, load_case_toml
 from ..model.errors import RunFileError
 from .progress import RunProgress
 from .runfile import RunFile, RunWriter, load, read_run, start_run_file
@@ -99,9 +101,12 @@ def run_to_file(
 
     An existing ``output`` is never replaced silently: pass ``overwrite=True`` to replace it, or
     ``resume=True`` to continue it from its last complete frame (it must hold the same case;
-    a missing file starts a new run). The returned :class:`~fiberrs.Result` holds every frame
-    of the file (earlier segments included) and ``status`` ``"completed"``, ``"interrupted"``
-    (Ctrl-C or SIGTERM) or ``"failed"`` (``message`` says why); a failure is not raised.
+    a missing file starts a new run; a damaged file continues from its last intact frame, its
+    original kept as ``OUTPUT.damaged``; one nothing can be recovered from is a
+    :class:`RunFileError`, the file untouched). The returned :class:`~fiberrs.Result` holds
+    every frame of the file (earlier segments included) and ``status`` ``"completed"``,
+    ``"interrupted"`` (Ctrl-C or SIGTERM) or ``"failed"`` (``message`` says why); a failure is
+    not raised.
     ``progress=None`` shows a bar on a terminal only. Times in ``T`` for a Case.
     """
     if resume and overwrite:
@@ -111,22 +116,20 @@ def run_to_file(
     previous: RunFile | None = None
     if out.exists():
         if resume:
-            try:
-                previous = read_run(out)
-                old_cfg = previous.config
-            except (OSError, ConfigError, KeyError) as exc:
-                raise RunFileError(f"{out}: cannot resume this file: {exc}") from None
-            if old_cfg.canonical() != cfg.canonical():
+            previous = _resumable(out)
+            if previous.config.canonical() != cfg.canonical():
                 raise RunFileError(
                     f"{out} was written for a different case (its /parameters/case_toml differs "
-                    "from this case file); use another output or overwrite it"
+                    "from this case file); use another output or overwrite it",
+                    path=out,
                 )
             if previous.status == "completed":
                 log.info("%s is already complete (%d frames)", out, previous.n_frames)
                 return load(out)
         elif not overwrite:
             raise RunFileError(
-                f"{out} exists; pass --resume to continue it or --overwrite to replace it"
+                f"{out} exists; pass --resume to continue it or --overwrite to replace it",
+                path=out,
             )
     elif resume:
         log.info("%s does not exist yet: starting a new run", out)
@@ -151,12 +154,6 @@ def run_to_file(
     frames = cfg.run.frame_times()
     t_end = float(frames[-1])
     k0 = previous.n_frames if previous is not None else 0
-    if (
-        previous is not None
-        and k0
-        and not np.allclose(previous.times, frames[:k0], rtol=0.0, atol=1e-12 * max(1.0, t_end))
-    ):
-        raise RunFileError(f"{out}: its frame times do not match the case's [run] table")
     t_start = float(previous.times[-1]) if previous is not None and k0 else 0.0
     x0 = previous.positions[-1] if previous is not None and k0 else None
     remaining = frames[k0:]
@@ -237,6 +234,56 @@ def run_to_file(
         return loaded
     full.status, full.message = status, message
     return full
+
+
+def _resumable(out: Path) -> RunFile:
+    """The file ``out`` to resume, validated: its intact frames (all of them when it is sound).
+
+    A damaged file (:func:`~fiberrs.run.validate.read_fields`) is continued from its last
+    intact frame; its original is kept beside it as ``OUT.damaged`` (a hard link, or a copy),
+    since the resumed file replaces it, and the resumed file's provenance records the repair.
+    A file nothing can be recovered from is a :class:`RunFileError` (the file is not touched).
+    """
+    try:
+        previous = read_run(out, recover=True)
+    except (RunFileError, OSError) as exc:
+        raise RunFileError(
+            f"{out}: cannot resume this file: {exc}",
+            path=out,
+            damage=getattr(exc, "damage", ()),
+            n_intact=None,
+        ) from None
+    if previous.damage:
+        kept = keep_damaged(out)
+        what = "; ".join(str(d) for d in previous.damage)
+        log.warning(
+            "%s is damaged (%s): resuming from its %d intact frames; the damaged file is kept "
+            "as %s",
+            out,
+            what,
+            previous.n_frames,
+            kept,
+        )
+        previous.provenance["repaired"] = (
+            f"resumed from the {previous.n_frames} intact frames of a damaged file ({what}); "
+            f"the damaged file was kept as {kept.name}"
+        )
+    return previous
+
+
+def keep_damaged(path: Path) -> Path:
+    """Keep the damaged file ``path`` as ``PATH.damaged`` (``PATH.damaged.1``, ... when that
+    exists): a hard link where the file system allows one, else a copy. Returns its name."""
+    for i in range(1000):
+        kept = path.with_name(path.name + (".damaged" if i == 0 else f".damaged.{i}"))
+        if kept.exists():
+            continue
+        try:
+            os.link(path, kept)
+        except OSError:
+            shutil.copy2(path, kept)
+        return kept
+    raise RunFileError(f"{path}: too many damaged copies kept beside it", path=path)
 
 
 def _merged(previous: RunFile | None, base: Result, n_written: int) -> Result:

@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeGuard
 
 from ..casefile.config import parse_case_toml
-from ..run.runfile import _attrs, open_run
-from ..run.runner import RunFileError, run_to_file
+from ..run.runfile import read_run
+from ..run.runner import RunFileError, keep_damaged, run_to_file
 
 if TYPE_CHECKING:
     from .spec import RunSpec
@@ -117,6 +117,26 @@ def is_done(record: dict[str, Any] | None, rerun_failed: bool) -> TypeGuard[dict
     return status == "completed" or (status == "failed" and not rerun_failed)
 
 
+def _trusted(rdir: Path, record: dict[str, Any] | None, rerun_failed: bool) -> bool:
+    """:func:`is_done`, and for a completed run its run file sound too (validated by
+    :func:`~fiberrs.run.runfile.read_run`): a completed record whose file is missing or
+    damaged runs again (resumed from the file's intact frames), never counted completed."""
+    if not is_done(record, rerun_failed):
+        return False
+    if record.get("status") != "completed":
+        return True
+    try:
+        rf = read_run(rdir / RUNFILE)
+    except (RunFileError, OSError) as exc:
+        log.warning(
+            "%s: recorded completed, but its run file cannot be trusted (%s); running it again",
+            rdir.name,
+            str(exc).splitlines()[0],
+        )
+        return False
+    return rf.status == "completed"
+
+
 def _count_attempts(rdir: Path) -> int:
     try:
         with open(rdir / ATTEMPTS, encoding="utf-8") as fh:
@@ -177,16 +197,16 @@ def _run_lock(rdir: Path) -> Iterator[None]:
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
-def _read_h5_summary(path: Path) -> tuple[dict[str, Any] | None, dict[str, Any]]:
-    """The analysis summary and solver statistics stored in a closed run file."""
+def _read_h5_summary(
+    path: Path,
+) -> tuple[dict[str, Any] | list[dict[str, Any]] | None, dict[str, Any]]:
+    """The analysis summary and solver statistics stored in a run file (validated; a damaged
+    file gives none)."""
     try:
-        with open_run(path) as f:
-            run = _attrs(f["parameters/run"])
-            stats = _attrs(f["parameters/solver_stats"])
-        text = run.get("summary_json") or ""
-        return (json.loads(text) if text else None), stats
-    except (OSError, KeyError, ValueError):
+        rf = read_run(path)
+    except (RunFileError, OSError):
         return None, {}
+    return rf.summary, rf.stats
 
 
 def _start_attempt(rdir: Path, case_toml: str) -> str:
@@ -212,7 +232,13 @@ def _run_case(rdir: Path, rid: str, case_toml: str, retry_failed: bool) -> tuple
                 res = run_to_file(cfg, h5, resume=True, progress=False)
                 return res.status, res.message, True
             except RunFileError as exc:
-                log.warning("%s: cannot resume (%s); starting again", h5, exc)
+                kept = keep_damaged(h5)
+                log.warning(
+                    "%s: cannot resume (%s); starting again (the file is kept as %s)",
+                    h5,
+                    str(exc).splitlines()[0],
+                    kept.name,
+                )
         res = run_to_file(cfg, h5, overwrite=True, progress=False)
         return res.status, res.message, False
     except Exception as exc:  # noqa: BLE001 - recorded, never stops the sweep
@@ -234,7 +260,8 @@ def execute_run(
     rdir.mkdir(parents=True, exist_ok=True)
     with _run_lock(rdir):
         old = read_record(rdir)
-        if is_done(old, rerun_failed):
+        if _trusted(rdir, old, rerun_failed):
+            assert old is not None  # _trusted implies a record
             return old
         worker = _start_attempt(rdir, case_toml)
         retry_failed = old is not None and old.get("status") == "failed"
@@ -268,7 +295,7 @@ def pending_runs(
         if r.run_id in records:
             continue
         rec = read_record(run_dir(store, r.run_id))
-        if is_done(rec, rerun_failed):
+        if _trusted(run_dir(store, r.run_id), rec, rerun_failed):
             records[r.run_id] = rec
         else:
             records[r.run_id] = rec if rec and rec.get("status") not in FINAL_STATUSES else None
