@@ -1,12 +1,15 @@
 """The ``fiberrs`` command line: a thin layer over :mod:`fiberrs.config`, :mod:`fiberrs.runner`,
 :mod:`fiberrs.io` and :mod:`fiberrs.movie`.
 
-Commands: ``demo``, ``init``, ``validate``, ``run``, ``info``, ``plot``, ``movie``, ``export``
-(``fiberrs COMMAND --help`` for each). User mistakes (bad case files, existing outputs, missing
-files, invalid parameters, problems too big for the machine) print ``error: ...`` without a
-traceback and exit with status 2; any other exception is a bug and is shown with its traceback.
-A failed run exits 3, an interrupted one 130. Log messages
-go to standard error under the ``fiberrs`` logger (``-v`` for more, ``-q`` for less).
+Commands: ``demo``, ``init``, ``validate``, ``run``, ``info``, ``check``, ``plot``, ``movie``,
+``export`` (``fiberrs COMMAND --help`` for each). User mistakes (bad case files, existing
+outputs, missing files, invalid parameters, problems too big for the machine) print
+``error: ...`` without a traceback and exit with status 2; any other exception is a bug and is
+shown with its traceback. A failed run exits 3, an interrupted one 130, ``check`` of a damaged
+file 4. Every command that reads a run file validates it first: a damaged one is
+``error: FILE: damaged run file: DATASET: what is wrong`` (each problem on a line), never a
+result. Log messages go to standard error under the ``fiberrs`` logger (``-v`` for more, ``-q``
+for less).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 #: Exit statuses.
 EXIT_USER_ERROR = 2
 EXIT_FAILED = 3
+EXIT_DAMAGED = 4
 EXIT_INTERRUPTED = 130
 
 
@@ -354,7 +358,7 @@ def _suspension_info(runfile: Path, as_json: bool) -> None:
 
 
 @cli.command()
-@click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("runfile", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
 @click.option(
     "--suspension",
@@ -436,7 +440,47 @@ def info(runfile: Path, as_json: bool, suspension_view: bool) -> None:
 
 
 @cli.command()
-@click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("runfile", type=click.Path(path_type=Path))
+@_user_errors
+def check(runfile: Path) -> None:
+    """Check a run file: intact, or damaged and what of it can be recovered.
+
+    Validates everything a reader needs (the case, the shapes against it, the radii and the
+    obstacle, every frame: readable, finite, at the planned times; the status against the
+    frames present) and prints what is intact. Exits 0 for an intact file, 4 for a damaged one
+    whose intact frames can be recovered (fiberrs.load(FILE, recover=True) reads them,
+    `fiberrs run CASE -o FILE --resume` continues from the last one, keeping the damaged file
+    as FILE.damaged), and 2 when nothing can be recovered (the message says why).
+    """
+    from .run.runfile import read_run
+
+    rf = read_run(runfile, recover=True)
+    planned = rf.frame_times.size
+    span = f" (t = {rf.times[0]:g} .. {rf.times[-1]:g})" if rf.n_frames else ""
+    frames = f"{rf.n_frames} of {planned} planned frames{span}"
+    if not rf.damage:
+        note = " (not closed: killed, or still running)" if rf.status == "running" else ""
+        click.echo(f"{runfile}: intact: {rf.status}{note}, {frames}")
+        return
+    recorded = f'recorded status "{rf.recorded_status}"' if rf.recorded_status else "no status"
+    click.echo(f"{runfile}: damaged ({recorded}, {rf.n_stored} frame times stored)")
+    for d in rf.damage:
+        click.echo(f"  {d}")
+    if rf.n_frames:
+        click.echo(
+            f"{runfile}: recoverable: {frames} intact; fiberrs.load(FILE, recover=True) reads "
+            "them, `fiberrs run CASE -o FILE --resume` continues from the last one"
+        )
+    else:
+        click.echo(
+            f"{runfile}: no intact frame (the header is intact); `fiberrs run CASE -o FILE "
+            "--resume` starts the run again"
+        )
+    sys.exit(EXIT_DAMAGED)
+
+
+@cli.command()
+@click.argument("runfile", type=click.Path(path_type=Path))
 @click.option(
     "--kind",
     type=click.Choice(["trajectory", "chrono", "velocity", "tilt", "flow", "suspension", "all"]),
@@ -474,7 +518,7 @@ def plot(runfile: Path, kind: str, output: Path | None, dpi: int) -> None:
 
 
 @cli.command()
-@click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("runfile", type=click.Path(path_type=Path))
 @click.option(
     "-o",
     "--output",
@@ -505,7 +549,7 @@ def movie(runfile: Path, output: Path, fps: int, dpi: int, max_frames: int) -> N
 
 
 @cli.command()
-@click.argument("runfile", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("runfile", type=click.Path(path_type=Path))
 @click.option("--xdmf", is_flag=True, help="Write an XDMF sidecar for ParaView / VisIt.")
 @click.option(
     "-o",
