@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
+from fiberrs import analysis
 
 matplotlib.use("Agg")
 
@@ -93,3 +95,44 @@ class Timer:
 
     def __exit__(self, *exc: object) -> None:
         self.seconds = time.perf_counter() - self.t0
+
+
+def speed_events(res: Any, v_perp: float) -> dict[str, float]:
+    """The speed extremes and contact times of a one-fiber run, located between frames
+    (:mod:`fiberrs.analysis.events`): ``V0`` (``|U_cm|`` at the first frame, the Rust
+    velocities), ``Vmin`` the smallest V from the first contact to the end of the last one,
+    ``Vmax`` the largest V of the run and ``Vmax_after`` from the first contact on (``V`` over
+    ``v_perp``), each with its time (``t_...``) and interpolation-error estimate
+    (``err_...``); ``t_contact`` and ``t_leave`` the located first and last contact edges
+    (``nan`` where none)."""
+    nan = float("nan")
+    with analysis.cached_contacts(res):
+        motion = analysis.center_of_mass_motion(res)
+        intervals = analysis.located_contact_intervals(res)
+        whole = analysis.speed_extremes(res)
+        out = {
+            "V0": float(np.linalg.norm(motion.velocity[0])) / v_perp,
+            "Vmax": whole.maximum.value / v_perp,
+            "t_Vmax": whole.maximum.time,
+            "err_Vmax": whole.maximum.error / v_perp,
+        }
+        if intervals:
+            t0, t1 = intervals[0][0], intervals[-1][1]
+            inside = analysis.speed_extremes(res, t_min=t0, t_max=t1).minimum
+            after = analysis.speed_extremes(res, t_min=t0).maximum
+            leave = analysis.located_leave_time(res)
+            out.update(
+                Vmin=inside.value / v_perp,
+                t_Vmin=inside.time,
+                err_Vmin=inside.error / v_perp,
+                Vmax_after=after.value / v_perp,
+                t_Vmax_after=after.time,
+                err_Vmax_after=after.error / v_perp,
+                t_contact=t0,
+                t_leave=nan if leave is None else leave,
+            )
+        else:
+            out.update(dict.fromkeys(["Vmin", "t_Vmin", "err_Vmin", "Vmax_after"], nan))
+            out.update(dict.fromkeys(["t_Vmax_after", "err_Vmax_after", "t_contact"], nan))
+            out["t_leave"] = nan
+    return out
