@@ -145,3 +145,26 @@ def test_symmetric_starts_end_in_mirror_images() -> None:
     set2 = {float(r["Dx/L"]): r for r in table if r["state"] == "set2 (Fig. 2)"}
     assert round(abs(float(set2[0.03]["y_N - y_1 (L)"])), 3) == 0.091
     assert round(abs(float(set2[0.0]["y_N - y_1 (L)"])), 3) == 0.013
+
+
+def test_fig2_located_extremes() -> None:
+    """reproduction.md, Fig. 2 table: the located Set I minimum, maximum and first contact per
+    depth, the Set II first contact; the located minimum lies below every frame value (frames
+    are points of the same curve) by more than its error estimate."""
+    table = rows(OUT / "fig2" / "fig2.csv")
+    set1 = [r for r in table if r["set"] == "set1"]
+    assert [r["n_rings"] for r in set1] == ["1", "5", "15", "31"]
+    located = [float(r["Vmin/Vperp (contact, located)"]) for r in set1]
+    assert [round(v, 3) for v in located] == [0.543, 0.545, 0.541, 0.539]
+    assert max(float(r["err Vmin/Vperp"]) for r in set1) <= 0.006
+    for r, v in zip(set1, located, strict=True):
+        frames = float(r["Vmin/Vperp (contact frames)"])
+        assert frames - v > float(r["err Vmin/Vperp"])
+    vmax = [round(float(r["Vmax/Vperp (after first contact, located)"]), 3) for r in set1]
+    assert vmax == [1.157, 1.156, 1.149, 1.138]
+    t_c = [round(float(r["t_first_contact/T (located)"]), 3) for r in set1]
+    assert t_c == [3.931, 4.001, 4.087, 4.159]
+    set2 = [r for r in table if r["set"] == "set2" and r["Dx/L"] == "0.03"]
+    t_c2 = [round(float(r["t_first_contact/T (located)"]), 3) for r in set2]
+    assert t_c2 == [3.008, 3.06, 3.125, 3.184]
+    assert all(r["outcome"] == "trapped" and float(r["Vend/Vperp"]) < 6e-8 for r in set2)
