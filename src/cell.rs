@@ -167,8 +167,9 @@ impl Cell {
         best
     }
 
-    /// Half of the wave vectors with `0 < |k| ≤ k_cut` (one of each pair `±k`), fixed order.
-    pub(crate) fn half_waves_within(&self, k_cut: f64) -> Vec<[f64; 3]> {
+    /// Half of the wave vectors with `0 < |k| ≤ k_cut` (one of each pair `±k`), fixed order,
+    /// each with its integer coordinates `n` (`k = 2π 𝕃^{-T} n`).
+    pub(crate) fn half_waves_within(&self, k_cut: f64) -> Vec<([i64; 3], [f64; 3])> {
         // n = 𝕃ᵀ k / 2π: |n_a| ≤ |L_a| k_cut / 2π.
         let bound = |b: usize| {
             let l = norm(&[self.lattice[0][b], self.lattice[1][b], self.lattice[2][b]]);
@@ -185,7 +186,7 @@ impl Cell {
                     }
                     let k = self.wave_vector([n0, n1, n2]);
                     if norm(&k) <= k_cut {
-                        out.push(k);
+                        out.push(([n0, n1, n2], k));
                     }
                 }
             }

@@ -376,6 +376,7 @@ impl ObstacleConstraint {
         let (rings, owner) = resolve_rings(radii.len(), options)?;
         let mut beads = Beads::default();
         mobility.set_positions("obstacle_positions", positions, radii, &mut beads)?;
+        mobility.hold(&mut beads);
         let n = radii.len();
         let limit = options.dense_memory_limit;
         let solver = match options.solver {
@@ -459,6 +460,7 @@ impl ObstacleConstraint {
                 let nrad: Vec<f64> = indices.iter().map(|&i| radii[i]).collect();
                 let mut nb = Beads::default();
                 mobility.set_positions("obstacle_positions", &npos, &nrad, &mut nb)?;
+                mobility.hold(&mut nb);
                 let factor = DenseFactor::new(&mobility, &npos, &nrad, par)?;
                 Some(NearField {
                     indices,

@@ -24,7 +24,7 @@ use nalgebra::{Matrix3, Vector3};
 use crate::cell::Cell;
 use crate::error::{check_finite, check_positive_scalar, FiberError, Result};
 use crate::flow::add_mobility_derivative;
-use crate::periodic::EwaldSplit;
+use crate::periodic::{EwaldSplit, HeldPhases};
 use crate::rpy::{
     self, bead, check_beads, rect_matvec_soa_on, rpy_block, self_mobility, sym_matvec_soa_on,
     BeadSoa,
@@ -53,6 +53,9 @@ pub struct Beads {
     pub damping: Vec<f64>,
     /// Effective heights `max(h_i, a_i)` per bead; empty in free space.
     pub heights: Vec<f64>,
+    /// In a cell, the wave phases of a bead set that no longer moves ([`Mobility::hold`]);
+    /// cleared whenever the positions are set.
+    held: Option<Arc<HeldPhases>>,
 }
 
 impl Beads {
@@ -154,6 +157,7 @@ impl Mobility {
     /// dips through the wall yields a velocity (pushing back, since the contact force does)
     /// instead of ending the run; recorded frames are checked (the breach test).
     pub fn set_positions_continued(&self, positions: &[f64], radii: &[f64], beads: &mut Beads) {
+        beads.held = None;
         beads.damping.clear();
         beads.heights.clear();
         beads.soa.set_positions(positions, radii);
@@ -171,6 +175,17 @@ impl Mobility {
             beads.damping.push((hi / a).min(1.0));
             beads.heights.push(hi.max(a));
         }
+    }
+
+    /// Marks a prepared bead set as one that no longer moves (a held obstacle): in a cell its
+    /// wave phases are computed here once, and every later product with it reuses them (its
+    /// forces may still change). Setting its positions again clears them. Nothing to do in
+    /// free space, above a wall or with the spectral method.
+    pub fn hold(&self, beads: &mut Beads) {
+        beads.held = self.periodic.as_ref().and_then(|split| {
+            let (p, _, _) = soa_flat(&beads.soa, false);
+            split.held_phases(&p).map(Arc::new)
+        });
     }
 
     /// A prepared bead set (see [`Self::set_positions`]) with `forces` (flat 3N).
@@ -202,7 +217,8 @@ impl Mobility {
     pub fn sym_matvec(&self, src: &Beads, out: &mut [f64]) {
         if let Some(split) = &self.periodic {
             let (p, a, f) = soa_flat(&src.soa, true);
-            out.copy_from_slice(&split.product_unchecked((&p, &a), (&p, &a, &f), true));
+            let held = [None, src.held.as_deref()];
+            out.copy_from_slice(&split.product_unchecked((&p, &a), (&p, &a, &f), true, held));
             return;
         }
         sym_matvec_soa_on(self.isa, &src.soa, self.viscosity, out);
@@ -218,7 +234,8 @@ impl Mobility {
         if let Some(split) = &self.periodic {
             let (tp, ta, _) = soa_flat(&tgt.soa, false);
             let (sp, sa, f) = soa_flat(&src.soa, true);
-            out.copy_from_slice(&split.product_unchecked((&tp, &ta), (&sp, &sa, &f), false));
+            let held = [tgt.held.as_deref(), src.held.as_deref()];
+            out.copy_from_slice(&split.product_unchecked((&tp, &ta), (&sp, &sa, &f), false, held));
             return;
         }
         rect_matvec_soa_on(self.isa, &tgt.soa, &src.soa, self.viscosity, false, out);

@@ -304,6 +304,8 @@ fn vandermonde_inverse<const P: usize>(tau: &[f64; P]) -> [[f64; P]; P] {
 /// `−k` with `k`).
 #[derive(Debug, Clone, Copy)]
 struct Wave {
+    /// Integer coordinates: `k = 2π 𝕃^{-T} n`.
+    n: [i64; 3],
     k: [f64; 3],
     k2: f64,
     weight: f64,
@@ -543,11 +545,11 @@ impl EwaldSplit {
         let waves = cell
             .half_waves_within(k_cut)
             .into_iter()
-            .map(|k| {
+            .map(|(n, k)| {
                 let k2 = k[0] * k[0] + k[1] * k[1] + k[2] * k[2];
                 let q = k2 / (4.0 * xi * xi);
                 let weight = 2.0 * (1.0 + q) * (-q).exp() / (viscosity * volume * k2);
-                Wave { k, k2, weight }
+                Wave { n, k, k2, weight }
             })
             .collect();
         Ok(EwaldSplit {
@@ -756,7 +758,14 @@ impl EwaldSplit {
         Ok(out)
     }
 
-    /// [`Self::dense`] into `out` (row-major `3N_T × 3N_S`, overwritten).
+    /// [`Self::dense`] into `out` (row-major `3N_T × 3N_S`, overwritten): real space over the
+    /// images pair by pair, wave space by matrix products. With `P_i(k) = 1 − a_i²k²/6`, the
+    /// wave part of block `(i, j)`, component `(a, b)`, is
+    /// `Σ_k w_k (δ_ab − k_a k_b/k²) P_i P_j (cos_i cos_j + sin_i sin_j)` (the phases of `k·r`),
+    /// so each of the six components is `A_i diag(g_ab) B_jᵀ` with `A = P_i [cos | sin]` over
+    /// the targets and `B` likewise over the sources: six products of `16 × 2K` by `2K × N_S`
+    /// per block of sixteen target rows (faer, each sequential, the blocks in parallel: the
+    /// same sums in the same order for any number of threads).
     fn dense_into(
         &self,
         targets: (&[f64], &[f64]),
@@ -764,71 +773,145 @@ impl EwaldSplit {
         same: bool,
         out: &mut [f64],
     ) {
+        use faer::linalg::matmul::matmul;
+        use faer::{Accum, Mat, Par};
+        const ROWS: usize = 16;
         let ((tp, ta), (sp, sa)) = (targets, sources);
         let (nt, ns) = (ta.len(), sa.len());
         if nt == 0 || ns == 0 {
             return;
         }
+        let nk = self.waves.len();
         // cos(k·r), sin(k·r) for every wave and bead.
         let src_phases = self.phases(sp);
         let tgt_phases = if same { None } else { Some(self.phases(tp)) };
         let tgt_phases = tgt_phases.as_deref().unwrap_or(&src_phases);
+        let form = |a: f64, w: usize| 1.0 - a * a * self.waves[w].k2 / 6.0;
+        // B = P_j [cos | sin] over the sources (N_S × 2K).
+        let b = Mat::<f64>::from_fn(ns, 2 * nk, |j, c| {
+            let w = c % nk;
+            let (cs, sn) = src_phases[w * ns + j];
+            form(sa[j], w) * if c < nk { cs } else { sn }
+        });
+        // g_ab(k) = w_k (δ_ab − k_a k_b/k²) for (00, 01, 02, 11, 12, 22).
+        const COMPONENTS: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+        let g: Vec<[f64; 6]> = self
+            .waves
+            .iter()
+            .map(|wave| {
+                COMPONENTS.map(|(a, c)| {
+                    let delta = if a == c { 1.0 } else { 0.0 };
+                    wave.weight * (delta - wave.k[a] * wave.k[c] / wave.k2)
+                })
+            })
+            .collect();
         let bins = PeriodicBins::new(&self.cell, sp, self.r_cut);
-        out.par_chunks_mut(9 * ns)
+        out.par_chunks_mut(9 * ns * ROWS)
             .enumerate()
-            .for_each(|(i, rows)| {
-                let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
-                let own = if same { Some(i) } else { None };
-                // Row i's blocks (m00, m01, m02, m11, m12, m22): real space over the images first.
-                let mut blocks = vec![[0.0; 6]; ns];
-                self.for_each_image(&bins, &ri, ta[i], sa, own, |j, v, f, g| {
-                    let m = &mut blocks[j];
-                    m[0] += f + g * v[0] * v[0];
-                    m[1] += g * v[0] * v[1];
-                    m[2] += g * v[0] * v[2];
-                    m[3] += f + g * v[1] * v[1];
-                    m[4] += g * v[1] * v[2];
-                    m[5] += f + g * v[2] * v[2];
-                });
-                // Then wave space, pair by pair.
-                for (j, m) in blocks.iter_mut().enumerate() {
-                    for (w, wave) in self.waves.iter().enumerate() {
-                        let (ci, si) = tgt_phases[w * nt + i];
-                        let (cj, sj) = src_phases[w * ns + j];
-                        let cos = ci * cj + si * sj;
-                        let pi = 1.0 - ta[i] * ta[i] * wave.k2 / 6.0;
-                        let pj = 1.0 - sa[j] * sa[j] * wave.k2 / 6.0;
-                        let s = wave.weight * pi * pj * cos;
-                        let k = &wave.k;
-                        let inv = s / wave.k2;
-                        m[0] += s - inv * k[0] * k[0];
-                        m[1] -= inv * k[0] * k[1];
-                        m[2] -= inv * k[0] * k[2];
-                        m[3] += s - inv * k[1] * k[1];
-                        m[4] -= inv * k[1] * k[2];
-                        m[5] += s - inv * k[2] * k[2];
-                    }
-                    let full = [m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]];
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            rows[a * 3 * ns + 3 * j + b] = full[3 * a + b];
+            .for_each(|(chunk, rows)| {
+                let i0 = ROWS * chunk;
+                let m = rows.len() / (9 * ns);
+                // The wave part of these rows, one matrix per component (m × N_S).
+                let waves: Vec<Mat<f64>> = (0..6)
+                    .map(|comp| {
+                        let a = Mat::<f64>::from_fn(m, 2 * nk, |r, c| {
+                            let (i, w) = (i0 + r, c % nk);
+                            let (cs, sn) = tgt_phases[w * nt + i];
+                            g[w][comp] * form(ta[i], w) * if c < nk { cs } else { sn }
+                        });
+                        let mut prod = Mat::<f64>::zeros(m, ns);
+                        if nk > 0 {
+                            matmul(
+                                prod.as_mut(),
+                                Accum::Replace,
+                                a.as_ref(),
+                                b.transpose(),
+                                1.0,
+                                Par::Seq,
+                            );
+                        }
+                        prod
+                    })
+                    .collect();
+                for r in 0..m {
+                    let i = i0 + r;
+                    let ri = [tp[3 * i], tp[3 * i + 1], tp[3 * i + 2]];
+                    let own = if same { Some(i) } else { None };
+                    // Row i's blocks (m00, m01, m02, m11, m12, m22): real space over the images.
+                    let mut blocks = vec![[0.0; 6]; ns];
+                    self.for_each_image(&bins, &ri, ta[i], sa, own, |j, v, f, g| {
+                        let m = &mut blocks[j];
+                        m[0] += f + g * v[0] * v[0];
+                        m[1] += g * v[0] * v[1];
+                        m[2] += g * v[0] * v[2];
+                        m[3] += f + g * v[1] * v[1];
+                        m[4] += g * v[1] * v[2];
+                        m[5] += f + g * v[2] * v[2];
+                    });
+                    let row = &mut rows[9 * ns * r..9 * ns * (r + 1)];
+                    for (j, m) in blocks.iter_mut().enumerate() {
+                        for (comp, v) in m.iter_mut().enumerate() {
+                            *v += waves[comp][(r, j)];
+                        }
+                        let full = [m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]];
+                        for a in 0..3 {
+                            for b in 0..3 {
+                                row[a * 3 * ns + 3 * j + b] = full[3 * a + b];
+                            }
                         }
                     }
                 }
             });
     }
 
+    /// `(cos, sin)(k·r_j)` for every wave (rows) and bead `j` (columns): `k·r = n·θ` with
+    /// `θ = 2π 𝕃⁻¹ r` the bead's fractional coordinates times 2π, so each phase is the product
+    /// of three one-dimensional ones `e^{i n_d θ_d}`, taken from per-bead tables of
+    /// `e^{i m θ_d}`, `0 ≤ m ≤ max |n_d|` (a few dozen `sin_cos` per bead instead of one per
+    /// wave vector). Deterministic for any number of threads.
     fn phases(&self, positions: &[f64]) -> Vec<(f64, f64)> {
         let n = positions.len() / 3;
         let mut out = vec![(0.0, 0.0); self.waves.len() * n];
-        out.par_chunks_mut(n.max(1))
+        if n == 0 || self.waves.is_empty() {
+            return out;
+        }
+        let inv = self.cell.inverse();
+        let bound = |d: usize| self.waves.iter().map(|w| w.n[d].unsigned_abs()).max();
+        let bounds = [0, 1, 2].map(|d| bound(d).unwrap_or(0) as usize);
+        // tables[d][m * n + j] = e^{i m θ_d(j)}.
+        let tables: Vec<Vec<(f64, f64)>> = (0..3)
+            .map(|d| {
+                let mut t = vec![(1.0, 0.0); (bounds[d] + 1) * n];
+                t[n..].par_chunks_mut(n).enumerate().for_each(|(m, row)| {
+                    let m = (m + 1) as f64;
+                    for (j, p) in row.iter_mut().enumerate() {
+                        let r = &positions[3 * j..3 * j + 3];
+                        let s = inv[d][0] * r[0] + inv[d][1] * r[1] + inv[d][2] * r[2];
+                        let (si, c) = (2.0 * PI * m * s).sin_cos();
+                        *p = (c, si);
+                    }
+                });
+                t
+            })
+            .collect();
+        out.par_chunks_mut(n)
             .zip(&self.waves)
             .for_each(|(row, wave)| {
-                for (i, p) in row.iter_mut().enumerate() {
-                    let kr = wave.k[0] * positions[3 * i]
-                        + wave.k[1] * positions[3 * i + 1]
-                        + wave.k[2] * positions[3 * i + 2];
-                    *p = (kr.cos(), kr.sin());
+                let part = |d: usize| {
+                    let m = wave.n[d];
+                    let k = m.unsigned_abs() as usize;
+                    (
+                        &tables[d][k * n..(k + 1) * n],
+                        if m < 0 { -1.0 } else { 1.0 },
+                    )
+                };
+                let ((t0, s0), (t1, s1), (t2, s2)) = (part(0), part(1), part(2));
+                for (j, p) in row.iter_mut().enumerate() {
+                    let (c0, n0) = (t0[j].0, s0 * t0[j].1);
+                    let (c1, n1) = (t1[j].0, s1 * t1[j].1);
+                    let (c2, n2) = (t2[j].0, s2 * t2[j].1);
+                    let (c01, s01) = (c0 * c1 - n0 * n1, c0 * n1 + n0 * c1);
+                    *p = (c01 * c2 - s01 * n2, c01 * n2 + s01 * c2);
                 }
             });
         out
@@ -842,12 +925,24 @@ impl EwaldSplit {
         sources: (&[f64], &[f64], &[f64]),
         same: bool,
     ) -> (Vec<f64>, ProductTimings) {
+        self.product_with(targets, sources, same, [None, None])
+    }
+
+    /// [`Self::product`] with the targets' and sources' wave phases where given (see
+    /// [`Self::product_unchecked`]).
+    fn product_with(
+        &self,
+        targets: (&[f64], &[f64]),
+        sources: (&[f64], &[f64], &[f64]),
+        same: bool,
+        phases: [Option<&HeldPhases>; 2],
+    ) -> (Vec<f64>, ProductTimings) {
         let mut times = ProductTimings::default();
         let mut out = match &self.spectral {
             Some(grid) => grid.product(targets, sources, &mut times),
             None => {
                 let t = std::time::Instant::now();
-                let u = self.direct_wave_product(targets, sources, same);
+                let u = self.direct_wave_product(targets, sources, same, phases);
                 times.wave = t.elapsed().as_secs_f64();
                 u
             }
@@ -939,18 +1034,34 @@ impl EwaldSplit {
         out
     }
 
-    /// The wave-space part of [`Self::product`] over the explicit wave vectors.
+    /// The wave-space part of [`Self::product`] over the explicit wave vectors (the held
+    /// phases used where given for `n` beads).
     fn direct_wave_product(
         &self,
         targets: (&[f64], &[f64]),
         sources: (&[f64], &[f64], &[f64]),
         same: bool,
+        held: [Option<&HeldPhases>; 2],
     ) -> Vec<f64> {
+        fn given(h: Option<&HeldPhases>, n: usize) -> Option<&[(f64, f64)]> {
+            h.filter(|h| h.n == n).map(|h| &h.values[..])
+        }
         let (tp, ta) = targets;
         let (sp, sa, f) = sources;
         let (nt, ns) = (ta.len(), sa.len());
-        let src_phases = self.phases(sp);
-        let tgt_phases = if same { None } else { Some(self.phases(tp)) };
+        let computed_src = match given(held[1], ns) {
+            Some(_) => None,
+            None => Some(self.phases(sp)),
+        };
+        let src_phases = computed_src
+            .as_deref()
+            .or(given(held[1], ns))
+            .unwrap_or(&[]);
+        let computed_tgt = match (same, given(held[0], nt)) {
+            (true, _) | (false, Some(_)) => None,
+            (false, None) => Some(self.phases(tp)),
+        };
+        let tgt_phases = computed_tgt.as_deref().or(given(held[0], nt));
         // Structure factors per wave: Σ_j (1 − a_j²k²/6)(I − k̂k̂) f_j (cos, −sin)(k·r_j).
         let factors: Vec<[f64; 6]> = self
             .waves
@@ -977,7 +1088,7 @@ impl EwaldSplit {
                 s
             })
             .collect();
-        let phases = tgt_phases.as_deref().unwrap_or(&src_phases);
+        let phases = tgt_phases.unwrap_or(src_phases);
         let mut out = vec![0.0; 3 * nt];
         out.par_chunks_mut(3).enumerate().for_each(|(i, u)| {
             let mut acc = [0.0; 3];
@@ -1053,11 +1164,14 @@ impl EwaldSplit {
 
     /// [`Self::matvec`] (`same`) or [`Self::matvec_rect`] without the checks, for callers
     /// that hold valid bead sets (radii at most `a_max`): the products of a scene in a cell.
+    /// `phases` are the targets' and the sources' wave phases where the caller holds them
+    /// ([`Self::held_phases`] of beads that do not move), computed here where `None`.
     pub(crate) fn product_unchecked(
         &self,
         targets: (&[f64], &[f64]),
         sources: (&[f64], &[f64], &[f64]),
         same: bool,
+        phases: [Option<&HeldPhases>; 2],
     ) -> Vec<f64> {
         if targets.1.is_empty() {
             return Vec::new();
@@ -1065,7 +1179,19 @@ impl EwaldSplit {
         if sources.1.is_empty() {
             return vec![0.0; targets.0.len()];
         }
-        self.product(targets, sources, same).0
+        self.product_with(targets, sources, same, phases).0
+    }
+
+    /// The wave phases of beads at `positions` (flat 3N) that do not move (a held obstacle),
+    /// for [`Self::product_unchecked`]; `None` for the spectral method, which has none.
+    pub(crate) fn held_phases(&self, positions: &[f64]) -> Option<HeldPhases> {
+        match self.spectral {
+            Some(_) => None,
+            None => Some(HeldPhases {
+                n: positions.len() / 3,
+                values: self.phases(positions),
+            }),
+        }
     }
 
     /// [`Self::matrix`] (`same`) or [`Self::matrix_rect`] without the checks (see
@@ -1080,6 +1206,15 @@ impl EwaldSplit {
         self.dense_into(targets, sources, same, &mut out);
         out
     }
+}
+
+/// The wave phases `(cos, sin)(k·r_j)` of a bead set that does not move (a held obstacle), per
+/// wave vector of one split and bead ([`EwaldSplit::held_phases`]): computed once instead of in
+/// every product.
+#[derive(Debug, Clone)]
+pub(crate) struct HeldPhases {
+    n: usize,
+    values: Vec<(f64, f64)>,
 }
 
 /// The sources of the real-space sum in the bins' order ([`PeriodicBins::order`]): wrapped
@@ -1229,5 +1364,41 @@ mod tests {
             let bound = 0.01 * tol / (6.0 * PI * 0.5) * 3f64.sqrt() * 100.0;
             assert!(worst <= bound, "tol {tol:e}: {worst:e} > {bound:e}");
         }
+    }
+
+    #[test]
+    fn the_separable_phases_are_those_of_k_dot_r() {
+        let (cell, pos, radii, _) = scene(50, 5);
+        let split =
+            EwaldSplit::with_method(&cell, 50, 0.5, 1.0, 1e-8, WaveMethod::Direct).expect("split");
+        let phases = split.phases(&pos);
+        let n = radii.len();
+        for (w, wave) in split.waves.iter().enumerate() {
+            for j in 0..n {
+                let r = &pos[3 * j..3 * j + 3];
+                let kr = wave.k[0] * r[0] + wave.k[1] * r[1] + wave.k[2] * r[2];
+                let (c, s) = phases[w * n + j];
+                // |k·r| up to ~100 here: its own rounding is ~1e-14.
+                assert!((c - kr.cos()).abs() <= 1e-12 && (s - kr.sin()).abs() <= 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn held_phases_give_the_same_products_bit_for_bit() {
+        let (cell, pos, radii, f) = scene(80, 6);
+        let split =
+            EwaldSplit::with_method(&cell, 80, 0.5, 1.0, 1e-8, WaveMethod::Direct).expect("split");
+        let (tp, ta) = (&pos[..60], &radii[..20]);
+        let (sp, sa, sf) = (&pos[60..], &radii[20..], &f[60..]);
+        let ht = split.held_phases(tp).expect("direct method");
+        let hs = split.held_phases(sp).expect("direct method");
+        let plain = split.product_unchecked((tp, ta), (sp, sa, sf), false, [None, None]);
+        for held in [[Some(&ht), None], [None, Some(&hs)], [Some(&ht), Some(&hs)]] {
+            let u = split.product_unchecked((tp, ta), (sp, sa, sf), false, held);
+            assert_eq!(u, plain);
+        }
+        let spectral = split.clone().using(WaveMethod::Spectral);
+        assert!(spectral.held_phases(tp).is_none());
     }
 }
