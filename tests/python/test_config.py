@@ -137,6 +137,21 @@ def test_schema_messages(changes: dict, expected: str) -> None:
     assert any(e.startswith(expected) for e in info.value.errors), info.value.errors
 
 
+@pytest.mark.parametrize(
+    ("table", "expected"),
+    [
+        ("flow", "flow.kind: required key missing (one of 'uniform', 'linear', 'shear', "),
+        ("cell", 'cell.kind: give the cell\'s kind ("vectors", "cubic", "box", "dld", "sorting")'),
+    ],
+)
+def test_a_table_without_its_kind_lists_the_kinds(table: str, expected: str) -> None:
+    data = tomllib.loads(fast_toml())
+    data[table] = {"side": 3.0} if table == "cell" else {"velocity": [0.0, -1.0, 0.0]}
+    with pytest.raises(ConfigError) as info:
+        _validate(data)
+    assert any(e.startswith(expected) for e in info.value.errors), info.value.errors
+
+
 def _validate(data: dict) -> CaseFile:
     from fiberrs.config import case_file_from_dict
 

@@ -1235,7 +1235,9 @@ def _record(err: Any, loc: list[Any], model: Any) -> ErrorRecord:
         want = f"at most {hi}" if etype == "too_long" else f"at least {lo}"
         return record(key, f"must have {want} entries", ctx.get("actual_length"))
     if etype in ("union_tag_invalid", "union_tag_not_found"):
-        tags = ctx.get("expected_tags", "")
+        tags = ctx.get("expected_tags", "") or ", ".join(
+            repr(t) for t in getattr(_class_at(model, loc), "__union_tags__", {})
+        )
         tag_key = str(ctx.get("discriminator", "type")).strip("'\"")
         if etype == "union_tag_not_found":
             return record(join_key([*loc, tag_key]), f"required key missing (one of {tags})")
@@ -1245,6 +1247,13 @@ def _record(err: Any, loc: list[Any], model: Any) -> ErrorRecord:
 
 def _allowed_keys(model: Any, loc: Sequence[Any]) -> list[str]:
     """The field names of the table at ``loc`` below ``model`` (empty when unknown)."""
+    cls = _class_at(model, loc)
+    return list(_fields_of(cls)) if cls is not None else []
+
+
+def _class_at(model: Any, loc: Sequence[Any]) -> Any:
+    """The table model (or the union of tables, :class:`_UnionHolder`) at ``loc`` below
+    ``model``; ``None`` when unknown."""
     cls = model
     for p in loc:
         if isinstance(p, int) or cls is None:
@@ -1257,7 +1266,7 @@ def _allowed_keys(model: Any, loc: Sequence[Any]) -> list[str]:
         else:
             tags = getattr(cls, "__union_tags__", {})
             cls = tags.get(p)
-    return list(_fields_of(cls)) if cls is not None else []
+    return cls
 
 
 def _fields_of(cls: Any) -> dict[str, Any]:
@@ -1290,12 +1299,21 @@ def _unwrap(tp: Any) -> Any:
 
 
 class _UnionHolder:
+    """The members of a union of tables by their tag (the default of their ``type`` or
+    ``kind`` key)."""
+
     def __init__(self, members: list[Any]) -> None:
-        self.__union_tags__ = {
-            getattr(m, "model_fields", {}).get("type").default: m  # type: ignore[union-attr]
-            for m in members
-            if "type" in getattr(m, "model_fields", {})
-        }
+        self.__union_tags__: dict[Any, Any] = {}
+        for m in members:
+            fields = getattr(m, "model_fields", {})
+            key = next((k for k in ("type", "kind") if k in fields), None)
+            if key is None:
+                continue
+            literal = typing.get_args(fields[key].annotation)
+            tag = (
+                literal[0] if typing.get_origin(fields[key].annotation) is typing.Literal else None
+            )
+            self.__union_tags__[tag if tag is not None else fields[key].default] = m
 
 
 def _union_holder(members: list[Any]) -> Any:
