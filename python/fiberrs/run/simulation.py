@@ -140,10 +140,12 @@ class Result:
     ``times (n,)``; ``positions (n, N_F, 3)`` (all fibers concatenated, split by
     ``fiber_offsets``); ``obstacle_positions (N_O, 3)``, ``obstacle_radii (N_O,)``;
     ``fiber_radius`` (``a`` of the first fiber); ``v_perp`` the rigid broadside speed of the
-    first fiber (SPEC §6.4); ``status`` is ``"completed"``, ``"running"``, ``"failed"`` or
-    ``"interrupted"`` with ``message``; ``obstacle_mode`` the obstacle solver the run used
-    (``System.obstacle_mode``: ``solver``, ``constraint_rings``, ``n_near``, ``n_jacobian``,
-    ``preconditioner_blocks``, and the conjugate-gradient counters ``cg_solves``,
+    first fiber (SPEC §6.4); ``status`` is ``"completed"``, ``"running"``, ``"failed"``,
+    ``"interrupted"`` or ``"damaged"`` (the intact frames of a damaged run file, read with
+    ``fiberrs.load(path, recover=True)``) with ``message``; ``obstacle_mode`` the obstacle
+    solver the run used (``System.obstacle_mode``: ``solver``, ``constraint_rings``,
+    ``n_near``, ``n_jacobian``, ``preconditioner_blocks``, and the conjugate-gradient counters
+    ``cg_solves``,
     ``cg_iterations``, ``last_cg_iterations``, ``last_cg_residual`` since the system was built,
     the flow response included), a JSON-serialisable dict; ``None`` for a file written before
     it was recorded.

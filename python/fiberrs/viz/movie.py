@@ -160,7 +160,7 @@ def make_movie(
         exe = ffmpeg_path()
         if exe is None:
             out = out.with_suffix(".gif")
-            log.warning("ffmpeg not found (pip install imageio-ffmpeg); writing %s instead", out)
+            log.warning("ffmpeg not found (pip install 'fiberrs[movie]'); writing %s instead", out)
             writer = animation.PillowWriter(fps=int(fps))
         else:
             matplotlib = import_optional("matplotlib")
