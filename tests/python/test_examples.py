@@ -34,6 +34,7 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
         "deep_obstacle.py",
         "suspension_sorting.py",
         "dld_periodic.py",
+        "periodic_settling.py",
     ],
 )
 def test_example_quick_mode_writes_its_figure_and_table(script: str, tmp_path: Path) -> None:
