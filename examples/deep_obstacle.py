@@ -1,7 +1,9 @@
-"""Fig. 2 at the experiment's obstacle depth
-=========================================
+"""Set I on deep obstacles, up to the experiment's depth
+======================================================
 
-Fig. 2 at the experiment's obstacle depth (issue: obstacles past dense memory, SPEC §11.3).
+Set I on deep obstacles, up to an isolated obstacle of the experiment's depth (issue: obstacles
+past dense memory, SPEC §11.3). Without a flow the 569-ring near-field run is the 31-ring run by
+construction (lambda_inf = 0), so Fig. 2 itself is not run at the experiment's depth.
 
 The paper's Set I (catalog ``set1-gliding``: N_F = 75, Be = 200, xi = 7.71, circle, D = (0.25,
 1.75) L, 0 -> 12 T) with the obstacle 1, 5, 15, 31 and 63 rings deep (dense ``M_OO``
@@ -16,14 +18,16 @@ rings, the flow response from the whole obstacle by conjugate gradients), in two
 
 Each run is a subprocess (so its peak memory, ``ru_maxrss``, is its own) whose result is cached
 under ``$FIBERRS_CACHE_DIR/deep_obstacle`` (``examples/output/.cache`` by default; delete it
-to rerun). Figure: V/V_perp(t) per
-depth, one panel per condition. Table (deep_obstacle.csv): per run the V/V_perp extremes, first
-contact, midpoint shift at t_end, the largest deviation of V(t)/V_perp from the 63-ring dense
-history, wall time, peak memory, BDF steps, rhs, Jacobian and LU counts. The 31-ring
-quiescent case is also run exactly by conjugate gradients at every rhs (mode "exact"), to
-compare the solver's work (steps, Jacobians, LU factorizations) with the dense mode.
+to rerun). Figure: V/V_perp(t) per depth, one panel per condition. Table (deep_obstacle.csv):
+per run the V/V_perp extremes and the first contact located between frames
+(``fiberrs.analysis.speed_extremes`` and ``located_first_contact_time``, frames 0.01 T apart;
+with the interpolation-error estimates and the time of the maximum), the midpoint shift at
+t_end, the largest deviation of V(t)/V_perp (the Rust velocities at the frames) from the
+63-ring dense history, wall time, peak memory, BDF steps, rhs, Jacobian and LU counts. The
+31-ring quiescent case is also run exactly by conjugate gradients at every rhs (mode "exact"),
+to compare the solver's work (steps, Jacobians, LU factorizations) with the dense mode.
 
-    python examples/deep_obstacle.py [--quick]     (quick: 1, 5, 15 rings, 8 T)
+    python examples/deep_obstacle.py [--quick] [--cached-only]     (quick: 1, 5, 15 rings, 8 T)
 """
 
 from __future__ import annotations
@@ -37,11 +41,13 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import HERE, output_dir, parse_args, write_table
+from _common import HERE, output_dir, parse_args, speed_events, write_table
 from fiberrs import Case, Simulation, UniformFlow, analysis, catalog
 
 T_END = 12.0  # T: the catalog's Set I duration
-N_FRAMES = 121
+#: Frames 0.01 T apart: the speed's contact dip is about 0.1 T wide, and its located minimum
+#: (``analysis.speed_extremes``) needs the frames to resolve it (interpolation error ~ h^4).
+N_FRAMES = 1201
 #: Rings of Set I at D_O/L = 4: D_O = sqrt(3) a_O (n - 1) + 2 a_O (SPEC §11.3).
 FULL_DEPTH_RINGS = 569
 
@@ -75,9 +81,8 @@ def run_one(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int
     tag = f"{condition}-{n_rings}-{mode}-{t_end:g}"
     cache = cache_dir()
     cache.mkdir(parents=True, exist_ok=True)
-    v = analysis.speed(res) / case.v_perp
-    contact = analysis.contact_mask(res)
-    t_c = analysis.first_contact_time(res)
+    ev = speed_events(res, case.v_perp)
+    v = np.linalg.norm(analysis.center_of_mass_motion(res).velocity, axis=1) / case.v_perp
     x_cm = analysis.center_of_mass(res)[:, 0]
     np.savez(cache / f"{tag}.npz", t=res.times, v=v)
     info = {
@@ -86,10 +91,7 @@ def run_one(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int
         "mode": mode,
         "N_O": int(res.obstacle_radii.size),
         "outcome": analysis.classify(res),
-        "V0": float(v[0]),
-        "Vmin_contact": float(v[contact].min()) if contact.any() else float("nan"),
-        "Vmax": float(v.max()),
-        "t_contact": float("nan") if t_c is None else float(t_c),
+        **ev,
         "dx": float(x_cm[-1] - x_cm[0]),
         "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
         "obstacle_mode": {
@@ -98,6 +100,11 @@ def run_one(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int
         **res.stats.as_dict(),
     }
     (cache / f"{tag}.json").write_text(json.dumps(info, indent=1))
+
+
+def is_cached(condition: str, n_rings: int, mode: str, t_end: float) -> bool:
+    """Whether the run is in the cache."""
+    return (cache_dir() / f"{condition}-{n_rings}-{mode}-{t_end:g}.json").exists()
 
 
 def cached(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int) -> dict:
@@ -118,7 +125,14 @@ def cached(condition: str, n_rings: int, mode: str, t_end: float, n_frames: int)
 
 
 def main() -> None:
-    args = parse_args(__doc__)
+    args = parse_args(
+        __doc__,
+        extra=lambda ap: ap.add_argument(
+            "--cached-only",
+            action="store_true",
+            help="tabulate only the runs already in the cache (the others are left out)",
+        ),
+    )
     out = output_dir(args, "deep_obstacle")
     if args.gallery:
         dense = [(1, "dense"), (3, "dense")]
@@ -140,6 +154,11 @@ def main() -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=True)
     rows = []
     for ax, cond in zip(axes, conditions, strict=True):
+        if args.cached_only:
+            present = [(n, m) for n, m in runs[cond] if is_cached(cond, n, m, t_end)]
+            for n, m in sorted(set(runs[cond]) - set(present)):
+                print(f"not in the cache, left out: {cond} {n} rings {m}")
+            runs[cond] = present
         infos = [cached(cond, n, mode, t_end, n_frames) for n, mode in runs[cond]]
         ref = max((i for i in infos if i["mode"] == "dense"), key=lambda i: i["n_rings"])
         for info in infos:
@@ -157,8 +176,12 @@ def main() -> None:
                     info["mode"],
                     info["outcome"],
                     info["V0"],
-                    info["Vmin_contact"],
+                    info["Vmin"],
+                    info["err_Vmin"],
                     info["Vmax"],
+                    info["err_Vmax"],
+                    info["t_Vmax"],
+                    float(info["v"][-1]),
                     info["t_contact"],
                     info["dx"],
                     dev,
@@ -172,7 +195,7 @@ def main() -> None:
             )
             print(
                 f"{cond:14s} {info['n_rings']:4d} rings {info['mode']:5s}: V0 {info['V0']:.4f}"
-                f" Vmin {info['Vmin_contact']:.4f} Vmax {info['Vmax']:.4f} t_c "
+                f" Vmin {info['Vmin']:.4f} Vmax {info['Vmax']:.4f} t_c "
                 f"{info['t_contact']:.2f} dx {info['dx']:+.4f} max|V-V({ref['n_rings']})| "
                 f"{dev:.4f} ({info['wall_time']:.0f} s, {info['peak_rss_gib']:.2f} GiB)"
             )
@@ -190,9 +213,13 @@ def main() -> None:
         "mode",
         "outcome",
         "V0/Vperp",
-        "Vmin/Vperp (contact)",
-        "Vmax/Vperp",
-        "t_first_contact/T",
+        "Vmin/Vperp (contact, located)",
+        "err Vmin/Vperp",
+        "Vmax/Vperp (located)",
+        "err Vmax/Vperp",
+        "t_Vmax/T",
+        "Vend/Vperp",
+        "t_first_contact/T (located)",
         "delta_x/L (t_end)",
         "max|V-V(deepest dense)|/Vperp",
         "wall_s",
