@@ -168,3 +168,29 @@ def test_fig2_located_extremes() -> None:
     t_c2 = [round(float(r["t_first_contact/T (located)"]), 3) for r in set2]
     assert t_c2 == [3.008, 3.06, 3.125, 3.184]
     assert all(r["outcome"] == "trapped" and float(r["Vend/Vperp"]) < 6e-8 for r in set2)
+
+
+def test_deep_obstacle_located_numbers() -> None:
+    """reproduction.md, deep obstacles: the located flow minimum is flat within 0.03 V_perp
+    from 1 to 569 rings (the frame-sampled one was non-monotonic), the 569-ring maximum is V at
+    the end of the run, V0 falls 15% from 31 to 569 rings and first contact 0.65 T later; the
+    quiescent maximum falls 0.007 and 0.011 V_perp per doubling from 5 to 31 rings."""
+    table = rows(OUT / "deep_obstacle" / "deep_obstacle.csv")
+    by = {(r["condition"], int(r["n_rings"]), r["mode"]): r for r in table}
+    flow = [by[("settling+flow", n, "dense")] for n in (1, 5, 15, 31)]
+    deep = by[("settling+flow", 569, "near31")]
+    vmin = [float(r["Vmin/Vperp (contact, located)"]) for r in [*flow, deep]]
+    assert [round(v, 3) for v in vmin] == [1.055, 1.029, 1.029, 1.026, 1.047]
+    assert max(vmin) - min(vmin) < 0.03
+    assert max(float(r["err Vmin/Vperp"]) for r in [*flow, deep]) <= 0.012
+    assert float(deep["t_Vmax/T"]) == pytest.approx(12.0)  # still rising at the end
+    assert float(deep["Vmax/Vperp (located)"]) == pytest.approx(float(deep["Vend/Vperp"]))
+    assert round(float(deep["Vend/Vperp"]), 3) == 1.942
+    assert [round(float(r["Vend/Vperp"]), 3) for r in flow] == [2.065, 2.061, 2.056, 2.05]
+    v0_31, v0_569 = float(flow[-1]["V0/Vperp"]), float(deep["V0/Vperp"])
+    assert round(100 * (1 - v0_569 / v0_31)) == 15
+    t31, t569 = (float(r["t_first_contact/T (located)"]) for r in (flow[-1], deep))
+    assert round(t569 - t31, 2) == 0.65
+    quiet = [by[("settling", n, "dense")] for n in (5, 15, 31)]
+    vmax = [float(r["Vmax/Vperp (located)"]) for r in quiet]
+    assert [round(a - b, 3) for a, b in zip(vmax, vmax[1:], strict=False)] == [0.007, 0.011]
