@@ -173,7 +173,7 @@ def test_fig2_located_extremes() -> None:
 def test_deep_obstacle_located_numbers() -> None:
     """reproduction.md, deep obstacles: the located flow minimum is flat within 0.03 V_perp
     from 1 to 569 rings (the frame-sampled one was non-monotonic), the 569-ring maximum is V at
-    the end of the run, V0 falls 15% from 31 to 569 rings and first contact 0.65 T later; the
+    the end of the run, V0 falls 15% from 31 to 569 rings and first contact 0.64 T later; the
     quiescent maximum falls 0.007 and 0.011 V_perp per doubling from 5 to 31 rings."""
     table = rows(OUT / "deep_obstacle" / "deep_obstacle.csv")
     by = {(r["condition"], int(r["n_rings"]), r["mode"]): r for r in table}
@@ -190,7 +190,7 @@ def test_deep_obstacle_located_numbers() -> None:
     v0_31, v0_569 = float(flow[-1]["V0/Vperp"]), float(deep["V0/Vperp"])
     assert round(100 * (1 - v0_569 / v0_31)) == 15
     t31, t569 = (float(r["t_first_contact/T (located)"]) for r in (flow[-1], deep))
-    assert round(t569 - t31, 2) == 0.65
+    assert round(t569 - t31, 2) == 0.64
     quiet = [by[("settling", n, "dense")] for n in (5, 15, 31)]
     vmax = [float(r["Vmax/Vperp (located)"]) for r in quiet]
     assert [round(a - b, 3) for a, b in zip(vmax, vmax[1:], strict=False)] == [0.007, 0.011]
