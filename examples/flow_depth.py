@@ -13,7 +13,9 @@ Be = 200, xi = 7.71, circle, D = (0.25, 1.75) L) for obstacle depths n_rings in 
 * ``carried``: neutrally buoyant (weight 0) in the same flow (``mu = 8 pi U Be``).
 
 Figure: V/V_perp(t) per depth, one panel per condition. Table (flow_depth.csv): per depth and
-condition the V/V_perp extremes, the first-contact time, the midpoint shift delta_x/L at t_end
+condition the V/V_perp extremes and the first-contact time located between frames
+(``fiberrs.analysis.speed_extremes``, ``located_first_contact_time``; frames 0.01 T apart, the
+extremes' interpolation-error estimates in their own columns), the midpoint shift delta_x/L at t_end
 and the largest deviation of V(t)/V_perp from the 1-ring history; flow_depth_spread.csv: the
 spread (max - min over depths) of each quantity per condition.
 
@@ -24,11 +26,13 @@ from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import Timer, output_dir, parse_args, write_table
+from _common import Timer, output_dir, parse_args, speed_events, write_table
 from fiberrs import Case, Simulation, UniformFlow, analysis, catalog, plotting
 
 T_END = 12.0  # T: the catalog's Set I duration; the fiber has left the obstacle well before
-N_FRAMES = 121
+#: Frames 0.01 T apart: the contact dip of V is about 0.1 T wide; its located minimum
+#: (``analysis.speed_extremes``) needs frames that resolve it.
+N_FRAMES = 1201
 
 
 def conditions(base: Case) -> dict[str, Case]:
@@ -57,10 +61,10 @@ def main() -> None:
             with Timer() as tm:
                 sim = Simulation(case.replace(n_rings=n_rings), integrator=args.integrator)
                 res = sim.run(t_end, n_frames=n_frames)
-            v = analysis.speed(res) / case.v_perp
+            ev = speed_events(res, case.v_perp)
+            u = analysis.center_of_mass_motion(res).velocity
+            v = np.linalg.norm(u, axis=1) / case.v_perp
             v_ref = v if v_ref is None else v_ref
-            contact = analysis.contact_mask(res)
-            t_c = analysis.first_contact_time(res)
             x_cm = analysis.center_of_mass(res)[:, 0]
             rows.append(
                 [
@@ -68,18 +72,21 @@ def main() -> None:
                     n_rings,
                     res.obstacle_radii.size,
                     analysis.classify(res),
-                    v[0],
-                    float(v[contact].min()) if contact.any() else float("nan"),
-                    float(v.max()),
-                    float("nan") if t_c is None else float(t_c),
+                    ev["V0"],
+                    ev["Vmin"],
+                    ev["Vmax"],
+                    ev["t_contact"],
                     float(x_cm[-1] - x_cm[0]),
                     float(np.max(np.abs(v - v_ref))),
+                    ev["err_Vmin"],
+                    ev["err_Vmax"],
+                    ev["t_Vmax"],
                     tm.seconds,
                 ]
             )
             print(
-                f"{name:14s} n_rings={n_rings:2d}: {rows[-1][3]}, V/Vperp min {rows[-1][5]:.3f} "
-                f"max {rows[-1][6]:.3f}, t_contact {rows[-1][7]:.2f}, dx {rows[-1][8]:+.4f}, "
+                f"{name:14s} n_rings={n_rings:2d}: {rows[-1][3]}, V/Vperp min {ev['Vmin']:.4f} "
+                f"max {ev['Vmax']:.4f}, t_contact {ev['t_contact']:.3f}, dx {rows[-1][8]:+.4f}, "
                 f"max|V-V(1 ring)| {rows[-1][9]:.4f} ({tm.seconds:.1f} s)"
             )
             plotting.plot_velocity(
@@ -97,11 +104,14 @@ def main() -> None:
         "N_O",
         "outcome",
         "V0/Vperp",
-        "Vmin/Vperp (contact)",
-        "Vmax/Vperp",
-        "t_first_contact/T",
+        "Vmin/Vperp (contact, located)",
+        "Vmax/Vperp (located)",
+        "t_first_contact/T (located)",
         "delta_x/L (t_end)",
         "max|V-V(1 ring)|/Vperp",
+        "err Vmin/Vperp",
+        "err Vmax/Vperp",
+        "t_Vmax/T",
         "wall_s",
     ]
     write_table(out / "flow_depth.csv", header, rows)

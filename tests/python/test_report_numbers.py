@@ -194,3 +194,34 @@ def test_deep_obstacle_located_numbers() -> None:
     quiet = [by[("settling", n, "dense")] for n in (5, 15, 31)]
     vmax = [float(r["Vmax/Vperp (located)"]) for r in quiet]
     assert [round(a - b, 3) for a, b in zip(vmax, vmax[1:], strict=False)] == [0.007, 0.011]
+
+
+def test_flow_depth_located_numbers_and_the_two_integrators() -> None:
+    """reproduction.md, the depth conjecture: the spreads over 1-31 rings quoted in the text,
+    and the Rust-integrator runs of flow_depth against the scipy ones of deep_obstacle (the
+    same cases): located extremes within 0.003 V_perp, first contact within 1e-3 T."""
+    spread = {r["condition"]: r for r in rows(OUT / "flow_depth" / "flow_depth_spread.csv")}
+    got = {
+        c: (round(float(r["spread Vmin/Vperp"]), 3), round(float(r["spread Vmax/Vperp"]), 3))
+        for c, r in spread.items()
+    }
+    assert got == {
+        "settling": (0.006, 0.016),
+        "settling+flow": (0.028, 0.025),
+        "carried": (0.026, 0.047),
+    }
+    t_c = {c: round(float(r["spread t_first_contact/T"]), 2) for c, r in spread.items()}
+    assert t_c == {"settling": 0.23, "settling+flow": 0.29, "carried": 1.0}
+    flow = {(r["condition"], r["n_rings"]): r for r in rows(OUT / "flow_depth" / "flow_depth.csv")}
+    deep = {
+        (r["condition"], r["n_rings"]): r
+        for r in rows(OUT / "deep_obstacle" / "deep_obstacle.csv")
+        if r["mode"] == "dense"
+    }
+    shared = [k for k in flow if k in deep]
+    assert len(shared) == 8
+    for k in shared:
+        for col in ("Vmin/Vperp (contact, located)", "Vmax/Vperp (located)", "V0/Vperp"):
+            assert abs(float(flow[k][col]) - float(deep[k][col])) <= 0.003, (k, col)
+        t_f = float(flow[k]["t_first_contact/T (located)"])
+        assert abs(t_f - float(deep[k]["t_first_contact/T (located)"])) <= 1e-3, k
