@@ -6,7 +6,6 @@ import math
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -112,14 +111,15 @@ def test_plot_velocity_and_tilt_into_given_axes(result: FakeResult, tmp_path: Pa
     _save(plot_tilt(result), tmp_path / "t.png")
 
 
-def test_import_is_lazy_and_pyplot_free() -> None:
+def test_import_is_lazy_and_pyplot_free(tmp_path: Path) -> None:
     code = (
         "import sys; import fiberrs.plotting, fiberrs.analysis, fiberrs.geometry, fiberrs.theory;"
         "assert 'matplotlib' not in sys.modules, 'matplotlib imported eagerly'"
     )
-    # The installed fiberrs (the wheel under test), from a neutral directory.
+    # The installed fiberrs (the wheel under test), from an empty directory (the shared temp
+    # directory may hold a file that shadows a standard module, e.g. numbers.py).
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=tempfile.gettempdir())
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=tmp_path)
 
 
 def test_no_pyplot_figure_created(result: FakeResult) -> None:
