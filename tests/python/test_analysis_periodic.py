@@ -492,3 +492,26 @@ def test_trajectory_and_chronophotography_in_a_cell(mpl: Any) -> None:
         lambda: plotting.plot_chronophotography(free, wrap=True),
     ):
         assert _keys(call) == ["wrap"]
+
+
+def test_suspension_plot_in_a_cell_draws_the_cells_visited(mpl: Any) -> None:
+    import pandas as pd
+    from fiberrs.viz import plotting
+
+    p = _dld_paths(n_rows=4)
+    paths = np.stack([p["bump"], p["zigzag"]], axis=1)
+    t = np.linspace(0.0, 4.0, paths.shape[0])
+    res = _result(paths, t, DLD)
+    table = pd.DataFrame({"outcome": ["glided", "glided"]})
+    art = plotting.plot_suspension(res, table=table)
+    outlines = [a for a in art if type(a).__name__ == "LineCollection" and a.get_label() == "cell"]
+    assert len(outlines) == 1  # the cell's outline, as plot_cell draws it
+    posts = [a for a in art if type(a).__name__ == "PatchCollection"]
+    # images=0: the post once in each cell of the box of cells the shown beads visit (the
+    # post cuts z = 0 in the cells n_3 = 0 only), as plot_trajectory
+    n = periodic.lattice_indices(res.positions.reshape(-1, 3), DLD)
+    span = (n.max(axis=0) - n.min(axis=0) + 1)[:2]
+    assert sum(len(pc.get_paths()) for pc in posts) == int(np.prod(span))
+    free = _result(paths, t, None)
+    art_free = plotting.plot_suspension(free, table=table)
+    assert not [a for a in art_free if getattr(a, "get_label", lambda: "")() == "cell"]

@@ -861,11 +861,18 @@ def plot_suspension(
     obstacles: Any = None,
     trajectory: bool = True,
     linewidth: float = 1.8,
+    cell: Cell | Any = None,
+    images: int = 0,
 ) -> list[Artist]:
     """A suspension at frame ``k``: the obstacles, every fiber's centre line at frame ``k`` and
     (``trajectory``) its centre-of-mass path from the first frame up to ``k`` (dashed), all
     coloured by outcome (:data:`OUTCOME_COLORS`), with a legend ``outcome (count)``; lengths in
     ``L``, equal aspect, the frame time in the title (``t / T``).
+
+    In a periodic cell (``cell``, a :class:`~fiberrs.Cell`; by default ``res.cell`` when the
+    result has one) the positions stay unwrapped and :func:`plot_cell` draws every cell the
+    shown beads are in, with ``images`` rings of neighbours and the posts' images, in place of
+    :func:`plot_obstacles`.
 
     ``table`` is the result's :func:`fiberrs.collective.fiber_table` (computed when ``None``;
     its ``outcome`` column is used). Returns the artists: those of :func:`plot_obstacles`, then
@@ -878,8 +885,16 @@ def plot_suspension(
     kk = _frame_index(res, k)
     tab = _outcome_table(res, table)
     ax = _axes(ax, (6.5, 6.0))
-    artists = plot_obstacles(res if obstacles is None else obstacles, ax)
     r = np.asarray(res.positions, dtype=float)
+    posts = res if obstacles is None else obstacles
+    the_cell = _cell_of(res, cell, False)
+    if the_cell is None:
+        artists = plot_obstacles(posts, ax)
+    else:
+        shown_beads = r[: kk + 1] if trajectory else r[kk : kk + 1]
+        artists = plot_cell(
+            the_cell, ax, obstacles=posts, images=images, around=shown_beads.reshape(-1, 3)
+        )
     t = np.asarray(res.times, dtype=float)
     outcome = tab["outcome"].to_numpy(dtype=object)
     _outcome_colors(set(outcome))  # refuses unknown outcomes
