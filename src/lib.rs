@@ -34,6 +34,8 @@
 //! * [`system`] — a scene: right-hand side, Jacobian, force breakdown;
 //! * [`integrator`] — the Rust-native BDF integrator (diffsol), beside scipy's: set-up,
 //!   stepping, frame output, the Newton solves;
+//! * [`brownian`] — Brownian motion (SPEC §13): the noise with held obstacles (Cholesky or
+//!   Lanczos), the drift by random finite differences, the linearly implicit stochastic step;
 //! * `python` — the bindings (`fiberrs._core`, behind the `python` feature): `mod.rs` the
 //!   module, `convert.rs` the conversion of arrays and dicts, `errors.rs` the exceptions,
 //!   `system.rs` the `System` class, `kernels.rs` the free functions.
@@ -43,6 +45,7 @@
 #![warn(missing_docs)]
 
 mod block_matrix;
+pub mod brownian;
 pub mod cell;
 pub mod constraint;
 pub mod contact;

@@ -240,6 +240,8 @@ pub(super) fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("jacobian", cfg.jacobian.name())?;
     d.set_item("ewald_tolerance", crate::system::DEFAULT_EWALD_TOLERANCE)?;
     d.set_item("ewald_tolerance_min", crate::periodic::MIN_TOLERANCE)?;
+    let b = crate::brownian::BrownianOptions::default();
+    d.set_item("lanczos_tolerance", b.lanczos_tolerance)?;
     Ok(d)
 }
 

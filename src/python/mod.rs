@@ -3,6 +3,7 @@
 //! ([`system`]), the free functions ([`kernels`]) and the periodic mobility ([`periodic`]); GIL release around the numerical work. No
 //! numerics here.
 
+mod brownian;
 mod convert;
 mod errors;
 mod kernels;

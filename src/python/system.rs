@@ -727,6 +727,65 @@ impl PySystem {
         }
         Ok(d)
     }
+    /// Integrates from state `y0` at `t_start` through `frame_times` with the stochastic
+    /// integrator ([`crate::brownian::integrate`], SPEC §13), the GIL released between
+    /// callbacks: `on_frame(k, t, y, word_pos)` (a true return value stops the run),
+    /// `on_step(t, h, order)`. Returns the outcome as a dict (see `fiberrs/_core.pyi`).
+    #[pyo3(signature = (y0, t_start, frame_times, *, kT, dt, seed, word_pos=0, noise="auto",
+        lanczos_tolerance=crate::brownian::BrownianOptions::default().lanczos_tolerance,
+        theta=crate::brownian::BrownianOptions::default().theta, drift=true, on_frame,
+        on_step=None))]
+    #[allow(clippy::too_many_arguments, non_snake_case)]
+    fn integrate_brownian<'py>(
+        &self,
+        py: Python<'py>,
+        y0: &Bound<'py, PyAny>,
+        t_start: f64,
+        frame_times: &Bound<'py, PyAny>,
+        kT: f64,
+        dt: f64,
+        seed: u64,
+        word_pos: u128,
+        noise: &str,
+        lanczos_tolerance: f64,
+        theta: f64,
+        drift: bool,
+        on_frame: Py<PyAny>,
+        on_step: Option<Py<PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let options =
+            super::brownian::options(kT, dt, seed, noise, lanczos_tolerance, theta, drift)?;
+        super::brownian::integrate(
+            py,
+            &self.inner,
+            y0,
+            t_start,
+            frame_times,
+            options,
+            word_pos,
+            on_frame,
+            on_step,
+        )
+    }
+    /// `n` draws at state `y` of the Brownian noise `M_eff^{1/2} W` (`what="noise"`) or of the
+    /// random-finite-difference divergence of `M_eff` (`what="divergence"`), `(n, n_dof)`.
+    #[pyo3(signature = (y, n, *, what="noise", seed=0, noise="auto",
+        lanczos_tolerance=crate::brownian::BrownianOptions::default().lanczos_tolerance))]
+    #[allow(clippy::too_many_arguments)]
+    fn brownian_samples<'py>(
+        &self,
+        py: Python<'py>,
+        y: &Bound<'py, PyAny>,
+        n: usize,
+        what: &str,
+        seed: u64,
+        noise: &str,
+        lanczos_tolerance: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let options =
+            super::brownian::options(1.0, 1.0, seed, noise, lanczos_tolerance, 0.5, true)?;
+        super::brownian::samples(py, &self.inner, y, n, what, options)
+    }
     /// `(n_rhs, n_jacobian)` evaluations so far.
     #[getter]
     fn counters(&self) -> (u64, u64) {
