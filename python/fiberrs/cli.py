@@ -121,13 +121,23 @@ def _describe(cf: Any) -> str:
     unit = "" if cf.is_scene else " T"
     cadence = f"t_end = {run.t_end:g}{unit}, {run.frame_count} frames, {cf.solver.integrator} BDF"
     cell = _describe_cell(cf)
+    kt = (cf.scene.kT if cf.scene is not None else 0.0) if cf.is_scene else cf.table("fiber").kT
+    if kt > 0:  # a stochastic run (SPEC §13)
+        cadence = f"t_end = {run.t_end:g}{unit}, {run.frame_count} frames, Brownian dt = "
+        cadence += f"{cf.solver.dt:g}{unit}" if cf.solver.dt is not None else "(not given)"
     if cf.is_scene:
         n_obs = len(cf.obstacles or [])
-        return f"scene with {cf.n_fibers} fiber(s), {n_obs} obstacle entr(ies){cell}; {cadence}"
+        thermal = f"; kT = {kt:g}, seed {cf.scene.seed}" if kt > 0 else ""
+        return (
+            f"scene with {cf.n_fibers} fiber(s), {n_obs} obstacle entr(ies){cell}{thermal}; "
+            f"{cadence}"
+        )
     p = cf.case_parameters()
+    thermal = f"; {cf.to_case().describe_thermal()}" if kt > 0 else ""
     return (
         f"Case N_F = {p['n_beads']}, Be = {p['Be']:g}, xi = {p['xi']:g}, K = {p['K']:g}, "
-        f"alpha = {p['alpha']:g}, D = ({p['Dx_over_L']:g}, {p['Dy_over_L']:g}) L{cell}; {cadence}"
+        f"alpha = {p['alpha']:g}, D = ({p['Dx_over_L']:g}, {p['Dy_over_L']:g}) L{cell}{thermal}; "
+        f"{cadence}"
     )
 
 

@@ -111,7 +111,7 @@ def _table(
 
 #: Table -> the Case parameters it holds (the only place the grouping is written).
 CASE_TABLES: dict[str, tuple[Param, ...]] = {
-    "fiber": (P.N_BEADS, P.BE, P.DX, P.DY, P.INITIAL_SHAPE, P.WEIGHT_RATIO),
+    "fiber": (P.N_BEADS, P.BE, P.DX, P.DY, P.INITIAL_SHAPE, P.WEIGHT_RATIO, P.KT, P.BROWNIAN_SEED),
     "obstacle": (
         P.WITH_OBSTACLE,
         P.XI,
@@ -232,6 +232,8 @@ SceneTable = _table(
         P.OBSTACLE_SOLVER,
         P.CONSTRAINT_RINGS,
         P.DENSE_MEMORY_LIMIT,
+        P.SCENE_KT,
+        P.BROWNIAN_SEED,
     ),
 )
 
@@ -694,6 +696,7 @@ SolverTable = _table(
         P.INTEGRATOR_P,
         P.JACOBIAN_P,
         *SOLVER_SHARED_PARAMS,
+        *P.BROWNIAN_SOLVER_PARAMS,
     ),
 )
 
@@ -979,12 +982,17 @@ class CaseFile(_Model):
         """The Case or Scene, with the checks a run does before computing anything (for a Case
         the geometry is checked with a straight fiber at the release point:
         :func:`check_case_geometry`)."""
-        if self.is_scene:
-            return self.to_scene(check_geometry)
-        case = self.to_case()
-        if check_geometry:
-            check_case_geometry(case)
-        return case
+        built: Case | Scene = self.to_scene(check_geometry) if self.is_scene else self.to_case()
+        if built.kT > 0 and self.solver.dt is None:
+            raise ConfigError(
+                record(
+                    "solver.dt",
+                    "required when kT > 0: the time step of the stochastic integrator",
+                )
+            )
+        if check_geometry and isinstance(built, Case):
+            check_case_geometry(built)
+        return built
 
     def run_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :meth:`Simulation.run` for this file (``t_end``, ``n_frames``,
@@ -1004,7 +1012,8 @@ class CaseFile(_Model):
 
     def solver_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`~fiberrs.Simulation` for this file (``rtol``, ``atol``,
-        ``planar``, ``integrator``, ``jacobian``)."""
+        ``planar``, ``integrator``, ``jacobian``, and the stochastic integrator's ``dt``,
+        ``noise``, ``lanczos_tolerance``)."""
         s = self.solver
         return {
             "rtol": s.rtol,
@@ -1012,6 +1021,7 @@ class CaseFile(_Model):
             "planar": s.planar,
             "integrator": s.integrator,
             "jacobian": s.jacobian,
+            **{p.name: getattr(s, p.name) for p in P.BROWNIAN_SOLVER_PARAMS},
         }
 
     # --- serialisation -------------------------------------------------------------------------
@@ -1208,18 +1218,21 @@ def config_from_objects(
     name: str = "",
     description: str = "",
 ) -> CaseFile:
-    """A :class:`CaseFile` for a Case, a Scene or a Simulation (its tolerances unless given).
+    """A :class:`CaseFile` for a Case, a Scene or a Simulation (its tolerances and stochastic
+    step unless given).
 
     A Scene's fibers are written with explicit positions, radius and moduli; its conformal and
     contour obstacles with their parameters and ``n_per_slice`` (lattices become five conformal
     obstacles), so the file rebuilds the same beads.
     """
+    brownian: dict[str, Any] = {}
     if not isinstance(obj, (Case, Scene)) and hasattr(obj, "case") and hasattr(obj, "rtol"):
         # a Simulation (not imported here: the simulation layer sits above this one)
         rtol = obj.rtol if rtol is None else rtol
         atol = obj.atol if atol is None else atol
         integrator = getattr(obj, "integrator", None) if integrator is None else integrator
         jacobian = getattr(obj, "jacobian", None) if jacobian is None else jacobian
+        brownian = {p.name: getattr(obj, p.name, p.default) for p in P.BROWNIAN_SOLVER_PARAMS}
         obj = obj.case
     data: dict[str, Any] = {
         "meta": {"name": name, "description": description},
@@ -1233,6 +1246,9 @@ def config_from_objects(
         },
         "run": {"t_end": t_end},
     }
+    for key, value in brownian.items():
+        if value is not None:
+            data["solver"][key] = value
     if planar is not None:
         data["solver"]["planar"] = planar
     if n_frames is not None:

@@ -105,6 +105,8 @@ class Fiber:
     P.CELL,
     P.EWALD_TOLERANCE,
     *P.OBSTACLE_SOLVER_PARAMS,
+    P.SCENE_KT,
+    P.BROWNIAN_SEED,
 )
 class Scene:
     """A hand-built scene: fibers and obstacles with physical parameters (consistent units).
@@ -145,8 +147,12 @@ class Scene:
     response from the ``K`` rings of each obstacle nearest to ``z = 0`` (an approximation; the
     flow response always uses the whole obstacle). What would not fit in ``dense_memory_limit``
     is refused before allocating (:class:`~fiberrs.errors.TooLargeError` with the numbers).
-    The rings are those of the obstacles (:attr:`obstacle_ring_layout`). Ranges and defaults:
-    :mod:`fiberrs.params`.
+    The rings are those of the obstacles (:attr:`obstacle_ring_layout`).
+
+    ``kT`` the thermal energy ``k_B T`` (force x length; ``0``, the default, is the
+    deterministic model) and ``seed`` the seed of its noise (required when ``kT > 0``): with
+    ``kT > 0`` the fibers move by Brownian motion (SPEC §13, :doc:`/brownian`). Ranges and
+    defaults: :mod:`fiberrs.params`.
     """
 
     if TYPE_CHECKING:
@@ -171,11 +177,14 @@ class Scene:
     dense_memory_limit: float = P.DENSE_MEMORY_LIMIT.default
     solver_tolerance: float = P.SOLVER_TOLERANCE.default
     solver_max_iterations: int = P.SOLVER_MAX_ITERATIONS.default
+    kT: float = P.SCENE_KT.default
+    seed: int | None = P.BROWNIAN_SEED.default
 
     def __post_init__(self) -> None:
         _check_flow(self.flow)
         object.__setattr__(self, "wall", as_wall(self.wall))
         _check_cell(self)
+        _check_seed(self)
         if isinstance(self.fibers, Fiber):
             raise key_error("fibers", "must be a list of fiberrs.Fiber (wrap one fiber in [ ])")
         try:
@@ -347,6 +356,16 @@ def _check_cell(obj: Any) -> None:
         )
 
 
+def _check_seed(obj: Any) -> None:
+    """A stochastic case (``kT > 0``) needs the seed of its noise (``seed``)."""
+    if obj.kT > 0 and obj.seed is None:
+        raise key_error(
+            "seed",
+            "required when kT > 0: the seed of the thermal noise (an integer in [0, 2^64 - 1]; "
+            "the same seed gives the same trajectory)",
+        )
+
+
 def _check_flow(flow: Any) -> None:
     if flow is not None and not isinstance(flow, Flow):
         raise key_error(
@@ -398,6 +417,8 @@ def _replace(obj: Any, changes: dict[str, Any]) -> Any:
     P.CELL,
     P.EWALD_TOLERANCE,
     *P.OBSTACLE_SOLVER_PARAMS,
+    P.KT,
+    P.BROWNIAN_SEED,
 )
 class Case:
     """One simulation of the paper in its dimensionless groups (SPEC §6.1), validated on
@@ -478,6 +499,14 @@ class Case:
     solver_tolerance, solver_max_iterations
         the iterative solver's stopping rule (relative
         residual, iterations per solve).
+    kT
+        the thermal energy ``k_B T`` in ``W L^2`` (>= 0; ``0``, the default, is the
+        deterministic model). With ``kT > 0`` the fiber moves by Brownian motion (SPEC §13,
+        :doc:`/brownian`); its groups are :attr:`peclet_number` ``Pe = W L^2 / kT`` and
+        :attr:`persistence_ratio` ``l_p / L = Pe / Be``.
+    seed
+        the seed of the thermal noise, an integer in ``[0, 2^64 - 1]``; required when
+        ``kT > 0`` (the same seed gives the same trajectory, bit for bit).
 
     Raises
     ------
@@ -537,6 +566,8 @@ class Case:
     dense_memory_limit: float = P.DENSE_MEMORY_LIMIT.default
     solver_tolerance: float = P.SOLVER_TOLERANCE.default
     solver_max_iterations: int = P.SOLVER_MAX_ITERATIONS.default
+    kT: float = P.KT.default
+    seed: int | None = P.BROWNIAN_SEED.default
 
     __aliases__ = {"obstacle": "with_obstacle"}
 
@@ -544,6 +575,7 @@ class Case:
         _check_flow(self.flow)
         object.__setattr__(self, "wall", as_wall(self.wall))
         _check_cell(self)
+        _check_seed(self)
         if self.wall is not None:
             self.wall.warn_if_slip(self.flow, length=1.0, stacklevel=5)
         shape = self.initial_shape
@@ -635,6 +667,28 @@ class Case:
         scale = self.flow.speed if rate is None else rate
         return 8.0 * math.pi * scale * self.Be
 
+    @property
+    def peclet_number(self) -> float:
+        """The gravitational Péclet number ``Pe = W L^2 / kT`` (SPEC §13.1; ``inf`` for the
+        deterministic model ``kT = 0``)."""
+        return math.inf if self.kT == 0 else 1.0 / self.kT
+
+    @property
+    def persistence_ratio(self) -> float:
+        """``l_p / L = B / (kT L) = Pe / Be``, the persistence length over the fiber length
+        (``inf`` for ``kT = 0``)."""
+        return self.peclet_number / self.Be
+
+    def describe_thermal(self) -> str:
+        """The thermal groups in one clause (``"kT = 0.01 W L^2, Pe = 100, l_p/L = 2"``), or
+        ``"deterministic (kT = 0)"``."""
+        if self.kT == 0:
+            return "deterministic (kT = 0)"
+        return (
+            f"kT = {self.kT:g} W L^2, Pe = {self.peclet_number:.4g}, "
+            f"l_p/L = {self.persistence_ratio:.4g}, seed {self.seed}"
+        )
+
     def parameters(self) -> dict[str, Any]:
         """The case's keyword arguments (arrays as nested lists), for serialisation."""
         out: dict[str, Any] = {}
@@ -697,4 +751,6 @@ class Case:
                 cell=self.cell,
                 ewald_tolerance=self.ewald_tolerance,
                 **{p.name: getattr(self, p.name) for p in P.OBSTACLE_SOLVER_PARAMS},
+                kT=self.kT,  # W L^2 = F^G L: the scene's force x length
+                seed=self.seed,
             )

@@ -993,6 +993,64 @@ FRAME_INTERVAL = Param(
 )
 DEFAULT_N_FRAMES = 201
 
+# Brownian motion (SPEC §13)
+KT = Param(
+    "kT",
+    "float",
+    0.0,
+    "W L^2",
+    "thermal energy k_B T (0: the deterministic model; > 0: Brownian motion, SPEC §13); "
+    "Pe = W L^2 / kT, l_p / L = Pe / Be",
+    GE0,
+)
+SCENE_KT = KT.with_(
+    unit="force length",
+    doc="thermal energy k_B T (0: the deterministic model; > 0: Brownian motion, SPEC §13)",
+)
+SEED_MAX = 2**64 - 1
+BROWNIAN_SEED = Param(
+    "seed",
+    "int",
+    None,
+    "1",
+    "seed of the thermal noise (one ChaCha12 stream: the same seed gives the same trajectory, "
+    "bit for bit); required when kT > 0",
+    Rule(lambda v: 0 <= v <= SEED_MAX, "must be an integer in [0, 2^64 - 1]"),
+    optional=True,
+)
+BROWNIAN_DT = Param(
+    "dt",
+    "float",
+    None,
+    "time",
+    "time step of the stochastic integrator (kT > 0; frames are reached in equal steps of at "
+    "most dt); required when kT > 0",
+    GT0,
+    optional=True,
+)
+NOISE_METHODS = ("auto", "cholesky", "lanczos")
+NOISE_METHOD = Param(
+    "noise",
+    "str",
+    "auto",
+    "",
+    "square root of the mobility for the thermal noise: cholesky (dense M_eff), lanczos "
+    "(Krylov on the matrix-free product, for large systems) or auto (cholesky while the "
+    "obstacle solve is dense and the state has <= 3000 entries)",
+    choices=NOISE_METHODS,
+)
+LANCZOS_TOLERANCE = Param(
+    "lanczos_tolerance",
+    "float",
+    RUST_DEFAULTS["lanczos_tolerance"],
+    "1",
+    "Lanczos noise: stop when the relative change of the iterate is below this (the "
+    "estimate of its error, reported)",
+    Rule(lambda v: 1e-14 <= v <= 0.1, "must be in [1e-14, 0.1]"),
+)
+#: The stochastic integrator's settings (``Simulation`` keywords, ``[solver]`` keys).
+BROWNIAN_SOLVER_PARAMS = (BROWNIAN_DT, NOISE_METHOD, LANCZOS_TOLERANCE)
+
 #: Every parameter defined here, by name (the TOML reference is generated from this).
 ALL_PARAMS: dict[str, Param] = {p.name: p for p in list(globals().values()) if isinstance(p, Param)}
 
