@@ -97,14 +97,17 @@ pub struct BrownianOptions {
     /// Whether the drift `kT ∇·M_eff` is added (false only to show what it does).
     pub drift: bool,
     /// Largest displacement of a fiber bead in one step, in units of its radius (`> 0`); a
-    /// larger one ends the run with an error naming `dt` (an unstable or too coarse step).
+    /// larger one ends the run with an error naming `dt` (an unstable or too coarse step). An
+    /// accurate step moves a bead a small fraction of its radius (the noise's standard
+    /// deviation `√(2kTμΔt)` included), so the default 4 is never reached by a Gaussian tail of
+    /// a step that resolves the motion, and always by an unstable one.
     pub max_displacement: f64,
 }
 
 impl Default for BrownianOptions {
     /// `kT = 0` (to be set), `dt = 0` (to be set), seed 0, [`NoiseMethod::Auto`], Lanczos to a
     /// relative change of 1e-8 in at most 200 iterations, `δ = 1e-4 a` (SPEC §13.1), θ = ½,
-    /// with the drift, at most one bead radius per step.
+    /// with the drift, at most four bead radii per step.
     fn default() -> Self {
         BrownianOptions {
             kt: 0.0,
@@ -116,7 +119,7 @@ impl Default for BrownianOptions {
             rfd_delta: 1e-4,
             theta: 0.5,
             drift: true,
-            max_displacement: 1.0,
+            max_displacement: 4.0,
         }
     }
 }

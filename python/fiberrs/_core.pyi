@@ -431,6 +431,53 @@ class System:
         ``seconds_lu`` (forming and factorizing ``I - c J``), ``seconds_solve`` (Newton
         solves, their GMRES iterations included), ``seconds_total``.
         Bad arguments raise :class:`InvalidArgumentError` naming them."""
+    def integrate_brownian(
+        self,
+        y0: ArrayLike,
+        t_start: float,
+        frame_times: ArrayLike,
+        *,
+        kT: float,
+        dt: float,
+        seed: int,
+        word_pos: int = 0,
+        noise: str = "auto",
+        lanczos_tolerance: float = ...,
+        theta: float = 0.5,
+        drift: bool = True,
+        on_frame: Callable[[int, float, _FloatArray, int], object],
+        on_step: Callable[[float, float, int], object] | None = None,
+    ) -> dict[str, Any]:
+        """A stochastic run (SPEC §13): the linearly implicit Itô step
+        ``(I - theta dt J) dy = dt (U + kT div M_eff) + sqrt(2 kT dt) M_eff^1/2 W`` from state
+        ``y0`` at ``t_start`` through ``frame_times``, each interval in equal steps of at most
+        ``dt``; the noise from the ChaCha12 stream of ``seed`` starting at ``word_pos``;
+        ``noise`` ``"auto"``, ``"cholesky"`` or ``"lanczos"`` (stopped at the relative change
+        ``lanczos_tolerance``); ``drift=False`` leaves out ``kT div M_eff`` (to show what it
+        does). ``on_frame(k, t, y, word_pos)`` receives each frame and the stream's position
+        there (a true return value stops the run); ``on_step(t, h, 1)`` each step. The GIL is
+        released between callbacks; signals are checked after every step.
+
+        Returns ``status`` (``"completed"``, ``"stopped"``, ``"failed"``), ``message``,
+        ``error`` (the core's exception of a failure: a step that is not finite or moves a
+        bead more than four radii names ``dt``), ``time``, ``n_frames``, ``word_pos`` (at the
+        end), ``noise`` (the method used), ``n_steps``, ``n_rhs``, ``n_lanczos_iterations``,
+        ``lanczos_error`` (the largest Lanczos error estimate), ``seconds_rhs``,
+        ``seconds_drift``, ``seconds_noise``, ``seconds_jacobian``, ``seconds_solve``,
+        ``seconds_total``. Bad arguments raise :class:`InvalidArgumentError` naming them."""
+    def brownian_samples(
+        self,
+        y: ArrayLike,
+        n: int,
+        *,
+        what: str = "noise",
+        seed: int = 0,
+        noise: str = "auto",
+        lanczos_tolerance: float = ...,
+    ) -> _FloatArray:
+        """``n`` draws ``(n, n_dof)`` at state ``y`` of the Brownian noise ``M_eff^1/2 W``
+        (``what="noise"``, covariance ``M_eff``) or of the random-finite-difference estimate
+        of ``div M_eff`` (``what="divergence"``), from the ChaCha12 stream of ``seed``."""
     def velocities(self, positions: ArrayLike) -> _FloatArray:
         """Constrained fiber velocities ``(N_F, 3)`` (with the flow, as :meth:`rhs`)."""
     def flow_at(self, points: ArrayLike, positions: ArrayLike | None = None) -> _FloatArray:

@@ -34,6 +34,10 @@ Layout (lengths in ``L`` and times in ``T`` for a Case; the scene's own units ot
                                 the run starts and updated when it closes (the last segment's
                                 counters); absent in files of fiberrs before it
     /parameters/solver_stats    attrs n_steps, n_rhs, n_jacobian, n_lu, wall_time (all segments)
+    /parameters/noise_word_pos  (n_frames,) uint64, a stochastic run only (kT > 0, SPEC §13):
+                                the word position of the noise stream (ChaCha12 of the case's
+                                seed) at each frame, written before the frame's time; --resume
+                                continues the stream from the last one, bit for bit
 
 Crash safety: frames are written in HDF5 SWMR mode (single writer, multiple readers) and flushed
 one by one, so the file is consistent at every instant; a reader of a file whose writer was
@@ -89,6 +93,8 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 POSITION = "particles/fiber/position"
+#: The dataset of the noise stream's word position per frame, in ``/parameters`` (kT > 0).
+NOISE_WORD_POS = "noise_word_pos"
 #: Frames per HDF5 chunk along time in a finished file. While a run is being written each frame
 #: is its own chunk (SWMR rewrites of a partial chunk would leave the old copies as dead space);
 #: a cleanly closed file is compacted into chunks of this many frames.
@@ -181,6 +187,8 @@ class RunFile:
     summary: dict[str, Any] | list[dict[str, Any]] | None = None
     provenance: dict[str, str] = field(default_factory=dict)
     obstacle_mode: dict[str, Any] | None = None
+    #: The noise stream's word position at each frame (a stochastic run), else ``None``.
+    noise_word_pos: NDArray[np.uint64] | None = None
 
     @property
     def n_frames(self) -> int:
@@ -240,6 +248,9 @@ def read_run(path: str | Path) -> RunFile:
         offsets = [int(x) for x in pa["fiber_offsets"]]
         summary = _stored_summary(p, run.get("summary_json"), len(offsets) - 1)
         case_toml = params["case_toml"][()]
+        noise = params.get(NOISE_WORD_POS)
+        if noise is not None and f.swmr_mode:
+            noise.refresh()
         return RunFile(
             path=p,
             case_toml=case_toml.decode() if isinstance(case_toml, bytes) else str(case_toml),
@@ -261,6 +272,7 @@ def read_run(path: str | Path) -> RunFile:
             obstacle_mode=json.loads(run["obstacle_mode_json"])
             if run.get("obstacle_mode_json")
             else None,
+            noise_word_pos=None if noise is None else np.asarray(noise[:n], dtype=np.uint64),
         )
 
 
@@ -364,6 +376,9 @@ class RunWriter:
                     pos["value"][:] = previous.positions
                     pos["time"][:] = previous.times
                     pos["step"][:] = np.arange(k)
+                    if previous.noise_word_pos is not None and NOISE_WORD_POS in f["parameters"]:
+                        f["parameters"][NOISE_WORD_POS].resize(k, axis=0)
+                        f["parameters"][NOISE_WORD_POS][:] = previous.noise_word_pos[:k]
                     self.n_frames = k
             # Switch to SWMR mode *before* the file takes its final name: a file opened for
             # plain writing is unreadable if the process is killed, one in SWMR mode is not.
@@ -380,6 +395,7 @@ class RunWriter:
                 tmp.unlink()
         pos = self._file[POSITION]
         self._value, self._time, self._step = pos["value"], pos["time"], pos["step"]
+        self._noise = self._file["parameters"].get(NOISE_WORD_POS)
 
     @staticmethod
     def _header(
@@ -453,12 +469,19 @@ class RunWriter:
         run.attrs["summary_json"] = ""
         run.attrs["finished_at"] = ""
         run.attrs["obstacle_mode_json"] = obstacle_mode
+        if sim is not None and sim.case.kT > 0:
+            params.create_dataset(
+                NOISE_WORD_POS, shape=(0,), maxshape=(None,), dtype="u8", chunks=(256,)
+            )
         st = params.create_group("solver_stats")
         for k in ("n_steps", "n_rhs", "n_jacobian", "n_lu", "wall_time"):
             st.attrs[k] = 0
 
-    def append(self, k: int, t: float, positions: FloatArray) -> None:
-        """Append one frame (``on_frame`` signature; ``k`` is ignored) and flush it."""
+    def append(
+        self, k: int, t: float, positions: FloatArray, noise_word_pos: int | None = None
+    ) -> None:
+        """Append one frame (``on_frame`` signature; ``k`` is ignored) and flush it; a
+        stochastic run's frame also records ``noise_word_pos``, the noise stream's state."""
         if self._file is None:
             raise RuntimeError("the run file is closed")
         n = self.n_frames
@@ -468,6 +491,12 @@ class RunWriter:
         self._step.resize(n + 1, axis=0)
         self._step[n] = n
         self._step.flush()
+        if self._noise is not None:
+            if noise_word_pos is None:
+                raise ValueError("noise_word_pos: required for a frame of a stochastic run")
+            self._noise.resize(n + 1, axis=0)
+            self._noise[n] = noise_word_pos
+            self._noise.flush()
         self._time.resize(n + 1, axis=0)  # the time is written last: it marks the frame complete
         self._time[n] = t
         self._time.flush()

@@ -174,10 +174,11 @@ def run_to_file(
         try:
             if len(remaining):
                 with RunProgress(t_start, t_end, enabled=progress, unit=unit) as bar:
+                    stochastic = sim.case.kT > 0
 
                     def on_frame(k: int, t: float, pos: np.ndarray) -> None:
                         with sig.critical():
-                            writer.append(k, t, pos)
+                            writer.append(k, t, pos, sim.rng_word_pos if stochastic else None)
 
                     res = sim.run(
                         t_end,
@@ -188,6 +189,7 @@ def run_to_file(
                         on_frame=on_frame,
                         on_step=bar.on_step,
                         raise_on_failure=False,
+                        rng_word_pos=_resume_word_pos(previous, k0),
                     )
                 status, message = res.status, res.message
         except KeyboardInterrupt as exc:
@@ -237,6 +239,19 @@ def run_to_file(
         return loaded
     full.status, full.message = status, message
     return full
+
+
+def _resume_word_pos(previous: RunFile | None, k0: int) -> int:
+    """The noise stream's word position at the last frame of ``previous`` (a stochastic run
+    resumed from frame ``k0 - 1``), else 0 (a new stream)."""
+    if previous is None or not k0 or previous.noise_word_pos is None:
+        return 0
+    if len(previous.noise_word_pos) < k0:
+        raise RunFileError(
+            f"{previous.path}: its noise stream state has {len(previous.noise_word_pos)} "
+            f"entries for {k0} frames; cannot resume the stochastic run exactly"
+        )
+    return int(previous.noise_word_pos[k0 - 1])
 
 
 def _merged(previous: RunFile | None, base: Result, n_written: int) -> Result:

@@ -13,6 +13,10 @@ Either way frames are delivered as soon as they are computed (``on_frame``), whi
 crash-safe output needs, and frames at the requested times are interpolated from the BDF
 interpolant (as ``solve_ivp``'s ``t_eval`` does), never stepped to. docs/integrators.md compares
 the two.
+
+With a thermal energy ``kT > 0`` (``Case(kT=...)``, SPEC §13) the run is stochastic instead: the
+core's linearly implicit Itô step (``System.integrate_brownian``, :doc:`/brownian`) in equal
+steps of at most ``dt`` between frames, with the noise of the seed ``case.seed``.
 """
 
 from __future__ import annotations
@@ -274,6 +278,11 @@ class Simulation:
         cluster of touching fibers, for suspensions; SPEC §11.4) or ``"auto"`` (the default:
         blocks for many fibers). The Jacobian only steers Newton's iteration: every choice
         gives the same trajectory to the tolerances.
+    dt, noise, lanczos_tolerance
+        the stochastic integrator's time step (required when ``case.kT > 0``), the square root
+        of the noise (``"auto"``, ``"cholesky"``, ``"lanczos"``) and the Lanczos stopping rule
+        (:mod:`fiberrs.params`; SPEC §13, :doc:`/brownian`). With ``kT > 0`` the run is
+        stochastic whatever ``integrator`` says; ``rtol``/``atol`` are then unused.
 
     Raises
     ------
@@ -317,12 +326,35 @@ class Simulation:
         planar: bool | None = None,
         integrator: str = P.INTEGRATOR_P.default,
         jacobian: str = P.JACOBIAN_P.default,
+        dt: float | None = P.BROWNIAN_DT.default,
+        noise: str = P.NOISE_METHOD.default,
+        lanczos_tolerance: float = P.LANCZOS_TOLERANCE.default,
     ) -> None:
         if not isinstance(case, (Case, Scene)):
             raise ValueError(f"case: must be a fiberrs.Case or fiberrs.Scene, got {type(case)}")
         _check_tolerances(rtol, atol)
         P.INTEGRATOR_P.validate(integrator)
+        #: The stochastic integrator's step, noise method and Lanczos tolerance (``kT > 0``).
+        self.dt = None if dt is None else float(P.BROWNIAN_DT.validate(dt))
+        self.noise = str(P.NOISE_METHOD.validate(noise))
+        self.lanczos_tolerance = float(P.LANCZOS_TOLERANCE.validate(lanczos_tolerance))
+        #: Word position of the noise stream at the last frame delivered (``kT > 0``): what a
+        #: run continued from that frame passes as ``rng_word_pos``.
+        self.rng_word_pos = 0
         scene_flow = case.flow
+        if case.kT > 0:
+            if self.dt is None:
+                raise ConfigError(
+                    record(
+                        "dt",
+                        "required when kT > 0: the time step of the stochastic integrator "
+                        "(chosen by accuracy; see docs/brownian.md)",
+                    )
+                )
+            if isinstance(scene_flow, CallableFlow):
+                raise ConfigError(
+                    record("flow", "a CallableFlow cannot drive a stochastic run (kT > 0)")
+                )
         if integrator == "rust" and isinstance(scene_flow, CallableFlow):
             raise ConfigError(
                 record(
@@ -344,7 +376,10 @@ class Simulation:
             self.scene = case.scene(initial_positions(case))
         else:
             self.scene = case
-        self.system = build_system(self.scene, planar, jacobian=jacobian)
+        # A stochastic step's Jacobian must be a function of the state alone (no M_eff reused
+        # from earlier steps), so that a run resumed from a frame repeats it bit for bit.
+        reuse = {"mobility_reuse": 0.0} if case.kT > 0 else {}
+        self.system = build_system(self.scene, planar, jacobian=jacobian, **reuse)
         #: The Newton Jacobian's coupling as asked (``"auto"``, ``"dense"``, ``"blocks"``);
         #: ``system.jacobian_coupling`` is the one used.
         self.jacobian = str(jacobian)
@@ -439,6 +474,7 @@ class Simulation:
         on_frame: FrameCallback | None = None,
         on_step: Callable[[Any], None] | None = None,
         raise_on_failure: bool = True,
+        rng_word_pos: int = 0,
     ) -> Result:
         """Integrate from ``t_start`` to ``t_end`` and return the frames.
 
@@ -468,6 +504,10 @@ class Simulation:
         raise_on_failure
             ``False`` returns a failed run's :class:`Result` (``status="failed"``, ``message``
             says why) instead of raising.
+        rng_word_pos
+            a stochastic run (``kT > 0``): the word position of the noise stream to start from
+            (``0`` for a new run; :attr:`rng_word_pos` after a frame continues from it, bit for
+            bit).
 
         Returns
         -------
@@ -522,6 +562,17 @@ class Simulation:
         y0 = np.asarray(self.system.state_from_positions(x0), dtype=float)
         rec = _Recorder(self.system, self._empty_result(), on_frame)
         integrate = rec.integrate if self.integrator == "scipy" else rec.integrate_rust
+        if self.case.kT > 0:
+            integrate = rec.integrate_brownian
+            rec.brownian = dict(
+                kT=float(self.case.kT),
+                dt=self.dt,
+                seed=int(self.case.seed or 0),
+                word_pos=int(rng_word_pos),
+                noise=self.noise,
+                lanczos_tolerance=self.lanczos_tolerance,
+            )
+            rec.on_rng = lambda w: setattr(self, "rng_word_pos", w)
         try:
             with single_threaded_blas():
                 failure = integrate(
@@ -652,6 +703,10 @@ class _Recorder:
         self.solver: BDF | None = None
         #: The outcome dict of ``System.integrate_bdf`` (Rust integrator only).
         self.rust_stats: dict[str, Any] | None = None
+        #: The keywords of ``System.integrate_brownian`` (stochastic runs only).
+        self.brownian: dict[str, Any] = {}
+        #: Receives the noise stream's word position before each frame (stochastic runs).
+        self.on_rng: Callable[[int], None] | None = None
 
     def emit(self, t: float, y: FloatArray) -> SimulationError | None:
         """Record the frame at ``t`` (state ``y``) unless the beads penetrated past the
@@ -764,6 +819,51 @@ class _Recorder:
             return _evaluation_failure(out["error"], t)
         return _step_failure(t, str(out["message"]), out["failure"] == "step_size")
 
+    def integrate_brownian(
+        self,
+        frames: FloatArray,
+        y0: FloatArray,
+        t_start: float,
+        t_end: float,
+        on_step: Callable[[Any], None] | None,
+        options: dict[str, float],
+    ) -> SimulationError | None:
+        """A stochastic run (``kT > 0``, SPEC §13) with the core's linearly implicit Itô step
+        (``System.integrate_brownian``): the same frames, checks and callbacks as
+        :meth:`integrate_rust`; the failure, or ``None``."""
+        failures: list[SimulationError] = []
+
+        def frame(k: int, t: float, y: FloatArray, word_pos: int) -> bool:
+            if self.on_rng is not None:
+                self.on_rng(int(word_pos))
+            failure = self.emit(t, y)
+            if failure is not None:
+                failures.append(failure)
+                return True
+            return False
+
+        step = None
+        if on_step is not None:
+            hook = on_step
+
+            def step(t: float, h: float, order: int) -> None:
+                hook(StepInfo(t, h, order))
+
+        out = self.system.integrate_brownian(
+            y0, t_start, frames, on_frame=frame, on_step=step, **self.brownian
+        )
+        self.rust_stats = out
+        self.result.stats.n_steps = int(out["n_steps"])
+        if failures:
+            return failures[0]
+        if out["status"] != "failed":
+            return None
+        t = float(out["time"])
+        message = str(out["message"])
+        if message.startswith("dt:"):
+            return StepSizeError(f"stochastic step failed at t = {t:.6g}: {message}", time=t)
+        return _evaluation_failure(out["error"], t)
+
     def finish(self, status: str, message: str) -> Result:
         """Store the frames, the solver statistics and ``status`` in the result."""
         res, stats = self.result, self.result.stats
@@ -771,7 +871,8 @@ class _Recorder:
         if self.solver is not None:
             stats.n_lu = self.solver.nlu
         if self.rust_stats is not None:
-            stats.n_lu = int(self.rust_stats["n_lu"])
+            # one LU of I - theta dt J per stochastic step
+            stats.n_lu = int(self.rust_stats.get("n_lu", self.rust_stats["n_steps"]))
         rhs1, jac1 = self.system.counters
         stats.n_rhs = rhs1 - self.counters0[0]
         stats.n_jacobian = jac1 - self.counters0[1]
