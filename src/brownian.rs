@@ -459,10 +459,49 @@ pub fn noise_cholesky(system: &System, positions: &[f64], z: &[f64]) -> Result<V
     Ok(out)
 }
 
+/// Lanczos iterations between two evaluations of the iterate (after the first few): each one
+/// diagonalizes the tridiagonal matrix, `O(k³)`, so checking every step would cost `O(k⁴)`.
+const LANCZOS_CHECK_EVERY: usize = 4;
+
+/// `‖z‖ V_k sqrt(T_k) e_1`, the Lanczos iterate of `M^{1/2} z` after `k = alpha.len()` steps.
+fn lanczos_iterate(alpha: &[f64], beta: &[f64], basis: &[Vec<f64>], norm_z: f64) -> Vec<f64> {
+    let m = alpha.len();
+    let t = DMatrix::from_fn(m, m, |i, j| {
+        if i == j {
+            alpha[i]
+        } else if i + 1 == j {
+            beta[i]
+        } else if j + 1 == i {
+            beta[j]
+        } else {
+            0.0
+        }
+    });
+    let eig = SymmetricEigen::new(t);
+    let n = basis[0].len();
+    let mut y = vec![0.0; n];
+    for (i, v) in basis.iter().take(m).enumerate() {
+        let c = (0..m)
+            .map(|j| {
+                eig.eigenvectors[(i, j)]
+                    * eig.eigenvalues[j].max(0.0).sqrt()
+                    * eig.eigenvectors[(0, j)]
+            })
+            .sum::<f64>()
+            * norm_z;
+        for (yi, vi) in y.iter_mut().zip(v) {
+            *yi += c * vi;
+        }
+    }
+    y
+}
+
 /// `M^{1/2} z` by Lanczos for the symmetric positive (semi)definite operator `apply` of order
-/// `z.len()`, with full reorthogonalization, stopped when the relative change of the iterate is
-/// below `tol`. Returns the vector, the iterations and the last relative change; an error
-/// naming `lanczos_max_iterations` when it does not get there.
+/// `z.len()`, with full reorthogonalization. The iterate is evaluated after 2, 3 and 4 steps,
+/// then every [`LANCZOS_CHECK_EVERY`], and the iteration stops when its relative change since
+/// the last evaluation is below `tol` (or the Krylov space is invariant, which makes it exact).
+/// Returns the vector, the iterations and that change (the error estimate, 0 when exact); an
+/// error naming the Lanczos iteration when it does not get there in `max_iterations`.
 pub fn lanczos_sqrt(
     mut apply: impl FnMut(&[f64], &mut [f64]) -> Result<()>,
     z: &[f64],
@@ -493,63 +532,26 @@ pub fn lanczos_sqrt(
             }
         }
         let b = w.iter().map(|v| v * v).sum::<f64>().sqrt();
-        // The iterate y_k = ‖z‖ V_k sqrt(T_k) e_1.
         let m = alpha.len();
-        let t = DMatrix::from_fn(m, m, |i, j| {
-            if i == j {
-                alpha[i]
-            } else if i + 1 == j {
-                beta[i]
-            } else if j + 1 == i {
-                beta[j]
-            } else {
-                0.0
-            }
-        });
-        let eig = SymmetricEigen::new(t);
-        let coef: Vec<f64> = (0..m)
-            .map(|i| {
-                (0..m)
-                    .map(|j| {
-                        eig.eigenvectors[(i, j)]
-                            * eig.eigenvalues[j].max(0.0).sqrt()
-                            * eig.eigenvectors[(0, j)]
-                    })
-                    .sum::<f64>()
-                    * norm_z
-            })
-            .collect();
-        let mut y = vec![0.0; n];
-        for (c, v) in coef.iter().zip(&basis) {
-            for (yi, vi) in y.iter_mut().zip(v) {
-                *yi += c * vi;
-            }
-        }
-        let ny = y.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if let Some(p) = &prev {
-            let d = y
-                .iter()
-                .zip(p)
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
-            change = if ny > 0.0 { d / ny } else { 0.0 };
-        }
-        // An invariant subspace (b ≈ 0) makes the iterate exact.
         let scale = alpha.iter().fold(0.0f64, |s, v| s.max(v.abs()));
-        if change <= tol || b <= 1e-14 * scale || m == n {
-            let err = if change.is_finite() { change } else { 0.0 };
-            return Ok((
-                y,
-                k + 1,
-                if b <= 1e-14 * scale || m == n {
-                    0.0
-                } else {
-                    err
-                },
-            ));
+        let exact = b <= 1e-14 * scale || m == n;
+        if exact || m <= 4 || m % LANCZOS_CHECK_EVERY == 0 {
+            let y = lanczos_iterate(&alpha, &beta, &basis, norm_z);
+            if let Some(p) = &prev {
+                let ny = y.iter().map(|v| v * v).sum::<f64>().sqrt();
+                let d = y
+                    .iter()
+                    .zip(p)
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>()
+                    .sqrt();
+                change = if ny > 0.0 { d / ny } else { 0.0 };
+            }
+            if exact || change <= tol {
+                return Ok((y, m, if exact { 0.0 } else { change }));
+            }
+            prev = Some(y);
         }
-        prev = Some(y);
         beta.push(b);
         basis.push(w.iter().map(|v| v / b).collect());
     }
