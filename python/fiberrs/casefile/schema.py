@@ -1036,11 +1036,20 @@ class CaseFile(_Model):
         ``[solver] integrator``, which picks how the same BDF method is executed (the two agree
         to the tolerances, docs/integrators.md), and ``[solver] jacobian``, which only steers
         Newton's iteration (SPEC §4.4, §11.4): a run may be resumed, and a sweep store
-        completed, with the other integrator or Jacobian."""
+        completed, with the other integrator or Jacobian. A deterministic file (``kT = 0``)
+        leaves out the thermal keys (``kT``, ``seed`` and the stochastic integrator's
+        ``[solver]`` keys), which do not change its trajectory: its hash is the one it had
+        before they existed."""
         normal = case_file_from_dict(parse_toml(self.to_toml(comments=False)))
         d = normal.model_dump(
             exclude_none=True, exclude={"meta": True, "solver": {"integrator", "jacobian"}}
         )
+        thermal = d.get("scene" if self.is_scene else "fiber", {})
+        if not thermal.get("kT"):
+            for key in (P.KT.name, P.BROWNIAN_SEED.name):
+                thermal.pop(key, None)
+            for p in P.BROWNIAN_SOLVER_PARAMS:
+                d.get("solver", {}).pop(p.name, None)
         return json.loads(json.dumps(d, default=str))
 
 
@@ -1217,9 +1226,12 @@ def config_from_objects(
     jacobian: str | None = None,
     name: str = "",
     description: str = "",
+    **brownian_settings: Any,
 ) -> CaseFile:
     """A :class:`CaseFile` for a Case, a Scene or a Simulation (its tolerances and stochastic
-    step unless given).
+    step unless given; ``brownian_settings`` are the ``[solver]`` keys of the stochastic
+    integrator, :data:`fiberrs.params.BROWNIAN_SOLVER_PARAMS`: ``dt``, ``noise``,
+    ``lanczos_tolerance``).
 
     A Scene's fibers are written with explicit positions, radius and moduli; its conformal and
     contour obstacles with their parameters and ``n_per_slice`` (lattices become five conformal
@@ -1246,6 +1258,11 @@ def config_from_objects(
         },
         "run": {"t_end": t_end},
     }
+    names = {p.name for p in P.BROWNIAN_SOLVER_PARAMS}
+    unknown = set(brownian_settings) - names
+    if unknown:
+        raise TypeError(f"config_from_objects: unknown keywords {sorted(unknown)}")
+    brownian.update({k: v for k, v in brownian_settings.items() if v is not None})
     for key, value in brownian.items():
         if value is not None:
             data["solver"][key] = value

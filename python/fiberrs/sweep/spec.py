@@ -282,6 +282,8 @@ def _settings(cfg: CaseFile) -> dict[str, Any]:
         "planar": cfg.solver.planar,
         "integrator": cfg.solver.integrator,
         "jacobian": cfg.solver.jacobian,
+        # the stochastic integrator's [solver] keys (kT > 0)
+        **{p.name: getattr(cfg.solver, p.name) for p in P.BROWNIAN_SOLVER_PARAMS},
     }
     if cfg.run.frame_interval is not None:
         settings["frame_interval"] = cfg.run.frame_interval
