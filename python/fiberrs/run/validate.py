@@ -566,6 +566,12 @@ def _check(c: _Check) -> dict[str, Any]:
             "/parameters/run@status",
             f'says "completed", but {n} of the {n_planned} planned frames are intact',
         )
+    # a stochastic run's noise stream state per frame (SPEC §13; absent otherwise)
+    noise_word_pos = None
+    if "parameters/noise_word_pos" in f:
+        noise = c.read("parameters/noise_word_pos", "i", 1, required=False)
+        if noise is not None:
+            noise_word_pos = np.asarray(noise[:n], dtype=np.uint64)
     damaged = bool(c.damage)
     return {
         "path": c.path,
@@ -589,6 +595,7 @@ def _check(c: _Check) -> dict[str, Any]:
         "damage": c.damage,
         "recorded_status": status,
         "n_stored": int(time.shape[0]),
+        "noise_word_pos": noise_word_pos,
     }
 
 
