@@ -443,7 +443,7 @@ class System:
         word_pos: int = 0,
         noise: str = "auto",
         lanczos_tolerance: float = ...,
-        theta: float = 0.5,
+        theta: float = ...,
         drift: bool = True,
         on_frame: Callable[[int, float, _FloatArray, int], object],
         on_step: Callable[[float, float, int], object] | None = None,
