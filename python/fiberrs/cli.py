@@ -2,11 +2,11 @@
 :mod:`fiberrs.io` and :mod:`fiberrs.movie`.
 
 Commands: ``demo``, ``init``, ``validate``, ``run``, ``info``, ``check``, ``plot``, ``movie``,
-``export`` (``fiberrs COMMAND --help`` for each). User mistakes (bad case files, existing
-outputs, missing files, invalid parameters, problems too big for the machine) print
-``error: ...`` without a traceback and exit with status 2; any other exception is a bug and is
-shown with its traceback. A failed run exits 3, an interrupted one 130, ``check`` of a damaged
-file 4. Every command that reads a run file validates it first: a damaged one is
+``export``, ``sweep``, ``ensembles`` (``fiberrs COMMAND --help`` for each). User mistakes (bad
+case files, existing outputs, missing files, invalid parameters, problems too big for the
+machine) print ``error: ...`` without a traceback and exit with status 2; any other exception is
+a bug and is shown with its traceback. A failed run exits 3, an interrupted one 130, ``check``
+of a damaged file 4. Every command that reads a run file validates it first: a damaged one is
 ``error: FILE: damaged run file: DATASET: what is wrong`` (each problem on a line), never a
 result. Log messages go to standard error under the ``fiberrs`` logger (``-v`` for more, ``-q``
 for less).
@@ -657,6 +657,79 @@ def sweep(
         click.echo(f"wrote {table}")
     if counts.get("pending", 0) or counts.get("interrupted", 0):
         sys.exit(EXIT_FAILED)
+
+
+@cli.command()
+@click.argument("store", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--over",
+    default="seed",
+    show_default=True,
+    help="The sweep axis whose runs form one ensemble (the others group them).",
+)
+@click.option(
+    "--depth",
+    type=float,
+    default=None,
+    help="Also the first-passage time this far below the obstacles (L; reads the run files).",
+)
+@click.option(
+    "--speed-tol",
+    type=float,
+    default=None,
+    help="Reclassify the runs with this speed_tol (V_perp; reads the run files): above the "
+    "noise's frame-difference speed, so that trapped means held (fiberrs.analysis.classify).",
+)
+@click.option(
+    "--window",
+    type=float,
+    default=None,
+    help="Reclassify the runs with this window (T; reads the run files).",
+)
+@click.option(
+    "--confidence",
+    type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
+    default=0.95,
+    show_default=True,
+    help="Confidence level of every interval.",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the table here (.csv or .parquet).",
+)
+@_user_errors
+def ensembles(
+    store: Path,
+    over: str,
+    depth: float | None,
+    speed_tol: float | None,
+    window: float | None,
+    confidence: float,
+    output: Path | None,
+) -> None:
+    """Statistics of a sweep's ensembles: the runs of STORE that differ only in --over.
+
+    One row per ensemble (fiberrs.analysis.ensemble.ensemble_table): the trapping probability
+    with its Wilson interval, the Kaplan-Meier median residence time (runs still held at the
+    end are censored) with its interval, the mean lateral shift of the runs that glided with
+    its t interval, and with --depth the median first-passage time.
+    """
+    from .sweep.sweeps import load_sweep
+
+    options = {k: v for k, v in (("speed_tol", speed_tol), ("window", window)) if v is not None}
+    tab = load_sweep(store).ensembles(
+        over, depth=depth, summary_options=options or None, confidence=confidence
+    )
+    click.echo(tab.to_string(index=False))
+    if output is not None:
+        if output.suffix == ".csv":
+            tab.to_csv(output, index=False)
+        else:
+            tab.to_parquet(output, index=False)
+        click.echo(f"wrote {output}")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -29,7 +29,9 @@ import numpy as np
 from tqdm import tqdm
 
 from .._dependencies import import_optional
+from ..analysis.ensemble import ensemble_table, run_row
 from ..analysis.sweep_tables import as_table, numeric_column, select_rows, trapping_counts
+from ..model.errors import ConfigError, record
 from ..run.runfile import load
 from ..viz.plotting import plot_phase_diagram, plot_trapping_map  # re-exported (they moved there)
 from . import store as run_store
@@ -192,6 +194,53 @@ class SweepResult:
         run file: pending, or failed before its first frame)."""
         paths = [self.run_dir(str(rid)) / run_store.RUNFILE for rid in self.table["run_id"]]
         return [load(p) if p.exists() else None for p in paths]
+
+    def ensembles(
+        self,
+        over: str = "seed",
+        *,
+        by: Sequence[str] | None = None,
+        depth: float | None = None,
+        summary_options: Mapping[str, Any] | None = None,
+        confidence: float = 0.95,
+        method: str = "wilson",
+        shift_method: str = "t",
+    ) -> pd.DataFrame:
+        """The runs grouped into ensembles, one row of statistics per ensemble
+        (:func:`fiberrs.analysis.ensemble.ensemble_table`: trapping probability, residence and
+        first-passage times, lateral shift, each with its interval at ``confidence``).
+
+        An ensemble is the runs that differ only in ``over`` (default ``seed``): they are
+        grouped by ``by``, default every grid axis (or every keyword the points set) but
+        ``over``. The table's stored summaries are used, unless ``depth`` (``L``: the first
+        passage ``depth`` below the obstacles, :func:`~fiberrs.analysis.ensemble.
+        first_passage_time`) or ``summary_options`` (passed to
+        :func:`~fiberrs.analysis.summary`, e.g. the classifier's ``speed_tol`` and ``window``
+        for noisy runs) are given: then every completed run's file is read and its row
+        recomputed (:func:`~fiberrs.analysis.ensemble.run_row`).
+        """
+        keys = list(self.axes) if self.axes is not None else self._point_keys()
+        if by is None:
+            if over not in keys:
+                raise ConfigError(
+                    record("over", f"must be an axis of the sweep ({', '.join(keys)})", over)
+                )
+            by = [k for k in keys if k != over]
+        df = self.table
+        if depth is not None or summary_options is not None:
+            df = df.copy().astype(object)
+            for i, status in enumerate(self.table["status"]):
+                path = self.run_file(i)
+                if status != "completed" or not path.exists():
+                    continue
+                row = run_row(load(path), depth=depth, summary_options=summary_options)
+                for k, v in row.items():
+                    if k not in df:
+                        df[k] = None
+                    df.at[df.index[i], k] = v
+        return ensemble_table(
+            df, by, confidence=confidence, method=method, shift_method=shift_method
+        )
 
     def to_parquet(self, path: str | Path | None = None) -> Path:
         """Write the table as Parquet (default ``STORE/table.parquet``), atomically."""

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from .._dependencies import import_optional
 from ..analysis.collective import OUTCOMES, fiber_table
+from ..analysis.ensemble import SurvivalCurve, mean_interval, proportion_interval, shift_values
 from ..analysis.observables import (
     ResultLike,
     cached_contacts,
@@ -1129,12 +1130,19 @@ def plot_trapping_map(
     cmap: str = "Purples",
     annotate: bool = True,
     colorbar: bool = True,
+    interval: bool = False,
+    confidence: float = 0.95,
 ) -> dict[str, Any]:
     """The trapping map of Fig. 6: for each ``(x, y)`` cell (default obstacle shape K and Be),
     the fraction of runs (over the other parameters, e.g. the offsets ``D_x/L``) that end
     trapped, annotated with the number of trapping events ``TE``
     (:func:`fiberrs.sweep.trapping_counts`). Returns the artists
     ``{"mesh": QuadMesh, "texts": [Text], "colorbar": Colorbar or None}``.
+
+    ``interval=True`` annotates each cell instead with the trapping probability and its Wilson
+    interval at ``confidence`` (:func:`fiberrs.analysis.ensemble.proportion_interval`),
+    ``p [low, high] (n)``: the map of an ensemble of stochastic runs per cell (e.g. the seeds
+    of a sweep at ``kT > 0``), where a deterministic map (``kT = 0``) has ``0/1`` per run.
 
     The trapped shapes themselves (the paper's centre-line PDFs) are in the trajectories:
     :meth:`~fiberrs.sweep.SweepResult.load` a row's run file.
@@ -1143,11 +1151,16 @@ def plot_trapping_map(
     xv = sorted(counts[x].unique())
     yv = sorted(counts[y].unique())
     grid = np.full((len(yv), len(xv)), np.nan)
-    te = np.zeros((len(yv), len(xv)), dtype=int)
+    label = np.full((len(yv), len(xv)), "", dtype=object)
     for _, row in counts.iterrows():
         i, j = yv.index(row[y]), xv.index(row[x])
         grid[i, j] = row["trapping_probability"]
-        te[i, j] = int(row["n_trapped"])
+        label[i, j] = f"TE = {int(row['n_trapped'])}"
+        if interval:
+            p = proportion_interval(
+                int(row["n_trapped"]), int(row["n_runs"]), confidence=confidence
+            )
+            label[i, j] = f"{p.estimate:.2f}\n[{p.low:.2f}, {p.high:.2f}]\n({p.trials})"
     ax = _axes(ax, (6.0, 4.5))
     mesh = ax.pcolormesh(
         np.arange(len(xv) + 1) - 0.5,
@@ -1171,7 +1184,7 @@ def plot_trapping_map(
                         ax.text(
                             j,
                             i,
-                            f"TE = {te[i, j]}",
+                            label[i, j],
                             ha="center",
                             va="center",
                             color=color,
@@ -1184,4 +1197,111 @@ def plot_trapping_map(
     return {"mesh": mesh, "texts": texts, "colorbar": cb}
 
 
-__all__ += ["plot_phase_diagram", "plot_trapping_map"]
+# ----------------------------------------------------------------------------------------------
+# Ensembles of stochastic runs (fiberrs.analysis.ensemble)
+# ----------------------------------------------------------------------------------------------
+
+
+def plot_survival(
+    curves: SurvivalCurve | Sequence[SurvivalCurve] | Mapping[str, SurvivalCurve],
+    ax: Axes | None = None,
+    *,
+    labels: Sequence[str] | None = None,
+    band: bool = True,
+    censored: bool = True,
+    xlabel: str = "t (T)",
+) -> list[Artist]:
+    """Kaplan–Meier survival curves ``S(t)`` (:func:`fiberrs.analysis.ensemble.kaplan_meier`)
+    as steps, each with its pointwise confidence band shaded (``band``) and its censored times
+    marked ``+`` on the curve (``censored``).
+
+    ``curves``: one curve, a list (labelled by ``labels``) or a dict ``{label: curve}``. The
+    curve starts at ``S = 1`` at ``t = 0`` and ends at its largest duration ``t_max``. Returns
+    per curve its line, then its band (``PolyCollection``) and its censoring marks when drawn,
+    then the legend (when labelled).
+    """
+    if isinstance(curves, SurvivalCurve):
+        items, names = [curves], list(labels) if labels is not None else [""]
+    elif isinstance(curves, Mapping):
+        if labels is not None:
+            raise ConfigError(record("labels", "must be omitted when curves is a dict (its keys)"))
+        items, names = list(curves.values()), [str(k) for k in curves]
+    else:
+        items = list(curves)
+        names = [str(i) for i in range(len(items))] if labels is None else [str(v) for v in labels]
+    if not items or not all(isinstance(c, SurvivalCurve) for c in items):
+        raise ConfigError(
+            record("curves", "must be a SurvivalCurve, or a list or dict of them", curves)
+        )
+    if len(names) != len(items):
+        raise ConfigError(record("labels", f"must hold one label per curve ({len(items)})", labels))
+    ax = _axes(ax, (6.0, 4.0))
+    artists: list[Artist] = []
+    for i, (c, name) in enumerate(zip(items, names, strict=True)):
+        color = FIBER_COLORS[i % len(FIBER_COLORS)]
+        t = np.concatenate([[0.0], c.time, [c.t_max]])
+        s = np.concatenate([[1.0], c.survival, [c.survival[-1] if c.time.size else 1.0]])
+        (line,) = ax.step(t, s, where="post", color=color, label=name or None)
+        artists.append(line)
+        if band:
+            lo = np.concatenate([[1.0], c.low, [c.low[-1] if c.time.size else 1.0]])
+            hi = np.concatenate([[1.0], c.high, [c.high[-1] if c.time.size else 1.0]])
+            artists.append(ax.fill_between(t, lo, hi, step="post", color=color, alpha=0.2))
+        if censored and c.censored_times.size:
+            artists.append(
+                ax.scatter(
+                    c.censored_times, c.at(c.censored_times), marker="+", color=color, zorder=3
+                )
+            )
+    if any(names):
+        artists.append(ax.legend(fontsize="small"))
+    ax.set_ylim(0.0, 1.05)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("survival S(t)")
+    return artists
+
+
+def plot_shift_distribution(
+    data: Any,
+    by: str | None = None,
+    ax: Axes | None = None,
+    *,
+    bins: int | Sequence[float] = 20,
+    confidence: float = 0.95,
+    density: bool = False,
+) -> list[Artist]:
+    """The distribution of the lateral shift ``delta x`` (``L``) over an ensemble of runs
+    that glided (:func:`fiberrs.analysis.ensemble.shift_values`), as histograms
+    (:func:`plot_shift_histogram`), each with its mean (dashed line) and the mean's Student-t
+    interval at ``confidence`` shaded (:func:`fiberrs.analysis.ensemble.mean_interval`; drawn
+    when it has at least two shifts).
+
+    ``data``: a run table (a sweep's :class:`~fiberrs.sweep.SweepResult` or its table,
+    :func:`fiberrs.analysis.ensemble.run_table`); ``by``: a column whose values split it into
+    ensembles, one histogram each (e.g. ``"kT"``). Returns the histograms' artists, then per
+    ensemble its mean line and interval span.
+    """
+    df = as_table(data)
+    if by is not None and by not in df:
+        raise ConfigError(record("by", "must name a column of the table", by))
+    groups = {"": df} if by is None else {f"{by} = {k}": g for k, g in df.groupby(by, sort=True)}
+    tables = {}
+    pd = import_optional("pandas")
+    for name, g in groups.items():
+        tables[name] = pd.DataFrame({"shift_delta_x": shift_values(g)})
+    hist_data: Any = tables if by is not None else tables[""]
+    ax = _axes(ax, (6.0, 4.0))
+    artists = plot_shift_histogram(hist_data, ax, bins, column="shift_delta_x", density=density)
+    for i, tab in enumerate(tables.values()):
+        v = tab["shift_delta_x"].to_numpy(dtype=float)
+        if v.size < 2:
+            continue
+        m = mean_interval(v, confidence=confidence)
+        color = FIBER_COLORS[i % len(FIBER_COLORS)]
+        artists.append(ax.axvline(m.mean, color=color, linestyle="--"))
+        artists.append(ax.axvspan(m.low, m.high, color=color, alpha=0.15))
+    ax.set_ylabel("probability density (1/L)" if density else "runs")
+    return artists
+
+
+__all__ += ["plot_phase_diagram", "plot_shift_distribution", "plot_survival", "plot_trapping_map"]
