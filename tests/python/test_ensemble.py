@@ -381,6 +381,48 @@ def test_ensemble_plots(seed_sweep: Any) -> None:
         plot_survival([1.0], ax1)  # type: ignore[list-item]
 
 
+def test_a_deterministic_map_becomes_a_probability_map() -> None:
+    """kT = 0: one run per (K, Be) cell, 0 or 1; kT = 1e-3: eight seeds per cell, each cell
+    P(trap) with its Wilson interval."""
+    pytest.importorskip("matplotlib")
+    from fiberrs.plotting import plot_trapping_maps
+
+    rows = []
+    for K in (-0.3, 0.3):
+        for Be in (50.0, 200.0):
+            rows.append(
+                {
+                    "kT": 0.0,
+                    "K": K,
+                    "Be": Be,
+                    "status": "completed",
+                    "outcome": "trapped" if K < 0 else "glided",
+                }
+            )
+            for seed in range(8):
+                trapped = seed < (6 if K < 0 else 1 + int(Be > 100))
+                rows.append(
+                    {
+                        "kT": 1e-3,
+                        "K": K,
+                        "Be": Be,
+                        "status": "completed",
+                        "seed": seed,
+                        "outcome": "trapped" if trapped else "glided",
+                    }
+                )
+    maps = plot_trapping_maps(pd.DataFrame(rows), x="K", y="Be", by="kT")
+    assert list(maps) == [0.0, 1e-3]
+    det = sorted(t.get_text() for t in maps[0.0]["texts"])
+    assert det == ["0.00\n[0.00, 0.79]\n(1)"] * 2 + ["1.00\n[0.21, 1.00]\n(1)"] * 2
+    p = proportion_interval(6, 8)
+    texts = [t.get_text() for t in maps[1e-3]["texts"]]
+    assert f"{p.estimate:.2f}\n[{p.low:.2f}, {p.high:.2f}]\n(8)" in texts
+    assert maps[0.0]["colorbar"] is None and maps[1e-3]["colorbar"] is not None
+    with pytest.raises(ConfigError, match="by: must name a column of the table"):
+        plot_trapping_maps(pd.DataFrame(rows), x="K", y="Be", by="Pe")
+
+
 def test_module_doc_names_its_functions() -> None:
     assert ensemble.__doc__ is not None
     for name in ("proportion_interval", "mean_interval", "kaplan_meier", "ensemble_table"):

@@ -1202,6 +1202,54 @@ def plot_trapping_map(
 # ----------------------------------------------------------------------------------------------
 
 
+def plot_trapping_maps(
+    data: Any,
+    x: str = "K",
+    y: str = "Be",
+    by: str = "kT",
+    *,
+    where: dict[str, Any] | None = None,
+    confidence: float = 0.95,
+    figsize: tuple[float, float] | None = None,
+) -> dict[Any, dict[str, Any]]:
+    """A deterministic trapping map becoming a probability map: one :func:`plot_trapping_map`
+    per value of ``by`` (default ``kT``), side by side in a new figure, each cell annotated
+    with ``P(trap) [low, high] (n)`` (``interval=True``, Wilson at ``confidence``). At
+    ``kT = 0`` a cell holds the deterministic runs of its other parameters; at ``kT > 0`` also
+    the seeds of each, so the 0/1 of a run becomes a probability with its interval.
+
+    ``data``: a sweep's :class:`~fiberrs.sweep.SweepResult`, its table or Dataset, with a
+    column ``by``; ``where`` selects rows first. Returns ``{value: artists}`` in increasing
+    order of ``by`` (the artists of :func:`plot_trapping_map`); the figure is
+    ``artists["mesh"].axes.figure``.
+    """
+    df = select_rows(as_table(data), where)
+    if by not in df:
+        raise ConfigError(record("by", "must name a column of the table", by))
+    values = sorted(df[by].dropna().unique())
+    if not values:
+        raise ConfigError(record("data", f"has no rows with a value of {by}", len(df)))
+    FigureCanvasAgg = import_optional("matplotlib.backends.backend_agg").FigureCanvasAgg
+    Figure = import_optional("matplotlib.figure").Figure
+
+    fig = Figure(figsize=figsize or (4.5 * len(values), 4.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(values), squeeze=False)[0]
+    out: dict[Any, dict[str, Any]] = {}
+    for ax, v in zip(axes, values, strict=True):
+        out[v] = plot_trapping_map(
+            select_rows(df, {by: v}),
+            x,
+            y,
+            ax=ax,
+            interval=True,
+            confidence=confidence,
+            colorbar=v == values[-1],
+        )
+        ax.set_title(f"{_sweep_label(by)} = {v:g}")
+    return out
+
+
 def plot_survival(
     curves: SurvivalCurve | Sequence[SurvivalCurve] | Mapping[str, SurvivalCurve],
     ax: Axes | None = None,
@@ -1304,4 +1352,10 @@ def plot_shift_distribution(
     return artists
 
 
-__all__ += ["plot_phase_diagram", "plot_shift_distribution", "plot_survival", "plot_trapping_map"]
+__all__ += [
+    "plot_phase_diagram",
+    "plot_shift_distribution",
+    "plot_survival",
+    "plot_trapping_map",
+    "plot_trapping_maps",
+]
