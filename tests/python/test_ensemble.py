@@ -328,7 +328,11 @@ def test_a_seed_sweep_gives_the_ensemble_table(seed_sweep: Any) -> None:
         again.drop(columns="Dx_over_L"), tab.drop(columns="Dx_over_L"), check_dtype=False
     )
     centred, off = tab.iloc[0], tab.iloc[1]
-    assert centred["n_trapped"] > 0 and off["n_glided"] == off["n_shift"] > 0
+    # the seeds are fixed, but another floating-point path (CPU, SIMD) changes the noisy
+    # trajectories: these hold for any seeds but with probabilities ~1e-3 (3 of the 8 centred
+    # runs left the post by 8 T here, all 8 off-centre ones glided)
+    assert centred["n_residence_observed"] < centred["n_residence"] == 8  # some still held
+    assert off["n_glided"] == off["n_shift"] > 0
     for row in (centred, off):
         p = proportion_interval(int(row["n_trapped"]), 8)
         assert (row["p_trapped"], row["p_trapped_low"], row["p_trapped_high"]) == p[2:5]
