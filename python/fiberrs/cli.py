@@ -675,14 +675,14 @@ def sweep(
 )
 @click.option(
     "--speed-tol",
-    type=float,
+    type=click.FloatRange(0.0, min_open=True),
     default=None,
     help="Reclassify the runs with this speed_tol (V_perp; reads the run files): above the "
     "noise's frame-difference speed, so that trapped means held (fiberrs.analysis.classify).",
 )
 @click.option(
     "--window",
-    type=float,
+    type=click.FloatRange(0.0, min_open=True),
     default=None,
     help="Reclassify the runs with this window (T; reads the run files).",
 )

@@ -362,6 +362,8 @@ def test_the_ensembles_command(seed_sweep: Any, env: dict[str, str], tmp_path: A
     np.testing.assert_allclose(tab["p_trapped_high"], ref["p_trapped_high"].astype(float))
     proc = cli("ensembles", seed_sweep.store, "--over", "kT", env=env)
     assert proc.returncode == 2 and "over: must be an axis of the sweep" in proc.stderr
+    proc = cli("ensembles", seed_sweep.store, "--speed-tol", "-1", env=env)
+    assert proc.returncode == 2 and "--speed-tol" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_ensemble_plots(seed_sweep: Any) -> None:
