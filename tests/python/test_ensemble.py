@@ -348,6 +348,8 @@ def test_a_seed_sweep_gives_the_ensemble_table(seed_sweep: Any) -> None:
     assert (off["shift_mean"], off["shift_mean_low"]) == pytest.approx((m.mean, m.low))
     with pytest.raises(ConfigError, match="over: must be an axis of the sweep"):
         res.ensembles(over="Be")
+    with pytest.raises(ConfigError, match="summary_options: keys must be among fiber, "):
+        res.ensembles(summary_options={"speed": 1.0})
 
 
 def test_the_ensembles_command(seed_sweep: Any, env: dict[str, str], tmp_path: Any) -> None:

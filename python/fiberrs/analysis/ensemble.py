@@ -39,6 +39,7 @@ with ``interval=True``. Units: times in ``T``, lengths in ``L`` (or the scene's 
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -592,10 +593,16 @@ def run_row(
     Raises
     ------
     ConfigError
-        naming ``res`` for a result of several fibers without ``fiber`` in
-        ``summary_options``.
+        naming ``summary_options`` for a key :func:`~fiberrs.analysis.summary` does not take,
+        or ``res`` for a result of several fibers without ``fiber`` in ``summary_options``.
     """
     options = {"friction": False, **(summary_options or {})}
+    allowed = [p for p in inspect.signature(summary).parameters if p != "res"]
+    for key in options:
+        if key not in allowed:
+            raise ConfigError(
+                record("summary_options", f"keys must be among {', '.join(allowed)}", key)
+            )
     summ = summary(res, **options)
     if isinstance(summ, list):
         raise ConfigError(
