@@ -535,9 +535,21 @@ def first_passage_time(
     ``y_i <= min_O (y_O - a_O) - depth`` (gravity along ``-y``; ``depth = 0`` is the
     criterion by which :func:`~fiberrs.analysis.classify` sees a fiber that has passed).
 
-    Returns ``(time, observed)``: the time since the first frame (``T``) and ``True``, or the
-    run's duration and ``False`` (censored) when the fiber never got there. A frame time: the
-    passage happened in the frame interval before it.
+    Parameters
+    ----------
+    res
+        a run (:class:`fiberrs.Result`, or any :class:`~fiberrs.analysis.ResultLike`).
+    depth
+        how far below the lowest obstacle surface (``L``; negative: above it).
+    fiber
+        which fiber of a scene (default: the only one).
+
+    Returns
+    -------
+    tuple of (float, bool)
+        ``(time, observed)``: the time since the first frame (``T``) and ``True``, or the
+        run's duration and ``False`` (censored) when the fiber never got there. A frame time:
+        the passage happened in the frame interval before it.
 
     Raises
     ------
@@ -751,6 +763,31 @@ def ensemble_table(
       ``_high`` likewise;
     - ``n_shift`` (runs that glided), ``shift_mean``, ``shift_std`` and ``shift_mean_low``,
       ``shift_mean_high`` (:func:`mean_interval`, ``shift_method``; ``L``).
+
+    Parameters
+    ----------
+    table
+        the run table (columns ``status``, ``outcome``, ``first_contact_time``,
+        ``leave_time``, ``residence_time``, ``shift_delta_x``; one-fiber runs).
+    by
+        the columns that define an ensemble (a name or a sequence of names).
+    confidence
+        the level of every interval, in ``(0, 1)``.
+    method
+        the interval of ``p_trapped``: ``"wilson"`` or ``"clopper-pearson"``.
+    shift_method
+        the interval of ``shift_mean``: ``"t"`` or ``"bootstrap"``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        one row per ensemble, in the sorted order of ``by``.
+
+    Raises
+    ------
+    ConfigError
+        naming ``by`` (no such column), ``table`` (no ``outcome`` column, or runs of several
+        fibers), ``confidence``, ``method`` or ``shift_method``.
 
     Examples
     --------
