@@ -36,6 +36,8 @@ from fiberrs.analysis.ensemble import (
     proportion_interval,
     residence_times,
     run_table,
+    survival_curves,
+    table_times,
 )
 from scipy import stats
 from support import cli
@@ -267,6 +269,14 @@ def test_ensemble_table_statistics() -> None:
     assert (a["shift_mean"], a["shift_mean_low"], a["shift_mean_high"]) == pytest.approx(
         (m.mean, m.low, m.high)
     )
+    with pytest.raises(ConfigError, match="what: must be one of 'residence', 'first_passage'"):
+        table_times(_table(), "contact")
+    with pytest.raises(ConfigError, match="table: must have a column 'first_passage_time'"):
+        table_times(_table(), "first_passage")
+    failed = pd.DataFrame({"kT": [1e-3], "status": ["failed"], "outcome": [None]})
+    none = ensemble_table(failed, by="kT").iloc[0]  # every run failed: no summary columns
+    assert (none["n_completed"], none["n_residence"]) == (0, 0)
+    assert math.isnan(none["p_trapped"]) and math.isnan(none["residence_median"])
     whole = ensemble_table(_table())
     assert len(whole) == 1 and whole["n_runs"].iloc[0] == 10 and whole["n_trapped"].iloc[0] == 2
     with pytest.raises(ConfigError, match="by: must name columns of the table, no column 'Pe'"):
@@ -337,10 +347,16 @@ def test_a_seed_sweep_gives_the_ensemble_table(seed_sweep: Any) -> None:
         p = proportion_interval(int(row["n_trapped"]), 8)
         assert (row["p_trapped"], row["p_trapped_low"], row["p_trapped_high"]) == p[2:5]
         assert row["n_first_passage"] == 8
-    # a run still in contact at its last frame is censored, one that left is observed
+    # a run still in contact at its last frame is censored, one that left is observed; the
+    # table's times are the results' own
     times = residence_times(results[:8])
     contact_at_end = [bool(r.system.obstacle_contacts(r.positions)[-1].any()) for r in results]
     np.testing.assert_array_equal(times.observed, ~np.array(contact_at_end[:8]))
+    from_table = table_times(direct[direct["Dx_over_L"] == 0.0])
+    np.testing.assert_array_equal(from_table.durations, times.durations)
+    np.testing.assert_array_equal(from_table.observed, times.observed)
+    passage = table_times(direct, "first_passage")
+    np.testing.assert_array_equal(passage.durations, first_passage_times(results).durations)
     km = kaplan_meier(times)
     assert (centred["residence_median_low"], centred["residence_median"]) == km.quantile(0.5)[:2]
     shifts = direct[(direct["Dx_over_L"] == 0.2) & (direct["outcome"] == "glided")]
@@ -378,8 +394,11 @@ def test_ensemble_plots(seed_sweep: Any) -> None:
     table = run_table(results, summary_options=NOISY)
     fig = Figure(figsize=(12, 3))
     ax1, ax2, ax3 = fig.subplots(1, 3)
-    curves = {"centred": kaplan_meier(residence_times(results[:8]))}
-    curves["off-centre"] = kaplan_meier(residence_times(results[8:]))
+    curves = survival_curves(table, by="Dx_over_L")
+    assert list(curves) == ["Dx_over_L = 0.0", "Dx_over_L = 0.2"]
+    assert curves["Dx_over_L = 0.2"].survival.tolist() == (
+        kaplan_meier(residence_times(results[8:])).survival.tolist()
+    )
     art = plot_survival(curves, ax1)
     assert sum(isinstance(a, PolyCollection) for a in art) == 2  # one band per curve
     plot_shift_distribution(table, by="Dx_over_L", ax=ax2)

@@ -82,6 +82,8 @@ __all__ = [
     "run_row",
     "run_table",
     "shift_values",
+    "survival_curves",
+    "table_times",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -692,16 +694,13 @@ def _group_row(
         out.update(p_trapped=p.estimate, p_trapped_low=p.low, p_trapped_high=p.high)
     else:
         out.update(p_trapped=math.nan, p_trapped_low=math.nan, p_trapped_high=math.nan)
-    # residence on the obstacle: every completed run that touched it; censored if still there
-    first = np.array([_number(v) for v in done.get("first_contact_time", [])], dtype=float)
-    touched = np.isfinite(first)
-    res_t = np.array([_number(v) for v in done.get("residence_time", [])], dtype=float)[touched]
-    left = np.isfinite(np.array([_number(v) for v in done.get("leave_time", [])], dtype=float))
-    out.update(_survival_columns("residence", res_t, left[touched], confidence))
+    empty = CensoredTimes(np.zeros(0), np.zeros(0, dtype=bool))
+    has_contacts = "first_contact_time" in done  # no summary at all if every run failed
+    residence = table_times(done, "residence") if has_contacts else empty
+    out.update(_survival_columns("residence", residence, confidence))
     if "first_passage_time" in done:
-        fp = np.array([_number(v) for v in done["first_passage_time"]], dtype=float)
-        seen = done["first_passage_observed"].to_numpy(dtype=bool)
-        out.update(_survival_columns("first_passage", fp, seen, confidence))
+        times = table_times(done, "first_passage")
+        out.update(_survival_columns("first_passage", times, confidence))
     shift = shift_values(done)
     out["n_shift"] = int(shift.size)
     if shift.size >= 2:
@@ -714,20 +713,90 @@ def _group_row(
     return out
 
 
-def _survival_columns(
-    name: str, durations: FloatArray, observed: BoolArray, confidence: float
-) -> dict[str, Any]:
+#: The censored times a run table holds (:func:`table_times`).
+TABLE_TIMES = ("residence", "first_passage")
+
+
+def table_times(table: Any, what: str = "residence") -> CensoredTimes:
+    """The right-censored times of the completed runs of a run table (``T``).
+
+    ``what="residence"``: every run that touched an obstacle (a ``first_contact_time``), its
+    ``residence_time``, observed where it has a ``leave_time`` (it left), censored where not
+    (still in contact at its last frame); as :func:`residence_times` of the results.
+    ``what="first_passage"``: the ``first_passage_time`` and ``first_passage_observed``
+    columns (:func:`run_table` with ``depth``, or the sweep's ``ensembles(depth=)``), the
+    runs with a time.
+
+    Raises
+    ------
+    ConfigError
+        naming ``what`` (not one of :data:`TABLE_TIMES`) or ``table`` (a column missing).
+    """
+    _choice("what", what, TABLE_TIMES)
+    df = as_table(table)
+    if "status" in df:
+        df = df[df["status"].to_numpy(dtype=object) == "completed"]
+    need = (
+        ("first_contact_time", "residence_time", "leave_time")
+        if what == "residence"
+        else ("first_passage_time", "first_passage_observed")
+    )
+    for col in need:
+        if col not in df:
+            raise ConfigError(record("table", f"must have a column {col!r} (a run table)"))
+
+    def numbers(col: str) -> FloatArray:
+        return np.array([_number(v) for v in df[col]], dtype=float)
+
+    if what == "residence":
+        keep = np.isfinite(numbers("first_contact_time"))
+        durations = numbers("residence_time")
+        observed = np.isfinite(numbers("leave_time"))
+    else:
+        durations = numbers("first_passage_time")
+        keep = np.isfinite(durations)
+        observed = np.array([bool(v) for v in df["first_passage_observed"]], dtype=bool)
+    return CensoredTimes(durations[keep], observed[keep])
+
+
+def survival_curves(
+    table: Any,
+    by: str | None = None,
+    what: str = "residence",
+    *,
+    confidence: float = 0.95,
+    transform: str = "log-log",
+) -> dict[str, SurvivalCurve]:
+    """The Kaplan–Meier curve of the censored times :func:`table_times` of a run table, per
+    value of the column ``by`` (labelled ``"by = value"``) or of all its rows (label ``""``):
+    for :func:`fiberrs.plotting.plot_survival`. Groups without a time are left out.
+
+    Raises
+    ------
+    ConfigError
+        naming ``by`` (no such column), or as :func:`table_times` and :func:`kaplan_meier`.
+    """
+    df = as_table(table)
+    if by is not None and by not in df:
+        raise ConfigError(record("by", "must name a column of the table", by))
+    groups = [("", df)] if by is None else [(f"{by} = {k}", g) for k, g in df.groupby(by)]
+    out = {}
+    for label, group in groups:
+        times = table_times(group, what)
+        if times.durations.size:
+            out[label] = kaplan_meier(times, confidence=confidence, transform=transform)
+    return out
+
+
+def _survival_columns(name: str, times: CensoredTimes, confidence: float) -> dict[str, Any]:
     """``n_NAME`` (at risk), ``n_NAME_observed`` and the Kaplan–Meier median with its
     interval (``NAME_median``, ``_low``, ``_high``; ``inf``: not reached, ``nan``: no run)."""
-    ok = np.isfinite(durations)
     out: dict[str, Any] = {
-        f"n_{name}": int(ok.sum()),
-        f"n_{name}_observed": int(observed[ok].sum()),
+        f"n_{name}": int(times.durations.size),
+        f"n_{name}_observed": int(times.observed.sum()),
     }
-    if ok.any():
-        low, median, high = kaplan_meier(
-            durations[ok], observed[ok], confidence=confidence
-        ).quantile(0.5)
+    if times.durations.size:
+        low, median, high = kaplan_meier(times, confidence=confidence).quantile(0.5)
     else:
         low = median = high = math.nan
     out.update({f"{name}_median": median, f"{name}_median_low": low, f"{name}_median_high": high})
