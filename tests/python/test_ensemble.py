@@ -85,6 +85,11 @@ def test_proportion_interval_names_bad_input() -> None:
 
 
 def test_mean_interval_t_and_bootstrap() -> None:
+    """The t interval is scipy's exactly. The percentile bootstrap of a normal sample's mean
+    (200 values, 9,999 resamples) has ends within 10 % of the t interval's width of the t
+    ends: their difference is the bootstrap's O(1/n) bias plus a Monte-Carlo error of about
+    1 % of the width, so 10 % is about 10 of its standard deviations (false-failure rate far
+    below 1e-6)."""
     rng = np.random.default_rng(3)
     x = rng.normal(0.3, 0.1, size=200)
     m = mean_interval(x, confidence=0.9)
