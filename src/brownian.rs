@@ -187,7 +187,8 @@ pub struct BrownianStats {
     pub n_lanczos_iterations: usize,
     /// The largest Lanczos error estimate (relative change at exit) over the draws.
     pub lanczos_error: f64,
-    /// Seconds drawing the noise (square root and obstacle correction).
+    /// Seconds drawing the noise (square root and obstacle correction; with Cholesky the
+    /// dense `M_eff` is the Jacobian's, so building it counts in `seconds_jacobian`).
     pub seconds_noise: f64,
     /// Seconds in the random finite differences.
     pub seconds_drift: f64,
@@ -299,6 +300,8 @@ impl<'a> Brownian<'a> {
     }
 
     /// One draw of `M_eff^{1/2} W` at state `y` (state coordinates, covariance `M_eff`).
+    /// The Cholesky draw takes the dense `M_eff` that the system's last Jacobian computed at
+    /// `y` where it holds it ([`System::cached_effective_mobility`]), else builds it.
     pub fn draw_noise(&mut self, y: &[f64]) -> Result<NoiseDraw> {
         let pos = self.positions(y)?;
         match self.noise {
@@ -315,7 +318,10 @@ impl<'a> Brownian<'a> {
             }
             _ => {
                 let z = self.normals(self.system.n_dof());
-                let noise = noise_cholesky(self.system, &pos, &z)?;
+                let noise = match self.system.cached_effective_mobility(&pos) {
+                    Some(m) => cholesky_noise_of((*m).clone(), &z)?,
+                    None => noise_cholesky(self.system, &pos, &z)?,
+                };
                 Ok(NoiseDraw {
                     noise,
                     iterations: 0,
@@ -347,11 +353,13 @@ impl<'a> Brownian<'a> {
         let t1 = Instant::now();
         let div = self.draw_divergence(y)?;
         let t2 = Instant::now();
+        // The Jacobian before the noise: its dense M_eff (computed at y) is the Cholesky
+        // draw's. The order of the random numbers is unchanged (the Jacobian draws none).
+        let jac = sys.jacobian_col_major(y)?;
+        let t3 = Instant::now();
         let draw = self.draw_noise(y)?;
         self.stats.n_lanczos_iterations += draw.iterations;
         self.stats.lanczos_error = self.stats.lanczos_error.max(draw.error);
-        let t3 = Instant::now();
-        let jac = sys.jacobian_col_major(y)?;
         let t4 = Instant::now();
         let scale = (2.0 * kt * h).sqrt();
         let mut dy: Vec<f64> = (0..n)
@@ -372,8 +380,8 @@ impl<'a> Brownian<'a> {
         let t5 = Instant::now();
         self.stats.seconds_rhs += (t1 - t0).as_secs_f64();
         self.stats.seconds_drift += (t2 - t1).as_secs_f64();
-        self.stats.seconds_noise += (t3 - t2).as_secs_f64();
-        self.stats.seconds_jacobian += (t4 - t3).as_secs_f64();
+        self.stats.seconds_jacobian += (t3 - t2).as_secs_f64();
+        self.stats.seconds_noise += (t4 - t3).as_secs_f64();
         self.stats.seconds_solve += (t5 - t4).as_secs_f64();
         self.check_step(&dy, t, h)?;
         for (yi, d) in y.iter_mut().zip(&dy) {
@@ -422,7 +430,12 @@ impl<'a> Brownian<'a> {
 /// `L_S z` with `M_eff = L_S L_Sᵀ` (dense Cholesky, sequential: bit-identical for any thread
 /// count) at fiber `positions`; `z` of the state's length.
 pub fn noise_cholesky(system: &System, positions: &[f64], z: &[f64]) -> Result<Vec<f64>> {
-    let mut l = system.effective_mobility(positions)?;
+    cholesky_noise_of(system.effective_mobility(positions)?, z)
+}
+
+/// `L z` with `m = L Lᵀ` (dense Cholesky in place of `m`, sequential: bit-identical for any
+/// thread count); `z` of `m`'s order.
+fn cholesky_noise_of(mut l: Mat<f64>, z: &[f64]) -> Result<Vec<f64>> {
     let n = l.nrows();
     if z.len() != n {
         return Err(FiberError::invalid(

@@ -1119,6 +1119,36 @@ impl System {
         fiber_pair * f * (f - 1.0) / 2.0 + pair * f * o + 2.0 * (d * o).powi(2)
     }
 
+    /// The dense effective mobility over the whole state that the last
+    /// [`Self::jacobian_blocks`] holds, when it is exactly [`Self::effective_mobility`] at
+    /// `positions`: the dense coupling (one block of every fiber, not the local blocks of
+    /// [`JacobianCoupling::Blocks`]), computed at these very positions (bit for bit). `None`
+    /// otherwise. The stochastic step ([`crate::brownian`]) draws its noise from it instead of
+    /// building the same matrix twice.
+    pub fn cached_effective_mobility(&self, positions: &[f64]) -> Option<Arc<faer::Mat<f64>>> {
+        if self.jacobian == JacobianCoupling::Blocks {
+            return None;
+        }
+        let cache = self
+            .mobility_cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        match cache.as_slice() {
+            [(cluster, p0, m)]
+                if cluster.len() == self.fibers.len()
+                    && cluster.iter().enumerate().all(|(i, &k)| i == k)
+                    && p0.len() == positions.len()
+                    && p0
+                        .iter()
+                        .zip(positions)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()) =>
+            {
+                Some(Arc::clone(m))
+            }
+            _ => None,
+        }
+    }
+
     /// An estimate of one Jacobian evaluation's work in the units of [`Self::rhs_work`]: the
     /// product `M_eff K` over the blocks of the last Jacobian, `10 d m²` for a block of order
     /// `m` (`K` has about five `d × d` blocks per block column: the bending stencil and the

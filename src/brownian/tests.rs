@@ -190,6 +190,33 @@ fn cholesky_noise_is_the_factor_of_m_eff() {
 }
 
 #[test]
+fn the_jacobians_m_eff_is_the_noises_bit_for_bit() {
+    // The step draws the Cholesky noise from the M_eff its Jacobian built at the same state:
+    // it must be the matrix built afresh, and a moved state must not reuse it.
+    for planar in [false, true] {
+        let sys = scene(planar, true);
+        let pos = positions();
+        let y = sys.state_from_positions(&pos).unwrap();
+        assert!(sys.cached_effective_mobility(&pos).is_none());
+        sys.jacobian_col_major(&y).unwrap();
+        let cached = sys.cached_effective_mobility(&pos).unwrap();
+        let fresh = sys.effective_mobility(&pos).unwrap();
+        assert_eq!(
+            (cached.nrows(), cached.ncols()),
+            (fresh.nrows(), fresh.ncols())
+        );
+        for j in 0..fresh.ncols() {
+            for i in 0..fresh.nrows() {
+                assert_eq!(cached[(i, j)].to_bits(), fresh[(i, j)].to_bits());
+            }
+        }
+        let mut moved = pos.clone();
+        moved[0] += 1e-9;
+        assert!(sys.cached_effective_mobility(&moved).is_none());
+    }
+}
+
+#[test]
 fn random_finite_differences_give_the_divergence_of_m_eff() {
     // Σ_j RFD(e_j) is Σ_j ∂_j M_eff[:, j] to O(δ²); against central differences of the dense
     // M_eff with a step of 1e-5 a (truncation ~1e-10 relative, round-off ~1e-11/1e-5).
