@@ -225,3 +225,21 @@ def test_flow_depth_located_numbers_and_the_two_integrators() -> None:
             assert abs(float(flow[k][col]) - float(deep[k][col])) <= 0.003, (k, col)
         t_f = float(flow[k]["t_first_contact/T (located)"])
         assert abs(t_f - float(deep[k]["t_first_contact/T (located)"])) <= 1e-3, k
+
+
+def test_dld_under_flow_zigzags_where_gravity_bumped() -> None:
+    """reproduction.md, "The same array under a mean flow": every flow run zigzags (ratio
+    within 0.15, 13 of 14 within 0.08, 9.4-12.1 rows), and the pairs that bumped under
+    gravity (epsilon = 0.3, lambda >= 2.5 L, Be = 10) do not bump in the flow."""
+    flow = {r["label"]: r for r in rows(OUT / "dld_periodic" / "dld_flow_runs.csv")}
+    gravity = {r["label"]: r for r in rows(OUT / "dld_periodic" / "dld_runs.csv")}
+    assert len(flow) == 14 and set(flow) <= set(gravity)
+    ratios = [float(r["ratio_to_shift"]) for r in flow.values()]
+    assert all(r["mode"] == "zigzag" for r in flow.values())
+    assert max(abs(q) for q in ratios) <= 0.15
+    assert sum(abs(q) <= 0.08 for q in ratios) == 13
+    n_rows = [float(r["rows"]) for r in flow.values()]
+    assert round(min(n_rows), 1) == 9.4 and round(max(n_rows), 1) == 12.1
+    for label in ("eps0.3-lam2.5-Be10", "eps0.3-lam4-Be10"):
+        assert gravity[label]["mode"] == "bump"
+        assert abs(float(flow[label]["ratio_to_shift"])) < 0.05
