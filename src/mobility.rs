@@ -221,10 +221,12 @@ impl Mobility {
             out.copy_from_slice(&split.product_unchecked((&p, &a), (&p, &a, &f), true, held));
             return;
         }
-        sym_matvec_soa_on(self.isa, &src.soa, self.viscosity, out);
-        if let Some(w) = &self.wall {
-            wall::add_wall_sym_matvec_on(self.isa, w, &src.soa, &src.heights, self.viscosity, out);
-            damp(&src.damping, out);
+        match &self.wall {
+            None => sym_matvec_soa_on(self.isa, &src.soa, self.viscosity, out),
+            Some(w) => {
+                wall::rpb_sym_matvec_on(self.isa, w, &src.soa, &src.heights, self.viscosity, out);
+                damp(&src.damping, out);
+            }
         }
     }
 
@@ -238,19 +240,21 @@ impl Mobility {
             out.copy_from_slice(&split.product_unchecked((&tp, &ta), (&sp, &sa, &f), false, held));
             return;
         }
-        rect_matvec_soa_on(self.isa, &tgt.soa, &src.soa, self.viscosity, false, out);
-        if let Some(w) = &self.wall {
-            wall::add_wall_rect_matvec_on(
-                self.isa,
-                w,
-                &tgt.soa,
-                &tgt.heights,
-                &src.soa,
-                &src.heights,
-                self.viscosity,
-                out,
-            );
-            damp(&tgt.damping, out);
+        match &self.wall {
+            None => rect_matvec_soa_on(self.isa, &tgt.soa, &src.soa, self.viscosity, false, out),
+            Some(w) => {
+                wall::rpb_rect_matvec_on(
+                    self.isa,
+                    w,
+                    &tgt.soa,
+                    &tgt.heights,
+                    &src.soa,
+                    &src.heights,
+                    self.viscosity,
+                    out,
+                );
+                damp(&tgt.damping, out);
+            }
         }
     }
 
@@ -291,14 +295,8 @@ impl Mobility {
                 } else {
                     (Vector3::from(*rj) + nv * (ej - hj), aj)
                 };
-                let free = if same {
-                    Matrix3::identity() * self_mobility(ai, self.viscosity)
-                } else {
-                    rpy_block(&si.into(), &sj.into(), ai, aj, self.viscosity)
-                };
                 let damping = (hi / ai).min(1.0) * (hj / aj).min(1.0);
-                (free + wall::wall_correction(&(si - sj), ei, ej, ai, aj, &nv, self.viscosity))
-                    * damping
+                wall::rpb_block(&(si - sj), ei, ej, ai, aj, &nv, same, self.viscosity) * damping
             }
         }
     }

@@ -19,11 +19,12 @@
 //! depends only on `N`, and the partial results are summed in tile order, so the result is
 //! bit-identical whatever the number of rayon threads.
 //!
-//! On x86_64 CPUs with AVX-512F (detected at run time) the products use explicit AVX-512
-//! kernels (module `avx512`): `1/r` from `vrsqrt14pd` plus a third-order correction, near pairs
-//! (`r ≤ a_i + a_j` and the self pair) masked out of the vector path and evaluated exactly by the
-//! scalar code, 8 target rows per register block and L1-sized column blocks. Elsewhere a portable
-//! kernel (compiled for AVX2+FMA when available) computes the same thing. Both agree with the
+//! On x86_64 the products run hand-written kernels (module `vector`, one body generic over the
+//! register) on the path [`crate::simd`] selects: AVX-512 (8 lanes, `1/r` from `vrsqrt14pd`
+//! plus a third-order correction) or AVX2 + FMA (4 lanes, `1/r` by `vsqrtpd` and `vdivpd`);
+//! near pairs (`r ≤ a_i + a_j` and the self pair) are masked out of the vector path and
+//! evaluated exactly by the scalar code, several target rows per register block and L1-sized
+//! column blocks. The portable kernel (plain Rust) computes the same thing. All agree with the
 //! dense matrix to ~1e-15 relative.
 
 use std::f64::consts::PI;
@@ -32,7 +33,7 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::error::{check_finite, check_positive, check_positive_scalar, FiberError, Result};
-use crate::simd::{self, multiversion, Isa};
+use crate::simd::{self, Isa, Num};
 
 /// Viscosity `η` of the functions' Python defaults and of a scene's configuration: the
 /// unit of a `Case` (`T = L η / W`).
@@ -394,6 +395,28 @@ fn far_coefficients(d: [f64; 3], s: f64, a2: f64, pref: f64) -> (bool, f64, f64)
 /// Reciprocal-velocity arrays `(u_x, u_y, u_z)` of the sources of a symmetric product.
 type Recip<'x, 'y, 'z> = (&'x mut [f64], &'y mut [f64], &'z mut [f64]);
 
+/// `(f, g/r²)` of a pair at separation `d` in any regime ([`rpy_coefficients`]; `g/r²` is
+/// zero where `g` is, so coincident centres give no 0/0).
+#[inline]
+pub(crate) fn exact_coefficients(d: [f64; 3], ai: f64, aj: f64, viscosity: f64) -> (f64, f64) {
+    let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let (f, g) = rpy_coefficients(r, ai, aj, viscosity);
+    (f, if g != 0.0 { g / r / r } else { 0.0 })
+}
+
+/// `f F + (g/r²)(d·F) d`, lane-wise: the velocity of one bead of a pair from the force `F` on
+/// the other (the same formula for either bead, the block being symmetric). On `f64` (the
+/// scalar exact path) and on the vector kernels' registers alike.
+#[inline(always)]
+pub(crate) fn apply_block<V: Num>(f: V, gg: V, d: [V; 3], force: [V; 3]) -> [V; 3] {
+    let w = gg * V::fma(d[2], force[2], V::fma(d[1], force[1], d[0] * force[0]));
+    [
+        V::fma(w, d[0], f * force[0]),
+        V::fma(w, d[1], f * force[1]),
+        V::fma(w, d[2], f * force[2]),
+    ]
+}
+
 /// Exact contribution of source `j` to target `i` (any regime); reciprocal part into `recip`.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
@@ -411,22 +434,14 @@ fn pair_exact(
         return [0.0; 3];
     }
     let d = [xi[0] - src.x[j], xi[1] - src.y[j], xi[2] - src.z[j]];
-    let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-    let (f, g) = rpy_coefficients(r, ai, src.a[j], viscosity);
-    let gg = if g != 0.0 { g / r / r } else { 0.0 };
-    let fj = [src.fx[j], src.fy[j], src.fz[j]];
-    let dfj = d[0] * fj[0] + d[1] * fj[1] + d[2] * fj[2];
+    let (f, gg) = exact_coefficients(d, ai, src.a[j], viscosity);
     if let Some((o, (ux, uy, uz))) = recip {
-        let dfi = d[0] * fi[0] + d[1] * fi[1] + d[2] * fi[2];
-        ux[o] += f * fi[0] + gg * dfi * d[0];
-        uy[o] += f * fi[1] + gg * dfi * d[1];
-        uz[o] += f * fi[2] + gg * dfi * d[2];
+        let v = apply_block(f, gg, d, fi);
+        ux[o] += v[0];
+        uy[o] += v[1];
+        uz[o] += v[2];
     }
-    [
-        f * fj[0] + gg * dfj * d[0],
-        f * fj[1] + gg * dfj * d[1],
-        f * fj[2] + gg * dfj * d[2],
-    ]
+    apply_block(f, gg, d, [src.fx[j], src.fy[j], src.fz[j]])
 }
 
 /// Rows per tile of the symmetric product: a function of `n` only (determinism). A multiple of
@@ -435,102 +450,157 @@ fn sym_tile_rows(n: usize) -> usize {
     (n / 32).clamp(64, 1024).div_ceil(32) * 32
 }
 
-multiversion! {
-    /// Portable version of one row tile `[i0, i1)` of the symmetric product: pairs (i, j) with i
-    /// in the tile and j > i. `bx, by, bz` receive velocities of beads `base..padded`
-    /// (index `j − base`), `base ≤ i0`.
-    #[allow(clippy::too_many_arguments)]
-    fn sym_tile / sym_tile_avx2(src: &BeadSoa, i0: usize, i1: usize, viscosity: f64, base: usize, bx: &mut [f64], by: &mut [f64], bz: &mut [f64]) -> () {
-        let padded = src.x.len();
-        // Diagonal band: for each i, columns i+1 .. aligned start of the column blocks.
-        let band_end = (i1.div_ceil(LANES) * LANES).min(padded);
+/// Portable version of one row tile `[i0, i1)` of the symmetric product: pairs (i, j) with i
+/// in the tile and j > i. `bx, by, bz` receive velocities of beads `base..padded`
+/// (index `j − base`), `base ≤ i0`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn sym_tile(
+    src: &BeadSoa,
+    i0: usize,
+    i1: usize,
+    viscosity: f64,
+    base: usize,
+    bx: &mut [f64],
+    by: &mut [f64],
+    bz: &mut [f64],
+) {
+    let padded = src.x.len();
+    // Diagonal band: for each i, columns i+1 .. aligned start of the column blocks.
+    let band_end = (i1.div_ceil(LANES) * LANES).min(padded);
+    for i in i0..i1 {
+        let xi = [src.x[i], src.y[i], src.z[i]];
+        let fi = [src.fx[i], src.fy[i], src.fz[i]];
+        let ai = src.a[i];
+        let lo = i + 1;
+        if lo < band_end {
+            let o = lo - base;
+            let u = row_kernel(
+                xi,
+                fi,
+                ai,
+                src,
+                lo,
+                band_end,
+                i,
+                viscosity,
+                Some((&mut bx[o..], &mut by[o..], &mut bz[o..])),
+            );
+            bx[i - base] += u[0];
+            by[i - base] += u[1];
+            bz[i - base] += u[2];
+        }
+    }
+    // Off-diagonal columns [band_end, padded) in cache blocks.
+    let mut c0 = band_end;
+    while c0 < padded {
+        let c1 = (c0 + COL_BLOCK).min(padded);
+        let o = c0 - base;
         for i in i0..i1 {
             let xi = [src.x[i], src.y[i], src.z[i]];
             let fi = [src.fx[i], src.fy[i], src.fz[i]];
-            let ai = src.a[i];
-            let lo = i + 1;
-            if lo < band_end {
-                let o = lo - base;
-                let u = row_kernel(xi, fi, ai, src, lo, band_end, i, viscosity,
-                    Some((&mut bx[o..], &mut by[o..], &mut bz[o..])));
-                bx[i - base] += u[0];
-                by[i - base] += u[1];
-                bz[i - base] += u[2];
-            }
+            let u = row_kernel(
+                xi,
+                fi,
+                src.a[i],
+                src,
+                c0,
+                c1,
+                usize::MAX,
+                viscosity,
+                Some((&mut bx[o..], &mut by[o..], &mut bz[o..])),
+            );
+            bx[i - base] += u[0];
+            by[i - base] += u[1];
+            bz[i - base] += u[2];
         }
-        // Off-diagonal columns [band_end, padded) in cache blocks.
-        let mut c0 = band_end;
-        while c0 < padded {
-            let c1 = (c0 + COL_BLOCK).min(padded);
-            let o = c0 - base;
-            for i in i0..i1 {
-                let xi = [src.x[i], src.y[i], src.z[i]];
-                let fi = [src.fx[i], src.fy[i], src.fz[i]];
-                let u = row_kernel(xi, fi, src.a[i], src, c0, c1, usize::MAX, viscosity,
-                    Some((&mut bx[o..], &mut by[o..], &mut bz[o..])));
-                bx[i - base] += u[0];
-                by[i - base] += u[1];
-                bz[i - base] += u[2];
-            }
-            c0 = c1;
-        }
+        c0 = c1;
     }
 }
 
-multiversion! {
-    /// Portable version: targets `[t0, t1)` of `tgt` against every source of `src` (no symmetry).
-    #[allow(clippy::too_many_arguments)]
-    fn rect_tile / rect_tile_avx2(tgt: &BeadSoa, src: &BeadSoa, t0: usize, t1: usize, viscosity: f64, skip_same: bool, out: &mut [f64]) -> () {
-        let padded = src.x.len();
-        for i in t0..t1 {
-            let xi = [tgt.x[i], tgt.y[i], tgt.z[i]];
-            let u = row_kernel(xi, [0.0; 3], tgt.a[i], src, 0, padded,
-                if skip_same { i } else { usize::MAX }, viscosity, None);
-            let o = 3 * (i - t0);
-            out[o] = u[0];
-            out[o + 1] = u[1];
-            out[o + 2] = u[2];
-        }
+/// Portable version: targets `[t0, t1)` of `tgt` against every source of `src` (no symmetry).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn rect_tile(
+    tgt: &BeadSoa,
+    src: &BeadSoa,
+    t0: usize,
+    t1: usize,
+    viscosity: f64,
+    skip_same: bool,
+    out: &mut [f64],
+) {
+    let padded = src.x.len();
+    for i in t0..t1 {
+        let xi = [tgt.x[i], tgt.y[i], tgt.z[i]];
+        let u = row_kernel(
+            xi,
+            [0.0; 3],
+            tgt.a[i],
+            src,
+            0,
+            padded,
+            if skip_same { i } else { usize::MAX },
+            viscosity,
+            None,
+        );
+        let o = 3 * (i - t0);
+        out[o] = u[0];
+        out[o + 1] = u[1];
+        out[o + 2] = u[2];
     }
 }
 
-/// Explicit AVX-512 kernels (x86_64, selected at run time).
+/// Hand-written vector kernels (x86_64, selected at run time), generic over the register:
+/// AVX-512 ([`V8`], 8 lanes) and AVX2 + FMA ([`V4`], 4 lanes), one body for both.
 ///
-/// Same arithmetic plan as the portable kernel, but: `1/r` from `vrsqrt14pd` (relative error
-/// < 2⁻¹⁴) refined by one correction step, the series of `(1 − e)^(−1/2)` through `e³` with
-/// `e = 1 − r² y₀²` (truncation error `35e⁴/128` < 1e-16, far below the 1e-12 tolerance of the
-/// products); near pairs (`r ≤ a_i + a_j`, regimes II/III, and the self pair) are masked out of
-/// the vector path and evaluated by the scalar [`pair_exact`]; `R` target rows share each
-/// chunk of 8 sources (and, in the symmetric product, one load/store of the sources'
-/// reciprocal velocities); columns are blocked so that a block's sources and reciprocal
-/// velocities stay in L1.
+/// Same arithmetic plan as the portable kernel, but: `1/r` from [`Lanes::inv_sqrt`]
+/// (AVX-512: `vrsqrt14pd` refined to a few ulp, [`crate::simd::x86::inv_sqrt_512`]; AVX2:
+/// `vsqrtpd` and `vdivpd`); near pairs (`r ≤ a_i + a_j`, regimes II/III, and the self pair)
+/// are masked out of the vector path and evaluated by the scalar [`pair_exact`]; `R` target
+/// rows share each chunk of sources (and, in the symmetric product, one load/store of the
+/// sources' reciprocal velocities); columns are blocked so that a block's sources and
+/// reciprocal velocities stay in L1.
 #[cfg(target_arch = "x86_64")]
-pub(crate) mod avx512 {
-    use std::arch::x86_64::*;
+pub(crate) mod vector {
+    use crate::simd::x86::{Lanes, V4, V8};
 
-    use super::{pair_exact, BeadSoa, Recip, LANES, PI};
+    use super::{apply_block, pair_exact, BeadSoa, Recip, LANES, PI};
 
-    /// Target rows per register block.
-    const R: usize = 8;
+    /// Target rows per register block of the AVX-512 kernels (32 registers).
+    const R512: usize = 8;
+    /// Target rows per register block of the AVX2 kernels (16 registers).
+    const R256: usize = 4;
     /// Columns per cache block of the off-diagonal part of the symmetric product: 8 source
     /// arrays and 3 reciprocal-velocity arrays of 256 doubles (22 KiB).
     const COL_BLOCK: usize = 256;
-    /// Chunks of 8 columns per pass of a row block: the near-pair masks of a pass are kept and
-    /// the near pairs evaluated (scalar, exact) after it, outside the hot loop.
-    const PASS_CHUNKS: usize = 64;
+    /// Columns per pass of a row block: the near-pair masks of a pass are kept and the near
+    /// pairs evaluated (scalar, exact) after it, outside the hot loop.
+    const PASS_COLS: usize = 512;
+    /// Chunks per pass at the narrowest register (4 lanes).
+    const PASS_CHUNKS: usize = PASS_COLS / 4;
 
     /// One target bead (scalars; broadcast at use).
     #[derive(Clone, Copy)]
-    struct Row {
-        x: f64,
-        y: f64,
-        z: f64,
-        fx: f64,
-        fy: f64,
-        fz: f64,
-        a: f64,
-        a2: f64,
-        skip: usize,
+    pub(crate) struct Row {
+        /// Centre.
+        pub(crate) x: f64,
+        /// Centre.
+        pub(crate) y: f64,
+        /// Centre.
+        pub(crate) z: f64,
+        /// Force (zero in a rectangular product).
+        pub(crate) fx: f64,
+        /// Force.
+        pub(crate) fy: f64,
+        /// Force.
+        pub(crate) fz: f64,
+        /// Radius.
+        pub(crate) a: f64,
+        /// Squared radius.
+        pub(crate) a2: f64,
+        /// Source index to leave out (the target itself), or `usize::MAX`.
+        pub(crate) skip: usize,
     }
 
     #[inline(always)]
@@ -553,101 +623,87 @@ pub(crate) mod avx512 {
         }
     }
 
-    /// Eight consecutive sources.
-    struct Chunk {
-        x: __m512d,
-        y: __m512d,
-        z: __m512d,
-        a: __m512d,
-        a2: __m512d,
-        fx: __m512d,
-        fy: __m512d,
-        fz: __m512d,
+    /// `V::LANES` consecutive sources.
+    struct Chunk<V> {
+        x: V,
+        y: V,
+        z: V,
+        a: V,
+        a2: V,
+        fx: V,
+        fy: V,
+        fz: V,
     }
 
-    /// Loads sources `j .. j+8`.
+    /// Loads sources `j .. j + V::LANES`.
     ///
     /// # Safety
-    /// `j + 8 ≤ s.x.len()` (the padded length) and AVX-512F is available.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn load_chunk(s: &BeadSoa, j: usize) -> Chunk {
-        debug_assert!(j + LANES <= s.x.len());
+    /// `j + V::LANES ≤ s.x.len()` (the padded length) and `V`'s features are available.
+    #[inline(always)]
+    unsafe fn load_chunk<V: Lanes>(s: &BeadSoa, j: usize) -> Chunk<V> {
+        debug_assert!(j + V::LANES <= s.x.len());
+        // SAFETY: every array has the padded length (the caller's contract on `j`).
         unsafe {
             Chunk {
-                x: _mm512_loadu_pd(s.x.as_ptr().add(j)),
-                y: _mm512_loadu_pd(s.y.as_ptr().add(j)),
-                z: _mm512_loadu_pd(s.z.as_ptr().add(j)),
-                a: _mm512_loadu_pd(s.a.as_ptr().add(j)),
-                a2: _mm512_loadu_pd(s.a2.as_ptr().add(j)),
-                fx: _mm512_loadu_pd(s.fx.as_ptr().add(j)),
-                fy: _mm512_loadu_pd(s.fy.as_ptr().add(j)),
-                fz: _mm512_loadu_pd(s.fz.as_ptr().add(j)),
+                x: V::load(s.x.as_ptr().add(j)),
+                y: V::load(s.y.as_ptr().add(j)),
+                z: V::load(s.z.as_ptr().add(j)),
+                a: V::load(s.a.as_ptr().add(j)),
+                a2: V::load(s.a2.as_ptr().add(j)),
+                fx: V::load(s.fx.as_ptr().add(j)),
+                fy: V::load(s.fy.as_ptr().add(j)),
+                fz: V::load(s.fz.as_ptr().add(j)),
             }
         }
     }
 
-    /// Separations `d = r_i − r_j` and far-field (regime I) coefficients of one target against
-    /// 8 sources.
-    struct Pair {
-        dx: __m512d,
-        dy: __m512d,
-        dz: __m512d,
-        /// `f`, zero outside `valid` and for near pairs.
-        f: __m512d,
-        /// `g/r²`, zero outside `valid` and for near pairs.
-        gg: __m512d,
-        /// Near pairs (`r ≤ a_i + a_j`) within `valid`.
-        near: u8,
+    /// Far-field (regime I) coefficients of one target against a chunk of sources at
+    /// separations `d`: `(near, f, g/r²)`, `f = c (1 + q/3)`, `g/r² = c (1 − q)/r²`,
+    /// `c = pref/r`, `q = (a_i² + a_j²)/r²`, with `s = a_i + a_j`, `a2 = a_i² + a_j²`. `near`:
+    /// the lanes of `valid` with `r ≤ s` (taken by [`pair_exact`]); `f` and `g/r²` are zero
+    /// outside `valid` and on near lanes. The vector twin of [`super::far_coefficients`], also
+    /// the free part of the fused wall kernels.
+    #[inline(always)]
+    pub(crate) fn far_pair<V: Lanes>(
+        d: [V; 3],
+        s: V,
+        a2: V,
+        pref: V,
+        valid: V::Mask,
+    ) -> (V::Mask, V, V) {
+        let [dx, dy, dz] = d;
+        far_pair_r2(V::fma(dz, dz, V::fma(dy, dy, dx * dx)), s, a2, pref, valid)
     }
 
-    /// The far-field kernel for target `r` and the sources `s`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    fn pair(r: &Row, s: &Chunk, pref: __m512d, valid: u8) -> Pair {
-        let dx = _mm512_sub_pd(_mm512_set1_pd(r.x), s.x);
-        let dy = _mm512_sub_pd(_mm512_set1_pd(r.y), s.y);
-        let dz = _mm512_sub_pd(_mm512_set1_pd(r.z), s.z);
-        let r2 = _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
-        let sa = _mm512_add_pd(_mm512_set1_pd(r.a), s.a);
-        let near = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(valid, r2, _mm512_mul_pd(sa, sa));
-        let y = crate::simd::x86::inv_sqrt_512(r2);
-        // f = c (1 + q/3), g/r² = c (1 − q)/r², c = 1/(8πη r), q = (a_i² + a_j²)/r².
-        let far = valid & !near;
-        let inv_r2 = _mm512_mul_pd(y, y);
-        let c = _mm512_mul_pd(pref, y);
-        let q = _mm512_mul_pd(_mm512_add_pd(_mm512_set1_pd(r.a2), s.a2), inv_r2);
-        let c3 = _mm512_mul_pd(c, inv_r2);
-        Pair {
-            dx,
-            dy,
-            dz,
-            f: _mm512_maskz_fmadd_pd(far, c, _mm512_mul_pd(q, _mm512_set1_pd(1.0 / 3.0)), c),
-            gg: _mm512_maskz_fnmadd_pd(far, c3, q, c3),
-            near,
-        }
-    }
-
-    /// Adds the velocity of a target from the forces `F_j` of the sources `s`, lane-wise:
-    /// `acc += f F_j + (g/r²)(d·F_j) d`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    fn add_target_velocity(acc: &mut [__m512d; 3], pr: &Pair, s: &Chunk) {
-        let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
-        let w = _mm512_mul_pd(
-            pr.gg,
-            _mm512_fmadd_pd(dz, s.fz, _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx))),
-        );
-        acc[0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[0]));
-        acc[1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[1]));
-        acc[2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[2]));
+    /// [`far_pair`] from the squared distance `r2`.
+    #[inline(always)]
+    pub(crate) fn far_pair_r2<V: Lanes>(
+        r2: V,
+        s: V,
+        a2: V,
+        pref: V,
+        valid: V::Mask,
+    ) -> (V::Mask, V, V) {
+        let near = V::and(valid, r2.le(s * s));
+        let y = r2.inv_sqrt();
+        let far = V::and_not(near, valid);
+        let inv_r2 = y * y;
+        let c = pref * y;
+        let q = a2 * inv_r2;
+        let c3 = c * inv_r2;
+        let f = V::fma(c, q * c.splat(1.0 / 3.0), c).keep(far);
+        let gg = V::fma(-c3, q, c3).keep(far);
+        (near, f, gg)
     }
 
     /// Adds to `tail[k]` the exact contributions of the near pairs of one pass: lane `l` of
-    /// `chunks[ci][k]` flags row `k` against source `p0 + 8 ci + l`. In a fixed order (chunk,
-    /// row, lane). With `recip = (base, (ux, uy, uz))`, the reciprocal parts go into `u*[j − base]`.
-    #[inline]
+    /// `chunks[ci][k]` flags row `k` against source `p0 + V::LANES ci + l`. In a fixed order
+    /// (chunk, row, lane). With `recip = (base, (ux, uy, uz))`, the reciprocal parts go into
+    /// `u*[j − base]`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn add_near_pairs<const K: usize>(
+        lanes: usize,
         src: &BeadSoa,
         rows: &[Row; K],
         chunks: &[[u8; K]],
@@ -661,7 +717,7 @@ pub(crate) mod avx512 {
                 let r = &rows[k];
                 let mut m = masks[k];
                 while m != 0 {
-                    let jj = p0 + ci * LANES + m.trailing_zeros() as usize;
+                    let jj = p0 + ci * lanes + m.trailing_zeros() as usize;
                     m &= m - 1;
                     let u = pair_exact(
                         [r.x, r.y, r.z],
@@ -681,35 +737,18 @@ pub(crate) mod avx512 {
         }
     }
 
-    /// Each row's velocity: its exact near-pair part `tail` plus the lanes of its far part `acc`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    fn row_velocities<const K: usize>(
-        acc: &[[__m512d; 3]; K],
-        tail: [[f64; 3]; K],
-    ) -> [[f64; 3]; K] {
-        let mut out = tail;
-        for k in 0..K {
-            for c in 0..3 {
-                out[k][c] += _mm512_reduce_add_pd(acc[k][c]);
-            }
-        }
-        out
-    }
-
-    /// Rows `rows` against columns `[c0, c1)` (multiples of 8, within the padded length) of the
-    /// symmetric product. Kept in one piece: with its near-pair pass moved into
-    /// [`add_near_pairs`] (as [`rect_rows`] has it) and its sums into [`row_velocities`], the
-    /// product of 4000 beads ran 4–9% slower. Lanes outside `first_valid[k]` of the first chunk are skipped for row k.
-    /// Returns each row's velocity; adds the reciprocal velocities of the columns into
-    /// `bx, by, bz` (index `j − base`).
+    /// Rows `rows` against columns `[c0, c1)` (multiples of `V::LANES`, within the padded
+    /// length) of the symmetric product (`RECIP`) or of a rectangular one (no reciprocal part;
+    /// `base` and `b*` unused). Lanes outside `first_valid[k]` of the first chunk are skipped
+    /// for row k. Returns each row's velocity; with `RECIP`, adds the reciprocal velocities of
+    /// the columns into `bx, by, bz` (index `j − base`).
     ///
     /// # Safety
-    /// AVX-512F available; `c1 ≤ src.x.len()`; `base ≤ c0`; `b*.len() ≥ c1 − base`.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
+    /// `V`'s features available; `c1 ≤ src.x.len()`; with `RECIP`, `base ≤ c0` and
+    /// `b*.len() ≥ c1 − base`.
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn sym_rows<const K: usize>(
+    unsafe fn rows_against<V: Lanes, const K: usize, const RECIP: bool>(
         src: &BeadSoa,
         rows: &[Row; K],
         c0: usize,
@@ -721,161 +760,99 @@ pub(crate) mod avx512 {
         by: &mut [f64],
         bz: &mut [f64],
     ) -> [[f64; 3]; K] {
-        debug_assert!(c1 <= src.x.len() && base <= c0 && bx.len() >= c1 - base);
-        debug_assert!(by.len() >= c1 - base && bz.len() >= c1 - base);
-        let pref = _mm512_set1_pd(1.0 / (8.0 * PI * viscosity));
-        let zero = _mm512_setzero_pd();
+        debug_assert!(c1 <= src.x.len());
+        debug_assert!(!RECIP || (base <= c0 && bx.len() >= c1 - base));
+        debug_assert!(!RECIP || (by.len() >= c1 - base && bz.len() >= c1 - base));
+        // SAFETY: `V`'s features are available (the caller's contract).
+        let pref = unsafe { V::splat_new(1.0 / (8.0 * PI * viscosity)) };
+        let zero = pref.splat(0.0);
+        let all = pref.mask(0xff);
         let mut acc = [[zero; 3]; K];
         let mut tail = [[0.0f64; 3]; K];
-        let mut valid = first_valid;
+        let mut valid: [V::Mask; K] = std::array::from_fn(|k| pref.mask(first_valid[k]));
         let mut near = [[0u8; K]; PASS_CHUNKS];
         let mut p0 = c0;
         while p0 < c1 {
-            let p1 = (p0 + PASS_CHUNKS * LANES).min(c1);
+            let p1 = (p0 + PASS_COLS).min(c1);
             let mut any_near = 0u8;
             let mut j = p0;
             // Hot loop: no calls, so everything stays in registers.
             while j < p1 {
-                let s = unsafe { load_chunk(src, j) };
-                let o = j - base;
+                // SAFETY: `j + V::LANES ≤ c1 ≤ src.x.len()` (c1 a multiple of the lanes).
+                let s = unsafe { load_chunk::<V>(src, j) };
+                let o = j.wrapping_sub(base);
                 let (px, py, pz) = (
                     bx.as_mut_ptr().wrapping_add(o),
                     by.as_mut_ptr().wrapping_add(o),
                     bz.as_mut_ptr().wrapping_add(o),
                 );
-                let (mut ux, mut uy, mut uz) = unsafe {
-                    (
-                        _mm512_loadu_pd(px),
-                        _mm512_loadu_pd(py),
-                        _mm512_loadu_pd(pz),
-                    )
-                };
-                let ci = (j - p0) / LANES;
+                let mut u = [zero; 3];
+                if RECIP {
+                    // SAFETY: `o + V::LANES ≤ c1 − base ≤ b*.len()` (the contract).
+                    u = unsafe { [V::load(px), V::load(py), V::load(pz)] };
+                }
+                let ci = (j - p0) / V::LANES;
                 for k in 0..K {
                     let r = &rows[k];
-                    let pr = pair(r, &s, pref, valid[k]);
-                    near[ci][k] = pr.near;
-                    any_near |= pr.near;
-                    let (dx, dy, dz, f) = (pr.dx, pr.dy, pr.dz, pr.f);
-                    let w = _mm512_mul_pd(
-                        pr.gg,
-                        _mm512_fmadd_pd(
-                            dz,
-                            s.fz,
-                            _mm512_fmadd_pd(dy, s.fy, _mm512_mul_pd(dx, s.fx)),
-                        ),
-                    );
-                    acc[k][0] = _mm512_fmadd_pd(w, dx, _mm512_fmadd_pd(f, s.fx, acc[k][0]));
-                    acc[k][1] = _mm512_fmadd_pd(w, dy, _mm512_fmadd_pd(f, s.fy, acc[k][1]));
-                    acc[k][2] = _mm512_fmadd_pd(w, dz, _mm512_fmadd_pd(f, s.fz, acc[k][2]));
-                    let (fxi, fyi, fzi) = (
-                        _mm512_set1_pd(r.fx),
-                        _mm512_set1_pd(r.fy),
-                        _mm512_set1_pd(r.fz),
-                    );
-                    let wi = _mm512_mul_pd(
-                        pr.gg,
-                        _mm512_fmadd_pd(dz, fzi, _mm512_fmadd_pd(dy, fyi, _mm512_mul_pd(dx, fxi))),
-                    );
-                    ux = _mm512_fmadd_pd(wi, dx, _mm512_fmadd_pd(f, fxi, ux));
-                    uy = _mm512_fmadd_pd(wi, dy, _mm512_fmadd_pd(f, fyi, uy));
-                    uz = _mm512_fmadd_pd(wi, dz, _mm512_fmadd_pd(f, fzi, uz));
-                }
-                unsafe {
-                    _mm512_storeu_pd(px, ux);
-                    _mm512_storeu_pd(py, uy);
-                    _mm512_storeu_pd(pz, uz);
-                }
-                valid = [0xff; K];
-                j += LANES;
-            }
-            // Near pairs of this pass, exactly, in a fixed order (chunk, row, lane).
-            if any_near != 0 {
-                let mut recip = (&mut *bx, &mut *by, &mut *bz);
-                for (ci, masks) in near.iter().enumerate().take((p1 - p0) / LANES) {
-                    for k in 0..K {
-                        let r = &rows[k];
-                        let mut m = masks[k];
-                        while m != 0 {
-                            let jj = p0 + ci * LANES + m.trailing_zeros() as usize;
-                            m &= m - 1;
-                            let u = pair_exact(
-                                [r.x, r.y, r.z],
-                                [r.fx, r.fy, r.fz],
-                                r.a,
-                                src,
-                                jj,
-                                r.skip,
-                                viscosity,
-                                Some((jj - base, &mut recip)),
-                            );
-                            tail[k][0] += u[0];
-                            tail[k][1] += u[1];
-                            tail[k][2] += u[2];
+                    let d = [
+                        zero.splat(r.x) - s.x,
+                        zero.splat(r.y) - s.y,
+                        zero.splat(r.z) - s.z,
+                    ];
+                    let sa = zero.splat(r.a) + s.a;
+                    let a2 = zero.splat(r.a2) + s.a2;
+                    let (is_near, f, gg) = far_pair(d, sa, a2, pref, valid[k]);
+                    let bits = V::bits(is_near);
+                    near[ci][k] = bits;
+                    any_near |= bits;
+                    let v = apply_block(f, gg, d, [s.fx, s.fy, s.fz]);
+                    for c in 0..3 {
+                        acc[k][c] = acc[k][c] + v[c];
+                    }
+                    if RECIP {
+                        let fi = [zero.splat(r.fx), zero.splat(r.fy), zero.splat(r.fz)];
+                        let w = apply_block(f, gg, d, fi);
+                        for c in 0..3 {
+                            u[c] = u[c] + w[c];
                         }
                     }
                 }
+                if RECIP {
+                    // SAFETY: as for the loads.
+                    unsafe {
+                        u[0].store(px);
+                        u[1].store(py);
+                        u[2].store(pz);
+                    }
+                }
+                valid = [all; K];
+                j += V::LANES;
+            }
+            // Near pairs of this pass, exactly, in a fixed order (chunk, row, lane).
+            if any_near != 0 {
+                let chunks = &near[..(p1 - p0) / V::LANES];
+                let recip = RECIP.then_some((base, (&mut *bx, &mut *by, &mut *bz)));
+                add_near_pairs(V::LANES, src, rows, chunks, p0, viscosity, recip, &mut tail);
             }
             p0 = p1;
         }
         let mut out = tail;
         for k in 0..K {
             for c in 0..3 {
-                out[k][c] += _mm512_reduce_add_pd(acc[k][c]);
+                out[k][c] += acc[k][c].sum();
             }
         }
         out
     }
 
-    /// Rows `rows` (without forces) against all sources of `src` (no reciprocal part).
+    /// The vector version of [`super::sym_tile`] (same contract), `R` rows per register
+    /// block.
     ///
     /// # Safety
-    /// AVX-512F available.
-    #[inline]
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    unsafe fn rect_rows<const K: usize>(
-        src: &BeadSoa,
-        rows: &[Row; K],
-        viscosity: f64,
-    ) -> [[f64; 3]; K] {
-        let padded = src.x.len();
-        let pref = _mm512_set1_pd(1.0 / (8.0 * PI * viscosity));
-        let mut acc = [[_mm512_setzero_pd(); 3]; K];
-        let mut tail = [[0.0f64; 3]; K];
-        let mut near = [[0u8; K]; PASS_CHUNKS];
-        let mut p0 = 0;
-        while p0 < padded {
-            let p1 = (p0 + PASS_CHUNKS * LANES).min(padded);
-            let mut any_near = 0u8;
-            let mut j = p0;
-            // Hot loop: no calls once the helpers are inlined, so everything stays in registers.
-            while j < p1 {
-                let s = unsafe { load_chunk(src, j) };
-                let ci = (j - p0) / LANES;
-                for k in 0..K {
-                    let pr = pair(&rows[k], &s, pref, 0xff);
-                    near[ci][k] = pr.near;
-                    any_near |= pr.near;
-                    add_target_velocity(&mut acc[k], &pr, &s);
-                }
-                j += LANES;
-            }
-            if any_near != 0 {
-                let chunks = &near[..(p1 - p0) / LANES];
-                add_near_pairs(src, rows, chunks, p0, viscosity, None, &mut tail);
-            }
-            p0 = p1;
-        }
-        row_velocities(&acc, tail)
-    }
-
-    /// AVX-512 version of [`super::sym_tile`] (same contract).
-    ///
-    /// # Safety
-    /// AVX-512F, AVX2 and FMA available.
-    #[target_feature(enable = "avx512f,avx2,fma")]
+    /// `V`'s features available.
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn sym_tile(
+    unsafe fn sym_tile<V: Lanes, const R: usize>(
         src: &BeadSoa,
         i0: usize,
         i1: usize,
@@ -898,11 +875,23 @@ pub(crate) mod avx512 {
             if lo >= band_end {
                 continue;
             }
-            let cs = (lo / LANES * LANES).max(base);
+            let cs = (lo / V::LANES * V::LANES).max(base);
             let first = (0xffu32 << (lo - cs).min(LANES)) as u8;
             let rw = [row(src, i, true, i)];
+            // SAFETY: `V`'s features (the contract); `cs ≥ base`, `band_end ≤ padded`.
             let u = unsafe {
-                sym_rows::<1>(src, &rw, cs, band_end, [first], viscosity, base, bx, by, bz)
+                rows_against::<V, 1, true>(
+                    src,
+                    &rw,
+                    cs,
+                    band_end,
+                    [first],
+                    viscosity,
+                    base,
+                    bx,
+                    by,
+                    bz,
+                )
             };
             bx[i - base] += u[0][0];
             by[i - base] += u[0][1];
@@ -915,8 +904,11 @@ pub(crate) mod avx512 {
             let mut i = i0;
             while i + R <= i1 {
                 let rw: [Row; R] = std::array::from_fn(|k| row(src, i + k, true, i + k));
+                // SAFETY: as above.
                 let u = unsafe {
-                    sym_rows::<R>(src, &rw, c0, c1, [0xff; R], viscosity, base, bx, by, bz)
+                    rows_against::<V, R, true>(
+                        src, &rw, c0, c1, [0xff; R], viscosity, base, bx, by, bz,
+                    )
                 };
                 for (k, uk) in u.iter().enumerate() {
                     bx[i + k - base] += uk[0];
@@ -927,8 +919,21 @@ pub(crate) mod avx512 {
             }
             while i < i1 {
                 let rw = [row(src, i, true, i)];
-                let u =
-                    unsafe { sym_rows::<1>(src, &rw, c0, c1, [0xff], viscosity, base, bx, by, bz) };
+                // SAFETY: as above.
+                let u = unsafe {
+                    rows_against::<V, 1, true>(
+                        src,
+                        &rw,
+                        c0,
+                        c1,
+                        [0xff],
+                        viscosity,
+                        base,
+                        bx,
+                        by,
+                        bz,
+                    )
+                };
                 bx[i - base] += u[0][0];
                 by[i - base] += u[0][1];
                 bz[i - base] += u[0][2];
@@ -938,13 +943,14 @@ pub(crate) mod avx512 {
         }
     }
 
-    /// AVX-512 version of [`super::rect_tile`] (same contract).
+    /// The vector version of [`super::rect_tile`] (same contract), `R` rows per register
+    /// block.
     ///
     /// # Safety
-    /// AVX-512F, AVX2 and FMA available.
-    #[target_feature(enable = "avx512f,avx2,fma")]
+    /// `V`'s features available.
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn rect_tile(
+    unsafe fn rect_tile<V: Lanes, const R: usize>(
         tgt: &BeadSoa,
         src: &BeadSoa,
         t0: usize,
@@ -954,11 +960,19 @@ pub(crate) mod avx512 {
         out: &mut [f64],
     ) {
         assert!(src.x.len().is_multiple_of(LANES) && t1 <= tgt.n && out.len() >= 3 * (t1 - t0));
+        let padded = src.x.len();
         let skip = |i: usize| if skip_same { i } else { usize::MAX };
+        let none = || (&mut [][..], &mut [][..], &mut [][..]);
         let mut i = t0;
         while i + R <= t1 {
             let rw: [Row; R] = std::array::from_fn(|k| row(tgt, i + k, false, skip(i + k)));
-            let u = unsafe { rect_rows::<R>(src, &rw, viscosity) };
+            let (bx, by, bz) = none();
+            // SAFETY: `V`'s features (the contract); all columns of `src`.
+            let u = unsafe {
+                rows_against::<V, R, false>(
+                    src, &rw, 0, padded, [0xff; R], viscosity, 0, bx, by, bz,
+                )
+            };
             for (k, uk) in u.iter().enumerate() {
                 out[3 * (i + k - t0)..3 * (i + k - t0) + 3].copy_from_slice(uk);
             }
@@ -966,10 +980,90 @@ pub(crate) mod avx512 {
         }
         while i < t1 {
             let rw = [row(tgt, i, false, skip(i))];
-            let u = unsafe { rect_rows::<1>(src, &rw, viscosity) };
+            let (bx, by, bz) = none();
+            // SAFETY: as above.
+            let u = unsafe {
+                rows_against::<V, 1, false>(src, &rw, 0, padded, [0xff], viscosity, 0, bx, by, bz)
+            };
             out[3 * (i - t0)..3 * (i - t0) + 3].copy_from_slice(&u[0]);
             i += 1;
         }
+    }
+
+    /// [`sym_tile`] on AVX-512 registers.
+    ///
+    /// # Safety
+    /// AVX-512F, AVX2 and FMA available.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn sym_tile_512(
+        src: &BeadSoa,
+        i0: usize,
+        i1: usize,
+        viscosity: f64,
+        base: usize,
+        bx: &mut [f64],
+        by: &mut [f64],
+        bz: &mut [f64],
+    ) {
+        // SAFETY: the features of V8 are enabled here (the contract).
+        unsafe { sym_tile::<V8, R512>(src, i0, i1, viscosity, base, bx, by, bz) }
+    }
+
+    /// [`sym_tile`] on AVX2 registers.
+    ///
+    /// # Safety
+    /// AVX2 and FMA available.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn sym_tile_256(
+        src: &BeadSoa,
+        i0: usize,
+        i1: usize,
+        viscosity: f64,
+        base: usize,
+        bx: &mut [f64],
+        by: &mut [f64],
+        bz: &mut [f64],
+    ) {
+        // SAFETY: the features of V4 are enabled here (the contract).
+        unsafe { sym_tile::<V4, R256>(src, i0, i1, viscosity, base, bx, by, bz) }
+    }
+
+    /// [`rect_tile`] on AVX-512 registers.
+    ///
+    /// # Safety
+    /// AVX-512F, AVX2 and FMA available.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn rect_tile_512(
+        tgt: &BeadSoa,
+        src: &BeadSoa,
+        t0: usize,
+        t1: usize,
+        viscosity: f64,
+        skip_same: bool,
+        out: &mut [f64],
+    ) {
+        // SAFETY: the features of V8 are enabled here (the contract).
+        unsafe { rect_tile::<V8, R512>(tgt, src, t0, t1, viscosity, skip_same, out) }
+    }
+
+    /// [`rect_tile`] on AVX2 registers.
+    ///
+    /// # Safety
+    /// AVX2 and FMA available.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn rect_tile_256(
+        tgt: &BeadSoa,
+        src: &BeadSoa,
+        t0: usize,
+        t1: usize,
+        viscosity: f64,
+        skip_same: bool,
+        out: &mut [f64],
+    ) {
+        // SAFETY: the features of V4 are enabled here (the contract).
+        unsafe { rect_tile::<V4, R256>(tgt, src, t0, t1, viscosity, skip_same, out) }
     }
 }
 
@@ -989,10 +1083,10 @@ fn run_sym_tile(
     match isa {
         // SAFETY: the CPU supports the enabled features (`isa` is supported).
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { avx512::sym_tile(src, i0, i1, viscosity, base, bx, by, bz) },
+        Isa::Avx512 => unsafe { vector::sym_tile_512(src, i0, i1, viscosity, base, bx, by, bz) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { sym_tile_avx2(src, i0, i1, viscosity, base, bx, by, bz) },
+        Isa::Avx2 => unsafe { vector::sym_tile_256(src, i0, i1, viscosity, base, bx, by, bz) },
         _ => sym_tile(src, i0, i1, viscosity, base, bx, by, bz),
     }
 }
@@ -1011,10 +1105,12 @@ fn run_rect_tile(
     match isa {
         // SAFETY: the CPU supports the enabled features (`isa` is supported).
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { avx512::rect_tile(tgt, src, t0, t1, viscosity, skip_same, out) },
+        Isa::Avx512 => unsafe {
+            vector::rect_tile_512(tgt, src, t0, t1, viscosity, skip_same, out)
+        },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { rect_tile_avx2(tgt, src, t0, t1, viscosity, skip_same, out) },
+        Isa::Avx2 => unsafe { vector::rect_tile_256(tgt, src, t0, t1, viscosity, skip_same, out) },
         _ => rect_tile(tgt, src, t0, t1, viscosity, skip_same, out),
     }
 }

@@ -1,5 +1,7 @@
 //! The one place that chooses a SIMD path: CPU detection (once), the `FIBERRS_ISA` override,
-//! the arithmetic of each compiled version and the intrinsics the kernels share.
+//! the lane arithmetic the kernels are written in ([`Num`]: `f64` for the portable path, the
+//! AVX2 and AVX-512 registers of [`x86`] for the hand-written ones) and the intrinsics the
+//! kernels share.
 //!
 //! Every vector kernel of the crate (free-space RPY, the wall correction, the in-plane
 //! reduction, the packed symmetric product, the LU substitution, the system's column scaling)
@@ -149,79 +151,44 @@ pub(crate) fn assert_supported(isa: Isa) {
     assert!(isa.supported(), "this CPU cannot run the {isa} kernels");
 }
 
-/// Arithmetic of one compiled version of a generic kernel: `1/√x` per lane group and `a b + c`.
-pub(crate) trait Arith {
-    /// `1/√x` per lane.
-    ///
-    /// # Safety
-    /// The CPU features the implementation names are available.
-    unsafe fn inv_sqrt(x: &[f64; 8]) -> [f64; 8];
-    /// `a b + c` (fused where the implementation says so).
-    fn madd(a: f64, b: f64, c: f64) -> f64;
+/// Lane-wise arithmetic shared by the scalar (portable) and the vector kernels, so that a
+/// formula is written once (the wall's coefficients, for one): `f64` (one lane, `a b + c`
+/// unfused, as the portable path computes it) and, on x86_64, the registers [`x86::V4`] and
+/// [`x86::V8`] (`a b + c` fused).
+pub(crate) trait Num:
+    Copy
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Neg<Output = Self>
+{
+    /// `a b + c`.
+    fn fma(a: Self, b: Self, c: Self) -> Self;
+    /// `x` in every lane of a value of this type (`self` is only the witness that this type's
+    /// CPU features are available; its lanes are not read).
+    fn splat(self, x: f64) -> Self;
 }
 
-/// Any CPU: `1/√x` by a square root and a division, `a b + c` unfused (a fused multiply-add
-/// without hardware FMA would be a slow library call).
-pub(crate) struct Plain;
-
-impl Arith for Plain {
+impl Num for f64 {
     #[inline(always)]
-    unsafe fn inv_sqrt(x: &[f64; 8]) -> [f64; 8] {
-        x.map(|v| 1.0 / v.sqrt())
-    }
-    #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
+    fn fma(a: f64, b: f64, c: f64) -> f64 {
         a * b + c
     }
-}
-
-/// AVX2 + FMA: `1/√x` as [`Plain`] (`vsqrtpd`, `vdivpd`), `a b + c` fused.
-#[cfg(target_arch = "x86_64")]
-pub(crate) struct Fused;
-
-#[cfg(target_arch = "x86_64")]
-impl Arith for Fused {
     #[inline(always)]
-    unsafe fn inv_sqrt(x: &[f64; 8]) -> [f64; 8] {
-        x.map(|v| 1.0 / v.sqrt())
-    }
-    #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
-        a.mul_add(b, c)
+    fn splat(self, x: f64) -> f64 {
+        x
     }
 }
 
-/// AVX-512F: `1/√x` by [`x86::inv_sqrt_512`] (the `vrsqrt14pd` estimate refined to a few ulp);
-/// `a b + c` fused.
-#[cfg(target_arch = "x86_64")]
-pub(crate) struct Rsqrt14;
-
-#[cfg(target_arch = "x86_64")]
-impl Arith for Rsqrt14 {
-    /// # Safety
-    /// AVX-512F available.
-    #[inline(always)]
-    unsafe fn inv_sqrt(x: &[f64; 8]) -> [f64; 8] {
-        use std::arch::x86_64::*;
-        let mut out = [0.0; 8];
-        // SAFETY: AVX-512F (with AVX2 and FMA, which every AVX-512F CPU has) is available
-        // (the caller's contract); both arrays hold 8 f64.
-        unsafe {
-            let y = x86::inv_sqrt_512(_mm512_loadu_pd(x.as_ptr()));
-            _mm512_storeu_pd(out.as_mut_ptr(), y);
-        }
-        out
-    }
-    #[inline(always)]
-    fn madd(a: f64, b: f64, c: f64) -> f64 {
-        a.mul_add(b, c)
-    }
-}
-
-/// Intrinsics helpers shared by the kernels of several modules.
+/// Intrinsics helpers shared by the kernels of several modules, and the register types
+/// [`x86::V4`] (AVX2 + FMA, 4 lanes) and [`x86::V8`] (AVX-512F, 8 lanes) the hand-written
+/// kernels are generic over ([`x86::Lanes`]).
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod x86 {
     use std::arch::x86_64::*;
+    use std::ops::{Add, Mul, Neg, Sub};
+
+    use super::Num;
 
     /// `1/√x` per lane: the 14-bit estimate `y₀ = vrsqrt14pd(x)` (relative error < 2⁻¹⁴), then
     /// with `e = 1 − x y₀²`, `y₀ (1 + e/2 + 3e²/8 + 5e³/16)` (truncation `35e⁴/128 < 1e-16`: a
@@ -237,6 +204,285 @@ pub(crate) mod x86 {
             _mm512_set1_pd(0.5),
         );
         _mm512_fmadd_pd(_mm512_mul_pd(y0, e), poly, y0)
+    }
+
+    /// A register of f64 lanes and its lane mask: what the generic hand-written kernels need
+    /// beyond [`Num`]. A value of an implementing type exists only where its CPU features are
+    /// available: every constructor ([`Lanes::splat_new`], [`Lanes::load`]) is `unsafe` with
+    /// that contract, so the safe methods on values may use the features.
+    pub(crate) trait Lanes: Num {
+        /// Number of f64 lanes.
+        const LANES: usize;
+        /// A lane mask.
+        type Mask: Copy;
+        /// `x` in every lane.
+        ///
+        /// # Safety
+        /// The CPU features of this type are available.
+        unsafe fn splat_new(x: f64) -> Self;
+        /// Lanes `p[0 .. LANES]`.
+        ///
+        /// # Safety
+        /// The CPU features of this type are available and `p` is valid for `LANES` reads.
+        unsafe fn load(p: *const f64) -> Self;
+        /// Stores the lanes at `p[0 .. LANES]`.
+        ///
+        /// # Safety
+        /// `p` is valid for `LANES` writes.
+        unsafe fn store(self, p: *mut f64);
+        /// `1/√x` per lane (within a few ulp).
+        fn inv_sqrt(self) -> Self;
+        /// Lanes where `self ≤ other` (ordered, quiet).
+        fn le(self, other: Self) -> Self::Mask;
+        /// The lanes of `self` in `m`, zero elsewhere.
+        fn keep(self, m: Self::Mask) -> Self;
+        /// The sum of the lanes, in a fixed order.
+        fn sum(self) -> f64;
+        /// The mask whose lane `l` is bit `l` of `bits` (bits beyond `LANES` ignored).
+        fn mask(self, bits: u8) -> Self::Mask;
+        /// The bits of a mask (lane `l` in bit `l`).
+        fn bits(m: Self::Mask) -> u8;
+        /// `b` and not `a`, lane-wise.
+        fn and_not(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+        /// `a` and `b`, lane-wise.
+        fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    }
+
+    /// Implements the operators of a register type from its intrinsics.
+    macro_rules! operators {
+        ($t:ident, $add:ident, $sub:ident, $mul:ident, $xor:ident, $set1:ident) => {
+            impl Add for $t {
+                type Output = $t;
+                #[inline(always)]
+                fn add(self, o: $t) -> $t {
+                    // SAFETY: a value of this type exists only where its features are
+                    // available (trait `Lanes`).
+                    $t(unsafe { $add(self.0, o.0) })
+                }
+            }
+            impl Sub for $t {
+                type Output = $t;
+                #[inline(always)]
+                fn sub(self, o: $t) -> $t {
+                    // SAFETY: as in `add`.
+                    $t(unsafe { $sub(self.0, o.0) })
+                }
+            }
+            impl Mul for $t {
+                type Output = $t;
+                #[inline(always)]
+                fn mul(self, o: $t) -> $t {
+                    // SAFETY: as in `add`.
+                    $t(unsafe { $mul(self.0, o.0) })
+                }
+            }
+            impl Neg for $t {
+                type Output = $t;
+                #[inline(always)]
+                fn neg(self) -> $t {
+                    // SAFETY: as in `add`.
+                    $t(unsafe { $xor(self.0, $set1(-0.0)) })
+                }
+            }
+        };
+    }
+
+    /// Four f64 lanes in an AVX2 register (AVX2 + FMA available wherever a value exists).
+    #[derive(Clone, Copy)]
+    pub(crate) struct V4(__m256d);
+
+    operators!(
+        V4,
+        _mm256_add_pd,
+        _mm256_sub_pd,
+        _mm256_mul_pd,
+        _mm256_xor_pd,
+        _mm256_set1_pd
+    );
+
+    impl Num for V4 {
+        #[inline(always)]
+        fn fma(a: V4, b: V4, c: V4) -> V4 {
+            // SAFETY: a value of V4 exists only where AVX2 and FMA are available.
+            V4(unsafe { _mm256_fmadd_pd(a.0, b.0, c.0) })
+        }
+        #[inline(always)]
+        fn splat(self, x: f64) -> V4 {
+            // SAFETY: as above.
+            V4(unsafe { _mm256_set1_pd(x) })
+        }
+    }
+
+    impl Lanes for V4 {
+        const LANES: usize = 4;
+        type Mask = __m256d;
+        #[inline(always)]
+        unsafe fn splat_new(x: f64) -> V4 {
+            // SAFETY: AVX2 available (the caller's contract).
+            V4(unsafe { _mm256_set1_pd(x) })
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> V4 {
+            // SAFETY: AVX2 available and `p` valid for 4 reads (the caller's contract).
+            V4(unsafe { _mm256_loadu_pd(p) })
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f64) {
+            // SAFETY: AVX2 available (a value exists); `p` valid for 4 writes (the contract).
+            unsafe { _mm256_storeu_pd(p, self.0) }
+        }
+        /// `1/√x` as `vsqrtpd` then `vdivpd` (a correctly rounded square root, then a
+        /// correctly rounded division: within 1 ulp; AVX2 has no f64 estimate). Both run on
+        /// the divider, beside the pipes that take the rest of the kernels.
+        #[inline(always)]
+        fn inv_sqrt(self) -> V4 {
+            // SAFETY: a value of V4 exists only where AVX2 and FMA are available.
+            V4(unsafe { _mm256_div_pd(_mm256_set1_pd(1.0), _mm256_sqrt_pd(self.0)) })
+        }
+        #[inline(always)]
+        fn le(self, o: V4) -> __m256d {
+            // SAFETY: as above.
+            unsafe { _mm256_cmp_pd::<_CMP_LE_OQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn keep(self, m: __m256d) -> V4 {
+            // SAFETY: as above.
+            V4(unsafe { _mm256_and_pd(self.0, m) })
+        }
+        #[inline(always)]
+        fn sum(self) -> f64 {
+            // SAFETY: as above.
+            unsafe {
+                let lo = _mm256_castpd256_pd128(self.0);
+                let hi = _mm256_extractf128_pd::<1>(self.0);
+                let s = _mm_add_pd(lo, hi);
+                _mm_cvtsd_f64(_mm_add_sd(s, _mm_unpackhi_pd(s, s)))
+            }
+        }
+        #[inline(always)]
+        fn mask(self, bits: u8) -> __m256d {
+            // SAFETY: as above.
+            unsafe {
+                let lane = _mm256_set_epi64x(8, 4, 2, 1);
+                let set = _mm256_and_si256(_mm256_set1_epi64x(i64::from(bits)), lane);
+                _mm256_castsi256_pd(_mm256_cmpeq_epi64(set, lane))
+            }
+        }
+        #[inline(always)]
+        fn bits(m: __m256d) -> u8 {
+            // SAFETY: a mask of V4 is only made from values of V4 (AVX2 available).
+            unsafe { _mm256_movemask_pd(m) as u8 }
+        }
+        #[inline(always)]
+        fn and_not(a: __m256d, b: __m256d) -> __m256d {
+            // SAFETY: as above.
+            unsafe { _mm256_andnot_pd(a, b) }
+        }
+        #[inline(always)]
+        fn and(a: __m256d, b: __m256d) -> __m256d {
+            // SAFETY: as above.
+            unsafe { _mm256_and_pd(a, b) }
+        }
+    }
+
+    /// Eight f64 lanes in an AVX-512 register (AVX-512F, AVX2 and FMA available wherever a
+    /// value exists).
+    #[derive(Clone, Copy)]
+    pub(crate) struct V8(__m512d);
+
+    /// `a ^ b` bitwise by the integer xor (`_mm512_xor_pd` needs AVX-512DQ, this only
+    /// AVX-512F).
+    ///
+    /// # Safety
+    /// AVX-512F available.
+    #[inline(always)]
+    unsafe fn xor_512(a: __m512d, b: __m512d) -> __m512d {
+        // SAFETY: AVX-512F available (the caller's contract).
+        unsafe {
+            _mm512_castsi512_pd(_mm512_xor_si512(
+                _mm512_castpd_si512(a),
+                _mm512_castpd_si512(b),
+            ))
+        }
+    }
+
+    operators!(
+        V8,
+        _mm512_add_pd,
+        _mm512_sub_pd,
+        _mm512_mul_pd,
+        xor_512,
+        _mm512_set1_pd
+    );
+
+    impl Num for V8 {
+        #[inline(always)]
+        fn fma(a: V8, b: V8, c: V8) -> V8 {
+            // SAFETY: a value of V8 exists only where AVX-512F (and FMA) is available.
+            V8(unsafe { _mm512_fmadd_pd(a.0, b.0, c.0) })
+        }
+        #[inline(always)]
+        fn splat(self, x: f64) -> V8 {
+            // SAFETY: as above.
+            V8(unsafe { _mm512_set1_pd(x) })
+        }
+    }
+
+    impl Lanes for V8 {
+        const LANES: usize = 8;
+        type Mask = __mmask8;
+        #[inline(always)]
+        unsafe fn splat_new(x: f64) -> V8 {
+            // SAFETY: AVX-512F available (the caller's contract).
+            V8(unsafe { _mm512_set1_pd(x) })
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> V8 {
+            // SAFETY: AVX-512F available and `p` valid for 8 reads (the caller's contract).
+            V8(unsafe { _mm512_loadu_pd(p) })
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f64) {
+            // SAFETY: AVX-512F available (a value exists); `p` valid for 8 writes.
+            unsafe { _mm512_storeu_pd(p, self.0) }
+        }
+        /// `1/√x` by [`inv_sqrt_512`].
+        #[inline(always)]
+        fn inv_sqrt(self) -> V8 {
+            // SAFETY: a value of V8 exists only where AVX-512F, AVX2 and FMA are available.
+            V8(unsafe { inv_sqrt_512(self.0) })
+        }
+        #[inline(always)]
+        fn le(self, o: V8) -> __mmask8 {
+            // SAFETY: as above.
+            unsafe { _mm512_cmp_pd_mask::<_CMP_LE_OQ>(self.0, o.0) }
+        }
+        #[inline(always)]
+        fn keep(self, m: __mmask8) -> V8 {
+            // SAFETY: as above.
+            V8(unsafe { _mm512_maskz_mov_pd(m, self.0) })
+        }
+        #[inline(always)]
+        fn sum(self) -> f64 {
+            // SAFETY: as above.
+            unsafe { _mm512_reduce_add_pd(self.0) }
+        }
+        #[inline(always)]
+        fn mask(self, bits: u8) -> __mmask8 {
+            bits
+        }
+        #[inline(always)]
+        fn bits(m: __mmask8) -> u8 {
+            m
+        }
+        #[inline(always)]
+        fn and_not(a: __mmask8, b: __mmask8) -> __mmask8 {
+            !a & b
+        }
+        #[inline(always)]
+        fn and(a: __mmask8, b: __mmask8) -> __mmask8 {
+            a & b
+        }
     }
 }
 

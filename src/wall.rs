@@ -29,9 +29,7 @@ use rayon::prelude::*;
 
 use crate::error::{check_positive_scalar, FiberError, Result};
 use crate::rpy::{bead, check_beads, rpy_block, self_mobility, BeadSoa};
-use crate::simd::{self, Arith, Isa, Plain};
-#[cfg(target_arch = "x86_64")]
-use crate::simd::{Fused, Rsqrt14};
+use crate::simd::{self, Isa, Num};
 
 /// A plane no-slip wall through `point` with unit `normal` (the fluid is on the `+normal` side).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -163,6 +161,52 @@ pub fn wall_correction(
     t * p * (-1.0 / (8.0 * PI * viscosity))
 }
 
+/// The whole 3×3 block above the wall, `M_ij = M_free + ΔM_ij`, in one evaluation (the dense
+/// blocks of a mobility above a wall): `d = s_i − s_j` the separation of the lifted centres,
+/// `h_i`, `h_j` the effective heights, `a_i` (target) and `a_j` (source) the radii, `n` the
+/// unit normal; `same` for the self block of bead `i` (then `d = 0` and `a_j = a_i`). The
+/// image term takes the expanded form of the products ([`coefficients`]: one `1/|r|` of the
+/// image separation `r = d − (d·n) n + (h_i + h_j) n`, `ΔM = −T P/(8πη)`), the free term
+/// [`crate::rpy::exact_coefficients`] of `|d|` (the self mobility for `same`). Equal to
+/// [`wall_correction`] plus [`crate::rpy::rpy_block`] to rounding.
+#[allow(clippy::too_many_arguments)]
+pub fn rpb_block(
+    d: &Vector3<f64>,
+    hi: f64,
+    hj: f64,
+    ai: f64,
+    aj: f64,
+    n: &Vector3<f64>,
+    same: bool,
+    viscosity: f64,
+) -> Matrix3<f64> {
+    let id = Matrix3::identity();
+    let r = d - n * d.dot(n) + n * (hi + hj);
+    let ti = Scaled {
+        h: hi,
+        q: 2.0 / 3.0 * ai * ai,
+    };
+    let sj = Scaled {
+        h: hj,
+        q: 2.0 / 3.0 * aj * aj,
+    };
+    let [alpha, beta, gamma, delta, eps] = coefficients(1.0 / r.norm(), ti, sj);
+    let nn = n * n.transpose();
+    let t = id * alpha
+        + nn * beta
+        + r * r.transpose() * gamma
+        + r * n.transpose() * delta
+        + n * r.transpose() * eps;
+    let image = t * (id - nn * 2.0) * (-1.0 / (8.0 * PI * viscosity));
+    let free = if same {
+        id * self_mobility(ai, viscosity)
+    } else {
+        let (f, gg) = crate::rpy::exact_coefficients([d.x, d.y, d.z], ai, aj, viscosity);
+        id * f + d * d.transpose() * gg
+    };
+    free + image
+}
+
 /// Dense Rotne–Prager–Blake mobility, row-major `(3N)×(3N)`: free RPY plus the wall correction,
 /// with the near-wall regularisation (module docs); block rows in parallel. Errors: the checks
 /// of [`crate::rpy::rpy_matrix`], and a bead centre on or below the wall (naming `positions`).
@@ -249,6 +293,11 @@ pub fn rpy_wall_matrix(
 //
 // [`wall_correction`] (the dense matrix) is the term-by-term transcription of SPEC §11.2; the
 // products are checked against it (tests/mobility.rs).
+//
+// The whole products above a wall ([`rpb_sym_matvec_on`], [`rpb_rect_matvec_on`], what a
+// mobility with a wall runs) are fused on the vector paths: one pass over the pairs computes
+// each pair's free-space and image terms together (module `fused`). The portable path runs the
+// free product and then the wall part, two passes; the tests compare the two.
 
 /// Lanes of the wall kernel (one AVX-512 register of f64; two AVX2 registers).
 const LANES: usize = 8;
@@ -312,14 +361,18 @@ impl Frame {
 }
 
 /// A prepared bead set in the wall frame, padded to a multiple of `LANES` with far, force-free
-/// beads: tangential coordinates `u, v`, effective heights `h`, `q = (2/3)a²`, and
-/// `G = P F` (the forces, already damped, with their normal component flipped).
+/// beads: tangential coordinates `u, v`, effective heights `h`, `q = (2/3)a²`, radii `a` and
+/// `a²` (the free part of the fused kernels), and `G = P F` (the forces, already damped, with
+/// their normal component flipped).
 #[derive(Debug, Default)]
 struct WallSoa {
+    n: usize,
     u: Vec<f64>,
     v: Vec<f64>,
     h: Vec<f64>,
     q: Vec<f64>,
+    a: Vec<f64>,
+    a2: Vec<f64>,
     gx: Vec<f64>,
     gy: Vec<f64>,
     gz: Vec<f64>,
@@ -330,10 +383,13 @@ impl WallSoa {
         let n = soa.n;
         let padded = n.div_ceil(LANES) * LANES;
         let mut s = WallSoa {
+            n,
             u: vec![FAR; padded],
             v: vec![0.0; padded],
             h: vec![1.0; padded],
             q: vec![0.0; padded],
+            a: vec![1e-300; padded],
+            a2: vec![0.0; padded],
             gx: vec![0.0; padded],
             gy: vec![0.0; padded],
             gz: vec![0.0; padded],
@@ -345,6 +401,8 @@ impl WallSoa {
             s.v[i] = c.dot(&frame.e2);
             s.h[i] = h;
             s.q[i] = 2.0 / 3.0 * soa.a2[i];
+            s.a[i] = soa.a[i];
+            s.a2[i] = soa.a2[i];
             s.gx[i] = f[0];
             s.gy[i] = f[1];
             s.gz[i] = -f[2];
@@ -357,7 +415,7 @@ impl WallSoa {
     }
 
     #[inline(always)]
-    fn scaled(&self, j: usize) -> Scaled {
+    fn scaled(&self, j: usize) -> Scaled<f64> {
         Scaled {
             h: self.h[j],
             q: self.q[j],
@@ -365,14 +423,17 @@ impl WallSoa {
     }
 }
 
-/// One target bead: frame coordinates, effective height, `q = (2/3)a²` and its force `F`
-/// (frame components, not flipped) for the reciprocal half of a symmetric product.
+/// One target bead: frame coordinates, effective height, `q = (2/3)a²`, radius `a` and `a²`,
+/// and its force `F` (frame components, not flipped) for the reciprocal half of a symmetric
+/// product.
 #[derive(Clone, Copy)]
 struct Row {
     u: f64,
     v: f64,
     h: f64,
     q: f64,
+    a: f64,
+    a2: f64,
     f: [f64; 3],
 }
 
@@ -384,12 +445,14 @@ impl Row {
             v: s.v[i],
             h: s.h[i],
             q: s.q[i],
+            a: s.a[i],
+            a2: s.a2[i],
             f: [s.gx[i], s.gy[i], -s.gz[i]],
         }
     }
 
     #[inline(always)]
-    fn scaled(&self) -> Scaled {
+    fn scaled(&self) -> Scaled<f64> {
         Scaled {
             h: self.h,
             q: self.q,
@@ -400,10 +463,10 @@ impl Row {
 /// Per-bead constants of a target row or a source: effective height `h` and `q = (2/3)a²`
 /// (`a` the radius).
 #[derive(Clone, Copy)]
-struct Scaled {
-    h: f64,
+struct Scaled<T> {
+    h: T,
     /// `(2/3) a²`.
-    q: f64,
+    q: T,
 }
 
 /// `(α, β, γ, δ, ε)` of the expanded bracket (section comment above) for inverse distance
@@ -411,42 +474,43 @@ struct Scaled {
 /// intermediate of the padding beads a normal number). With `q = (2/3)a²`: `s = 3(q_i+q_j)/2`,
 /// `m = q_i h_j + q_j h_i`, `3k = 3(q_i − q_j)`, `w = 3 q_i q_j / 2`.
 #[inline(always)]
-fn coefficients<S: Arith>(i1: f64, ti: Scaled, sj: Scaled) -> [f64; 5] {
-    let fma = S::madd;
+fn coefficients<T: Num>(i1: T, ti: Scaled<T>, sj: Scaled<T>) -> [T; 5] {
+    let fma = T::fma;
+    let k = |x: f64| i1.splat(x);
     let (hi, hj) = (ti.h, sj.h);
     let t = hi + hj;
     let i2 = i1 * i1;
     let i3 = i1 * i2;
     let qs = ti.q + sj.q; // (2/3) s
-    let p2 = 2.0 * hi * hj;
+    let p2 = k(2.0) * hi * hj;
     let m = fma(ti.q, hj, sj.q * hi);
-    let k3 = 3.0 * (ti.q - sj.q);
-    let w = 1.5 * ti.q * sj.q;
+    let k3 = k(3.0) * (ti.q - sj.q);
+    let w = k(1.5) * ti.q * sj.q;
     let tm = t * m;
     let wt = w * t;
     let wtt = wt * t;
     // α = ρ₁[1 + x(s/3 + 2p + x(−(3tm + w) + x 5wt²))], x = ρ₂.
-    let a1 = fma(0.5, qs, p2);
-    let a2 = -fma(3.0, tm, w);
-    let alpha = i1 * fma(i2, fma(i2, fma(i2, 5.0 * wtt, a2), a1), 1.0);
+    let a1 = fma(k(0.5), qs, p2);
+    let a2 = -fma(k(3.0), tm, w);
+    let alpha = i1 * fma(i2, fma(i2, fma(i2, k(5.0) * wtt, a2), a1), k(1.0));
     // β = −ρ₁[2 + x((2/3)s + 2w x)].
-    let beta = -i1 * fma(i2, fma(i2, 2.0 * w, qs), 2.0);
+    let beta = -i1 * fma(i2, fma(i2, k(2.0) * w, qs), k(2.0));
     // γ = ρ₃[1 + x(−(s + 6p) + x(15tm + 5w − 35wt² x))].
-    let c1 = -fma(1.5, qs, 3.0 * p2);
-    let c2 = fma(15.0, tm, 5.0 * w);
-    let gamma = i3 * fma(i2, fma(i2, fma(i2, -35.0 * wtt, c2), c1), 1.0);
+    let c1 = -fma(k(1.5), qs, k(3.0) * p2);
+    let c2 = fma(k(15.0), tm, k(5.0) * w);
+    let gamma = i3 * fma(i2, fma(i2, fma(i2, k(-35.0) * wtt, c2), c1), k(1.0));
     // δ = ρ₃[h_i(3k x − 2) + 10wt x²], ε = ρ₃[10wt x² − h_j(3k x + 2)].
     let k3x = k3 * i2;
-    let cross = 10.0 * wt * i2 * i2;
-    let delta = i3 * fma(hi, k3x - 2.0, cross);
-    let eps = i3 * fma(-hj, k3x + 2.0, cross);
+    let cross = k(10.0) * wt * i2 * i2;
+    let delta = i3 * fma(hi, k3x - k(2.0), cross);
+    let eps = i3 * fma(-hj, k3x + k(2.0), cross);
     [alpha, beta, gamma, delta, eps]
 }
 
 /// `T G` (frame components) for the coefficients `c` of [`coefficients`] and separation `r`.
 #[inline(always)]
-fn apply<S: Arith>(c: &[f64; 5], r: [f64; 3], g: [f64; 3]) -> [f64; 3] {
-    let fma = S::madd;
+fn apply<T: Num>(c: &[T; 5], r: [T; 3], g: [T; 3]) -> [T; 3] {
+    let fma = T::fma;
     let [alpha, beta, gamma, delta, eps] = *c;
     let rg = fma(r[0], g[0], fma(r[1], g[1], r[2] * g[2]));
     let along = fma(gamma, rg, delta * g[2]);
@@ -459,8 +523,8 @@ fn apply<S: Arith>(c: &[f64; 5], r: [f64; 3], g: [f64; 3]) -> [f64; 3] {
 
 /// `P Tᵀ F` (frame components): the reciprocal half, `ΔM_ji F_i = −P Tᵀ F_i/(8πη)`.
 #[inline(always)]
-fn apply_transpose_flipped<S: Arith>(c: &[f64; 5], r: [f64; 3], f: [f64; 3]) -> [f64; 3] {
-    let fma = S::madd;
+fn apply_transpose_flipped<T: Num>(c: &[T; 5], r: [T; 3], f: [T; 3]) -> [T; 3] {
+    let fma = T::fma;
     let [alpha, beta, gamma, delta, eps] = *c;
     let rf = fma(r[0], f[0], fma(r[1], f[1], r[2] * f[2]));
     let along = fma(gamma, rf, eps * f[2]);
@@ -473,22 +537,17 @@ fn apply_transpose_flipped<S: Arith>(c: &[f64; 5], r: [f64; 3], f: [f64; 3]) -> 
 
 /// Scalar pair `i`–`j` (exact `1/√`): returns `T G_j`; with `recip`, adds `P Tᵀ F_i` to it.
 #[inline(always)]
-fn pair_scalar<S: Arith>(
-    row: &Row,
-    s: &WallSoa,
-    j: usize,
-    recip: Option<&mut [f64; 3]>,
-) -> [f64; 3] {
+fn pair_scalar(row: &Row, s: &WallSoa, j: usize, recip: Option<&mut [f64; 3]>) -> [f64; 3] {
     let r = [row.u - s.u[j], row.v - s.v[j], row.h + s.h[j]];
     let i1 = 1.0 / (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
-    let c = coefficients::<S>(i1, row.scaled(), s.scaled(j));
+    let c = coefficients(i1, row.scaled(), s.scaled(j));
     if let Some(w) = recip {
-        let v = apply_transpose_flipped::<S>(&c, r, row.f);
+        let v = apply_transpose_flipped(&c, r, row.f);
         for k in 0..3 {
             w[k] += v[k];
         }
     }
-    apply::<S>(&c, r, [s.gx[j], s.gy[j], s.gz[j]])
+    apply(&c, r, [s.gx[j], s.gy[j], s.gz[j]])
 }
 
 /// One target row against the sources `[j0, j1)` (multiples of `LANES`), lane-parallel:
@@ -496,7 +555,7 @@ fn pair_scalar<S: Arith>(
 /// source into `w*[j − base]`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row_range<S: Arith, const RECIP: bool>(
+fn row_range<const RECIP: bool>(
     row: &Row,
     s: &WallSoa,
     j0: usize,
@@ -524,23 +583,22 @@ fn row_range<S: Arith, const RECIP: bool>(
             rx[l] = row.u - us[l];
             ry[l] = row.v - vs[l];
             rz[l] = row.h + hs[l];
-            r2[l] = S::madd(rx[l], rx[l], S::madd(ry[l], ry[l], rz[l] * rz[l]));
+            r2[l] = rx[l] * rx[l] + (ry[l] * ry[l] + rz[l] * rz[l]);
         }
-        // SAFETY: `S`'s CPU features are those of the function this is inlined into.
-        let i1 = unsafe { S::inv_sqrt(&r2) };
+        let i1 = r2.map(|v| 1.0 / v.sqrt());
         let mut vx = [0.0; LANES];
         let mut vy = [0.0; LANES];
         let mut vz = [0.0; LANES];
         for l in 0..LANES {
             let sj = Scaled { h: hs[l], q: qs[l] };
-            let c = coefficients::<S>(i1[l], row.scaled(), sj);
+            let c = coefficients(i1[l], row.scaled(), sj);
             let r = [rx[l], ry[l], rz[l]];
-            let u = apply::<S>(&c, r, [gxs[l], gys[l], gzs[l]]);
+            let u = apply(&c, r, [gxs[l], gys[l], gzs[l]]);
             acc[0][l] += u[0];
             acc[1][l] += u[1];
             acc[2][l] += u[2];
             if RECIP {
-                [vx[l], vy[l], vz[l]] = apply_transpose_flipped::<S>(&c, r, row.f);
+                [vx[l], vy[l], vz[l]] = apply_transpose_flipped(&c, r, row.f);
             }
         }
         if RECIP {
@@ -566,7 +624,7 @@ fn row_range<S: Arith, const RECIP: bool>(
 /// `base..padded` at index `j − base`, `base ≤ i0`, `base` a multiple of `LANES`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn sym_tile<S: Arith>(
+fn sym_tile(
     s: &WallSoa,
     i0: usize,
     i1: usize,
@@ -580,19 +638,19 @@ fn sym_tile<S: Arith>(
     let band_end = (i1.div_ceil(LANES) * LANES).min(padded);
     for i in i0..i1 {
         let row = Row::of(s, i);
-        let mut tail = pair_scalar::<S>(&row, s, i, None);
+        let mut tail = pair_scalar(&row, s, i, None);
         let mut j = i + 1;
         while j < band_end && !j.is_multiple_of(LANES) {
             let o = j - base;
             let mut w = [wx[o], wy[o], wz[o]];
-            let u = pair_scalar::<S>(&row, s, j, Some(&mut w));
+            let u = pair_scalar(&row, s, j, Some(&mut w));
             [wx[o], wy[o], wz[o]] = w;
             for k in 0..3 {
                 tail[k] += u[k];
             }
             j += 1;
         }
-        let u = row_range::<S, true>(&row, s, j.min(band_end), band_end, base, wx, wy, wz);
+        let u = row_range::<true>(&row, s, j.min(band_end), band_end, base, wx, wy, wz);
         let o = i - base;
         wx[o] += tail[0] + u[0];
         wy[o] += tail[1] + u[1];
@@ -604,7 +662,7 @@ fn sym_tile<S: Arith>(
         let c1 = (c0 + COL_BLOCK).min(padded);
         for i in i0..i1 {
             let row = Row::of(s, i);
-            let u = row_range::<S, true>(&row, s, c0, c1, base, wx, wy, wz);
+            let u = row_range::<true>(&row, s, c0, c1, base, wx, wy, wz);
             let o = i - base;
             wx[o] += u[0];
             wy[o] += u[1];
@@ -617,68 +675,433 @@ fn sym_tile<S: Arith>(
 /// Targets `[t0, t1)` of `tgt` against every source of `src`: frame velocities `T G` summed
 /// into `out[3 (i − t0) ..]` (overwritten).
 #[inline(always)]
-fn rect_tile<S: Arith>(tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: &mut [f64]) {
+fn rect_tile(tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: &mut [f64]) {
     let padded = src.padded();
     for i in t0..t1 {
         let row = Row::of(tgt, i);
-        let u = row_range::<S, false>(&row, src, 0, padded, 0, &mut [], &mut [], &mut []);
+        let u = row_range::<false>(&row, src, 0, padded, 0, &mut [], &mut [], &mut []);
         out[3 * (i - t0)..3 * (i - t0) + 3].copy_from_slice(&u);
     }
 }
 
+/// The fused wall kernels (x86_64, hand-written, one body generic over the register: AVX2 +
+/// FMA [`V4`] and AVX-512 [`V8`]): each pair's image term `T G` and, with `FREE`, its free-space
+/// RPY term in the same pass, from one load of the source chunk, one tangential separation
+/// `(Δu, Δv)` and one `Δu² + Δv²` shared by the two distances `|r_i − r_j|` (free) and
+/// `|r_i − r̄_j|` (image), and one load/store of the sources' reciprocal velocities. The two
+/// distances differ, so each takes its own `1/r` ([`Lanes::inv_sqrt`]); the free part's
+/// near pairs (`r ≤ a_i + a_j`) are masked out and evaluated exactly after each pass, as in
+/// the free-space kernels (`crate::rpy`).
+///
+/// Units: every term is accumulated without the factor `1/(8πη)` and with the sign of the
+/// image term (`T G − M̃ F`, `M̃` the free mobility times `8πη`), which [`add_to_world`] turns
+/// into `(M_free + ΔM) F`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn sym_tile_avx2(s: &WallSoa, i0: usize, i1: usize, base: usize, w: [&mut [f64]; 3]) {
-    let [wx, wy, wz] = w;
-    sym_tile::<Fused>(s, i0, i1, base, wx, wy, wz)
+mod fused {
+    use std::f64::consts::PI;
+
+    use super::{
+        apply, apply_transpose_flipped, coefficients, pair_scalar, Row, Scaled, WallSoa, LANES,
+    };
+    use crate::rpy::vector::far_pair_r2;
+    use crate::rpy::{apply_block, exact_coefficients};
+    use crate::simd::x86::{Lanes, V4, V8};
+
+    /// Columns per cache block of the symmetric product: 9 source arrays and 3 velocity
+    /// arrays of 512 doubles (48 KiB, L1/L2).
+    const COL_BLOCK: usize = 512;
+    /// Columns per pass: the near-pair masks of a pass are kept and its near pairs evaluated
+    /// after it.
+    const PASS_COLS: usize = 512;
+    /// Chunks per pass at the narrowest register (4 lanes).
+    const PASS_CHUNKS: usize = PASS_COLS / 4;
+    /// The viscosity at which `1/(8πη) = 1`: the unit of the exact free pairs here.
+    const UNIT_VISCOSITY: f64 = 1.0 / (8.0 * PI);
+
+    /// Row `row` against the sources `[c0, c1)` of `s` (multiples of `V::LANES`; lanes
+    /// outside `first_valid` of the first chunk skipped; source `skip` left out of the free
+    /// part): returns `Σ_j (T G_j − M̃ F_j)`; with `RECIP`, adds `P Tᵀ F_i − M̃ F_i` of each
+    /// source into `w*[j − base]`.
+    ///
+    /// # Safety
+    /// `V`'s features available; `c1 ≤ s.padded()`; with `RECIP`, `base ≤ c0` and
+    /// `w*.len() ≥ c1 − base`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn row_against<V: Lanes, const FREE: bool, const RECIP: bool>(
+        row: &Row,
+        skip: usize,
+        s: &WallSoa,
+        c0: usize,
+        c1: usize,
+        first_valid: u8,
+        base: usize,
+        wx: &mut [f64],
+        wy: &mut [f64],
+        wz: &mut [f64],
+    ) -> [f64; 3] {
+        debug_assert!(c1 <= s.padded());
+        debug_assert!(!RECIP || (base <= c0 && wx.len() >= c1 - base));
+        debug_assert!(!RECIP || (wy.len() >= c1 - base && wz.len() >= c1 - base));
+        // SAFETY: `V`'s features are available (the caller's contract).
+        let one = unsafe { V::splat_new(1.0) };
+        let zero = one.splat(0.0);
+        let all = one.mask(0xff);
+        let mut valid = one.mask(first_valid);
+        let (ui, vi, hi) = (one.splat(row.u), one.splat(row.v), one.splat(row.h));
+        let (ai, a2i) = (one.splat(row.a), one.splat(row.a2));
+        let fi = row.f.map(|x| one.splat(x));
+        let ti = Scaled {
+            h: hi,
+            q: one.splat(row.q),
+        };
+        let mut acc = [zero; 3];
+        let mut tail = [0.0f64; 3];
+        let mut near = [0u8; PASS_CHUNKS];
+        let mut p0 = c0;
+        while p0 < c1 {
+            let p1 = (p0 + PASS_COLS).min(c1);
+            let mut any_near = 0u8;
+            let mut j = p0;
+            // Hot loop: no calls once the helpers are inlined.
+            while j < p1 {
+                // SAFETY: `j + V::LANES ≤ c1 ≤ s.padded()`, the length of every array.
+                let ld = |v: &[f64]| unsafe { V::load(v.as_ptr().add(j)) };
+                let (sh, g) = (ld(&s.h), [ld(&s.gx), ld(&s.gy), ld(&s.gz)]);
+                let (du, dv) = (ui - ld(&s.u), vi - ld(&s.v));
+                let rz = hi + sh;
+                let duv = V::fma(dv, dv, du * du);
+                // Image term (every lane of `valid`: no near branch).
+                let i1 = V::fma(rz, rz, duv).inv_sqrt().keep(valid);
+                let c = coefficients(i1, ti, Scaled { h: sh, q: ld(&s.q) });
+                let r = [du, dv, rz];
+                let mut v = apply(&c, r, g);
+                let mut w = [zero; 3];
+                if RECIP {
+                    w = apply_transpose_flipped(&c, r, fi);
+                }
+                if FREE {
+                    let dz = hi - sh;
+                    let (is_near, f, gg) = far_pair_r2(
+                        V::fma(dz, dz, duv),
+                        ai + ld(&s.a),
+                        a2i + ld(&s.a2),
+                        one,
+                        valid,
+                    );
+                    let bits = V::bits(is_near);
+                    near[(j - p0) / V::LANES] = bits;
+                    any_near |= bits;
+                    let d = [du, dv, dz];
+                    let vf = apply_block(f, gg, d, [g[0], g[1], -g[2]]);
+                    for k in 0..3 {
+                        v[k] = v[k] - vf[k];
+                    }
+                    if RECIP {
+                        let wf = apply_block(f, gg, d, fi);
+                        for k in 0..3 {
+                            w[k] = w[k] - wf[k];
+                        }
+                    }
+                }
+                for k in 0..3 {
+                    acc[k] = acc[k] + v[k];
+                }
+                if RECIP {
+                    let o = j - base;
+                    for (buf, wk) in [(&mut *wx, w[0]), (&mut *wy, w[1]), (&mut *wz, w[2])] {
+                        // SAFETY: `o + V::LANES ≤ c1 − base ≤ buf.len()` (the contract).
+                        unsafe {
+                            let p = buf.as_mut_ptr().add(o);
+                            (V::load(p) + wk).store(p);
+                        }
+                    }
+                }
+                valid = all;
+                j += V::LANES;
+            }
+            // The free part's near pairs of this pass, exactly, in a fixed order.
+            if FREE && any_near != 0 {
+                for (ci, &bits) in near[..(p1 - p0) / V::LANES].iter().enumerate() {
+                    let mut m = bits;
+                    while m != 0 {
+                        let jj = p0 + ci * V::LANES + m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        if jj == skip || jj >= s.n {
+                            continue;
+                        }
+                        let d = [row.u - s.u[jj], row.v - s.v[jj], row.h - s.h[jj]];
+                        let (f, gg) = exact_coefficients(d, row.a, s.a[jj], UNIT_VISCOSITY);
+                        let u = apply_block(f, gg, d, [s.gx[jj], s.gy[jj], -s.gz[jj]]);
+                        for k in 0..3 {
+                            tail[k] -= u[k];
+                        }
+                        if RECIP {
+                            let o = jj - base;
+                            let u = apply_block(f, gg, d, row.f);
+                            wx[o] -= u[0];
+                            wy[o] -= u[1];
+                            wz[o] -= u[2];
+                        }
+                    }
+                }
+            }
+            p0 = p1;
+        }
+        [
+            tail[0] + acc[0].sum(),
+            tail[1] + acc[1].sum(),
+            tail[2] + acc[2].sum(),
+        ]
+    }
+
+    /// The vector version of [`super::sym_tile`] (same contract); with `FREE`, each row's
+    /// self term and the free part of every pair too.
+    ///
+    /// # Safety
+    /// `V`'s features available.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sym_tile<V: Lanes, const FREE: bool>(
+        s: &WallSoa,
+        i0: usize,
+        i1: usize,
+        base: usize,
+        wx: &mut [f64],
+        wy: &mut [f64],
+        wz: &mut [f64],
+    ) {
+        let padded = s.padded();
+        assert!(base <= i0 && i0 <= i1 && i1 <= s.n && base.is_multiple_of(LANES));
+        assert!(wx.len() >= padded - base && wy.len() >= padded - base);
+        assert!(wz.len() >= padded - base);
+        // Diagonal band: row i against its image (scalar, exact) and columns i+1 .. band_end,
+        // from the chunk holding i+1 with the lanes j ≤ i masked off.
+        let band_end = (i1.div_ceil(LANES) * LANES).min(padded);
+        for i in i0..i1 {
+            let row = Row::of(s, i);
+            let mut tail = pair_scalar(&row, s, i, None);
+            if FREE {
+                // The self mobility 1/(6πη a) in units of 1/(8πη).
+                let mu = 4.0 / (3.0 * row.a);
+                for (t, f) in tail.iter_mut().zip(row.f) {
+                    *t -= mu * f;
+                }
+            }
+            let lo = i + 1;
+            if lo < band_end {
+                let cs = (lo / V::LANES * V::LANES).max(base);
+                let first = (0xffu32 << (lo - cs).min(LANES)) as u8;
+                // SAFETY: `V`'s features (the contract); `base ≤ cs`, `band_end ≤ padded`.
+                let u = unsafe {
+                    row_against::<V, FREE, true>(&row, i, s, cs, band_end, first, base, wx, wy, wz)
+                };
+                for k in 0..3 {
+                    tail[k] += u[k];
+                }
+            }
+            let o = i - base;
+            wx[o] += tail[0];
+            wy[o] += tail[1];
+            wz[o] += tail[2];
+        }
+        // Off-diagonal columns [band_end, padded) in cache blocks.
+        let mut c0 = band_end;
+        while c0 < padded {
+            let c1 = (c0 + COL_BLOCK).min(padded);
+            for i in i0..i1 {
+                let row = Row::of(s, i);
+                // SAFETY: as above.
+                let u = unsafe {
+                    row_against::<V, FREE, true>(&row, i, s, c0, c1, 0xff, base, wx, wy, wz)
+                };
+                let o = i - base;
+                wx[o] += u[0];
+                wy[o] += u[1];
+                wz[o] += u[2];
+            }
+            c0 = c1;
+        }
+    }
+
+    /// The vector version of [`super::rect_tile`] (same contract); with `FREE`, the free part
+    /// of every pair too (targets and sources distinct bead sets).
+    ///
+    /// # Safety
+    /// `V`'s features available.
+    #[inline(always)]
+    unsafe fn rect_tile<V: Lanes, const FREE: bool>(
+        tgt: &WallSoa,
+        src: &WallSoa,
+        t0: usize,
+        t1: usize,
+        out: &mut [f64],
+    ) {
+        let padded = src.padded();
+        for i in t0..t1 {
+            let row = Row::of(tgt, i);
+            let none = || (&mut [][..], &mut [][..], &mut [][..]);
+            let (wx, wy, wz) = none();
+            // SAFETY: `V`'s features (the contract); all columns of `src`.
+            let u = unsafe {
+                row_against::<V, FREE, false>(&row, usize::MAX, src, 0, padded, 0xff, 0, wx, wy, wz)
+            };
+            out[3 * (i - t0)..3 * (i - t0) + 3].copy_from_slice(&u);
+        }
+    }
+
+    /// [`sym_tile`] on AVX2 registers (`free`: with the free part).
+    ///
+    /// # Safety
+    /// AVX2 and FMA available.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn sym_tile_256(
+        s: &WallSoa,
+        i0: usize,
+        i1: usize,
+        base: usize,
+        free: bool,
+        w: [&mut [f64]; 3],
+    ) {
+        let [wx, wy, wz] = w;
+        // SAFETY: the features of V4 are enabled here (the contract).
+        unsafe {
+            if free {
+                sym_tile::<V4, true>(s, i0, i1, base, wx, wy, wz)
+            } else {
+                sym_tile::<V4, false>(s, i0, i1, base, wx, wy, wz)
+            }
+        }
+    }
+
+    /// [`sym_tile`] on AVX-512 registers (`free`: with the free part).
+    ///
+    /// # Safety
+    /// AVX-512F, AVX2 and FMA available.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn sym_tile_512(
+        s: &WallSoa,
+        i0: usize,
+        i1: usize,
+        base: usize,
+        free: bool,
+        w: [&mut [f64]; 3],
+    ) {
+        let [wx, wy, wz] = w;
+        // SAFETY: the features of V8 are enabled here (the contract).
+        unsafe {
+            if free {
+                sym_tile::<V8, true>(s, i0, i1, base, wx, wy, wz)
+            } else {
+                sym_tile::<V8, false>(s, i0, i1, base, wx, wy, wz)
+            }
+        }
+    }
+
+    /// [`rect_tile`] on AVX2 registers (`free`: with the free part).
+    ///
+    /// # Safety
+    /// AVX2 and FMA available.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn rect_tile_256(
+        tgt: &WallSoa,
+        src: &WallSoa,
+        t0: usize,
+        t1: usize,
+        free: bool,
+        out: &mut [f64],
+    ) {
+        // SAFETY: the features of V4 are enabled here (the contract).
+        unsafe {
+            if free {
+                rect_tile::<V4, true>(tgt, src, t0, t1, out)
+            } else {
+                rect_tile::<V4, false>(tgt, src, t0, t1, out)
+            }
+        }
+    }
+
+    /// [`rect_tile`] on AVX-512 registers (`free`: with the free part).
+    ///
+    /// # Safety
+    /// AVX-512F, AVX2 and FMA available.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn rect_tile_512(
+        tgt: &WallSoa,
+        src: &WallSoa,
+        t0: usize,
+        t1: usize,
+        free: bool,
+        out: &mut [f64],
+    ) {
+        // SAFETY: the features of V8 are enabled here (the contract).
+        unsafe {
+            if free {
+                rect_tile::<V8, true>(tgt, src, t0, t1, out)
+            } else {
+                rect_tile::<V8, false>(tgt, src, t0, t1, out)
+            }
+        }
+    }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-fn sym_tile_avx512(s: &WallSoa, i0: usize, i1: usize, base: usize, w: [&mut [f64]; 3]) {
-    let [wx, wy, wz] = w;
-    sym_tile::<Rsqrt14>(s, i0, i1, base, wx, wy, wz)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn rect_tile_avx2(tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: &mut [f64]) {
-    rect_tile::<Fused>(tgt, src, t0, t1, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-fn rect_tile_avx512(tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: &mut [f64]) {
-    rect_tile::<Rsqrt14>(tgt, src, t0, t1, out)
-}
-
-/// Runs one symmetric tile with the kernels of `k` into the velocity buffer `buf` (three arrays of
-/// `padded − base`).
-fn run_sym_tile(k: Isa, s: &WallSoa, i0: usize, i1: usize, base: usize, buf: &mut [f64]) {
+/// Runs one symmetric tile with the kernels of `k` into the velocity buffer `buf` (three arrays
+/// of `padded − base`): the image terms, and with `free` (vector paths only) the free-space
+/// terms too.
+fn run_sym_tile(
+    k: Isa,
+    free: bool,
+    s: &WallSoa,
+    i0: usize,
+    i1: usize,
+    base: usize,
+    buf: &mut [f64],
+) {
     let m = s.padded() - base;
     let (wx, rest) = buf.split_at_mut(m);
     let (wy, wz) = rest.split_at_mut(m);
     match k {
         // SAFETY: `k` is supported, so the CPU has these features.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { sym_tile_avx2(s, i0, i1, base, [wx, wy, wz]) },
+        Isa::Avx2 => unsafe { fused::sym_tile_256(s, i0, i1, base, free, [wx, wy, wz]) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { sym_tile_avx512(s, i0, i1, base, [wx, wy, wz]) },
-        _ => sym_tile::<Plain>(s, i0, i1, base, wx, wy, wz),
+        Isa::Avx512 => unsafe { fused::sym_tile_512(s, i0, i1, base, free, [wx, wy, wz]) },
+        _ => {
+            assert!(!free, "the portable wall kernels have no free part");
+            sym_tile(s, i0, i1, base, wx, wy, wz)
+        }
     }
 }
 
-fn run_rect_tile(k: Isa, tgt: &WallSoa, src: &WallSoa, t0: usize, t1: usize, out: &mut [f64]) {
+/// Runs targets `[t0, t1)` of a rectangular product with the kernels of `k` (`free` as in
+/// [`run_sym_tile`]).
+fn run_rect_tile(
+    k: Isa,
+    free: bool,
+    tgt: &WallSoa,
+    src: &WallSoa,
+    t0: usize,
+    t1: usize,
+    out: &mut [f64],
+) {
     match k {
         // SAFETY: `k` is supported, so the CPU has these features.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { rect_tile_avx2(tgt, src, t0, t1, out) },
+        Isa::Avx2 => unsafe { fused::rect_tile_256(tgt, src, t0, t1, free, out) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { rect_tile_avx512(tgt, src, t0, t1, out) },
-        _ => rect_tile::<Plain>(tgt, src, t0, t1, out),
+        Isa::Avx512 => unsafe { fused::rect_tile_512(tgt, src, t0, t1, free, out) },
+        _ => {
+            assert!(!free, "the portable wall kernels have no free part");
+            rect_tile(tgt, src, t0, t1, out)
+        }
     }
+}
+
+/// Whether `k` has the fused kernels (free and image terms in one pass).
+fn fuses(k: Isa) -> bool {
+    cfg!(target_arch = "x86_64") && k != Isa::Portable
 }
 
 /// Adds frame velocities `w` (times `−1/(8πη)`) to the world velocities `out`.
@@ -718,6 +1141,45 @@ pub fn add_wall_sym_matvec_on(
     out: &mut [f64],
 ) {
     simd::assert_supported(k);
+    add_sym(k, false, wall, src, hs, viscosity, out);
+}
+
+/// The whole symmetric product above a wall on one prepared bead set (lifted centres, damped
+/// forces, effective heights `hs`): `out = (M_free + ΔM) F` (overwritten; the damping of the
+/// velocities is the caller's), self terms included. On the vector paths one fused pass
+/// computes the free and the image term of each pair together (module `fused`); the portable
+/// path runs the free product ([`crate::rpy::sym_matvec_soa_on`]) and then
+/// [`add_wall_sym_matvec_on`]. Bit-identical for any number of threads.
+pub fn rpb_sym_matvec_on(
+    k: Isa,
+    wall: &Wall,
+    src: &BeadSoa,
+    hs: &[f64],
+    viscosity: f64,
+    out: &mut [f64],
+) {
+    simd::assert_supported(k);
+    if fuses(k) {
+        out[..3 * src.n].fill(0.0);
+        add_sym(k, true, wall, src, hs, viscosity, out);
+    } else {
+        crate::rpy::sym_matvec_soa_on(k, src, viscosity, out);
+        add_sym(k, false, wall, src, hs, viscosity, out);
+    }
+}
+
+/// The tiles of a symmetric product with the kernels of `k` (a supported path), the image
+/// terms and with `free` the free-space terms too, added to `out` (see
+/// [`add_wall_sym_matvec`]).
+fn add_sym(
+    k: Isa,
+    free: bool,
+    wall: &Wall,
+    src: &BeadSoa,
+    hs: &[f64],
+    viscosity: f64,
+    out: &mut [f64],
+) {
     let n = src.n;
     if n == 0 {
         return;
@@ -729,7 +1191,7 @@ pub fn add_wall_sym_matvec_on(
     let total: Vec<f64> = if n * n / 2 < WALL_PARALLEL_PAIRS {
         let mut buf = vec![0.0; 3 * padded];
         for i0 in (0..n).step_by(tb) {
-            run_sym_tile(k, &s, i0, (i0 + tb).min(n), 0, &mut buf);
+            run_sym_tile(k, free, &s, i0, (i0 + tb).min(n), 0, &mut buf);
         }
         buf
     } else {
@@ -738,7 +1200,7 @@ pub fn add_wall_sym_matvec_on(
             .par_iter()
             .map(|&i0| {
                 let mut buf = vec![0.0; 3 * (padded - i0)];
-                run_sym_tile(k, &s, i0, (i0 + tb).min(n), i0, &mut buf);
+                run_sym_tile(k, free, &s, i0, (i0 + tb).min(n), i0, &mut buf);
                 buf
             })
             .collect();
@@ -793,6 +1255,46 @@ pub fn add_wall_rect_matvec_on(
     out: &mut [f64],
 ) {
     simd::assert_supported(k);
+    add_rect(k, false, wall, (tgt, ht), (src, hs), viscosity, out);
+}
+
+/// The whole rectangular product above a wall, `out = (M_free + ΔM)_TS F_S` (overwritten; the
+/// damping of the velocities is the caller's), for distinct prepared bead sets: targets `tgt`
+/// (effective heights `ht`) and sources `src` (`hs`, forces damped). Fused on the vector paths
+/// as [`rpb_sym_matvec_on`]; the portable path runs [`crate::rpy::rect_matvec_soa_on`] and then
+/// [`add_wall_rect_matvec_on`].
+#[allow(clippy::too_many_arguments)]
+pub fn rpb_rect_matvec_on(
+    k: Isa,
+    wall: &Wall,
+    tgt: &BeadSoa,
+    ht: &[f64],
+    src: &BeadSoa,
+    hs: &[f64],
+    viscosity: f64,
+    out: &mut [f64],
+) {
+    simd::assert_supported(k);
+    if fuses(k) {
+        out[..3 * tgt.n].fill(0.0);
+        add_rect(k, true, wall, (tgt, ht), (src, hs), viscosity, out);
+    } else {
+        crate::rpy::rect_matvec_soa_on(k, tgt, src, viscosity, false, out);
+        add_rect(k, false, wall, (tgt, ht), (src, hs), viscosity, out);
+    }
+}
+
+/// The target tiles of a rectangular product with the kernels of `k` (a supported path), the
+/// image terms and with `free` the free-space terms too, added to `out`.
+fn add_rect(
+    k: Isa,
+    free: bool,
+    wall: &Wall,
+    (tgt, ht): (&BeadSoa, &[f64]),
+    (src, hs): (&BeadSoa, &[f64]),
+    viscosity: f64,
+    out: &mut [f64],
+) {
     let nt = tgt.n;
     if nt == 0 || src.n == 0 {
         return;
@@ -802,13 +1304,13 @@ pub fn add_wall_rect_matvec_on(
     let s = WallSoa::new(&frame, src, hs);
     let mut w = vec![0.0; 3 * nt];
     if nt * src.n < WALL_PARALLEL_PAIRS {
-        run_rect_tile(k, &t, &s, 0, nt, &mut w);
+        run_rect_tile(k, free, &t, &s, 0, nt, &mut w);
     } else {
         w.par_chunks_mut(3 * RECT_TILE)
             .enumerate()
             .for_each(|(c, chunk)| {
                 let t0 = c * RECT_TILE;
-                run_rect_tile(k, &t, &s, t0, (t0 + RECT_TILE).min(nt), chunk);
+                run_rect_tile(k, free, &t, &s, t0, (t0 + RECT_TILE).min(nt), chunk);
             });
     }
     for i in 0..nt {
@@ -820,7 +1322,7 @@ pub fn add_wall_rect_matvec_on(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::simd::testing::{assert_close, lcg, same_on_any_threads};
+    use crate::simd::testing::{assert_close, lcg, regimes, same_on_any_threads};
 
     /// Entries within `ULPS` ulp of the largest entry of the portable result (see
     /// [`assert_close`]).
@@ -880,6 +1382,73 @@ mod tests {
                     assert_close(&format!("{k} sym n={n}"), &sym, &sym0, ULPS);
                     assert_close(&format!("{k} rect n={n}"), &rect, &rect0, ULPS);
                     assert_close(&format!("{k} sym/rect n={n}"), &rect, &sym0, ULPS);
+                }
+            }
+        }
+    }
+
+    /// A bead set of [`regimes`] (far, overlapping, nested and coincident pairs) above
+    /// `wall`, about a quarter of the centres closer to the wall than their radius, lifted as
+    /// a mobility lifts them (to their radius along the normal): the lifted bead set (random
+    /// forces) and its effective heights.
+    fn lifted(wall: &Wall, n: usize, spread: f64, seed: u64) -> (BeadSoa, Vec<f64>) {
+        let (mut pos, radii) = regimes(n, spread, seed);
+        let nv = wall.normal();
+        let mut st = seed ^ 0x9e37;
+        // Heights drawn anew: 0 < h < a for a quarter of the beads, above a otherwise.
+        for (i, &a) in radii.iter().enumerate() {
+            let h0 = wall.height(&bead(&pos, i));
+            let h = if i % 4 == 1 {
+                a * (0.05 + 0.9 * lcg(&mut st))
+            } else {
+                a + (n as f64).cbrt() * spread * lcg(&mut st)
+            };
+            let lift = h.max(a) - h0;
+            for c in 0..3 {
+                pos[3 * i + c] += lift * nv[c];
+            }
+        }
+        let hs = wall.heights("positions", &pos).expect("above the wall");
+        let f: Vec<f64> = (0..3 * n).map(|_| lcg(&mut st) - 0.5).collect();
+        (BeadSoa::new(&pos, &radii, &f), hs)
+    }
+
+    /// The whole products above a wall (fused free and image terms on the vector paths)
+    /// agree with the portable two-pass ones, on every RPY regime of the free part, beads
+    /// lifted from below their radius, a wall normal off the axes; and give the same bits on
+    /// 1, 2 and 4 threads. Bound: [`ULPS`] (measured: at most about 10 ulp).
+    #[test]
+    fn fused_products_agree_with_the_portable_two_pass_ones() {
+        let walls = [
+            Wall::new([0.0; 3], [0.0, 0.0, 1.0]).unwrap(),
+            Wall::new([0.3, -1.0, 0.2], [0.3, -0.2, 1.0]).unwrap(),
+        ];
+        for wall in &walls {
+            for n in [1usize, 2, 7, 8, 9, 64, 77, 333] {
+                for spread in [0.5, 2.0] {
+                    let (s, h) = lifted(wall, n, spread, 11 * n as u64 + 3);
+                    let nt = n.div_ceil(2);
+                    let (t, ht) = lifted(wall, nt, spread, 5 * n as u64 + 1);
+                    let run = |k: Isa| {
+                        let sym = same_on_any_threads(&format!("{k} sym n={n}"), || {
+                            let mut u = vec![7.0; 3 * n];
+                            rpb_sym_matvec_on(k, wall, &s, &h, 0.8, &mut u);
+                            u
+                        });
+                        let rect = same_on_any_threads(&format!("{k} rect n={n}"), || {
+                            let mut u = vec![7.0; 3 * nt];
+                            rpb_rect_matvec_on(k, wall, &t, &ht, &s, &h, 0.8, &mut u);
+                            u
+                        });
+                        (sym, rect)
+                    };
+                    let (sym0, rect0) = run(Isa::Portable);
+                    for k in Isa::available() {
+                        let (sym, rect) = run(k);
+                        let what = format!("{k} n={n} spread={spread} normal={:?}", wall.normal());
+                        assert_close(&format!("{what} sym"), &sym, &sym0, ULPS);
+                        assert_close(&format!("{what} rect"), &rect, &rect0, ULPS);
+                    }
                 }
             }
         }
