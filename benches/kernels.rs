@@ -49,16 +49,20 @@ fn best_times(batches: usize, reps: usize, runs: &mut [Run<'_>]) -> Vec<f64> {
     best
 }
 
-fn report(what: &str, pairs: f64, runs: &[Run<'_>], times: &[f64]) {
+/// Prints one product's time per call, pairs/s (`pairs` ordered pairs per call), GFLOP/s
+/// (`evaluated` pair evaluations per call times [`flops`]) and ratio to the portable path, per ISA.
+fn report(what: &str, pairs: f64, evaluated: f64, runs: &[Run<'_>], times: &[f64]) {
     let base = times[0];
+    let fl = flops(what);
     let row: Vec<String> = runs
         .iter()
         .zip(times)
         .map(|((isa, _), t)| {
             format!(
-                "{isa} {:.3} ms ({:.2e} pairs/s, ×{:.2})",
+                "{isa} {:.3} ms ({:.2e} pairs/s, {:.1} GFLOP/s, ×{:.2})",
                 t * 1e3,
                 pairs / t,
+                evaluated * fl / t / 1e9,
                 base / t
             )
         })
@@ -66,19 +70,53 @@ fn report(what: &str, pairs: f64, runs: &[Run<'_>], times: &[f64]) {
     println!("{what:28} {}", row.join("  "));
 }
 
+/// Flops per pair evaluation of the hand-written kernels, counted from their source (FMA = 2
+/// flops; a compare, a mask, a negation, a square root and a division 1 each; AVX2's `1/√` is a
+/// square root and a division, AVX-512's refined estimate 11 flops, not counted beyond those
+/// 2): free symmetric 59 (separation 3, radii sums 2, `r²` 5, near test 2, `1/√` 2,
+/// coefficients 9, the two velocities 18 each), free rectangular 41; the fused wall pass,
+/// symmetric 179 (image term: separation and `1/√` 11, coefficients 64, `T G` 24, `P Tᵀ F`
+/// 25; free term 55, its tangential separation shared), rectangular 136.
+const FLOPS: [(&str, f64); 4] = [
+    ("free sym", 59.0),
+    ("free rect", 41.0),
+    ("wall sym", 179.0),
+    ("wall rect", 136.0),
+];
+
+/// Flops per evaluated pair of product `what` (see [`FLOPS`]).
+fn flops(what: &str) -> f64 {
+    FLOPS
+        .iter()
+        .find(|(k, _)| what.starts_with(k))
+        .map_or(f64::NAN, |&(_, f)| f)
+}
+
 fn main() {
     let quick = std::env::var_os("FIBERRS_BENCH_QUICK").is_some();
     let isas = Isa::available();
+    let threads = rayon::current_num_threads();
     println!(
-        "ratios: time of the portable path / time of each path, same run (ISAs here: {})",
+        "ratios: time of the portable path / time of each path, same run (ISAs here: {}; {threads} threads)",
         isas.iter().map(|i| i.name()).collect::<Vec<_>>().join(", ")
     );
+    println!(
+        "pairs/s: ordered pairs (N² for a symmetric product, each unordered pair evaluated once;          N_T N_S for a rectangular one); GFLOP/s from the flops per evaluated pair of FLOPS"
+    );
     let mut st = 1u64;
-    let sizes: &[usize] = if quick { &[500] } else { &[1000, 4000, 10_000] };
+    let sizes: &[usize] = if quick {
+        &[500]
+    } else {
+        &[1000, 10_000, 20_000]
+    };
+    let wall = Wall::new([0.0; 3], [0.0, 0.0, 1.0]).expect("a wall");
     for &n in sizes {
+        // Free space: a cube at number density 1/8 (about 2 near pairs per bead).
         let (p, r, f) = beads(n, (n as f64).cbrt() * 2.0, &mut st);
         let soa = BeadSoa::new(&p, &r, &f);
-        let reps = (3e8 / (n * n) as f64).ceil() as usize;
+        let budget = if quick { 3e7 } else { 3e9 };
+        let reps = (budget / 10.0 / (n * n) as f64).ceil() as usize;
+        let batches = if quick { 3 } else { 5 };
         let mut outs: Vec<Vec<f64>> = isas.iter().map(|_| vec![0.0; 3 * n]).collect();
         let mut runs: Vec<Run<'_>> = isas
             .iter()
@@ -89,52 +127,61 @@ fn main() {
                 (isa, run)
             })
             .collect();
-        let times = best_times(if quick { 3 } else { 10 }, reps, &mut runs);
-        report(&format!("free sym   N={n}"), (n * n) as f64, &runs, &times);
-    }
-    let rects: &[(usize, usize)] = if quick {
-        &[(100, 75)]
-    } else {
-        &[(100, 75), (1500, 318), (318, 1500)]
-    };
-    for &(nt, ns) in rects {
-        let (tp, tr, _) = beads(nt, 6.0, &mut st);
-        let (sp, sr, sf) = beads(ns, 6.0, &mut st);
-        let tgt = BeadSoa::new(&tp, &tr, &vec![0.0; 3 * nt]);
-        let src = BeadSoa::new(&sp, &sr, &sf);
-        let reps = (1e7 / (nt * ns) as f64).ceil() as usize;
-        let mut outs: Vec<Vec<f64>> = isas.iter().map(|_| vec![0.0; 3 * nt]).collect();
+        let free = best_times(batches, reps, &mut runs);
+        report(
+            &format!("free sym   N={n}"),
+            (n * n) as f64,
+            (n * n) as f64 / 2.0,
+            &runs,
+            &free,
+        );
+        drop(runs);
+        // Rectangular: the first half (targets) against the second half (sources).
+        let h = n / 2;
+        let tgt = BeadSoa::new(&p[..3 * h], &r[..h], &vec![0.0; 3 * h]);
+        let src = BeadSoa::new(&p[3 * h..], &r[h..], &f[3 * h..]);
+        let pairs = (h * (n - h)) as f64;
         let mut runs: Vec<Run<'_>> = isas
             .iter()
             .zip(outs.iter_mut())
             .map(|(&isa, out)| {
                 let (tgt, src) = (&tgt, &src);
-                let run: Box<dyn FnMut()> =
-                    Box::new(move || rect_matvec_soa_on(isa, tgt, src, 1.0, false, out));
+                let run: Box<dyn FnMut()> = Box::new(move || {
+                    rect_matvec_soa_on(isa, tgt, src, 1.0, false, &mut out[..3 * h])
+                });
                 (isa, run)
             })
             .collect();
-        let times = best_times(if quick { 3 } else { 10 }, reps, &mut runs);
+        let rect = best_times(batches, reps, &mut runs);
         report(
-            &format!("free rect  {nt}x{ns}"),
-            (nt * ns) as f64,
+            &format!("free rect  {h}x{}", n - h),
+            pairs,
+            pairs,
             &runs,
-            &times,
+            &rect,
         );
-    }
-    let wall = Wall::new([0.0; 3], [0.0, 0.0, 1.0]).expect("a wall");
-    let wall_sizes: &[usize] = if quick { &[300] } else { &[1000, 4000] };
-    for &n in wall_sizes {
-        let (p, r, f) = beads(n, (n as f64).sqrt() * 3.0, &mut st);
+        drop(runs);
+        // Above a wall: the same beads lifted to z ≥ 2 (a tenth of them then moved below their
+        // radius), through the mobility (fused on the vector paths).
+        let mut pw = p.clone();
+        for i in 0..n {
+            if i % 10 == 3 {
+                pw[3 * i + 2] = 0.5 * r[i];
+            }
+        }
         let mobilities: Vec<Mobility> = isas
             .iter()
             .map(|&isa| Mobility::with_isa(1.0, Some(wall), isa).expect("a mobility"))
             .collect();
         let prepared = mobilities[0]
-            .beads("positions", &p, &r, &f)
+            .beads("positions", &pw, &r, &f)
             .expect("beads above the wall");
-        let reps = (1e8 / (n * n) as f64).ceil() as usize;
-        let mut outs: Vec<Vec<f64>> = isas.iter().map(|_| vec![0.0; 3 * n]).collect();
+        let targets = mobilities[0]
+            .beads("targets", &pw[..3 * h], &r[..h], &vec![0.0; 3 * h])
+            .expect("beads above the wall");
+        let sources = mobilities[0]
+            .beads("sources", &pw[3 * h..], &r[h..], &f[3 * h..])
+            .expect("beads above the wall");
         let mut runs: Vec<Run<'_>> = mobilities
             .iter()
             .zip(outs.iter_mut())
@@ -144,7 +191,42 @@ fn main() {
                 (m.isa(), run)
             })
             .collect();
-        let times = best_times(if quick { 3 } else { 8 }, reps, &mut runs);
-        report(&format!("wall sym   N={n}"), (n * n) as f64, &runs, &times);
+        let wall_sym = best_times(batches, reps, &mut runs);
+        report(
+            &format!("wall sym   N={n}"),
+            (n * n) as f64,
+            (n * n) as f64 / 2.0,
+            &runs,
+            &wall_sym,
+        );
+        drop(runs);
+        let mut runs: Vec<Run<'_>> = mobilities
+            .iter()
+            .zip(outs.iter_mut())
+            .map(|(m, out)| {
+                let (t, s) = (&targets, &sources);
+                let run: Box<dyn FnMut()> =
+                    Box::new(move || m.rect_matvec(t, s, &mut out[..3 * h]));
+                (m.isa(), run)
+            })
+            .collect();
+        let wall_rect = best_times(batches, reps, &mut runs);
+        report(
+            &format!("wall rect  {h}x{}", n - h),
+            pairs,
+            pairs,
+            &runs,
+            &wall_rect,
+        );
+        let ratios = |what: &str, wall: &[f64], free: &[f64]| {
+            let row: Vec<String> = isas
+                .iter()
+                .zip(wall.iter().zip(free))
+                .map(|(isa, (w, f))| format!("{isa} {:.2}", w / f))
+                .collect();
+            println!("{what:28} {}", row.join("  "));
+        };
+        ratios(&format!("wall/free sym  N={n}"), &wall_sym, &free);
+        ratios(&format!("wall/free rect N={n}"), &wall_rect, &rect);
     }
 }
