@@ -3,8 +3,10 @@
 # runs the quality gates (ruff check, ruff format --check, the Python layers contract
 # (lint-imports, [tool.importlinter] in pyproject.toml), mypy on the package, mypy.stubtest of
 # the _core.pyi stub against the built extension, cargo fmt/clippy) and the whole default test
-# suite: the Rust kernel tests (cargo test, then again on the portable SIMD path) and pytest. Long physics runs are marked `slow` and
-# excluded; run them with `bash scripts/test.sh -m slow`. Extra arguments are passed to pytest.
+# suite: the Rust kernel tests (cargo test, then again on the portable SIMD path, and on an
+# AVX-512 machine the kernel integration tests on the AVX2 path too) and pytest. Long physics
+# runs are marked `slow` and excluded; run them with `bash scripts/test.sh -m slow`. Extra
+# arguments are passed to pytest.
 #
 # The Rust half (cargo fmt, clippy, cargo test twice) needs no wheel: it runs in the background,
 # beside the wheel's build and the Python half, into a log printed once pytest is done (the
@@ -32,6 +34,14 @@ rust_half() {
     # run takes the portable path through every integration test as well (src/simd.rs). Same
     # profile and features: the binaries built above are run again, nothing is rebuilt.
     FIBERRS_ISA=portable cargo test --tests 2>&1 | tee "$LOGS/cargo-portable.log"
+    if grep -qw avx512f /proc/cpuinfo 2>/dev/null; then
+        # The best path here is AVX-512: the kernel tests' integration half once more on the
+        # AVX2 path (a few seconds; the unit tests above already compare every path in one
+        # process). The binaries built above, nothing rebuilt.
+        echo "== cargo test (kernel integration tests) with FIBERRS_ISA=avx2 =="
+        FIBERRS_ISA=avx2 cargo test --test rpy_kernels --test rpy_simd --test simd --test wall \
+            --test mobility 2>&1 | tee "$LOGS/cargo-avx2.log"
+    fi
 }
 set -m # the Rust half in a process group of its own, so that the trap above can stop it whole
 rust_half >"$LOGS/rust.log" 2>&1 &
@@ -66,5 +76,9 @@ echo "cargo test:"
 grep -E "^test result:" "$LOGS/cargo.log"
 echo "cargo test (FIBERRS_ISA=portable):"
 grep -E "^test result:" "$LOGS/cargo-portable.log"
+if [ -f "$LOGS/cargo-avx2.log" ]; then
+    echo "cargo test (FIBERRS_ISA=avx2, kernel integration tests):"
+    grep -E "^test result:" "$LOGS/cargo-avx2.log"
+fi
 echo "pytest:"
 tail -n 1 "$LOGS/pytest.log"
