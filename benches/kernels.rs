@@ -2,7 +2,9 @@
 //! portable path measured in the same run (the ISAs alternate batch by batch, so a change in
 //! the machine's load affects all of them alike). No assertion: a measurement.
 //!
-//! `cargo bench --bench kernels` (`FIBERRS_BENCH_QUICK=1` for one small size of each).
+//! `cargo bench --bench kernels` (`FIBERRS_BENCH_QUICK=1` for one small size of each,
+//! `FIBERRS_BENCH_N=4000,8000` for other sizes; `RAYON_NUM_THREADS` sets the threads). Pairs per CPU second (all threads) are printed beside
+//! the wall-clock rates: on a shared machine they show the kernels' own speed.
 
 use std::time::Instant;
 
@@ -33,41 +35,81 @@ fn beads(n: usize, side: f64, st: &mut u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
 /// One path's product, named by its ISA.
 type Run<'a> = (Isa, Box<dyn FnMut() + 'a>);
 
-/// The best mean time per call of each `(isa, run)` over `batches` rounds of `reps` calls,
-/// the ISAs alternating within each round.
-fn best_times(batches: usize, reps: usize, runs: &mut [Run<'_>]) -> Vec<f64> {
-    let mut best = vec![f64::INFINITY; runs.len()];
+/// CPU seconds used so far by this process, all threads (`utime + stime` of
+/// `/proc/self/stat`, in ticks of 1/100 s, Linux's `USER_HZ`), if readable.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |k: usize| fields.get(k)?.parse::<f64>().ok();
+    Some((ticks(11)? + ticks(12)?) / 100.0)
+}
+
+/// Seconds per call of one product: the best wall time and the best CPU time (all threads),
+/// over the batches.
+#[derive(Clone, Copy)]
+struct Timing {
+    wall: f64,
+    cpu: f64,
+}
+
+/// The best mean wall and CPU times per call of each `(isa, run)` over `batches` rounds, the
+/// ISAs alternating within each round; each batch repeats its run for at least `min_batch`
+/// seconds (CPU time is counted in 10 ms ticks). On a loaded machine the CPU time shows what
+/// the kernels cost when they run, the wall time what a user waits.
+fn best_times(batches: usize, min_batch: f64, runs: &mut [Run<'_>]) -> Vec<Timing> {
+    let reps: Vec<usize> = runs
+        .iter_mut()
+        .map(|(_, run)| {
+            let t = Instant::now();
+            run();
+            (min_batch / t.elapsed().as_secs_f64().max(1e-9)).ceil() as usize
+        })
+        .collect();
+    let mut best = vec![
+        Timing {
+            wall: f64::INFINITY,
+            cpu: f64::INFINITY,
+        };
+        runs.len()
+    ];
     for _ in 0..batches {
         for (k, (_, run)) in runs.iter_mut().enumerate() {
+            let c = cpu_seconds();
             let t = Instant::now();
-            for _ in 0..reps {
+            for _ in 0..reps[k] {
                 run();
             }
-            best[k] = best[k].min(t.elapsed().as_secs_f64() / reps as f64);
+            let n = reps[k] as f64;
+            best[k].wall = best[k].wall.min(t.elapsed().as_secs_f64() / n);
+            let cpu = c.zip(cpu_seconds()).map_or(f64::NAN, |(a, b)| (b - a) / n);
+            best[k].cpu = best[k].cpu.min(cpu);
         }
     }
     best
 }
 
-/// Prints one product's time per call, pairs/s (`pairs` ordered pairs per call), GFLOP/s
-/// (`evaluated` pair evaluations per call times [`flops`]) and ratio to the portable path, per ISA.
-fn report(what: &str, pairs: f64, evaluated: f64, runs: &[Run<'_>], times: &[f64]) {
-    let base = times[0];
+/// Prints, per ISA, one product's wall time per call, pairs/s (`pairs` ordered pairs per
+/// call), pairs per CPU second, GFLOP per CPU second (`evaluated` pair evaluations per call
+/// times [`flops`]) and the wall-time ratio to the portable path.
+fn report(what: &str, pairs: f64, evaluated: f64, runs: &[Run<'_>], times: &[Timing]) {
+    let base = times[0].wall;
     let fl = flops(what);
     let row: Vec<String> = runs
         .iter()
         .zip(times)
         .map(|((isa, _), t)| {
             format!(
-                "{isa} {:.3} ms ({:.2e} pairs/s, {:.1} GFLOP/s, ×{:.2})",
-                t * 1e3,
-                pairs / t,
-                evaluated * fl / t / 1e9,
-                base / t
+                "{isa} {:.3} ms {:.2e} pairs/s (CPU: {:.2e} pairs/s, {:.1} GFLOP/s) ×{:.2}",
+                t.wall * 1e3,
+                pairs / t.wall,
+                pairs / t.cpu,
+                evaluated * fl / t.cpu / 1e9,
+                base / t.wall
             )
         })
         .collect();
-    println!("{what:28} {}", row.join("  "));
+    println!("{what:24} {}", row.join(" | "));
 }
 
 /// Flops per pair evaluation of the hand-written kernels, counted from their source (FMA = 2
@@ -104,19 +146,19 @@ fn main() {
         "pairs/s: ordered pairs (N² for a symmetric product, each unordered pair evaluated once;          N_T N_S for a rectangular one); GFLOP/s from the flops per evaluated pair of FLOPS"
     );
     let mut st = 1u64;
-    let sizes: &[usize] = if quick {
-        &[500]
-    } else {
-        &[1000, 10_000, 20_000]
+    // FIBERRS_BENCH_N=4000,8000 replaces the sizes.
+    let sizes: Vec<usize> = match std::env::var("FIBERRS_BENCH_N") {
+        Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
+        Err(_) if quick => vec![500],
+        Err(_) => vec![1000, 10_000, 20_000],
     };
     let wall = Wall::new([0.0; 3], [0.0, 0.0, 1.0]).expect("a wall");
-    for &n in sizes {
+    for &n in &sizes {
         // Free space: a cube at number density 1/8 (about 2 near pairs per bead).
         let (p, r, f) = beads(n, (n as f64).cbrt() * 2.0, &mut st);
         let soa = BeadSoa::new(&p, &r, &f);
-        let budget = if quick { 3e7 } else { 3e9 };
-        let reps = (budget / 10.0 / (n * n) as f64).ceil() as usize;
-        let batches = if quick { 3 } else { 5 };
+        let min_batch = if quick { 0.05 } else { 0.5 };
+        let batches = if quick { 3 } else { 4 };
         let mut outs: Vec<Vec<f64>> = isas.iter().map(|_| vec![0.0; 3 * n]).collect();
         let mut runs: Vec<Run<'_>> = isas
             .iter()
@@ -127,7 +169,7 @@ fn main() {
                 (isa, run)
             })
             .collect();
-        let free = best_times(batches, reps, &mut runs);
+        let free = best_times(batches, min_batch, &mut runs);
         report(
             &format!("free sym   N={n}"),
             (n * n) as f64,
@@ -152,7 +194,7 @@ fn main() {
                 (isa, run)
             })
             .collect();
-        let rect = best_times(batches, reps, &mut runs);
+        let rect = best_times(batches, min_batch, &mut runs);
         report(
             &format!("free rect  {h}x{}", n - h),
             pairs,
@@ -191,7 +233,7 @@ fn main() {
                 (m.isa(), run)
             })
             .collect();
-        let wall_sym = best_times(batches, reps, &mut runs);
+        let wall_sym = best_times(batches, min_batch, &mut runs);
         report(
             &format!("wall sym   N={n}"),
             (n * n) as f64,
@@ -210,7 +252,7 @@ fn main() {
                 (m.isa(), run)
             })
             .collect();
-        let wall_rect = best_times(batches, reps, &mut runs);
+        let wall_rect = best_times(batches, min_batch, &mut runs);
         report(
             &format!("wall rect  {h}x{}", n - h),
             pairs,
@@ -218,13 +260,15 @@ fn main() {
             &runs,
             &wall_rect,
         );
-        let ratios = |what: &str, wall: &[f64], free: &[f64]| {
+        let ratios = |what: &str, wall: &[Timing], free: &[Timing]| {
             let row: Vec<String> = isas
                 .iter()
                 .zip(wall.iter().zip(free))
-                .map(|(isa, (w, f))| format!("{isa} {:.2}", w / f))
+                .map(|(isa, (w, f))| {
+                    format!("{isa} {:.2} (CPU {:.2})", w.wall / f.wall, w.cpu / f.cpu)
+                })
                 .collect();
-            println!("{what:28} {}", row.join("  "));
+            println!("{what:24} {}", row.join(" | "));
         };
         ratios(&format!("wall/free sym  N={n}"), &wall_sym, &free);
         ratios(&format!("wall/free rect N={n}"), &wall_rect, &rect);

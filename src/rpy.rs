@@ -417,6 +417,16 @@ pub(crate) fn apply_block<V: Num>(f: V, gg: V, d: [V; 3], force: [V; 3]) -> [V; 
     ]
 }
 
+/// `acc += f F + (g/r²)(d·F) d`: the accumulating form of [`apply_block`] (two multiply-adds
+/// per component, the vector kernels' form).
+#[inline(always)]
+pub(crate) fn add_block<V: Num>(acc: &mut [V; 3], f: V, gg: V, d: [V; 3], force: [V; 3]) {
+    let w = gg * V::fma(d[2], force[2], V::fma(d[1], force[1], d[0] * force[0]));
+    for (a, (dc, fc)) in acc.iter_mut().zip(d.into_iter().zip(force)) {
+        *a = V::fma(w, dc, V::fma(f, fc, *a));
+    }
+}
+
 /// Exact contribution of source `j` to target `i` (any regime); reciprocal part into `recip`.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
@@ -565,12 +575,12 @@ fn rect_tile(
 pub(crate) mod vector {
     use crate::simd::x86::{Lanes, V4, V8};
 
-    use super::{apply_block, pair_exact, BeadSoa, Recip, LANES, PI};
+    use super::{add_block, pair_exact, BeadSoa, Recip, LANES, PI};
 
     /// Target rows per register block of the AVX-512 kernels (32 registers).
     const R512: usize = 8;
     /// Target rows per register block of the AVX2 kernels (16 registers).
-    const R256: usize = 4;
+    const R256: usize = 2;
     /// Columns per cache block of the off-diagonal part of the symmetric product: 8 source
     /// arrays and 3 reciprocal-velocity arrays of 256 doubles (22 KiB).
     const COL_BLOCK: usize = 256;
@@ -805,16 +815,10 @@ pub(crate) mod vector {
                     let bits = V::bits(is_near);
                     near[ci][k] = bits;
                     any_near |= bits;
-                    let v = apply_block(f, gg, d, [s.fx, s.fy, s.fz]);
-                    for c in 0..3 {
-                        acc[k][c] = acc[k][c] + v[c];
-                    }
+                    add_block(&mut acc[k], f, gg, d, [s.fx, s.fy, s.fz]);
                     if RECIP {
                         let fi = [zero.splat(r.fx), zero.splat(r.fy), zero.splat(r.fz)];
-                        let w = apply_block(f, gg, d, fi);
-                        for c in 0..3 {
-                            u[c] = u[c] + w[c];
-                        }
+                        add_block(&mut u, f, gg, d, fi);
                     }
                 }
                 if RECIP {

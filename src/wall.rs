@@ -704,7 +704,7 @@ mod fused {
         apply, apply_transpose_flipped, coefficients, pair_scalar, Row, Scaled, WallSoa, LANES,
     };
     use crate::rpy::vector::far_pair_r2;
-    use crate::rpy::{apply_block, exact_coefficients};
+    use crate::rpy::{add_block, apply_block, exact_coefficients};
     use crate::simd::x86::{Lanes, V4, V8};
 
     /// Columns per cache block of the symmetric product: 9 source arrays and 3 velocity
@@ -745,7 +745,7 @@ mod fused {
         debug_assert!(!RECIP || (wy.len() >= c1 - base && wz.len() >= c1 - base));
         // SAFETY: `V`'s features are available (the caller's contract).
         let one = unsafe { V::splat_new(1.0) };
-        let zero = one.splat(0.0);
+        let (zero, minus_one) = (one.splat(0.0), one.splat(-1.0));
         let all = one.mask(0xff);
         let mut valid = one.mask(first_valid);
         let (ui, vi, hi) = (one.splat(row.u), one.splat(row.v), one.splat(row.h));
@@ -775,37 +775,33 @@ mod fused {
                 let i1 = V::fma(rz, rz, duv).inv_sqrt().keep(valid);
                 let c = coefficients(i1, ti, Scaled { h: sh, q: ld(&s.q) });
                 let r = [du, dv, rz];
-                let mut v = apply(&c, r, g);
+                let v = apply(&c, r, g);
                 let mut w = [zero; 3];
                 if RECIP {
                     w = apply_transpose_flipped(&c, r, fi);
                 }
+                for k in 0..3 {
+                    acc[k] = acc[k] + v[k];
+                }
                 if FREE {
+                    // The free term with the factor −1 (the image term's sign), `f` and
+                    // `g/r²` negated at once through the prefactor.
                     let dz = hi - sh;
                     let (is_near, f, gg) = far_pair_r2(
                         V::fma(dz, dz, duv),
                         ai + ld(&s.a),
                         a2i + ld(&s.a2),
-                        one,
+                        minus_one,
                         valid,
                     );
                     let bits = V::bits(is_near);
                     near[(j - p0) / V::LANES] = bits;
                     any_near |= bits;
                     let d = [du, dv, dz];
-                    let vf = apply_block(f, gg, d, [g[0], g[1], -g[2]]);
-                    for k in 0..3 {
-                        v[k] = v[k] - vf[k];
-                    }
+                    add_block(&mut acc, f, gg, d, [g[0], g[1], -g[2]]);
                     if RECIP {
-                        let wf = apply_block(f, gg, d, fi);
-                        for k in 0..3 {
-                            w[k] = w[k] - wf[k];
-                        }
+                        add_block(&mut w, f, gg, d, fi);
                     }
-                }
-                for k in 0..3 {
-                    acc[k] = acc[k] + v[k];
                 }
                 if RECIP {
                     let o = j - base;
