@@ -9,7 +9,7 @@
 use std::time::Instant;
 
 use fiberrs::mobility::Mobility;
-use fiberrs::rpy::{rect_matvec_soa_on, sym_matvec_soa_on, BeadSoa};
+use fiberrs::rpy::{fill_block_on, rect_matvec_soa_on, sym_matvec_soa_on, BeadSoa};
 use fiberrs::simd::Isa;
 use fiberrs::wall::Wall;
 
@@ -99,12 +99,16 @@ fn report(what: &str, pairs: f64, evaluated: f64, runs: &[Run<'_>], times: &[Tim
         .iter()
         .zip(times)
         .map(|((isa, _), t)| {
+            let gflops = if fl.is_nan() {
+                String::new()
+            } else {
+                format!(", {:.1} GFLOP/s", evaluated * fl / t.cpu / 1e9)
+            };
             format!(
-                "{isa} {:.3} ms {:.2e} pairs/s (CPU: {:.2e} pairs/s, {:.1} GFLOP/s) ×{:.2}",
+                "{isa} {:.3} ms {:.2e} pairs/s (CPU: {:.2e} pairs/s{gflops}) ×{:.2}",
                 t.wall * 1e3,
                 pairs / t.wall,
                 pairs / t.cpu,
-                evaluated * fl / t.cpu / 1e9,
                 base / t.wall
             )
         })
@@ -203,6 +207,31 @@ fn main() {
             &rect,
         );
         drop(runs);
+        // The dense block of the first half (targets) against the second half, 3×3 per pair,
+        // below 2×10⁴ beads (the block of 10⁴ × 10⁴ beads is 7 GB).
+        if n <= 4000 {
+            let ld = 3 * h;
+            let mut blocks: Vec<Vec<f64>> =
+                isas.iter().map(|_| vec![0.0; ld * 3 * (n - h)]).collect();
+            let mut runs: Vec<Run<'_>> = isas
+                .iter()
+                .zip(blocks.iter_mut())
+                .map(|(&isa, out)| {
+                    let (tp, tr, sp, sr) = (&p[..3 * h], &r[..h], &p[3 * h..], &r[h..]);
+                    let run: Box<dyn FnMut()> =
+                        Box::new(move || fill_block_on(isa, tp, tr, 3, sp, sr, 3, 1.0, out, ld));
+                    (isa, run)
+                })
+                .collect();
+            let fill = best_times(batches, min_batch, &mut runs);
+            report(
+                &format!("dense fill {h}x{}", n - h),
+                pairs,
+                pairs,
+                &runs,
+                &fill,
+            );
+        }
         // Above a wall: the same beads lifted to z ≥ 2 (a tenth of them then moved below their
         // radius), through the mobility (fused on the vector paths).
         let mut pw = p.clone();

@@ -364,7 +364,8 @@ impl Mobility {
             return;
         }
         if self.wall.is_none() {
-            rpy::fill_block(
+            rpy::fill_block_on(
+                self.isa,
                 targets,
                 target_radii,
                 dt,

@@ -994,6 +994,112 @@ pub(crate) mod vector {
         }
     }
 
+    /// The vector version of [`super::fill_block`] (same contract; `tgt` the targets as a
+    /// padded bead set): for each source, `V::LANES` targets at a time; far pairs from
+    /// [`far_pair`], near pairs (and coincident centres) from [`super::rpy_block`].
+    ///
+    /// # Safety
+    /// `V`'s features available.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    // The lane index `l` picks a target and the lanes of five registers at once.
+    #[allow(clippy::needless_range_loop)]
+    unsafe fn fill_block<V: Lanes>(
+        tgt: &BeadSoa,
+        dt: usize,
+        sources: &[f64],
+        source_radii: &[f64],
+        ds: usize,
+        viscosity: f64,
+        out: &mut [f64],
+        ld: usize,
+    ) {
+        let nt = tgt.n;
+        assert!(tgt.x.len().is_multiple_of(LANES) && tgt.x.len() >= nt);
+        // SAFETY: `V`'s features are available (the contract).
+        let pref = unsafe { V::splat_new(1.0 / (8.0 * PI * viscosity)) };
+        let lanes = V::LANES;
+        for (j, &aj) in source_radii.iter().enumerate() {
+            let rj = super::bead(sources, j);
+            let (xj, yj, zj) = (pref.splat(rj[0]), pref.splat(rj[1]), pref.splat(rj[2]));
+            let (aj_v, a2j) = (pref.splat(aj), pref.splat(aj * aj));
+            let mut i0 = 0;
+            while i0 < nt {
+                let m = (nt - i0).min(lanes);
+                let valid = pref.mask((0xffu32 >> (LANES - m)) as u8);
+                // SAFETY: `i0 + V::LANES ≤ tgt.x.len()` (padded to a multiple of 8 ≥ nt).
+                let ld_t = |v: &[f64]| unsafe { V::load(v.as_ptr().add(i0)) };
+                let d = [ld_t(&tgt.x) - xj, ld_t(&tgt.y) - yj, ld_t(&tgt.z) - zj];
+                let (near, f, gg) =
+                    far_pair(d, ld_t(&tgt.a) + aj_v, ld_t(&tgt.a2) + a2j, pref, valid);
+                let near = V::bits(near);
+                let mut lane = [[0.0f64; 8]; 5];
+                for (buf, v) in lane.iter_mut().zip([f, gg, d[0], d[1], d[2]]) {
+                    // SAFETY: each buffer holds 8 ≥ V::LANES values.
+                    unsafe { v.store(buf.as_mut_ptr()) };
+                }
+                for l in 0..m {
+                    let i = i0 + l;
+                    let block = if near >> l & 1 == 1 {
+                        let ri = [tgt.x[i], tgt.y[i], tgt.z[i]];
+                        super::rpy_block(&ri, &rj, tgt.a[i], aj, viscosity)
+                    } else {
+                        let (f, gg) = (lane[0][l], lane[1][l]);
+                        let dl = nalgebra::Vector3::new(lane[2][l], lane[3][l], lane[4][l]);
+                        nalgebra::Matrix3::identity() * f + dl * dl.transpose() * gg
+                    };
+                    for b in 0..ds {
+                        let col = (ds * j + b) * ld + dt * i;
+                        for a in 0..dt {
+                            out[col + a] = block[(a, b)];
+                        }
+                    }
+                }
+                i0 += lanes;
+            }
+        }
+    }
+
+    /// [`fill_block`] on AVX-512 registers.
+    ///
+    /// # Safety
+    /// AVX-512F, AVX2 and FMA available.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn fill_block_512(
+        tgt: &BeadSoa,
+        dt: usize,
+        sources: &[f64],
+        source_radii: &[f64],
+        ds: usize,
+        viscosity: f64,
+        out: &mut [f64],
+        ld: usize,
+    ) {
+        // SAFETY: the features of V8 are enabled here (the contract).
+        unsafe { fill_block::<V8>(tgt, dt, sources, source_radii, ds, viscosity, out, ld) }
+    }
+
+    /// [`fill_block`] on AVX2 registers.
+    ///
+    /// # Safety
+    /// AVX2 and FMA available.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn fill_block_256(
+        tgt: &BeadSoa,
+        dt: usize,
+        sources: &[f64],
+        source_radii: &[f64],
+        ds: usize,
+        viscosity: f64,
+        out: &mut [f64],
+        ld: usize,
+    ) {
+        // SAFETY: the features of V4 are enabled here (the contract).
+        unsafe { fill_block::<V4>(tgt, dt, sources, source_radii, ds, viscosity, out, ld) }
+    }
+
     /// [`sym_tile`] on AVX-512 registers.
     ///
     /// # Safety
@@ -1323,6 +1429,50 @@ pub fn fill_block(
     out: &mut [f64],
     ld: usize,
 ) {
+    let isa = simd::active();
+    fill_block_on(
+        isa,
+        targets,
+        target_radii,
+        dt,
+        sources,
+        source_radii,
+        ds,
+        viscosity,
+        out,
+        ld,
+    );
+}
+
+/// [`fill_block`] with the kernels of `isa` (panics if this CPU cannot run them): on the vector
+/// paths the far pairs of each source take the vector kernel, several targets at a time.
+#[allow(clippy::too_many_arguments)]
+pub fn fill_block_on(
+    isa: Isa,
+    targets: &[f64],
+    target_radii: &[f64],
+    dt: usize,
+    sources: &[f64],
+    source_radii: &[f64],
+    ds: usize,
+    viscosity: f64,
+    out: &mut [f64],
+    ld: usize,
+) {
+    simd::assert_supported(isa);
+    #[cfg(target_arch = "x86_64")]
+    if isa != Isa::Portable {
+        let mut tgt = BeadSoa::default();
+        tgt.set_positions(targets, target_radii);
+        let (t, s, r) = (&tgt, sources, source_radii);
+        match isa {
+            // SAFETY: `isa` is supported, so the CPU has these features.
+            Isa::Avx512 => unsafe { vector::fill_block_512(t, dt, s, r, ds, viscosity, out, ld) },
+            // SAFETY: as above.
+            _ => unsafe { vector::fill_block_256(t, dt, s, r, ds, viscosity, out, ld) },
+        }
+        return;
+    }
     let block =
         |ri: &[f64; 3], ai: f64, rj: &[f64; 3], aj: f64| rpy_block(ri, rj, ai, aj, viscosity);
     fill_block_by(
@@ -1461,6 +1611,36 @@ mod tests {
                     assert_close(&format!("{what} rect"), &got.2, &reference.2, ULPS);
                     // The symmetric and the rectangular kernels agree too.
                     assert_close(&format!("{what} sym/rect"), &got.1, &reference.0, ULPS);
+                }
+            }
+        }
+    }
+
+    /// The dense blocks of every path agree with the portable ones (every regime, coincident
+    /// centres, 2 or 3 components per bead, a leading dimension beyond the block); the rows
+    /// outside the block are left alone.
+    #[test]
+    fn every_fill_block_agrees_with_the_portable_one() {
+        for &n in &[1usize, 3, 8, 9, 31, 77] {
+            for spread in [0.4, 1.5, 6.0] {
+                let (pos, radii) = regimes(2 * n, spread, 3 * n as u64 + 5);
+                let (tp, tr) = (&pos[..3 * n], &radii[..n]);
+                // Sources: the other half, and one on top of target 0.
+                let mut sp = pos[3 * n..].to_vec();
+                sp[..3].copy_from_slice(&pos[..3]);
+                let sr = &radii[n..];
+                for (dt, ds) in [(3, 3), (2, 2), (3, 2)] {
+                    let ld = dt * n + 5;
+                    let run = |isa: Isa| {
+                        let mut out = vec![-1.0; ld * ds * n];
+                        fill_block_on(isa, tp, tr, dt, &sp, sr, ds, 0.7, &mut out, ld);
+                        out
+                    };
+                    let reference = run(Isa::Portable);
+                    for isa in Isa::available() {
+                        let what = format!("{isa} fill n={n} spread={spread} dt={dt} ds={ds}");
+                        assert_close(&what, &run(isa), &reference, 4.0);
+                    }
                 }
             }
         }
