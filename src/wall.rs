@@ -1322,7 +1322,8 @@ mod tests {
 
     /// Entries within `ULPS` ulp of the largest entry of the portable result (see
     /// [`assert_close`]).
-    /// Measured on these sets (AVX2 and AVX-512 against portable): at most about 15 ulp.
+    /// Measured on these sets (AVX2 and AVX-512 against portable): at most 5.1 ulp for the
+    /// wall part alone, 21 for the fused whole products.
     const ULPS: f64 = 32.0;
 
     /// `n` polydisperse beads above the wall `z = 0` with effective heights; `spread` sets how
@@ -1412,7 +1413,8 @@ mod tests {
     /// The whole products above a wall (fused free and image terms on the vector paths)
     /// agree with the portable two-pass ones, on every RPY regime of the free part, beads
     /// lifted from below their radius, a wall normal off the axes; and give the same bits on
-    /// 1, 2 and 4 threads. Bound: [`ULPS`] (measured: at most about 10 ulp).
+    /// 1, 2 and 4 threads. Bound: [`ULPS`] (measured: at most 21 ulp, for one pair under the
+    /// tilted wall, whose frame rotation rounds the separation the fused path works with).
     #[test]
     fn fused_products_agree_with_the_portable_two_pass_ones() {
         let walls = [
