@@ -11,7 +11,8 @@ use std::time::Instant;
 use fiberrs::mobility::Mobility;
 use fiberrs::rpy::{fill_block_on, rect_matvec_soa_on, sym_matvec_soa_on, BeadSoa};
 use fiberrs::simd::Isa;
-use fiberrs::wall::Wall;
+use fiberrs::wall::{rpb_block, wall_correction, Wall};
+use nalgebra::Vector3;
 
 /// Deterministic pseudo-random numbers in [0, 1).
 fn lcg(state: &mut u64) -> f64 {
@@ -289,6 +290,45 @@ fn main() {
             &runs,
             &wall_rect,
         );
+        // The wall's dense 3×3 blocks (scalar on every path): one evaluation of free and image
+        // terms (`rpb_block`) against the free block plus the term-by-term transcription of
+        // SPEC §11.2 (`rpy_block` + `wall_correction`), the first half against the second.
+        if n <= 4000 {
+            let nv = Vector3::new(0.0, 0.0, 1.0);
+            let lifted: Vec<[f64; 3]> = (0..n)
+                .map(|i| [pw[3 * i], pw[3 * i + 1], pw[3 * i + 2].max(r[i])])
+                .collect();
+            let sum_blocks = |fused: bool| {
+                let mut acc = 0.0;
+                for j in h..n {
+                    for i in 0..h {
+                        let (si, sj) = (Vector3::from(lifted[i]), Vector3::from(lifted[j]));
+                        let (hi, hj) = (si.z, sj.z);
+                        let m = if fused {
+                            rpb_block(&(si - sj), hi, hj, r[i], r[j], &nv, false, 1.0)
+                        } else {
+                            fiberrs::rpy::rpy_block(&lifted[i], &lifted[j], r[i], r[j], 1.0)
+                                + wall_correction(&(si - sj), hi, hj, r[i], r[j], &nv, 1.0)
+                        };
+                        acc += m.trace();
+                    }
+                }
+                std::hint::black_box(acc);
+            };
+            let mut runs: Vec<Run<'_>> = vec![
+                (Isa::Portable, Box::new(|| sum_blocks(false))),
+                (Isa::Portable, Box::new(|| sum_blocks(true))),
+            ];
+            let t = best_times(batches, min_batch, &mut runs);
+            println!(
+                "{:24} two evaluations {:.3} ms, one (rpb_block) {:.3} ms: ×{:.2} ({:.2e} blocks/s)",
+                format!("wall blocks {h}x{}", n - h),
+                t[0].wall * 1e3,
+                t[1].wall * 1e3,
+                t[0].wall / t[1].wall,
+                pairs / t[1].wall
+            );
+        }
         let ratios = |what: &str, wall: &[Timing], free: &[Timing]| {
             let row: Vec<String> = isas
                 .iter()
