@@ -1123,8 +1123,8 @@ impl System {
     /// [`Self::jacobian_blocks`] holds, when it is exactly [`Self::effective_mobility`] at
     /// `positions`: the dense coupling (one block of every fiber, not the local blocks of
     /// [`JacobianCoupling::Blocks`]), computed at these very positions (bit for bit). `None`
-    /// otherwise. The stochastic step ([`crate::brownian`]) draws its noise from it instead of
-    /// building the same matrix twice.
+    /// otherwise. The stochastic step (the `brownian` module, a layer above this one) draws
+    /// its noise from it instead of building the same matrix twice.
     pub fn cached_effective_mobility(&self, positions: &[f64]) -> Option<Arc<faer::Mat<f64>>> {
         if self.jacobian == JacobianCoupling::Blocks {
             return None;
