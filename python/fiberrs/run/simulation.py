@@ -618,6 +618,21 @@ def _frame_times(
     return frames
 
 
+def _core_step_hook(
+    on_step: Callable[[Any], None] | None,
+) -> Callable[[float, float, int], None] | None:
+    """The core integrators' ``on_step(t, h, order)`` calling ``on_step(StepInfo(...))``, or
+    ``None`` without a hook."""
+    if on_step is None:
+        return None
+    hook = on_step
+
+    def step(t: float, h: float, order: int) -> None:
+        hook(StepInfo(t, h, order))
+
+    return step
+
+
 def _evaluation_failure(exc: BaseException, t: float) -> SimulationError:
     """The run failure caused by an exception of the core (or scipy) during a solver call
     near time ``t``: non-finite state, out of memory, an iterative obstacle solve that did not
@@ -800,13 +815,7 @@ class _Recorder:
                 return True
             return False
 
-        step = None
-        if on_step is not None:
-            hook = on_step
-
-            def step(t: float, h: float, order: int) -> None:
-                hook(StepInfo(t, h, order))
-
+        step = _core_step_hook(on_step)
         out = self.system.integrate_bdf(
             y0, t_start, t_end, frames, on_frame=frame, on_step=step, **options
         )
@@ -844,13 +853,7 @@ class _Recorder:
                 return True
             return False
 
-        step = None
-        if on_step is not None:
-            hook = on_step
-
-            def step(t: float, h: float, order: int) -> None:
-                hook(StepInfo(t, h, order))
-
+        step = _core_step_hook(on_step)
         out = self.system.integrate_brownian(
             y0, t_start, frames, on_frame=frame, on_step=step, **self.brownian
         )
